@@ -1,0 +1,7 @@
+# Emitted light seen directly (added by the renderer) plus one bounce of direct light.
+network: direct
+output: direct
+nodes:
+  direct:
+    op: direct
+    params: {samples: 1}

@@ -1,0 +1,120 @@
+"""The ``lightnet`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from .errors import LightnetError
+
+
+def _progress_printer(stream):
+    t0 = time.perf_counter()
+    last = [0.0]
+    rays = [0]
+
+    def show(res, done, total):
+        el = time.perf_counter() - t0
+        rays[0] += res.camera_rays
+        if done != total and el - last[0] < 0.25:
+            return
+        last[0] = el
+        eta = el / done * (total - done)
+        width = 30
+        bar = "#" * (width * done // total) + "-" * (width - width * done // total)
+        stream.write(f"\r[{bar}] {done}/{total} tiles  {rays[0] / max(el, 1e-9) / 1e6:5.2f}M camera rays/s  "
+                     f"{el:6.1f}s  ETA {eta:6.1f}s ")
+        stream.flush()
+        if done == total:
+            stream.write("\n")
+    return show
+
+
+def cmd_render(a) -> int:
+    from .io import write_exr, write_png
+    from .network import build_network, load_manifest
+    from .render import Renderer, RenderSettings
+    from .scene import load_scene
+
+    t0 = time.perf_counter()
+    scene = load_scene(a.scene)
+    t_scene = time.perf_counter() - t0
+    manifest = load_manifest(a.network)
+    settings = RenderSettings(spp=a.spp, seed=a.seed if a.seed is not None else manifest.seed,
+                              threads=a.threads, aovs=a.aovs, tile_size=a.tile_size)
+    if a.cluster:
+        # The distribution layer is optional at import time: embedded rendering never loads it.
+        from .distribution.cluster_render import render_on_cluster
+        result = render_on_cluster(a.cluster, scene, manifest, settings, Path(a.scene),
+                                   progress=None if a.quiet else _progress_printer(sys.stderr))
+    else:
+        network = build_network(manifest, scene, memo=a.aovs, seed=settings.seed)
+        t1 = time.perf_counter()
+        network.setup()
+        t_light = time.perf_counter() - t1
+        renderer = Renderer(scene, network, settings)
+        result = renderer.render(progress=None if a.quiet else _progress_printer(sys.stderr))
+        result.phases = {"scene parsing": t_scene, "lighting setup": t_light, "render frame": result.seconds}
+        network.close()
+    out = Path(a.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".png":
+        write_png(out, result.image, a.exposure)
+    else:
+        write_exr(out, result.image, result.aovs if a.aovs else None)
+        if a.png:
+            write_png(out.with_suffix(".png"), result.image, a.exposure)
+    s = result.seconds
+    phases = "  ".join(f"{k}: {v:.2f}s" for k, v in result.phases.items())
+    print(f"{out}: {scene.camera.width}x{scene.camera.height} {a.spp} spp in {s:.2f}s  "
+          f"{result.samples / s / 1e3:.1f}k samples/s  {result.rays / s / 1e6:.2f}M rays/s  "
+          f"{result.requests} requests  [{phases}]")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="lightnet", description="Render with a network of LightOps.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("render", help="render a scene")
+    r.add_argument("scene", help="scene file (YAML or JSON)")
+    r.add_argument("--network", default="direct", help="manifest file, or a preset name (direct, pathtrace, ...)")
+    r.add_argument("-o", "--output", default="out.exr", help="output .exr (float RGB) or .png (sRGB)")
+    r.add_argument("--spp", type=int, default=16, help="samples per pixel")
+    r.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    r.add_argument("--tile-size", type=int, default=32)
+    r.add_argument("--seed", type=int, default=None, help="overrides the manifest's seed")
+    r.add_argument("--aovs", action="store_true", help="one EXR layer per network node")
+    r.add_argument("--png", action="store_true", help="also write a PNG beside the EXR")
+    r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument("--cluster", default=None, metavar="REDIS_URL", help="render on a cluster (redis://...)")
+    r.add_argument("-q", "--quiet", action="store_true")
+    r.set_defaults(func=cmd_render)
+    _add_extra_commands(sub)
+    a = p.parse_args(argv)
+    for name in ("spp", "threads", "tile_size"):
+        v = getattr(a, name, None)
+        if v is not None and v < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    try:
+        return a.func(a)
+    except LightnetError as exc:
+        print(f"lightnet: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _add_extra_commands(sub) -> None:
+    """Commands of higher layers (serve, coordinator), registered only if those layers are installed."""
+    try:
+        from .services.cli import add_commands
+    except ImportError:
+        return
+    add_commands(sub)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

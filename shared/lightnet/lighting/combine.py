@@ -1,0 +1,36 @@
+"""`combine`: a weighted sum of its inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .bundle import RequestBundle
+from .facade import LightOp, Param
+from .registry import register
+
+
+def _check_weights(v):
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        return "must be a list of numbers"
+    return None
+
+
+@register("combine")
+class Combine(LightOp):
+    """Sum of the inputs' radiance, each scaled by its weight (default 1)."""
+
+    PARAMS = {"weights": Param(list, None, "one weight per input", _check_weights)}
+    INPUTS = (1, None)
+
+    def __init__(self, scene, params, inputs, ctx):
+        super().__init__(scene, params, inputs, ctx)
+        w = params.get("weights")
+        self.weights = [1.0] * len(inputs) if w is None else [float(x) for x in w]
+        if len(self.weights) != len(inputs):
+            raise ValueError(f"weights: {len(self.weights)} weights for {len(inputs)} inputs")
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        total = np.zeros((len(requests), 3))
+        for w, op in zip(self.weights, self.inputs):
+            total += w * op.compute(requests)
+        return total

@@ -1,0 +1,68 @@
+"""Turning a manifest into connected LightOp objects.
+
+The builder knows nothing of distribution: a caller that wants some nodes elsewhere passes
+``make_node``, which may return any object with the LightOp facade (a proxy, a multiplexer).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from ..lighting.facade import LightOp, NodeContext
+from ..lighting.registry import get_op
+from .manifest import Manifest, NodeSpec
+from .wrappers import Memo, ThreadSplit
+
+NodeFactory = Callable[[NodeSpec, list[LightOp], NodeContext], LightOp]
+
+
+def make_local_node(scene, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
+    """The real operator, in this process (``threads: N`` splits bundles over N threads)."""
+    op = get_op(spec.op)(scene, dict(spec.params), inputs, ctx)
+    if spec.placement == "threads" and spec.threads > 1:
+        op = ThreadSplit(op, spec.threads)
+    return op
+
+
+class Network:
+    """The built network: every node by name and the output node, all behind the LightOp facade."""
+
+    def __init__(self, manifest: Manifest, nodes: dict[str, LightOp]):
+        self.manifest = manifest
+        self.nodes = nodes
+        self.output = nodes[manifest.output]
+        self.setup_seconds: dict[str, float] = {}
+
+    def setup(self) -> None:
+        """Run every node's setup in dependency order (inputs are ready before their users)."""
+        for name in self.manifest.order():
+            t = time.perf_counter()
+            self.nodes[name].setup()
+            self.setup_seconds[name] = time.perf_counter() - t
+
+    def forget(self) -> None:
+        """Drop memoized results (called by the renderer after each AOV tile)."""
+        for op in self.nodes.values():
+            if isinstance(op, Memo):
+                op.forget()
+
+    def close(self) -> None:
+        for op in self.nodes.values():
+            op.close()
+
+
+def build_network(manifest: Manifest, scene, memo: bool = False, make_node: NodeFactory | None = None,
+                  seed: int | None = None) -> Network:
+    """Instantiate every node, inputs first; ``memo`` wraps nodes so AOV passes reuse results."""
+    nodes: dict[str, LightOp] = {}
+    for name in manifest.order():
+        spec = manifest.nodes[name]
+        ctx = NodeContext(name=name, seed=manifest.seed if seed is None else seed)
+        inputs = [nodes[i] for i in spec.inputs]
+        if make_node is not None:
+            op = make_node(spec, inputs, ctx)
+        else:
+            op = make_local_node(scene, spec, inputs, ctx)
+        nodes[name] = Memo(op) if memo else op
+    return Network(manifest, nodes)

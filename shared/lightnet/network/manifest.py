@@ -1,0 +1,226 @@
+"""Network manifests (YAML): named nodes with an op, params, inputs and a placement; one output.
+
+Format: docs/manifest-format.md. Validation reports unknown ops and params, missing inputs,
+cycles and unused nodes, each naming the node and field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ValidationError
+from ..lighting.registry import get_op, op_names
+
+PLACEMENTS = {"local", "threads", "cluster"}
+NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads"}
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    op: str
+    params: dict
+    inputs: list[str]
+    placement: str = "local"
+    replicas: int = 1
+    threads: int = 1
+
+
+@dataclass
+class Manifest:
+    name: str
+    output: str
+    nodes: dict[str, NodeSpec]
+    seed: int = 0
+    source: str | None = None
+    raw: dict = field(default_factory=dict)
+
+    def order(self) -> list[str]:
+        """Nodes in dependency order (inputs first)."""
+        seen: list[str] = []
+
+        def visit(n: str) -> None:
+            if n in seen:
+                return
+            for i in self.nodes[n].inputs:
+                visit(i)
+            seen.append(n)
+        for n in self.nodes:
+            visit(n)
+        return seen
+
+
+def load_manifest(path: str | Path) -> Manifest:
+    """Read and validate a manifest file; a bare name like ``direct`` finds a preset in networks/."""
+    path = Path(path)
+    if not path.exists() and not path.suffix:
+        from .presets import preset_path
+        found = preset_path(str(path))
+        if found is not None:
+            path = found
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ValidationError([f"cannot read manifest: {exc.strerror}"], str(path)) from None
+    except yaml.YAMLError as exc:
+        raise ValidationError([f"not valid YAML: {exc}"], str(path)) from None
+    return parse_manifest(doc, source=str(path))
+
+
+def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
+    probs: list[str] = []
+    if not isinstance(doc, dict):
+        raise ValidationError(["a manifest is a mapping with nodes and output"], source)
+    for k in doc:
+        if k not in {"network", "output", "nodes", "seed"}:
+            probs.append(f"{k}: unknown key (allowed: network, nodes, output, seed)")
+    nodes_doc = doc.get("nodes")
+    if not isinstance(nodes_doc, dict) or not nodes_doc:
+        raise ValidationError(probs + ["nodes: missing or empty (a mapping from node names to nodes)"], source)
+    name = doc.get("network", Path(source).stem if source else "network")
+    if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
+        probs.append(f"network: must be a name of letters, digits, - and _, got {name!r}")
+        name = "network"
+    seed = doc.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        probs.append(f"seed: must be a non-negative integer, got {seed!r}")
+        seed = 0
+    nodes: dict[str, NodeSpec] = {}
+    for nname, nd in nodes_doc.items():
+        spec = _node(str(nname), nd, probs)
+        if spec is not None:
+            nodes[spec.name] = spec
+    output = doc.get("output")
+    if output is None:
+        probs.append("output: missing (the name of the node whose result the renderer uses)")
+    elif output not in nodes_doc:
+        probs.append(f"output: unknown node {output!r} (nodes: {', '.join(map(str, nodes_doc))})")
+    for spec in nodes.values():
+        for i, inp in enumerate(spec.inputs):
+            if inp not in nodes_doc:
+                probs.append(f"nodes.{spec.name}.inputs[{i}]: unknown node {inp!r}")
+    if not probs:
+        cyc = _find_cycle(nodes)
+        if cyc:
+            probs.append("cycle: " + " -> ".join(cyc))
+    if not probs and output in nodes:
+        used = _reachable(nodes, output)
+        for n in nodes:
+            if n not in used:
+                probs.append(f"nodes.{n}: unused (not reachable from output {output!r})")
+    if probs:
+        raise ValidationError(probs, source)
+    return Manifest(name, output, nodes, seed, source, doc)
+
+
+def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
+    path = f"nodes.{name}"
+    if not isinstance(nd, dict):
+        probs.append(f"{path}: expected a mapping with op, params, inputs")
+        return None
+    for k in nd:
+        if k not in NODE_KEYS:
+            probs.append(f"{path}.{k}: unknown key (allowed: {', '.join(sorted(NODE_KEYS))})")
+    op = nd.get("op")
+    cls = get_op(op) if isinstance(op, str) else None
+    if cls is None:
+        probs.append(f"{path}.op: unknown op {op!r} (known: {', '.join(op_names())})")
+        return None
+    params = nd.get("params", {}) or {}
+    if not isinstance(params, dict):
+        probs.append(f"{path}.params: expected a mapping")
+        params = {}
+    full = {}
+    for pname, pval in params.items():
+        decl = cls.PARAMS.get(pname)
+        if decl is None:
+            known = ", ".join(sorted(cls.PARAMS)) or "none"
+            probs.append(f"{path}.params.{pname}: unknown param for op {op!r} (known: {known})")
+            continue
+        err = _check_param(pval, decl)
+        if err:
+            probs.append(f"{path}.params.{pname}: {err}")
+        else:
+            full[pname] = float(pval) if decl.type is float else pval
+    for pname, decl in cls.PARAMS.items():
+        full.setdefault(pname, decl.default)
+    inputs = nd.get("inputs", []) or []
+    if isinstance(inputs, str):
+        inputs = [inputs]
+    if not isinstance(inputs, list) or not all(isinstance(i, str) for i in inputs):
+        probs.append(f"{path}.inputs: expected a list of node names")
+        inputs = []
+    lo, hi = cls.INPUTS
+    if len(inputs) < lo or (hi is not None and len(inputs) > hi):
+        want = f"exactly {lo}" if lo == hi else f"at least {lo}" if hi is None else f"{lo} to {hi}"
+        probs.append(f"{path}.inputs: op {op!r} takes {want} input(s), got {len(inputs)}")
+    placement = nd.get("placement", "local")
+    if placement not in PLACEMENTS:
+        probs.append(f"{path}.placement: must be one of {sorted(PLACEMENTS)}, got {placement!r}")
+    replicas = nd.get("replicas", 1)
+    if not isinstance(replicas, int) or isinstance(replicas, bool) or not 1 <= replicas <= 256:
+        probs.append(f"{path}.replicas: must be an integer from 1 to 256, got {replicas!r}")
+        replicas = 1
+    threads = nd.get("threads", 1)
+    if not isinstance(threads, int) or isinstance(threads, bool) or not 1 <= threads <= 256:
+        probs.append(f"{path}.threads: must be an integer from 1 to 256, got {threads!r}")
+        threads = 1
+    return NodeSpec(name, op, full, list(inputs), str(placement), replicas, threads)
+
+
+def _check_param(v: Any, decl) -> str | None:
+    types = decl.type if isinstance(decl.type, tuple) else (decl.type,)
+    ok = any(isinstance(v, t) and not (isinstance(v, bool) and t is not bool) for t in types)
+    if not ok and float in types and isinstance(v, int) and not isinstance(v, bool):
+        ok = True
+    if not ok:
+        names = " or ".join(t.__name__ for t in types)
+        return f"expected {names}, got {type(v).__name__} {v!r}"
+    if isinstance(v, float) and v != v:
+        return "NaN is not allowed"
+    if decl.check is not None:
+        return decl.check(v)
+    return None
+
+
+def _find_cycle(nodes: dict[str, NodeSpec]) -> list[str] | None:
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def dfs(n: str) -> list[str] | None:
+        state[n] = 1
+        stack.append(n)
+        for m in nodes[n].inputs:
+            if m not in nodes:
+                continue
+            if state.get(m) == 1:
+                return stack[stack.index(m):] + [m]
+            if state.get(m) is None:
+                c = dfs(m)
+                if c:
+                    return c
+        stack.pop()
+        state[n] = 2
+        return None
+    for n in nodes:
+        if n not in state:
+            c = dfs(n)
+            if c:
+                return c
+    return None
+
+
+def _reachable(nodes: dict[str, NodeSpec], root: str) -> set[str]:
+    seen = set()
+    todo = [root]
+    while todo:
+        n = todo.pop()
+        if n in seen:
+            continue
+        seen.add(n)
+        todo.extend(nodes[n].inputs)
+    return seen

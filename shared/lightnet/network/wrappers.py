@@ -1,0 +1,66 @@
+"""Facade wrappers used by the in-process network: memoizing for AOVs, splitting over threads."""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ..lighting.bundle import RequestBundle
+from ..lighting.facade import LightOp
+
+
+class Memo(LightOp):
+    """Remembers, per thread, the result for the bundle object last asked, so an AOV pass that asks
+    every node for the same camera bundle computes each node once."""
+
+    def __init__(self, inner: LightOp):
+        self.inner = inner
+        self.name = inner.name
+        self._local = threading.local()
+
+    def setup(self) -> None:
+        self.inner.setup()
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        cache = getattr(self._local, "cache", None)
+        if cache is not None and cache[0] is requests:
+            return cache[1]
+        out = self.inner.compute(requests)
+        self._local.cache = (requests, out)
+        return out
+
+    def forget(self) -> None:
+        self._local.cache = None
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class ThreadSplit(LightOp):
+    """Runs the wrapped op on N slices of each bundle in parallel threads (placement ``threads: N``)."""
+
+    def __init__(self, inner: LightOp, threads: int, min_slice: int = 256):
+        self.inner = inner
+        self.name = inner.name
+        self.threads = threads
+        self.min_slice = min_slice
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix=f"op-{inner.name}")
+
+    def setup(self) -> None:
+        self.inner.setup()
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        n = len(requests)
+        parts = min(self.threads, max(1, n // self.min_slice))
+        if parts <= 1:
+            return self.inner.compute(requests)
+        bounds = np.linspace(0, n, parts + 1).astype(int)
+        futs = [self._pool.submit(self.inner.compute, requests.subset(slice(a, b)))
+                for a, b in zip(bounds[:-1], bounds[1:])]
+        return np.concatenate([f.result() for f in futs])
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False)
+        self.inner.close()

@@ -1,0 +1,159 @@
+"""The Renderer: samples the screen, follows camera paths through mirrors and glass, and asks the
+lighting network for the light leaving every diffuse hit toward the camera.
+
+It talks to lighting only through the LightOp facade, so the network may be in-process or remote.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..lighting.bundle import RequestBundle
+from ..sampling.rng import stream_key, uniform
+from ..sampling.warp import dot
+from ..scene.bsdf import scatter_specular
+from ..scene.materials import DIFFUSE
+from .pixel_samples import pixel_offsets
+from .tiles import Tile, make_tiles
+
+DIM_FRESNEL = 8  # + depth
+
+
+@dataclass
+class RenderSettings:
+    spp: int = 16
+    seed: int = 0
+    tile_size: int = 32
+    max_depth: int = 16          # camera path segments through specular chains
+    threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    aovs: bool = False
+
+
+@dataclass
+class TileResult:
+    tile: Tile
+    rgb: np.ndarray                      # (h, w, 3) float64, box-filtered
+    aovs: dict[str, np.ndarray]          # node name -> (h, w, 3)
+    camera_rays: int
+    requests: int
+    seconds: float
+
+
+@dataclass
+class RenderResult:
+    image: np.ndarray                    # (H, W, 3) float64
+    aovs: dict[str, np.ndarray]
+    seconds: float
+    samples: int
+    rays: int
+    requests: int
+    phases: dict[str, float] = field(default_factory=dict)
+
+
+class Renderer:
+    """Renders tiles of ``scene`` with ``network`` (anything with ``output``, ``nodes``, ``forget``)."""
+
+    def __init__(self, scene, network, settings: RenderSettings):
+        self.scene = scene
+        self.network = network
+        self.settings = settings
+        self.key = stream_key(settings.seed, "renderer")
+
+    def tiles(self) -> list[Tile]:
+        cam = self.scene.camera
+        return make_tiles(cam.width, cam.height, self.settings.tile_size)
+
+    def render_tile(self, tile: Tile) -> TileResult:
+        t0 = time.perf_counter()
+        sc, st = self.scene, self.settings
+        cam = sc.camera
+        mats = sc.materials
+        ys, xs = np.mgrid[tile.y0:tile.y1, tile.x0:tile.x1]
+        pixel = (ys * cam.width + xs).ravel()
+        ox, oy, sid = pixel_offsets(self.key, pixel, st.spp)
+        px = np.repeat(xs.ravel(), st.spp) + ox
+        py = np.repeat(ys.ravel(), st.spp) + oy
+        o, d = cam.generate_rays(px, py)
+        m = len(sid)
+        radiance = np.zeros((m, 3))
+        row = np.arange(m)
+        beta = np.ones((m, 3))
+        req_parts = []
+        rays = 0
+        for depth in range(st.max_depth):
+            if not len(row):
+                break
+            h = sc.tracer.intersect(o, d)
+            rays += len(row)
+            wo = -d
+            radiance[row] += beta * sc.emitted(h.shape, h.ng, wo)
+            hm = np.maximum(h.material, 0)
+            kind = np.where(h.hit, mats.kind[hm], -1)
+            front = dot(h.ng, wo) > 0
+            diffuse = (kind == DIFFUSE) & (front | mats.twosided[hm])
+            if diffuse.any():
+                i = np.nonzero(diffuse)[0]
+                nrm = np.where(front[i, None], h.ng[i], -h.ng[i])
+                req_parts.append((row[i], beta[i], h.position[i], nrm, wo[i], h.material[i], sid[i]))
+            spec = h.hit & (kind != DIFFUSE)
+            if not spec.any() or depth == st.max_depth - 1:
+                break
+            i = np.nonzero(spec)[0]
+            u = uniform(self.key, sid[i], DIM_FRESNEL + depth)
+            new_d, w = scatter_specular(kind[i], mats.albedo[hm[i]], mats.ior[hm[i]], d[i], h.ng[i], u)
+            row, beta, sid = row[i], beta[i] * w, sid[i]
+            o = sc.offset(h.position[i], h.ng[i], new_d)
+            d = new_d
+        aovs: dict[str, np.ndarray] = {}
+        n_req = 0
+        if req_parts:
+            rows = np.concatenate([p[0] for p in req_parts])
+            weights = np.concatenate([p[1] for p in req_parts])
+            bundle = RequestBundle(*(np.concatenate([p[k] for p in req_parts]) for k in range(2, 7)))
+            n_req = len(bundle)
+            radiance[rows] += weights * self.network.output.compute(bundle)
+            if st.aovs:
+                for name, op in self.network.nodes.items():
+                    layer = np.zeros((m, 3))
+                    layer[rows] = weights * op.compute(bundle)
+                    aovs[name] = layer
+                self.network.forget()
+        shape = (tile.height, tile.width, st.spp, 3)
+        rgb = radiance.reshape(shape).mean(axis=2)
+        aovs = {k: v.reshape(shape).mean(axis=2) for k, v in aovs.items()}
+        return TileResult(tile, rgb, aovs, rays, n_req, time.perf_counter() - t0)
+
+    def render(self, progress: Callable[[TileResult, int, int], None] | None = None,
+               tiles: list[Tile] | None = None) -> RenderResult:
+        """Render all tiles on ``settings.threads`` threads and assemble the image."""
+        cam = self.scene.camera
+        tiles = self.tiles() if tiles is None else tiles
+        image = np.zeros((cam.height, cam.width, 3))
+        aovs: dict[str, np.ndarray] = {}
+        t0 = time.perf_counter()
+        rays0 = self.scene.tracer.rays_traced
+        requests = 0
+        done = 0
+        with ThreadPoolExecutor(max(1, self.settings.threads), thread_name_prefix="tile") as pool:
+            for res in pool.map(self.render_tile, tiles):
+                self.place(image, aovs, res)
+                requests += res.requests
+                done += 1
+                if progress:
+                    progress(res, done, len(tiles))
+        secs = time.perf_counter() - t0
+        return RenderResult(image, aovs, secs, cam.width * cam.height * self.settings.spp,
+                            self.scene.tracer.rays_traced - rays0, requests)
+
+    @staticmethod
+    def place(image: np.ndarray, aovs: dict[str, np.ndarray], res: TileResult) -> None:
+        t = res.tile
+        image[t.y0:t.y1, t.x0:t.x1] = res.rgb
+        for k, v in res.aovs.items():
+            aovs.setdefault(k, np.zeros_like(image))[t.y0:t.y1, t.x0:t.x1] = v

@@ -1,0 +1,128 @@
+"""Small typed readers for user documents that collect problems with their paths instead of raising.
+
+Every reader returns a usable default after recording a problem, so one pass reports every
+problem in a file rather than only the first.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+class Problems:
+    """Accumulates ``path: message`` strings."""
+
+    def __init__(self) -> None:
+        self.items: list[str] = []
+
+    def add(self, path: str, msg: str) -> None:
+        self.items.append(f"{path}: {msg}" if path else msg)
+
+    def __bool__(self) -> bool:
+        return bool(self.items)
+
+
+def join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def check_keys(d: dict, allowed: set[str], path: str, probs: Problems, required: set[str] = frozenset()) -> None:
+    for k in d:
+        if k not in allowed:
+            probs.add(join(path, str(k)), f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    for k in sorted(required):
+        if k not in d:
+            probs.add(join(path, k), "missing")
+
+
+def is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def read_number(d: dict, key: str, path: str, probs: Problems, default: float | None = None,
+                minimum: float | None = None, maximum: float | None = None, exclusive_min: bool = False,
+                integer: bool = False) -> float | None:
+    p = join(path, key)
+    if key not in d:
+        if default is None:
+            probs.add(p, "missing")
+        return default
+    v = d[key]
+    if integer:
+        if not isinstance(v, int) or isinstance(v, bool):
+            probs.add(p, f"expected an integer, got {type(v).__name__} {v!r}")
+            return default
+    elif not is_number(v):
+        probs.add(p, f"expected a number, got {type(v).__name__} {v!r}")
+        return default
+    if not math.isfinite(v):
+        probs.add(p, f"not a finite number ({v})")
+        return default
+    if minimum is not None and (v <= minimum if exclusive_min else v < minimum):
+        probs.add(p, f"must be {'>' if exclusive_min else '>='} {minimum}, got {v}")
+        return default
+    if maximum is not None and v > maximum:
+        probs.add(p, f"must be <= {maximum}, got {v}")
+        return default
+    return v
+
+
+def read_vector(v: Any, n: int, path: str, probs: Problems, nonnegative: bool = False) -> np.ndarray | None:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        probs.add(path, f"expected a list of {n} numbers, got {v!r}")
+        return None
+    bad = [i for i, x in enumerate(v) if not is_number(x)]
+    if bad:
+        probs.add(path, f"expected numbers, element {bad[0]} is {v[bad[0]]!r}")
+        return None
+    a = np.asarray(v, dtype=np.float64)
+    if not np.isfinite(a).all():
+        probs.add(path, "contains NaN or infinity")
+        return None
+    if nonnegative and (a < 0).any():
+        probs.add(path, f"must not be negative, got {list(v)}")
+        return None
+    return a
+
+
+def read_rgb(v: Any, path: str, probs: Problems, nonnegative: bool = True) -> np.ndarray | None:
+    """An RGB triple; a single number means grey."""
+    if is_number(v):
+        v = [v, v, v]
+    return read_vector(v, 3, path, probs, nonnegative=nonnegative)
+
+
+def read_matrix(v: Any, path: str, probs: Problems) -> np.ndarray | None:
+    """A 4x4 row-major matrix, as a list of 4 rows or 16 numbers; must be affine and invertible."""
+    if isinstance(v, dict) and set(v) == {"matrix"}:
+        v = v["matrix"]
+    if isinstance(v, (list, tuple)) and len(v) == 4 and all(isinstance(r, (list, tuple)) for r in v):
+        rows = v
+        if any(len(r) != 4 for r in rows):
+            probs.add(path, "expected 4 rows of 4 numbers")
+            return None
+        flat = [x for r in rows for x in r]
+    elif isinstance(v, (list, tuple)) and len(v) == 16:
+        flat = list(v)
+    else:
+        probs.add(path, f"expected a 4x4 matrix (4 rows of 4 numbers), got {v!r}")
+        return None
+    if any(not is_number(x) for x in flat):
+        probs.add(path, "matrix entries must be numbers")
+        return None
+    m = np.asarray(flat, dtype=np.float64).reshape(4, 4)
+    if not np.isfinite(m).all():
+        probs.add(path, "matrix contains NaN or infinity")
+        return None
+    if not np.allclose(m[3], [0, 0, 0, 1]):
+        probs.add(path, f"last row must be [0, 0, 0, 1] (affine transform), got {m[3].tolist()}")
+        return None
+    if abs(np.linalg.det(m[:3, :3])) < 1e-12:
+        probs.add(path, "not invertible")
+        return None
+    return m

@@ -1,0 +1,284 @@
+"""Reading and validating a scene file (YAML or JSON) into plain, checked descriptions.
+
+The format is documented in docs/scene-format.md. Every problem is reported with its path.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..errors import ValidationError
+from .checks import Problems, check_keys, join, read_matrix, read_number, read_rgb, read_vector
+from .transform import look_at
+
+MATERIAL_TYPES = {"diffuse", "mirror", "dielectric"}
+SHAPE_TYPES = {"rectangle", "cube", "sphere", "mesh"}
+FOV_AXES = {"x", "y", "smaller", "larger"}
+
+
+@dataclass
+class CameraDesc:
+    to_world: np.ndarray
+    fov: float
+    fov_axis: str
+    width: int
+    height: int
+
+
+@dataclass
+class MaterialDesc:
+    name: str
+    type: str
+    reflectance: np.ndarray = field(default_factory=lambda: np.full(3, 0.5))
+    ior: float = 1.5
+    twosided: bool = False
+
+
+@dataclass
+class ShapeDesc:
+    name: str
+    type: str
+    material: str
+    to_world: np.ndarray
+    radiance: np.ndarray | None = None  # area emitter, one-sided along the shape normal
+    file: Path | None = None
+    center: np.ndarray | None = None
+    radius: float | None = None
+
+
+@dataclass
+class PointLightDesc:
+    position: np.ndarray
+    intensity: np.ndarray
+
+
+@dataclass
+class SceneDesc:
+    camera: CameraDesc
+    materials: dict[str, MaterialDesc]
+    shapes: list[ShapeDesc]
+    point_lights: list[PointLightDesc]
+    base_dir: Path
+
+
+def load_scene_file(path: str | Path) -> SceneDesc:
+    """Parse and validate a scene file; raises ValidationError listing every problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValidationError([f"cannot read scene file: {exc.strerror}"], str(path)) from None
+    try:
+        doc = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise ValidationError([f"not valid {'JSON' if path.suffix == '.json' else 'YAML'}: {exc}"], str(path)) from None
+    return parse_scene(doc, path.resolve().parent, source=str(path))
+
+
+def parse_scene(doc: Any, base_dir: Path, source: str | None = None) -> SceneDesc:
+    probs = Problems()
+    if not isinstance(doc, dict):
+        raise ValidationError(["the scene must be a mapping with camera, materials, shapes"], source)
+    check_keys(doc, {"camera", "materials", "shapes", "emitters"}, "", probs, required={"camera", "shapes"})
+    camera = _camera(doc.get("camera", {}), probs)
+    materials = _materials(doc.get("materials", {}), probs)
+    shapes = _shapes(doc.get("shapes", []), materials, base_dir, probs)
+    points = _emitters(doc.get("emitters", []), probs)
+    if "shapes" in doc and isinstance(doc["shapes"], list) and not doc["shapes"]:
+        probs.add("shapes", "empty scene: no shapes")
+    if not probs and not points and not any(s.radiance is not None and s.radiance.max() > 0 for s in shapes):
+        probs.add("emitters", "no emitter: add an area emitter to a shape or a point light")
+    if probs:
+        raise ValidationError(probs.items, source)
+    return SceneDesc(camera, materials, shapes, points, base_dir)
+
+
+def _camera(c: Any, probs: Problems) -> CameraDesc:
+    default = CameraDesc(np.eye(4), 40.0, "smaller", 1, 1)
+    if not isinstance(c, dict):
+        probs.add("camera", "expected a mapping")
+        return default
+    check_keys(c, {"to_world", "look_at", "fov", "fov_axis", "width", "height"}, "camera", probs,
+               required={"fov", "width", "height"})
+    m = np.eye(4)
+    if "to_world" in c and "look_at" in c:
+        probs.add("camera", "give either to_world or look_at, not both")
+    elif "to_world" in c:
+        m = read_matrix(c["to_world"], "camera.to_world", probs)
+    elif "look_at" in c:
+        la = c["look_at"]
+        if not isinstance(la, dict):
+            probs.add("camera.look_at", "expected a mapping with origin, target, up")
+        else:
+            check_keys(la, {"origin", "target", "up"}, "camera.look_at", probs, required={"origin", "target"})
+            o = read_vector(la.get("origin", [0, 0, 0]), 3, "camera.look_at.origin", probs)
+            t = read_vector(la.get("target", [0, 0, 1]), 3, "camera.look_at.target", probs)
+            u = read_vector(la.get("up", [0, 1, 0]), 3, "camera.look_at.up", probs)
+            if o is not None and t is not None and u is not None:
+                if np.linalg.norm(t - o) == 0:
+                    probs.add("camera.look_at", "origin and target coincide")
+                elif np.linalg.norm(np.cross(u, t - o)) < 1e-12:
+                    probs.add("camera.look_at.up", "parallel to the viewing direction")
+                else:
+                    m = look_at(o, t, u)
+    else:
+        probs.add("camera", "missing to_world or look_at")
+    fov = read_number(c, "fov", "camera", probs, default=40.0, minimum=0, exclusive_min=True, maximum=179.0)
+    axis = c.get("fov_axis", "smaller")
+    if axis not in FOV_AXES:
+        probs.add("camera.fov_axis", f"must be one of {sorted(FOV_AXES)}, got {axis!r}")
+    w = read_number(c, "width", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
+    h = read_number(c, "height", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
+    return CameraDesc(m if m is not None else np.eye(4), float(fov), str(axis), int(w), int(h))
+
+
+def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
+    if not isinstance(d, dict):
+        probs.add(path, "expected a mapping with a type")
+        return MaterialDesc(name, "diffuse")
+    t = d.get("type")
+    if t not in MATERIAL_TYPES:
+        probs.add(join(path, "type"), f"must be one of {sorted(MATERIAL_TYPES)}, got {t!r}")
+        return MaterialDesc(name, "diffuse")
+    allowed = {"type", "reflectance", "twosided"} if t != "dielectric" else {"type", "ior"}
+    check_keys(d, allowed, path, probs)
+    mat = MaterialDesc(name, t)
+    if t == "diffuse":
+        r = read_rgb(d.get("reflectance", 0.5), join(path, "reflectance"), probs)
+        if r is not None and r.max() > 1:
+            probs.add(join(path, "reflectance"), f"albedo above 1 creates energy, got {r.tolist()}")
+        mat.reflectance = r if r is not None else mat.reflectance
+    elif t == "mirror":
+        r = read_rgb(d.get("reflectance", 1.0), join(path, "reflectance"), probs)
+        mat.reflectance = r if r is not None else np.ones(3)
+    else:
+        mat.ior = float(read_number(d, "ior", path, probs, default=1.5, minimum=1.0, maximum=4.0))
+        mat.reflectance = np.ones(3)
+    tw = d.get("twosided", False)
+    if not isinstance(tw, bool):
+        probs.add(join(path, "twosided"), f"expected true or false, got {tw!r}")
+    mat.twosided = bool(tw) or t != "diffuse"
+    return mat
+
+
+def _materials(ms: Any, probs: Problems) -> dict[str, MaterialDesc]:
+    if not isinstance(ms, dict):
+        probs.add("materials", "expected a mapping from names to materials")
+        return {}
+    return {str(k): _material(str(k), v, join("materials", str(k)), probs) for k, v in ms.items()}
+
+
+def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: Problems) -> list[ShapeDesc]:
+    if not isinstance(ss, list):
+        probs.add("shapes", "expected a list of shapes")
+        return []
+    out = []
+    for i, s in enumerate(ss):
+        path = join("shapes", i)
+        if not isinstance(s, dict):
+            probs.add(path, "expected a mapping with a type")
+            continue
+        t = s.get("type")
+        if t not in SHAPE_TYPES:
+            probs.add(join(path, "type"), f"must be one of {sorted(SHAPE_TYPES)}, got {t!r}")
+            continue
+        allowed = {"type", "name", "to_world", "material", "emitter"}
+        allowed |= {"file"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
+        check_keys(s, allowed, path, probs, required={"file"} if t == "mesh" else set())
+        name = str(s.get("name", f"{t}{i}"))
+        m = read_matrix(s["to_world"], join(path, "to_world"), probs) if "to_world" in s else np.eye(4)
+        mat = s.get("material", None)
+        mat_name = _shape_material(mat, materials, path, probs, name)
+        shape = ShapeDesc(name, t, mat_name, m if m is not None else np.eye(4))
+        if "emitter" in s:
+            shape.radiance = _area_emitter(s["emitter"], join(path, "emitter"), probs)
+        if t == "sphere":
+            shape.center = read_vector(s.get("center", [0, 0, 0]), 3, join(path, "center"), probs)
+            shape.radius = read_number(s, "radius", path, probs, default=1.0, minimum=0, exclusive_min=True)
+            if m is not None:
+                sv = np.linalg.svd(m[:3, :3], compute_uv=False)
+                if sv.max() - sv.min() > 1e-6 * sv.max():
+                    probs.add(join(path, "to_world"), "a sphere's to_world must scale uniformly")
+        if t == "mesh":
+            shape.file = _mesh_path(s.get("file"), base_dir, join(path, "file"), probs)
+        out.append(shape)
+    return out
+
+
+def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, probs: Problems, name: str) -> str:
+    if mat is None:
+        materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
+        return "__default__"
+    if isinstance(mat, dict):
+        key = f"__inline__{name}"
+        materials[key] = _material(key, mat, join(path, "material"), probs)
+        return key
+    if not isinstance(mat, str) or mat not in materials:
+        probs.add(join(path, "material"), f"unknown material {mat!r} (defined: {sorted(k for k in materials if not k.startswith('__'))})")
+        materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
+        return "__default__"
+    return mat
+
+
+def _area_emitter(e: Any, path: str, probs: Problems) -> np.ndarray | None:
+    if not isinstance(e, dict):
+        probs.add(path, "expected a mapping {type: area, radiance: [r, g, b]}")
+        return None
+    check_keys(e, {"type", "radiance"}, path, probs, required={"radiance"})
+    if e.get("type", "area") != "area":
+        probs.add(join(path, "type"), f"shapes carry only 'area' emitters, got {e.get('type')!r}")
+    if "radiance" not in e:
+        return None
+    return read_rgb(e["radiance"], join(path, "radiance"), probs)
+
+
+def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | None:
+    if f is None:
+        return None
+    if not isinstance(f, str) or not f:
+        probs.add(path, f"expected a file path, got {f!r}")
+        return None
+    p = (base_dir / f).resolve()
+    if not p.is_relative_to(base_dir.resolve()):
+        probs.add(path, f"{f!r} escapes the scene's folder")
+        return None
+    if p.suffix.lower() not in (".obj", ".ply"):
+        probs.add(path, f"{f!r}: only .obj and .ply meshes are supported")
+        return None
+    if not p.is_file():
+        probs.add(path, f"{f!r}: no such file")
+        return None
+    try:
+        with open(p, "rb"):
+            pass
+    except OSError as exc:
+        probs.add(path, f"{f!r}: unreadable ({exc.strerror})")
+        return None
+    return p
+
+
+def _emitters(es: Any, probs: Problems) -> list[PointLightDesc]:
+    if not isinstance(es, list):
+        probs.add("emitters", "expected a list of point lights")
+        return []
+    out = []
+    for i, e in enumerate(es):
+        path = join("emitters", i)
+        if not isinstance(e, dict):
+            probs.add(path, "expected a mapping")
+            continue
+        if e.get("type") != "point":
+            probs.add(join(path, "type"), f"stand-alone emitters must be 'point' (area emitters go on shapes), got {e.get('type')!r}")
+            continue
+        check_keys(e, {"type", "position", "intensity"}, path, probs, required={"position", "intensity"})
+        pos = read_vector(e.get("position", [0, 0, 0]), 3, join(path, "position"), probs)
+        inten = read_rgb(e.get("intensity", 0), join(path, "intensity"), probs)
+        if pos is not None and inten is not None:
+            out.append(PointLightDesc(pos, inten))
+    return out

@@ -1,0 +1,99 @@
+"""A loaded scene: camera, material table, ray tracer and emitters, ready for rendering."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ValidationError
+from ..geometry import RayTracer
+from .camera import Camera
+from .description import SceneDesc, load_scene_file
+from .lights import AreaLights, PointLights
+from .materials import MaterialTable
+from .shapes import cube_triangles, mesh_triangles, rectangle_triangles, triangle_normals
+from .transform import apply_point
+
+
+class Scene:
+    """Everything the renderer and LightOps need; immutable after construction and shared by threads."""
+
+    def __init__(self, desc: SceneDesc, source: str | None = None):
+        self.desc = desc
+        self.camera = Camera(desc.camera)
+        mats = list(desc.materials.values())
+        self.materials = MaterialTable(mats)
+        n_shapes = len(desc.shapes)
+        self.shape_names = [s.name for s in desc.shapes]
+        self.shape_material = np.array([self.materials.index(s.material) for s in desc.shapes], dtype=np.int32)
+        self.shape_radiance = np.zeros((n_shapes, 3))
+        tris, tri_shape, sph_c, sph_r, sph_s = [], [], [], [], []
+        problems = []
+        for i, s in enumerate(desc.shapes):
+            if s.radiance is not None:
+                self.shape_radiance[i] = s.radiance
+            if s.type == "rectangle":
+                t = rectangle_triangles(s.to_world)
+            elif s.type == "cube":
+                t = cube_triangles(s.to_world)
+            elif s.type == "mesh":
+                try:
+                    t = mesh_triangles(s.file, s.to_world)
+                except ValueError as exc:
+                    problems.append(f"shapes[{i}].file: {exc}")
+                    continue
+            else:
+                scale = float(np.cbrt(abs(np.linalg.det(s.to_world[:3, :3]))))
+                sph_c.append(apply_point(s.to_world, s.center[None])[0])
+                sph_r.append(s.radius * scale)
+                sph_s.append(i)
+                continue
+            tris.append(t)
+            tri_shape.append(np.full(len(t), i, dtype=np.int32))
+        if problems:
+            raise ValidationError(problems, source)
+        self.triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
+        self.tri_shape = np.concatenate(tri_shape) if tri_shape else np.zeros(0, dtype=np.int32)
+        self.tri_normal, self.tri_area = triangle_normals(self.triangles)
+        self.sphere_center = np.array(sph_c).reshape(-1, 3)
+        self.sphere_radius = np.array(sph_r, dtype=np.float64)
+        self.sphere_shape = np.array(sph_s, dtype=np.int32)
+        self.tracer = RayTracer(self.triangles, self.tri_shape, self.tri_normal,
+                                self.sphere_center, self.sphere_radius, self.sphere_shape, self.shape_material)
+        self.shape_emissive = self.shape_radiance.max(axis=1) > 0
+        et = self.shape_emissive[self.tri_shape] & (self.tri_area > 0)
+        es = self.shape_emissive[self.sphere_shape] if len(self.sphere_shape) else np.zeros(0, dtype=bool)
+        self.area_lights = AreaLights(
+            self.triangles[et], self.shape_radiance[self.tri_shape[et]], self.tri_normal[et], self.tri_area[et],
+            self.sphere_center[es], self.sphere_radius[es], self.shape_radiance[self.sphere_shape[es]])
+        pl = desc.point_lights
+        self.point_lights = PointLights(np.array([p.position for p in pl]).reshape(-1, 3),
+                                        np.array([p.intensity for p in pl]).reshape(-1, 3))
+        pts = [self.triangles.reshape(-1, 3)]
+        if len(self.sphere_radius):
+            pts += [self.sphere_center - self.sphere_radius[:, None], self.sphere_center + self.sphere_radius[:, None]]
+        allp = np.concatenate(pts) if sum(len(p) for p in pts) else np.zeros((1, 3))
+        self.bbox = np.array([allp.min(axis=0), allp.max(axis=0)])
+        extent = float(np.linalg.norm(self.bbox[1] - self.bbox[0])) or 1.0
+        self.extent = extent
+        # Ray offsets scale with the scene so self-intersection is avoided at any unit size.
+        self.eps = 1e-5 * max(extent, float(np.abs(self.bbox).max()), 1e-3)
+
+    def emitted(self, shape: np.ndarray, ng: np.ndarray, wo: np.ndarray) -> np.ndarray:
+        """Radiance emitted toward wo by hit shapes (one-sided: only from the front)."""
+        s = np.maximum(shape, 0)
+        front = np.einsum("ij,ij->i", ng, wo) > 0
+        return np.where(((shape >= 0) & front)[:, None], self.shape_radiance[s], 0.0)
+
+    def offset(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Ray origin pushed off the surface to the side the new direction leaves to."""
+        side = np.sign(np.einsum("ij,ij->i", ng, d))
+        side[side == 0] = 1.0
+        scale = self.eps * np.maximum(1.0, np.abs(p).max(axis=1))
+        return p + ng * (side * scale)[:, None]
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Load, validate and compile a scene file."""
+    return Scene(load_scene_file(path), source=str(path))

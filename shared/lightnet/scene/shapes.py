@@ -1,0 +1,77 @@
+"""Shape primitives in Mitsuba 3's conventions, as world-space triangles (and analytic spheres).
+
+rectangle: [-1,1]^2 in z=0 facing +z; cube: [-1,1]^3 with outward normals; sphere: exact, kept
+analytic because tessellated glass would bend caustics; mesh: triangles of an OBJ/PLY file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .transform import apply_point
+
+_RECT = np.array([[[-1, -1, 0], [1, -1, 0], [1, 1, 0]],
+                  [[-1, -1, 0], [1, 1, 0], [-1, 1, 0]]], dtype=np.float64)
+
+
+def _cube_triangles() -> np.ndarray:
+    tris = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            # Build the face in its own frame so the winding gives an outward normal.
+            u, v = (axis + 1) % 3, (axis + 2) % 3
+            corners = []
+            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                p = np.zeros(3)
+                p[axis], p[u], p[v] = sign, a * sign, b
+                corners.append(p)
+            c = np.array(corners)
+            tris.append([c[0], c[1], c[2]])
+            tris.append([c[0], c[2], c[3]])
+    return np.array(tris)
+
+
+_CUBE = _cube_triangles()
+
+
+def rectangle_triangles(to_world: np.ndarray) -> np.ndarray:
+    return _transform_tris(_RECT, to_world)
+
+
+def cube_triangles(to_world: np.ndarray) -> np.ndarray:
+    return _transform_tris(_CUBE, to_world)
+
+
+def _transform_tris(tris: np.ndarray, m: np.ndarray) -> np.ndarray:
+    out = apply_point(m, tris.reshape(-1, 3)).reshape(-1, 3, 3)
+    if np.linalg.det(m[:3, :3]) < 0:
+        # A mirroring transform reverses the winding; swap to keep normals = inverse-transpose normals.
+        out = out[:, [0, 2, 1]]
+    return out
+
+
+def mesh_triangles(path: Path, to_world: np.ndarray) -> np.ndarray:
+    """Load an OBJ/PLY file as a (T,3,3) triangle array; raises ValueError with a readable reason."""
+    import trimesh  # imported lazily: loading it costs ~0.3 s and only mesh scenes need it
+
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise ValueError(f"cannot read mesh: {exc}") from None
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
+    verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    if len(faces) == 0:
+        raise ValueError("mesh has no triangles")
+    if not np.isfinite(verts).all():
+        raise ValueError("mesh has NaN or infinite vertices")
+    return _transform_tris(verts[faces], to_world)
+
+
+def triangle_normals(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit geometric normals and areas; degenerate triangles get a zero normal and area."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    safe = np.where(length > 0, length, 1.0)
+    return n / safe[:, None], 0.5 * length
