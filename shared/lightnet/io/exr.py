@@ -11,7 +11,8 @@ import OpenEXR
 def write_exr(path: str | Path, rgb: np.ndarray, layers: dict[str, np.ndarray] | None = None) -> None:
     channels = {"RGB": np.ascontiguousarray(rgb, dtype=np.float32)}
     for name, img in (layers or {}).items():
-        channels[f"{name}.RGB"] = np.ascontiguousarray(img, dtype=np.float32)
+        for i, c in enumerate("RGB"):
+            channels[f"{name}.{c}"] = np.ascontiguousarray(img[..., i], dtype=np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     with OpenEXR.File(header, channels) as f:
         f.write(str(path))

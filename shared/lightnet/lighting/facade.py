@@ -51,8 +51,27 @@ class LightOp(ABC):
         self.name = ctx.name
         self.key = stream_key(ctx.seed, ctx.name)
 
+    # Setup protocol. An operator whose preparation splits into independent work items (photon
+    # chunks) declares them, so a cluster can fan them out over replicas and merge the results:
+    #   n = op.setup_tasks(); parts = [op.run_setup_task(i) for i in range(n)]; op.finish_setup(parts)
+    # must leave the operator exactly as op.setup() does. Results are dicts of numpy arrays.
+
+    def setup_tasks(self) -> int:
+        """Number of independent setup work items (0: nothing to fan out)."""
+        return 0
+
+    def run_setup_task(self, index: int) -> dict[str, np.ndarray]:
+        """Do work item ``index``; a pure function of the op's params, scene and seed."""
+        raise NotImplementedError(f"{type(self).__name__} has no setup tasks")
+
+    def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
+        """Take the results of every work item, in index order; default: nothing."""
+
     def setup(self) -> None:
-        """Prepare before serving requests; default: nothing."""
+        """Prepare before serving requests: by default runs every setup task here, in order."""
+        n = self.setup_tasks()
+        if n:
+            self.finish_setup([self.run_setup_task(i) for i in range(n)])
 
     @abstractmethod
     def compute(self, requests: RequestBundle) -> np.ndarray:
