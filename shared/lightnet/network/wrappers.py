@@ -11,17 +11,39 @@ from ..lighting.bundle import RequestBundle
 from ..lighting.facade import LightOp
 
 
-class Memo(LightOp):
-    """Remembers, per thread, the result for the bundle object last asked, so an AOV pass that asks
-    every node for the same camera bundle computes each node once."""
+class Wrapper(LightOp):
+    """A facade around another facade; setup and lifecycle calls go to the wrapped op."""
 
     def __init__(self, inner: LightOp):
         self.inner = inner
         self.name = inner.name
-        self._local = threading.local()
 
     def setup(self) -> None:
         self.inner.setup()
+
+    def setup_tasks(self) -> int:
+        return self.inner.setup_tasks()
+
+    def run_setup_task(self, index: int) -> dict[str, np.ndarray]:
+        return self.inner.run_setup_task(index)
+
+    def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
+        self.inner.finish_setup(results)
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        return self.inner.compute(requests)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class Memo(Wrapper):
+    """Remembers, per thread, the result for the bundle object last asked, so an AOV pass that asks
+    every node for the same camera bundle computes each node once."""
+
+    def __init__(self, inner: LightOp):
+        super().__init__(inner)
+        self._local = threading.local()
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         cache = getattr(self._local, "cache", None)
@@ -34,22 +56,15 @@ class Memo(LightOp):
     def forget(self) -> None:
         self._local.cache = None
 
-    def close(self) -> None:
-        self.inner.close()
 
-
-class ThreadSplit(LightOp):
+class ThreadSplit(Wrapper):
     """Runs the wrapped op on N slices of each bundle in parallel threads (placement ``threads: N``)."""
 
     def __init__(self, inner: LightOp, threads: int, min_slice: int = 256):
-        self.inner = inner
-        self.name = inner.name
+        super().__init__(inner)
         self.threads = threads
         self.min_slice = min_slice
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix=f"op-{inner.name}")
-
-    def setup(self) -> None:
-        self.inner.setup()
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         n = len(requests)
