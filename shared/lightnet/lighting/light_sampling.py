@@ -37,8 +37,12 @@ def direct_irradiance(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index
         contrib = np.zeros((m * samples, 3))
         if len(idx):
             o = scene.offset(pr[idx], nr[idx], w[idx])
-            tmax = np.linalg.norm(lp[idx] - o, axis=1) * (1 - 1e-4)
-            vis = ~scene.tracer.occluded(o, w[idx], tmax)
+            # Aim at a point lifted off the emitter toward the receiver, so the emitter's own
+            # surface can never occlude the ray whatever the angle.
+            target = scene.offset(lp[idx], ln[idx], -w[idx])
+            sd = target - o
+            tmax = np.linalg.norm(sd, axis=1)
+            vis = ~scene.tracer.occluded(o, sd / tmax[:, None], tmax * (1 - 1e-6))
             g = cos_s[idx] * cos_l[idx] / (dist2[idx] * pdf_a[idx])
             contrib[idx] = le[idx] * (g * vis)[:, None]
         e += contrib.reshape(m, samples, 3).mean(axis=1)

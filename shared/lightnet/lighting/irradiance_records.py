@@ -1,0 +1,216 @@
+"""Irradiance records (Ward & Heckbert 1992) as a struct of arrays, their spatial index, and the
+hemisphere estimator that makes them.
+
+The index keeps records in levels by validity radius (a * R, powers of two), one cKDTree per
+level, so a lookup only pairs a point with records whose own radius can reach it: a record with
+a small R in a corner never forces every point of the scene to test it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..sampling.warp import frame
+
+
+@dataclass
+class Records:
+    """A batch of records: one row per record; gradients are (n, channel, xyz)."""
+
+    position: np.ndarray   # (n,3)
+    normal: np.ndarray     # (n,3) unit, the side the hemisphere was sampled on
+    E: np.ndarray          # (n,3) RGB irradiance
+    R: np.ndarray          # (n,) harmonic mean distance, clamped
+    grad_r: np.ndarray     # (n,3,3) rotational gradient per channel
+    grad_t: np.ndarray     # (n,3,3) translational gradient per channel
+
+    FIELDS = ("position", "normal", "E", "R", "grad_r", "grad_t")
+
+    def __len__(self) -> int:
+        return len(self.R)
+
+    @classmethod
+    def empty(cls) -> "Records":
+        return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                   np.zeros((0, 3, 3)), np.zeros((0, 3, 3)))
+
+    @classmethod
+    def concat(cls, parts: list["Records"]) -> "Records":
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in cls.FIELDS))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f: getattr(self, f) for f in self.FIELDS}
+
+
+# --- hemisphere estimator -------------------------------------------------------------------------
+
+def stratified_directions(normal: np.ndarray, u1: np.ndarray, u2: np.ndarray, M: int, N: int):
+    """Cosine-distributed directions, one per (theta stratum j, phi stratum k).
+
+    normal: (B,3); u1, u2: (B,M,N) jitters. Returns world directions (B,M,N,3), cos theta and
+    sin theta (B,M,N): theta_j = asin(sqrt((j+u1)/M)), phi_k = 2 pi (k+u2)/N (Ward & Heckbert).
+    """
+    j = np.arange(M)[None, :, None]
+    k = np.arange(N)[None, None, :]
+    sin2 = (j + u1) / M
+    sin_t = np.sqrt(sin2)
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin2))
+    phi = 2 * np.pi * (k + u2) / N
+    t, s = frame(normal)
+    d = (t[:, None, None, :] * (sin_t * np.cos(phi))[..., None]
+         + s[:, None, None, :] * (sin_t * np.sin(phi))[..., None]
+         + normal[:, None, None, :] * cos_t[..., None])
+    return d, cos_t, sin_t
+
+
+def record_estimates(normal: np.ndarray, d: np.ndarray, cos_t: np.ndarray, sin_t: np.ndarray,
+                     L: np.ndarray, dist: np.ndarray):
+    """E, harmonic mean distance and both gradients from one stratified hemisphere per record.
+
+    normal (B,3); d (B,M,N,3) directions; cos_t, sin_t (B,M,N) of those directions;
+    L (B,M,N,3) incident radiance; dist (B,M,N) distance to the first surface (inf on a miss).
+    Returns E (B,3), R unclamped (B,), grad_r (B,3,3), grad_t (B,3,3).
+    """
+    B, M, N = cos_t.shape
+    E = np.pi / (M * N) * L.sum(axis=(1, 2))
+    inv = np.where(np.isfinite(dist), 1.0 / np.maximum(dist, 1e-300), 0.0)
+    s_inv = inv.sum(axis=(1, 2))
+    R = np.where(s_inv > 0, (M * N) / np.maximum(s_inv, 1e-300), np.inf)
+
+    # Rotational gradient: d(cos theta)/d(rotation about axis a) = a . (N x d), over the pdf
+    # cos/pi; (N x d) / cos = tan(theta) v_k with v_k the tangent at phi + pi/2 (Ward & Heckbert).
+    nxd = np.cross(normal[:, None, None, :], d) / np.maximum(cos_t, 1e-6)[..., None]
+    grad_r = np.pi / (M * N) * np.einsum("bmnc,bmnx->bcx", L, nxd)
+
+    # Translational gradient (Ward & Heckbert 1992, eq. for cosine-weighted strata): each cell
+    # wall moves as the origin moves; the change in solid angle times the radiance difference
+    # across the wall, with the nearer of the two surfaces setting the rate.
+    t_, s_ = frame(normal)
+    jj = np.arange(M)
+    sin_m = np.sqrt(jj / M)                # sin theta_{j-}
+    cos_m = np.sqrt(1.0 - jj / M)          # cos theta_{j-}
+    cos_p = np.sqrt(1.0 - (jj + 1) / M)    # cos theta_{j+}
+    kk = np.arange(N)
+    phi_c = 2 * np.pi * (kk + 0.5) / N     # cell centres: u_k
+    phi_m = 2 * np.pi * kk / N             # walls between cells k-1 and k: v_{k-}
+    u_k = np.cos(phi_c)[None, :, None] * t_[:, None, :] + np.sin(phi_c)[None, :, None] * s_[:, None, :]
+    v_k = -np.sin(phi_m)[None, :, None] * t_[:, None, :] + np.cos(phi_m)[None, :, None] * s_[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if M > 1:
+            rmin = np.minimum(dist[:, 1:, :], dist[:, :-1, :])                       # (B,M-1,N)
+            c1 = (2 * np.pi / N) * sin_m[1:] * cos_m[1:] ** 2                        # (M-1,)
+            w1 = np.where(np.isfinite(rmin), c1[None, :, None] / rmin, 0.0)
+            s1 = np.einsum("bjn,bjnc->bnc", w1, L[:, 1:] - L[:, :-1])
+        else:
+            s1 = np.zeros((B, N, 3))
+        rmin2 = np.minimum(dist, np.roll(dist, 1, axis=2))
+        c2 = (cos_m - cos_p)[None, :, None] / np.maximum(sin_t, 1e-6)
+        w2 = np.where(np.isfinite(rmin2), c2 / rmin2, 0.0)
+        s2 = np.einsum("bjn,bjnc->bnc", w2, L - np.roll(L, 1, axis=2))
+    grad_t = np.einsum("bnc,bnx->bcx", s1, u_k) + np.einsum("bnc,bnx->bcx", s2, v_k)
+    return E, R, grad_r, grad_t
+
+
+# --- interpolation and index ----------------------------------------------------------------------
+
+def interpolation_weights(p: np.ndarray, n: np.ndarray, rp: np.ndarray, rn: np.ndarray, rR: np.ndarray):
+    """Ward's weight w = 1 / (|P - P_i| / R_i + sqrt(1 - N . N_i)) for paired rows (inf at e == 0)."""
+    e = np.linalg.norm(p - rp, axis=1) / rR + np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ij,ij->i", n, rn)))
+    with np.errstate(divide="ignore"):
+        return 1.0 / e
+
+
+class RecordIndex:
+    """All records of a cache plus a spatial index over them, in levels by validity radius.
+
+    ``lookup`` is vectorized over a bundle: every (point, record) pair within the record's radius
+    comes out of one sparse kd-tree join per level, then filtering and weighted sums are numpy.
+    """
+
+    def __init__(self, a: float, behind_tolerance: float = 0.05):
+        self.a = float(a)
+        self.behind_tolerance = behind_tolerance
+        self.records = Records.empty()
+        self._levels: list[tuple[np.ndarray, cKDTree, float]] = []
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def insert(self, recs: Records) -> None:
+        """Append records and rebuild the levels (records arrive in batches, so this is rare)."""
+        self.records = Records.concat([self.records, recs])
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        r = self.records
+        self._levels = []
+        if not len(r):
+            return
+        radius = self.a * r.R
+        lvl = np.ceil(np.log2(radius / radius.min() + 1e-12)).astype(int)
+        for L in np.unique(lvl):
+            idx = np.nonzero(lvl == L)[0]
+            self._levels.append((idx, cKDTree(r.position[idx]), float(radius[idx].max())))
+
+    def pairs(self, p: np.ndarray, n: np.ndarray, a: float):
+        """(point row, record index, weight) of every record counting at a point under threshold ``a``."""
+        if not len(self.records) or not len(p):
+            z = np.zeros(0, dtype=np.int64)
+            return z, z, np.zeros(0)
+        r = self.records
+        # The join's radius is the level's largest a*R; relaxed lookups (a > self.a) scale it.
+        scale = a / self.a
+        qt = cKDTree(p)
+        pi_parts, ri_parts = [], []
+        for idx, tree, rad in self._levels:
+            m = qt.sparse_distance_matrix(tree, rad * scale, output_type="ndarray")
+            if len(m):
+                pi_parts.append(m["i"].astype(np.int64))
+                ri_parts.append(idx[m["j"]])
+        if not pi_parts:
+            z = np.zeros(0, dtype=np.int64)
+            return z, z, np.zeros(0)
+        pi = np.concatenate(pi_parts)
+        ri = np.concatenate(ri_parts)
+        w = interpolation_weights(p[pi], n[pi], r.position[ri], r.normal[ri], r.R[ri])
+        # "Not behind": a record lying in front of P (P hidden below its surface) must not count.
+        d = np.einsum("ij,ij->i", p[pi] - r.position[ri], 0.5 * (n[pi] + r.normal[ri]))
+        ok = (w > 1.0 / a) & (d >= -self.behind_tolerance * a * r.R[ri])
+        return pi[ok], ri[ok], w[ok]
+
+    def covered(self, p: np.ndarray, n: np.ndarray, a: float | None = None) -> np.ndarray:
+        pi, _, _ = self.pairs(p, n, self.a if a is None else a)
+        cov = np.zeros(len(p), dtype=bool)
+        cov[pi] = True
+        return cov
+
+    def interpolate(self, p: np.ndarray, n: np.ndarray, a: float | None = None):
+        """Gradient-corrected weighted average E(P) (n,3) and a covered mask (n,)."""
+        a = self.a if a is None else a
+        pi, ri, w = self.pairs(p, n, a)
+        r = self.records
+        m = len(p)
+        cov = np.zeros(m, dtype=bool)
+        cov[pi] = True
+        if not len(pi):
+            return np.zeros((m, 3)), cov
+        # A request exactly at a record (w = inf) takes that record alone.
+        exact = ~np.isfinite(w)
+        if exact.any():
+            has_exact = np.zeros(m, dtype=bool)
+            has_exact[pi[exact]] = True
+            keep = exact | ~has_exact[pi]
+            pi, ri, w = pi[keep], ri[keep], np.where(exact[keep], 1.0, w[keep])
+        cr = np.cross(r.normal[ri], n[pi])
+        dp = p[pi] - r.position[ri]
+        e = (r.E[ri] + np.einsum("kcx,kx->kc", r.grad_r[ri], cr) + np.einsum("kcx,kx->kc", r.grad_t[ri], dp))
+        num = np.zeros((m, 3))
+        for c in range(3):  # loops over colour channels
+            num[:, c] = np.bincount(pi, weights=w * e[:, c], minlength=m)
+        den = np.bincount(pi, weights=w, minlength=m)
+        out = np.where(cov[:, None], num / np.where(den > 0, den, 1.0)[:, None], 0.0)
+        # Extrapolating gradients can overshoot below zero; irradiance cannot be negative.
+        return np.maximum(out, 0.0), cov

@@ -1,0 +1,164 @@
+"""Photon emission and tracing (Jensen 1996), vectorized over batches of photons.
+
+Every random number a photon uses is ``uniform(key, photon_index, dim)``: the photon's global
+index (0 .. N-1 over the whole map) and a dimension fixed by what the number decides. A photon's
+path is therefore a pure function of (seed, node name, index), whichever chunk, thread or machine
+traces it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sampling.rng import uniforms
+from ..sampling.warp import cosine_hemisphere, dot, to_world
+from ..scene.bsdf import scatter_specular
+from ..scene.materials import DIFFUSE
+
+# Dimensions of a photon's random stream: emission first, then a fixed block per bounce.
+DIM_SELECT, DIM_POS1, DIM_POS2, DIM_DIR1, DIM_DIR2 = 0, 1, 2, 3, 4
+DIM_BOUNCE0, DIMS_PER_BOUNCE = 5, 3   # per bounce: direction u1 (or Fresnel), direction u2, roulette
+
+CAUSTIC, GLOBAL = "caustic", "global"
+
+
+def scene_power(scene) -> float:
+    """Total emitted flux (mean over RGB) of all area and point lights."""
+    p = scene.area_lights.total_power if scene.area_lights.count else 0.0
+    return p + (scene.point_lights.total_power if scene.point_lights.count else 0.0)
+
+
+def emit(scene, key: np.uint64, index: np.ndarray, total: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Origins, directions and RGB powers of photons ``index`` out of ``total``.
+
+    Each photon picks its light by a power CDF with its own random number and carries
+    flux / (total * selection probability), so the map's power sums to the lights' flux in
+    expectation and the photon count per light follows power without any fixed split.
+    Area lights: position by area, direction cosine-weighted about the emitter normal.
+    Point lights: direction uniform over the sphere.
+    """
+    m = len(index)
+    o = np.zeros((m, 3))
+    d = np.zeros((m, 3))
+    power = np.zeros((m, 3))
+    al, pl = scene.area_lights, scene.point_lights
+    p_area = al.total_power if al.count else 0.0
+    p_point = pl.total_power if pl.count else 0.0
+    p_all = p_area + p_point
+    if m == 0 or p_all <= 0:
+        return o, d, power
+    u = uniforms(key, index, DIM_SELECT, 5)
+    frac_area = p_area / p_all
+    is_area = u[:, 0] < frac_area
+    if is_area.any():
+        i = np.nonzero(is_area)[0]
+        # Rescaling the selector keeps one random number for the whole light choice.
+        u_sel = np.minimum(u[i, 0] / frac_area, np.nextafter(1.0, 0.0))
+        pos, nrm, rad, pdf_area = al.sample(u_sel, u[i, 1], u[i, 2])
+        di = to_world(cosine_hemisphere(u[i, 3], u[i, 4]), nrm)
+        o[i] = scene.offset(pos, nrm, di)
+        d[i] = di
+        # flux of the sampled point and direction: L cos / (pdf_area * cos/pi) = pi L / pdf_area
+        power[i] = rad * (np.pi / (pdf_area * frac_area * total))[:, None]
+    if (~is_area).any():
+        i = np.nonzero(~is_area)[0]
+        w = pl.intensity.mean(axis=1)
+        pmf = w / w.sum()
+        cdf = np.cumsum(pmf)
+        cdf[-1] = 1.0
+        u_sel = (u[i, 0] - frac_area) / (1.0 - frac_area)
+        k = np.minimum(np.searchsorted(cdf, u_sel, side="right"), pl.count - 1)
+        z = 1 - 2 * u[i, 3]
+        r = np.sqrt(np.maximum(0.0, 1 - z * z))
+        phi = 2 * np.pi * u[i, 4]
+        d[i] = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        o[i] = pl.position[k]
+        power[i] = pl.intensity[k] * (4 * np.pi / ((1.0 - frac_area) * pmf[k] * total))[:, None]
+    return o, d, power
+
+
+def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
+                  exclude_direct: bool = False, max_bounces: int = 64) -> dict[str, np.ndarray]:
+    """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored.
+
+    kind ``caustic`` stores at the first diffuse hit of paths with at least one specular bounce
+    before it (L S+ D) and ends the photon there. kind ``global`` stores at every diffuse hit
+    (``exclude_direct``: not at a path's first diffuse hit, which direct light and a caustic map
+    cover) and continues by Russian roulette on the albedo. Mirrors and glass scatter through
+    ``scatter_specular`` (glass: reflect or refract by Fresnel roulette).
+
+    Returns ``position`` (m,3) float32, ``direction`` (m,3) float32 (the photon's travel direction,
+    pointing into the surface) and ``power`` (m,3) float32, ordered by (photon index, bounce), so
+    chunks concatenated in index order give the same map however the range was split.
+    """
+    mats = scene.materials
+    idx = np.arange(first, first + count, dtype=np.uint64)
+    o, d, power = emit(scene, key, idx, total)
+    live = np.nonzero(power.max(axis=1) > 0)[0]
+    idx, o, d, power = idx[live], o[live], d[live], power[live]
+    specular = np.zeros(len(idx), dtype=bool)     # a specular bounce since leaving the light
+    n_diffuse = np.zeros(len(idx), dtype=np.int32)
+    out_idx, out_bounce, out_pos, out_dir, out_pow = [], [], [], [], []
+    for bounce in range(max_bounces):
+        if not len(idx):
+            break
+        h = scene.tracer.intersect(o, d)
+        hm = np.maximum(h.material, 0)
+        kind_h = mats.kind[hm]
+        front = dot(h.ng, d) < 0
+        is_diff = kind_h == DIFFUSE
+        # Misses leave the scene; one-sided diffuse surfaces hit from behind absorb.
+        ok = h.hit & (~is_diff | front | mats.twosided[hm])
+        sel = np.nonzero(ok)[0]
+        idx, d, power, specular, n_diffuse = idx[sel], d[sel], power[sel], specular[sel], n_diffuse[sel]
+        pos, ng, hm, is_diff, front = h.position[sel], h.ng[sel], hm[sel], is_diff[sel], front[sel]
+        if kind == CAUSTIC:
+            store = is_diff & specular
+        else:
+            store = is_diff & ((n_diffuse >= 1) if exclude_direct else True)
+        if store.any():
+            s = np.nonzero(store)[0]
+            out_idx.append(idx[s])
+            out_bounce.append(np.full(len(s), bounce, dtype=np.int32))
+            out_pos.append(pos[s])
+            out_dir.append(d[s])
+            out_pow.append(power[s])
+        if bounce == max_bounces - 1:
+            break
+        u = uniforms(key, idx, DIM_BOUNCE0 + DIMS_PER_BOUNCE * bounce, DIMS_PER_BOUNCE)
+        alb = mats.albedo[hm]
+        new_d = np.empty_like(d)
+        alive = np.ones(len(idx), dtype=bool)
+        if kind == CAUSTIC:
+            # After its first diffuse hit a photon can only add to L S+ D S+ D paths, which the
+            # global map (not this one) carries.
+            alive &= ~is_diff
+        elif is_diff.any():
+            i = np.nonzero(is_diff)[0]
+            # Roulette by the largest albedo channel; the survivors' power is scaled by albedo / q
+            # so the expected power per channel is unchanged (unbiased).
+            q = np.minimum(alb[i].max(axis=1), 1.0)
+            survive = u[i, 2] < q
+            nrm = np.where(front[i, None], ng[i], -ng[i])
+            new_d[i] = to_world(cosine_hemisphere(u[i, 0], u[i, 1]), nrm)
+            power[i] *= alb[i] / np.where(q > 0, q, 1.0)[:, None]
+            alive[i] &= survive
+        spec = ~is_diff
+        if spec.any():
+            i = np.nonzero(spec)[0]
+            new_d[i], w = scatter_specular(mats.kind[hm[i]], alb[i], mats.ior[hm[i]], d[i], ng[i], u[i, 0])
+            power[i] *= w
+            specular[i] = True
+        n_diffuse = n_diffuse + is_diff
+        alive &= power.max(axis=1) > 0
+        sel = np.nonzero(alive)[0]
+        idx, power, specular, n_diffuse = idx[sel], power[sel], specular[sel], n_diffuse[sel]
+        d = new_d[sel]
+        o = scene.offset(pos[sel], ng[sel], d)
+    if out_idx:
+        oi, ob = np.concatenate(out_idx), np.concatenate(out_bounce)
+        order = np.lexsort((ob, oi))
+        cat = lambda parts: np.concatenate(parts)[order].astype(np.float32)  # noqa: E731
+        return {"position": cat(out_pos), "direction": cat(out_dir), "power": cat(out_pow)}
+    z = np.zeros((0, 3), dtype=np.float32)
+    return {"position": z, "direction": z.copy(), "power": z.copy()}

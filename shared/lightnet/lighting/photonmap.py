@@ -1,0 +1,109 @@
+"""`photonmap`: caustic and global photon maps (Jensen 1996), shot in fixed chunks.
+
+setup() shoots ``photons`` photons from the lights and builds a kd-tree over the stored ones;
+compute() is the density estimate of reflected radiance at each request. Shooting follows the
+facade's setup protocol: chunk i traces photons [i * chunk_size, (i + 1) * chunk_size), every
+random number keyed by the photon's global index, so one thread, a thread pool or a cluster of
+replicas merging chunks in index order all build the identical map.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from .bundle import RequestBundle
+from .facade import LightOp, Param
+from .kdtree_estimate import FILTERS, PhotonMap
+from .photon_tracing import CAUSTIC, GLOBAL, trace_photons
+from .registry import register
+
+MAPS = (CAUSTIC, GLOBAL)
+RESULT_KEYS = ("position", "direction", "power")
+
+
+def _one_of(options):
+    return lambda v: None if v in options else f"must be one of {', '.join(options)}, got {v!r}"
+
+
+def _in_range(lo, hi=None, lo_open=False):
+    def check(v):
+        if (v <= lo if lo_open else v < lo) or (hi is not None and v > hi):
+            lo_s = f"> {lo}" if lo_open else f">= {lo}"
+            return f"must be {lo_s}" + (f" and <= {hi}" if hi is not None else "") + f", got {v!r}"
+        return None
+    return check
+
+
+@register("photonmap")
+class PhotonMapOp(LightOp):
+    """Reflected radiance from a photon map: the caustic map (L S+ D) or the global map (every
+    diffuse hit, or only indirect ones with ``exclude_direct``), estimated from the k nearest photons."""
+
+    PARAMS = {
+        "map": Param(str, GLOBAL, "caustic: L S+ D photons; global: photons at every diffuse hit", _one_of(MAPS)),
+        "photons": Param(int, 200_000, "photons shot from the lights (not the number stored)",
+                         _in_range(1, 1 << 40)),
+        "exclude_direct": Param(bool, False, "global map only: drop each path's first diffuse hit, so the map "
+                                "holds light that bounced diffusely at least once (sum with direct + caustic)"),
+        "k": Param(int, 100, "nearest photons per estimate", _in_range(1, 10_000)),
+        "max_radius": Param(float, 0.1, "search radius bound (scene units)", _in_range(0.0, lo_open=True)),
+        "filter": Param(str, "cone", "density kernel: box, cone or epanechnikov", _one_of(FILTERS)),
+        "cone_k": Param(float, 1.1, "cone filter constant k >= 1 (Jensen: 1.1)", _in_range(1.0)),
+        "chunk_size": Param(int, 65_536, "photons per setup task; the map does not depend on it",
+                            _in_range(1, 1 << 30)),
+        "max_bounces": Param(int, 64, "hard cap on a photon's surface hits", _in_range(1, 4096)),
+        "setup_threads": Param(int, 0, "threads shooting chunks in setup(); 0 = all cores", _in_range(0, 256)),
+    }
+    INPUTS = (0, 0)
+
+    def __init__(self, scene, params, inputs, ctx):
+        super().__init__(scene, params, inputs, ctx)
+        if params.get("exclude_direct") and params.get("map") == CAUSTIC:
+            raise ValueError("exclude_direct applies to the global map only (a caustic map has no direct photons)")
+        self.map: PhotonMap | None = None
+
+    # Setup protocol ---------------------------------------------------------------------------
+
+    def setup_tasks(self) -> int:
+        n, c = self.params["photons"], self.params["chunk_size"]
+        return -(-n // c)
+
+    def run_setup_task(self, index: int) -> dict[str, np.ndarray]:
+        """Trace chunk ``index``: photons [index * chunk_size, ...) of the whole map."""
+        n, c = self.params["photons"], self.params["chunk_size"]
+        if not 0 <= index < self.setup_tasks():
+            raise IndexError(f"setup task {index} out of range 0..{self.setup_tasks() - 1}")
+        first = index * c
+        return trace_photons(self.scene, self.key, first, min(c, n - first), n, self.params["map"],
+                             self.params["exclude_direct"], self.params["max_bounces"])
+
+    def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
+        """Concatenate chunk results in index order and build the kd-tree."""
+        if len(results) != self.setup_tasks():
+            raise ValueError(f"finish_setup: {len(results)} results for {self.setup_tasks()} tasks")
+        cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in results])
+               for k in RESULT_KEYS}
+        self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
+
+    def setup(self) -> None:
+        """Shoot all chunks on a thread pool (Embree and numpy release the GIL), merged in order."""
+        n = self.setup_tasks()
+        threads = self.params["setup_threads"] or os.cpu_count() or 1
+        threads = max(1, min(threads, n))
+        if threads == 1:
+            return super().setup()
+        with ThreadPoolExecutor(threads, thread_name_prefix=f"photons-{self.name}") as pool:
+            self.finish_setup(list(pool.map(self.run_setup_task, range(n))))
+
+    # Serving ----------------------------------------------------------------------------------
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        if self.map is None:
+            raise RuntimeError(f"photonmap {self.name!r}: compute() before setup()")
+        p = self.params
+        flux = self.map.flux_density(requests.position, requests.normal, p["k"], p["max_radius"],
+                                     p["filter"], p["cone_k"])
+        return self.scene.materials.albedo[requests.material] / np.pi * flux

@@ -1,0 +1,52 @@
+"""Shared fixtures: the example scenes, the references beside the checkout, tiny scene builders."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "examples"
+NETWORKS = REPO / "networks"
+REFERENCE = REPO.parent / "shared" / "reference" / "cornell-box"
+SCENES = REPO.parent / "shared" / "scenes"
+
+# Mitsuba's own RMSE against the 8192-spp references (../shared/reference/README.md).
+MITSUBA_RMSE = {
+    "direct": {4: 0.0666, 16: 0.0430, 64: 0.0194, 256: 0.0101, 1024: 0.0059},
+    "full": {4: 0.0827, 16: 0.0498, 64: 0.0229, 256: 0.0118, 1024: 0.0068},
+}
+
+
+def cornell_doc() -> dict:
+    return yaml.safe_load((EXAMPLES / "cornell-box" / "scene.yaml").read_text())
+
+
+def write_scene(tmp_path: Path, doc: dict, name: str = "scene.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def small_cornell(tmp_path: Path, size: int = 32) -> Path:
+    doc = copy.deepcopy(cornell_doc())
+    doc["camera"]["width"] = doc["camera"]["height"] = size
+    return write_scene(tmp_path, doc)
+
+
+def reference(name: str) -> np.ndarray:
+    from lightnet.io import read_exr
+    path = REFERENCE / f"{name}.exr"
+    if not path.exists():
+        pytest.skip(f"reference image {path} not present beside the checkout")
+    return read_exr(path)[0]
+
+
+@pytest.fixture(scope="session")
+def cornell_scene():
+    from lightnet.scene import load_scene
+    return load_scene(EXAMPLES / "cornell-box" / "scene.yaml")

@@ -1,0 +1,48 @@
+"""Counter-based randomness: images do not depend on threads, tile size (bundling) or order."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conftest import small_cornell
+from lightnet.network import build_network, load_manifest
+from lightnet.render import Renderer, RenderSettings
+from lightnet.sampling.rng import stream_key, uniform, uniforms
+from lightnet.scene import load_scene
+
+
+def render(scene, network, **kw):
+    net = build_network(load_manifest(network), scene)
+    net.setup()
+    return Renderer(scene, net, RenderSettings(**kw)).render().image
+
+
+def test_threads_and_tiles_do_not_change_the_image(tmp_path):
+    sc = load_scene(small_cornell(tmp_path, 48))
+    for network in ("direct", "pathtrace"):
+        a = render(sc, network, spp=4, threads=1, tile_size=32)
+        b = render(sc, network, spp=4, threads=2, tile_size=8)
+        c = render(sc, network, spp=4, threads=2, tile_size=48)
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+
+
+def test_seed_changes_the_noise_not_the_mean(tmp_path):
+    sc = load_scene(small_cornell(tmp_path, 32))
+    a = render(sc, "direct", spp=16, seed=1)
+    b = render(sc, "direct", spp=16, seed=2)
+    assert not np.array_equal(a, b)
+    # Compare below the light: its few edge pixels are bright and dominate a small image's mean.
+    assert abs(a[16:].mean() / b[16:].mean() - 1) < 0.02
+
+
+def test_streams_are_pure_functions_of_index_and_uniform():
+    key = stream_key(7, "node")
+    idx = np.arange(200000, dtype=np.uint64)
+    u = uniforms(key, idx, 0, 2)
+    assert u.min() >= 0 and u.max() < 1
+    assert abs(u.mean() - 0.5) < 0.005 and abs(np.corrcoef(u[:, 0], u[:, 1])[0, 1]) < 0.01
+    # Any subset, in any order, draws the same numbers.
+    perm = np.random.default_rng(0).permutation(len(idx))[:1000]
+    np.testing.assert_array_equal(uniform(key, idx[perm], 1), u[perm, 1])
+    assert not np.array_equal(uniform(stream_key(7, "other"), idx[:100], 0), u[:100, 0])

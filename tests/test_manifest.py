@@ -1,0 +1,93 @@
+"""Network manifests: validation messages, presets, and the builder wiring nodes together."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import NETWORKS
+from lightnet.errors import ValidationError
+from lightnet.lighting.bundle import RequestBundle
+from lightnet.network import build_network, load_manifest, parse_manifest
+
+
+def problems(doc) -> list[str]:
+    with pytest.raises(ValidationError) as e:
+        parse_manifest(doc)
+    return e.value.problems
+
+
+def test_presets_load():
+    for name in ("direct", "pathtrace"):
+        m = load_manifest(NETWORKS / f"{name}.yaml")
+        assert m.output in m.nodes
+    assert load_manifest("direct").name == "direct"  # bare preset name
+
+
+def test_unknown_op_and_param():
+    p = problems({"output": "a", "nodes": {"a": {"op": "raytrace"}}})
+    assert len(p) == 1 and p[0].startswith("nodes.a.op: unknown op 'raytrace' (known: ")
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct", "params": {"sampels": 4}}}})
+    assert p == ["nodes.a.params.sampels: unknown param for op 'direct' (known: samples)"]
+
+
+def test_bad_param_type_and_range():
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": "four"}}}})
+    assert p == ["nodes.a.params.samples: expected int, got str 'four'"]
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": 0}}}})
+    assert p == ["nodes.a.params.samples: must be between 1 and 4096"]
+
+
+def test_missing_input_and_arity():
+    p = problems({"output": "s", "nodes": {"s": {"op": "combine", "inputs": ["a", "ghost"]}, "a": {"op": "direct"}}})
+    assert p == ["nodes.s.inputs[1]: unknown node 'ghost'"]
+    p = problems({"output": "s", "nodes": {"s": {"op": "combine"}}})
+    assert p == ["nodes.s.inputs: op 'combine' takes at least 1 input(s), got 0"]
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct", "inputs": ["a"]}}})
+    assert any("takes exactly 0 input(s)" in x for x in p)
+
+
+def test_cycle():
+    p = problems({"output": "a", "nodes": {
+        "a": {"op": "combine", "inputs": ["b"]},
+        "b": {"op": "combine", "inputs": ["c"]},
+        "c": {"op": "combine", "inputs": ["a"]}}})
+    assert p == ["cycle: a -> b -> c -> a"]
+
+
+def test_unused_node_and_bad_output():
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct"}, "b": {"op": "pathtrace"}}})
+    assert p == ["nodes.b: unused (not reachable from output 'a')"]
+    p = problems({"output": "z", "nodes": {"a": {"op": "direct"}}})
+    assert p == ["output: unknown node 'z' (nodes: a)"]
+    p = problems({"nodes": {"a": {"op": "direct"}}})
+    assert p == ["output: missing (the name of the node whose result the renderer uses)"]
+
+
+def test_placement_fields_validated():
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct", "placement": "moon", "replicas": 0}}})
+    assert "nodes.a.placement: must be one of ['cluster', 'local', 'threads'], got 'moon'" in p
+    assert "nodes.a.replicas: must be an integer from 1 to 256, got 0" in p
+
+
+def test_combine_weights_and_threads_placement(cornell_scene):
+    m = parse_manifest({"output": "s", "nodes": {
+        "s": {"op": "combine", "inputs": ["d", "d2"], "params": {"weights": [2.0, -1.0]}},
+        "d": {"op": "direct", "params": {"samples": 2}},
+        "d2": {"op": "direct", "params": {"samples": 2}, "placement": "threads", "threads": 2}}})
+    net = build_network(m, cornell_scene, seed=3)
+    net.setup()
+    n = 2000
+    rng = np.random.default_rng(0)
+    b = RequestBundle(np.c_[rng.uniform(-0.9, 0.9, n), np.full(n, -1.0), rng.uniform(-0.9, 0.9, n)],
+                      np.tile([0.0, 1.0, 0.0], (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1)),
+                      np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
+    d, d2 = net.nodes["d"].compute(b), net.nodes["d2"].compute(b)
+    assert d.max() > 0
+    # Different node names key different random streams, so d and d2 differ but have equal means.
+    assert not np.array_equal(d, d2)
+    np.testing.assert_allclose(net.output.compute(b), 2 * d - d2)
+    # Splitting a bundle across threads must not change a node's result.
+    m1 = parse_manifest({"output": "d2", "nodes": {"d2": {"op": "direct", "params": {"samples": 2}}}})
+    single = build_network(m1, cornell_scene, seed=3)
+    np.testing.assert_array_equal(single.output.compute(b), d2)
