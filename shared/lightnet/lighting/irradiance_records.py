@@ -85,14 +85,18 @@ def record_estimates(normal: np.ndarray, d: np.ndarray, cos_t: np.ndarray, sin_t
     nxd = np.cross(normal[:, None, None, :], d) / np.maximum(cos_t, 1e-6)[..., None]
     grad_r = np.pi / (M * N) * np.einsum("bmnc,bmnx->bcx", L, nxd)
 
-    # Translational gradient (Ward & Heckbert 1992, eq. for cosine-weighted strata): each cell
-    # wall moves as the origin moves; the change in solid angle times the radiance difference
-    # across the wall, with the nearer of the two surfaces setting the rate.
+    # Translational gradient (Ward & Heckbert 1992, cosine-weighted strata): each cell wall moves as
+    # the origin moves; the projected solid angle it sweeps times the radiance difference across
+    # it, the nearer of the two surfaces setting the rate. Walls of constant theta: their formula.
+    # Walls of constant phi: the swept projected solid angle is integral cos(theta) dtheta
+    # = sin(theta_{j+}) - sin(theta_{j-}) per unit (v . dP) / R; the paper's printed
+    # (cos theta_{j-} - cos theta_{j+}) / sin(theta_jk) omits the cosine and overshoots by about
+    # 1/cos(theta), which the finite-difference test in tests/ catches (2x on a floor by a wall).
     t_, s_ = frame(normal)
     jj = np.arange(M)
     sin_m = np.sqrt(jj / M)                # sin theta_{j-}
     cos_m = np.sqrt(1.0 - jj / M)          # cos theta_{j-}
-    cos_p = np.sqrt(1.0 - (jj + 1) / M)    # cos theta_{j+}
+    sin_p = np.sqrt((jj + 1) / M)          # sin theta_{j+}
     kk = np.arange(N)
     phi_c = 2 * np.pi * (kk + 0.5) / N     # cell centres: u_k
     phi_m = 2 * np.pi * kk / N             # walls between cells k-1 and k: v_{k-}
@@ -107,7 +111,7 @@ def record_estimates(normal: np.ndarray, d: np.ndarray, cos_t: np.ndarray, sin_t
         else:
             s1 = np.zeros((B, N, 3))
         rmin2 = np.minimum(dist, np.roll(dist, 1, axis=2))
-        c2 = (cos_m - cos_p)[None, :, None] / np.maximum(sin_t, 1e-6)
+        c2 = np.broadcast_to((sin_p - sin_m)[None, :, None], dist.shape)
         w2 = np.where(np.isfinite(rmin2), c2 / rmin2, 0.0)
         s2 = np.einsum("bjn,bjnc->bnc", w2, L - np.roll(L, 1, axis=2))
     grad_t = np.einsum("bnc,bnx->bcx", s1, u_k) + np.einsum("bnc,bnx->bcx", s2, v_k)

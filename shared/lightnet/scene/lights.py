@@ -24,10 +24,19 @@ class AreaLights:
         power = self.area * self.radiance.mean(axis=1)
         self.total_power = float(power.sum()) * np.pi  # flux of one-sided Lambertian emitters
         self.count = len(self.area)
+        self.pmf = power / power.sum() if self.count else np.zeros(0)
+        self.cdf = np.cumsum(self.pmf)
         if self.count:
-            self.pmf = power / power.sum()
-            self.cdf = np.cumsum(self.pmf)
             self.cdf[-1] = 1.0
+        # Edge form of the triangles for the jitted sampler.
+        self.tri_p0 = np.ascontiguousarray(self.tri[:, 0])
+        self.tri_e1 = np.ascontiguousarray(self.tri[:, 1] - self.tri[:, 0])
+        self.tri_e2 = np.ascontiguousarray(self.tri[:, 2] - self.tri[:, 0])
+
+    def kernel_args(self) -> tuple:
+        """The tables, in the order ``nee_kernels.sample_emitter`` takes them after the three uniforms."""
+        return (self.cdf, self.pmf, self.area, self.n_tri, self.tri_p0, self.tri_e1, self.tri_e2,
+                self.tri_normal, self.sph_center, self.sph_radius)
 
     def sample(self, u_select: np.ndarray, u1: np.ndarray, u2: np.ndarray):
         """Points on emitters: (position, unit normal, radiance, pdf per unit area incl. selection)."""

@@ -1,0 +1,27 @@
+# Global illumination the way the paper's example network does it: direct light by shadow rays,
+# caustics (L S+ D) from a caustic photon map, and the rest of the indirect light from an
+# irradiance cache with gradients (Ward & Heckbert 1992) whose hemisphere rays ask, at their hits,
+# for direct light plus the global photon map without its first diffuse hits (a final gather).
+# Every light path is counted once: emitted (renderer) + direct + caustic + indirect diffuse.
+network: gi
+output: total
+nodes:
+  direct:
+    op: direct
+    params: {samples: 1}
+  caustics:
+    op: photonmap
+    params: {map: caustic, photons: 200000, k: 100, max_radius: 0.05, filter: cone}
+  global:
+    op: photonmap
+    params: {map: global, exclude_direct: true, photons: 200000, k: 100, max_radius: 0.2, filter: cone}
+  gather:
+    op: combine
+    inputs: [direct, global]
+  indirect:
+    op: irradiance_gradients
+    params: {a: 0.15, M: 12, N: 36}
+    inputs: [gather]
+  total:
+    op: combine
+    inputs: [direct, caustics, indirect]

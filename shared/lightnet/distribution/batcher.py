@@ -1,0 +1,151 @@
+"""Request bundling with asynchronous request-callback (the client side of the paper's protocol).
+
+Facade calls from any number of threads are cut into pieces of at most ``max_requests`` rows and
+packed into bundles: a bundle leaves when it is full or its oldest piece has waited ``max_wait``.
+Up to ``window`` bundles are in flight at once; each reply completes its pieces by callback, and a
+caller blocks only on its own pieces. A bounded queue gives backpressure instead of growth.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from concurrent.futures import Future
+from typing import Callable
+
+import numpy as np
+
+from ..lighting.bundle import RequestBundle
+from .link import ClusterError
+
+Dispatch = Callable[[RequestBundle], Future]
+
+
+class _Call:
+    __slots__ = ("out", "left", "event", "error", "lock")
+
+    def __init__(self, n: int, pieces: int):
+        self.out = np.empty((n, 3))
+        self.left = pieces
+        self.event = threading.Event()
+        self.error: BaseException | None = None
+        self.lock = threading.Lock()
+
+    def piece_done(self, error: BaseException | None = None) -> None:
+        with self.lock:
+            if error is not None and self.error is None:
+                self.error = error
+            self.left -= 1
+            if self.left <= 0 or error is not None:
+                self.event.set()
+
+
+class Batcher:
+    """Packs ``compute`` calls into bundles handed to ``dispatch`` (which returns a future)."""
+
+    def __init__(self, dispatch: Dispatch, max_requests: int = 1024, max_wait: float = 0.002,
+                 window: int = 3, max_queued: int | None = None, name: str = "batcher"):
+        if max_requests < 1 or window < 1:
+            raise ValueError("max_requests and window must be >= 1")
+        self.dispatch = dispatch
+        self.max_requests = max_requests
+        self.max_wait = max_wait
+        self.window = window
+        self.max_queued = max_queued or max(64 * max_requests, 1 << 16)
+        self._queue: deque = deque()   # (bundle, lo, hi, call, t_enqueued)
+        self._queued = 0
+        self._cv = threading.Condition()
+        self._slots = threading.Semaphore(window)
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=f"send-{name}", daemon=True)
+        self._thread.start()
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        n = len(requests)
+        if n == 0:
+            return np.zeros((0, 3))
+        bounds = list(range(0, n, self.max_requests)) + [n]
+        call = _Call(n, len(bounds) - 1)
+        now = time.monotonic()
+        with self._cv:
+            while self._queued >= self.max_queued and not self._closed:
+                self._cv.wait(0.5)
+            if self._closed:
+                raise ClusterError("remote node closed")
+            for lo, hi in zip(bounds[:-1], bounds[1:]):
+                self._queue.append((requests, lo, hi, call, now))
+            self._queued += n
+            self._cv.notify_all()
+        while not call.event.wait(0.5):
+            if self._closed:
+                raise ClusterError("remote node closed while waiting for results")
+        if call.error is not None:
+            raise call.error
+        return call.out
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            pending = list(self._queue)
+            self._queue.clear()
+            self._cv.notify_all()
+        self._slots.release()  # wake the sender if it waits for a slot
+        for *_, call, _t in pending:
+            call.piece_done(ClusterError("remote node closed"))
+
+    def _take(self) -> list | None:
+        with self._cv:
+            while not self._queue and not self._closed:
+                self._cv.wait()
+            if self._closed:
+                return None
+            deadline = self._queue[0][4] + self.max_wait
+            while self._queued < self.max_requests and not self._closed:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cv.wait(left)
+            take, rows = [], 0
+            while self._queue and rows + (self._queue[0][2] - self._queue[0][1]) <= self.max_requests:
+                item = self._queue.popleft()
+                take.append(item)
+                rows += item[2] - item[1]
+            self._queued -= rows
+            self._cv.notify_all()
+            return take
+
+    def _run(self) -> None:
+        while True:
+            # A slot first, then gather: while all slots are busy, pieces pile up into fuller bundles.
+            self._slots.acquire()
+            take = self._take()
+            if take is None:
+                return
+            if len(take) == 1 and take[0][1] == 0 and take[0][2] == len(take[0][0]):
+                bundle = take[0][0]
+            else:
+                bundle = RequestBundle.concat([b.subset(slice(lo, hi)) for b, lo, hi, _, _ in take])
+            try:
+                fut = self.dispatch(bundle)
+            except Exception as exc:  # a dispatch that cannot even start fails only these calls
+                self._slots.release()
+                for *_, call, _t in take:
+                    call.piece_done(exc)
+                continue
+            fut.add_done_callback(lambda f, take=take: self._done(take, f))
+
+    def _done(self, take: list, fut: Future) -> None:
+        self._slots.release()
+        exc = fut.exception()
+        if exc is None:
+            res = fut.result()
+            rows = sum(hi - lo for _, lo, hi, _, _ in take)
+            if getattr(res, "shape", None) != (rows, 3):
+                exc = ClusterError(f"reply has shape {getattr(res, 'shape', None)}, expected ({rows}, 3)")
+        off = 0
+        for _, lo, hi, call, _ in take:
+            if exc is None:
+                call.out[lo:hi] = res[off:off + hi - lo]
+                off += hi - lo
+            call.piece_done(exc)

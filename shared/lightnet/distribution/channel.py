@@ -1,0 +1,165 @@
+"""A caller's reply stream: send bundles to work streams and get futures back.
+
+One channel per process and session; all proxies in the process share it. Its listener thread
+reads the reply stream and completes futures by bundle id. A reply whose bundle is no longer
+pending (a reclaimed bundle redone by a second worker) is a duplicate and is dropped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import socket
+import threading
+import time
+import uuid
+from concurrent.futures import Future
+
+import numpy as np
+import redis
+
+from .codec import CodecError, Header, decode, encode
+from .keys import SessionKeys
+from .link import Backoff, ClusterError, ConnectionErrors
+
+_trace = threading.local()
+
+
+def set_trace(trace_id: str | None) -> None:
+    """Bundles sent from this thread carry ``trace_id`` (a host sets it while serving a bundle)."""
+    _trace.id = trace_id
+
+
+def current_trace() -> str | None:
+    return getattr(_trace, "id", None)
+
+
+class ChannelStats:
+    """Counters for benchmarks: what one caller moved."""
+
+    def __init__(self):
+        self.bundles = 0
+        self.requests = 0
+        self.bytes_out = 0
+        self.bytes_in = 0
+        self.duplicates = 0
+
+
+class Channel:
+    """Sends request bundles and routes their replies (results or errors) to futures."""
+
+    def __init__(self, r: redis.Redis, keys: SessionKeys, network: str, caller: str | None = None,
+                 reply_timeout: float = 600.0, max_bytes: int = 64 << 20):
+        self.r = r
+        self.keys = keys
+        self.network = network
+        self.caller = caller or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.reply_stream = keys.reply(self.caller)
+        self.reply_timeout = reply_timeout
+        self.max_bytes = max_bytes
+        self.stats = ChannelStats()
+        self._ids = itertools.count()
+        self._pending: dict[str, tuple[Future, float, str]] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._error: Exception | None = None
+        self._thread = threading.Thread(target=self._listen, name=f"replies-{self.caller}", daemon=True)
+        self._thread.start()
+
+    def send(self, stream: str, node: str, arrays: dict[str, np.ndarray], rows: int) -> Future:
+        """Queue one bundle on ``stream``; the future yields the result arrays' ``radiance``."""
+        fut: Future = Future()
+        if self._error is not None:
+            fut.set_exception(self._error)
+            return fut
+        bid = f"{self.caller}:{next(self._ids)}"
+        header = Header("request", self.network, node, bid, reply_to=self.reply_stream,
+                        trace_id=current_trace() or bid)
+        payload = encode(header, arrays)
+        with self._lock:
+            self._pending[bid] = (fut, time.monotonic(), node)
+            self.stats.bundles += 1
+            self.stats.requests += rows
+            self.stats.bytes_out += len(payload)
+        try:
+            self.r.xadd(stream, {b"b": payload})
+        except (redis.RedisError, OSError) as exc:
+            with self._lock:
+                self._pending.pop(bid, None)
+            fut.set_exception(ClusterError(f"node {node}: cannot send bundle to Redis ({exc})"))
+        return fut
+
+    def fail_all(self, exc: Exception) -> None:
+        """Fail every pending and future send (the session is lost); waiters wake with ``exc``."""
+        self._error = exc
+        with self._lock:
+            pending, self._pending = self._pending, {}
+        for fut, _, _ in pending.values():
+            if not fut.done():
+                fut.set_exception(exc)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3)
+        self.fail_all(ClusterError("channel closed"))
+        try:
+            self.r.delete(self.reply_stream)
+        except redis.RedisError:
+            pass
+
+    def _listen(self) -> None:
+        last = b"0-0"
+        backoff = Backoff()
+        last_trim = last_check = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                resp = self.r.xread({self.reply_stream: last}, count=256, block=250)
+                backoff.reset()
+            except ConnectionErrors:
+                backoff.sleep(self._stop)
+                continue
+            except redis.RedisError:
+                backoff.sleep(self._stop)
+                continue
+            for _, entries in resp or ():
+                for eid, fields in entries:
+                    last = eid
+                    self._complete(fields.get(b"b"))
+            now = time.monotonic()
+            if resp and now - last_trim > 0.5:
+                last_trim = now
+                try:  # drop replies already read, so the reply stream stays short
+                    self.r.xtrim(self.reply_stream, minid=last, approximate=False)
+                except redis.RedisError:
+                    pass
+            if now - last_check > 1.0:
+                last_check = now
+                self._expire(now)
+
+    def _complete(self, raw) -> None:
+        try:
+            msg = decode(raw, self.max_bytes)
+        except CodecError:
+            return  # a reply we cannot read names no bundle we could complete
+        with self._lock:
+            item = self._pending.pop(msg.header.bundle_id, None)
+            if item is None:
+                self.stats.duplicates += 1
+                return
+            self.stats.bytes_in += len(raw)
+        fut = item[0]
+        fut.meta = msg.meta
+        if msg.header.kind == "result" and "radiance" in msg.arrays:
+            fut.set_result(msg.arrays["radiance"])
+        else:
+            reason = msg.meta.get("reason", "no reason given")
+            fut.set_exception(ClusterError(f"node {msg.header.node}: bundle {msg.header.bundle_id} failed "
+                                           f"on worker {msg.meta.get('worker', '?')}: {reason}"))
+
+    def _expire(self, now: float) -> None:
+        with self._lock:
+            late = [b for b, (_, t, _) in self._pending.items() if now - t > self.reply_timeout]
+            items = [(b, self._pending.pop(b)) for b in late]
+        for bid, (fut, _, node) in items:
+            fut.set_exception(ClusterError(f"node {node}: no reply to bundle {bid} within {self.reply_timeout:.0f}s "
+                                           f"(are workers for {node!r} running?)"))

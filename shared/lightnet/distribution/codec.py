@@ -1,0 +1,160 @@
+"""Bundles on the wire: a msgpack map with a versioned header and numpy arrays as raw buffers.
+
+Arrays travel as little-endian bytes with their dtype and shape, so float64 results arrive bit
+for bit. Decoding never trusts its input: a size limit is checked before unpacking, msgpack's own
+length limits bound every container, dtypes and ranks come from a whitelist, and every problem is
+a ``CodecError`` naming the field. Nothing is ever unpickled.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from ..errors import LightnetError
+
+VERSION = 1
+KINDS = ("request", "result", "error", "data")
+DTYPES = {"<f8", "<f4", "<i4", "<i8", "<u4", "<u8", "|u1", "|b1"}
+MAX_RANK = 3
+DEFAULT_MAX_BYTES = 64 << 20
+
+
+class CodecError(LightnetError):
+    """A message that cannot be decoded; the text names the offending field."""
+
+
+@dataclass
+class Header:
+    """Who a bundle is for and where its answer goes."""
+
+    kind: str
+    network: str
+    node: str
+    bundle_id: str
+    reply_to: str = ""
+    attempt: int = 0
+    created_at: float = field(default_factory=time.time)
+    trace_id: str = ""
+
+    _FIELDS = {"kind": str, "network": str, "node": str, "bundle_id": str, "reply_to": str,
+               "attempt": int, "created_at": float, "trace_id": str}
+
+
+@dataclass
+class Message:
+    header: Header
+    arrays: dict[str, np.ndarray]
+    meta: dict[str, Any]
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex
+
+
+def encode(header: Header, arrays: dict[str, np.ndarray] | None = None, meta: dict | None = None) -> bytes:
+    """Pack a header, named arrays and small plain metadata into one message."""
+    wire = {}
+    for name, a in (arrays or {}).items():
+        a = np.asarray(a)
+        le = a.dtype.newbyteorder("<") if a.dtype.byteorder not in ("|", "<", "=") else a.dtype
+        a = np.ascontiguousarray(a, dtype=le)
+        wire[name] = {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
+    doc = {"v": VERSION, "h": {k: getattr(header, k) for k in Header._FIELDS}, "a": wire, "m": meta or {}}
+    return msgpack.packb(doc, use_bin_type=True)
+
+
+def decode(raw: Any, max_bytes: int = DEFAULT_MAX_BYTES) -> Message:
+    """Unpack and check a message; raises CodecError naming the field for anything malformed."""
+    if not isinstance(raw, (bytes, bytearray, memoryview)):
+        raise CodecError(f"message: expected bytes, got {type(raw).__name__}")
+    if len(raw) > max_bytes:
+        raise CodecError(f"message: {len(raw)} bytes exceeds the limit of {max_bytes}")
+    try:
+        doc = msgpack.unpackb(bytes(raw), raw=False, strict_map_key=True, use_list=True,
+                              max_bin_len=max_bytes, max_str_len=1 << 20, max_array_len=1 << 16,
+                              max_map_len=1 << 12, max_ext_len=0)
+    except (ValueError, TypeError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError) as exc:
+        raise CodecError(f"message: not a valid msgpack document ({type(exc).__name__}: {exc})") from None
+    if not isinstance(doc, dict):
+        raise CodecError("message: expected a map with v, h, a, m")
+    if doc.get("v") != VERSION:
+        raise CodecError(f"v: unsupported version {doc.get('v')!r} (this build speaks {VERSION})")
+    header = _header(doc.get("h"))
+    arrays = _arrays(doc.get("a", {}))
+    meta = doc.get("m", {})
+    if not isinstance(meta, dict):
+        raise CodecError("m: expected a map")
+    return Message(header, arrays, meta)
+
+
+def _header(h: Any) -> Header:
+    if not isinstance(h, dict):
+        raise CodecError("h: expected a header map")
+    vals = {}
+    for k, t in Header._FIELDS.items():
+        if k not in h:
+            raise CodecError(f"h.{k}: missing")
+        v = h[k]
+        if t is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if not isinstance(v, t) or isinstance(v, bool):
+            raise CodecError(f"h.{k}: expected {t.__name__}, got {type(v).__name__}")
+        vals[k] = v
+    if vals["kind"] not in KINDS:
+        raise CodecError(f"h.kind: unknown kind {vals['kind']!r} (known: {', '.join(KINDS)})")
+    return Header(**vals)
+
+
+def _arrays(a: Any) -> dict[str, np.ndarray]:
+    if not isinstance(a, dict):
+        raise CodecError("a: expected a map of arrays")
+    out = {}
+    for name, d in a.items():
+        path = f"a.{name}"
+        if not isinstance(d, dict) or set(d) != {"dtype", "shape", "data"}:
+            raise CodecError(f"{path}: expected a map with dtype, shape, data")
+        dt, shape, data = d["dtype"], d["shape"], d["data"]
+        if dt not in DTYPES:
+            raise CodecError(f"{path}.dtype: {dt!r} not allowed (allowed: {', '.join(sorted(DTYPES))})")
+        if not isinstance(shape, list) or not 1 <= len(shape) <= MAX_RANK:
+            raise CodecError(f"{path}.shape: rank must be 1 to {MAX_RANK}")
+        if not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 1 << 40 for s in shape):
+            raise CodecError(f"{path}.shape: dimensions must be non-negative integers")
+        if not isinstance(data, bytes):
+            raise CodecError(f"{path}.data: expected bytes")
+        dtype = np.dtype(dt)
+        want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        if want != len(data):
+            raise CodecError(f"{path}.data: {len(data)} bytes, shape {shape} of {dt} needs {want}")
+        out[name] = np.frombuffer(data, dtype=dtype).reshape(shape)
+    return out
+
+
+def request_arrays(msg: Message) -> dict[str, np.ndarray]:
+    """The arrays of a request bundle, checked against the RequestBundle layout."""
+    from ..lighting.bundle import RequestBundle
+    n = None
+    for f in RequestBundle.FIELDS:
+        a = msg.arrays.get(f)
+        if a is None:
+            raise CodecError(f"a.{f}: missing from the request bundle")
+        want = np.dtype(RequestBundle.DTYPES[f]).newbyteorder("<").str
+        if a.dtype.str != want and not (a.dtype.itemsize == 1 and a.dtype == np.dtype(RequestBundle.DTYPES[f])):
+            raise CodecError(f"a.{f}: expected dtype {want}, got {a.dtype.str}")
+        rows = a.shape[0]
+        if n is None:
+            n = rows
+        if rows != n:
+            raise CodecError(f"a.{f}: {rows} rows, other fields have {n}")
+        if f in ("position", "normal", "wo") and a.shape != (n, 3):
+            raise CodecError(f"a.{f}: expected shape ({n}, 3), got {tuple(a.shape)}")
+        if f in ("material", "sample_id") and a.ndim != 1:
+            raise CodecError(f"a.{f}: expected shape ({n},), got {tuple(a.shape)}")
+    # Copies: the wire buffers are read-only and an op may work in place on its requests.
+    return {f: np.array(msg.arrays[f]) for f in RequestBundle.FIELDS}

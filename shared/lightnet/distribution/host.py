@@ -1,0 +1,93 @@
+"""The server half-wrapper: serves a node's request bundles with the real LightOp (or a Mux).
+
+The op never sees Redis: the host decodes a bundle, calls ``op.compute`` on a thread of its pool,
+and writes the result to the caller's reply stream with its queue fill level piggybacked (the
+paper's load information). Bundles that cannot be decoded, or that belong to another network or
+node, are dead-lettered at once; a caller waiting on one gets an error reply, not silence.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+import redis
+
+from ..lighting.bundle import RequestBundle
+from ..lighting.facade import LightOp
+from .channel import set_trace
+from .codec import CodecError, Header, decode, encode, request_arrays
+from .keys import SessionKeys
+from .worker import Delivery, PermanentError, Reply, StreamWorker
+
+
+class OpHost:
+    """Hosts ``op`` for node ``node`` of ``network``: consumes ``streams()`` in the node's group."""
+
+    def __init__(self, r: redis.Redis, keys: SessionKeys, network: str, node: str, op: LightOp, consumer: str,
+                 streams: Callable[[], list[str]], reclaim_streams: Callable[[], list[str]] | None = None,
+                 threads: int = 1, idle_ms: int = 5000, max_deliveries: int = 3, max_bytes: int = 64 << 20,
+                 preferred: int = 4096, on_lost=None):
+        self.keys = keys
+        self.network = network
+        self.node = node
+        self.op = op
+        self.consumer = consumer
+        self.max_bytes = max_bytes
+        self.preferred = preferred
+        self.compute_seconds = 0.0
+        self.requests = 0
+        self.worker = StreamWorker(r, consumer, streams, self._handle, keys.dead, threads=threads,
+                                   idle_ms=idle_ms, max_deliveries=max_deliveries,
+                                   reclaim_streams=reclaim_streams, on_dead=self._on_dead, on_lost=on_lost,
+                                   name=f"host-{node}")
+
+    def start(self) -> "OpHost":
+        self.worker.start()
+        return self
+
+    def stop(self) -> None:
+        self.worker.stop()
+
+    def _request(self, d: Delivery):
+        try:
+            msg = decode(d.fields.get(b"b"), self.max_bytes)
+        except CodecError as exc:
+            raise PermanentError(f"undecodable bundle: {exc}") from None
+        h = msg.header
+        if h.kind != "request":
+            raise PermanentError(f"h.kind: expected request, got {h.kind!r}")
+        if h.network != self.network or h.node != self.node:
+            raise PermanentError(f"h.network/h.node: bundle for {h.network}/{h.node} reached {self.network}/{self.node}")
+        if not h.reply_to.startswith(self.keys.prefix + "reply:"):
+            raise PermanentError(f"h.reply_to: {h.reply_to!r} is not a reply stream of this session")
+        try:
+            arrays = request_arrays(msg)
+        except CodecError as exc:
+            raise PermanentError(f"bad request bundle: {exc}") from None
+        return h, RequestBundle.from_arrays(arrays)
+
+    def _handle(self, d: Delivery) -> Reply:
+        h, bundle = self._request(d)
+        t = time.perf_counter()
+        set_trace(h.trace_id)  # nested calls this op makes carry the caller's trace id
+        try:
+            res = np.asarray(self.op.compute(bundle), dtype=np.float64)
+        finally:
+            set_trace(None)
+        self.compute_seconds += time.perf_counter() - t
+        self.requests += len(bundle)
+        if res.shape != (len(bundle), 3):
+            raise RuntimeError(f"op {self.node} returned shape {res.shape} for {len(bundle)} requests")
+        meta = {"fill": self.worker.fill(), "worker": self.consumer, "preferred": self.preferred}
+        reply = Header("result", self.network, self.node, h.bundle_id, attempt=d.delivered - 1, trace_id=h.trace_id)
+        return h.reply_to, encode(reply, {"radiance": res}, meta)
+
+    def _on_dead(self, d: Delivery, reason: str) -> Reply:
+        try:
+            h, _ = self._request(d)
+        except PermanentError:
+            return None  # nobody we can trust to tell
+        err = Header("error", self.network, self.node, h.bundle_id, attempt=d.delivered - 1, trace_id=h.trace_id)
+        return h.reply_to, encode(err, None, {"reason": reason, "worker": self.consumer})

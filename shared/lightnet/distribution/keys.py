@@ -1,0 +1,79 @@
+"""The names of every Redis key lightnet uses; one place, so two sessions can never collide.
+
+Everything of a session lives under ``ln:{session}:``; a session id starts with the network name
+and ends with a random suffix, so two networks (or two renders of one) never share a stream.
+"""
+
+from __future__ import annotations
+
+ROOT = "ln"
+GROUP = "g"          # the consumer group on every work stream
+SESSIONS = f"{ROOT}:sessions"        # hash: session id -> network name (workers poll it)
+SCENES = f"{ROOT}:scene"             # ln:scene:{sha256} -> the scene files, stored once
+
+
+def scene(digest: str) -> str:
+    return f"{SCENES}:{digest}"
+
+
+def worker_alive(kind: str, worker: str) -> str:
+    return f"{ROOT}:worker:{kind}:{worker}"
+
+
+class SessionKeys:
+    """Key names of one session."""
+
+    def __init__(self, session: str):
+        self.session = session
+        self.prefix = f"{ROOT}:{session}:"
+
+    def _k(self, *parts: str) -> str:
+        return self.prefix + ":".join(parts)
+
+    @property
+    def record(self) -> str:          # the published network (manifest, placement, options)
+        return self._k("session")
+
+    @property
+    def dead(self) -> str:            # dead-letter stream
+        return self._k("dead")
+
+    @property
+    def tiles(self) -> str:
+        return self._k("tiles")
+
+    @property
+    def tile_results(self) -> str:
+        return self._k("tile-results")
+
+    @property
+    def ready(self) -> str:           # hash: "node:replica" | "renderer:id" -> json report
+        return self._k("ready")
+
+    @property
+    def state(self) -> str:           # hash: phase flags set by the coordinator
+        return self._k("state")
+
+    def replica(self, node: str, r: int) -> str:
+        return self._k("n", node, f"r{r}")
+
+    def shared(self, node: str) -> str:
+        return self._k("n", node, "shared")
+
+    def mux_in(self, node: str) -> str:
+        return self._k("n", node, "mux")
+
+    def slot(self, node: str, r: int | str) -> str:
+        return self._k("slot", node, str(r))
+
+    def reply(self, caller: str) -> str:
+        return self._k("reply", caller)
+
+    def setup_next(self, node: str) -> str:
+        return self._k("setup", node, "next")
+
+    def setup_claims(self, node: str) -> str:
+        return self._k("setup", node, "claims")
+
+    def setup_results(self, node: str) -> str:
+        return self._k("setup", node, "results")

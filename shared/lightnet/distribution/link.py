@@ -1,0 +1,74 @@
+"""Redis connections for lightnet: binary-safe, bounded socket timeouts, retries with backoff.
+
+redis-py retries a command a few times on a lost connection; loops that must outlive a longer
+outage (a worker waiting for Redis to come back) wrap their body in ``Backoff``.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+
+import redis
+from redis.backoff import ExponentialBackoff
+from redis.retry import Retry
+
+from ..errors import LightnetError
+
+ConnectionErrors = (redis.ConnectionError, redis.TimeoutError)
+
+
+class ClusterError(LightnetError):
+    """A distributed render cannot go on (Redis lost the session, no workers, a bundle failed)."""
+
+
+def connect(url: str, socket_timeout: float = 15.0) -> redis.Redis:
+    """A client for ``redis://host:port/db``; thread-safe (a pool), bytes in and out."""
+    if not url.startswith(("redis://", "rediss://", "unix://")):
+        raise ClusterError(f"cluster URL must start with redis://, rediss:// or unix://, got {url!r}")
+    return redis.Redis.from_url(
+        url, decode_responses=False, socket_timeout=socket_timeout, socket_connect_timeout=3.0,
+        retry=Retry(ExponentialBackoff(cap=0.5, base=0.02), 4),
+        retry_on_error=[redis.ConnectionError, redis.TimeoutError], health_check_interval=30)
+
+
+class Backoff:
+    """Exponential backoff with jitter for loops that ride out a Redis outage."""
+
+    def __init__(self, base: float = 0.05, cap: float = 2.0):
+        self.base, self.cap, self.n = base, cap, 0
+
+    def reset(self) -> None:
+        self.n = 0
+
+    def sleep(self, stop: threading.Event | None = None) -> None:
+        d = min(self.cap, self.base * (2 ** self.n)) * (0.5 + random.random() / 2)
+        self.n = min(self.n + 1, 20)
+        if stop is not None:
+            stop.wait(d)
+        else:
+            time.sleep(d)
+
+
+def ensure_group(r: redis.Redis, stream: str, group: str) -> None:
+    """Create the consumer group (and the stream) if missing."""
+    try:
+        r.xgroup_create(stream, group, id="0", mkstream=True)
+    except redis.ResponseError as exc:
+        if "BUSYGROUP" not in str(exc):
+            raise
+
+
+def xautoclaim(r: redis.Redis, stream: str, group: str, consumer: str, min_idle_ms: int,
+               start: str = "0-0", count: int = 16) -> tuple[str, list, list]:
+    """XAUTOCLAIM as (next cursor, claimed entries, deleted ids).
+
+    Redis 7 answers three elements (the third lists pending ids whose entries were deleted);
+    Redis 6.2 answered two. Both are normalised here.
+    """
+    resp = r.xautoclaim(stream, group, consumer, min_idle_ms, start_id=start, count=count)
+    cursor = resp[0].decode() if isinstance(resp[0], bytes) else str(resp[0])
+    claimed = [e for e in resp[1] if e and e[1] is not None] if len(resp) > 1 else []
+    deleted = list(resp[2]) if len(resp) > 2 else []
+    return cursor, claimed, deleted

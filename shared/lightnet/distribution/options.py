@@ -1,0 +1,49 @@
+"""Tunables of a distributed session, published with the network so every process agrees."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from .proxy import STRATEGIES
+
+
+@dataclass
+class ClusterOptions:
+    """How bundles are packed, routed and recovered; one value per session."""
+
+    window: int = 3                  # bundles in flight per target (the paper's W)
+    max_requests: int = 1024         # requests per bundle
+    max_wait: float = 0.002          # seconds a bundle waits to fill
+    preferred: int = 4096            # a replica's preferred bundle size (the mux splits larger ones)
+    strategy: str = "least-depth"    # least-depth | round-robin | shared
+    mux: str = "embedded"            # embedded (in each caller) | service (lightnet serve mux)
+    idle_ms: int = 5000              # a pending bundle idle this long belongs to a dead worker
+    max_deliveries: int = 3          # then it goes to the dead-letter stream
+    slot_ttl_ms: int = 3000          # a worker holding a replica renews its claim within this
+    reply_timeout: float = 600.0     # a caller gives up on a bundle after this
+    ready_timeout: float = 120.0     # the coordinator waits this long for workers to set up
+    max_bytes: int = 64 << 20        # largest message a decoder accepts
+    setup_max_bytes: int = 512 << 20 # largest setup-task result (photon chunks)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ClusterOptions":
+        known = {f.name: f.type for f in fields(cls)}
+        opts = cls(**{k: v for k, v in (d or {}).items() if k in known})
+        opts.check()
+        return opts
+
+    def check(self) -> None:
+        from .link import ClusterError
+        if self.strategy not in STRATEGIES:
+            raise ClusterError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}")
+        if self.mux not in ("embedded", "service"):
+            raise ClusterError(f"mux: must be embedded or service, got {self.mux!r}")
+        for k in ("window", "max_requests", "preferred", "idle_ms", "max_deliveries", "slot_ttl_ms"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ClusterError(f"{k}: must be a positive integer, got {v!r}")
+        if not isinstance(self.max_wait, (int, float)) or self.max_wait < 0:
+            raise ClusterError(f"max_wait: must be a non-negative number, got {self.max_wait!r}")

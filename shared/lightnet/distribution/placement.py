@@ -1,0 +1,105 @@
+"""The builder's make_node hook for a cluster: proxies for remote nodes, real ops for the rest.
+
+A process builds only what it needs: starting from its roots (the renderer: the output node; a
+worker: the node it hosts), it follows inputs down to the first cluster-placed node, which becomes
+a proxy. Nodes it never reaches become ``Unused`` placeholders, so no process sets up an op it
+does not serve (a renderer never shoots the photons of a remote photon map).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..lighting.bundle import RequestBundle
+from ..lighting.facade import LightOp, NodeContext
+from ..network.builder import Network, build_network, make_local_node
+from ..network.manifest import Manifest, NodeSpec
+from .channel import Channel
+from .keys import SessionKeys
+from .options import ClusterOptions
+from .proxy import Mux, RemoteOp
+from .slots import SlotWatch
+from .target import StreamTarget
+
+
+class Unused(LightOp):
+    """A node this process has no business computing (reached only through a remote node)."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.inputs = []
+
+    def setup(self) -> None:
+        pass
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        raise RuntimeError(f"node {self.name} is not built in this process")
+
+
+def needed(manifest: Manifest, roots: list[str], hosted: set[str]) -> set[str]:
+    """Nodes reached from ``roots`` without passing through a cluster node hosted elsewhere."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        n = todo.pop()
+        if n in seen:
+            continue
+        seen.add(n)
+        spec = manifest.nodes[n]
+        if spec.placement == "cluster" and n not in hosted:
+            continue
+        todo.extend(spec.inputs)
+    return seen
+
+
+class ClusterPlacement:
+    """Makes nodes for one process of a session (``hosted``: nodes this process serves itself)."""
+
+    def __init__(self, scene, manifest: Manifest, keys: SessionKeys, channel: Channel, options: ClusterOptions,
+                 hosted: set[str] | None = None, roots: list[str] | None = None, embedded_mux: bool = False):
+        self.scene = scene
+        self.manifest = manifest
+        self.keys = keys
+        self.channel = channel
+        self.options = options
+        self.hosted = set(hosted or ())
+        self.embedded_mux = embedded_mux
+        self.need = needed(manifest, roots or list(manifest.nodes), self.hosted)
+        self.proxies: list[LightOp] = []
+
+    def make_node(self, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
+        if spec.name not in self.need:
+            return Unused(spec.name)
+        if spec.placement == "cluster" and spec.name not in self.hosted:
+            op = self.proxy(spec)
+            self.proxies.append(op)
+            return op
+        return make_local_node(self.scene, spec, inputs, ctx)
+
+    def proxy(self, spec: NodeSpec) -> LightOp:
+        o, k, name = self.options, self.keys, spec.name
+        kw = dict(max_requests=o.max_requests, max_wait=o.max_wait)
+        if spec.replicas == 1:
+            t = StreamTarget(self.channel, k.replica(name, 0), name, o.window, o.preferred)
+            return RemoteOp(name, t, window=o.window, **kw)
+        if o.mux == "service" and not self.embedded_mux:
+            t = StreamTarget(self.channel, k.mux_in(name), name, o.window * spec.replicas, o.preferred)
+            return RemoteOp(name, t, window=o.window * spec.replicas, **kw)
+        if o.strategy == "shared":
+            t = StreamTarget(self.channel, k.shared(name), name, o.window * spec.replicas, o.preferred)
+            return Mux(name, [t], "shared", window=o.window, **kw)
+        watch = SlotWatch(self.channel.r, [k.slot(name, i) for i in range(spec.replicas)])
+        targets = [StreamTarget(self.channel, k.replica(name, i), name, o.window, o.preferred, alive=watch.alive(i))
+                   for i in range(spec.replicas)]
+        return Mux(name, targets, o.strategy, window=o.window, **kw)
+
+    def build(self, memo: bool = False, seed: int | None = None) -> Network:
+        return build_network(self.manifest, self.scene, memo=memo, make_node=self.make_node, seed=seed)
+
+
+def work_streams(keys: SessionKeys, spec: NodeSpec) -> list[str]:
+    """Every stream a node's bundles may wait in (created up front by the coordinator)."""
+    s = [keys.replica(spec.name, i) for i in range(spec.replicas)] + [keys.shared(spec.name)]
+    if spec.replicas > 1:
+        s.append(keys.mux_in(spec.name))
+    return s

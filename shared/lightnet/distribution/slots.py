@@ -1,0 +1,56 @@
+"""Which worker serves which replica: a key per slot, set-if-absent with a TTL, renewed by its holder.
+
+A worker that dies stops renewing; its key expires and the slot is free for a spare, while the
+other replicas of the node adopt its stream (see host.py).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import redis
+
+_RENEW = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('pexpire', KEYS[1], ARGV[2]) else return 0 end"
+_RELEASE = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) else return 0 end"
+
+
+def claim(r: redis.Redis, key: str, owner: str, ttl_ms: int) -> bool:
+    return bool(r.set(key, owner, nx=True, px=ttl_ms))
+
+
+def renew(r: redis.Redis, key: str, owner: str, ttl_ms: int) -> bool:
+    return bool(r.eval(_RENEW, 1, key, owner, ttl_ms))
+
+
+def release(r: redis.Redis, key: str, owner: str) -> None:
+    try:
+        r.eval(_RELEASE, 1, key, owner)
+    except redis.RedisError:
+        pass
+
+
+class SlotWatch:
+    """Cached liveness of a set of slot keys (one MGET every ``period`` seconds, on demand)."""
+
+    def __init__(self, r: redis.Redis, keys: list[str], period: float = 0.5):
+        self.r = r
+        self.keys = list(keys)
+        self.period = period
+        self._held = [True] * len(keys)
+        self._t = -1e9
+        self._lock = threading.Lock()
+
+    def held(self) -> list[bool]:
+        now = time.monotonic()
+        with self._lock:
+            if now - self._t > self.period:
+                self._t = now
+                try:
+                    self._held = [v is not None for v in self.r.mget(self.keys)]
+                except redis.RedisError:
+                    pass  # keep the last view rather than declare everyone dead
+            return list(self._held)
+
+    def alive(self, i: int):
+        return lambda: self.held()[i]

@@ -1,0 +1,269 @@
+"""The consumer-group loop every lightnet worker runs (LightOp hosts, muxes, renderers).
+
+Guarantees, in Redis terms:
+  * an entry is acknowledged (XACK) and deleted (XDEL) in the same transaction that writes its
+    reply, so a worker that dies before replying leaves the entry pending, never lost;
+  * entries pending longer than ``idle_ms`` belong to a dead consumer: any worker reclaims them
+    with XAUTOCLAIM and redoes them (live workers keep their own entries fresh with XCLAIM JUSTID,
+    so slow work is not stolen);
+  * an entry delivered ``max_deliveries`` times without success goes to the dead-letter stream
+    with its reason, is acknowledged, and the worker carries on; undecodable input goes there
+    at once (retrying cannot help).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Callable
+
+import redis
+
+from .keys import GROUP
+from .link import Backoff, ConnectionErrors, xautoclaim
+
+log = logging.getLogger("lightnet.worker")
+Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, or nothing
+
+
+class PermanentError(Exception):
+    """Input that no retry can fix (garbage, wrong network): dead-letter it at once."""
+
+
+@dataclass
+class Delivery:
+    stream: str
+    entry_id: bytes
+    fields: dict
+    delivered: int = 1
+
+
+class StreamWorker:
+    """Reads ``streams()`` in the consumer group, runs ``handle`` on a thread pool, acks after replying."""
+
+    def __init__(self, r: redis.Redis, consumer: str, streams: Callable[[], list[str]],
+                 handle: Callable[[Delivery], Reply], dead_stream: str, threads: int = 1,
+                 prefetch: int | None = None, idle_ms: int = 5000, max_deliveries: int = 3,
+                 reclaim_streams: Callable[[], list[str]] | None = None,
+                 on_dead: Callable[[Delivery, str], Reply] | None = None,
+                 on_lost: Callable[[Exception], None] | None = None, reply_maxlen: int = 10000,
+                 name: str = "worker"):
+        self.r = r
+        self.consumer = consumer
+        self.streams = streams
+        self.reclaim_streams = reclaim_streams or streams
+        self.handle = handle
+        self.on_dead = on_dead
+        self.on_lost = on_lost
+        self.dead_stream = dead_stream
+        self.threads = threads
+        self.capacity = threads + (threads if prefetch is None else prefetch)
+        self.idle_ms = idle_ms
+        self.max_deliveries = max_deliveries
+        self.reply_maxlen = reply_maxlen
+        self.name = name
+        self.backlog = 0          # XLEN of the first stream, refreshed by the maintenance loop
+        self.done = 0
+        self.dead = 0
+        self.reclaimed = 0
+        self._inflight = 0
+        self._working: dict[str, set[bytes]] = {}
+        self._lock = threading.Condition()
+        self._stop = threading.Event()
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix=f"{name}-compute")
+        self._threads = [threading.Thread(target=self._read_loop, name=f"{name}-read", daemon=True),
+                         threading.Thread(target=self._maintain_loop, name=f"{name}-maint", daemon=True)]
+
+    def start(self) -> "StreamWorker":
+        for t in self._threads:
+            t.start()
+        return self
+
+    def stop(self, wait: bool = True) -> None:
+        self._stop.set()
+        with self._lock:
+            self._lock.notify_all()
+        for t in self._threads:
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(timeout=3)
+        self._pool.shutdown(wait=wait, cancel_futures=True)
+
+    def fill(self) -> int:
+        """The queue fill level piggybacked on replies: taken but unfinished, or the backlog."""
+        return max(self._inflight, self.backlog)
+
+    # -- reading -------------------------------------------------------------------------
+
+    def _read_loop(self) -> None:
+        backoff = Backoff()
+        while not self._stop.is_set():
+            with self._lock:
+                free = self.capacity - self._inflight
+                if free <= 0:
+                    self._lock.wait(0.1)
+                    continue
+            streams = self.streams()
+            if not streams:
+                self._stop.wait(0.1)
+                continue
+            try:
+                resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams}, count=free, block=200)
+                backoff.reset()
+            except ConnectionErrors as exc:
+                self._lost(exc)
+                backoff.sleep(self._stop)
+                continue
+            except redis.ResponseError as exc:  # NOGROUP: the streams are gone (Redis restarted)
+                self._lost(exc)
+                backoff.sleep(self._stop)
+                continue
+            for stream, entries in resp or ():
+                stream = stream.decode() if isinstance(stream, bytes) else stream
+                for eid, fields in entries:
+                    self._submit(Delivery(stream, eid, fields or {}, 1))
+
+    def _lost(self, exc: Exception) -> None:
+        if self.on_lost is not None:
+            try:
+                self.on_lost(exc)
+            except Exception:  # the callback decides; a failing callback must not kill the loop
+                log.exception("on_lost callback failed")
+
+    def _submit(self, d: Delivery) -> None:
+        with self._lock:
+            self._inflight += 1
+            self._working.setdefault(d.stream, set()).add(d.entry_id)
+        try:
+            self._pool.submit(self._process, d)
+        except RuntimeError:  # pool shut down: leave the entry pending for another worker
+            self._forget(d)
+
+    def _forget(self, d: Delivery) -> None:
+        with self._lock:
+            self._inflight -= 1
+            self._working.get(d.stream, set()).discard(d.entry_id)
+            self._lock.notify_all()
+
+    # -- processing ----------------------------------------------------------------------
+
+    def _process(self, d: Delivery) -> None:
+        try:
+            try:
+                reply = self.handle(d)
+            except PermanentError as exc:
+                self._forget(d)
+                self._dead_letter(d, str(exc))
+                return
+            except Exception as exc:
+                self._forget(d)
+                self._failed(d, f"{type(exc).__name__}: {exc}")
+                return
+            self._commit(d, reply)
+            self._forget(d)
+            self.done += 1
+        except BaseException:
+            log.exception("worker %s: unexpected failure on %s %s", self.name, d.stream, d.entry_id)
+
+    def _commit(self, d: Delivery, reply: Reply) -> None:
+        backoff = Backoff()
+        for _ in range(8):
+            if self._stop.is_set() and _ > 0:
+                return
+            try:
+                p = self.r.pipeline(transaction=True)
+                if reply is not None:
+                    p.xadd(reply[0], {b"b": reply[1]}, maxlen=self.reply_maxlen, approximate=True)
+                p.xack(d.stream, GROUP, d.entry_id)
+                p.xdel(d.stream, d.entry_id)
+                p.execute()
+                return
+            except ConnectionErrors:
+                backoff.sleep(self._stop)
+            except redis.ResponseError as exc:
+                log.warning("worker %s: cannot commit %s: %s", self.name, d.entry_id, exc)
+                return
+        # Still pending: after idle_ms another worker redoes it; a duplicate reply is dropped by id.
+
+    def _failed(self, d: Delivery, reason: str) -> None:
+        log.warning("worker %s: %s %s failed (delivery %d): %s", self.name, d.stream, d.entry_id,
+                    d.delivered, reason)
+        if d.delivered >= self.max_deliveries:
+            self._dead_letter(d, f"failed {d.delivered} times; last: {reason}")
+            return
+        try:  # make it reclaimable now rather than after idle_ms
+            self.r.xclaim(d.stream, GROUP, self.consumer, 0, [d.entry_id], idle=self.idle_ms * 10, justid=True)
+        except redis.RedisError:
+            pass
+
+    def _dead_letter(self, d: Delivery, reason: str) -> None:
+        self.dead += 1
+        log.warning("worker %s: dead-letter %s %s: %s", self.name, d.stream, d.entry_id, reason)
+        payload = d.fields.get(b"b", b"")
+        entry = {"stream": d.stream, "id": d.entry_id, "reason": reason[:2000], "delivered": d.delivered,
+                 "consumer": self.consumer, "time": repr(time.time())}
+        if isinstance(payload, bytes) and len(payload) <= 1 << 20:
+            entry["payload"] = payload
+        reply = None
+        if self.on_dead is not None:
+            try:
+                reply = self.on_dead(d, reason)
+            except Exception:
+                reply = None
+        try:
+            p = self.r.pipeline(transaction=True)
+            p.xadd(self.dead_stream, entry, maxlen=1000, approximate=True)
+            if reply is not None:
+                p.xadd(reply[0], {b"b": reply[1]}, maxlen=self.reply_maxlen, approximate=True)
+            p.xack(d.stream, GROUP, d.entry_id)
+            p.xdel(d.stream, d.entry_id)
+            p.execute()
+        except redis.RedisError as exc:
+            log.warning("worker %s: cannot dead-letter %s: %s", self.name, d.entry_id, exc)
+
+    # -- maintenance: keep own entries fresh, reclaim the dead's ----------------------------
+
+    def _maintain_loop(self) -> None:
+        period = max(0.05, self.idle_ms / 1000 / 4)
+        last_keep = 0.0
+        while not self._stop.wait(min(period, 0.25)):
+            try:
+                streams = self.streams()
+                if streams:
+                    self.backlog = int(self.r.xlen(streams[0]))
+                now = time.monotonic()
+                if now - last_keep >= period:
+                    last_keep = now
+                    self._keepalive()
+                    self._reclaim()
+            except (redis.RedisError, OSError):
+                continue
+
+    def _keepalive(self) -> None:
+        with self._lock:
+            working = {s: list(ids) for s, ids in self._working.items() if ids}
+        for stream, ids in working.items():
+            self.r.xclaim(stream, GROUP, self.consumer, 0, ids, justid=True)
+
+    def _reclaim(self) -> None:
+        for stream in self.reclaim_streams():
+            with self._lock:
+                free = self.capacity - self._inflight
+            if free <= 0 or self._stop.is_set():
+                return
+            try:
+                _, claimed, _ = xautoclaim(self.r, stream, GROUP, self.consumer, self.idle_ms, count=free)
+            except redis.ResponseError:
+                continue
+            for eid, fields in claimed:
+                info = self.r.xpending_range(stream, GROUP, min=eid, max=eid, count=1)
+                delivered = int(info[0]["times_delivered"]) if info else self.max_deliveries + 1
+                self.reclaimed += 1
+                d = Delivery(stream, eid, fields or {}, delivered)
+                if delivered > self.max_deliveries:
+                    self._dead_letter(d, f"delivered {delivered - 1} times without completing (worker crashed?)")
+                else:
+                    log.info("worker %s: reclaimed %s %s (delivery %d)", self.name, stream, eid, delivered)
+                    self._submit(d)

@@ -1,0 +1,88 @@
+"""Jitted completion of hit records: analytic spheres merged with Embree's triangle hits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..sampling.jit import jit
+
+
+@jit
+def finish_hits(o, d, tfar, prim_in, tmax, tri_shape, tri_normal, sph_c, sph_r, sph_shape, shape_material,
+                hit, t, position, ng, shape, prim, material):
+    """Fill the Hits arrays from Embree's (tfar, primID) and an exact test against every sphere."""
+    n = o.shape[0]
+    ns = sph_r.shape[0]
+    for i in range(n):
+        best = math.inf
+        s = -1
+        pr = prim_in[i]
+        if pr >= 0:
+            best = tfar[i]
+            s = tri_shape[pr]
+        ksel = -1
+        for k in range(ns):
+            ox, oy, oz = o[i, 0] - sph_c[k, 0], o[i, 1] - sph_c[k, 1], o[i, 2] - sph_c[k, 2]
+            dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+            b = ox * dx + oy * dy + oz * dz
+            dd = dx * dx + dy * dy + dz * dz
+            c = ox * ox + oy * oy + oz * oz - sph_r[k] * sph_r[k]
+            disc = b * b - dd * c
+            if disc < 0.0:
+                continue
+            sq = math.sqrt(disc)
+            t0 = (-b - sq) / dd
+            t1 = (-b + sq) / dd
+            tk = t0 if t0 > 1e-7 else (t1 if t1 > 1e-7 else math.inf)
+            if tk < best and tk < tmax[i]:
+                best = tk
+                ksel = k
+        if ksel >= 0:
+            s = sph_shape[ksel]
+            pr = -1
+        hit[i] = s >= 0
+        shape[i] = s
+        prim[i] = pr
+        if s < 0:
+            t[i] = math.inf
+            material[i] = -1
+            position[i, 0], position[i, 1], position[i, 2] = o[i, 0], o[i, 1], o[i, 2]
+            ng[i, 0], ng[i, 1], ng[i, 2] = 0.0, 0.0, 0.0
+            continue
+        t[i] = best
+        material[i] = shape_material[s]
+        px, py, pz = o[i, 0] + d[i, 0] * best, o[i, 1] + d[i, 1] * best, o[i, 2] + d[i, 2] * best
+        position[i, 0], position[i, 1], position[i, 2] = px, py, pz
+        if ksel >= 0:
+            r = sph_r[ksel]
+            ng[i, 0] = (px - sph_c[ksel, 0]) / r
+            ng[i, 1] = (py - sph_c[ksel, 1]) / r
+            ng[i, 2] = (pz - sph_c[ksel, 2]) / r
+        else:
+            ng[i, 0], ng[i, 1], ng[i, 2] = tri_normal[pr, 0], tri_normal[pr, 1], tri_normal[pr, 2]
+
+
+@jit
+def any_sphere_before(o, d, tmax, sph_c, sph_r, occ):
+    """occ[i] |= some sphere lies on the ray before tmax[i]."""
+    for i in range(o.shape[0]):
+        if occ[i]:
+            continue
+        for k in range(sph_r.shape[0]):
+            ox, oy, oz = o[i, 0] - sph_c[k, 0], o[i, 1] - sph_c[k, 1], o[i, 2] - sph_c[k, 2]
+            dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+            b = ox * dx + oy * dy + oz * dz
+            dd = dx * dx + dy * dy + dz * dz
+            c = ox * ox + oy * oy + oz * oz - sph_r[k] * sph_r[k]
+            disc = b * b - dd * c
+            if disc < 0.0:
+                continue
+            sq = math.sqrt(disc)
+            t0 = (-b - sq) / dd
+            t1 = (-b + sq) / dd
+            tk = t0 if t0 > 1e-7 else (t1 if t1 > 1e-7 else math.inf)
+            if tk < tmax[i]:
+                occ[i] = True
+                break

@@ -1,0 +1,301 @@
+"""`irradiance_gradients`: Ward & Heckbert (1992) irradiance caching with rotational and translational
+gradients; the light arriving along each hemisphere ray is asked of the node's input.
+
+Determinism guarantee (docs/irradiance-gradients.md): the cache is built once, in ``setup()``,
+from a fixed seeded set of camera first hits visited in pixel order, and then frozen. ``compute``
+only reads it; a request the frozen cache does not cover (rare) gets a deterministic fallback:
+interpolation with a relaxed threshold (2a), else a private record computed at the request
+itself, keyed by the request's sample_id and never inserted. So every request's result is a pure
+function of (scene, params, seed, request): the same whatever the tiling, thread count, order or
+machine that serves it.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..sampling.rng import mix64, uniform, uniforms
+from ..sampling.warp import dot
+from ..scene.bsdf import scatter_specular
+from ..scene.materials import DIFFUSE
+from .bundle import RequestBundle
+from .facade import LightOp, Param
+from .irradiance_records import RecordIndex, Records, record_estimates, stratified_directions
+from .registry import register
+
+# Hemisphere rays are named by ids that never collide with camera sample ids (small integers):
+# bit 62 marks a cache record's ray, bit 61 in addition a fallback record's.
+RECORD_BIT = np.uint64(1 << 62)
+FALLBACK_BIT = np.uint64(1 << 61)
+_FALLBACK_MASK = np.uint64((1 << 40) - 1)
+
+DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray
+DIM_SPECULAR = 2        # + depth: Fresnel choice along a specular chain
+_MAX_SPECULAR = 16      # hemisphere rays follow mirror/glass chains at most this deep
+RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
+
+
+def _positive(v):
+    return None if v > 0 else "must be > 0"
+
+
+def _spacing(v):
+    return None if v is None or v > 0 else "must be > 0 (or absent: a fraction of the scene's size)"
+
+
+@register("irradiance_gradients")
+class IrradianceGradients(LightOp):
+    """Irradiance cache with gradients; outgoing radiance albedo / pi * E(P) at diffuse requests.
+
+    Records come from one stratified, cosine-distributed hemisphere of M x N rays; the radiance
+    along each ray is ``inputs[0].compute`` at the ray's diffuse hit (through mirror/glass chains),
+    one bundle per batch of records. The cache is filled in ``setup()`` (see the module doc).
+    """
+
+    PARAMS = {
+        "a": Param(float, 0.15, "error threshold: records count where w > 1/a", _positive),
+        "M": Param(int, 12, "theta strata of a record's hemisphere", lambda v: None if 1 <= v <= 256 else "1..256"),
+        "N": Param(int, 36, "phi strata (Ward & Heckbert: about pi * M)", lambda v: None if 3 <= v <= 1024 else "3..1024"),
+        "min_spacing": Param(float, None, "lower clamp of R in world units (default 0.5% of the scene's diagonal)", _spacing),
+        "max_spacing": Param(float, None, "upper clamp of R in world units (default 25% of the scene's diagonal)", _spacing),
+        "prepass_spp": Param(int, 1, "seeded camera first hits per pixel that place the records",
+                             lambda v: None if 1 <= v <= 64 else "1..64"),
+        "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle", lambda v: None if v >= 1024 else ">= 1024"),
+        "setup_threads": Param(int, 0, "threads for record batches in setup (0: all cores)",
+                               lambda v: None if v >= 0 else ">= 0"),
+    }
+    INPUTS = (1, 1)
+
+    def __init__(self, scene, params, inputs, ctx):
+        super().__init__(scene, params, inputs, ctx)
+        p = {k: d.default for k, d in self.PARAMS.items()}
+        p.update(params)
+        self.a = float(p["a"])
+        self.M, self.N = int(p["M"]), int(p["N"])
+        ext = float(scene.extent)
+        self.min_spacing = float(p["min_spacing"]) if p["min_spacing"] is not None else 0.005 * ext
+        self.max_spacing = float(p["max_spacing"]) if p["max_spacing"] is not None else 0.25 * ext
+        if self.min_spacing > self.max_spacing:
+            raise ValueError(f"min_spacing {self.min_spacing} > max_spacing {self.max_spacing}")
+        self.prepass_spp = int(p["prepass_spp"])
+        self.batch_rays = int(p["batch_rays"])
+        self.setup_threads = int(p["setup_threads"]) or (os.cpu_count() or 1)
+        self.cache = RecordIndex(self.a)
+        self.stats: dict[str, float] = {}
+        self._ready = False
+        self._lock = threading.Lock()
+
+    # --- records ------------------------------------------------------------------------------
+
+    def make_records(self, position: np.ndarray, normal: np.ndarray, ray_base: np.ndarray) -> Records:
+        """Records at (position, normal); ray j*N+k of row i is named ray_base[i] + j*N + k.
+
+        Work is cut into bundles of about ``batch_rays`` rays, each one call of the input; the
+        pieces are independent, so they may run on threads without changing any result.
+        """
+        B = len(position)
+        if B == 0:
+            return Records.empty()
+        per = max(1, self.batch_rays // (self.M * self.N))
+        chunks = [slice(i, min(i + per, B)) for i in range(0, B, per)]
+        if len(chunks) > 1 and self.setup_threads > 1:
+            with ThreadPoolExecutor(min(self.setup_threads, len(chunks))) as pool:
+                parts = list(pool.map(lambda s: self._records_chunk(position[s], normal[s], ray_base[s]), chunks))
+        else:
+            parts = [self._records_chunk(position[s], normal[s], ray_base[s]) for s in chunks]
+        return Records.concat(parts)
+
+    def _records_chunk(self, position, normal, ray_base) -> Records:
+        M, N = self.M, self.N
+        B = len(position)
+        ray_id = (ray_base[:, None] + np.arange(M * N, dtype=np.uint64)[None, :]).reshape(B, M, N)
+        u = uniforms(self.key, ray_id.ravel(), DIM_JITTER, 2)
+        d, cos_t, sin_t = stratified_directions(normal, u[:, 0].reshape(B, M, N), u[:, 1].reshape(B, M, N), M, N)
+        L, dist = self.incident(np.repeat(position, M * N, axis=0), np.repeat(normal, M * N, axis=0),
+                                d.reshape(-1, 3), ray_id.ravel())
+        E, R, gr, gt = record_estimates(normal, d, cos_t, sin_t, L.reshape(B, M, N, 3), dist.reshape(B, M, N))
+        R = np.clip(R, self.min_spacing, self.max_spacing)
+        return Records(position.copy(), normal.copy(), E, R, gr, gt)
+
+    def incident(self, p: np.ndarray, n: np.ndarray, d: np.ndarray, ray_id: np.ndarray):
+        """Radiance arriving at p from direction d (toward -d), and the distance to the first surface.
+
+        Emission reached by the rays is left out on purpose: the camera sees emitters and the
+        input's direct light covers them at every diffuse hit; counting them again would double it.
+        """
+        sc = self.scene
+        mats = sc.materials
+        m = len(p)
+        L = np.zeros((m, 3))
+        o = sc.offset(p, n, d)
+        h = sc.tracer.intersect(o, d)
+        dist = np.where(h.hit, h.t, np.inf)
+        row = np.arange(m)
+        beta = np.ones((m, 3))
+        parts = []
+        env = getattr(sc, "environment", None)
+        for depth in range(_MAX_SPECULAR + 1):
+            wo = -d
+            if env is not None and (~h.hit).any():
+                miss = np.nonzero(~h.hit)[0]
+                L[row[miss]] += beta[miss] * env(d[miss])
+            hm = np.maximum(h.material, 0)
+            kind = np.where(h.hit, mats.kind[hm], -1)
+            front = dot(h.ng, wo) > 0
+            diffuse = (kind == DIFFUSE) & (front | mats.twosided[hm])
+            if diffuse.any():
+                i = np.nonzero(diffuse)[0]
+                nrm = np.where(front[i, None], h.ng[i], -h.ng[i])
+                parts.append((row[i], beta[i], h.position[i], nrm, wo[i], h.material[i], ray_id[i]))
+            spec = h.hit & (kind != DIFFUSE) & (kind >= 0)
+            if not spec.any() or depth == _MAX_SPECULAR:
+                break
+            i = np.nonzero(spec)[0]
+            uf = uniform(self.key, ray_id[i], DIM_SPECULAR + depth)
+            new_d, w = scatter_specular(kind[i], mats.albedo[hm[i]], mats.ior[hm[i]], d[i], h.ng[i], uf)
+            row, beta, ray_id = row[i], beta[i] * w, ray_id[i]
+            o = sc.offset(h.position[i], h.ng[i], new_d)
+            d = new_d
+            h = sc.tracer.intersect(o, d)
+        if parts:
+            rows = np.concatenate([q[0] for q in parts])
+            wts = np.concatenate([q[1] for q in parts])
+            bundle = RequestBundle(*(np.concatenate([q[k] for q in parts]) for k in range(2, 7)))
+            # One call for the whole batch: the input may be remote, so never per ray.
+            np.add.at(L, rows, wts * self.inputs[0].compute(bundle))
+        return L, dist
+
+    # --- setup: the deterministic pre-pass ----------------------------------------------------
+
+    def prepass_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Diffuse camera hits of ``prepass_spp`` seeded jittered rays per pixel, in pixel order,
+        through mirror/glass chains as the renderer follows them."""
+        sc = self.scene
+        cam = sc.camera
+        mats = sc.materials
+        W, H, S = cam.width, cam.height, self.prepass_spp
+        sid = np.arange(W * H * S, dtype=np.uint64)
+        pix = sid // np.uint64(S)
+        jx = uniform(self.key, sid, 0)
+        jy = uniform(self.key, sid, 1)
+        px = (pix % np.uint64(W)).astype(np.float64) + jx
+        py = (pix // np.uint64(W)).astype(np.float64) + jy
+        o, d = cam.generate_rays(px, py)
+        order = np.arange(len(sid))
+        pts, nrms, ords = [], [], []
+        for depth in range(16):
+            h = sc.tracer.intersect(o, d)
+            wo = -d
+            hm = np.maximum(h.material, 0)
+            kind = np.where(h.hit, mats.kind[hm], -1)
+            front = dot(h.ng, wo) > 0
+            diffuse = (kind == DIFFUSE) & (front | mats.twosided[hm])
+            i = np.nonzero(diffuse)[0]
+            pts.append(h.position[i])
+            nrms.append(np.where(front[i, None], h.ng[i], -h.ng[i]))
+            ords.append(order[i])
+            spec = h.hit & (kind != DIFFUSE) & (kind >= 0)
+            if not spec.any():
+                break
+            i = np.nonzero(spec)[0]
+            uf = uniform(self.key, sid[i], 2 + depth)
+            new_d, _ = scatter_specular(kind[i], mats.albedo[hm[i]], mats.ior[hm[i]], d[i], h.ng[i], uf)
+            order, sid = order[i], sid[i]
+            o = sc.offset(h.position[i], h.ng[i], new_d)
+            d = new_d
+        ordr = np.concatenate(ords)
+        k = np.argsort(ordr, kind="stable")
+        return np.concatenate(pts)[k], np.concatenate(nrms)[k]
+
+    def fill(self, p: np.ndarray, n: np.ndarray, max_iterations: int = 64) -> None:
+        """Insert records until every point (p, n) is covered, in batches.
+
+        Each iteration picks, among the uncovered points in their given order, sites at least
+        ``spacing`` apart (first point per grid cell, then dropping the later of any close pair),
+        computes them as one batch and inserts them. The spacing starts at a * max_spacing and
+        halves down to a * min_spacing, so open areas get sparse records first and corners fill in
+        later; a site is always covered by its own record, so every iteration makes progress.
+        """
+        pending = np.arange(len(p))
+        spacing = self.a * self.max_spacing
+        floor = self.a * self.min_spacing
+        it = 0
+        while len(pending) and it < max_iterations:
+            pending = pending[~self.cache.covered(p[pending], n[pending])]
+            if not len(pending):
+                break
+            sites = pending[select_sites(p[pending], n[pending], spacing, self.a)]
+            base = len(self.cache)
+            rid = np.arange(base, base + len(sites), dtype=np.uint64)
+            recs = self.make_records(p[sites], n[sites], RECORD_BIT | (rid * np.uint64(self.M * self.N)))
+            self.cache.insert(recs)
+            spacing = max(floor, 0.5 * spacing)
+            it += 1
+        self.stats["fill_iterations"] = it
+
+    def setup(self) -> None:
+        t0 = time.perf_counter()
+        p, n = self.prepass_points()
+        self.stats["prepass_points"] = len(p)
+        self.fill(p, n)
+        self.stats["records"] = len(self.cache)
+        self.stats["setup_seconds"] = time.perf_counter() - t0
+        self._ready = True
+
+    # --- render phase: read-only ----------------------------------------------------------------
+
+    def irradiance(self, position: np.ndarray, normal: np.ndarray, sample_id: np.ndarray) -> np.ndarray:
+        """E(P) from the frozen cache, with the deterministic fallbacks for uncovered points."""
+        E, cov = self.cache.interpolate(position, normal)
+        miss = np.nonzero(~cov)[0]
+        if len(miss):
+            E2, cov2 = self.cache.interpolate(position[miss], normal[miss], RELAXED * self.a)
+            E[miss[cov2]] = E2[cov2]
+            still = miss[~cov2]
+            if len(still):
+                h = mix64(sample_id[still].astype(np.uint64) ^ np.uint64(0x5DEECE66D)) & _FALLBACK_MASK
+                base = RECORD_BIT | FALLBACK_BIT | (h * np.uint64(self.M * self.N))
+                E[still] = self.make_records(position[still], normal[still], base).E
+        return E
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        if not self._ready:
+            with self._lock:  # a network calls setup() first; this only guards direct use
+                if not self._ready:
+                    self.setup()
+        if not len(requests):
+            return np.zeros((0, 3))
+        E = self.irradiance(requests.position, requests.normal, requests.sample_id)
+        return self.scene.materials.albedo[requests.material] / np.pi * E
+
+
+def select_sites(p: np.ndarray, n: np.ndarray, spacing: float, a: float) -> np.ndarray:
+    """Indices (increasing) of points no two of which lie within ``spacing`` with similar normals.
+
+    Deterministic for a given order: first point per (grid cell, normal octant), then of every
+    conflicting pair among those the later one is dropped. Points whose normals differ by more
+    than the threshold never conflict, since a record at one would not cover the other.
+    """
+    if not len(p):
+        return np.zeros(0, dtype=np.int64)
+    cell = np.floor(p / spacing).astype(np.int64)
+    octant = (n > 0).astype(np.int64) @ np.array([1, 2, 4])
+    key = np.concatenate([cell, octant[:, None]], axis=1)
+    _, first = np.unique(key, axis=0, return_index=True)
+    first = np.sort(first)
+    if len(first) < 2:
+        return first
+    pairs = cKDTree(p[first]).query_pairs(spacing, output_type="ndarray")
+    if len(pairs):
+        i, j = pairs.min(axis=1), pairs.max(axis=1)
+        similar = np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ij,ij->i", n[first[i]], n[first[j]]))) < a
+        drop = np.zeros(len(first), dtype=bool)
+        drop[j[similar]] = True
+        first = first[~drop]
+    return first

@@ -1,0 +1,116 @@
+"""Jitted per-bounce steps of `pathtrace`: scattering at a vertex, and classifying the next hit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..sampling.jit import cosine_dir, jit, uniform1
+
+DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
+
+
+@jit
+def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_done, key, dim,
+            max_diff, roulette, eps, nee, ro, rd, alive, spec):
+    """Sample each path's next direction in place of a loop over numpy arrays.
+
+    nee[i]: the vertex is diffuse and within the diffuse budget (caller adds direct light there).
+    Diffuse: cosine-weighted, beta *= albedo. Mirror: reflect, beta *= reflectance. Glass: reflect
+    with probability F else refract (weight 1). Russian roulette if ``roulette``.
+    """
+    for i in range(p.shape[0]):
+        m = mat[i]
+        k = kind_tab[m]
+        nx, ny, nz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
+        is_diff = k == DIFFUSE
+        within = max_diff < 0 or diffuse_done[i] < max_diff
+        nee[i] = is_diff and within
+        alive[i] = (not is_diff) or within
+        if is_diff:
+            diffuse_done[i] += 1
+        u1 = uniform1(key, sid[i], dim)
+        u2 = uniform1(key, sid[i], dim + 1)
+        if is_diff:
+            dx, dy, dz = cosine_dir(u1, u2, nx, ny, nz)
+            beta[i, 0] *= albedo_tab[m, 0]
+            beta[i, 1] *= albedo_tab[m, 1]
+            beta[i, 2] *= albedo_tab[m, 2]
+            spec[i] = False
+        else:
+            # Incoming direction points at the surface; nrm is the shape's front normal here.
+            ix, iy, iz = -wo[i, 0], -wo[i, 1], -wo[i, 2]
+            c = ix * nx + iy * ny + iz * nz
+            entering = c < 0.0
+            if not entering:
+                nx, ny, nz = -nx, -ny, -nz
+                c = -c
+            cos_i = -c
+            dx, dy, dz = ix + 2.0 * cos_i * nx, iy + 2.0 * cos_i * ny, iz + 2.0 * cos_i * nz
+            if k == DIELECTRIC:
+                eta = ior_tab[m] if entering else 1.0 / ior_tab[m]
+                sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
+                if sin2_t < 1.0:
+                    cos_t = math.sqrt(1.0 - sin2_t)
+                    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+                    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+                    f = 0.5 * (rs * rs + rp * rp)
+                    if uniform1(key, sid[i], dim + 2) >= f:
+                        a = cos_i / eta - cos_t
+                        dx, dy, dz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
+                        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+                        dx, dy, dz = dx / ln, dy / ln, dz / ln
+            else:
+                beta[i, 0] *= albedo_tab[m, 0]
+                beta[i, 1] *= albedo_tab[m, 1]
+                beta[i, 2] *= albedo_tab[m, 2]
+            spec[i] = True
+        if roulette:
+            q = min(max(beta[i, 0], beta[i, 1], beta[i, 2]), 0.95)
+            if uniform1(key, sid[i], dim + 3) >= q:
+                alive[i] = False
+            elif q > 0.0:
+                beta[i, 0] /= q
+                beta[i, 1] /= q
+                beta[i, 2] /= q
+        if max(beta[i, 0], beta[i, 1], beta[i, 2]) <= 0.0:
+            alive[i] = False
+        rd[i, 0], rd[i, 1], rd[i, 2] = dx, dy, dz
+        # Offset to the side the new ray leaves to (the normal's side for reflection).
+        gx, gy, gz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
+        side = 1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0
+        e = eps * max(1.0, abs(p[i, 0]), abs(p[i, 1]), abs(p[i, 2])) * side
+        ro[i, 0], ro[i, 1], ro[i, 2] = p[i, 0] + gx * e, p[i, 1] + gy * e, p[i, 2] + gz * e
+
+
+@jit
+def classify_hits(hit, shape, ng, material, rd, spec, beta, rows, shape_radiance, kind_tab, twosided_tab,
+                  out, keep, nrm, wo):
+    """Add emitters reached after specular bounces; decide which paths continue and their normals.
+
+    Diffuse hits keep the normal on the arriving side; specular hits keep the shape's front normal.
+    One-sided diffuse surfaces seen from behind end the path (black, as in Mitsuba).
+    """
+    for i in range(hit.shape[0]):
+        wx, wy, wz = -rd[i, 0], -rd[i, 1], -rd[i, 2]
+        wo[i, 0], wo[i, 1], wo[i, 2] = wx, wy, wz
+        keep[i] = False
+        if not hit[i]:
+            continue
+        gx, gy, gz = ng[i, 0], ng[i, 1], ng[i, 2]
+        front = gx * wx + gy * wy + gz * wz > 0.0
+        s = shape[i]
+        if spec[i] and front:
+            r = rows[i]
+            out[r, 0] += beta[i, 0] * shape_radiance[s, 0]
+            out[r, 1] += beta[i, 1] * shape_radiance[s, 1]
+            out[r, 2] += beta[i, 2] * shape_radiance[s, 2]
+        m = material[i]
+        k = kind_tab[m]
+        if k == DIFFUSE and not front and not twosided_tab[m]:
+            continue
+        keep[i] = True
+        if k == DIFFUSE and not front:
+            gx, gy, gz = -gx, -gy, -gz
+        nrm[i, 0], nrm[i, 1], nrm[i, 2] = gx, gy, gz

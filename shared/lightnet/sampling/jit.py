@@ -1,0 +1,54 @@
+"""Scalar versions of the counter-based stream and warps for numba kernels.
+
+They compute bit-for-bit what ``rng.uniform`` computes, so jitted and numpy code draw the same
+numbers for the same (key, index, dimension).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_C1 = np.uint64(0xBF58476D1CE4E5B9)
+_C2 = np.uint64(0x94D049BB133111EB)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_ONE = np.uint64(1)
+_INV53 = 1.0 / 9007199254740992.0
+
+jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+@jit
+def mix64(x):
+    x = x ^ (x >> np.uint64(30))
+    x = x * _C1
+    x = x ^ (x >> np.uint64(27))
+    x = x * _C2
+    return x ^ (x >> np.uint64(31))
+
+
+@jit
+def uniform1(key, index, dim):
+    """Same value as rng.uniform(key, index, dim) for one index and dimension."""
+    h = mix64(mix64(index ^ key) + (np.uint64(dim) + _ONE) * _GOLDEN)
+    return np.float64(h >> np.uint64(11)) * _INV53
+
+
+@jit
+def frame_to_world(lx, ly, lz, nx, ny, nz):
+    """Local (x, y, z) around unit normal n to world (Duff et al. 2017 frame, as warp.frame)."""
+    sign = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    tx, ty, tz = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
+    sx, sy, sz = b, sign + ny * ny * a, -ny
+    return (tx * lx + sx * ly + nx * lz, ty * lx + sy * ly + ny * lz, tz * lx + sz * ly + nz * lz)
+
+
+@jit
+def cosine_dir(u1, u2, nx, ny, nz):
+    r = math.sqrt(u1)
+    phi = 2.0 * math.pi * u2
+    return frame_to_world(r * math.cos(phi), r * math.sin(phi), math.sqrt(max(0.0, 1.0 - u1)), nx, ny, nz)

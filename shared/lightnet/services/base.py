@@ -1,0 +1,145 @@
+"""The life of a worker process: find sessions in Redis, join the ones it can serve, leave ended ones.
+
+A worker outlives sessions and Redis outages: when Redis goes away it retries with backoff; when
+it comes back empty (restarted without persistence) the sessions are gone and the worker leaves
+them, ready for the next.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+import uuid
+
+from ..distribution import keys as K
+from ..distribution.link import Backoff, ClusterError, ConnectionErrors, connect
+from ..scene import load_scene
+from . import session as S
+from .scenestore import fetch_scene
+
+log = logging.getLogger("lightnet.service")
+
+
+class Joined:
+    """This worker's part in one session; subclasses add what they serve."""
+
+    def __init__(self, worker: "ServiceWorker", rec: S.SessionRecord):
+        self.worker = worker
+        self.rec = rec
+        self.keys = rec.keys()
+        self.manifest = rec.parsed_manifest()
+        self.options = rec.cluster_options()
+        self.settings = rec.render_settings()
+        self.stop = threading.Event()
+        self._scene = None
+        self._scene_lock = threading.Lock()
+        self.scene_seconds = 0.0
+        self._channel = None
+
+    def scene(self):
+        with self._scene_lock:
+            if self._scene is None:
+                t = time.perf_counter()
+                if self.worker.preloaded_scene is not None:
+                    self._scene = self.worker.preloaded_scene
+                else:
+                    self._scene = load_scene(fetch_scene(self.worker.r, self.rec.scene))
+                self.scene_seconds = time.perf_counter() - t
+            return self._scene
+
+    def channel(self):
+        from ..distribution.channel import Channel
+        with self._scene_lock:
+            if self._channel is None:
+                self._channel = Channel(self.worker.r, self.keys, self.rec.network,
+                                        caller=f"{self.worker.id}-{uuid.uuid4().hex[:4]}",
+                                        reply_timeout=self.options.reply_timeout, max_bytes=self.options.max_bytes)
+            return self._channel
+
+    def tick(self) -> None:
+        """Called every poll while the session lives: claim, renew, start serving."""
+
+    def leave(self) -> None:
+        self.stop.set()
+        if self._channel is not None:
+            self._channel.close()
+
+
+class ServiceWorker:
+    """Base of the long-running services (``lightnet serve lightop | mux | renderer``)."""
+
+    kind = "worker"
+
+    def __init__(self, url: str, name: str | None = None, network: str | None = None, poll: float = 0.2,
+                 session: str | None = None, scene=None):
+        self.url = url
+        self.r = connect(url)
+        self.id = name or f"{self.kind}-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
+        self.network = network
+        self.only_session = session
+        self.preloaded_scene = scene
+        self.poll = poll
+        self.sessions: dict[str, Joined] = {}
+        self.stopped = threading.Event()
+
+    def join(self, rec: S.SessionRecord) -> Joined:
+        raise NotImplementedError
+
+    def alive(self, worker_id: str) -> bool:
+        try:
+            return bool(self.r.exists(K.worker_alive("lightop", worker_id)) or self.r.exists(K.worker_alive("mux", worker_id)))
+        except ConnectionErrors:
+            return True
+
+    def run(self) -> None:
+        """Serve until ``stop()``."""
+        backoff = Backoff()
+        log.info("%s %s: serving %s", self.kind, self.id, self.url)
+        while not self.stopped.is_set():
+            try:
+                self.step()
+                backoff.reset()
+            except ConnectionErrors as exc:
+                log.warning("%s %s: Redis unreachable (%s); retrying", self.kind, self.id, exc)
+                backoff.sleep(self.stopped)
+                continue
+            self.stopped.wait(self.poll)
+        for sid in list(self.sessions):
+            self._leave(sid)
+
+    def step(self) -> None:
+        self.r.set(K.worker_alive(self.kind, self.id), "1", px=3000)
+        listed = {k.decode(): v.decode() for k, v in self.r.hgetall(K.SESSIONS).items()}
+        for sid in list(self.sessions):
+            if sid not in listed or not self.r.exists(self.sessions[sid].keys.record):
+                self._leave(sid)
+        for sid, net in listed.items():
+            if self.only_session and sid != self.only_session:
+                continue
+            if self.network and net != self.network:
+                continue
+            j = self.sessions.get(sid)
+            if j is None:
+                try:
+                    rec = S.read(self.r, sid)
+                except ClusterError as exc:
+                    log.warning("%s %s: ignoring session: %s", self.kind, self.id, exc)
+                    continue
+                if rec is None:
+                    continue
+                j = self.sessions[sid] = self.join(rec)
+            j.tick()
+
+    def _leave(self, sid: str) -> None:
+        j = self.sessions.pop(sid)
+        log.info("%s %s: leaving session %s", self.kind, self.id, sid)
+        try:
+            j.leave()
+        except Exception:
+            log.exception("leaving %s", sid)
+
+    def stop(self) -> None:
+        self.stopped.set()

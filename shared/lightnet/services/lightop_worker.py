@@ -1,0 +1,154 @@
+"""``lightnet serve lightop``: hosts the LightOps a session's manifest places on the cluster.
+
+For each cluster node the worker may serve, it claims one free replica slot (a spare claims a
+slot whose holder died), builds the op with the network builder (its inputs: local ops or
+proxies), runs setup with the node's other replicas, then serves the replica's stream, the
+node's shared stream, and the streams of sibling replicas whose holder is gone.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+
+from ..distribution import slots
+from ..distribution.fanout import run_setup
+from ..distribution.host import OpHost
+from ..distribution.placement import ClusterPlacement
+from ..distribution.slots import SlotWatch
+from .base import Joined, ServiceWorker
+
+log = logging.getLogger("lightnet.lightop")
+
+
+class _Slot:
+    def __init__(self, node: str, index: int | str, key: str):
+        self.node, self.index, self.key = node, index, key
+        self.host: OpHost | None = None
+        self.network = None
+        self.thread: threading.Thread | None = None
+        self.lost = False
+
+
+class LightOpSession(Joined):
+    """The replicas (or muxes) this worker serves in one session."""
+
+    def __init__(self, worker: "LightOpWorker", rec):
+        super().__init__(worker, rec)
+        self.slots: dict[str, _Slot] = {}
+        mux = worker.kind == "mux"
+        self.candidates = [n for n in self.manifest.order()
+                           if self.manifest.nodes[n].placement == "cluster"
+                           and (worker.nodes is None or n in worker.nodes)
+                           and (not mux or (self.manifest.nodes[n].replicas > 1 and self.options.mux == "service"))]
+
+    def tick(self) -> None:
+        r, ttl = self.worker.r, self.options.slot_ttl_ms
+        for s in list(self.slots.values()):
+            if not s.lost and not slots.renew(r, s.key, self.worker.id, ttl):
+                if not slots.claim(r, s.key, self.worker.id, ttl):
+                    log.warning("lost slot %s", s.key)
+                    s.lost = True
+                    if s.host:
+                        s.host.stop()
+                    del self.slots[s.node]
+        for node in self.candidates:
+            if node in self.slots:
+                continue
+            spec = self.manifest.nodes[node]
+            for i in (["mux"] if self.worker.kind == "mux" else range(spec.replicas)):
+                key = self.keys.slot(node, i)
+                if slots.claim(r, key, self.worker.id, ttl):
+                    s = self.slots[node] = _Slot(node, i, key)
+                    s.thread = threading.Thread(target=self._serve, args=(s,), name=f"slot-{node}-{i}", daemon=True)
+                    s.thread.start()
+                    break
+
+    def _serve(self, s: _Slot) -> None:
+        try:
+            self._start(s)
+        except Exception as exc:
+            log.exception("slot %s: setup failed", s.key)
+            try:
+                self.worker.r.hset(self.keys.ready, f"{s.node}:{s.index}",
+                                   json.dumps({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
+            except Exception:
+                pass
+
+    def _start(self, s: _Slot) -> None:
+        t0 = time.perf_counter()
+        r, k, o = self.worker.r, self.keys, self.options
+        spec = self.manifest.nodes[s.node]
+        scene = self.scene()
+        mux = s.index == "mux"
+        placement = ClusterPlacement(scene, self.manifest, k, self.channel(), o,
+                                     hosted=set() if mux else {s.node}, roots=[s.node], embedded_mux=mux)
+        t1 = time.perf_counter()
+        setup = {"tasks": 0, "ran": 0}
+        if mux:
+            op = placement.proxy(spec)
+            streams = [k.mux_in(s.node)]
+            own = lambda: streams  # noqa: E731
+            threads = o.window * spec.replicas
+            reclaim = own
+        else:
+            net = s.network = placement.build(seed=self.settings.seed)
+            for name in self.manifest.order():
+                if name != s.node and not self.stop.is_set():
+                    net.nodes[name].setup()
+            op = net.nodes[s.node]
+            setup = run_setup(op, r, k, self.rec.network, s.node, self.worker.id, self.worker.alive,
+                              o.setup_max_bytes, stop=self.stop)
+            watch = SlotWatch(r, [k.slot(s.node, i) for i in range(spec.replicas)])
+            mine, shared = k.replica(s.node, s.index), k.shared(s.node)
+            siblings = [k.replica(s.node, i) for i in range(spec.replicas)]
+
+            def own(watch=watch, mine=mine, shared=shared, siblings=siblings, me=s.index):
+                # A sibling whose holder is gone leaves undelivered bundles: adopt its stream.
+                held = watch.held()
+                return [mine, shared] + [st for i, st in enumerate(siblings) if i != me and not held[i]]
+            reclaim = lambda: siblings + [shared]  # noqa: E731
+            threads = spec.threads
+        if self.stop.is_set() or s.lost:
+            return
+        s.host = OpHost(r, k, self.rec.network, s.node, op, self.worker.id, own, reclaim, threads=threads,
+                        idle_ms=o.idle_ms, max_deliveries=o.max_deliveries, max_bytes=o.max_bytes,
+                        preferred=o.preferred).start()
+        report = {"worker": self.worker.id, "scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
+                  "setup_seconds": time.perf_counter() - t1, **setup}
+        r.hset(k.ready, f"{s.node}:{s.index}", json.dumps(report))
+        log.info("serving %s (%s)", s.key, report)
+
+    def leave(self) -> None:
+        self.stop.set()
+        for s in list(self.slots.values()):
+            if s.host:
+                s.host.stop()
+            if s.network is not None:
+                s.network.close()
+            slots.release(self.worker.r, s.key, self.worker.id)
+        super().leave()
+
+
+class LightOpWorker(ServiceWorker):
+    """A process that serves LightOp replicas of whatever sessions need them."""
+
+    kind = "lightop"
+
+    def __init__(self, url: str, nodes: list[str] | None = None, **kw):
+        super().__init__(url, **kw)
+        self.nodes = set(nodes) if nodes else None
+
+    def join(self, rec) -> LightOpSession:
+        return LightOpSession(self, rec)
+
+    def hosts(self) -> list[OpHost]:
+        return [s.host for j in self.sessions.values() for s in j.slots.values() if s.host]
+
+
+class MuxWorker(LightOpWorker):
+    """``lightnet serve mux``: a Mux for each replicated node, fed by the node's mux stream."""
+
+    kind = "mux"

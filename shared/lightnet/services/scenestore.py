@@ -1,0 +1,94 @@
+"""Scenes stored once in Redis by content hash: the scene file plus every mesh it references.
+
+Workers fetch a scene into a local cache folder named by its hash and load it from there, so
+relative mesh paths resolve as on the coordinator. Paths from Redis are checked: a stored file
+may not escape its cache folder.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path, PurePosixPath
+
+import msgpack
+import redis
+
+from ..distribution import keys
+from ..distribution.link import ClusterError
+from ..scene import load_scene_file
+
+MAX_SCENE_BYTES = 256 << 20
+TTL_S = 7 * 24 * 3600
+
+
+def scene_files(scene_path: Path) -> dict[str, bytes]:
+    """The scene file and its meshes, by path relative to the scene's folder."""
+    scene_path = Path(scene_path).resolve()
+    desc = load_scene_file(scene_path)
+    base = scene_path.parent
+    files = {scene_path.name: scene_path.read_bytes()}
+    for s in desc.shapes:
+        if s.file is not None:
+            p = Path(s.file).resolve()
+            files[p.relative_to(base).as_posix()] = p.read_bytes()
+    return files
+
+
+def digest(files: dict[str, bytes], main: str) -> str:
+    h = hashlib.sha256(main.encode() + b"\0")
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
+    return h.hexdigest()
+
+
+def store_scene(r: redis.Redis, scene_path: Path) -> str:
+    """Upload the scene unless a copy with the same hash is already there; returns the hash."""
+    files = scene_files(scene_path)
+    main = Path(scene_path).name
+    d = digest(files, main)
+    key = keys.scene(d)
+    if r.exists(key):
+        r.expire(key, TTL_S)
+    else:
+        r.set(key, msgpack.packb({"main": main, "files": files}, use_bin_type=True), ex=TTL_S)
+    return d
+
+
+def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
+    """The local path of scene ``d``'s main file, downloading it into the cache if needed."""
+    if not (len(d) == 64 and all(c in "0123456789abcdef" for c in d)):
+        raise ClusterError(f"scene hash: expected 64 hex digits, got {d!r}")
+    root = Path(cache or os.environ.get("LIGHTNET_CACHE") or Path(tempfile.gettempdir()) / "lightnet-scenes") / d
+    done = root / ".complete"
+    if done.exists():
+        return root / done.read_text()
+    raw = r.get(keys.scene(d))
+    if raw is None:
+        raise ClusterError(f"scene {d[:12]}: not in Redis (expired, or Redis restarted)")
+    if len(raw) > MAX_SCENE_BYTES:
+        raise ClusterError(f"scene {d[:12]}: {len(raw)} bytes exceeds {MAX_SCENE_BYTES}")
+    try:
+        doc = msgpack.unpackb(raw, raw=False, max_bin_len=MAX_SCENE_BYTES, max_map_len=10000)
+        main, files = doc["main"], doc["files"]
+        assert isinstance(main, str) and isinstance(files, dict) and main in files
+    except Exception:
+        raise ClusterError(f"scene {d[:12]}: stored record is malformed") from None
+    if digest(files, main) != d:
+        raise ClusterError(f"scene {d[:12]}: content does not match its hash")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{d[:12]}-", dir=root.parent))
+    for name, data in files.items():
+        pp = PurePosixPath(name)
+        if pp.is_absolute() or ".." in pp.parts or not isinstance(data, bytes):
+            raise ClusterError(f"scene {d[:12]}: file name {name!r} escapes the scene folder")
+        out = tmp / pp
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_bytes(data)
+    (tmp / ".complete").write_text(main)
+    try:
+        tmp.rename(root)
+    except OSError:  # another worker on this machine won the race; use its copy
+        pass
+    return root / (root / ".complete").read_text()

@@ -1,0 +1,126 @@
+"""A session: one network published to Redis for one frame, with its scene, settings and options.
+
+The record is JSON (never pickle), size-limited, and re-validated by every worker that reads it:
+the manifest goes through the same parser as a file on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import uuid
+from dataclasses import asdict, dataclass
+
+import redis
+
+from ..distribution import keys as K
+from ..distribution.keys import GROUP, SessionKeys
+from ..distribution.link import ClusterError, ensure_group
+from ..distribution.options import ClusterOptions
+from ..distribution.placement import work_streams
+from ..errors import LightnetError
+from ..network.manifest import Manifest, parse_manifest
+from ..render import RenderSettings
+
+MAX_RECORD = 4 << 20
+
+
+@dataclass
+class SessionRecord:
+    """What every worker of a session needs to know."""
+
+    session: str
+    network: str
+    manifest: dict
+    scene: str
+    settings: dict
+    options: dict
+    created: float
+
+    def keys(self) -> SessionKeys:
+        return SessionKeys(self.session)
+
+    def parsed_manifest(self) -> Manifest:
+        return parse_manifest(self.manifest, source=f"session {self.session}")
+
+    def render_settings(self) -> RenderSettings:
+        return RenderSettings(**self.settings)
+
+    def cluster_options(self) -> ClusterOptions:
+        return ClusterOptions.from_dict(self.options)
+
+
+def new_session_id(network: str) -> str:
+    return f"{network}-{uuid.uuid4().hex[:10]}"
+
+
+def cluster_slots(manifest: Manifest, options: ClusterOptions) -> list[str]:
+    """Every "node:replica" (and "node:mux") that must report ready before tiles go out."""
+    out = []
+    for name in manifest.order():
+        spec = manifest.nodes[name]
+        if spec.placement != "cluster":
+            continue
+        out += [f"{name}:{i}" for i in range(spec.replicas)]
+        if spec.replicas > 1 and options.mux == "service":
+            out.append(f"{name}:mux")
+    return out
+
+
+def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int) -> None:
+    """Create every work stream and its group, then make the session visible to workers."""
+    keys = rec.keys()
+    for name in manifest.order():
+        spec = manifest.nodes[name]
+        if spec.placement == "cluster":
+            for s in work_streams(keys, spec):
+                ensure_group(r, s, GROUP)
+    ensure_group(r, keys.tiles, GROUP)
+    r.set(keys.record, json.dumps(asdict(rec)), px=ttl_ms)
+    r.hset(K.SESSIONS, rec.session, rec.network)
+
+
+def read(r: redis.Redis, session: str) -> SessionRecord | None:
+    """The session's record, or None if it is gone; raises ClusterError if it is malformed."""
+    raw = r.get(SessionKeys(session).record)
+    if raw is None:
+        return None
+    if len(raw) > MAX_RECORD:
+        raise ClusterError(f"session {session}: record of {len(raw)} bytes exceeds {MAX_RECORD}")
+    try:
+        doc = json.loads(raw)
+        rec = SessionRecord(**doc)
+    except (ValueError, TypeError) as exc:
+        raise ClusterError(f"session {session}: malformed record ({exc})") from None
+    if rec.session != session:
+        raise ClusterError(f"session {session}: record names session {rec.session!r}")
+    try:
+        rec.parsed_manifest()
+        rec.render_settings()
+        rec.cluster_options()
+    except (LightnetError, TypeError) as exc:
+        raise ClusterError(f"session {session}: {exc}") from None
+    return rec
+
+
+def make_record(session: str, manifest: Manifest, scene_digest: str, settings: RenderSettings,
+                options: ClusterOptions) -> SessionRecord:
+    return SessionRecord(session, manifest.name, manifest.raw, scene_digest, asdict(settings),
+                         options.to_dict(), time.time())
+
+
+def end(r: redis.Redis, session: str, keep_dead_s: int = 24 * 3600) -> None:
+    """Remove a session's keys; its dead-letter stream stays a day for inspection."""
+    keys = SessionKeys(session)
+    r.hdel(K.SESSIONS, session)
+    batch = []
+    for k in r.scan_iter(match=keys.prefix + "*", count=500):
+        if k.decode() == keys.dead:
+            r.expire(k, keep_dead_s)
+        else:
+            batch.append(k)
+        if len(batch) >= 500:
+            r.unlink(*batch)
+            batch = []
+    if batch:
+        r.unlink(*batch)

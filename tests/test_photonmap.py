@@ -1,0 +1,326 @@
+"""photonmap LightOp: emission, tracing, chunk determinism, energy, density estimate, and the
+image validations of networks/caustics.yaml and networks/photon-gi.yaml (issue 3)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from lightnet.errors import ValidationError
+from lightnet.lighting.bundle import RequestBundle
+from lightnet.lighting.facade import NodeContext
+from lightnet.lighting.kdtree_estimate import PhotonMap
+from lightnet.lighting.photon_tracing import emit
+from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.network import build_network, load_manifest, parse_manifest
+from lightnet.render import Renderer, RenderSettings
+from lightnet.scene import load_scene
+from lightnet.scene.description import load_scene_file
+from lightnet.scene.scene import Scene
+
+REPO = Path(__file__).resolve().parents[1]
+CAUSTICS = REPO / "examples" / "caustics" / "scene.yaml"
+CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
+FULL_REF = REPO.parent / "shared" / "reference" / "cornell-box" / "full.exr"
+
+# Where the line from the light's centre (0, 0.99, 0) through the glass sphere's centre
+# (0.35, -0.45, 0.35) meets the floor: the middle of the glass sphere's caustic.
+CAUSTIC_CENTER = np.array([0.35, -1.0, 0.35]) + (1.0 - 0.45) / 1.44 * np.array([0.35, 0.0, 0.35])
+CAUSTIC_RADIUS = 0.15
+
+
+# Helpers -------------------------------------------------------------------------------------
+
+def make_op(scene, seed: int = 0, name: str = "pm", **params) -> PhotonMapOp:
+    full = {k: p.default for k, p in PhotonMapOp.PARAMS.items()}
+    full.update(params)
+    return PhotonMapOp(scene, full, [], NodeContext(name=name, seed=seed))
+
+
+def small_scene(path: Path, size: int) -> Scene:
+    desc = load_scene_file(path)
+    desc.camera.width = desc.camera.height = size
+    return Scene(desc, source=str(path))
+
+
+def _rect(center, normal, half: float) -> list[list[float]]:
+    """A rectangle's to_world: the [-1,1]^2 square scaled by ``half``, facing ``normal``."""
+    n = np.asarray(normal, dtype=float)
+    u = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = half * u, half * v, n, center
+    return m.tolist()
+
+
+def closed_box(tmp_path: Path, albedo, radiance: float, intensity: float) -> Scene:
+    """The cube [-1,1]^3 seen from inside: six one-sided diffuse walls facing in, all of ``albedo``;
+    the ceiling (2 x 2) is also an area emitter (``radiance``), and a point light (``intensity``)
+    hangs inside. The other walls overhang the edges a little so no photon slips out through a seam."""
+    half = 1.001
+    walls = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            c = np.zeros(3)
+            c[axis] = sign
+            ceiling = axis == 1 and sign > 0
+            # The emitting ceiling must not overhang: photons born outside the box would be lost.
+            s = {"name": f"wall{axis}{int(sign)}", "type": "rectangle", "material": "wall",
+                 "to_world": _rect(c, -c, 1.0 if ceiling else half)}
+            if ceiling and radiance > 0:
+                s["emitter"] = {"type": "area", "radiance": [radiance] * 3}
+            walls.append(s)
+    doc = {"camera": {"fov": 60, "width": 8, "height": 8, "to_world": np.eye(4).tolist()},
+           "materials": {"wall": {"type": "diffuse", "reflectance": list(albedo)}},
+           "shapes": walls, "emitters": []}
+    if intensity > 0:
+        doc["emitters"].append({"type": "point", "position": [0.2, -0.1, 0.3], "intensity": [intensity] * 3})
+    p = tmp_path / "box.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return load_scene(p)
+
+
+def render(scene, manifest, spp: int, aovs: bool = False, seed: int = 0):
+    net = build_network(manifest, scene, memo=aovs, seed=seed)
+    net.setup()
+    res = Renderer(scene, net, RenderSettings(spp=spp, seed=seed, threads=2, aovs=aovs)).render()
+    net.close()
+    return res
+
+
+def caustic_mask(scene) -> np.ndarray:
+    """Pixels whose centre sees the floor within CAUSTIC_RADIUS of the caustic's middle."""
+    cam = scene.camera
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width]
+    o, d = cam.generate_rays(xs.ravel() + 0.5, ys.ravel() + 0.5)
+    h = scene.tracer.intersect(o, d)
+    floor = scene.shape_names.index("floor")
+    near = np.linalg.norm(h.position - CAUSTIC_CENTER, axis=1) < CAUSTIC_RADIUS
+    return (h.hit & (h.shape == floor) & near).reshape(cam.height, cam.width)
+
+
+def floor_bundle(points: np.ndarray) -> RequestBundle:
+    n = len(points)
+    return RequestBundle(points, np.tile([0.0, 1.0, 0.0], (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1)),
+                         np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
+
+
+def geometric_sum_moments(rho: float, q: float, terms: int = 2000) -> tuple[float, float]:
+    """E[S] and E[S^2] for S = sum_{i=0..K} (rho/q)^i, with P(K >= i) = q^i (Russian roulette)."""
+    w = rho / q
+    i = np.arange(terms)
+    mean = float(np.sum(w ** i * q ** i))
+    ii, jj = np.meshgrid(i[:400], i[:400])
+    second = float(np.sum(w ** (ii + jj) * q ** np.maximum(ii, jj)))
+    return mean, second
+
+
+# Params and wiring --------------------------------------------------------------------------
+
+def test_params_validated():
+    def probs(params):
+        with pytest.raises(ValidationError) as e:
+            parse_manifest({"output": "a", "nodes": {"a": {"op": "photonmap", "params": params}}})
+        return e.value.problems
+    assert probs({"map": "volume"}) == ["nodes.a.params.map: must be one of caustic, global, got 'volume'"]
+    assert probs({"filter": "gauss"})[0].startswith("nodes.a.params.filter: must be one of box, cone")
+    assert probs({"k": 0})[0].startswith("nodes.a.params.k: must be >= 1")
+    assert probs({"max_radius": 0})[0].startswith("nodes.a.params.max_radius: must be > 0")
+    assert probs({"exclude_direct": 1}) == ["nodes.a.params.exclude_direct: expected bool, got int 1"]
+    m = parse_manifest({"output": "a", "nodes": {"a": {"op": "photonmap", "params": {"max_radius": 1}}}})
+    assert m.nodes["a"].params["max_radius"] == 1.0 and m.nodes["a"].params["map"] == "global"
+    for name in ("caustics", "photon-gi"):
+        man = load_manifest(name)
+        ops = {n.op for n in man.nodes.values()}
+        assert {"direct", "photonmap", "combine"} <= ops
+
+
+def test_exclude_direct_rejected_on_caustic_map(cornell_scene):
+    with pytest.raises(ValueError, match="exclude_direct"):
+        make_op(cornell_scene, map="caustic", exclude_direct=True)
+
+
+def test_lighting_layer_imports_no_service_modules():
+    code = ("import sys, lightnet.lighting.photonmap, lightnet.lighting.registry as r; r.op_names(); "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('redis', 'msgpack', 'fastapi', 'asyncio') "
+            "or m.startswith(('lightnet.distribution', 'lightnet.services'))]; print(bad); sys.exit(bool(bad))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+# Emission --------------------------------------------------------------------------------------
+
+def test_emission_split_by_power_and_cosine(tmp_path):
+    # Area light flux pi*L*A = pi*1*4 ~ 12.6; point light flux 4*pi*I = 4*pi*2 ~ 25.1.
+    sc = closed_box(tmp_path, (0.5, 0.5, 0.5), radiance=1.0, intensity=2.0)
+    n = 40_000
+    key = np.uint64(12345)
+    o, d, power = emit(sc, key, np.arange(n, dtype=np.uint64), n)
+    flux_area = np.pi * 1.0 * 4.0
+    flux_point = 4 * np.pi * 2.0
+    # White lights: every photon carries exactly total flux / n.
+    np.testing.assert_allclose(power, (flux_area + flux_point) / n, rtol=1e-12)
+    from_point = np.linalg.norm(o - [0.2, -0.1, 0.3], axis=1) < 1e-9
+    p = flux_point / (flux_area + flux_point)
+    sigma = np.sqrt(p * (1 - p) / n)
+    assert abs(from_point.mean() - p) < 5 * sigma
+    # Area photons leave the ceiling (y = 1) downward, cosine-weighted: E[cos] = 2/3, sd sqrt(1/18).
+    area = ~from_point
+    assert np.all(np.abs(o[area, 1] - 1.0) < 1e-3)
+    cos = -d[area, 1]
+    assert cos.min() > 0
+    assert abs(cos.mean() - 2 / 3) < 5 * np.sqrt(1 / 18 / area.sum())
+    # Point photons: uniform over the sphere, so the mean direction is ~0 (sd 1/sqrt(3n) per axis).
+    assert np.all(np.abs(d[from_point].mean(axis=0)) < 5 / np.sqrt(3 * from_point.sum()))
+
+
+# Energy -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("albedo", [(0.5, 0.5, 0.5), (0.8, 0.5, 0.2)])
+def test_energy_closed_box(tmp_path, albedo):
+    """Every photon stays in the box, so the global map's stored power sums to flux * sum_j rho^j
+    = flux / (1 - rho) per channel, and to flux * rho / (1 - rho) without first hits."""
+    sc = closed_box(tmp_path, albedo, radiance=1.0, intensity=0.5)
+    flux = np.pi * 4.0 + 4 * np.pi * 0.5
+    n = 30_000
+    q = max(albedo)
+    for exclude in (False, True):
+        op = make_op(sc, map="global", photons=n, chunk_size=8192, exclude_direct=exclude, max_bounces=400)
+        op.setup()
+        total = op.map.power.astype(np.float64).sum(axis=0)
+        for c, rho in enumerate(albedo):
+            mean, second = geometric_sum_moments(rho, q)
+            if exclude:
+                # Dropping the first hit removes exactly 1 from S on every path.
+                second, mean = second - 2 * mean + 1, mean - 1
+            expected = flux * mean
+            sigma = flux * np.sqrt((second - mean ** 2) / n)
+            assert abs(total[c] - expected) < 5 * sigma, (exclude, c, total[c], expected, sigma)
+            analytic = flux * (rho / (1 - rho) if exclude else 1 / (1 - rho))
+            assert abs(expected - analytic) < 1e-9 * analytic
+    caustic = make_op(sc, map="caustic", photons=5000)
+    caustic.setup()
+    assert len(caustic.map) == 0  # no mirrors or glass: no L S+ D paths
+
+
+# Determinism of chunked shooting ---------------------------------------------------------------
+
+def test_chunks_and_threads_give_the_identical_map():
+    sc = small_scene(CAUSTICS, 8)
+    kw = dict(map="global", photons=20_000, max_bounces=8)
+    ref = make_op(sc, chunk_size=3000, setup_threads=1, **kw)
+    assert ref.setup_tasks() == 7
+    ref.setup()
+    threaded = make_op(sc, chunk_size=3000, setup_threads=4, **kw)
+    threaded.setup()
+    # As a cluster would: tasks run out of order (elsewhere), results handed over in index order.
+    manual = make_op(sc, chunk_size=3000, **kw)
+    parts = {i: manual.run_setup_task(i) for i in reversed(range(manual.setup_tasks()))}
+    manual.finish_setup([parts[i] for i in range(manual.setup_tasks())])
+    one_chunk = make_op(sc, chunk_size=20_000, setup_threads=1, **kw)
+    one_chunk.setup()
+    assert len(ref.map) > 20_000  # diffuse inter-reflection stores several photons per path
+    for other in (threaded, manual, one_chunk):
+        for f in ("position", "direction", "power"):
+            assert np.array_equal(getattr(ref.map, f), getattr(other.map, f)), f
+    pts = np.column_stack([np.linspace(-0.9, 0.9, 50), np.full(50, -1.0), np.linspace(-0.9, 0.9, 50)])
+    b = floor_bundle(pts)
+    assert np.array_equal(ref.compute(b), manual.compute(b))
+    other_seed = make_op(sc, seed=1, chunk_size=3000, **kw)
+    other_seed.setup()
+    assert not np.array_equal(other_seed.map.position[:100], ref.map.position[:100])
+
+
+# Density estimate ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("filt", ["box", "cone", "epanechnikov"])
+def test_density_estimate_of_uniform_photons(filt):
+    """Photons spread uniformly over the square [-1,1]^2 (y = 0) with total power 4: the flux
+    density is 1 everywhere. Averaged over 400 interior points the kernels must agree with it.
+    Per point the k-NN estimate has relative sd ~ 1/sqrt(k) and bias ~ 1/(k - 1); neighbouring
+    points share photons, so the average's noise is taken as that of 100 independent points."""
+    rng = np.random.default_rng(7)
+    m, k = 200_000, 100
+    xz = rng.uniform(-1, 1, (m, 2))
+    pos = np.column_stack([xz[:, 0], np.zeros(m), xz[:, 1]])
+    direction = np.tile([0.0, -1.0, 0.0], (m, 1))
+    power = np.full((m, 3), 4.0 / m)
+    pm = PhotonMap(pos, direction, power)
+    g = np.linspace(-0.6, 0.6, 20)
+    qx, qz = np.meshgrid(g, g)
+    q = np.column_stack([qx.ravel(), np.zeros(400), qz.ravel()])
+    up = np.tile([0.0, 1.0, 0.0], (400, 1))
+    est = pm.flux_density(q, up, k, max_radius=0.5, filter=filt)
+    tol = 1 / (k - 1) + 5 / np.sqrt(k * 100)
+    assert abs(est.mean() - 1.0) < tol, est.mean()
+    # Photons arriving from the other side of the surface are not counted.
+    assert np.all(pm.flux_density(q, -up, k, 0.5, filt) == 0)
+
+
+def test_density_estimate_sparse_uses_max_radius():
+    # Fewer than k photons within max_radius: the box estimate is their power over pi R^2;
+    # with k found, r is the k-th distance (0.02 here).
+    pos = np.array([[0.01, 0.0, 0.0], [0.0, 0.0, -0.02], [0.05, 0.0, 0.05], [0.5, 0.0, 0.0]])
+    pm = PhotonMap(pos, np.tile([0.0, -1.0, 0.0], (4, 1)), np.array([[1.0, 2.0, 3.0]] * 4))
+    est = pm.flux_density(np.zeros((1, 3)), np.array([[0.0, 1.0, 0.0]]), k=4, max_radius=0.1, filter="box")
+    np.testing.assert_allclose(est[0], 3 * np.array([1.0, 2.0, 3.0]) / (np.pi * 0.1 ** 2), rtol=1e-6)
+    est = pm.flux_density(np.zeros((1, 3)), np.array([[0.0, 1.0, 0.0]]), k=2, max_radius=0.1, filter="box")
+    np.testing.assert_allclose(est[0], 2 * np.array([1.0, 2.0, 3.0]) / (np.pi * 0.02 ** 2), rtol=1e-5)
+
+
+# Image validations -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def caustic_images():
+    sc = small_scene(CAUSTICS, 64)
+    photon = render(sc, load_manifest("caustics"), spp=16, aovs=True)
+    reference = render(sc, load_manifest(REPO / "examples" / "caustics" / "reference.yaml"), spp=1024)
+    return sc, photon, reference
+
+
+def test_caustics_match_pathtrace(caustic_images):
+    """caustics.yaml against pathtrace with max_diffuse_bounces 1 (the same light paths):
+    image mean within 2% per channel, mean over the caustic under the glass sphere within 10%."""
+    sc, photon, reference = caustic_images
+    a, b = photon.image, reference.image
+    rel = a.mean(axis=(0, 1)) / b.mean(axis=(0, 1)) - 1
+    assert np.all(np.abs(rel) < 0.02), rel
+    mask = caustic_mask(sc)
+    assert mask.sum() > 20
+    ra, rb = a[mask].mean(axis=0), b[mask].mean(axis=0)
+    # The caustic must be there at all: several times brighter than the floor around the shadow.
+    assert rb.mean() > 3 * b[-8:, :8].mean()
+    rel = ra / rb - 1
+    assert np.all(np.abs(rel) < 0.10), rel
+
+
+def test_caustic_aov_is_the_caustic_alone(caustic_images):
+    sc, photon, _ = caustic_images
+    aov = photon.aovs
+    assert set(aov) == {"direct", "caustic", "total"}
+    np.testing.assert_allclose(aov["total"], aov["direct"] + aov["caustic"], rtol=1e-9, atol=1e-12)
+    mask = caustic_mask(sc)
+    c = aov["caustic"].mean(axis=2)
+    # Inside the glass sphere's shadow direct light is nearly gone and the caustic dominates.
+    assert c[mask].mean() > 10 * c[~mask].mean()
+    assert c[mask].mean() > aov["direct"].mean(axis=2)[mask].mean()
+
+
+def test_photon_gi_matches_full_reference():
+    """photon-gi.yaml on the Cornell box against Mitsuba's full.exr: per-channel mean within 5%."""
+    if not FULL_REF.exists():
+        pytest.skip(f"{FULL_REF} not present beside the checkout")
+    from lightnet.io import read_exr
+    ref = read_exr(FULL_REF)[0]
+    sc = small_scene(CORNELL, 64)
+    img = render(sc, load_manifest("photon-gi"), spp=16).image
+    # With a box pixel filter, a 64x64 pixel is exactly the mean of its 4x4 block at 256x256.
+    ref64 = ref.reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
+    rel = img.mean(axis=(0, 1)) / ref64.mean(axis=(0, 1)) - 1
+    assert np.all(np.abs(rel) < 0.05), rel
