@@ -46,8 +46,8 @@ def cmd_render(a) -> int:
     settings = RenderSettings(spp=a.spp, seed=a.seed if a.seed is not None else manifest.seed,
                               threads=a.threads, aovs=a.aovs, tile_size=a.tile_size)
     if a.cluster:
-        # The distribution layer is optional at import time: embedded rendering never loads it.
-        from .distribution.cluster_render import render_on_cluster
+        # The cluster layers load only here: embedded rendering never imports them.
+        from .services.coordinator import render_on_cluster
         result = render_on_cluster(a.cluster, scene, manifest, settings, Path(a.scene),
                                    progress=None if a.quiet else _progress_printer(sys.stderr))
     else:

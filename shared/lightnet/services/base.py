@@ -74,7 +74,7 @@ class ServiceWorker:
     kind = "worker"
 
     def __init__(self, url: str, name: str | None = None, network: str | None = None, poll: float = 0.2,
-                 session: str | None = None, scene=None):
+                 session: str | None = None, scene=None, announce: bool = True):
         self.url = url
         self.r = connect(url)
         self.id = name or f"{self.kind}-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
@@ -82,6 +82,7 @@ class ServiceWorker:
         self.only_session = session
         self.preloaded_scene = scene
         self.poll = poll
+        self.announce = announce  # an in-process renderer is no service other coordinators may count on
         self.sessions: dict[str, Joined] = {}
         self.stopped = threading.Event()
 
@@ -111,7 +112,8 @@ class ServiceWorker:
             self._leave(sid)
 
     def step(self) -> None:
-        self.r.set(K.worker_alive(self.kind, self.id), "1", px=3000)
+        if self.announce:
+            self.r.set(K.worker_alive(self.kind, self.id), "1", px=3000)
         listed = {k.decode(): v.decode() for k, v in self.r.hgetall(K.SESSIONS).items()}
         for sid in list(self.sessions):
             if sid not in listed or not self.r.exists(self.sessions[sid].keys.record):

@@ -1,0 +1,245 @@
+"""The coordinator core: one frame of one manifest on the cluster.
+
+  session setup   connect, store the scene once by content hash, publish the network
+  sync point 1    every cluster replica has parsed the scene and finished setup (photons shot,
+                  fanned out over the replicas and merged)
+  sync point 2    a renderer has built its network and set up its local nodes
+  render frame    tiles go out on the tile stream, results come back and are assembled
+
+If no renderer service is running, the coordinator renders in-process with the same renderer
+worker. Redis losing the session (a restart without persistence) fails the frame with a clear
+ClusterError; workers survive it and serve the next session.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import redis
+
+from ..distribution import keys as K
+from ..distribution.codec import CodecError, decode
+from ..distribution.link import ClusterError, ConnectionErrors, connect
+from ..distribution.options import ClusterOptions
+from ..network.manifest import Manifest
+from ..render import Renderer, RenderResult, RenderSettings, Tile
+from ..render.renderer import TileResult
+from . import session as S
+from .renderer_worker import RendererWorker, encode_tile
+from .scenestore import store_scene
+
+log = logging.getLogger("lightnet.coordinator")
+PHASES = ("session setup", "scene parsing", "lighting setup", "renderer setup", "render frame")
+
+
+class _Heartbeat:
+    """Keeps the session record alive; notices when Redis has lost it."""
+
+    def __init__(self, r: redis.Redis, key: str, ttl_ms: int):
+        self.r, self.key, self.ttl = r, key, ttl_ms
+        self.lost: str | None = None
+        self._down_since: float | None = None
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, name="session-heartbeat", daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.25):
+            try:
+                if not self.r.pexpire(self.key, self.ttl):
+                    self.lost = "Redis lost the session (restarted or flushed?); the frame is abandoned"
+                self._down_since = None
+            except ConnectionErrors:
+                self._down_since = self._down_since or time.monotonic()
+                if time.monotonic() - self._down_since > 30:
+                    self.lost = "Redis unreachable for 30s; the frame is abandoned"
+
+    def check(self) -> None:
+        if self.lost:
+            raise ClusterError(self.lost)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._t.join(timeout=2)
+
+
+class Coordinator:
+    """Publishes networks to a Redis cluster and renders frames on it."""
+
+    def __init__(self, url: str, options: ClusterOptions | None = None, local_renderer: bool | None = None,
+                 session_ttl_ms: int = 10000):
+        self.url = url
+        self.r = connect(url)
+        self.options = options or ClusterOptions()
+        self.options.check()
+        self.local_renderer = local_renderer
+        self.session_ttl_ms = session_ttl_ms
+        self.last_session: str | None = None
+        self.last_report: dict = {}
+
+    def render(self, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path,
+               progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
+        t0 = time.perf_counter()
+        r, o = self.r, self.options
+        try:
+            r.ping()
+        except ConnectionErrors as exc:
+            raise ClusterError(f"cannot reach Redis at {self.url}: {exc}") from None
+        sid = S.new_session_id(manifest.name)
+        self.last_session = sid
+        keys = S.SessionKeys(sid)
+        digest = store_scene(r, Path(scene_path))
+        rec = S.make_record(sid, manifest, digest, settings, o)
+        S.publish(r, rec, manifest, self.session_ttl_ms)
+        beat = _Heartbeat(r, keys.record, self.session_ttl_ms)
+        local = None
+        phases: dict[str, float] = {}
+        try:
+            phases["session setup"] = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            slots = S.cluster_slots(manifest, o)
+            reports = self._wait_ready(keys, slots, beat, "lighting")
+            phases["scene parsing"] = max([v.get("scene_seconds", 0.0) for v in reports.values()] or [0.0])
+            r.hset(keys.state, "lighting", "ready")
+            phases["lighting setup"] = time.perf_counter() - t1
+            t2 = time.perf_counter()
+            use_local = self.local_renderer
+            if use_local is None:
+                use_local = not any(True for _ in r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000))
+            if use_local:
+                local = RendererWorker(self.url, name=f"local-renderer-{os.getpid()}-{sid[-4:]}", session=sid,
+                                       scene=scene, threads=settings.threads, poll=0.02, announce=False)
+                threading.Thread(target=local.run, name="local-renderer", daemon=True).start()
+            rreports = self._wait_ready(keys, None, beat, "renderer")
+            phases["renderer setup"] = time.perf_counter() - t2
+            t3 = time.perf_counter()
+            result = self._frame(scene, settings, keys, beat, progress)
+            phases["render frame"] = time.perf_counter() - t3
+            result.phases = phases
+            self.last_report = {"session": sid, "lighting": reports, "renderers": rreports}
+            return result
+        finally:
+            beat.stop()
+            if local is not None:
+                local.stop()
+            try:
+                S.end(r, sid)
+            except redis.RedisError:
+                pass
+
+    def _wait_ready(self, keys, slots: list[str] | None, beat: _Heartbeat, what: str) -> dict:
+        deadline = time.monotonic() + self.options.ready_timeout
+        while True:
+            beat.check()
+            try:
+                ready = {k.decode(): json.loads(v) for k, v in self.r.hgetall(keys.ready).items()}
+            except ConnectionErrors:
+                ready = {}
+            errors = {k: v["error"] for k, v in ready.items() if "error" in v
+                      and (slots is None and k.startswith("renderer:") or slots is not None and k in slots)}
+            if errors:
+                raise ClusterError(f"{what} setup failed: " + "; ".join(f"{k}: {e}" for k, e in errors.items()))
+            if slots is None:
+                got = {k: v for k, v in ready.items() if k.startswith("renderer:")}
+                if got:
+                    return got
+                missing = ["a renderer (start `lightnet serve renderer`)"]
+            else:
+                missing = [s for s in slots if s not in ready]
+                if not missing:
+                    return {s: ready[s] for s in slots}
+            if time.monotonic() > deadline:
+                raise ClusterError(f"waited {self.options.ready_timeout:.0f}s for {what} setup; not ready: "
+                                   f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
+            time.sleep(0.01)
+
+    def _frame(self, scene, settings: RenderSettings, keys, beat: _Heartbeat, progress) -> RenderResult:
+        r, o = self.r, self.options
+        cam = scene.camera
+        tiles = Renderer(scene, None, settings).tiles()
+        p = r.pipeline(transaction=False)
+        for t in tiles:
+            p.xadd(keys.tiles, {b"t": encode_tile(t)})
+        p.execute()
+        image = np.zeros((cam.height, cam.width, 3))
+        aovs: dict[str, np.ndarray] = {}
+        done: set[int] = set()
+        rays = requests = 0
+        last, dead_last = b"0-0", b"0-0"
+        t0 = last_progress = time.monotonic()
+        by_index = {t.index: t for t in tiles}
+        while len(done) < len(tiles):
+            beat.check()
+            try:
+                resp = r.xread({keys.tile_results: last}, count=64, block=200)
+            except ConnectionErrors:
+                time.sleep(0.1)
+                continue
+            for _, entries in resp or ():
+                for eid, fields in entries:
+                    last = eid
+                    try:
+                        msg = decode(fields.get(b"b"), o.max_bytes)
+                        idx = int(msg.meta["index"])
+                        tile = by_index[idx]
+                        rgb = msg.arrays["rgb"]
+                        if rgb.shape != (tile.height, tile.width, 3):
+                            raise ValueError(f"rgb shape {rgb.shape}")
+                    except (CodecError, KeyError, ValueError, TypeError) as exc:
+                        log.warning("ignoring malformed tile result %s: %s", eid, exc)
+                        continue
+                    if idx in done:
+                        continue  # a tile redone after its renderer died
+                    done.add(idx)
+                    res = TileResult(tile, rgb, {k[4:]: v for k, v in msg.arrays.items() if k.startswith("aov:")},
+                                     int(msg.meta.get("camera_rays", 0)), int(msg.meta.get("requests", 0)),
+                                     float(msg.meta.get("seconds", 0.0)))
+                    Renderer.place(image, aovs, res)
+                    rays += res.camera_rays
+                    requests += res.requests
+                    last_progress = time.monotonic()
+                    if progress:
+                        progress(res, len(done), len(tiles))
+            if resp:
+                try:
+                    r.xtrim(keys.tile_results, minid=last, approximate=False)
+                except redis.RedisError:
+                    pass
+            dead_last = self._check_dead(keys, dead_last)
+            if time.monotonic() - last_progress > o.reply_timeout:
+                raise ClusterError(f"no tile finished for {o.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
+        secs = time.monotonic() - t0
+        return RenderResult(image, aovs, secs, cam.width * cam.height * settings.spp, rays, requests)
+
+    def _check_dead(self, keys, last: bytes) -> bytes:
+        try:
+            entries = self.r.xrange(keys.dead, min=b"(" + last if last != b"0-0" else "-", max="+", count=100)
+        except (redis.RedisError, OSError):
+            return last
+        for eid, f in entries:
+            last = eid
+            if f.get(b"stream", b"").decode() == keys.tiles:
+                raise ClusterError(f"tile failed for good: {f.get(b'reason', b'').decode()}")
+        return last
+
+
+def render_on_cluster(url: str, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path,
+                      progress=None, options: ClusterOptions | None = None,
+                      local_renderer: bool | None = None) -> RenderResult:
+    """Render one frame on the cluster at ``url`` (the ``lightnet render --cluster`` entry point).
+
+    Options default from the environment variable LIGHTNET_CLUSTER_OPTIONS (JSON), if set.
+    """
+    if options is None and os.environ.get("LIGHTNET_CLUSTER_OPTIONS"):
+        try:
+            options = ClusterOptions.from_dict(json.loads(os.environ["LIGHTNET_CLUSTER_OPTIONS"]))
+        except ValueError as exc:
+            raise ClusterError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
+    return Coordinator(url, options, local_renderer).render(scene, manifest, settings, scene_path, progress)
