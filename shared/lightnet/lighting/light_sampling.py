@@ -32,6 +32,12 @@ def add_direct(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index: np.nd
                  scene.eps, o, d, tmax, c)
         visible = ~scene.tracer.occluded(o, d, tmax)
         accumulate_visible(c, visible, samples, rows, out)
+    add_point_lights(scene, p, n, weight, rows, out)
+
+
+def add_point_lights(scene, p: np.ndarray, n: np.ndarray, weight: np.ndarray, rows: np.ndarray,
+                     out: np.ndarray) -> None:
+    """out[rows] += weight * E from the point lights (exact, one shadow ray per light and point)."""
     pl = scene.point_lights
     for j in range(pl.count):  # loops over lights, never over points
         v = pl.position[j] - p

@@ -45,55 +45,60 @@ def sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c
 
 
 @jit
+def nee_one(r, px, py, pz, nx, ny, nz, key, index, dim, scale, w0, w1, w2, cdf, pmf, area, radiance, n_tri,
+            t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out):
+    """Shadow ray ``r`` toward one sampled emitter point, and its unshadowed contribution
+    (w * Le * G / pdf * scale). An invalid sample gets tmax 0 and contribution 0."""
+    u0 = uniform1(key, index, dim)
+    u1 = uniform1(key, index, dim + 1)
+    u2 = uniform1(key, index, dim + 2)
+    k, lx, ly, lz, lnx, lny, lnz, pdf_a = sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri,
+                                                         t_p0, t_e1, t_e2, t_n, s_c, s_r)
+    dx, dy, dz = lx - px, ly - py, lz - pz
+    dist2 = dx * dx + dy * dy + dz * dz
+    tmax_out[r] = 0.0
+    c_out[r, 0] = 0.0
+    c_out[r, 1] = 0.0
+    c_out[r, 2] = 0.0
+    o_out[r, 0], o_out[r, 1], o_out[r, 2] = px, py, pz
+    d_out[r, 0], d_out[r, 1], d_out[r, 2] = nx, ny, nz
+    if dist2 <= 0.0:
+        return
+    inv = 1.0 / math.sqrt(dist2)
+    wx, wy, wz = dx * inv, dy * inv, dz * inv
+    cos_s = nx * wx + ny * wy + nz * wz
+    cos_l = -(lnx * wx + lny * wy + lnz * wz)
+    if cos_s <= 0.0 or cos_l <= 0.0:
+        return
+    # Origin lifted off the receiver, target lifted off the emitter: neither surface can occlude.
+    e0 = _offset_scale(eps, px, py, pz)
+    ox, oy, oz = px + nx * e0, py + ny * e0, pz + nz * e0
+    e1 = _offset_scale(eps, lx, ly, lz)
+    sx, sy, sz = lx + lnx * e1 - ox, ly + lny * e1 - oy, lz + lnz * e1 - oz
+    tm = math.sqrt(sx * sx + sy * sy + sz * sz)
+    o_out[r, 0], o_out[r, 1], o_out[r, 2] = ox, oy, oz
+    d_out[r, 0], d_out[r, 1], d_out[r, 2] = sx / tm, sy / tm, sz / tm
+    tmax_out[r] = tm * (1.0 - 1e-6)
+    g = cos_s * cos_l / (dist2 * pdf_a) * scale
+    c_out[r, 0] = w0 * radiance[k, 0] * g
+    c_out[r, 1] = w1 * radiance[k, 1] * g
+    c_out[r, 2] = w2 * radiance[k, 2] * g
+
+
+@jit
 def nee_rays(p, n, key, index, first_dim, samples, weight, cdf, pmf, area, radiance, n_tri,
              t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out):
     """Fill shadow rays (len(p) * samples) and their unshadowed contributions.
 
     Row i*samples+j holds sample j of point i: contribution = weight[i] * Le * G / pdf / samples, so
-    summing visible rows per point gives ``weight * E``. Invalid samples get tmax 0 and weight 0.
+    summing visible rows per point gives ``weight * E``.
     """
-    m = p.shape[0]
     inv_s = 1.0 / samples
-    for i in range(m):
-        pxs, pys, pzs = p[i, 0], p[i, 1], p[i, 2]
-        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+    for i in range(p.shape[0]):
         for j in range(samples):
-            r = i * samples + j
-            dim = first_dim + 3 * j
-            u0 = uniform1(key, index[i], dim)
-            u1 = uniform1(key, index[i], dim + 1)
-            u2 = uniform1(key, index[i], dim + 2)
-            k, lx, ly, lz, lnx, lny, lnz, pdf_a = sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri,
-                                                                 t_p0, t_e1, t_e2, t_n, s_c, s_r)
-            dx, dy, dz = lx - pxs, ly - pys, lz - pzs
-            dist2 = dx * dx + dy * dy + dz * dz
-            tmax_out[r] = 0.0
-            c_out[r, 0] = 0.0
-            c_out[r, 1] = 0.0
-            c_out[r, 2] = 0.0
-            o_out[r, 0], o_out[r, 1], o_out[r, 2] = pxs, pys, pzs
-            d_out[r, 0], d_out[r, 1], d_out[r, 2] = nx, ny, nz
-            if dist2 <= 0.0:
-                continue
-            inv = 1.0 / math.sqrt(dist2)
-            wx, wy, wz = dx * inv, dy * inv, dz * inv
-            cos_s = nx * wx + ny * wy + nz * wz
-            cos_l = -(lnx * wx + lny * wy + lnz * wz)
-            if cos_s <= 0.0 or cos_l <= 0.0:
-                continue
-            # Origin lifted off the receiver, target lifted off the emitter: neither surface can occlude.
-            e0 = _offset_scale(eps, pxs, pys, pzs)
-            ox, oy, oz = pxs + nx * e0, pys + ny * e0, pzs + nz * e0
-            e1 = _offset_scale(eps, lx, ly, lz)
-            sx, sy, sz = lx + lnx * e1 - ox, ly + lny * e1 - oy, lz + lnz * e1 - oz
-            tm = math.sqrt(sx * sx + sy * sy + sz * sz)
-            o_out[r, 0], o_out[r, 1], o_out[r, 2] = ox, oy, oz
-            d_out[r, 0], d_out[r, 1], d_out[r, 2] = sx / tm, sy / tm, sz / tm
-            tmax_out[r] = tm * (1.0 - 1e-6)
-            g = cos_s * cos_l / (dist2 * pdf_a) * inv_s
-            c_out[r, 0] = weight[i, 0] * radiance[k, 0] * g
-            c_out[r, 1] = weight[i, 1] * radiance[k, 1] * g
-            c_out[r, 2] = weight[i, 2] * radiance[k, 2] * g
+            nee_one(i * samples + j, p[i, 0], p[i, 1], p[i, 2], n[i, 0], n[i, 1], n[i, 2], key, index[i],
+                    first_dim + 3 * j, inv_s, weight[i, 0], weight[i, 1], weight[i, 2], cdf, pmf, area,
+                    radiance, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out)
 
 
 @jit

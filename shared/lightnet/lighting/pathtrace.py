@@ -12,7 +12,9 @@ import numpy as np
 
 from .bundle import RequestBundle
 from .facade import LightOp, Param
-from .light_sampling import add_direct
+from ..scene.materials import DIFFUSE
+from .light_sampling import add_point_lights
+from .nee_kernels import accumulate_visible
 from .pathtrace_kernels import classify_hits, scatter
 from .registry import register
 
@@ -54,22 +56,28 @@ class PathTrace(LightOp):
         sid = np.ascontiguousarray(requests.sample_id, dtype=np.uint64)
         beta = np.ones((n, 3))
         diffuse_done = np.zeros(n, dtype=np.int32)
+        al = sc.area_lights
+        lights = al.kernel_args() + (al.radiance,)
         for bounce in range(max_depth + 1):
             m = len(row)
             if not m:
                 break
             dim = bounce * (3 * ls + 4)
-            nee = np.empty(m, dtype=np.bool_)
             alive = np.empty(m, dtype=np.bool_)
             spec = np.empty(m, dtype=np.bool_)
             ro, rd = np.empty((m, 3)), np.empty((m, 3))
-            beta_nee = beta.copy()  # direct light at this vertex uses the throughput before scattering
+            so, sd = np.empty((m * ls, 3)), np.empty((m * ls, 3))
+            stmax, scon = np.empty(m * ls), np.empty((m * ls, 3))
+            if sc.point_lights.count:
+                # Point lights are few and exact: numpy is fine; before scatter, which updates beta.
+                i = np.nonzero(mats.kind[mat] == DIFFUSE)[0]
+                i = i if max_diff < 0 else i[diffuse_done[i] < max_diff]
+                add_point_lights(sc, p[i], nrm[i], beta[i] * mats.albedo[mat[i]] / np.pi, row[i], out)
             scatter(mats.kind, mats.albedo, mats.ior, p, nrm, wo, mat, sid, beta, diffuse_done, self.key,
-                    dim + 3 * ls, max_diff, bounce >= rr_depth, sc.eps, nee, ro, rd, alive, spec)
-            i = np.nonzero(nee)[0]
-            if len(i):
-                w = beta_nee[i] * mats.albedo[mat[i]] / np.pi
-                add_direct(sc, p[i], nrm[i], self.key, sid[i], dim, ls, w, row[i], out)
+                    dim, ls, max_diff, bounce >= rr_depth, sc.eps, lights, so, sd, stmax, scon,
+                    ro, rd, alive, spec)
+            if lights[0].size:
+                accumulate_visible(scon, ~sc.tracer.occluded(so, sd, stmax), ls, row, out)
             if bounce == max_depth:
                 break
             if not alive.any():

@@ -7,31 +7,50 @@ import math
 import numpy as np
 
 from ..sampling.jit import cosine_dir, jit, uniform1
+from .nee_kernels import nee_one
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 
 
 @jit
-def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_done, key, dim,
-            max_diff, roulette, eps, nee, ro, rd, alive, spec):
-    """Sample each path's next direction in place of a loop over numpy arrays.
+def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_done, key, dim, ls,
+            max_diff, roulette, eps, lights, so, sd, stmax, sc, ro, rd, alive, spec):
+    """One bounce for every path, fused into one pass instead of dozens of numpy operations.
 
-    nee[i]: the vertex is diffuse and within the diffuse budget (caller adds direct light there).
-    Diffuse: cosine-weighted, beta *= albedo. Mirror: reflect, beta *= reflectance. Glass: reflect
-    with probability F else refract (weight 1). Russian roulette if ``roulette``.
+    Diffuse vertices within the diffuse budget emit ``ls`` shadow rays (so, sd, stmax) with their
+    unshadowed contributions sc = beta * albedo/pi * Le G / pdf / ls (random dims dim .. dim+3ls-1).
+    Then the next direction (dims from dim+3ls): diffuse cosine-weighted, beta *= albedo; mirror:
+    reflect, beta *= reflectance; glass: reflect with probability F else refract (weight 1).
+    Russian roulette if ``roulette``.
     """
+    cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r, radiance = lights
+    inv_pi = 1.0 / math.pi
+    inv_ls = 1.0 / ls
     for i in range(p.shape[0]):
         m = mat[i]
         k = kind_tab[m]
         nx, ny, nz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
         is_diff = k == DIFFUSE
         within = max_diff < 0 or diffuse_done[i] < max_diff
-        nee[i] = is_diff and within
+        do_nee = is_diff and within and len(cdf) > 0
+        for j in range(ls):
+            r = i * ls + j
+            if do_nee:
+                nee_one(r, p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, key, sid[i], dim + 3 * j, inv_ls,
+                        beta[i, 0] * albedo_tab[m, 0] * inv_pi, beta[i, 1] * albedo_tab[m, 1] * inv_pi,
+                        beta[i, 2] * albedo_tab[m, 2] * inv_pi, cdf, pmf, area, radiance, n_tri,
+                        t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, so, sd, stmax, sc)
+            else:
+                stmax[r] = 0.0
+                sc[r, 0], sc[r, 1], sc[r, 2] = 0.0, 0.0, 0.0
+                so[r, 0], so[r, 1], so[r, 2] = 0.0, 0.0, 0.0
+                sd[r, 0], sd[r, 1], sd[r, 2] = 0.0, 0.0, 1.0
         alive[i] = (not is_diff) or within
         if is_diff:
             diffuse_done[i] += 1
-        u1 = uniform1(key, sid[i], dim)
-        u2 = uniform1(key, sid[i], dim + 1)
+        dim2 = dim + 3 * ls
+        u1 = uniform1(key, sid[i], dim2)
+        u2 = uniform1(key, sid[i], dim2 + 1)
         if is_diff:
             dx, dy, dz = cosine_dir(u1, u2, nx, ny, nz)
             beta[i, 0] *= albedo_tab[m, 0]
@@ -56,7 +75,7 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
                     rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
                     rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
                     f = 0.5 * (rs * rs + rp * rp)
-                    if uniform1(key, sid[i], dim + 2) >= f:
+                    if uniform1(key, sid[i], dim2 + 2) >= f:
                         a = cos_i / eta - cos_t
                         dx, dy, dz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
                         ln = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -68,7 +87,7 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
             spec[i] = True
         if roulette:
             q = min(max(beta[i, 0], beta[i, 1], beta[i, 2]), 0.95)
-            if uniform1(key, sid[i], dim + 3) >= q:
+            if uniform1(key, sid[i], dim2 + 3) >= q:
                 alive[i] = False
             elif q > 0.0:
                 beta[i, 0] /= q
