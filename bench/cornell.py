@@ -35,14 +35,19 @@ def rmse(img, name):
 
 
 def run_lightnet(scene, network, spp, threads, repeat):
-    best = None
+    """Best-of-N render and its CPU seconds (all threads), warm (JIT compiled by a small first frame)."""
+    net = build_network(load_manifest(network), scene)
+    Renderer(scene, net, RenderSettings(spp=1, threads=threads)).render(tiles=[Renderer(scene, net, RenderSettings()).tiles()[0]])
+    best, cpu = None, None
     for _ in range(repeat):
         net = build_network(load_manifest(network), scene)
         net.setup()
+        c0 = time.process_time()
         r = Renderer(scene, net, RenderSettings(spp=spp, threads=threads)).render()
+        c = time.process_time() - c0
         if best is None or r.seconds < best.seconds:
-            best = r
-    return best
+            best, cpu = r, c
+    return best, cpu
 
 
 def main() -> None:
@@ -55,10 +60,11 @@ def main() -> None:
     print(f"Cornell box 256x256, {a.spp} spp, {a.threads} threads, best of {a.repeat}")
     rows = {}
     for network, ref in (("direct", "direct"), ("pathtrace", "full")):
-        r = run_lightnet(scene, network, a.spp, a.threads, a.repeat)
-        rows[network] = r.samples / r.seconds
+        r, cpu = run_lightnet(scene, network, a.spp, a.threads, a.repeat)
+        rows[network] = (r.samples / r.seconds, r.samples / cpu)
         print(f"  lightnet {network:9s}: {r.seconds:6.2f}s  {r.samples / r.seconds / 1e3:8.1f}k samples/s  "
-              f"{r.rays / r.seconds / 1e6:6.2f}M rays/s  rmse vs {ref}.exr {rmse(r.image, ref):.4f}")
+              f"({r.samples / cpu / 1e3:7.1f}k per CPU-second)  {r.rays / r.seconds / 1e6:6.2f}M rays/s  "
+              f"rmse vs {ref}.exr {rmse(r.image, ref):.4f}")
     try:
         import mitsuba_ref
         variants = mitsuba_ref.available_variants()
@@ -71,11 +77,15 @@ def main() -> None:
         for network, depth, ref in (("direct", 2, "direct"), ("pathtrace", -1, "full")):
             best = None
             for _ in range(a.repeat):
-                img, t = mitsuba_ref.render(v, a.spp, max_depth=depth)
-                best = (img, t) if best is None or t < best[1] else best
-            sps = 256 * 256 * a.spp / best[1]
+                c0 = time.process_time()
+                img, t = mitsuba_ref.render(v, a.spp, max_depth=depth, warmup=best is None)
+                c = time.process_time() - c0
+                best = (img, t, c) if best is None or t < best[1] else best
+            n = 256 * 256 * a.spp
+            sps, spc = n / best[1], n / best[2]
             print(f"  mitsuba {v:11s} {network:9s}: {best[1]:6.2f}s  {sps / 1e3:8.1f}k samples/s  "
-                  f"rmse vs {ref}.exr {rmse(best[0], ref):.4f}   lightnet/mitsuba = {rows[network] / sps:.2f}x")
+                  f"({spc / 1e3:7.1f}k per CPU-second)  rmse vs {ref}.exr {rmse(best[0], ref):.4f}   "
+                  f"lightnet/mitsuba = {rows[network][0] / sps:.2f}x wall, {rows[network][1] / spc:.2f}x CPU")
 
 
 if __name__ == "__main__":

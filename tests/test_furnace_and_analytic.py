@@ -117,3 +117,22 @@ def test_area_light_matches_lambert_formula(tmp_path, point):
     expected = np.array([0.8, 0.5, 0.2]) / np.pi * e
     # 256k shadow samples: the mean's standard error is far below the 1 % tolerance.
     np.testing.assert_allclose(got.mean(axis=0), expected, rtol=0.01)
+
+
+def test_furnace_with_glass_and_mirror_inside_stays_constant(tmp_path):
+    """Lossless specular objects in a furnace change nothing: camera chains through glass and mirror,
+    NEE blocked by them, and caustic paths counted after specular bounces must balance exactly."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    trimesh.Trimesh(sphere.vertices, sphere.faces[:, ::-1], process=False).export(tmp_path / "inside.obj")
+    doc = {"camera": {"look_at": {"origin": [0, 0, -0.8], "target": [0, 0, 1]}, "fov": 70, "width": 16, "height": 16},
+           "materials": {"m": {"type": "diffuse", "reflectance": RHO}, "glass": {"type": "dielectric", "ior": 1.5},
+                         "mirror": {"type": "mirror"}},
+           "shapes": [{"type": "mesh", "file": "inside.obj", "material": "m", "emitter": {"type": "area", "radiance": LE}},
+                      {"type": "sphere", "center": [-0.2, 0, 0.2], "radius": 0.3, "material": "glass"},
+                      {"type": "sphere", "center": [0.35, 0.1, 0.3], "radius": 0.2, "material": "mirror"}]}
+    sc = load_scene(write_scene(tmp_path, doc))
+    img = render(sc, {"output": "p", "nodes": {"p": {"op": "pathtrace", "params": {"rr_depth": 3}}}}, spp=64)
+    expected = LE / (1 - RHO)
+    assert abs(img.mean() / expected - 1) < 0.02
+    # Pixels looking through the glass sphere see the same constant radiance.
+    assert abs(img[6:10, 8:12].mean() / expected - 1) < 0.05

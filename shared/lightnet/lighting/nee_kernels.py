@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import jit, uniform1
+from ..sampling.jit import jit, stream_base, uniform_at
 
 
 @jit
@@ -45,13 +45,13 @@ def sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c
 
 
 @jit
-def nee_one(r, px, py, pz, nx, ny, nz, key, index, dim, scale, w0, w1, w2, cdf, pmf, area, radiance, n_tri,
+def nee_one(r, px, py, pz, nx, ny, nz, base, dim, scale, w0, w1, w2, cdf, pmf, area, radiance, n_tri,
             t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out):
     """Shadow ray ``r`` toward one sampled emitter point, and its unshadowed contribution
     (w * Le * G / pdf * scale). An invalid sample gets tmax 0 and contribution 0."""
-    u0 = uniform1(key, index, dim)
-    u1 = uniform1(key, index, dim + 1)
-    u2 = uniform1(key, index, dim + 2)
+    u0 = uniform_at(base, dim)
+    u1 = uniform_at(base, dim + 1)
+    u2 = uniform_at(base, dim + 2)
     k, lx, ly, lz, lnx, lny, lnz, pdf_a = sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri,
                                                          t_p0, t_e1, t_e2, t_n, s_c, s_r)
     dx, dy, dz = lx - px, ly - py, lz - pz
@@ -95,8 +95,9 @@ def nee_rays(p, n, key, index, first_dim, samples, weight, cdf, pmf, area, radia
     """
     inv_s = 1.0 / samples
     for i in range(p.shape[0]):
+        base = stream_base(key, index[i])
         for j in range(samples):
-            nee_one(i * samples + j, p[i, 0], p[i, 1], p[i, 2], n[i, 0], n[i, 1], n[i, 2], key, index[i],
+            nee_one(i * samples + j, p[i, 0], p[i, 1], p[i, 2], n[i, 0], n[i, 1], n[i, 2], base,
                     first_dim + 3 * j, inv_s, weight[i, 0], weight[i, 1], weight[i, 2], cdf, pmf, area,
                     radiance, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out)
 

@@ -15,7 +15,7 @@ from .facade import LightOp, Param
 from ..scene.materials import DIFFUSE
 from .light_sampling import add_point_lights
 from .nee_kernels import accumulate_visible
-from .pathtrace_kernels import classify_hits, scatter
+from .pathtrace_kernels import classify_hits, compact, scatter
 from .registry import register
 
 _HARD_MAX_DEPTH = 256  # guarantees termination whatever the roulette draws
@@ -48,7 +48,7 @@ class PathTrace(LightOp):
         n = len(requests)
         out = np.zeros((n, 3))
         # Live path state, compacted every bounce so work shrinks with the surviving paths.
-        row = np.arange(n)
+        row = np.arange(n, dtype=np.int64)
         p = np.ascontiguousarray(requests.position)
         nrm = np.ascontiguousarray(requests.normal)
         wo = np.ascontiguousarray(requests.wo)
@@ -89,7 +89,6 @@ class PathTrace(LightOp):
             nrm, wo = np.empty((m, 3)), np.empty((m, 3))
             classify_hits(h.hit & alive, h.shape, h.ng, np.maximum(h.material, 0), rd, spec, beta, row,
                           sc.shape_radiance, mats.kind, mats.twosided, out, cont, nrm, wo)
-            keep = np.nonzero(cont)[0]
-            row, beta, sid, diffuse_done = row[keep], beta[keep], sid[keep], diffuse_done[keep]
-            p, nrm, wo, mat = h.position[keep], nrm[keep], wo[keep], h.material[keep]
+            row, beta, sid, diffuse_done, p, nrm, wo, mat = compact(cont, row, beta, sid, diffuse_done,
+                                                                    h.position, nrm, wo, h.material)
         return out

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import cosine_dir, jit, uniform1
+from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
 from .nee_kernels import nee_one
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
@@ -33,10 +33,11 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
         is_diff = k == DIFFUSE
         within = max_diff < 0 or diffuse_done[i] < max_diff
         do_nee = is_diff and within and len(cdf) > 0
+        base = stream_base(key, sid[i])
         for j in range(ls):
             r = i * ls + j
             if do_nee:
-                nee_one(r, p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, key, sid[i], dim + 3 * j, inv_ls,
+                nee_one(r, p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, base, dim + 3 * j, inv_ls,
                         beta[i, 0] * albedo_tab[m, 0] * inv_pi, beta[i, 1] * albedo_tab[m, 1] * inv_pi,
                         beta[i, 2] * albedo_tab[m, 2] * inv_pi, cdf, pmf, area, radiance, n_tri,
                         t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, so, sd, stmax, sc)
@@ -49,8 +50,8 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
         if is_diff:
             diffuse_done[i] += 1
         dim2 = dim + 3 * ls
-        u1 = uniform1(key, sid[i], dim2)
-        u2 = uniform1(key, sid[i], dim2 + 1)
+        u1 = uniform_at(base, dim2)
+        u2 = uniform_at(base, dim2 + 1)
         if is_diff:
             dx, dy, dz = cosine_dir(u1, u2, nx, ny, nz)
             beta[i, 0] *= albedo_tab[m, 0]
@@ -75,7 +76,7 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
                     rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
                     rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
                     f = 0.5 * (rs * rs + rp * rp)
-                    if uniform1(key, sid[i], dim2 + 2) >= f:
+                    if uniform_at(base, dim2 + 2) >= f:
                         a = cos_i / eta - cos_t
                         dx, dy, dz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
                         ln = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -87,7 +88,7 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
             spec[i] = True
         if roulette:
             q = min(max(beta[i, 0], beta[i, 1], beta[i, 2]), 0.95)
-            if uniform1(key, sid[i], dim2 + 3) >= q:
+            if uniform_at(base, dim2 + 3) >= q:
                 alive[i] = False
             elif q > 0.0:
                 beta[i, 0] /= q
@@ -133,3 +134,29 @@ def classify_hits(hit, shape, ng, material, rd, spec, beta, rows, shape_radiance
         if k == DIFFUSE and not front:
             gx, gy, gz = -gx, -gy, -gz
         nrm[i, 0], nrm[i, 1], nrm[i, 2] = gx, gy, gz
+
+
+@jit
+def compact(keep, row, beta, sid, diffuse_done, position, nrm, wo, material):
+    """The surviving paths' state, packed in order (one pass instead of eight fancy-index copies)."""
+    n = 0
+    for i in range(keep.shape[0]):
+        n += keep[i]
+    r2 = np.empty(n, row.dtype)
+    b2 = np.empty((n, 3))
+    s2 = np.empty(n, sid.dtype)
+    d2 = np.empty(n, diffuse_done.dtype)
+    p2, n2, w2 = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    m2 = np.empty(n, material.dtype)
+    j = 0
+    for i in range(keep.shape[0]):
+        if not keep[i]:
+            continue
+        r2[j], s2[j], d2[j], m2[j] = row[i], sid[i], diffuse_done[i], material[i]
+        for c in range(3):
+            b2[j, c] = beta[i, c]
+            p2[j, c] = position[i, c]
+            n2[j, c] = nrm[i, c]
+            w2[j, c] = wo[i, c]
+        j += 1
+    return r2, b2, s2, d2, p2, n2, w2, m2

@@ -30,10 +30,22 @@ def mix64(x):
 
 
 @jit
+def stream_base(key, index):
+    """The per-(key, index) half of the hash; hoisted out of loops over dimensions."""
+    return mix64(index ^ key)
+
+
+@jit
+def uniform_at(base, dim):
+    """rng.uniform(key, index, dim) given base = stream_base(key, index)."""
+    h = mix64(base + (np.uint64(dim) + _ONE) * _GOLDEN)
+    return np.float64(h >> np.uint64(11)) * _INV53
+
+
+@jit
 def uniform1(key, index, dim):
     """Same value as rng.uniform(key, index, dim) for one index and dimension."""
-    h = mix64(mix64(index ^ key) + (np.uint64(dim) + _ONE) * _GOLDEN)
-    return np.float64(h >> np.uint64(11)) * _INV53
+    return uniform_at(stream_base(key, index), dim)
 
 
 @jit
