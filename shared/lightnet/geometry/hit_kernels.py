@@ -10,9 +10,11 @@ from ..sampling.jit import jit
 
 
 @jit
-def finish_hits(o, d, tfar, prim_in, tmax, tri_shape, tri_normal, sph_c, sph_r, sph_shape, shape_material,
+def finish_hits(o, d, prim_in, tmax, tri_p0, tri_shape, tri_normal, sph_c, sph_r, sph_shape, shape_material,
                 hit, t, position, ng, shape, prim, material):
-    """Fill the Hits arrays from Embree's (tfar, primID) and an exact test against every sphere."""
+    """Fill the Hits arrays from Embree's primitive ids and an exact test against every sphere.
+
+    The distance to a triangle is that to its plane (Embree already decided the ray hits it)."""
     n = o.shape[0]
     ns = sph_r.shape[0]
     for i in range(n):
@@ -20,8 +22,13 @@ def finish_hits(o, d, tfar, prim_in, tmax, tri_shape, tri_normal, sph_c, sph_r, 
         s = -1
         pr = prim_in[i]
         if pr >= 0:
-            best = tfar[i]
-            s = tri_shape[pr]
+            den = d[i, 0] * tri_normal[pr, 0] + d[i, 1] * tri_normal[pr, 1] + d[i, 2] * tri_normal[pr, 2]
+            if den != 0.0:
+                best = ((tri_p0[pr, 0] - o[i, 0]) * tri_normal[pr, 0] + (tri_p0[pr, 1] - o[i, 1]) * tri_normal[pr, 1]
+                        + (tri_p0[pr, 2] - o[i, 2]) * tri_normal[pr, 2]) / den
+                s = tri_shape[pr]
+            else:
+                pr = -1
         ksel = -1
         for k in range(ns):
             ox, oy, oz = o[i, 0] - sph_c[k, 0], o[i, 1] - sph_c[k, 1], o[i, 2] - sph_c[k, 2]

@@ -17,10 +17,17 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _ONE = np.uint64(1)
 _INV53 = 1.0 / 9007199254740992.0
 
-jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+# nogil: tile threads run kernels in parallel. The default (python) error model is kept on purpose:
+# error_model="numpy" made a light-sampling kernel 15x slower (measured 50 ns against 3 ns a call).
+# cache=True stores compiled code in __pycache__; numba keys it on each function's own file only,
+# so after editing a kernel that others inline, clear *.nbi/*.nbc there (scripts/clear-jit-cache.sh).
+jit = numba.njit(cache=True, nogil=True)
+# For helpers called per ray from other kernels: a non-inlined call passing a dozen arrays costs
+# ~90 ns (measured in nee_rays: 123 ns a ray against 33 ns for the same arithmetic inline).
+jit_inline = numba.njit(cache=True, nogil=True, inline="always")
 
 
-@jit
+@jit_inline
 def mix64(x):
     x = x ^ (x >> np.uint64(30))
     x = x * _C1
@@ -29,26 +36,26 @@ def mix64(x):
     return x ^ (x >> np.uint64(31))
 
 
-@jit
+@jit_inline
 def stream_base(key, index):
     """The per-(key, index) half of the hash; hoisted out of loops over dimensions."""
     return mix64(index ^ key)
 
 
-@jit
+@jit_inline
 def uniform_at(base, dim):
     """rng.uniform(key, index, dim) given base = stream_base(key, index)."""
     h = mix64(base + (np.uint64(dim) + _ONE) * _GOLDEN)
     return np.float64(h >> np.uint64(11)) * _INV53
 
 
-@jit
+@jit_inline
 def uniform1(key, index, dim):
     """Same value as rng.uniform(key, index, dim) for one index and dimension."""
     return uniform_at(stream_base(key, index), dim)
 
 
-@jit
+@jit_inline
 def frame_to_world(lx, ly, lz, nx, ny, nz):
     """Local (x, y, z) around unit normal n to world (Duff et al. 2017 frame, as warp.frame)."""
     sign = 1.0 if nz >= 0.0 else -1.0
@@ -59,7 +66,7 @@ def frame_to_world(lx, ly, lz, nx, ny, nz):
     return (tx * lx + sx * ly + nx * lz, ty * lx + sy * ly + ny * lz, tz * lx + sz * ly + nz * lz)
 
 
-@jit
+@jit_inline
 def cosine_dir(u1, u2, nx, ny, nz):
     r = math.sqrt(u1)
     phi = 2.0 * math.pi * u2
