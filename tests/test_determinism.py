@@ -46,3 +46,33 @@ def test_streams_are_pure_functions_of_index_and_uniform():
     perm = np.random.default_rng(0).permutation(len(idx))[:1000]
     np.testing.assert_array_equal(uniform(key, idx[perm], 1), u[perm, 1])
     assert not np.array_equal(uniform(stream_key(7, "other"), idx[:100], 0), u[:100, 0])
+
+
+def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
+    """The jitted camera rays equal the numpy reference: stratified jitter (+ toroidal shift when spp
+    is not a square), keyed by (seed, pixel, sample)."""
+    import math
+
+    from lightnet.render.camera_kernels import camera_rays
+    from lightnet.render.pixel_samples import pixel_offsets
+
+    cam = cornell_scene.camera
+    key = stream_key(3, "renderer")
+    for spp in (4, 5):
+        x0, y0, w, h = 40, 70, 6, 3
+        ys, xs = np.mgrid[y0:y0 + h, x0:x0 + w]
+        ox, oy, sid = pixel_offsets(key, (ys * cam.width + xs).ravel(), spp)
+        o_ref, d_ref = cam.generate_rays(np.repeat(xs.ravel(), spp) + ox, np.repeat(ys.ravel(), spp) + oy)
+        m = w * h * spp
+        o, d, sid2 = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.uint64)
+        gx = math.ceil(math.sqrt(spp))
+        gy = math.ceil(spp / gx)
+        camera_rays(key, x0, y0, w, h, cam.width, cam.height, spp, gx, gy, gx * gy != spp, cam.tan_x, cam.tan_y,
+                    np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, o, d, sid2)
+        np.testing.assert_array_equal(sid2, sid)
+        np.testing.assert_allclose(d, d_ref, atol=1e-12)
+        np.testing.assert_allclose(o, o_ref)
+    # Each sample of a 2x2-stratified pixel falls in its own quarter.
+    ox, oy, _ = pixel_offsets(key, np.arange(50, dtype=np.uint64), 4)
+    q = (ox >= 0.5).astype(int) + 2 * (oy >= 0.5)
+    assert (np.sort(q.reshape(50, 4), axis=1) == [0, 1, 2, 3]).all()

@@ -6,6 +6,7 @@ It talks to lighting only through the LightOp facade, so the network may be in-p
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -16,10 +17,8 @@ import numpy as np
 
 from ..lighting.bundle import RequestBundle
 from ..sampling.rng import stream_key, uniform
-from ..sampling.warp import dot
 from ..scene.bsdf import scatter_specular
-from ..scene.materials import DIFFUSE
-from .pixel_samples import pixel_offsets
+from .camera_kernels import camera_rays, sort_camera_hits
 from .tiles import Tile, make_tiles
 
 DIM_FRESNEL = 8  # + depth
@@ -74,13 +73,14 @@ class Renderer:
         sc, st = self.scene, self.settings
         cam = sc.camera
         mats = sc.materials
-        ys, xs = np.mgrid[tile.y0:tile.y1, tile.x0:tile.x1]
-        pixel = (ys * cam.width + xs).ravel()
-        ox, oy, sid = pixel_offsets(self.key, pixel, st.spp)
-        px = np.repeat(xs.ravel(), st.spp) + ox
-        py = np.repeat(ys.ravel(), st.spp) + oy
-        o, d = cam.generate_rays(px, py)
-        m = len(sid)
+        m = tile.width * tile.height * st.spp
+        o, d = np.empty((m, 3)), np.empty((m, 3))
+        sid = np.empty(m, dtype=np.uint64)
+        gx = math.ceil(math.sqrt(st.spp))
+        gy = math.ceil(st.spp / gx)
+        camera_rays(self.key, tile.x0, tile.y0, tile.width, tile.height, cam.width, cam.height, st.spp, gx, gy,
+                    gx * gy != st.spp, cam.tan_x, cam.tan_y, np.ascontiguousarray(cam.to_world[:3, :3]),
+                    cam.origin, o, d, sid)
         radiance = np.zeros((m, 3))
         row = np.arange(m)
         beta = np.ones((m, 3))
@@ -91,22 +91,20 @@ class Renderer:
                 break
             h = sc.tracer.intersect(o, d)
             rays += len(row)
-            wo = -d
-            radiance[row] += beta * sc.emitted(h.shape, h.ng, wo)
-            hm = np.maximum(h.material, 0)
-            kind = np.where(h.hit, mats.kind[hm], -1)
-            front = dot(h.ng, wo) > 0
-            diffuse = (kind == DIFFUSE) & (front | mats.twosided[hm])
-            if diffuse.any():
-                i = np.nonzero(diffuse)[0]
-                nrm = np.where(front[i, None], h.ng[i], -h.ng[i])
-                req_parts.append((row[i], beta[i], h.position[i], nrm, wo[i], h.material[i], sid[i]))
-            spec = h.hit & (kind != DIFFUSE)
-            if not spec.any() or depth == st.max_depth - 1:
+            n = len(row)
+            is_req, is_spec = np.empty(n, np.bool_), np.empty(n, np.bool_)
+            nrm = np.empty((n, 3))
+            sort_camera_hits(h.hit, h.shape, h.ng, np.maximum(h.material, 0), d, beta, row, sc.shape_radiance,
+                             mats.kind, mats.twosided, radiance, is_req, nrm, is_spec)
+            i = np.nonzero(is_req)[0]
+            if len(i):
+                req_parts.append((row[i], beta[i], h.position[i], nrm[i], -d[i], h.material[i], sid[i]))
+            if depth == st.max_depth - 1 or not is_spec.any():
                 break
-            i = np.nonzero(spec)[0]
+            i = np.nonzero(is_spec)[0]
+            hm = h.material[i]
             u = uniform(self.key, sid[i], DIM_FRESNEL + depth)
-            new_d, w = scatter_specular(kind[i], mats.albedo[hm[i]], mats.ior[hm[i]], d[i], h.ng[i], u)
+            new_d, w = scatter_specular(mats.kind[hm], mats.albedo[hm], mats.ior[hm], d[i], h.ng[i], u)
             row, beta, sid = row[i], beta[i] * w, sid[i]
             o = sc.offset(h.position[i], h.ng[i], new_d)
             d = new_d
