@@ -56,6 +56,7 @@ def camera_requests(scene, n: int) -> RequestBundle:
 
 def bench_tracing(scene, photons: int, threads: int) -> None:
     print(f"photon tracing ({photons} photons shot, chunk 65536):")
+    make_op(scene, map="global", photons=20_000, setup_threads=1).setup()  # warm caches and imports
     for kind in ("caustic", "global"):
         for t in sorted({1, threads}):
             op = make_op(scene, map=kind, photons=photons, setup_threads=t)
@@ -81,7 +82,7 @@ def bench_lookups(scene, photons: int, n_requests: int) -> None:
         op.compute(b)
         s = time.perf_counter() - t0
         print(f"  {kind:8s} k={k:3d} r<={radius}: {len(b) / s / 1e3:8.1f} k lookups/s  | map: {m} photons, "
-              f"arrays+tree copies {op.map.nbytes() / m:.1f} B/photon, RSS growth {grown / m:.1f} B/photon")
+              f"{op.map.nbytes() / m:.1f} B/photon (arrays + kd-tree), RSS growth {grown / m:.1f} B/photon")
 
 
 def bench_render(photon_counts: list[int], spp: int, threads: int) -> None:

@@ -11,16 +11,16 @@ nodes:
     params: {samples: 1}
   caustics:
     op: photonmap
-    params: {map: caustic, photons: 200000, k: 100, max_radius: 0.05, filter: cone}
+    params: {map: caustic, photons: 100000, k: 100, max_radius: 0.05, filter: cone}
   global:
     op: photonmap
-    params: {map: global, exclude_direct: true, photons: 200000, k: 100, max_radius: 0.2, filter: cone}
+    params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: 0.2, filter: cone}
   gather:
     op: combine
     inputs: [direct, global]
   indirect:
     op: irradiance_gradients
-    params: {a: 0.15, M: 12, N: 36}
+    params: {a: 0.4, M: 6, N: 18}
     inputs: [gather]
   total:
     op: combine

@@ -316,6 +316,22 @@ def test_compute_is_a_pure_function_of_each_request():
     out[perm] = parts
     assert np.array_equal(whole, out)
     assert whole.min() >= 0 and whole.max() > 0
+    # Under the boxes the camera saw nothing: those requests must have taken the fallbacks.
+    assert op.stats.get("fallback_records", 0) > 0 and op.stats.get("relaxed_lookups", 0) > 0
+
+
+def test_camera_seeing_nothing_leaves_an_empty_cache_and_fallbacks_work():
+    sc = wall_scene()
+    sc.camera.to_world = np.diag([1.0, 1.0, -1.0, 1.0])  # looks down -z from below everything: sees nothing
+    sc.camera.to_world[:3, 3] = [0, 0, -10]
+    sc.camera.origin = sc.camera.to_world[:3, 3].copy()
+    op = make_op(sc, direct_op(sc), M=4, N=12, setup_threads=1)
+    op.setup()
+    assert len(op.cache) == 0
+    b = RequestBundle(np.array([[0.1, 0.4, 0.0]]), np.array([[0, 0, 1.0]]), np.array([[0, 0, 1.0]]),
+                      np.zeros(1, np.int32), np.array([7], dtype=np.uint64))
+    out = op.compute(b)
+    assert (out > 0).all() and np.array_equal(out, op.compute(b))
 
 
 def test_image_identical_for_one_thread_or_several():
@@ -365,3 +381,20 @@ def test_cornell_mean_matches_full_reference():
     img = Renderer(sc, net, RenderSettings(spp=2, threads=2)).render().image
     rel = img.mean(axis=(0, 1)) / ref.mean(axis=(0, 1)) - 1
     assert np.abs(rel).max() < 0.02, rel
+
+
+def test_gi_preset_mean_matches_full_reference():
+    if not FULL.exists():
+        pytest.skip("reference image not present")
+    if get_op("photonmap") is None:
+        pytest.skip("photonmap op not available")
+    ref = _read(FULL)
+    sc = make_scene(yaml.safe_load(CORNELL.read_text()))
+    net = build_network(load_manifest("gi"), sc)
+    net.setup()
+    img = Renderer(sc, net, RenderSettings(spp=2, threads=2)).render().image
+    rel = img.mean(axis=(0, 1)) / ref.mean(axis=(0, 1)) - 1
+    assert np.abs(rel).max() < 0.02, rel
+    # The cache must carry a real share of the light: without it the image is direct light only.
+    ig = net.nodes["indirect"]
+    assert len(ig.cache) > 100 and ig.stats["records"] == len(ig.cache)

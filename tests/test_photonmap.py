@@ -17,6 +17,7 @@ from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.kdtree_estimate import PhotonMap
 from lightnet.lighting.photon_tracing import emit
 from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.lighting.registry import get_op
 from lightnet.network import build_network, load_manifest, parse_manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene
@@ -31,7 +32,7 @@ FULL_REF = REPO.parent / "shared" / "reference" / "cornell-box" / "full.exr"
 # Where the line from the light's centre (0, 0.99, 0) through the glass sphere's centre
 # (0.35, -0.45, 0.35) meets the floor: the middle of the glass sphere's caustic.
 CAUSTIC_CENTER = np.array([0.35, -1.0, 0.35]) + (1.0 - 0.45) / 1.44 * np.array([0.35, 0.0, 0.35])
-CAUSTIC_RADIUS = 0.15
+CAUSTIC_RADIUS = 0.2
 
 
 # Helpers -------------------------------------------------------------------------------------
@@ -86,12 +87,14 @@ def closed_box(tmp_path: Path, albedo, radiance: float, intensity: float) -> Sce
     return load_scene(p)
 
 
-def render(scene, manifest, spp: int, aovs: bool = False, seed: int = 0):
+def render(scene, manifest, spp: int, aovs: bool = False, seed: int = 0, keep: bool = False):
+    """Render with a freshly built network; ``keep`` returns the network open for more requests."""
     net = build_network(manifest, scene, memo=aovs, seed=seed)
     net.setup()
     res = Renderer(scene, net, RenderSettings(spp=spp, seed=seed, threads=2, aovs=aovs)).render()
-    net.close()
-    return res
+    if not keep:
+        net.close()
+    return res, net
 
 
 def caustic_mask(scene) -> np.ndarray:
@@ -141,9 +144,12 @@ def test_params_validated():
         assert {"direct", "photonmap", "combine"} <= ops
 
 
-def test_exclude_direct_rejected_on_caustic_map(cornell_scene):
+def test_exclude_direct_rejected_on_caustic_map():
+    sc = small_scene(CORNELL, 8)
     with pytest.raises(ValueError, match="exclude_direct"):
-        make_op(cornell_scene, map="caustic", exclude_direct=True)
+        make_op(sc, map="caustic", exclude_direct=True)
+    with pytest.raises(RuntimeError, match="before setup"):
+        make_op(sc, map="caustic").compute(floor_bundle(np.zeros((1, 3))))
 
 
 def test_lighting_layer_imports_no_service_modules():
@@ -279,29 +285,51 @@ def test_density_estimate_sparse_uses_max_radius():
 @pytest.fixture(scope="module")
 def caustic_images():
     sc = small_scene(CAUSTICS, 64)
-    photon = render(sc, load_manifest("caustics"), spp=16, aovs=True)
-    reference = render(sc, load_manifest(REPO / "examples" / "caustics" / "reference.yaml"), spp=1024)
-    return sc, photon, reference
+    photon, net = render(sc, load_manifest("caustics"), spp=32, aovs=True, keep=True)
+    reference, _ = render(sc, load_manifest(REPO / "examples" / "caustics" / "reference.yaml"), spp=256)
+    return sc, photon, reference, net
 
 
-def test_caustics_match_pathtrace(caustic_images):
-    """caustics.yaml against pathtrace with max_diffuse_bounces 1 (the same light paths):
-    image mean within 2% per channel, mean over the caustic under the glass sphere within 10%."""
-    sc, photon, reference = caustic_images
-    a, b = photon.image, reference.image
-    rel = a.mean(axis=(0, 1)) / b.mean(axis=(0, 1)) - 1
+def test_caustics_match_pathtrace_image_mean(caustic_images):
+    """caustics.yaml against pathtrace with max_diffuse_bounces 1 (the same light paths): image mean
+    within 2% per channel. (Noise of the two 64x64 renders here is a few tenths of a percent.)"""
+    _, photon, reference, _ = caustic_images
+    rel = photon.image.mean(axis=(0, 1)) / reference.image.mean(axis=(0, 1)) - 1
     assert np.all(np.abs(rel) < 0.02), rel
-    mask = caustic_mask(sc)
-    assert mask.sum() > 20
-    ra, rb = a[mask].mean(axis=0), b[mask].mean(axis=0)
-    # The caustic must be there at all: several times brighter than the floor around the shadow.
-    assert rb.mean() > 3 * b[-8:, :8].mean()
-    rel = ra / rb - 1
+
+
+def test_caustic_region_matches_pathtrace(caustic_images):
+    """Mean brightness over the glass sphere's caustic within 10% of pathtrace (max_diffuse_bounces
+    1). Evaluated at 1200 floor points of the caustic disc (seen from the camera) rather than pixels,
+    so that 256 path samples per point put the reference's noise near 1%, far below the bound."""
+    sc, _, _, net = caustic_images
+    rng = np.random.default_rng(3)
+    r = CAUSTIC_RADIUS * np.sqrt(rng.uniform(size=1200))
+    phi = rng.uniform(0, 2 * np.pi, 1200)
+    pts = CAUSTIC_CENTER + np.column_stack([r * np.cos(phi), np.zeros(1200), r * np.sin(phi)])
+    wo = sc.camera.origin - pts
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    n = len(pts)
+    floor_mat = sc.shape_material[sc.shape_names.index("floor")]
+    b = RequestBundle(pts, np.tile([0.0, 1.0, 0.0], (n, 1)), wo, np.full(n, floor_mat, np.int32),
+                      np.arange(n, dtype=np.uint64))
+    photon = net.nodes["total"].compute(b).mean(axis=0)
+    caustic = net.nodes["caustic"].compute(b).mean(axis=0)
+    spp = 256
+    rep = RequestBundle(np.repeat(pts, spp, 0), np.repeat(b.normal, spp, 0), np.repeat(wo, spp, 0),
+                        np.repeat(b.material, spp), np.arange(n * spp, dtype=np.uint64))
+    cls = get_op("pathtrace")
+    params = {k: p.default for k, p in cls.PARAMS.items()} | {"max_diffuse_bounces": 1}
+    pt = cls(sc, params, [], NodeContext(name="pathtrace", seed=0))
+    ref = pt.compute(rep).mean(axis=0)
+    # The region really is a caustic: most of its light comes through the glass sphere.
+    assert np.all(caustic > 0.8 * photon)
+    rel = photon / ref - 1
     assert np.all(np.abs(rel) < 0.10), rel
 
 
 def test_caustic_aov_is_the_caustic_alone(caustic_images):
-    sc, photon, _ = caustic_images
+    sc, photon, _, _ = caustic_images
     aov = photon.aovs
     assert set(aov) == {"direct", "caustic", "total"}
     np.testing.assert_allclose(aov["total"], aov["direct"] + aov["caustic"], rtol=1e-9, atol=1e-12)
@@ -319,8 +347,40 @@ def test_photon_gi_matches_full_reference():
     from lightnet.io import read_exr
     ref = read_exr(FULL_REF)[0]
     sc = small_scene(CORNELL, 64)
-    img = render(sc, load_manifest("photon-gi"), spp=16).image
+    img = render(sc, load_manifest("photon-gi"), spp=16)[0].image
     # With a box pixel filter, a 64x64 pixel is exactly the mean of its 4x4 block at 256x256.
     ref64 = ref.reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
+    rel = img.mean(axis=(0, 1)) / ref64.mean(axis=(0, 1)) - 1
+    assert np.all(np.abs(rel) < 0.05), rel
+
+
+def test_cli_aovs_write_the_caustic_layer(tmp_path):
+    from lightnet.cli import main
+    from lightnet.io import read_exr
+    doc = yaml.safe_load(CAUSTICS.read_text())
+    doc["camera"]["width"] = doc["camera"]["height"] = 24
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "c.exr"
+    assert main(["render", str(scene), "--network", "caustics", "--spp", "2", "--aovs", "-o", str(out),
+                 "-q", "--threads", "1"]) == 0
+    _, layers = read_exr(out)
+    assert {"direct", "caustic", "total"} <= set(layers)
+    assert layers["caustic"].max() > 0
+    np.testing.assert_allclose(layers["total"], layers["direct"] + layers["caustic"], rtol=1e-5, atol=1e-6)
+
+
+def test_global_map_alone_gives_full_illumination():
+    """A global map of every diffuse hit, visualized directly with no `direct` node, carries all of
+    L D (S|D)* D: its image mean must match full.exr within 5% per channel. Direct light is
+    22-24% of this image's mean and indirect 13-33% (R, G, B; photon-gi's AOVs at 256x256), so a
+    map that lost either fails."""
+    if not FULL_REF.exists():
+        pytest.skip(f"{FULL_REF} not present beside the checkout")
+    from lightnet.io import read_exr
+    ref64 = read_exr(FULL_REF)[0].reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
+    man = parse_manifest({"output": "g", "nodes": {"g": {"op": "photonmap", "params": {
+        "map": "global", "photons": 500_000, "k": 200, "max_radius": 0.2}}}})
+    img = render(small_scene(CORNELL, 64), man, spp=4)[0].image
     rel = img.mean(axis=(0, 1)) / ref64.mean(axis=(0, 1)) - 1
     assert np.all(np.abs(rel) < 0.05), rel

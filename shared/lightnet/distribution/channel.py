@@ -111,6 +111,7 @@ class Channel:
         last = b"0-0"
         backoff = Backoff()
         last_trim = last_check = time.monotonic()
+        untrimmed = False
         while not self._stop.is_set():
             try:
                 resp = self.r.xread({self.reply_stream: last}, count=256, block=250)
@@ -124,10 +125,11 @@ class Channel:
             for _, entries in resp or ():
                 for eid, fields in entries:
                     last = eid
+                    untrimmed = True
                     self._complete(fields.get(b"b"))
             now = time.monotonic()
-            if resp and now - last_trim > 0.5:
-                last_trim = now
+            if untrimmed and now - last_trim > 0.5:
+                last_trim, untrimmed = now, False
                 try:  # drop replies already read, so the reply stream stays short
                     self.r.xtrim(self.reply_stream, minid=last, approximate=False)
                 except redis.RedisError:

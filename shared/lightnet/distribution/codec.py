@@ -48,6 +48,8 @@ class Header:
 
 @dataclass
 class Message:
+    """A decoded message: its header, its named arrays and its small plain metadata."""
+
     header: Header
     arrays: dict[str, np.ndarray]
     meta: dict[str, Any]

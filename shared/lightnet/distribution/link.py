@@ -29,6 +29,7 @@ def connect(url: str, socket_timeout: float = 15.0) -> redis.Redis:
         raise ClusterError(f"cluster URL must start with redis://, rediss:// or unix://, got {url!r}")
     return redis.Redis.from_url(
         url, decode_responses=False, socket_timeout=socket_timeout, socket_connect_timeout=3.0,
+        socket_read_size=1 << 20,  # bundles are hundreds of kB: fewer, larger reads
         retry=Retry(ExponentialBackoff(cap=0.5, base=0.02), 4),
         retry_on_error=[redis.ConnectionError, redis.TimeoutError], health_check_interval=30)
 

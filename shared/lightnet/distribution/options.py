@@ -12,7 +12,7 @@ class ClusterOptions:
     """How bundles are packed, routed and recovered; one value per session."""
 
     window: int = 3                  # bundles in flight per target (the paper's W)
-    max_requests: int = 1024         # requests per bundle
+    max_requests: int = 4096         # requests per bundle (vectorised ops lose speed below ~4k)
     max_wait: float = 0.002          # seconds a bundle waits to fill
     preferred: int = 4096            # a replica's preferred bundle size (the mux splits larger ones)
     strategy: str = "least-depth"    # least-depth | round-robin | shared
@@ -30,8 +30,15 @@ class ClusterOptions:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ClusterOptions":
-        known = {f.name: f.type for f in fields(cls)}
-        opts = cls(**{k: v for k, v in (d or {}).items() if k in known})
+        from .link import ClusterError
+        if not isinstance(d, dict):
+            raise ClusterError("options: expected a mapping of option names to values")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ClusterError(f"options: unknown option(s) {', '.join(map(str, unknown))} "
+                               f"(known: {', '.join(sorted(known))})")
+        opts = cls(**d)
         opts.check()
         return opts
 
@@ -45,5 +52,11 @@ class ClusterOptions:
             v = getattr(self, k)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ClusterError(f"{k}: must be a positive integer, got {v!r}")
-        if not isinstance(self.max_wait, (int, float)) or self.max_wait < 0:
-            raise ClusterError(f"max_wait: must be a non-negative number, got {self.max_wait!r}")
+        for k in ("max_wait", "reply_timeout", "ready_timeout"):
+            v = getattr(self, k)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v >= 0:
+                raise ClusterError(f"{k}: must be a non-negative number, got {v!r}")
+        for k in ("max_bytes", "setup_max_bytes"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1024:
+                raise ClusterError(f"{k}: must be an integer >= 1024, got {v!r}")

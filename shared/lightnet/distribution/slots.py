@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Callable
 
 import redis
 
@@ -52,5 +53,5 @@ class SlotWatch:
                     pass  # keep the last view rather than declare everyone dead
             return list(self._held)
 
-    def alive(self, i: int):
+    def alive(self, i: int) -> Callable[[], bool]:
         return lambda: self.held()[i]

@@ -35,6 +35,8 @@ class PermanentError(Exception):
 
 @dataclass
 class Delivery:
+    """One stream entry handed to a handler; ``delivered`` counts its deliveries so far."""
+
     stream: str
     entry_id: bytes
     fields: dict

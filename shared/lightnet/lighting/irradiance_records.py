@@ -1,9 +1,5 @@
-"""Irradiance records (Ward & Heckbert 1992) as a struct of arrays, their spatial index, and the
-hemisphere estimator that makes them.
-
-The index keeps records in levels by validity radius (a * R, powers of two), one cKDTree per
-level, so a lookup only pairs a point with records whose own radius can reach it: a record with
-a small R in a corner never forces every point of the scene to test it.
+"""Irradiance records (Ward & Heckbert 1992) as a struct of arrays, the hemisphere estimator that
+makes them, and the index that interpolates from them (a linear octree, irradiance_octree.py).
 """
 
 from __future__ import annotations
@@ -11,9 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..sampling.warp import frame
+from .irradiance_octree import RecordOctree
 
 
 @dataclass
@@ -47,7 +43,8 @@ class Records:
 
 # --- hemisphere estimator -------------------------------------------------------------------------
 
-def stratified_directions(normal: np.ndarray, u1: np.ndarray, u2: np.ndarray, M: int, N: int):
+def stratified_directions(normal: np.ndarray, u1: np.ndarray, u2: np.ndarray, M: int,
+                          N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cosine-distributed directions, one per (theta stratum j, phi stratum k).
 
     normal: (B,3); u1, u2: (B,M,N) jitters. Returns world directions (B,M,N,3), cos theta and
@@ -67,7 +64,7 @@ def stratified_directions(normal: np.ndarray, u1: np.ndarray, u2: np.ndarray, M:
 
 
 def record_estimates(normal: np.ndarray, d: np.ndarray, cos_t: np.ndarray, sin_t: np.ndarray,
-                     L: np.ndarray, dist: np.ndarray):
+                     L: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """E, harmonic mean distance and both gradients from one stratified hemisphere per record.
 
     normal (B,3); d (B,M,N,3) directions; cos_t, sin_t (B,M,N) of those directions;
@@ -118,103 +115,49 @@ def record_estimates(normal: np.ndarray, d: np.ndarray, cos_t: np.ndarray, sin_t
     return E, R, grad_r, grad_t
 
 
-# --- interpolation and index ----------------------------------------------------------------------
-
-def interpolation_weights(p: np.ndarray, n: np.ndarray, rp: np.ndarray, rn: np.ndarray, rR: np.ndarray):
-    """Ward's weight w = 1 / (|P - P_i| / R_i + sqrt(1 - N . N_i)) for paired rows (inf at e == 0)."""
-    e = np.linalg.norm(p - rp, axis=1) / rR + np.sqrt(np.maximum(0.0, 1.0 - np.einsum("ij,ij->i", n, rn)))
-    with np.errstate(divide="ignore"):
-        return 1.0 / e
-
+# --- index --------------------------------------------------------------------------------------
 
 class RecordIndex:
-    """All records of a cache plus a spatial index over them, in levels by validity radius.
+    """All records of a cache plus a spatial index over them (a linear octree per threshold).
 
-    ``lookup`` is vectorized over a bundle: every (point, record) pair within the record's radius
-    comes out of one sparse kd-tree join per level, then filtering and weighted sums are numpy.
+    ``interpolate`` is Ward's weighted average with both gradient corrections, vectorized over a
+    bundle in one jitted pass (irradiance_octree). Thresholds other than ``a`` (the relaxed
+    fallback) get their own octree, built on first use; building is a pure function of the
+    records, so concurrent first uses build identical tables.
     """
 
     def __init__(self, a: float, behind_tolerance: float = 0.05):
         self.a = float(a)
         self.behind_tolerance = behind_tolerance
         self.records = Records.empty()
-        self._levels: list[tuple[np.ndarray, cKDTree, float]] = []
+        self._trees: dict[float, RecordOctree] = {}
 
     def __len__(self) -> int:
         return len(self.records)
 
     def insert(self, recs: Records) -> None:
-        """Append records and rebuild the levels (records arrive in batches, so this is rare)."""
+        """Append records; octrees are rebuilt on the next lookup (records arrive in batches)."""
         self.records = Records.concat([self.records, recs])
-        self._rebuild()
+        self._trees = {}
 
-    def _rebuild(self) -> None:
-        r = self.records
-        self._levels = []
-        if not len(r):
-            return
-        radius = self.a * r.R
-        lvl = np.ceil(np.log2(radius / radius.min() + 1e-12)).astype(int)
-        for L in np.unique(lvl):
-            idx = np.nonzero(lvl == L)[0]
-            self._levels.append((idx, cKDTree(r.position[idx]), float(radius[idx].max())))
-
-    def pairs(self, p: np.ndarray, n: np.ndarray, a: float):
-        """(point row, record index, weight) of every record counting at a point under threshold ``a``."""
-        if not len(self.records) or not len(p):
-            z = np.zeros(0, dtype=np.int64)
-            return z, z, np.zeros(0)
-        r = self.records
-        # The join's radius is the level's largest a*R; relaxed lookups (a > self.a) scale it.
-        scale = a / self.a
-        qt = cKDTree(p)
-        pi_parts, ri_parts = [], []
-        for idx, tree, rad in self._levels:
-            m = qt.sparse_distance_matrix(tree, rad * scale, output_type="ndarray")
-            if len(m):
-                pi_parts.append(m["i"].astype(np.int64))
-                ri_parts.append(idx[m["j"]])
-        if not pi_parts:
-            z = np.zeros(0, dtype=np.int64)
-            return z, z, np.zeros(0)
-        pi = np.concatenate(pi_parts)
-        ri = np.concatenate(ri_parts)
-        w = interpolation_weights(p[pi], n[pi], r.position[ri], r.normal[ri], r.R[ri])
-        # "Not behind": a record lying in front of P (P hidden below its surface) must not count.
-        d = np.einsum("ij,ij->i", p[pi] - r.position[ri], 0.5 * (n[pi] + r.normal[ri]))
-        ok = (w > 1.0 / a) & (d >= -self.behind_tolerance * a * r.R[ri])
-        return pi[ok], ri[ok], w[ok]
+    def tree(self, a: float) -> RecordOctree:
+        t = self._trees.get(a)
+        if t is None:
+            t = RecordOctree(self.records.position, self.records.R, a)
+            self._trees = {**self._trees, a: t}
+        return t
 
     def covered(self, p: np.ndarray, n: np.ndarray, a: float | None = None) -> np.ndarray:
-        pi, _, _ = self.pairs(p, n, self.a if a is None else a)
-        cov = np.zeros(len(p), dtype=bool)
-        cov[pi] = True
-        return cov
+        """True where at least one record counts (w > 1/a and not behind)."""
+        a = self.a if a is None else float(a)
+        if not len(self.records):
+            return np.zeros(len(p), dtype=bool)
+        return self.tree(a).query(p, n, self.records, a, self.behind_tolerance, want_value=False)[1]
 
-    def interpolate(self, p: np.ndarray, n: np.ndarray, a: float | None = None):
+    def interpolate(self, p: np.ndarray, n: np.ndarray, a: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Gradient-corrected weighted average E(P) (n,3) and a covered mask (n,)."""
-        a = self.a if a is None else a
-        pi, ri, w = self.pairs(p, n, a)
-        r = self.records
-        m = len(p)
-        cov = np.zeros(m, dtype=bool)
-        cov[pi] = True
-        if not len(pi):
-            return np.zeros((m, 3)), cov
-        # A request exactly at a record (w = inf) takes that record alone.
-        exact = ~np.isfinite(w)
-        if exact.any():
-            has_exact = np.zeros(m, dtype=bool)
-            has_exact[pi[exact]] = True
-            keep = exact | ~has_exact[pi]
-            pi, ri, w = pi[keep], ri[keep], np.where(exact[keep], 1.0, w[keep])
-        cr = np.cross(r.normal[ri], n[pi])
-        dp = p[pi] - r.position[ri]
-        e = (r.E[ri] + np.einsum("kcx,kx->kc", r.grad_r[ri], cr) + np.einsum("kcx,kx->kc", r.grad_t[ri], dp))
-        num = np.zeros((m, 3))
-        for c in range(3):  # loops over colour channels
-            num[:, c] = np.bincount(pi, weights=w * e[:, c], minlength=m)
-        den = np.bincount(pi, weights=w, minlength=m)
-        out = np.where(cov[:, None], num / np.where(den > 0, den, 1.0)[:, None], 0.0)
-        # Extrapolating gradients can overshoot below zero; irradiance cannot be negative.
-        return np.maximum(out, 0.0), cov
+        a = self.a if a is None else float(a)
+        if not len(self.records):
+            return np.zeros((len(p), 3)), np.zeros(len(p), dtype=bool)
+        E, cov, _ = self.tree(a).query(p, n, self.records, a, self.behind_tolerance)
+        return E, cov

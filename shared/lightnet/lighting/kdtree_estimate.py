@@ -13,21 +13,27 @@ class PhotonMap:
     """Photons (position, travel direction, RGB power) and a kd-tree over their positions."""
 
     def __init__(self, position: np.ndarray, direction: np.ndarray, power: np.ndarray):
-        self.position = np.ascontiguousarray(position, dtype=np.float32).reshape(-1, 3)
-        self.direction = np.ascontiguousarray(direction, dtype=np.float32).reshape(-1, 3)
-        self.power = np.ascontiguousarray(power, dtype=np.float32).reshape(-1, 3)
+        position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+        # Direction and power side by side: a lookup gathers each neighbour's 6 floats in one go.
+        self._dir_pow = np.hstack([np.asarray(direction, dtype=np.float32).reshape(-1, 3),
+                                   np.asarray(power, dtype=np.float32).reshape(-1, 3)])
+        self.direction = self._dir_pow[:, :3]
+        self.power = self._dir_pow[:, 3:]
         # balanced_tree=False builds by sliding midpoint: much faster than median splits and
         # deterministic for the same input order.
-        self.tree = cKDTree(self.position.astype(np.float64), balanced_tree=False) if len(self) else None
+        self.tree = cKDTree(position, balanced_tree=False) if len(position) else None
+        # The tree keeps the float64 points; holding them once saves 12 bytes a photon.
+        self.position = self.tree.data if self.tree is not None else position
 
     def __len__(self) -> int:
         return len(self.position)
 
     def nbytes(self) -> int:
-        """Bytes of the photon arrays plus the tree's own copies of points and indices (nodes not counted)."""
-        n = self.position.nbytes + self.direction.nbytes + self.power.nbytes
+        """Bytes held per map: points (in the tree), directions, powers, the tree's index array and
+        its nodes (scipy's ckdtreenode is 9 machine words)."""
+        n = self.position.nbytes + self._dir_pow.nbytes
         if self.tree is not None:
-            n += self.tree.data.nbytes + self.tree.indices.nbytes
+            n += self.tree.indices.nbytes + 72 * self.tree.size
         return n
 
     def flux_density(self, p: np.ndarray, n: np.ndarray, k: int, max_radius: float,
@@ -56,7 +62,8 @@ class PhotonMap:
             # Coincident photons could make r zero; the floor keeps the estimate finite.
             r = np.maximum(np.where(full, dist[:, -1], max_radius), 1e-12)
             safe = np.where(found, ind, 0)
-            facing = np.einsum("ijk,ik->ij", self.direction[safe], n[a:b]) < 0
+            g = self._dir_pow[safe]
+            facing = np.einsum("ijk,ik->ij", g[..., :3], n[a:b].astype(np.float32)) < 0
             use = found & facing
             d = np.where(found, dist, 0.0)
             rr = r[:, None]
@@ -68,6 +75,6 @@ class PhotonMap:
                 w = use * 2.0 * (1.0 - (d / rr) ** 2)
             else:
                 raise ValueError(f"unknown filter {filter!r} (known: {', '.join(FILTERS)})")
-            flux = np.einsum("ij,ijc->ic", w, self.power[safe].astype(np.float64))
+            flux = (w[:, None, :] @ g[..., 3:].astype(np.float64))[:, 0]
             out[a:b] = flux / (np.pi * r * r)[:, None]
         return out

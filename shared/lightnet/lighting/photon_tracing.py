@@ -22,12 +22,6 @@ DIM_BOUNCE0, DIMS_PER_BOUNCE = 5, 3   # per bounce: direction u1 (or Fresnel), d
 CAUSTIC, GLOBAL = "caustic", "global"
 
 
-def scene_power(scene) -> float:
-    """Total emitted flux (mean over RGB) of all area and point lights."""
-    p = scene.area_lights.total_power if scene.area_lights.count else 0.0
-    return p + (scene.point_lights.total_power if scene.point_lights.count else 0.0)
-
-
 def emit(scene, key: np.uint64, index: np.ndarray, total: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Origins, directions and RGB powers of photons ``index`` out of ``total``.
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import random
 import socket
 import threading
 import time
@@ -84,6 +85,7 @@ class ServiceWorker:
         self.poll = poll
         self.announce = announce  # an in-process renderer is no service other coordinators may count on
         self.sessions: dict[str, Joined] = {}
+        self._ignored: set[str] = set()     # sessions whose record this worker cannot serve
         self.stopped = threading.Event()
 
     def join(self, rec: S.SessionRecord) -> Joined:
@@ -107,9 +109,14 @@ class ServiceWorker:
                 log.warning("%s %s: Redis unreachable (%s); retrying", self.kind, self.id, exc)
                 backoff.sleep(self.stopped)
                 continue
-            self.stopped.wait(self.poll)
+            self.stopped.wait(self.poll * (0.75 + random.random() / 2))  # jitter: workers take turns
         for sid in list(self.sessions):
             self._leave(sid)
+        if self.announce:
+            try:  # gone now, not in 3 s: coordinators must not wait for a renderer that left
+                self.r.delete(K.worker_alive(self.kind, self.id))
+            except (ConnectionErrors + (OSError,)):
+                pass
 
     def step(self) -> None:
         if self.announce:
@@ -125,10 +132,13 @@ class ServiceWorker:
                 continue
             j = self.sessions.get(sid)
             if j is None:
+                if sid in self._ignored:
+                    continue
                 try:
                     rec = S.read(self.r, sid)
                 except ClusterError as exc:
                     log.warning("%s %s: ignoring session: %s", self.kind, self.id, exc)
+                    self._ignored.add(sid)
                     continue
                 if rec is None:
                     continue

@@ -29,7 +29,7 @@ from ..distribution.codec import CodecError, decode
 from ..distribution.link import ClusterError, ConnectionErrors, connect
 from ..distribution.options import ClusterOptions
 from ..network.manifest import Manifest
-from ..render import Renderer, RenderResult, RenderSettings, Tile
+from ..render import Renderer, RenderResult, RenderSettings
 from ..render.renderer import TileResult
 from . import session as S
 from .renderer_worker import RendererWorker, encode_tile
@@ -84,60 +84,95 @@ class Coordinator:
         self.last_session: str | None = None
         self.last_report: dict = {}
 
+    def open(self, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path) -> "ClusterSession":
+        """Publish a session; frames can then be rendered in it until ``close()``."""
+        return ClusterSession(self, scene, manifest, settings, Path(scene_path))
+
     def render(self, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path,
                progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
-        t0 = time.perf_counter()
-        r, o = self.r, self.options
+        """One frame in a fresh session, with the paper's phase timings in ``result.phases``."""
+        s = self.open(scene, manifest, settings, scene_path)
         try:
-            r.ping()
-        except ConnectionErrors as exc:
-            raise ClusterError(f"cannot reach Redis at {self.url}: {exc}") from None
-        sid = S.new_session_id(manifest.name)
-        self.last_session = sid
-        keys = S.SessionKeys(sid)
-        digest = store_scene(r, Path(scene_path))
-        rec = S.make_record(sid, manifest, digest, settings, o)
-        S.publish(r, rec, manifest, self.session_ttl_ms)
-        beat = _Heartbeat(r, keys.record, self.session_ttl_ms)
-        local = None
-        phases: dict[str, float] = {}
-        try:
-            phases["session setup"] = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            slots = S.cluster_slots(manifest, o)
-            reports = self._wait_ready(keys, slots, beat, "lighting")
-            phases["scene parsing"] = max([v.get("scene_seconds", 0.0) for v in reports.values()] or [0.0])
-            r.hset(keys.state, "lighting", "ready")
-            phases["lighting setup"] = time.perf_counter() - t1
-            t2 = time.perf_counter()
-            use_local = self.local_renderer
-            if use_local is None:
-                use_local = not any(True for _ in r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000))
-            if use_local:
-                local = RendererWorker(self.url, name=f"local-renderer-{os.getpid()}-{sid[-4:]}", session=sid,
-                                       scene=scene, threads=settings.threads, poll=0.02, announce=False)
-                threading.Thread(target=local.run, name="local-renderer", daemon=True).start()
-            rreports = self._wait_ready(keys, None, beat, "renderer")
-            phases["renderer setup"] = time.perf_counter() - t2
-            t3 = time.perf_counter()
-            result = self._frame(scene, settings, keys, beat, progress)
-            phases["render frame"] = time.perf_counter() - t3
-            result.phases = phases
-            self.last_report = {"session": sid, "lighting": reports, "renderers": rreports}
+            s.wait_ready()
+            result = s.render_frame(progress)
+            result.phases = {**s.phases, "render frame": result.seconds}
+            self.last_report = s.report
             return result
         finally:
-            beat.stop()
-            if local is not None:
-                local.stop()
-            try:
-                S.end(r, sid)
-            except redis.RedisError:
-                pass
+            s.close()
 
-    def _wait_ready(self, keys, slots: list[str] | None, beat: _Heartbeat, what: str) -> dict:
-        deadline = time.monotonic() + self.options.ready_timeout
+
+class ClusterSession:
+    """One published network: synchronization points, frames, teardown."""
+
+    def __init__(self, coord: Coordinator, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path):
+        t0 = time.perf_counter()
+        self.coord, self.r, self.options = coord, coord.r, coord.options
+        self.scene, self.manifest, self.settings = scene, manifest, settings
+        try:
+            self.r.ping()
+        except ConnectionErrors as exc:
+            raise ClusterError(f"cannot reach Redis at {coord.url}: {exc}") from None
+        self.sid = S.new_session_id(manifest.name)
+        coord.last_session = self.sid
+        self.keys = S.SessionKeys(self.sid)
+        digest = store_scene(self.r, scene_path)
+        rec = S.make_record(self.sid, manifest, digest, settings, self.options)
+        S.publish(self.r, rec, manifest, coord.session_ttl_ms)
+        self.beat = _Heartbeat(self.r, self.keys.record, coord.session_ttl_ms)
+        self.local: RendererWorker | None = None
+        self.frames = 0
+        self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
+        self.report: dict = {"session": self.sid}
+
+    def wait_ready(self) -> dict[str, float]:
+        """Sync point 1 (every replica set up), then sync point 2 (a renderer ready)."""
+        t1 = time.perf_counter()
+        reports = self._wait_ready(S.cluster_slots(self.manifest, self.options), "lighting")
+        self.phases["scene parsing"] = max([v.get("scene_seconds", 0.0) for v in reports.values()] or [0.0])
+        self.r.hset(self.keys.state, "lighting", "ready")
+        self.phases["lighting setup"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        use_local = self.coord.local_renderer
+        auto = use_local is None
+        if auto:
+            use_local = not any(True for _ in self.r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000))
+        if use_local:
+            self._start_local_renderer()
+            rreports = self._wait_ready(None, "renderer")
+        else:
+            try:  # renderer services were seen alive; if none turns up (all just died), render here
+                rreports = self._wait_ready(None, "renderer", timeout=5.0 if auto else None)
+            except ClusterError:
+                if self.coord.local_renderer is not None:
+                    raise
+                self._start_local_renderer()
+                rreports = self._wait_ready(None, "renderer")
+        self.phases["renderer setup"] = time.perf_counter() - t2
+        self.report.update(lighting=reports, renderers=rreports)
+        return self.phases
+
+    def close(self) -> None:
+        self.beat.stop()
+        if self.local is not None:
+            self.local.stop()
+        try:
+            S.end(self.r, self.sid)
+        except redis.RedisError:
+            pass
+
+    def _start_local_renderer(self) -> None:
+        self.local = RendererWorker(self.coord.url, name=f"local-renderer-{os.getpid()}-{self.sid[-4:]}",
+                                    session=self.sid, scene=self.scene, threads=self.settings.threads,
+                                    poll=0.02, announce=False)
+        threading.Thread(target=self.local.run, name="local-renderer", daemon=True).start()
+
+    def _wait_ready(self, slots: list[str] | None, what: str, timeout: float | None = None) -> dict:
+        keys = self.keys
+        timeout = self.options.ready_timeout if timeout is None else timeout
+        deadline = time.monotonic() + timeout
         while True:
-            beat.check()
+            self.beat.check()
             try:
                 ready = {k.decode(): json.loads(v) for k, v in self.r.hgetall(keys.ready).items()}
             except ConnectionErrors:
@@ -156,17 +191,20 @@ class Coordinator:
                 if not missing:
                     return {s: ready[s] for s in slots}
             if time.monotonic() > deadline:
-                raise ClusterError(f"waited {self.options.ready_timeout:.0f}s for {what} setup; not ready: "
+                raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: "
                                    f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
             time.sleep(0.01)
 
-    def _frame(self, scene, settings: RenderSettings, keys, beat: _Heartbeat, progress) -> RenderResult:
-        r, o = self.r, self.options
+    def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
+        """Dispatch every tile, assemble the results (each tile once), return the frame."""
+        frame = self.frames
+        self.frames += 1
+        r, o, keys, scene, settings = self.r, self.options, self.keys, self.scene, self.settings
         cam = scene.camera
         tiles = Renderer(scene, None, settings).tiles()
         p = r.pipeline(transaction=False)
         for t in tiles:
-            p.xadd(keys.tiles, {b"t": encode_tile(t)})
+            p.xadd(keys.tiles, {b"t": encode_tile(frame, t)})
         p.execute()
         image = np.zeros((cam.height, cam.width, 3))
         aovs: dict[str, np.ndarray] = {}
@@ -176,7 +214,7 @@ class Coordinator:
         t0 = last_progress = time.monotonic()
         by_index = {t.index: t for t in tiles}
         while len(done) < len(tiles):
-            beat.check()
+            self.beat.check()
             try:
                 resp = r.xread({keys.tile_results: last}, count=64, block=200)
             except ConnectionErrors:
@@ -187,6 +225,8 @@ class Coordinator:
                     last = eid
                     try:
                         msg = decode(fields.get(b"b"), o.max_bytes)
+                        if int(msg.meta["frame"]) != frame:
+                            continue  # a late duplicate from an earlier frame
                         idx = int(msg.meta["index"])
                         tile = by_index[idx]
                         rgb = msg.arrays["rgb"]
@@ -212,13 +252,14 @@ class Coordinator:
                     r.xtrim(keys.tile_results, minid=last, approximate=False)
                 except redis.RedisError:
                     pass
-            dead_last = self._check_dead(keys, dead_last)
+            dead_last = self._check_dead(dead_last)
             if time.monotonic() - last_progress > o.reply_timeout:
                 raise ClusterError(f"no tile finished for {o.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
         secs = time.monotonic() - t0
         return RenderResult(image, aovs, secs, cam.width * cam.height * settings.spp, rays, requests)
 
-    def _check_dead(self, keys, last: bytes) -> bytes:
+    def _check_dead(self, last: bytes) -> bytes:
+        keys = self.keys
         try:
             entries = self.r.xrange(keys.dead, min=b"(" + last if last != b"0-0" else "-", max="+", count=100)
         except (redis.RedisError, OSError):

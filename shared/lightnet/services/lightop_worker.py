@@ -16,6 +16,7 @@ import time
 from ..distribution import slots
 from ..distribution.fanout import run_setup
 from ..distribution.host import OpHost
+from ..distribution.link import ClusterError
 from ..distribution.placement import ClusterPlacement
 from ..distribution.slots import SlotWatch
 from .base import Joined, ServiceWorker
@@ -54,6 +55,8 @@ class LightOpSession(Joined):
                     if s.host:
                         s.host.stop()
                     del self.slots[s.node]
+        # One new slot per tick: with several workers polling, the slots of a network spread over
+        # them instead of the first worker to look taking every node.
         for node in self.candidates:
             if node in self.slots:
                 continue
@@ -64,7 +67,7 @@ class LightOpSession(Joined):
                     s = self.slots[node] = _Slot(node, i, key)
                     s.thread = threading.Thread(target=self._serve, args=(s,), name=f"slot-{node}-{i}", daemon=True)
                     s.thread.start()
-                    break
+                    return
 
     def _serve(self, s: _Slot) -> None:
         try:
@@ -105,10 +108,17 @@ class LightOpSession(Joined):
             mine, shared = k.replica(s.node, s.index), k.shared(s.node)
             siblings = [k.replica(s.node, i) for i in range(spec.replicas)]
 
+            adopted: set[str] = set()
+
             def own(watch=watch, mine=mine, shared=shared, siblings=siblings, me=s.index):
                 # A sibling whose holder is gone leaves undelivered bundles: adopt its stream.
                 held = watch.held()
-                return [mine, shared] + [st for i, st in enumerate(siblings) if i != me and not held[i]]
+                orphans = [st for i, st in enumerate(siblings) if i != me and not held[i]]
+                if set(orphans) - adopted:
+                    log.info("adopting orphaned streams %s", sorted(set(orphans) - adopted))
+                adopted.clear()
+                adopted.update(orphans)
+                return [mine, shared] + orphans
             reclaim = lambda: siblings + [shared]  # noqa: E731
             threads = spec.threads
         if self.stop.is_set() or s.lost:
@@ -116,6 +126,9 @@ class LightOpSession(Joined):
         s.host = OpHost(r, k, self.rec.network, s.node, op, self.worker.id, own, reclaim, threads=threads,
                         idle_ms=o.idle_ms, max_deliveries=o.max_deliveries, max_bytes=o.max_bytes,
                         preferred=o.preferred).start()
+        if self.stop.is_set():  # the session ended while we set up: leave() may have missed this host
+            s.host.stop()
+            return
         report = {"worker": self.worker.id, "scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
                   "setup_seconds": time.perf_counter() - t1, **setup}
         r.hset(k.ready, f"{s.node}:{s.index}", json.dumps(report))
@@ -123,9 +136,14 @@ class LightOpSession(Joined):
 
     def leave(self) -> None:
         self.stop.set()
+        if self._channel is not None:
+            # Wake nested calls first: a pool thread blocked on a remote input would hold up stop().
+            self._channel.fail_all(ClusterError(f"session {self.rec.session} ended"))
         for s in list(self.slots.values()):
             if s.host:
                 s.host.stop()
+                log.info("slot %s: %d bundles, %d requests, %.3fs computing", s.key, s.host.worker.done,
+                         s.host.requests, s.host.compute_seconds)
             if s.network is not None:
                 s.network.close()
             slots.release(self.worker.r, s.key, self.worker.id)

@@ -15,6 +15,7 @@ import msgpack
 import numpy as np
 
 from ..distribution.codec import Header, encode
+from ..distribution.link import ClusterError
 from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, PermanentError, StreamWorker
 from ..render import Renderer, Tile
@@ -23,24 +24,24 @@ from .base import Joined, ServiceWorker
 log = logging.getLogger("lightnet.renderer")
 
 
-def encode_tile(tile: Tile) -> bytes:
-    return msgpack.packb([tile.index, tile.x0, tile.y0, tile.x1, tile.y1])
+def encode_tile(frame: int, tile: Tile) -> bytes:
+    return msgpack.packb([frame, tile.index, tile.x0, tile.y0, tile.x1, tile.y1])
 
 
-def decode_tile(raw, width: int, height: int) -> Tile:
-    """A tile from the stream, checked against the camera."""
+def decode_tile(raw, width: int, height: int) -> tuple[int, Tile]:
+    """A (frame, tile) from the stream, checked against the camera."""
     if not isinstance(raw, bytes) or len(raw) > 256:
         raise PermanentError("tile: expected a short msgpack array")
     try:
         v = msgpack.unpackb(raw, max_array_len=8, max_map_len=0, max_str_len=0, max_bin_len=0)
     except Exception as exc:
         raise PermanentError(f"tile: not msgpack ({exc})") from None
-    if not (isinstance(v, list) and len(v) == 5 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
-        raise PermanentError("tile: expected [index, x0, y0, x1, y1] integers")
-    i, x0, y0, x1, y1 = v
-    if not (i >= 0 and 0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+    if not (isinstance(v, list) and len(v) == 6 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+        raise PermanentError("tile: expected [frame, index, x0, y0, x1, y1] integers")
+    frame, i, x0, y0, x1, y1 = v
+    if not (frame >= 0 and i >= 0 and 0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
         raise PermanentError(f"tile: {v} outside the {width}x{height} image")
-    return Tile(i, x0, y0, x1, y1)
+    return frame, Tile(i, x0, y0, x1, y1)
 
 
 class RendererSession(Joined):
@@ -85,16 +86,18 @@ class RendererSession(Joined):
 
     def _tile(self, d: Delivery):
         cam = self.renderer.scene.camera
-        tile = decode_tile(d.fields.get(b"t"), cam.width, cam.height)
+        frame, tile = decode_tile(d.fields.get(b"t"), cam.width, cam.height)
         res = self.renderer.render_tile(tile)
         arrays = {"rgb": res.rgb, **{f"aov:{name}": np.asarray(v) for name, v in res.aovs.items()}}
-        meta = {"index": tile.index, "camera_rays": res.camera_rays, "requests": res.requests,
+        meta = {"frame": frame, "index": tile.index, "camera_rays": res.camera_rays, "requests": res.requests,
                 "seconds": res.seconds, "worker": self.worker.id}
         return self.keys.tile_results, encode(Header("data", self.rec.network, "renderer", f"tile:{tile.index}"),
                                                arrays, meta)
 
     def leave(self) -> None:
         self.stop.set()
+        if self._channel is not None:
+            self._channel.fail_all(ClusterError(f"session {self.rec.session} ended"))
         if self.stream_worker is not None:
             self.stream_worker.stop(wait=False)
         super().leave()  # closes the channel: tile threads waiting on replies wake with an error

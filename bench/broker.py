@@ -1,0 +1,131 @@
+"""Broker ceiling: bundles/s and requests/s one Redis sustains on loopback at the default bundle size,
+and so how many LightOp workers one Redis can feed.
+
+    .venv/bin/python bench/broker.py [--seconds 5] [--workers 1 2] [--threads 2]
+
+Workers host a ``null`` op (zeros, no compute), so only the transport is measured: encode, XADD,
+XREADGROUP, reply, XACK/XDEL, XREAD, decode. On a small machine the Python clients and workers
+saturate before Redis does, so the ceiling is extrapolated from the CPU Redis itself used:
+ceiling = bundles/s / (Redis CPU seconds per second).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+BENCH = Path(__file__).resolve().parent
+REPO = BENCH.parent
+sys.path.insert(0, str(REPO / "shared"))
+
+from lightnet.lighting.bundle import RequestBundle  # noqa: E402
+from lightnet.lighting.facade import LightOp  # noqa: E402
+from lightnet.lighting.registry import register  # noqa: E402
+
+
+@register("null")
+class NullOp(LightOp):
+    """No light at all: the transport alone."""
+
+    def compute(self, requests):
+        return np.zeros((len(requests), 3))
+
+
+def main() -> int:
+    from lightnet.distribution.channel import Channel
+    from lightnet.distribution.link import connect
+    from lightnet.distribution.options import ClusterOptions
+    from lightnet.distribution.placement import ClusterPlacement
+    from lightnet.network import build_network, load_manifest, parse_manifest
+    from lightnet.render import Renderer, RenderSettings
+    from lightnet.scene import load_scene
+    from lightnet.services.coordinator import Coordinator
+    from lightnet.services.local import LocalCluster
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--threads", type=int, default=2, help="client threads calling compute")
+    a = ap.parse_args()
+    opts = ClusterOptions()
+    n = opts.max_requests
+    doc = yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text())
+    doc["camera"]["width"] = doc["camera"]["height"] = 64
+    sp = Path(tempfile.mkdtemp()) / "scene.yaml"
+    sp.write_text(yaml.safe_dump(doc))
+    scene = load_scene(sp)
+    g = np.random.default_rng(0)
+    b = RequestBundle(g.normal(size=(n, 3)), g.normal(size=(n, 3)), g.normal(size=(n, 3)),
+                      np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(BENCH), str(REPO / "shared"), os.environ.get("PYTHONPATH", "")])
+    rows = []
+    with LocalCluster(workers=max(a.workers), extra_args=["--import", "broker"]) as c:
+        r = connect(c.url)
+        for k in a.workers:
+            m = parse_manifest({"network": f"null{k}", "output": "null",
+                                "nodes": {"null": {"op": "null", "placement": "cluster", "replicas": k}}})
+            s = Coordinator(c.url, opts, local_renderer=True).open(scene, m, RenderSettings(spp=1), sp)
+            try:
+                s.wait_ready()
+                ch = Channel(r, s.keys, m.name)
+                net = ClusterPlacement(scene, m, s.keys, ch, opts, roots=["null"]).build()
+                op = net.output
+                op.compute(b)
+                count = [0]
+                stop = time.monotonic() + a.seconds
+
+                def drive():
+                    while time.monotonic() < stop:
+                        op.compute(b)
+                        count[0] += 1
+                cpu0 = _redis_cpu(r)
+                t0 = time.perf_counter()
+                ts = [threading.Thread(target=drive) for _ in range(a.threads)]
+                for t in ts:
+                    t.start()
+                for t in ts:
+                    t.join()
+                wall = time.perf_counter() - t0
+                cpu = (_redis_cpu(r) - cpu0) / wall
+                rows.append((k, count[0] / wall, count[0] * n / wall, ch.stats.bytes_out / wall / 1e6, cpu))
+                net.close()
+                ch.close()
+            finally:
+                s.close()
+    # What one pathtrace worker consumes, to turn the ceiling into a number of workers.
+    st = RenderSettings(spp=4, threads=1)
+    net = build_network(load_manifest("pathtrace"), scene)
+    rend = Renderer(scene, net, st)
+    rend.render()
+    fr = rend.render()
+    per_worker = fr.requests / fr.seconds
+    print(f"\nbroker: null op, {n} requests per bundle ({n * 88 / 1e3:.0f} kB out, {n * 24 / 1e3:.0f} kB back), "
+          f"W={opts.window}, {a.threads} client threads, {a.seconds:.0f}s, {os.cpu_count()} cores\n")
+    print(f"{'workers':>8s}{'bundles/s':>12s}{'requests/s':>14s}{'MB/s out':>10s}{'Redis CPU':>11s}"
+          f"{'ceiling bundles/s':>19s}{'ceiling requests/s':>20s}")
+    for k, bps, rps, mbs, cpu in rows:
+        ceil = bps / max(cpu, 1e-3)
+        print(f"{k:8d}{bps:12.0f}{rps:14.0f}{mbs:10.1f}{cpu * 100:10.0f}%{ceil:19.0f}{ceil * n:20.0f}")
+    best = max(rows, key=lambda x: x[1])
+    ceil_rps = best[1] / max(best[4], 1e-3) * n
+    print(f"\none pathtrace worker consumes {per_worker:,.0f} requests/s (embedded, 1 thread, this machine)")
+    print(f"measured: {best[2]:,.0f} requests/s through Redis = {best[2] / per_worker:.0f} workers' worth")
+    print(f"extrapolated Redis ceiling: {ceil_rps:,.0f} requests/s = about {ceil_rps / per_worker:.0f} pathtrace workers")
+    return 0
+
+
+def _redis_cpu(r) -> float:
+    info = r.info("cpu")
+    return float(info["used_cpu_sys"]) + float(info["used_cpu_user"])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""Test-only LightOps that workers import with ``--import plugin_ops``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lightnet.lighting.facade import LightOp, Param
+from lightnet.lighting.registry import register
+
+
+@register("test_chunks")
+class Chunks(LightOp):
+    """A setup protocol with ``tasks`` work items; radiance = the merged sum, so a wrong merge shows."""
+
+    PARAMS = {"tasks": Param(int, 6, "setup work items")}
+
+    def setup_tasks(self) -> int:
+        return self.params["tasks"]
+
+    def run_setup_task(self, index: int) -> dict[str, np.ndarray]:
+        return {"v": np.array([index + 1.0, 2.0 ** index, 1.0])}
+
+    def finish_setup(self, results):
+        self.total = np.sum([r["v"] for r in results], axis=0) / 100.0
+        self.order = [float(r["v"][0]) for r in results]
+
+    def compute(self, requests):
+        assert self.order == sorted(self.order)
+        return np.tile(self.total, (len(requests), 1)) * (1 + requests.material[:, None] * 0)

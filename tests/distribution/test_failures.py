@@ -1,0 +1,136 @@
+"""The failure model: a killed worker loses nothing, poison bundles are dead-lettered while the
+worker keeps serving, a Redis restart mid-frame fails the frame clearly and the workers survive."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from lightnet.distribution.channel import Channel
+from lightnet.distribution.codec import Header, encode
+from lightnet.distribution.link import ClusterError, connect
+from lightnet.distribution.options import ClusterOptions
+from lightnet.lighting.bundle import RequestBundle
+from lightnet.scene import load_scene
+from lightnet.services.coordinator import Coordinator
+
+from .helpers import FAST, RedisServer, cluster, embedded, manifest, max_rel_diff, scene_file, settings
+
+C = {"placement": "cluster"}
+
+
+def _pt(name, replicas=2):
+    return manifest(name, {"pt": {"op": "pathtrace", "params": {"max_diffuse_bounces": 3}, **C,
+                                  "replicas": replicas}}, "pt")
+
+
+def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factory, tmp_path):
+    w = workers_factory(redis_server.url)
+    procs = [w.start("lightop", "--network", "killnet") for _ in range(2)]
+    w.wait_alive(redis_server.client(), "lightop", [p.name for p in procs])
+    m = _pt("killnet")
+    sp = scene_file(tmp_path, 48)
+    st = settings(spp=6, threads=2, tile=8)
+    ref = embedded(sp, m, st)
+    killed = []
+
+    def progress(res, done, total):
+        if done == total // 4 and not killed:
+            procs[0].kill()          # SIGKILL: no cleanup, its bundles stay pending
+            killed.append(done)
+    t0 = time.monotonic()
+    res, coord = cluster(redis_server.url, sp, m, st, progress=progress)
+    assert killed and procs[0].wait(5) == -9
+    differ = int((res.image != ref).any(axis=2).sum())
+    assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
+    assert time.monotonic() - t0 < 60
+    log = procs[1].log.read_text()
+    assert "reclaimed" in log or "adopting orphaned" in log     # the survivor took over the dead one's work
+
+
+def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_serving(redis_server, workers_factory,
+                                                                                   tmp_path):
+    w = workers_factory(redis_server.url)
+    proc = w.start("lightop", "--network", "poison")
+    w.wait_alive(redis_server.client(), "lightop", [proc.name])
+    m = manifest("poison", {"d": {"op": "direct", **C}}, "d")
+    sp = scene_file(tmp_path, 24)
+    st = settings()
+    scene = load_scene(sp)
+    admin = redis_server.client()
+    admin.hset("ln:sessions", "bogus-1", "poison")          # a malformed session must not hurt either
+    admin.set("ln:bogus-1:session", b"{not json", px=60000)
+    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
+    s = coord.open(scene, m, st, sp)
+    try:
+        s.wait_ready()
+        r = connect(redis_server.url)
+        k = s.keys
+        stream = k.replica("d", 0)
+        r.xadd(stream, {b"b": b"\x93garbage that is not a bundle"})
+        r.xadd(stream, {b"other": b"no payload field"})
+        n = 4
+        b = RequestBundle(np.zeros((n, 3)), np.tile([0, 0, 1.0], (n, 1)), np.tile([0, 0, 1.0], (n, 1)),
+                          np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
+        foreign = Header("request", "another-network", "d", "x:1", reply_to=k.reply("x"))
+        r.xadd(stream, {b"b": encode(foreign, b.arrays())})
+        # decodes fine, but material 999 makes the op fail on every attempt
+        bad = RequestBundle(b.position, b.normal, b.wo, np.full(n, 999, np.int32), b.sample_id)
+        ch = Channel(r, k, "poison", reply_timeout=60)
+        fut = ch.send(stream, "d", bad.arrays(), n)
+        with pytest.raises(ClusterError, match="failed 3 times"):
+            fut.result(timeout=60)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and r.xlen(k.dead) < 4:
+            time.sleep(0.1)
+        reasons = [f[b"reason"].decode() for _, f in r.xrange(k.dead)]
+        assert len(reasons) == 4, reasons
+        assert sum("undecodable bundle" in x for x in reasons) == 2
+        assert any("another-network/d reached poison/d" in x for x in reasons)
+        assert any("failed 3 times" in x and "IndexError" in x for x in reasons)
+        assert r.xlen(stream) == 0      # nothing left behind, nothing stuck
+        # the worker is still up and serves the next frame correctly
+        fut = ch.send(stream, "d", b.arrays(), n)
+        assert fut.result(timeout=30).shape == (n, 3)
+        assert fut.meta["worker"] == proc.name and fut.meta["fill"] >= 0   # piggybacked load information
+        res = s.render_frame()
+        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
+        assert proc.poll() is None
+        assert "ignoring session: session bogus-1: malformed record" in proc.log.read_text()
+        ch.close()
+    finally:
+        s.close()
+        admin.hdel("ln:sessions", "bogus-1")
+
+
+def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_factory, tmp_path):
+    srv = RedisServer(tmp_path).start()
+    try:
+        w = workers_factory(srv.url)
+        procs = [w.start("lightop") for _ in range(2)]
+        w.wait_alive(srv.client(), "lightop", [p.name for p in procs])
+        m = _pt("restart")
+        sp = scene_file(tmp_path, 48)
+        st = settings(spp=6, tile=8)
+        restarted = threading.Event()
+
+        def progress(res, done, total):
+            if done == 3 and not restarted.is_set():
+                srv.kill()
+                srv.start()
+                restarted.set()
+        t0 = time.monotonic()
+        with pytest.raises(ClusterError, match="Redis lost the session"):
+            cluster(srv.url, sp, m, st, progress=progress)
+        assert restarted.is_set() and time.monotonic() - t0 < 60
+        assert all(p.poll() is None for p in procs)
+        # the workers reconnect by themselves and serve the next session on the new Redis
+        w.wait_alive(srv.client(), "lightop", [p.name for p in procs], timeout=30)
+        small = settings(spp=2)
+        res, _ = cluster(srv.url, scene_file(tmp_path, 24, "small.yaml"), m, small)
+        assert max_rel_diff(res.image, embedded(tmp_path / "small.yaml", m, small)) <= 1e-5
+    finally:
+        srv.kill()

@@ -1,0 +1,63 @@
+"""The lower layers never know about distribution: no import of it, of redis, msgpack, fastapi or asyncio."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import lightnet
+
+PKG = Path(lightnet.__file__).resolve().parent
+LOWER = ["scene", "geometry", "sampling", "render", "lighting", "network", "io"]
+FORBIDDEN = {"redis", "msgpack", "fastapi", "asyncio", "uvicorn", "httpx", "lightnet.distribution",
+             "lightnet.services"}
+
+
+def _imports(path: Path) -> set[str]:
+    mods = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            mods.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: resolve against the module's package
+                pkg = path.relative_to(PKG.parent).with_suffix("").parts[:-node.level]
+                base = ".".join(pkg + ((node.module,) if node.module else ()))
+                mods.add(base)
+                mods.update(f"{base}.{a.name}" for a in node.names)
+            else:
+                mods.add(node.module)
+    return mods
+
+
+def _bad(mod: str) -> bool:
+    return any(mod == f or mod.startswith(f + ".") for f in FORBIDDEN)
+
+
+def test_no_lower_module_imports_the_distribution_layer():
+    files = [f for layer in LOWER for f in (PKG / layer).rglob("*.py")]
+    assert len(files) > 20
+    offenders = {str(f.relative_to(PKG)): sorted(m for m in _imports(f) if _bad(m)) for f in files}
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_embedded_render_loads_none_of_them():
+    code = ("import sys, lightnet.cli\n"
+            "from lightnet.network import build_network, load_manifest\n"
+            "from lightnet.render import Renderer\n"
+            "from lightnet.lighting.registry import op_names\n"
+            "op_names()\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in {'redis','msgpack','fastapi','asyncio','uvicorn','httpx'}"
+            " or m.startswith(('lightnet.distribution', 'lightnet.services'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+def test_the_checker_would_notice(tmp_path):
+    f = PKG / "render" / "renderer.py"
+    assert not any(_bad(m) for m in _imports(f))
+    bad = tmp_path / "x.py"
+    bad.write_text("import redis\nfrom msgpack import packb\n")
+    assert all(_bad(m) for m in _imports(bad))
