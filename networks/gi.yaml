@@ -1,7 +1,9 @@
 # Global illumination the way the paper's example network does it: direct light by shadow rays,
 # caustics (L S+ D) from a caustic photon map, and the rest of the indirect light from an
 # irradiance cache with gradients (Ward & Heckbert 1992) whose hemisphere rays ask, at their hits,
-# for direct light plus the global photon map without its first diffuse hits (a final gather).
+# for direct light, caustics and the global photon map without its first diffuse hits (a final
+# gather; caustics are in the gather because exclude_direct also drops first hits reached through
+# glass, so L S+ D D paths would otherwise be missed in scenes with specular objects).
 # Every light path is counted once: emitted (renderer) + direct + caustic + indirect diffuse.
 network: gi
 output: total
@@ -17,7 +19,7 @@ nodes:
     params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: 0.2, filter: cone}
   gather:
     op: combine
-    inputs: [direct, global]
+    inputs: [direct, caustics, global]
   indirect:
     op: irradiance_gradients
     params: {a: 0.4, M: 6, N: 18}
