@@ -23,8 +23,8 @@ def add_direct(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index: np.nd
     al = scene.area_lights
     if al.count and samples > 0:
         k = m * samples
-        o, d = np.empty((k, 3)), np.empty((k, 3))
-        tmax, c = np.empty(k), np.empty((k, 3))
+        o, d = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)  # Embree's precision
+        tmax, c = np.empty(k, np.float32), np.empty((k, 3))
         cdf, pmf, area, n_tri, p0, e1, e2, tn, sc, sr = al.kernel_args()
         nee_rays(np.ascontiguousarray(p), np.ascontiguousarray(n), np.uint64(key),
                  np.ascontiguousarray(index, dtype=np.uint64), first_dim, samples,

@@ -66,8 +66,9 @@ class PathTrace(LightOp):
             alive = np.empty(m, dtype=np.bool_)
             spec = np.empty(m, dtype=np.bool_)
             ro, rd = np.empty((m, 3)), np.empty((m, 3))
-            so, sd = np.empty((m * ls, 3)), np.empty((m * ls, 3))
-            stmax, scon = np.empty(m * ls), np.empty((m * ls, 3))
+            # Shadow rays are written in float32, the precision Embree traces them in: no conversions.
+            so, sd = np.empty((m * ls, 3), np.float32), np.empty((m * ls, 3), np.float32)
+            stmax, scon = np.empty(m * ls, np.float32), np.empty((m * ls, 3))
             if sc.point_lights.count:
                 # Point lights are few and exact: numpy is fine; before scatter, which updates beta.
                 i = np.nonzero(mats.kind[mat] == DIFFUSE)[0]

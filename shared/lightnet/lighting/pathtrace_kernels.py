@@ -34,13 +34,22 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
         within = max_diff < 0 or diffuse_done[i] < max_diff
         do_nee = is_diff and within and len(cdf) > 0
         base = stream_base(key, sid[i])
+        if do_nee:
+            w0 = beta[i, 0] * albedo_tab[m, 0] * inv_pi
+            w1 = beta[i, 1] * albedo_tab[m, 1] * inv_pi
+            w2 = beta[i, 2] * albedo_tab[m, 2] * inv_pi
         for j in range(ls):
             r = i * ls + j
             if do_nee:
-                nee_one(r, p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, base, dim + 3 * j, inv_ls,
-                        beta[i, 0] * albedo_tab[m, 0] * inv_pi, beta[i, 1] * albedo_tab[m, 1] * inv_pi,
-                        beta[i, 2] * albedo_tab[m, 2] * inv_pi, cdf, pmf, area, radiance, n_tri,
-                        t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, so, sd, stmax, sc)
+                kl, ox, oy, oz, rx, ry, rz, tm, g = nee_one(p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, base, dim + 3 * j,
+                                                            inv_ls, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n,
+                                                            s_c, s_r, eps)
+                so[r, 0], so[r, 1], so[r, 2] = ox, oy, oz
+                sd[r, 0], sd[r, 1], sd[r, 2] = rx, ry, rz
+                stmax[r] = tm
+                sc[r, 0] = w0 * radiance[kl, 0] * g
+                sc[r, 1] = w1 * radiance[kl, 1] * g
+                sc[r, 2] = w2 * radiance[kl, 2] * g
             else:
                 stmax[r] = 0.0
                 sc[r, 0], sc[r, 1], sc[r, 2] = 0.0, 0.0, 0.0
