@@ -1,5 +1,5 @@
 """Bundling, the paper's Table 1: the same frame with one request per bundle and one call in flight,
-against default bundles (up to 4096 requests) and W = 3 in flight. Redis round trips, bytes moved,
+against default bundles (up to 8192 requests) and W = 3 in flight. Redis round trips, bytes moved,
 wall time.
 
     .venv/bin/python bench/bundling.py [--size 48] [--spp 2] [--network direct]

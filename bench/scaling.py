@@ -111,6 +111,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--redis", default=None, help="use this Redis instead of starting one")
     ap.add_argument("--photons", type=int, default=400_000, help="photon setup table (0: skip)")
+    ap.add_argument("--max-requests", type=int, default=ClusterOptions.max_requests, help="requests per bundle")
     a = ap.parse_args()
     sp = scene_copy(a.size)
     base = load_manifest(a.network)
@@ -137,11 +138,11 @@ def main() -> int:
             runners[f"embedded, {cores} threads"] = Embedded(sp, base, st(cores))
             for n in (1, 2):
                 for rt in (1, 2):
-                    runners[f"Redis, {n} worker{'s' if n > 1 else ''}, r{rt}"] = OnCluster(c.url, sp, placed(base, n),
-                                                                                         st(rt))
+                    runners[f"Redis, {n} worker{'s' if n > 1 else ''}, r{rt}"] = OnCluster(
+                        c.url, sp, placed(base, n), st(rt), max_requests=a.max_requests)
             for strategy in ("round-robin", "shared"):
                 runners[f"Redis, 2 workers, r2, {strategy}"] = OnCluster(c.url, sp, placed(base, 2), st(2),
-                                                                         strategy=strategy)
+                                                                         strategy=strategy, max_requests=a.max_requests)
             # Rounds interleave the configurations, so a change in machine load hits them all alike.
             # CPU seconds (this process + workers + Redis) do not depend on what else the machine runs.
             best: dict[str, object] = {}
@@ -165,7 +166,8 @@ def main() -> int:
     rows = {name: {**runners[name].phases, "render frame": f.seconds, "requests": f.requests, "cpu": cpu[name]}
             for name, f in best.items()}
     print(f"\nscaling: {a.network}, {a.size}x{a.size}, {a.spp} spp, {rows['embedded, 1 thread']['requests']} "
-          f"requests/frame, {cores} cores, best of {a.repeat} interleaved rounds; seconds\n")
+          f"requests/frame, bundles of {a.max_requests}, {cores} cores, best of {a.repeat} interleaved rounds; "
+          f"seconds\n")
     print(f"{'':36s}" + "".join(f"{p:>16s}" for p in PHASES) + f"{'speed-up':>10s}{'CPU s/frame':>13s}")
     ref = rows["embedded, 1 thread"]["render frame"]
     for name, row in rows.items():

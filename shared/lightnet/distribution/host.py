@@ -28,7 +28,7 @@ class OpHost:
     def __init__(self, r: redis.Redis, keys: SessionKeys, network: str, node: str, op: LightOp, consumer: str,
                  streams: Callable[[], list[str]], reclaim_streams: Callable[[], list[str]] | None = None,
                  threads: int = 1, idle_ms: int = 5000, max_deliveries: int = 3, max_bytes: int = 64 << 20,
-                 preferred: int = 4096, on_lost=None):
+                 preferred: int = 8192, on_lost=None):
         self.keys = keys
         self.network = network
         self.node = node

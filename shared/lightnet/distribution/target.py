@@ -24,7 +24,7 @@ FRESH = 0.5   # seconds a piggybacked fill level stays trusted
 class StreamTarget:
     """One work stream (a replica, a shared group, a mux service) reached through a channel."""
 
-    def __init__(self, channel: Channel, stream: str, node: str, window: int = 3, preferred: int = 4096,
+    def __init__(self, channel: Channel, stream: str, node: str, window: int = 3, preferred: int = 8192,
                  alive: Callable[[], bool] | None = None):
         self.channel = channel
         self.stream = stream
@@ -77,7 +77,7 @@ class StreamTarget:
 class LocalTarget:
     """An op in this process behind the same interface (mixing local replicas; testing the mux)."""
 
-    def __init__(self, op: LightOp, threads: int = 1, preferred: int = 4096, window: int = 3):
+    def __init__(self, op: LightOp, threads: int = 1, preferred: int = 8192, window: int = 3):
         self.op = op
         self.window = window
         self.preferred = preferred

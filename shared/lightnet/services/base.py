@@ -109,7 +109,10 @@ class ServiceWorker:
                 log.warning("%s %s: Redis unreachable (%s); retrying", self.kind, self.id, exc)
                 backoff.sleep(self.stopped)
                 continue
-            self.stopped.wait(self.poll * (0.75 + random.random() / 2))  # jitter: workers take turns
+            # Jitter: workers take turns claiming. A worker bound to one session polls fast only
+            # until it has joined it.
+            poll = 0.2 if self.only_session and self.only_session in self.sessions else self.poll
+            self.stopped.wait(poll * (0.75 + random.random() / 2))
         for sid in list(self.sessions):
             self._leave(sid)
         if self.announce:
