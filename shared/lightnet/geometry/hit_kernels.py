@@ -6,7 +6,25 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import jit
+from ..sampling.jit import jit, jit_inline
+
+
+@jit_inline
+def sphere_t(ox, oy, oz, dx, dy, dz, cx, cy, cz, r):
+    """Distance along the ray to the nearest sphere hit beyond 1e-7, or inf."""
+    px, py, pz = ox - cx, oy - cy, oz - cz
+    b = px * dx + py * dy + pz * dz
+    dd = dx * dx + dy * dy + dz * dz
+    c = px * px + py * py + pz * pz - r * r
+    disc = b * b - dd * c
+    if disc < 0.0:
+        return math.inf
+    sq = math.sqrt(disc)
+    t0 = (-b - sq) / dd
+    if t0 > 1e-7:
+        return t0
+    t1 = (-b + sq) / dd
+    return t1 if t1 > 1e-7 else math.inf
 
 
 @jit
@@ -31,18 +49,8 @@ def finish_hits(o, d, prim_in, tmax, tri_p0, tri_shape, tri_normal, sph_c, sph_r
                 pr = -1
         ksel = -1
         for k in range(ns):
-            ox, oy, oz = o[i, 0] - sph_c[k, 0], o[i, 1] - sph_c[k, 1], o[i, 2] - sph_c[k, 2]
-            dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-            b = ox * dx + oy * dy + oz * dz
-            dd = dx * dx + dy * dy + dz * dz
-            c = ox * ox + oy * oy + oz * oz - sph_r[k] * sph_r[k]
-            disc = b * b - dd * c
-            if disc < 0.0:
-                continue
-            sq = math.sqrt(disc)
-            t0 = (-b - sq) / dd
-            t1 = (-b + sq) / dd
-            tk = t0 if t0 > 1e-7 else (t1 if t1 > 1e-7 else math.inf)
+            tk = sphere_t(o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2],
+                          sph_c[k, 0], sph_c[k, 1], sph_c[k, 2], sph_r[k])
             if tk < best and tk < tmax[i]:
                 best = tk
                 ksel = k
@@ -78,18 +86,8 @@ def any_sphere_before(o, d, tmax, sph_c, sph_r, occ):
         if occ[i]:
             continue
         for k in range(sph_r.shape[0]):
-            ox, oy, oz = o[i, 0] - sph_c[k, 0], o[i, 1] - sph_c[k, 1], o[i, 2] - sph_c[k, 2]
-            dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-            b = ox * dx + oy * dy + oz * dz
-            dd = dx * dx + dy * dy + dz * dz
-            c = ox * ox + oy * oy + oz * oz - sph_r[k] * sph_r[k]
-            disc = b * b - dd * c
-            if disc < 0.0:
-                continue
-            sq = math.sqrt(disc)
-            t0 = (-b - sq) / dd
-            t1 = (-b + sq) / dd
-            tk = t0 if t0 > 1e-7 else (t1 if t1 > 1e-7 else math.inf)
+            tk = sphere_t(o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2],
+                          sph_c[k, 0], sph_c[k, 1], sph_c[k, 2], sph_r[k])
             if tk < tmax[i]:
                 occ[i] = True
                 break

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
+from ..scene.bsdf_kernels import specular_direction
 from .nee_kernels import nee_one
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
@@ -68,29 +69,10 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
             beta[i, 2] *= albedo_tab[m, 2]
             spec[i] = False
         else:
-            # Incoming direction points at the surface; nrm is the shape's front normal here.
-            ix, iy, iz = -wo[i, 0], -wo[i, 1], -wo[i, 2]
-            c = ix * nx + iy * ny + iz * nz
-            entering = c < 0.0
-            if not entering:
-                nx, ny, nz = -nx, -ny, -nz
-                c = -c
-            cos_i = -c
-            dx, dy, dz = ix + 2.0 * cos_i * nx, iy + 2.0 * cos_i * ny, iz + 2.0 * cos_i * nz
-            if k == DIELECTRIC:
-                eta = ior_tab[m] if entering else 1.0 / ior_tab[m]
-                sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
-                if sin2_t < 1.0:
-                    cos_t = math.sqrt(1.0 - sin2_t)
-                    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-                    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-                    f = 0.5 * (rs * rs + rp * rp)
-                    if uniform_at(base, dim2 + 2) >= f:
-                        a = cos_i / eta - cos_t
-                        dx, dy, dz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
-                        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
-                        dx, dy, dz = dx / ln, dy / ln, dz / ln
-            else:
+            # The incoming direction points at the surface; nrm is the shape's front normal here.
+            dx, dy, dz, _ = specular_direction(-wo[i, 0], -wo[i, 1], -wo[i, 2], nx, ny, nz, k == DIELECTRIC,
+                                               ior_tab[m], uniform_at(base, dim2 + 2))
+            if k != DIELECTRIC:
                 beta[i, 0] *= albedo_tab[m, 0]
                 beta[i, 1] *= albedo_tab[m, 1]
                 beta[i, 2] *= albedo_tab[m, 2]
