@@ -81,11 +81,17 @@ class PathTrace(LightOp):
                 accumulate_visible(scon, ~sc.tracer.occluded(so, sd, stmax), ls, row, out)
             if bounce == max_depth:
                 break
-            if not alive.any():
+            n_alive = int(np.count_nonzero(alive))
+            if not n_alive:
                 break
-            # Paths ended by roulette still go to Embree, as zero-length rays: one compaction per
-            # bounce (below) costs less than a second one here.
-            h = sc.tracer.intersect(ro, rd, np.where(alive, np.inf, 0.0))
+            if n_alive < 0.9 * m:
+                # Enough paths ended (roulette, diffuse budget) to be worth dropping before tracing.
+                keep = np.nonzero(alive)[0]
+                row, beta, sid, diffuse_done = row[keep], beta[keep], sid[keep], diffuse_done[keep]
+                ro, rd, spec, alive = ro[keep], rd[keep], spec[keep], alive[keep]
+                m = n_alive
+            # Any remaining ended paths go to Embree as zero-length rays, cheaper than compacting.
+            h = sc.tracer.intersect(ro, rd, None if n_alive == m else np.where(alive, np.inf, 0.0))
             cont = np.empty(m, dtype=np.bool_)
             nrm, wo = np.empty((m, 3)), np.empty((m, 3))
             classify_hits(h.hit & alive, h.shape, h.ng, np.maximum(h.material, 0), rd, spec, beta, row,
