@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from ..sampling.jit import jit, jit_inline
 
 _BITS = 21
 _SPAN = 1 << _BITS
-
-jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
 class RecordOctree:
@@ -104,7 +103,7 @@ class RecordOctree:
 _GOLD = np.uint64(0x9E3779B97F4A7C15)
 
 
-@jit
+@jit_inline
 def _slot(key, level, shift):
     h = (np.uint64(key) ^ (np.uint64(level) << np.uint64(58))) * _GOLD
     return np.int64(h >> shift)
@@ -120,7 +119,7 @@ def _fill_hash(keys, level, slot, shift):
         slot[h] = j
 
 
-@jit
+@jit_inline
 def _find(key, level, slot, shift, keys, key_level):
     """Row of node ``key`` at depth index ``level``, or -1."""
     mask = slot.shape[0] - 1
