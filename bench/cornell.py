@@ -77,9 +77,7 @@ def main() -> None:
         for network, depth, ref in (("direct", 2, "direct"), ("pathtrace", -1, "full")):
             best = None
             for _ in range(a.repeat):
-                c0 = time.process_time()
-                img, t = mitsuba_ref.render(v, a.spp, max_depth=depth, warmup=best is None)
-                c = time.process_time() - c0
+                img, t, c = mitsuba_ref.render_timed(v, a.spp, max_depth=depth, warmup=best is None)
                 best = (img, t, c) if best is None or t < best[1] else best
             n = 256 * 256 * a.spp
             sps, spc = n / best[1], n / best[2]

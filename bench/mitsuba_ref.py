@@ -33,6 +33,13 @@ def available_variants() -> list[str]:
 
 def render(variant: str, spp: int, max_depth: int = -1, seed: int = 0, warmup: bool = True) -> tuple[np.ndarray, float]:
     """The image (H, W, 3) and the wall seconds of one render at ``spp`` (JIT warm-up excluded)."""
+    img, wall, _ = render_timed(variant, spp, max_depth, seed, warmup)
+    return img, wall
+
+
+def render_timed(variant: str, spp: int, max_depth: int = -1, seed: int = 0,
+                 warmup: bool = True) -> tuple[np.ndarray, float, float]:
+    """As ``render``, plus the CPU seconds (all threads) of the timed render alone."""
     import mitsuba as mi
     mi.set_variant(variant)
     d = mi.cornell_box()
@@ -41,6 +48,6 @@ def render(variant: str, spp: int, max_depth: int = -1, seed: int = 0, warmup: b
     scene = mi.load_dict(d)
     if warmup:
         np.asarray(mi.render(scene, spp=min(spp, 4), seed=seed + 1000))
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     img = np.asarray(mi.render(scene, spp=spp, seed=seed), dtype=np.float64)
-    return img[..., :3], time.perf_counter() - t
+    return img[..., :3], time.perf_counter() - t, time.process_time() - c

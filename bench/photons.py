@@ -1,7 +1,9 @@
-"""Photon-map benchmark: photons traced per second, radiance lookups per second, map memory per
+"""Photon-map benchmark: photons traced per second (jitted bounce kernel, and the numpy reference),
+radiance lookups per second (direct k-nearest estimates, and precomputed irradiance), map memory per
 photon, and the render time of networks/caustics.yaml at 256x256 for 100k and 1M photons.
 
 usage: python bench/photons.py [--spp 16] [--threads N] [--photons 100000 1000000] [--quick]
+       python bench/photons.py --gi-setup [--rounds 4]   (networks/gi.yaml's setup per node)
 Prints numbers only; nothing is asserted.
 """
 
@@ -27,6 +29,7 @@ from lightnet.scene.materials import DIFFUSE
 
 REPO = Path(__file__).resolve().parents[1]
 SCENE = REPO / "examples" / "caustics" / "scene.yaml"
+CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 
 
 def rss_bytes() -> int:
@@ -55,6 +58,7 @@ def camera_requests(scene, n: int) -> RequestBundle:
 
 
 def bench_tracing(scene, photons: int, threads: int) -> None:
+    from lightnet.lighting.photon_tracing import trace_photons, trace_photons_numpy
     print(f"photon tracing ({photons} photons shot, chunk 65536):")
     make_op(scene, map="global", photons=20_000, setup_threads=1).setup()  # warm caches and imports
     for kind in ("caustic", "global"):
@@ -63,26 +67,45 @@ def bench_tracing(scene, photons: int, threads: int) -> None:
             rays0 = scene.tracer.rays_traced
             t0 = time.perf_counter()
             op.setup()
+            op.map.tree  # built on first use otherwise
             s = time.perf_counter() - t0
             rays = scene.tracer.rays_traced - rays0
             print(f"  {kind:8s} {t:2d} thread(s): {photons / s / 1e6:6.3f} M photons/s  "
                   f"{rays / s / 1e6:6.3f} M photon rays/s  {len(op.map)} stored  ({s:.2f} s, incl. kd-tree)")
+        # Tracing alone, one thread: the jitted bounce step against the numpy version it replaced.
+        op = make_op(scene, map=kind, photons=photons)
+        c = op.params["chunk_size"]
+        for name, fn in (("kernel", trace_photons), ("numpy reference", trace_photons_numpy)):
+            t0 = time.perf_counter()
+            for i in range(op.setup_tasks()):
+                fn(scene, op.key, i * c, min(c, photons - i * c), photons, kind)
+            s = time.perf_counter() - t0
+            print(f"  {kind:8s}  1 thread(s): {photons / s / 1e6:6.3f} M photons/s  tracing only, {name} ({s:.2f} s)")
 
 
 def bench_lookups(scene, photons: int, n_requests: int) -> None:
     print(f"radiance lookups (1 thread, {n_requests} camera-hit requests):")
-    for kind, k, radius in (("caustic", 100, 0.05), ("global", 200, 0.2)):
-        op = make_op(scene, map=kind, photons=photons, k=k, max_radius=radius)
+    for kind, k, radius, stride in (("caustic", 100, 0.05, 0), ("global", 200, 0.2, 0), ("global", 30, 0.2, 0),
+                                    ("global", 30, 0.2, 8)):
+        op = make_op(scene, map=kind, photons=photons, k=k, max_radius=radius, precompute=stride > 0,
+                     precompute_stride=max(stride, 2), setup_threads=1)
         before = rss_bytes()
+        t0 = time.perf_counter()
         op.setup()
+        t_setup = time.perf_counter() - t0
+        op.map.tree
         grown = rss_bytes() - before
         m = len(op.map)
         b = camera_requests(scene, n_requests)
         t0 = time.perf_counter()
         op.compute(b)
         s = time.perf_counter() - t0
-        print(f"  {kind:8s} k={k:3d} r<={radius}: {len(b) / s / 1e3:8.1f} k lookups/s  | map: {m} photons, "
-              f"{op.map.nbytes() / m:.1f} B/photon (arrays + kd-tree), RSS growth {grown / m:.1f} B/photon")
+        name = f"{kind} k={k:3d} r<={radius}" + (f" precomputed 1/{stride}" if stride else "")
+        pre = op.precomputed
+        extra = (f"; {len(pre)} sites, +{pre.nbytes() / m:.1f} B/photon, setup {t_setup:.2f} s on 1 thread"
+                 if pre is not None else "")
+        print(f"  {name:36s}: {len(b) / s / 1e3:8.1f} k lookups/s  | map: {m} photons, "
+              f"{op.map.nbytes() / m:.1f} B/photon (arrays + kd-tree), RSS growth {grown / m:.1f} B/photon{extra}")
 
 
 def bench_render(photon_counts: list[int], spp: int, threads: int) -> None:
@@ -103,13 +126,53 @@ def bench_render(photon_counts: list[int], spp: int, threads: int) -> None:
               f"total {t_setup + res.seconds:6.2f} s")
 
 
+def bench_gi_setup(rounds: int) -> None:
+    """Setup seconds per node of networks/gi.yaml on the Cornell box (best total of ``rounds``), and
+    how many global-map lookups the irradiance cache's gather made, with their summed time."""
+    scene = load_scene(CORNELL)
+    warm = build_network(load_manifest("gi"), scene)
+    for op in warm.nodes.values():
+        if "photons" in getattr(op, "params", {}):
+            op.params["photons"] = 2000
+    warm.setup()
+    best = None
+    for _ in range(rounds):
+        net = build_network(load_manifest("gi"), scene)
+        g = net.nodes["global"]
+        seen = [0, 0.0]
+        inner = g.compute
+
+        def counted(b, inner=inner, seen=seen):
+            t0 = time.perf_counter()
+            out = inner(b)
+            seen[0] += len(b)
+            seen[1] += time.perf_counter() - t0
+            return out
+
+        g.compute = counted
+        t0 = time.perf_counter()
+        net.setup()
+        total = time.perf_counter() - t0
+        if best is None or total < best[0]:
+            best = (total, dict(net.setup_seconds), tuple(seen))
+    total, per_node, (n, s) = best
+    nodes = "  ".join(f"{k} {v:.3f}" for k, v in per_node.items() if v >= 0.0005)
+    print(f"gi.yaml setup on the Cornell box, best of {rounds}: {total:.3f} s  ({nodes})")
+    print(f"  global-map lookups from the gather: {n}, {s:.3f} s summed over threads")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--spp", type=int, default=16)
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     p.add_argument("--photons", type=int, nargs="+", default=[100_000, 1_000_000])
     p.add_argument("--quick", action="store_true", help="small counts, for a smoke run")
+    p.add_argument("--gi-setup", action="store_true", help="only gi.yaml's setup time per node")
+    p.add_argument("--rounds", type=int, default=4, help="with --gi-setup: best of N")
     a = p.parse_args(argv)
+    if a.gi_setup:
+        bench_gi_setup(a.rounds)
+        return 0
     scene = load_scene(SCENE)
     n_trace = 100_000 if a.quick else 1_000_000
     print(f"machine: {os.cpu_count()} cores; numpy {np.__version__}; python {sys.version.split()[0]}")

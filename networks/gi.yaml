@@ -5,6 +5,10 @@
 # gather; caustics are in the gather because exclude_direct also drops first hits reached through
 # glass, so L S+ D D paths would otherwise be missed in scenes with specular objects).
 # Every light path is counted once: emitted (renderer) + direct + caustic + indirect diffuse.
+# The global map precomputes irradiance at every 8th stored photon (Christensen 1999), so each of
+# the gather's lookups is one nearest-site query instead of k = 30 nearest photons (docs/photonmap.md).
+# In a scene without mirrors or glass (the Cornell box) the caustic map is empty and shoots nothing.
+# chunk_size 50000: the global map in two equal setup tasks (the map does not depend on it).
 network: gi
 output: total
 nodes:
@@ -16,7 +20,8 @@ nodes:
     params: {map: caustic, photons: 100000, k: 100, max_radius: 0.05, filter: cone}
   global:
     op: photonmap
-    params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: 0.2, filter: cone}
+    params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: 0.2, filter: cone,
+             precompute: true, precompute_stride: 8, chunk_size: 50000}
   gather:
     op: combine
     inputs: [direct, caustics, global]

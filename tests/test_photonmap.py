@@ -384,3 +384,154 @@ def test_global_map_alone_gives_full_illumination():
     img = render(small_scene(CORNELL, 64), man, spp=4)[0].image
     rel = img.mean(axis=(0, 1)) / ref64.mean(axis=(0, 1)) - 1
     assert np.all(np.abs(rel) < 0.05), rel
+
+
+# An empty caustic map without specular materials --------------------------------------------
+
+def test_caustic_map_without_specular_materials_shoots_nothing():
+    """The Cornell box has no mirror or glass: no photon can follow L S+ D, so the caustic map
+    declares no setup tasks and is empty, exactly what tracing every photon gives."""
+    from lightnet.lighting.photon_tracing import trace_photons
+    sc = small_scene(CORNELL, 8)
+    op = make_op(sc, map="caustic", photons=100_000)
+    assert op.setup_tasks() == 0
+    op.setup()
+    assert len(op.map) == 0
+    traced = trace_photons(sc, op.key, 0, 20_000, 100_000, "caustic")
+    assert all(len(v) == 0 for v in traced.values())
+    manual = make_op(sc, map="caustic", photons=100_000)
+    manual.finish_setup([])  # what a cluster does with zero tasks
+    b = floor_bundle(np.zeros((5, 3)))
+    assert np.array_equal(op.compute(b), np.zeros((5, 3)))
+    assert np.array_equal(manual.compute(b), np.zeros((5, 3)))
+    # With glass and a mirror in the scene the map is shot as before.
+    assert make_op(small_scene(CAUSTICS, 8), map="caustic", photons=100_000).setup_tasks() == 2
+
+
+# Precomputed irradiance (Christensen 1999) ----------------------------------------------------
+
+def test_precompute_params_validated():
+    with pytest.raises(ValidationError) as e:
+        parse_manifest({"output": "a", "nodes": {"a": {"op": "photonmap", "params": {"precompute_stride": 1}}}})
+    assert e.value.problems[0].startswith("nodes.a.params.precompute_stride: must be >= 2")
+    m = parse_manifest({"output": "a", "nodes": {"a": {"op": "photonmap", "params": {"precompute": True}}}})
+    assert m.nodes["a"].params["precompute"] is True
+    assert load_manifest("gi").nodes["global"].params["precompute"] is True
+
+
+def test_precomputed_estimate_of_uniform_photons_is_unbiased():
+    """Uniform photons of flux density 1 on [-1,1]^2 (as in the direct-estimate test above): the
+    value read from the nearest precomputed site must average like the direct estimate at the
+    query points. The 1600 points lie 0.046 apart, more than the k-nearest disc's diameter
+    (2 x 0.014), so the paired differences are nearly independent: the bound is 5 sd of their
+    mean, sd = sample sd / sqrt(1600) (0.39 %: bound 2 %; measured difference -0.1 %). Counting
+    each site's own photon puts the mean +4.4 % high, leaving out only the site's own photon (not
+    the other sites) -4.4 % low (measured): either fails."""
+    from lightnet.lighting.kdtree_estimate import PrecomputedIrradiance
+    rng = np.random.default_rng(7)
+    m, k = 200_000, 30
+    xz = rng.uniform(-1, 1, (m, 2))
+    pm = PhotonMap(np.column_stack([xz[:, 0], np.zeros(m), xz[:, 1]]), np.tile([0.0, -1.0, 0.0], (m, 1)),
+                   np.full((m, 3), 4.0 / m))
+    pre = PrecomputedIrradiance(pm, np.tile([0.0, 1.0, 0.0], (m, 1)), 4, k, 0.5, "cone", 1.1)
+    assert len(pre) == m // 4
+    g = np.linspace(-0.9, 0.9, 40)
+    qx, qz = np.meshgrid(g, g)
+    q = np.column_stack([qx.ravel(), np.zeros(1600), qz.ravel()])
+    up = np.tile([0.0, 1.0, 0.0], (1600, 1))
+    direct = pm.flux_density(q, up, k, 0.5)[:, 0]
+    flux, found = pre.lookup(q, up)
+    assert found.all()
+    sd = (flux[:, 0] - direct).std() / np.sqrt(1600)
+    assert abs(flux[:, 0].mean() - direct.mean()) < 5 * sd, (flux[:, 0].mean(), direct.mean(), sd)
+    # And both near 1: k-nearest bias about 1 / (k - 1), noise 1 / sqrt(1600 k) = 0.46 %.
+    assert abs(flux.mean() - 1.0) < 1 / (k - 1) + 5 / np.sqrt(1600 * k)
+    # A request exactly at a site reads that site's value; one facing the other way finds none.
+    np.testing.assert_array_equal(pre.lookup(pre.position[:500], pre.normal[:500].astype(float))[0], pre.flux[:500])
+    assert not pre.lookup(q, -up)[1].any()
+
+
+@pytest.fixture(scope="module")
+def cornell_global_maps():
+    sc = small_scene(CORNELL, 32)
+    kw = dict(map="global", exclude_direct=True, photons=100_000, k=30, max_radius=0.2)
+    full = make_op(sc, name="global", **kw)
+    full.setup()
+    pre = make_op(sc, name="global", precompute=True, precompute_stride=8, **kw)
+    pre.setup()
+    return sc, full, pre
+
+
+def camera_hit_bundle(sc) -> RequestBundle:
+    """Requests at the diffuse surfaces every pixel centre sees, normals on the camera's side."""
+    cam = sc.camera
+    ys, xs = np.mgrid[0:cam.height, 0:cam.width]
+    o, d = cam.generate_rays(xs.ravel() + 0.5, ys.ravel() + 0.5)
+    h = sc.tracer.intersect(o, d)
+    i = np.nonzero(h.hit & (sc.materials.kind[np.maximum(h.material, 0)] == 0))[0]
+    nrm = np.where((np.einsum("ij,ij->i", h.ng[i], d[i]) < 0)[:, None], h.ng[i], -h.ng[i])
+    return RequestBundle(h.position[i], nrm, -d[i], h.material[i], np.arange(len(i), dtype=np.uint64))
+
+
+def test_precomputed_matches_direct_estimate_on_cornell_box(cornell_global_maps):
+    """gi.yaml's global map (100k photons, k = 30, every 8th photon a site) read at the 900 diffuse
+    points a 32x32 camera sees: the mean per channel within 1 % + 4 sd of the direct estimate.
+    The points lie 0.06..0.12 apart, the k-nearest discs are ~0.04 wide, so the paired differences
+    are nearly independent and sd is their sample sd / sqrt(n) (0.8 to 1.0 % here). The 1 % allows
+    for the nearest-site lookup itself: sites lie on the surfaces, so near an open edge or a crease
+    the nearest one lies further in than the request, whose own disc loses more to the edge
+    (measured +1.9 / +1.1 / +1.4 % in R, G, B). Counting each site's own photon adds about +7 %."""
+    sc, full, pre = cornell_global_maps
+    for f in ("position", "direction", "power"):
+        assert np.array_equal(getattr(full.map, f), getattr(pre.map, f)), f   # same map either way
+    b = camera_hit_bundle(sc)
+    assert len(b) > 800
+    a, c = full.compute(b), pre.compute(b)
+    _, found = pre.precomputed.lookup(b.position, b.normal)
+    assert found.mean() > 0.95
+    # Rows without an agreeing site get the sites' own estimator there (the map less the sites).
+    alb = sc.materials.albedo[b.material[~found]] / np.pi
+    np.testing.assert_array_equal(c[~found], alb * pre.precomputed.rest.flux_density(
+        b.position[~found], b.normal[~found], 30, 0.2))
+    assert pre.map._tree is None   # the whole map's kd-tree was never needed
+    for ch in range(3):
+        sd = (c[:, ch] - a[:, ch]).std() / np.sqrt(len(b))
+        assert abs(c[:, ch].mean() - a[:, ch].mean()) < 0.01 * a[:, ch].mean() + 4 * sd, ch
+
+
+def test_precomputed_identical_for_any_threads_or_task_order(cornell_global_maps):
+    sc, _, ref = cornell_global_maps
+    kw = dict(map="global", exclude_direct=True, photons=100_000, k=30, max_radius=0.2, precompute=True,
+              precompute_stride=8)
+    one = make_op(sc, name="global", setup_threads=1, **kw)
+    one.setup()
+    manual = make_op(sc, name="global", setup_threads=3, **kw)
+    parts = {i: manual.run_setup_task(i) for i in reversed(range(manual.setup_tasks()))}
+    assert {"position", "direction", "power", "normal"} == set(parts[0])
+    manual.finish_setup([parts[i] for i in range(manual.setup_tasks())])
+    assert len(ref.precomputed) > 8192   # more than one slice of sites: the pool really splits work
+    for other in (one, manual):
+        assert np.array_equal(ref.precomputed.flux, other.precomputed.flux)
+        assert np.array_equal(ref.precomputed.normal, other.precomputed.normal)
+    b = camera_hit_bundle(sc)
+    assert np.array_equal(ref.compute(b), one.compute(b))
+    # Bundle split does not matter either.
+    halves = np.concatenate([manual.compute(b.subset(slice(0, 300))), manual.compute(b.subset(slice(300, None)))])
+    assert np.array_equal(ref.compute(b), halves)
+
+
+@pytest.mark.parametrize("scene_path,kind,exclude", [(CAUSTICS, "global", False), (CAUSTICS, "caustic", False),
+                                                     (CORNELL, "global", True)])
+def test_tracing_kernel_matches_numpy_reference(scene_path, kind, exclude):
+    """The jitted bounce step draws the same random numbers for the same decisions as the numpy
+    version it replaced (kept as trace_photons_numpy): the same photons stored, the same arrays
+    (bit for bit, as measured here; glass and mirrors exercised in the caustics scene)."""
+    from lightnet.lighting.photon_tracing import trace_photons, trace_photons_numpy
+    sc = small_scene(scene_path, 8)
+    key = np.uint64(4242)
+    a = trace_photons(sc, key, 1000, 6000, 20_000, kind, exclude, max_bounces=12, with_normal=True)
+    b = trace_photons_numpy(sc, key, 1000, 6000, 20_000, kind, exclude, max_bounces=12, with_normal=True)
+    assert set(a) == set(b) == {"position", "direction", "power", "normal"}
+    assert len(a["position"]) > (200 if kind == "caustic" else 6000)
+    for f in a:
+        assert np.array_equal(a[f], b[f]), f

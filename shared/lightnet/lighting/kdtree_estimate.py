@@ -1,6 +1,9 @@
-"""A stored photon map and its density estimate: k nearest photons by scipy's cKDTree."""
+"""A stored photon map and its density estimate (k nearest photons by scipy's cKDTree), and
+irradiance precomputed at a subset of its photons (Christensen 1999)."""
 
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -13,24 +16,33 @@ class PhotonMap:
     """Photons (position, travel direction, RGB power) and a kd-tree over their positions."""
 
     def __init__(self, position: np.ndarray, direction: np.ndarray, power: np.ndarray):
-        position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+        # float64 and contiguous: the kd-tree then keeps this very array, so points are held once.
+        self.position = np.ascontiguousarray(np.asarray(position, dtype=np.float64).reshape(-1, 3))
         # Direction and power side by side: a lookup gathers each neighbour's 6 floats in one go.
         self._dir_pow = np.hstack([np.asarray(direction, dtype=np.float32).reshape(-1, 3),
                                    np.asarray(power, dtype=np.float32).reshape(-1, 3)])
         self.direction = self._dir_pow[:, :3]
         self.power = self._dir_pow[:, 3:]
-        # balanced_tree=False builds by sliding midpoint: much faster than median splits and
-        # deterministic for the same input order.
-        self.tree = cKDTree(position, balanced_tree=False) if len(position) else None
-        # The tree keeps the float64 points; holding them once saves 12 bytes a photon.
-        self.position = self.tree.data if self.tree is not None else position
+        self._tree = None
+        self._lock = threading.Lock()
+
+    @property
+    def tree(self) -> cKDTree | None:
+        """The kd-tree over the positions, built on first use (a map whose lookups are all answered
+        from precomputed irradiance never needs it). balanced_tree=False builds by sliding
+        midpoint: much faster than median splits and deterministic for the same input order."""
+        if self._tree is None and len(self.position):
+            with self._lock:
+                if self._tree is None:
+                    self._tree = cKDTree(self.position, balanced_tree=False)
+        return self._tree
 
     def __len__(self) -> int:
         return len(self.position)
 
     def nbytes(self) -> int:
-        """Bytes held per map: points (in the tree), directions, powers, the tree's index array and
-        its nodes (scipy's ckdtreenode is 9 machine words)."""
+        """Bytes held per map: points (the tree keeps the same array), directions, powers, the tree's
+        index array and its nodes (scipy's ckdtreenode is 9 machine words); builds the tree."""
         n = self.position.nbytes + self._dir_pow.nbytes
         if self.tree is not None:
             n += self.tree.indices.nbytes + 72 * self.tree.size
@@ -49,12 +61,13 @@ class PhotonMap:
         """
         m = len(p)
         out = np.zeros((m, 3))
-        if self.tree is None or m == 0:
+        if m == 0 or not len(self):
             return out
         k = int(min(k, len(self)))
+        tree = self.tree
         for a in range(0, m, _QUERY_BATCH):
             b = min(m, a + _QUERY_BATCH)
-            dist, ind = self.tree.query(p[a:b], k=k, distance_upper_bound=max_radius, workers=1)
+            dist, ind = tree.query(p[a:b], k=k, distance_upper_bound=max_radius, workers=1)
             dist = dist.reshape(b - a, k)
             ind = ind.reshape(b - a, k)
             found = np.isfinite(dist)
@@ -78,3 +91,87 @@ class PhotonMap:
             flux = (w[:, None, :] @ g[..., 3:].astype(np.float64))[:, 0]
             out[a:b] = flux / (np.pi * r * r)[:, None]
         return out
+
+
+_SLICE = 8192  # precomputation work item: a fixed slice of sites, whatever the thread count
+
+
+class PrecomputedIrradiance:
+    """Flux density precomputed at a subset of a map's photons (Christensen 1999).
+
+    Sites are every ``stride``-th stored photon (photon order is canonical, so the subset is too),
+    each with the surface normal on the side its photon arrived from. The value at a site is the
+    k-nearest estimate (same kernel and side test as ``PhotonMap.flux_density``) from the *other*
+    photons only, their power scaled by stride / (stride - 1). Leaving every site out keeps the
+    sites independent of the photons estimated from: counting a site's own photon (distance 0)
+    biases its value high by about (k - 1 + w(0)) / (k - 1), +7 % at k = 30 with the cone
+    filter on the Cornell box; leaving out only its own biases it low, since the nearest site to
+    a request is one around which the request sees no other site (-2 % to -5 %, measured).
+
+    ``lookup`` answers a request with the value of the nearest site whose normal agrees with the
+    request's (dot > ``min_dot``), among the ``candidates`` nearest sites within ``max_radius``;
+    rows with no such site are reported, for the caller to estimate them with ``rest`` (the same
+    estimator the sites use: the map without the sites).
+    """
+
+    def __init__(self, pmap: PhotonMap, normal: np.ndarray, stride: int, k: int, max_radius: float,
+                 filter: str, cone_k: float, threads: int = 1, candidates: int = 4, min_dot: float = 0.9):
+        if stride < 2:
+            raise ValueError("precomputed irradiance needs stride >= 2 (sites are left out of the estimates)")
+        site = np.zeros(len(pmap), dtype=bool)
+        site[::stride] = True
+        self.position = np.ascontiguousarray(pmap.position[site], dtype=np.float64)
+        self.normal = np.ascontiguousarray(np.asarray(normal, dtype=np.float32).reshape(-1, 3)[site])
+        self.max_radius, self.candidates, self.min_dot = float(max_radius), int(candidates), float(min_dot)
+        scale = np.float32(stride / (stride - 1))
+        rest = PhotonMap(pmap.position[~site], pmap.direction[~site], pmap.power[~site] * scale)
+        self.rest = rest   # the estimator of the sites, for requests no site answers
+        m = len(self.position)
+        self.flux = np.zeros((m, 3))
+        n64 = self.normal.astype(np.float64)
+
+        def work(a: int) -> None:
+            b = min(m, a + _SLICE)
+            self.flux[a:b] = rest.flux_density(self.position[a:b], n64[a:b], k, max_radius, filter, cone_k)
+
+        starts = range(0, m, _SLICE)
+        if threads > 1 and m > _SLICE:
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(min(threads, len(starts)), thread_name_prefix="photon-irradiance") as pool:
+                list(pool.map(work, starts))
+        else:
+            for a in starts:
+                work(a)
+        self.tree = cKDTree(self.position, balanced_tree=False) if m else None
+
+    def __len__(self) -> int:
+        return len(self.position)
+
+    def nbytes(self) -> int:
+        """Sites (points, normals, values, their kd-tree) and the map less the sites (``rest``)."""
+        n = self.position.nbytes + self.normal.nbytes + self.flux.nbytes + self.rest.nbytes()
+        if self.tree is not None:
+            n += self.tree.indices.nbytes + 72 * self.tree.size
+        return n
+
+    def lookup(self, p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(flux density (len(p), 3), found (len(p),) bool); rows not found hold zeros."""
+        m = len(p)
+        out = np.zeros((m, 3))
+        ok = np.zeros(m, dtype=bool)
+        if self.tree is None or m == 0:
+            return out, ok
+        c = int(min(self.candidates, len(self)))
+        rows = np.arange(min(m, _QUERY_BATCH))
+        for a in range(0, m, _QUERY_BATCH):
+            b = min(m, a + _QUERY_BATCH)
+            dist, ind = self.tree.query(p[a:b], k=c, distance_upper_bound=self.max_radius, workers=1)
+            dist = dist.reshape(b - a, c)
+            safe = np.where(np.isfinite(dist), ind.reshape(b - a, c), 0)
+            agree = np.einsum("ijk,ik->ij", self.normal[safe], n[a:b].astype(np.float32)) > self.min_dot
+            good = np.isfinite(dist) & agree
+            first = good.argmax(axis=1)     # the nearest agreeing site (candidates come sorted)
+            r = rows[:b - a]
+            ok[a:b] = good[r, first]
+            out[a:b] = np.where(ok[a:b, None], self.flux[safe[r, first]], 0.0)
+        return out, ok

@@ -14,6 +14,7 @@ from ..sampling.rng import uniforms
 from ..sampling.warp import cosine_hemisphere, dot, to_world
 from ..scene.bsdf import scatter_specular
 from ..scene.materials import DIFFUSE
+from .photon_kernels import photon_bounce
 
 # Dimensions of a photon's random stream: emission first, then a fixed block per bounce.
 DIM_SELECT, DIM_POS1, DIM_POS2, DIM_DIR1, DIM_DIR2 = 0, 1, 2, 3, 4
@@ -72,7 +73,54 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int) -> tuple[np.ndarr
 
 
 def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
-                  exclude_direct: bool = False, max_bounces: int = 64) -> dict[str, np.ndarray]:
+                  exclude_direct: bool = False, max_bounces: int = 64,
+                  with_normal: bool = False) -> dict[str, np.ndarray]:
+    """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored:
+    the rules of ``trace_photons_numpy`` (its docstring has them), each bounce's work after
+    ``intersect`` done by the jitted ``photon_kernels.photon_bounce``: the same random numbers for
+    the same decisions, and bit-identical maps on the test scenes (tests/test_photonmap.py)."""
+    mats = scene.materials
+    kind_tab = np.ascontiguousarray(mats.kind)
+    albedo_tab = np.ascontiguousarray(mats.albedo, dtype=np.float64)
+    ior_tab = np.ascontiguousarray(mats.ior, dtype=np.float64)
+    twosided_tab = np.ascontiguousarray(mats.twosided)
+    idx = np.arange(first, first + count, dtype=np.uint64)
+    o, d, power = emit(scene, key, idx, total)
+    live = np.nonzero(power.max(axis=1) > 0)[0]
+    idx, o, d, power = idx[live], o[live], d[live], power[live]
+    specular = np.zeros(len(idx), dtype=np.bool_)
+    n_diffuse = np.zeros(len(idx), dtype=np.int32)
+    parts = []   # per bounce: (idx, bounce, position, direction, power, normal), rows in index order
+    for bounce in range(max_bounces):
+        n = len(idx)
+        if not n:
+            break
+        h = scene.tracer.intersect(o, d)
+        s_idx = np.empty(n, dtype=np.uint64)
+        s_pos, s_dir, s_pow, s_nrm = (np.empty((n, 3)) for _ in range(4))
+        new_o, new_d = np.empty((n, 3)), np.empty((n, 3))
+        c, alive = photon_bounce(h.hit, h.position, h.ng, h.material, d, idx, power, specular, n_diffuse,
+                          kind_tab, albedo_tab, ior_tab, twosided_tab, np.uint64(key),
+                          DIM_BOUNCE0 + DIMS_PER_BOUNCE * bounce, kind == CAUSTIC, bool(exclude_direct),
+                          bounce == max_bounces - 1, float(scene.eps),
+                          s_idx, s_pos, s_dir, s_pow, s_nrm, new_o, new_d)
+        if c:
+            parts.append((s_idx[:c], np.full(c, bounce, dtype=np.int32), s_pos[:c], s_dir[:c], s_pow[:c], s_nrm[:c]))
+        # The kernel compacted the survivors into the first ``alive`` rows.
+        idx, power, specular, n_diffuse = idx[:alive], power[:alive], specular[:alive], n_diffuse[:alive]
+        o, d = new_o[:alive], new_d[:alive]
+    if not parts:
+        return empty_result(with_normal)
+    oi, ob = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
+    order = np.lexsort((ob, oi))
+    names = ("position", "direction", "power") + (("normal",) if with_normal else ())
+    return {name: np.concatenate([q[2 + j] for q in parts])[order].astype(np.float32)
+            for j, name in enumerate(names)}
+
+
+def trace_photons_numpy(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
+                        exclude_direct: bool = False, max_bounces: int = 64,
+                        with_normal: bool = False) -> dict[str, np.ndarray]:
     """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored.
 
     kind ``caustic`` stores at the first diffuse hit of paths with at least one specular bounce
@@ -83,7 +131,9 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
 
     Returns ``position`` (m,3) float32, ``direction`` (m,3) float32 (the photon's travel direction,
     pointing into the surface) and ``power`` (m,3) float32, ordered by (photon index, bounce), so
-    chunks concatenated in index order give the same map however the range was split.
+    chunks concatenated in index order give the same map however the range was split. With
+    ``with_normal`` also ``normal`` (m,3) float32: the surface's geometric normal on the side the
+    photon arrived from (for precomputed irradiance).
     """
     mats = scene.materials
     idx = np.arange(first, first + count, dtype=np.uint64)
@@ -92,7 +142,7 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
     idx, o, d, power = idx[live], o[live], d[live], power[live]
     specular = np.zeros(len(idx), dtype=bool)     # a specular bounce since leaving the light
     n_diffuse = np.zeros(len(idx), dtype=np.int32)
-    out_idx, out_bounce, out_pos, out_dir, out_pow = [], [], [], [], []
+    out_idx, out_bounce, out_pos, out_dir, out_pow, out_nrm = [], [], [], [], [], []
     for bounce in range(max_bounces):
         if not len(idx):
             break
@@ -117,6 +167,8 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
             out_pos.append(pos[s])
             out_dir.append(d[s])
             out_pow.append(power[s])
+            if with_normal:
+                out_nrm.append(np.where(front[s, None], ng[s], -ng[s]))
         if bounce == max_bounces - 1:
             break
         u = uniforms(key, idx, DIM_BOUNCE0 + DIMS_PER_BOUNCE * bounce, DIMS_PER_BOUNCE)
@@ -153,6 +205,23 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
         oi, ob = np.concatenate(out_idx), np.concatenate(out_bounce)
         order = np.lexsort((ob, oi))
         cat = lambda parts: np.concatenate(parts)[order].astype(np.float32)  # noqa: E731
-        return {"position": cat(out_pos), "direction": cat(out_dir), "power": cat(out_pow)}
-    z = np.zeros((0, 3), dtype=np.float32)
-    return {"position": z, "direction": z.copy(), "power": z.copy()}
+        res = {"position": cat(out_pos), "direction": cat(out_dir), "power": cat(out_pow)}
+        if with_normal:
+            res["normal"] = cat(out_nrm)
+        return res
+    return empty_result(with_normal)
+
+
+def empty_result(with_normal: bool = False) -> dict[str, np.ndarray]:
+    """What a chunk that stores no photon returns."""
+    keys = ("position", "direction", "power") + (("normal",) if with_normal else ())
+    return {k: np.zeros((0, 3), dtype=np.float32) for k in keys}
+
+
+def can_store(scene, kind: str) -> bool:
+    """False when no photon of a ``kind`` map can be stored in ``scene``, however it is traced: a
+    caustic map needs a specular bounce (L S+ D), so a scene without mirror or glass materials gives
+    an empty one. (Materials no shape uses count too: the test is conservative.)"""
+    if kind == CAUSTIC:
+        return bool(np.any(scene.materials.kind != DIFFUSE))
+    return True

@@ -4,7 +4,10 @@ setup() shoots ``photons`` photons from the lights and builds a kd-tree over the
 compute() is the density estimate of reflected radiance at each request. Shooting follows the
 facade's setup protocol: chunk i traces photons [i * chunk_size, (i + 1) * chunk_size), every
 random number keyed by the photon's global index, so one thread, a thread pool or a cluster of
-replicas merging chunks in index order all build the identical map.
+replicas merging chunks in index order all build the identical map. With ``precompute``,
+finish_setup() also estimates irradiance at every n-th stored photon (Christensen 1999) and
+compute() reads the nearest such site instead of gathering k photons. A caustic map in a scene
+with no mirror or glass is empty whatever is traced, so it declares no setup tasks at all.
 """
 
 from __future__ import annotations
@@ -16,8 +19,8 @@ import numpy as np
 
 from .bundle import RequestBundle
 from .facade import LightOp, Param
-from .kdtree_estimate import FILTERS, PhotonMap
-from .photon_tracing import CAUSTIC, GLOBAL, trace_photons
+from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
+from .photon_tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
 from .registry import register
 
 MAPS = (CAUSTIC, GLOBAL)
@@ -55,7 +58,12 @@ class PhotonMapOp(LightOp):
         "chunk_size": Param(int, 65_536, "photons per setup task; the map does not depend on it",
                             _in_range(1, 1 << 30)),
         "max_bounces": Param(int, 64, "hard cap on a photon's surface hits", _in_range(1, 4096)),
-        "setup_threads": Param(int, 0, "threads shooting chunks in setup(); 0 = all cores", _in_range(0, 256)),
+        "setup_threads": Param(int, 0, "threads shooting chunks in setup() and precomputing irradiance in "
+                               "finish_setup(); 0 = all cores", _in_range(0, 256)),
+        "precompute": Param(bool, False, "precompute the estimate at a subset of the stored photons "
+                            "(Christensen 1999); compute() then reads the nearest one whose normal agrees"),
+        "precompute_stride": Param(int, 4, "with precompute: estimate at every n-th stored photon, "
+                                   "from the others (so >= 2)", _in_range(2, 1 << 20)),
     }
     INPUTS = (0, 0)
 
@@ -64,10 +72,18 @@ class PhotonMapOp(LightOp):
         if params.get("exclude_direct") and params.get("map") == CAUSTIC:
             raise ValueError("exclude_direct applies to the global map only (a caustic map has no direct photons)")
         self.map: PhotonMap | None = None
+        self.precomputed: PrecomputedIrradiance | None = None
+
+    def _threads(self, n: int) -> int:
+        return max(1, min(self.params["setup_threads"] or os.cpu_count() or 1, n))
 
     # Setup protocol ---------------------------------------------------------------------------
 
     def setup_tasks(self) -> int:
+        """ceil(photons / chunk_size); 0 when the map is empty whatever is traced (a caustic map in
+        a scene with no mirror or glass), so nothing is shot at all."""
+        if not can_store(self.scene, self.params["map"]):
+            return 0
         n, c = self.params["photons"], self.params["chunk_size"]
         return -(-n // c)
 
@@ -78,23 +94,32 @@ class PhotonMapOp(LightOp):
             raise IndexError(f"setup task {index} out of range 0..{self.setup_tasks() - 1}")
         first = index * c
         return trace_photons(self.scene, self.key, first, min(c, n - first), n, self.params["map"],
-                             self.params["exclude_direct"], self.params["max_bounces"])
+                             self.params["exclude_direct"], self.params["max_bounces"],
+                             with_normal=self.params["precompute"])
 
     def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
-        """Concatenate chunk results in index order and build the kd-tree."""
+        """Concatenate chunk results in index order, build the kd-tree and, with ``precompute``,
+        the precomputed estimates (deterministic: fixed slices of sites, any thread count)."""
         if len(results) != self.setup_tasks():
             raise ValueError(f"finish_setup: {len(results)} results for {self.setup_tasks()} tasks")
-        cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in results])
-               for k in RESULT_KEYS}
+        p = self.params
+        keys = RESULT_KEYS + (("normal",) if p["precompute"] else ())
+        parts = results or [empty_result(p["precompute"])]
+        cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
+               for k in keys}
         self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
+        self.precomputed = None
+        if p["precompute"] and len(self.map):
+            self.precomputed = PrecomputedIrradiance(
+                self.map, cat["normal"], p["precompute_stride"], p["k"], p["max_radius"], p["filter"],
+                p["cone_k"], threads=self._threads(1 << 30))
 
     def setup(self) -> None:
         """Shoot all chunks on a thread pool (Embree and numpy release the GIL), merged in order."""
         n = self.setup_tasks()
-        threads = self.params["setup_threads"] or os.cpu_count() or 1
-        threads = max(1, min(threads, n))
+        threads = self._threads(n)
         if threads == 1:
-            return super().setup()
+            return self.finish_setup([self.run_setup_task(i) for i in range(n)])
         with ThreadPoolExecutor(threads, thread_name_prefix=f"photons-{self.name}") as pool:
             self.finish_setup(list(pool.map(self.run_setup_task, range(n))))
 
@@ -104,6 +129,15 @@ class PhotonMapOp(LightOp):
         if self.map is None:
             raise RuntimeError(f"photonmap {self.name!r}: compute() before setup()")
         p = self.params
-        flux = self.map.flux_density(requests.position, requests.normal, p["k"], p["max_radius"],
-                                     p["filter"], p["cone_k"])
+        if not len(self.map):
+            return np.zeros((len(requests), 3))
+        pos, nrm = requests.position, requests.normal
+        if self.precomputed is None:
+            flux = self.map.flux_density(pos, nrm, p["k"], p["max_radius"], p["filter"], p["cone_k"])
+        else:
+            flux, ok = self.precomputed.lookup(pos, nrm)
+            miss = np.nonzero(~ok)[0]
+            if len(miss):   # no site nearby faces the same way: the sites' estimator, here
+                flux[miss] = self.precomputed.rest.flux_density(pos[miss], nrm[miss], p["k"], p["max_radius"],
+                                                                p["filter"], p["cone_k"])
         return self.scene.materials.albedo[requests.material] / np.pi * flux

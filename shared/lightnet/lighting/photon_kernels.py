@@ -1,0 +1,123 @@
+"""Jitted per-bounce step of photon tracing: store, scatter, roulette and offset in one pass.
+
+``photon_tracing.trace_photons`` spent 85 % of its time in the numpy glue between ``intersect``
+calls (measured on the Cornell box's global map); this kernel does what that glue did, row by
+row, drawing the same random numbers (``uniform(key, photon index, dim)``) for the same decisions.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
+
+DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
+
+
+@jit
+def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffuse,
+                  kind_tab, albedo_tab, ior_tab, twosided_tab, key, dim, caustic, exclude_direct, last, eps,
+                  s_idx, s_pos, s_dir, s_pow, s_nrm, new_o, new_d):
+    """One bounce for every photon row; returns (rows stored in s_* [:count], rows alive).
+
+    Stores at diffuse hits (caustic map: only after a specular bounce; ``exclude_direct``: not at
+    a path's first diffuse hit) with the power the photon arrived with, then scatters: diffuse by
+    roulette on the largest albedo channel (dims dim, dim+1 direction, dim+2 roulette), mirror
+    reflects (power x reflectance), glass reflects or refracts by Fresnel roulette (dim). The
+    photons still alive are compacted in order into the first rows of ``idx``, ``power``,
+    ``specular``, ``n_diffuse`` (in place) and of the next rays ``new_o``, ``new_d``. Misses
+    leave; one-sided diffuse surfaces hit from behind absorb.
+    """
+    count = 0
+    out = 0
+    for i in range(hit.shape[0]):
+        if not hit[i]:
+            continue
+        m = material[i]
+        k = kind_tab[m]
+        gx, gy, gz = ng[i, 0], ng[i, 1], ng[i, 2]
+        ix, iy, iz = d[i, 0], d[i, 1], d[i, 2]
+        c = gx * ix + gy * iy + gz * iz
+        front = c < 0.0
+        is_diff = k == DIFFUSE
+        if is_diff and not front and not twosided_tab[m]:
+            continue
+        if is_diff:
+            if caustic:
+                store = specular[i]
+            elif exclude_direct:
+                store = n_diffuse[i] >= 1
+            else:
+                store = True
+            if store:
+                s_idx[count] = idx[i]
+                for j in range(3):
+                    s_pos[count, j] = position[i, j]
+                    s_dir[count, j] = d[i, j]
+                    s_pow[count, j] = power[i, j]
+                if front:
+                    s_nrm[count, 0], s_nrm[count, 1], s_nrm[count, 2] = gx, gy, gz
+                else:
+                    s_nrm[count, 0], s_nrm[count, 1], s_nrm[count, 2] = -gx, -gy, -gz
+                count += 1
+        if last or (caustic and is_diff):
+            continue
+        base = stream_base(key, idx[i])
+        u0 = uniform_at(base, dim)
+        live = True
+        if is_diff:
+            a0, a1, a2 = albedo_tab[m, 0], albedo_tab[m, 1], albedo_tab[m, 2]
+            q = min(max(a0, a1, a2), 1.0)
+            live = uniform_at(base, dim + 2) < q
+            nx, ny, nz = (gx, gy, gz) if front else (-gx, -gy, -gz)
+            dx, dy, dz = cosine_dir(u0, uniform_at(base, dim + 1), nx, ny, nz)
+            sq = q if q > 0.0 else 1.0
+            power[i, 0] *= a0 / sq
+            power[i, 1] *= a1 / sq
+            power[i, 2] *= a2 / sq
+            n_diffuse[i] += 1
+        else:
+            dx, dy, dz = _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, c, u0)
+            specular[i] = True
+        if not live or max(power[i, 0], power[i, 1], power[i, 2]) <= 0.0:
+            continue
+        j = out   # j <= i: row j was already read
+        out += 1
+        idx[j] = idx[i]
+        power[j, 0], power[j, 1], power[j, 2] = power[i, 0], power[i, 1], power[i, 2]
+        specular[j] = specular[i]
+        n_diffuse[j] = n_diffuse[i]
+        new_d[j, 0], new_d[j, 1], new_d[j, 2] = dx, dy, dz
+        side = 1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0
+        e = eps * max(1.0, abs(position[i, 0]), abs(position[i, 1]), abs(position[i, 2])) * side
+        new_o[j, 0] = position[i, 0] + gx * e
+        new_o[j, 1] = position[i, 1] + gy * e
+        new_o[j, 2] = position[i, 2] + gz * e
+    return count, out
+
+
+@jit
+def _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, c, u):
+    """Mirror or glass at row i (a rarely taken branch, kept out of the diffuse loop body):
+    the new direction; power scaled by a mirror's reflectance, unchanged through glass."""
+    entering = c < 0.0
+    nx, ny, nz = (gx, gy, gz) if entering else (-gx, -gy, -gz)
+    cos_i = -c if entering else c
+    dx, dy, dz = ix + 2.0 * cos_i * nx, iy + 2.0 * cos_i * ny, iz + 2.0 * cos_i * nz
+    if k == DIELECTRIC:
+        eta = ior_tab[m] if entering else 1.0 / ior_tab[m]
+        sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
+        if sin2_t < 1.0:
+            cos_t = math.sqrt(1.0 - sin2_t)
+            rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+            rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+            if u >= 0.5 * (rs * rs + rp * rp):
+                a = cos_i / eta - cos_t
+                dx, dy, dz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
+                ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+                dx, dy, dz = dx / ln, dy / ln, dz / ln
+    else:
+        power[i, 0] *= albedo_tab[m, 0]
+        power[i, 1] *= albedo_tab[m, 1]
+        power[i, 2] *= albedo_tab[m, 2]
+    return dx, dy, dz
