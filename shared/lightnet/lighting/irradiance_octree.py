@@ -57,7 +57,6 @@ class RecordOctree:
             order = np.lexsort((ri, key))
             key_parts.append(key[order])
             rec_parts.append(ri[order])
-        keys = np.concatenate(key_parts) if key_parts else np.zeros(0, np.int64)
         recs = np.concatenate(rec_parts) if rec_parts else np.zeros(0, np.int64)
         # Compress to unique keys per depth with CSR ranges into ``recs``.
         uk, starts, ks = [], [], [0]

@@ -7,9 +7,8 @@ row, drawing the same random numbers (``uniform(key, photon index, dim)``) for t
 
 from __future__ import annotations
 
-import math
-
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
+from ..scene.bsdf_kernels import specular_direction
 
 DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 
@@ -77,7 +76,7 @@ def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffus
             power[i, 2] *= a2 / sq
             n_diffuse[i] += 1
         else:
-            dx, dy, dz = _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, c, u0)
+            dx, dy, dz = _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, u0)
             specular[i] = True
         if not live or max(power[i, 0], power[i, 1], power[i, 2]) <= 0.0:
             continue
@@ -97,26 +96,11 @@ def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffus
 
 
 @jit
-def _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, c, u):
+def _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, u):
     """Mirror or glass at row i (a rarely taken branch, kept out of the diffuse loop body):
     the new direction; power scaled by a mirror's reflectance, unchanged through glass."""
-    entering = c < 0.0
-    nx, ny, nz = (gx, gy, gz) if entering else (-gx, -gy, -gz)
-    cos_i = -c if entering else c
-    dx, dy, dz = ix + 2.0 * cos_i * nx, iy + 2.0 * cos_i * ny, iz + 2.0 * cos_i * nz
-    if k == DIELECTRIC:
-        eta = ior_tab[m] if entering else 1.0 / ior_tab[m]
-        sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
-        if sin2_t < 1.0:
-            cos_t = math.sqrt(1.0 - sin2_t)
-            rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-            rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-            if u >= 0.5 * (rs * rs + rp * rp):
-                a = cos_i / eta - cos_t
-                dx, dy, dz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
-                ln = math.sqrt(dx * dx + dy * dy + dz * dz)
-                dx, dy, dz = dx / ln, dy / ln, dz / ln
-    else:
+    dx, dy, dz, _ = specular_direction(ix, iy, iz, gx, gy, gz, k == DIELECTRIC, ior_tab[m], u)
+    if k != DIELECTRIC:
         power[i, 0] *= albedo_tab[m, 0]
         power[i, 1] *= albedo_tab[m, 1]
         power[i, 2] *= albedo_tab[m, 2]
