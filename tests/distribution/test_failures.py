@@ -134,3 +134,15 @@ def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_facto
         assert max_rel_diff(res.image, embedded(tmp_path / "small.yaml", m, small)) <= 1e-5
     finally:
         srv.kill()
+
+
+def test_no_lightop_worker_fails_fast_with_a_clear_error(tmp_path):
+    srv = RedisServer(tmp_path).start()
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(ClusterError, match="no lightop worker is connected"):
+            cluster(srv.url, scene_file(tmp_path, 16), _pt("lonely"), settings(spp=1), no_worker_timeout=1.0)
+        # Well before the 90 s setup timeout the test options set.
+        assert time.monotonic() - t0 < 20
+    finally:
+        srv.kill()

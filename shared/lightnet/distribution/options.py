@@ -22,6 +22,7 @@ class ClusterOptions:
     slot_ttl_ms: int = 3000          # a worker holding a replica renews its claim within this
     reply_timeout: float = 600.0     # a caller gives up on a bundle after this
     ready_timeout: float = 120.0     # the coordinator waits this long for workers to set up
+    no_worker_timeout: float = 10.0  # ...but gives up after this if no lightop worker is connected at all
     max_bytes: int = 64 << 20        # largest message a decoder accepts
     setup_max_bytes: int = 512 << 20 # largest setup-task result (photon chunks)
 
@@ -52,7 +53,7 @@ class ClusterOptions:
             v = getattr(self, k)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ClusterError(f"{k}: must be a positive integer, got {v!r}")
-        for k in ("max_wait", "reply_timeout", "ready_timeout"):
+        for k in ("max_wait", "reply_timeout", "ready_timeout", "no_worker_timeout"):
             v = getattr(self, k)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not v >= 0:
                 raise ClusterError(f"{k}: must be a non-negative number, got {v!r}")

@@ -170,9 +170,18 @@ class ClusterSession:
     def _wait_ready(self, slots: list[str] | None, what: str, timeout: float | None = None) -> dict:
         keys = self.keys
         timeout = self.options.ready_timeout if timeout is None else timeout
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline = start + timeout
+        next_worker_check = start
         while True:
             self.beat.check()
+            if slots and time.monotonic() >= next_worker_check:
+                # With no lightop worker connected at all, waiting the full setup timeout helps nobody.
+                next_worker_check = time.monotonic() + 0.5
+                if self._lightop_workers() == 0 and time.monotonic() - start > self.options.no_worker_timeout:
+                    raise ClusterError(f"no lightop worker is connected to {self.coord.url} (waited "
+                                       f"{self.options.no_worker_timeout:.0f}s); start `lightnet serve lightop` "
+                                       f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
             try:
                 ready = {k.decode(): json.loads(v) for k, v in self.r.hgetall(keys.ready).items()}
             except ConnectionErrors:
@@ -194,6 +203,12 @@ class ClusterSession:
                 raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: "
                                    f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
             time.sleep(0.01)
+
+    def _lightop_workers(self) -> int:
+        try:
+            return sum(1 for _ in self.r.scan_iter(match=K.worker_alive("lightop", "*"), count=1000))
+        except ConnectionErrors:
+            return 1  # Redis trouble is reported by the heartbeat, not as "no workers"
 
     def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
         """Dispatch every tile, assemble the results (each tile once), return the frame."""
