@@ -67,7 +67,7 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
         o, d, sid2 = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.uint64)
         gx = math.ceil(math.sqrt(spp))
         gy = math.ceil(spp / gx)
-        camera_rays(key, x0, y0, w, h, cam.width, cam.height, spp, gx, gy, gx * gy != spp, cam.tan_x, cam.tan_y,
+        camera_rays(key, x0, y0, w, h, cam.width, cam.height, spp, 0, spp, gx, gy, gx * gy != spp, cam.tan_x, cam.tan_y,
                     np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, o, d, sid2)
         np.testing.assert_array_equal(sid2, sid)
         np.testing.assert_allclose(d, d_ref, atol=1e-12)
@@ -76,3 +76,15 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
     ox, oy, _ = pixel_offsets(key, np.arange(50, dtype=np.uint64), 4)
     q = (ox >= 0.5).astype(int) + 2 * (oy >= 0.5)
     assert (np.sort(q.reshape(50, 4), axis=1) == [0, 1, 2, 3]).all()
+
+
+def test_sample_passes_bound_memory_without_changing_the_image(tmp_path, monkeypatch):
+    import lightnet.render.renderer as renderer_module
+
+    sc = load_scene(small_cornell(tmp_path, 32))
+    whole = render(sc, "pathtrace", spp=5, tile_size=16)
+    monkeypatch.setattr(renderer_module, "MAX_PASS_SAMPLES", 2 * 16 * 16)  # 2 samples per pass
+    passes = render(sc, "pathtrace", spp=5, tile_size=16)
+    # Same samples; only the order of the per-pixel sums differs.
+    np.testing.assert_allclose(passes, whole, rtol=1e-12, atol=1e-15)
+    assert not np.array_equal(passes, render(sc, "pathtrace", spp=4, tile_size=16))

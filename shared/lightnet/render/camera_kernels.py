@@ -17,8 +17,9 @@ DIFFUSE = 0
 
 
 @jit
-def camera_rays(key, x0, y0, w, h, width, height, spp, gx, gy, shift, tan_x, tan_y, m, origin, o, d, sid):
-    """Rays for spp samples in each pixel of the tile [x0, x0+w) x [y0, y0+h), row-major, samples inner."""
+def camera_rays(key, x0, y0, w, h, width, height, spp, s0, s1, gx, gy, shift, tan_x, tan_y, m, origin, o, d, sid):
+    """Rays for samples s0 <= s < s1 (of spp) in each pixel of the tile [x0, x0+w) x [y0, y0+h),
+    row-major, samples inner."""
     r = 0
     for yy in range(h):
         for xx in range(w):
@@ -28,7 +29,7 @@ def camera_rays(key, x0, y0, w, h, width, height, spp, gx, gy, shift, tan_x, tan
             if shift:
                 pb = stream_base(key, pix)
                 sx, sy = uniform_at(pb, DIM_SHIFT_X), uniform_at(pb, DIM_SHIFT_Y)
-            for s in range(spp):
+            for s in range(s0, s1):
                 idx = pix * np.uint64(spp) + np.uint64(s)
                 b = stream_base(key, idx)
                 ox = ((s % gx) + uniform_at(b, DIM_JITTER_X)) / gx

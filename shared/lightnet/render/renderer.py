@@ -22,6 +22,8 @@ from .camera_kernels import camera_rays, sort_camera_hits
 from .tiles import Tile, make_tiles
 
 DIM_FRESNEL = 8  # + depth
+# Camera samples per pass of a tile: bounds memory (~100 bytes per sample per array) at any spp.
+MAX_PASS_SAMPLES = 65536
 
 
 @dataclass
@@ -69,17 +71,39 @@ class Renderer:
         return make_tiles(cam.width, cam.height, self.settings.tile_size)
 
     def render_tile(self, tile: Tile) -> TileResult:
+        """Render one tile; its samples go in passes of at most MAX_PASS_SAMPLES camera samples, so
+        memory stays bounded at any spp. Samples are keyed by (pixel, sample index), so the passes
+        change nothing but the order of the final sum."""
         t0 = time.perf_counter()
+        spp = self.settings.spp
+        per_pass = max(1, MAX_PASS_SAMPLES // (tile.width * tile.height))
+        rgb = np.zeros((tile.height, tile.width, 3))
+        aovs: dict[str, np.ndarray] = {}
+        rays = requests = 0
+        for s0 in range(0, spp, per_pass):
+            p_rgb, p_aovs, p_rays, p_req = self._render_pass(tile, s0, min(spp, s0 + per_pass))
+            rgb += p_rgb
+            for k, v in p_aovs.items():
+                aovs[k] = aovs[k] + v if k in aovs else v
+            rays += p_rays
+            requests += p_req
+        rgb /= spp
+        aovs = {k: v / spp for k, v in aovs.items()}
+        return TileResult(tile, rgb, aovs, rays, requests, time.perf_counter() - t0)
+
+    def _render_pass(self, tile: Tile, s0: int, s1: int):
+        """Samples s0 <= s < s1 of every pixel of the tile: per-pixel sums of radiance and AOVs."""
         sc, st = self.scene, self.settings
         cam = sc.camera
         mats = sc.materials
-        m = tile.width * tile.height * st.spp
+        n_s = s1 - s0
+        m = tile.width * tile.height * n_s
         o, d = np.empty((m, 3)), np.empty((m, 3))
         sid = np.empty(m, dtype=np.uint64)
         gx = math.ceil(math.sqrt(st.spp))
         gy = math.ceil(st.spp / gx)
-        camera_rays(self.key, tile.x0, tile.y0, tile.width, tile.height, cam.width, cam.height, st.spp, gx, gy,
-                    gx * gy != st.spp, cam.tan_x, cam.tan_y, np.ascontiguousarray(cam.to_world[:3, :3]),
+        camera_rays(self.key, tile.x0, tile.y0, tile.width, tile.height, cam.width, cam.height, st.spp, s0, s1,
+                    gx, gy, gx * gy != st.spp, cam.tan_x, cam.tan_y, np.ascontiguousarray(cam.to_world[:3, :3]),
                     cam.origin, o, d, sid)
         radiance = np.zeros((m, 3))
         row = np.arange(m)
@@ -122,10 +146,9 @@ class Renderer:
                     layer[rows] = weights * op.compute(bundle)
                     aovs[name] = layer
                 self.network.forget()
-        shape = (tile.height, tile.width, st.spp, 3)
-        rgb = radiance.reshape(shape).mean(axis=2)
-        aovs = {k: v.reshape(shape).mean(axis=2) for k, v in aovs.items()}
-        return TileResult(tile, rgb, aovs, rays, n_req, time.perf_counter() - t0)
+        shape = (tile.height, tile.width, n_s, 3)
+        return (radiance.reshape(shape).sum(axis=2), {k: v.reshape(shape).sum(axis=2) for k, v in aovs.items()},
+                rays, n_req)
 
     def render(self, progress: Callable[[TileResult, int, int], None] | None = None,
                tiles: list[Tile] | None = None) -> RenderResult:
