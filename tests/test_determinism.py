@@ -88,3 +88,23 @@ def test_sample_passes_bound_memory_without_changing_the_image(tmp_path, monkeyp
     # Same samples; only the order of the per-pixel sums differs.
     np.testing.assert_allclose(passes, whole, rtol=1e-12, atol=1e-15)
     assert not np.array_equal(passes, render(sc, "pathtrace", spp=4, tile_size=16))
+
+
+def test_the_image_does_not_depend_on_the_scene_unit(tmp_path):
+    """Scaling the whole Cornell box by 10^4 changes no radiance; ray offsets must scale with it."""
+    import copy
+
+    from conftest import cornell_doc, write_scene
+
+    doc = cornell_doc()
+    doc["camera"]["width"] = doc["camera"]["height"] = 32
+    big = copy.deepcopy(doc)
+    s = np.diag([1e4, 1e4, 1e4, 1.0])
+    for sh in big["shapes"]:
+        sh["to_world"] = (s @ np.array(sh["to_world"])).tolist()
+    cam = np.array(big["camera"]["to_world"])
+    cam[:3, 3] *= 1e4
+    big["camera"]["to_world"] = cam.tolist()
+    a = render(load_scene(write_scene(tmp_path, doc, "unit.yaml")), "direct", spp=4)
+    b = render(load_scene(write_scene(tmp_path, big, "big.yaml")), "direct", spp=4)
+    assert np.abs(a - b).mean() / a.mean() < 1e-3

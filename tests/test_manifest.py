@@ -91,3 +91,15 @@ def test_combine_weights_and_threads_placement(cornell_scene):
     m1 = parse_manifest({"output": "d2", "nodes": {"d2": {"op": "direct", "params": {"samples": 2}}}})
     single = build_network(m1, cornell_scene, seed=3)
     np.testing.assert_array_equal(single.output.compute(b), d2)
+
+
+def test_reserved_name_infinite_params_and_cross_param_checks(cornell_scene):
+    p = problems({"output": "renderer", "nodes": {"renderer": {"op": "direct"}}})
+    assert p == ["nodes.renderer: the name 'renderer' is reserved (it keys the renderer's random stream)"]
+    p = problems({"output": "a", "nodes": {"a": {"op": "photonmap", "params": {"max_radius": float("inf")}}}})
+    assert p == ["nodes.a.params.max_radius: must be a finite number, got inf"]
+    # A check that involves two params, done when the op is built, still names the node.
+    m = parse_manifest({"output": "s", "nodes": {"s": {"op": "combine", "inputs": ["d"], "params": {"weights": [1, 2]}},
+                                                "d": {"op": "direct"}}})
+    with pytest.raises(ValidationError, match=r"nodes\.s\.params: weights: 2 weights for 1 inputs"):
+        build_network(m, cornell_scene)

@@ -130,3 +130,19 @@ def test_look_at_camera_and_inline_materials(tmp_path):
     # look_at in Mitsuba's convention reproduces the reference camera (local +x to the image left).
     np.testing.assert_allclose(sc.camera.to_world, ref.camera.to_world, atol=1e-6)
     assert np.allclose(sc.materials.albedo[sc.shape_material[2]], 0.25)
+
+
+def test_inline_materials_of_shapes_with_one_name_stay_apart(tmp_path):
+    doc = cornell_doc()
+    doc["shapes"][1]["name"] = doc["shapes"][2]["name"] = "panel"
+    doc["shapes"][1]["material"] = {"type": "diffuse", "reflectance": [0.9, 0.1, 0.1]}
+    doc["shapes"][2]["material"] = {"type": "diffuse", "reflectance": [0.1, 0.9, 0.1]}
+    sc = load_scene(write_scene(tmp_path, doc))
+    np.testing.assert_allclose(sc.materials.albedo[sc.shape_material[1]], [0.9, 0.1, 0.1])
+    np.testing.assert_allclose(sc.materials.albedo[sc.shape_material[2]], [0.1, 0.9, 0.1])
+
+
+def test_point_light_without_intensity(tmp_path):
+    doc = cornell_doc()
+    doc["emitters"] = [{"type": "point", "position": [0, 0.5, 0], "intensity": [0, 0, 0]}]
+    assert "emitters[0].intensity: a point light must emit in some channel" in problems_of(tmp_path, doc)

@@ -126,3 +126,15 @@ def test_garbage_never_crashes_or_hangs():
     for bad in (None, "text", 12):
         with pytest.raises(CodecError, match="expected bytes"):
             decode(bad)
+
+
+def test_shapes_whose_size_overflows_are_rejected():
+    """A shape whose element count overflows 64 bits must not pass the length check as 0 bytes."""
+    import msgpack
+
+    from lightnet.distribution.codec import CodecError, Header, decode, encode
+
+    raw = msgpack.unpackb(encode(Header("data", "n", "x", "b1"), {"v": np.zeros(3)}), raw=False)
+    raw["a"]["v"] = {"dtype": "<f8", "shape": [2 ** 39, 2 ** 39], "data": b""}
+    with pytest.raises(CodecError, match=r"a\.v\.data"):
+        decode(msgpack.packb(raw, use_bin_type=True), 1 << 20)

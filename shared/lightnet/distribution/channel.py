@@ -8,6 +8,7 @@ pending (a reclaimed bundle redone by a second worker) is a duplicate and is dro
 from __future__ import annotations
 
 import itertools
+import logging
 import os
 import socket
 import threading
@@ -21,6 +22,8 @@ import redis
 from .codec import CodecError, Header, decode, encode
 from .keys import SessionKeys
 from .link import Backoff, ClusterError, ConnectionErrors
+
+log = logging.getLogger(__name__)
 
 _trace = threading.local()
 
@@ -126,7 +129,10 @@ class Channel:
                 for eid, fields in entries:
                     last = eid
                     untrimmed = True
-                    self._complete(fields.get(b"b"))
+                    try:
+                        self._complete(fields.get(b"b"))
+                    except Exception:  # noqa: BLE001 - one bad reply must not stop every caller's replies
+                        log.exception("reply %s on %s could not be completed", eid, self.reply_stream)
             now = time.monotonic()
             if untrimmed and now - last_trim > 0.5:
                 last_trim, untrimmed = now, False

@@ -8,6 +8,8 @@ a ``CodecError`` naming the field. Nothing is ever unpickled.
 
 from __future__ import annotations
 
+import math
+
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -131,7 +133,8 @@ def _arrays(a: Any) -> dict[str, np.ndarray]:
         if not isinstance(data, bytes):
             raise CodecError(f"{path}.data: expected bytes")
         dtype = np.dtype(dt)
-        want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        # Python integers: np.prod would wrap around for huge shapes and let a bogus one through.
+        want = math.prod(shape) * dtype.itemsize
         if want != len(data):
             raise CodecError(f"{path}.data: {len(data)} bytes, shape {shape} of {dt} needs {want}")
         out[name] = np.frombuffer(data, dtype=dtype).reshape(shape)

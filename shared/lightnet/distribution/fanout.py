@@ -39,6 +39,9 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
         ran += 1
 
     while True:
+        if stop is not None and stop.is_set():
+            # The session ended (or was given up) mid-setup: a deleted counter would restart at 0.
+            raise ClusterError(f"node {node}: setup interrupted")
         i = int(r.incr(nxt)) - 1
         if i >= n:
             break

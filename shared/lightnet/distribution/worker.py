@@ -1,8 +1,9 @@
 """The consumer-group loop every lightnet worker runs (LightOp hosts, muxes, renderers).
 
 Guarantees, in Redis terms:
-  * an entry is acknowledged (XACK) and deleted (XDEL) in the same transaction that writes its
-    reply, so a worker that dies before replying leaves the entry pending, never lost;
+  * an entry is acknowledged (XACK) and deleted (XDEL) by the same Lua script that writes its
+    reply, after it (a failing write stops the script before the ack), so a worker that dies
+    before replying leaves the entry pending, never lost;
   * entries pending longer than ``idle_ms`` belong to a dead consumer: any worker reclaims them
     with XAUTOCLAIM and redoes them (live workers keep their own entries fresh with XCLAIM JUSTID,
     so slow work is not stolen);
@@ -26,6 +27,28 @@ from .keys import GROUP
 from .link import Backoff, ConnectionErrors, xautoclaim
 
 log = logging.getLogger("lightnet.worker")
+
+# Append entries, then ack and delete the work entry, atomically. A MULTI transaction would not do:
+# Redis does not roll it back, so a failing XADD (say WRONGTYPE on the reply key) would still ack,
+# and the bundle would be lost. In a script an error stops everything after it.
+#   KEYS[1] = work stream, KEYS[2..] = streams to append to
+#   ARGV = group, entry id, then per appended stream: maxlen, n fields, field, value, ...
+_ADD_THEN_ACK = """
+local i = 3
+for k = 2, #KEYS do
+  local args = {'XADD', KEYS[k], 'MAXLEN', '~', ARGV[i], '*'}
+  local nf = tonumber(ARGV[i + 1])
+  i = i + 2
+  for _ = 1, 2 * nf do
+    args[#args + 1] = ARGV[i]
+    i = i + 1
+  end
+  redis.call(unpack(args))
+end
+redis.call('XACK', KEYS[1], ARGV[1], ARGV[2])
+redis.call('XDEL', KEYS[1], ARGV[2])
+return 1
+"""
 Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, or nothing
 
 
@@ -66,6 +89,7 @@ class StreamWorker:
         self.idle_ms = idle_ms
         self.max_deliveries = max_deliveries
         self.reply_maxlen = reply_maxlen
+        self._add_then_ack = r.register_script(_ADD_THEN_ACK)
         self.name = name
         self.backlog = 0          # XLEN of the first stream, refreshed by the maintenance loop
         self.done = 0
@@ -112,7 +136,9 @@ class StreamWorker:
                 self._stop.wait(0.1)
                 continue
             try:
-                resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams}, count=free, block=200)
+                # COUNT applies to each stream: split what we can take so we never hold more.
+                resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams},
+                                         count=max(1, free // len(streams)), block=200)
                 backoff.reset()
             except ConnectionErrors as exc:
                 self._lost(exc)
@@ -152,35 +178,47 @@ class StreamWorker:
     # -- processing ----------------------------------------------------------------------
 
     def _process(self, d: Delivery) -> None:
+        forgotten = False
         try:
             try:
                 reply = self.handle(d)
             except PermanentError as exc:
                 self._forget(d)
+                forgotten = True
                 self._dead_letter(d, str(exc))
                 return
             except Exception as exc:
                 self._forget(d)
+                forgotten = True
                 self._failed(d, f"{type(exc).__name__}: {exc}")
                 return
             self._commit(d, reply)
-            self._forget(d)
             self.done += 1
         except BaseException:
             log.exception("worker %s: unexpected failure on %s %s", self.name, d.stream, d.entry_id)
+        finally:
+            # Whatever happened, this worker stops holding the entry (keepalive, capacity); if it is
+            # still pending in Redis it is reclaimed and redone after idle_ms.
+            if not forgotten:
+                self._forget(d)
+
+    def _ack_with(self, d: Delivery, adds: list[tuple[str, int, dict]]) -> None:
+        """Append ``adds`` [(stream, maxlen, fields)], then ack and delete ``d``: all or nothing."""
+        args: list = [GROUP, d.entry_id]
+        for _, maxlen, fields in adds:
+            args += [maxlen, len(fields)]
+            for k, v in fields.items():
+                args += [k, v]
+        self._add_then_ack(keys=[d.stream] + [a[0] for a in adds], args=args)
 
     def _commit(self, d: Delivery, reply: Reply) -> None:
         backoff = Backoff()
+        adds = [] if reply is None else [(reply[0], self.reply_maxlen, {b"b": reply[1]})]
         for _ in range(8):
             if self._stop.is_set() and _ > 0:
                 return
             try:
-                p = self.r.pipeline(transaction=True)
-                if reply is not None:
-                    p.xadd(reply[0], {b"b": reply[1]}, maxlen=self.reply_maxlen, approximate=True)
-                p.xack(d.stream, GROUP, d.entry_id)
-                p.xdel(d.stream, d.entry_id)
-                p.execute()
+                self._ack_with(d, adds)
                 return
             except ConnectionErrors:
                 backoff.sleep(self._stop)
@@ -214,14 +252,11 @@ class StreamWorker:
                 reply = self.on_dead(d, reason)
             except Exception:
                 reply = None
+        adds = [(self.dead_stream, 1000, entry)]
+        if reply is not None:
+            adds.append((reply[0], self.reply_maxlen, {b"b": reply[1]}))
         try:
-            p = self.r.pipeline(transaction=True)
-            p.xadd(self.dead_stream, entry, maxlen=1000, approximate=True)
-            if reply is not None:
-                p.xadd(reply[0], {b"b": reply[1]}, maxlen=self.reply_maxlen, approximate=True)
-            p.xack(d.stream, GROUP, d.entry_id)
-            p.xdel(d.stream, d.entry_id)
-            p.execute()
+            self._ack_with(d, adds)
         except redis.RedisError as exc:
             log.warning("worker %s: cannot dead-letter %s: %s", self.name, d.entry_id, exc)
 
@@ -261,7 +296,9 @@ class StreamWorker:
                 continue
             for eid, fields in claimed:
                 info = self.r.xpending_range(stream, GROUP, min=eid, max=eid, count=1)
-                delivered = int(info[0]["times_delivered"]) if info else self.max_deliveries + 1
+                if not info:
+                    continue  # its owner, slow but alive, completed it meanwhile
+                delivered = int(info[0]["times_delivered"])
                 self.reclaimed += 1
                 d = Delivery(stream, eid, fields or {}, delivered)
                 if delivered > self.max_deliveries:

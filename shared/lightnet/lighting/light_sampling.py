@@ -42,9 +42,10 @@ def add_point_lights(scene, p: np.ndarray, n: np.ndarray, weight: np.ndarray, ro
     for j in range(pl.count):  # loops over lights, never over points
         v = pl.position[j] - p
         dist2 = dot(v, v)
-        w = v / np.sqrt(dist2)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = v / np.sqrt(dist2)[:, None]
         cos_s = dot(n, w)
-        idx = np.nonzero(cos_s > 0)[0]
+        idx = np.nonzero((cos_s > 0) & (dist2 > 0))[0]  # a light exactly at the point adds nothing
         if not len(idx):
             continue
         o = scene.offset(p[idx], n[idx], w[idx])

@@ -13,11 +13,6 @@ from ..sampling.jit import jit, jit_inline, stream_base, uniform_at
 
 
 @jit_inline
-def _offset_scale(eps, x, y, z):
-    return eps * max(1.0, abs(x), abs(y), abs(z))
-
-
-@jit_inline
 def _sphere_point(k, u1, u2, s_c, s_r):
     z = 1.0 - 2.0 * u1
     r = math.sqrt(max(0.0, 1.0 - z * z))
@@ -79,10 +74,8 @@ def nee_one(px, py, pz, nx, ny, nz, base, dim, scale, cdf, pmf, area, n_tri, t_p
         cos_l = -(lnx * wx + lny * wy + lnz * wz)
         if cos_s > 0.0 and cos_l > 0.0:
             # Origin lifted off the receiver, target off the emitter: neither surface can occlude.
-            e0 = _offset_scale(eps, px, py, pz)
-            ox, oy, oz = px + nx * e0, py + ny * e0, pz + nz * e0
-            e1 = _offset_scale(eps, lx, ly, lz)
-            sx, sy, sz = lx + lnx * e1 - ox, ly + lny * e1 - oy, lz + lnz * e1 - oz
+            ox, oy, oz = px + nx * eps, py + ny * eps, pz + nz * eps
+            sx, sy, sz = lx + lnx * eps - ox, ly + lny * eps - oy, lz + lnz * eps - oz
             tm = math.sqrt(sx * sx + sy * sy + sz * sz)
             itm = 1.0 / tm
             rx, ry, rz = sx * itm, sy * itm, sz * itm

@@ -91,7 +91,7 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
         # Offset to the side the new ray leaves to (the normal's side for reflection).
         gx, gy, gz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
         side = 1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0
-        e = eps * max(1.0, abs(p[i, 0]), abs(p[i, 1]), abs(p[i, 2])) * side
+        e = eps * side
         ro[i, 0], ro[i, 1], ro[i, 2] = p[i, 0] + gx * e, p[i, 1] + gy * e, p[i, 2] + gz * e
 
 

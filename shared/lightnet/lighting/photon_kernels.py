@@ -88,7 +88,7 @@ def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffus
         n_diffuse[j] = n_diffuse[i]
         new_d[j, 0], new_d[j, 1], new_d[j, 2] = dx, dy, dz
         side = 1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0
-        e = eps * max(1.0, abs(position[i, 0]), abs(position[i, 1]), abs(position[i, 2])) * side
+        e = eps * side
         new_o[j, 0] = position[i, 0] + gx * e
         new_o[j, 1] = position[i, 1] + gy * e
         new_o[j, 2] = position[i, 2] + gz * e

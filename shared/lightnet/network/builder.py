@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+from ..errors import ValidationError
 from ..lighting.facade import LightOp, NodeContext
 from ..lighting.registry import get_op
 from .manifest import Manifest, NodeSpec
@@ -19,7 +20,11 @@ NodeFactory = Callable[[NodeSpec, list[LightOp], NodeContext], LightOp]
 
 def make_local_node(scene, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
     """The real operator, in this process (``threads: N`` splits bundles over N threads)."""
-    op = get_op(spec.op)(scene, dict(spec.params), inputs, ctx)
+    try:
+        op = get_op(spec.op)(scene, dict(spec.params), inputs, ctx)
+    except ValueError as exc:
+        # Checks that involve several params (or the scene) live in the op's constructor.
+        raise ValidationError([f"nodes.{spec.name}.params: {exc}"]) from None
     if spec.placement == "threads" and spec.threads > 1:
         op = ThreadSplit(op, spec.threads)
     return op

@@ -6,6 +6,7 @@ cycles and unused nodes, each naming the node and field.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -117,8 +118,14 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
     return Manifest(name, output, nodes, seed, source, doc)
 
 
+RESERVED_NAMES = {"renderer"}  # the renderer's own random stream is keyed by this name
+
+
 def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
     path = f"nodes.{name}"
+    if name in RESERVED_NAMES:
+        probs.append(f"{path}: the name {name!r} is reserved (it keys the renderer's random stream)")
+        return None
     if not isinstance(nd, dict):
         probs.append(f"{path}: expected a mapping with op, params, inputs")
         return None
@@ -180,8 +187,8 @@ def _check_param(v: Any, decl) -> str | None:
     if not ok:
         names = " or ".join(t.__name__ for t in types)
         return f"expected {names}, got {type(v).__name__} {v!r}"
-    if isinstance(v, float) and v != v:
-        return "NaN is not allowed"
+    if isinstance(v, float) and not math.isfinite(v):
+        return f"must be a finite number, got {v}"
     if decl.check is not None:
         return decl.check(v)
     return None

@@ -194,7 +194,7 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
         name = str(s.get("name", f"{t}{i}"))
         m = read_matrix(s["to_world"], join(path, "to_world"), probs) if "to_world" in s else np.eye(4)
         mat = s.get("material", None)
-        mat_name = _shape_material(mat, materials, path, probs, name)
+        mat_name = _shape_material(mat, materials, path, probs, str(i))
         shape = ShapeDesc(name, t, mat_name, m if m is not None else np.eye(4))
         if "emitter" in s:
             shape.radiance = _area_emitter(s["emitter"], join(path, "emitter"), probs)
@@ -211,12 +211,12 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
     return out
 
 
-def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, probs: Problems, name: str) -> str:
+def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, probs: Problems, index: str) -> str:
     if mat is None:
         materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
         return "__default__"
     if isinstance(mat, dict):
-        key = f"__inline__{name}"
+        key = f"__inline__{index}"  # by index: shape names need not be unique
         materials[key] = _material(key, mat, join(path, "material"), probs)
         return key
     if not isinstance(mat, str) or mat not in materials:
@@ -279,6 +279,9 @@ def _emitters(es: Any, probs: Problems) -> list[PointLightDesc]:
         check_keys(e, {"type", "position", "intensity"}, path, probs, required={"position", "intensity"})
         pos = read_vector(e.get("position", [0, 0, 0]), 3, join(path, "position"), probs)
         inten = read_rgb(e.get("intensity", 0), join(path, "intensity"), probs)
+        if inten is not None and inten.max() <= 0:
+            probs.add(join(path, "intensity"), "a point light must emit in some channel")
+            inten = None
         if pos is not None and inten is not None:
             out.append(PointLightDesc(pos, inten))
     return out

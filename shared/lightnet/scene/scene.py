@@ -77,7 +77,8 @@ class Scene:
         self.bbox = np.array([allp.min(axis=0), allp.max(axis=0)])
         extent = float(np.linalg.norm(self.bbox[1] - self.bbox[0])) or 1.0
         self.extent = extent
-        # Ray offsets scale with the scene so self-intersection is avoided at any unit size.
+        # One ray offset for the whole scene, proportional to its size and to its largest coordinate
+        # (float32 precision, in which Embree traces, is relative to that): the same image at any unit.
         self.eps = 1e-5 * max(extent, float(np.abs(self.bbox).max()), 1e-3)
 
     def emitted(self, shape: np.ndarray, ng: np.ndarray, wo: np.ndarray) -> np.ndarray:
@@ -90,8 +91,7 @@ class Scene:
         """Ray origin pushed off the surface to the side the new direction leaves to."""
         side = np.sign(np.einsum("ij,ij->i", ng, d))
         side[side == 0] = 1.0
-        scale = self.eps * np.maximum(1.0, np.abs(p).max(axis=1))
-        return p + ng * (side * scale)[:, None]
+        return p + ng * (side * self.eps)[:, None]
 
 
 def load_scene(path: str | Path) -> Scene:

@@ -109,6 +109,10 @@ class ServiceWorker:
                 log.warning("%s %s: Redis unreachable (%s); retrying", self.kind, self.id, exc)
                 backoff.sleep(self.stopped)
                 continue
+            except Exception:  # noqa: BLE001 - e.g. an OOM ResponseError: the service must stay up
+                log.exception("%s %s: step failed; retrying", self.kind, self.id)
+                backoff.sleep(self.stopped)
+                continue
             # Jitter: workers take turns claiming. A worker bound to one session polls fast only
             # until it has joined it.
             poll = 0.2 if self.only_session and self.only_session in self.sessions else self.poll
