@@ -398,3 +398,24 @@ def test_gi_preset_mean_matches_full_reference():
     # The cache must carry a real share of the light: without it the image is direct light only.
     ig = net.nodes["indirect"]
     assert len(ig.cache) > 100 and ig.stats["records"] == len(ig.cache)
+
+
+def test_gi_counts_every_path_once_with_glass_and_mirror(tmp_path):
+    """gi.yaml on the caustics scene (glass and mirror spheres) against the unbiased path tracer:
+    direct + caustic map + cache over (direct + caustic + global exclude_direct) must neither miss
+    nor double-count light; double-counted caustics or direct light would be off by far more."""
+    from lightnet.scene import load_scene
+
+    doc = yaml.safe_load((REPO / "examples" / "caustics" / "scene.yaml").read_text())
+    doc["camera"]["width"] = doc["camera"]["height"] = 48
+    (tmp_path / "scene.yaml").write_text(yaml.safe_dump(doc))
+    sc = load_scene(tmp_path / "scene.yaml")
+
+    def render(network, spp):
+        net = build_network(load_manifest(network), sc)
+        net.setup()
+        return Renderer(sc, net, RenderSettings(spp=spp)).render().image
+
+    gi, pt = render("gi", 16), render("pathtrace", 256)
+    # Issue 4's bound for the image mean (measured: +0.5 %).
+    assert abs(gi.mean() / pt.mean() - 1) < 0.02

@@ -71,7 +71,6 @@ class RecordOctree:
         self.cell_start = np.concatenate(starts + [np.array([len(recs)])]).astype(np.int64)
         self.key_start = np.array(ks, dtype=np.int64)
         self.cell_rec = recs.astype(np.int64)
-        self.entries = len(recs)
         self.n = n
         # One open-addressing hash table over (depth, key) -> node row: a lookup is ~1 probe per
         # depth instead of a binary search (which was most of the lookup's time).

@@ -8,9 +8,9 @@ import numpy as np
 
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
 from ..scene.bsdf_kernels import specular_direction
+from ..scene.materials import DIELECTRIC, DIFFUSE
 from .nee_kernels import nee_one
 
-DIFFUSE, MIRROR, DIELECTRIC = 0, 1, 2
 
 
 @jit

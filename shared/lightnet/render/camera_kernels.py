@@ -11,9 +11,9 @@ import math
 import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
+from ..scene.materials import DIFFUSE
 from .pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
 
-DIFFUSE = 0
 
 
 @jit

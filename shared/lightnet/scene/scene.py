@@ -81,12 +81,6 @@ class Scene:
         # (float32 precision, in which Embree traces, is relative to that): the same image at any unit.
         self.eps = 1e-5 * max(extent, float(np.abs(self.bbox).max()), 1e-3)
 
-    def emitted(self, shape: np.ndarray, ng: np.ndarray, wo: np.ndarray) -> np.ndarray:
-        """Radiance emitted toward wo by hit shapes (one-sided: only from the front)."""
-        s = np.maximum(shape, 0)
-        front = np.einsum("ij,ij->i", ng, wo) > 0
-        return np.where(((shape >= 0) & front)[:, None], self.shape_radiance[s], 0.0)
-
     def offset(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origin pushed off the surface to the side the new direction leaves to."""
         side = np.sign(np.einsum("ij,ij->i", ng, d))

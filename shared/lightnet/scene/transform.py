@@ -9,16 +9,6 @@ def apply_point(m: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ m[:3, :3].T + m[:3, 3]
 
 
-def apply_vector(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return v @ m[:3, :3].T
-
-
-def apply_normal(m: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Normals transform by the inverse transpose; the result is normalized."""
-    out = n @ np.linalg.inv(m[:3, :3])
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
 def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Camera-to-world matrix in Mitsuba's convention: local +z forward, +y up, +x to the image's left."""
     fwd = target - origin
