@@ -21,7 +21,7 @@ import redis
 
 from .codec import CodecError, Header, decode, encode
 from .keys import SessionKeys
-from .link import Backoff, ClusterError, ConnectionErrors
+from .link import Backoff, ClusterError, ConnectionErrors, ensure_group
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +58,9 @@ class Channel:
         self.network = network
         self.caller = caller or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.reply_stream = keys.reply(self.caller)
+        # Workers reply with NOMKSTREAM (a late reply must not recreate a deleted stream), so the
+        # stream exists from the start: an empty stream with an unused group.
+        ensure_group(r, self.reply_stream, "caller")
         self.reply_timeout = reply_timeout
         self.max_bytes = max_bytes
         self.stats = ChannelStats()

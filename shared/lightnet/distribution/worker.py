@@ -31,14 +31,18 @@ log = logging.getLogger("lightnet.worker")
 # Append entries, then ack and delete the work entry, atomically. A MULTI transaction would not do:
 # Redis does not roll it back, so a failing XADD (say WRONGTYPE on the reply key) would still ack,
 # and the bundle would be lost. In a script an error stops everything after it.
+# Replies use NOMKSTREAM: their streams exist for the life of the caller (or session), so a reply
+# that arrives after they were deleted is dropped instead of recreating a key nobody will delete.
 #   KEYS[1] = work stream, KEYS[2..] = streams to append to
-#   ARGV = group, entry id, then per appended stream: maxlen, n fields, field, value, ...
+#   ARGV = group, entry id, then per appended stream: maxlen, nomkstream (0/1), n fields, field, value, ...
 _ADD_THEN_ACK = """
 local i = 3
 for k = 2, #KEYS do
-  local args = {'XADD', KEYS[k], 'MAXLEN', '~', ARGV[i], '*'}
-  local nf = tonumber(ARGV[i + 1])
-  i = i + 2
+  local args = {'XADD', KEYS[k]}
+  if ARGV[i + 1] == '1' then args[#args + 1] = 'NOMKSTREAM' end
+  for _, a in ipairs({'MAXLEN', '~', ARGV[i], '*'}) do args[#args + 1] = a end
+  local nf = tonumber(ARGV[i + 2])
+  i = i + 3
   for _ = 1, 2 * nf do
     args[#args + 1] = ARGV[i]
     i = i + 1
@@ -202,18 +206,19 @@ class StreamWorker:
             if not forgotten:
                 self._forget(d)
 
-    def _ack_with(self, d: Delivery, adds: list[tuple[str, int, dict]]) -> None:
-        """Append ``adds`` [(stream, maxlen, fields)], then ack and delete ``d``: all or nothing."""
+    def _ack_with(self, d: Delivery, adds: list[tuple[str, int, bool, dict]]) -> None:
+        """Append ``adds`` [(stream, maxlen, only_if_it_exists, fields)], then ack and delete ``d``:
+        all or nothing."""
         args: list = [GROUP, d.entry_id]
-        for _, maxlen, fields in adds:
-            args += [maxlen, len(fields)]
+        for _, maxlen, existing, fields in adds:
+            args += [maxlen, "1" if existing else "0", len(fields)]
             for k, v in fields.items():
                 args += [k, v]
         self._add_then_ack(keys=[d.stream] + [a[0] for a in adds], args=args)
 
     def _commit(self, d: Delivery, reply: Reply) -> None:
         backoff = Backoff()
-        adds = [] if reply is None else [(reply[0], self.reply_maxlen, {b"b": reply[1]})]
+        adds = [] if reply is None else [(reply[0], self.reply_maxlen, True, {b"b": reply[1]})]
         for _ in range(8):
             if self._stop.is_set() and _ > 0:
                 return
@@ -252,9 +257,9 @@ class StreamWorker:
                 reply = self.on_dead(d, reason)
             except Exception:
                 reply = None
-        adds = [(self.dead_stream, 1000, entry)]
+        adds = [(self.dead_stream, 1000, False, entry)]
         if reply is not None:
-            adds.append((reply[0], self.reply_maxlen, {b"b": reply[1]}))
+            adds.append((reply[0], self.reply_maxlen, True, {b"b": reply[1]}))
         try:
             self._ack_with(d, adds)
         except redis.RedisError as exc:

@@ -76,6 +76,7 @@ def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int)
             for s in work_streams(keys, spec):
                 ensure_group(r, s, GROUP)
     ensure_group(r, keys.tiles, GROUP)
+    ensure_group(r, keys.tile_results, "coordinator")  # exists before renderers reply (NOMKSTREAM)
     r.set(keys.record, json.dumps(asdict(rec)), px=ttl_ms)
     r.hset(K.SESSIONS, rec.session, rec.network)
 
