@@ -146,3 +146,19 @@ def test_no_lightop_worker_fails_fast_with_a_clear_error(tmp_path):
         assert time.monotonic() - t0 < 20
     finally:
         srv.kill()
+
+
+def test_a_session_whose_coordinator_died_is_cleaned_up_by_the_workers(redis_server, workers_factory):
+    r = redis_server.client()
+    w = workers_factory(redis_server.url)
+    p = w.start("lightop")
+    w.wait_alive(r, "lightop", [p.name])
+    # What a crashed coordinator leaves: listed, its record expired, its streams still there.
+    r.hset("ln:sessions", "ghost-0001", "ghost")
+    r.xadd("ln:ghost-0001:work:x:0", {b"b": b"left behind"})
+    deadline = time.monotonic() + 40
+    while time.monotonic() < deadline and (r.hexists("ln:sessions", "ghost-0001")
+                                           or r.exists("ln:ghost-0001:work:x:0")):
+        time.sleep(0.2)
+    assert not r.hexists("ln:sessions", "ghost-0001") and not r.exists("ln:ghost-0001:work:x:0")
+    assert p.poll() is None

@@ -23,6 +23,9 @@ from .scenestore import fetch_scene
 
 log = logging.getLogger("lightnet.service")
 
+# A listed session whose record has been gone this long lost its coordinator.
+ORPHAN_GRACE_S = 10.0
+
 
 class Joined:
     """This worker's part in one session; subclasses add what they serve."""
@@ -86,6 +89,7 @@ class ServiceWorker:
         self.announce = announce  # an in-process renderer is no service other coordinators may count on
         self.sessions: dict[str, Joined] = {}
         self._ignored: set[str] = set()     # sessions whose record this worker cannot serve
+        self._orphaned: dict[str, float] = {}  # listed sessions without a record, since when
         self.stopped = threading.Event()
 
     def join(self, rec: S.SessionRecord) -> Joined:
@@ -129,6 +133,7 @@ class ServiceWorker:
         if self.announce:
             self.r.set(K.worker_alive(self.kind, self.id), "1", px=3000)
         listed = {k.decode(): v.decode() for k, v in self.r.hgetall(K.SESSIONS).items()}
+        self._ignored &= set(listed)
         for sid in list(self.sessions):
             if sid not in listed or not self.r.exists(self.sessions[sid].keys.record):
                 self._leave(sid)
@@ -148,7 +153,17 @@ class ServiceWorker:
                     self._ignored.add(sid)
                     continue
                 if rec is None:
+                    # Listed but without its record: the record outlives its coordinator only by its
+                    # TTL, and a session is listed after its record is written, so the coordinator
+                    # died. Someone must remove what it left; any worker may, ending is idempotent.
+                    first = self._orphaned.setdefault(sid, time.monotonic())
+                    if time.monotonic() - first > ORPHAN_GRACE_S:
+                        log.warning("%s %s: session %s lost its coordinator; removing its keys",
+                                    self.kind, self.id, sid)
+                        S.end(self.r, sid)
+                        self._orphaned.pop(sid, None)
                     continue
+                self._orphaned.pop(sid, None)
                 j = self.sessions[sid] = self.join(rec)
             j.tick()
 
