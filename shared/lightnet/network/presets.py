@@ -1,12 +1,37 @@
-"""Finding the preset manifests shipped in the repository's networks/ folder by bare name."""
+"""The preset manifests (``direct``, ``pathtrace``, ``gi``, ...) found by bare name.
+
+They ship inside the package (``lightnet/network/presets/*.yaml``) so an installed lightnet, a
+wheel in a container, has them; the checkout's ``networks/`` is a symlink to that folder.
+``LIGHTNET_PRESETS`` (folders separated by ``os.pathsep``) is searched first: a deployment adds or
+overrides presets there without rebuilding an image (the Helm chart mounts a ConfigMap).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-PRESET_DIR = Path(__file__).resolve().parents[3] / "networks"
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+
+
+def preset_dirs() -> list[Path]:
+    """Folders searched for presets, first match wins: ``LIGHTNET_PRESETS``, then the packaged ones."""
+    extra = [Path(p) for p in os.environ.get("LIGHTNET_PRESETS", "").split(os.pathsep) if p]
+    return [*extra, PRESET_DIR]
 
 
 def preset_path(name: str) -> Path | None:
-    p = PRESET_DIR / f"{name}.yaml"
-    return p if p.is_file() else None
+    """The manifest file of preset ``name``, or None when no preset has that name."""
+    if not name or "/" in name or "\\" in name or name.startswith("."):
+        return None
+    for d in preset_dirs():
+        p = d / f"{name}.yaml"
+        if p.is_file():
+            return p
+    return None
+
+
+def preset_names() -> list[str]:
+    """Names of every preset found, sorted."""
+    names = {p.stem for d in preset_dirs() if d.is_dir() for p in d.glob("*.yaml") if p.is_file()}
+    return sorted(names)
