@@ -1,0 +1,170 @@
+"""What distribution costs: CPU seconds per frame of the whole cluster against embedded on one thread.
+
+    .venv/bin/python bench/cluster_cpu.py [--size 256] [--spp 64] [--networks pathtrace gi] [--repeat 1]
+
+Cornell box, one ``lightnet serve lightop`` worker process, the renderer in this process (the
+coordinator's in-process renderer, ``--renderer-threads`` tile threads, default 1). CPU is read
+from ``/proc/<pid>/stat`` (utime + stime) for every process of the cluster: this process (client:
+coordinator + renderer + client half-wrappers), the worker, and redis-server, over the frame alone
+(setup excluded), idle polling included. Embedded runs first in this process, single-threaded.
+
+Networks: ``pathtrace`` with its node placed on the cluster, and ``gi`` with direct, caustics,
+global and indirect placed on the cluster (gather and total stay with the renderer; the worker's
+indirect calls direct, caustics and global through Redis, nested). The images must be identical.
+Target: cluster / embedded <= 1.15 for both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "shared"))
+
+from lightnet.distribution.link import connect  # noqa: E402
+from lightnet.distribution.options import ClusterOptions  # noqa: E402
+from lightnet.network import build_network, load_manifest, parse_manifest  # noqa: E402
+from lightnet.render import Renderer, RenderSettings  # noqa: E402
+from lightnet.scene import load_scene  # noqa: E402
+from lightnet.services.coordinator import Coordinator  # noqa: E402
+from lightnet.services.local import LocalCluster  # noqa: E402
+
+# Which nodes of each network the cluster variant places on the cluster (the issue's table).
+PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def proc_cpu(pid: int) -> float:
+    """utime + stime of a process (all its threads), in seconds."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def scene_copy(size: int) -> Path:
+    doc = copy.deepcopy(yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text()))
+    doc["camera"]["width"] = doc["camera"]["height"] = size
+    p = Path(tempfile.mkdtemp()) / "scene.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def cluster_variant(name: str):
+    """The network with the nodes of PLACED on the cluster, one replica each, under its own name."""
+    doc = copy.deepcopy(load_manifest(name).raw)
+    doc["network"] = f"{name}-cluster"
+    for node in PLACED.get(name, list(doc["nodes"])):
+        doc["nodes"][node]["placement"] = "cluster"
+        doc["nodes"][node]["replicas"] = 1
+    return parse_manifest(doc, source=f"{name} (cluster variant)")
+
+
+def embedded(sp: Path, name: str, st: RenderSettings) -> tuple[float, float, np.ndarray]:
+    scene = load_scene(sp)
+    net = build_network(load_manifest(name), scene, seed=st.seed)
+    net.setup()
+    rend = Renderer(scene, net, st)
+    c0, t0 = proc_cpu(os.getpid()), time.perf_counter()
+    img = rend.render().image
+    cpu, wall = proc_cpu(os.getpid()) - c0, time.perf_counter() - t0
+    net.close()
+    return cpu, wall, img
+
+
+def commandstats(r) -> dict[str, tuple[int, int]]:
+    return {k[8:]: (int(v["calls"]), int(v["usec"])) for k, v in r.info("commandstats").items()}
+
+
+def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: ClusterOptions) -> dict:
+    redis_pid, worker_pid = c.procs[0].pid, c.procs[1].pid
+    pids = {"client": os.getpid(), "worker": worker_pid, "redis": redis_pid}
+    r = connect(c.url)
+    coord = Coordinator(c.url, opts, local_renderer=True)
+    s = coord.open(load_scene(sp), cluster_variant(name), st, sp)
+    try:
+        s.wait_ready()
+        before = {k: proc_cpu(p) for k, p in pids.items()}
+        cs0 = commandstats(r)
+        net0 = r.info("stats")
+        t0 = time.perf_counter()
+        res = s.render_frame()
+        wall = time.perf_counter() - t0
+        after = {k: proc_cpu(p) for k, p in pids.items()}
+        cs1 = commandstats(r)
+        net1 = r.info("stats")
+    finally:
+        s.close()
+    cmds = {k: (v[0] - cs0.get(k, (0, 0))[0], v[1] - cs0.get(k, (0, 0))[1]) for k, v in cs1.items()}
+    moved = sum(net1[k] - net0[k] for k in ("total_net_input_bytes", "total_net_output_bytes"))
+    return {"cpu": {k: after[k] - before[k] for k in pids}, "wall": wall, "image": res.image,
+            "requests": res.requests, "commands": {k: v for k, v in cmds.items() if v[0] > 0}, "bytes": moved}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--networks", nargs="+", default=["pathtrace", "gi"])
+    ap.add_argument("--repeat", type=int, default=1, help="frames per configuration; the least CPU counts")
+    ap.add_argument("--renderer-threads", type=int, default=1)
+    ap.add_argument("--options", default="{}", help="cluster options as JSON, e.g. '{\"max_requests\": 16384}'")
+    ap.add_argument("--commandstats", action="store_true", help="print Redis commands per frame")
+    ap.add_argument("--cluster-only", action="store_true", help="skip embedded (for profiling the cluster)")
+    a = ap.parse_args()
+    import json
+    opts = ClusterOptions.from_dict(json.loads(a.options))
+    sp = scene_copy(a.size)
+    rows = []
+    for name in a.networks:
+        best = None
+        for _ in range(0 if a.cluster_only else a.repeat):
+            e = embedded(sp, name, RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=1))
+            best = e if best is None or e[0] < best[0] else best
+        rows.append({"name": name, "embedded": best or (float("nan"), float("nan"), np.zeros(1))})
+    with LocalCluster(workers=1) as c:
+        for row in rows:
+            st = RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=a.renderer_threads)
+            best = None
+            for _ in range(a.repeat):
+                got = on_cluster(c, sp, row["name"], st, opts)
+                best = got if best is None or sum(got["cpu"].values()) < sum(best["cpu"].values()) else best
+            row["cluster"] = best
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    print(f"\ncluster CPU: Cornell box {a.size}x{a.size}, {a.spp} spp, 1 lightop worker, renderer "
+          f"{a.renderer_threads} thread(s), bundles of {opts.max_requests}, W={opts.window}, "
+          f"{os.cpu_count()} cores, load {load:.1f}; CPU seconds of the frame (least of {a.repeat})\n")
+    hdr = (f"{'network':12s}{'embedded 1t':>12s}{'client':>9s}{'worker':>9s}{'redis':>9s}{'cluster':>9s}"
+           f"{'ratio':>7s}{'wall emb':>10s}{'wall clu':>10s}{'bundles':>9s}{'MB':>8s}{'max rel diff':>14s}")
+    print(hdr)
+    for row in rows:
+        ecpu, ewall, eimg = row["embedded"]
+        cl = row["cluster"]
+        tot = sum(cl["cpu"].values())
+        bundles = cl["commands"].get("xadd", (0, 0))[0]
+        diff = float((np.abs(cl["image"] - eimg) / np.maximum(np.maximum(np.abs(cl["image"]), np.abs(eimg)), 1e-6)).max())
+        print(f"{row['name']:12s}{ecpu:12.2f}{cl['cpu']['client']:9.2f}{cl['cpu']['worker']:9.2f}"
+              f"{cl['cpu']['redis']:9.2f}{tot:9.2f}{tot / ecpu:7.2f}{ewall:10.2f}{cl['wall']:10.2f}"
+              f"{bundles:9d}{cl['bytes'] / 1e6:8.1f}{diff:14.2e}")
+    print("\n(bundles: XADDs in Redis during the frame, requests and replies and tiles; target ratio <= 1.15;"
+          " images must agree: max rel diff 0)")
+    if a.commandstats:
+        for row in rows:
+            print(f"\nRedis commands during the {row['name']} frame (calls, CPU ms inside Redis):")
+            for k, (n, us) in sorted(row["cluster"]["commands"].items(), key=lambda kv: -kv[1][1]):
+                print(f"  {k:14s}{n:8d}{us / 1e3:10.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
