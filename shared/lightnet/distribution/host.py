@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 import redis
 
-from ..lighting.bundle import RequestBundle
+from ..lighting.bundle import RequestBundle, table_sizes
 from ..lighting.facade import LightOp
 from .channel import set_trace
 from .codec import CodecError, Header, decode, encode, request_arrays
@@ -36,6 +36,8 @@ class OpHost:
         self.consumer = consumer
         self.max_bytes = max_bytes
         self.preferred = preferred
+        # A mux has no scene: it forwards to replicas, whose hosts check the ranges.
+        self.tables = table_sizes(op.scene) if getattr(op, "scene", None) is not None else {}
         self.compute_seconds = 0.0
         self.requests = 0
         self.worker = StreamWorker(r, consumer, streams, self._handle, keys.dead, threads=threads,
@@ -50,7 +52,8 @@ class OpHost:
     def stop(self) -> None:
         self.worker.stop()
 
-    def _request(self, d: Delivery):
+    def _header(self, d: Delivery):
+        """The decoded message if it is a request for this node whose reply stream we may write."""
         try:
             msg = decode(d.fields.get(b"b"), self.max_bytes)
         except CodecError as exc:
@@ -62,11 +65,21 @@ class OpHost:
             raise PermanentError(f"h.network/h.node: bundle for {h.network}/{h.node} reached {self.network}/{self.node}")
         if not h.reply_to.startswith(self.keys.prefix + "reply:"):
             raise PermanentError(f"h.reply_to: {h.reply_to!r} is not a reply stream of this session")
+        return h, msg
+
+    def _request(self, d: Delivery):
+        h, msg = self._header(d)
         try:
             arrays = request_arrays(msg)
         except CodecError as exc:
             raise PermanentError(f"bad request bundle: {exc}") from None
-        return h, RequestBundle.from_arrays(arrays)
+        bundle = RequestBundle.from_arrays(arrays)
+        # Before any kernel: numba indexes the scene's tables unchecked, so a bad id would read or
+        # write past an array (a segfault kills the worker, and then each sibling that redoes it).
+        problems = bundle.problems(self.tables)
+        if problems:
+            raise PermanentError("bad request bundle: " + "; ".join(problems))
+        return h, bundle
 
     def _handle(self, d: Delivery) -> Reply:
         h, bundle = self._request(d)
@@ -85,8 +98,8 @@ class OpHost:
         return h.reply_to, encode(reply, {"radiance": res}, meta)
 
     def _on_dead(self, d: Delivery, reason: str) -> Reply:
-        try:
-            h, _ = self._request(d)
+        try:  # a bundle with bad contents but a trustworthy header still gets its error reply
+            h, _ = self._header(d)
         except PermanentError:
             return None  # nobody we can trust to tell
         err = Header("error", self.network, self.node, h.bundle_id, attempt=d.delivered - 1, trace_id=h.trace_id)

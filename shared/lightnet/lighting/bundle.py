@@ -25,6 +25,13 @@ class RequestBundle:
     FIELDS = ("position", "normal", "wo", "material", "sample_id")
     DTYPES = {"position": np.float64, "normal": np.float64, "wo": np.float64,
               "material": np.int32, "sample_id": np.uint64}
+    # What a bundle from outside the process must satisfy before any kernel sees it. The kernels
+    # index scene tables without bounds checks (numba), so an id out of range reads or writes past
+    # an array; NaN or non-unit directions give plausible wrong radiance.
+    INDEX_FIELDS = {"material": "materials"}      # field -> the table (see ``table_sizes``) it indexes
+    FINITE_FIELDS = ("position", "normal", "wo")
+    UNIT_FIELDS = ("normal", "wo")                # kernels build frames and cosines from them
+    UNIT_TOLERANCE = 1e-3                         # | |v| - 1 | allowed (float32 hit normals pass)
 
     def __len__(self) -> int:
         return len(self.sample_id)
@@ -34,6 +41,37 @@ class RequestBundle:
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def problems(self, tables: dict[str, int]) -> list[str]:
+        """What is wrong with this bundle for tables of ``tables`` sizes, one line per field.
+
+        ``tables`` maps a table name (``INDEX_FIELDS`` values) to its length; an index field whose
+        table is unknown is not checked. Empty when the bundle is safe to compute.
+        """
+        out = []
+        for f, table in self.INDEX_FIELDS.items():
+            a = getattr(self, f)
+            size = tables.get(table)
+            if size is None or not len(a):
+                continue
+            lo, hi = int(a.min()), int(a.max())
+            if lo < 0 or hi >= size:
+                out.append(f"{f}: values must be in [0, {size}) (the {table} table), got min {lo} max {hi}")
+        for f in self.FINITE_FIELDS:
+            a = getattr(self, f)
+            if not np.isfinite(a).all():
+                bad = int(np.count_nonzero(~np.isfinite(a).all(axis=-1) if a.ndim > 1 else ~np.isfinite(a)))
+                out.append(f"{f}: values must be finite, {bad} of {len(a)} rows are not")
+        for f in self.UNIT_FIELDS:
+            a = getattr(self, f)
+            if not len(a) or not np.isfinite(a).all():
+                continue
+            length = np.sqrt(np.einsum("ij,ij->i", a, a))
+            off = np.abs(length - 1.0)
+            if off.max() > self.UNIT_TOLERANCE:
+                out.append(f"{f}: vectors must have unit length, got lengths from {length.min():.6g} "
+                           f"to {length.max():.6g} ({int(np.count_nonzero(off > self.UNIT_TOLERANCE))} rows off)")
+        return out
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "RequestBundle":
@@ -46,3 +84,8 @@ class RequestBundle:
     @classmethod
     def empty(cls) -> "RequestBundle":
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64))
+
+
+def table_sizes(scene) -> dict[str, int]:
+    """The lengths of the scene tables that request fields index (``RequestBundle.INDEX_FIELDS``)."""
+    return {"materials": len(scene.materials.kind)}

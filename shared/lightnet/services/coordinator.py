@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -25,7 +26,6 @@ import numpy as np
 import redis
 
 from ..distribution import keys as K
-from ..distribution.codec import CodecError, decode
 from ..distribution.link import ClusterError, ConnectionErrors, connect
 from ..distribution.options import ClusterOptions
 from ..network.manifest import Manifest
@@ -34,9 +34,17 @@ from ..render.renderer import TileResult
 from . import session as S
 from .renderer_worker import RendererWorker, encode_tile
 from .scenestore import store_scene
+from .tile_results import BadTileResult, read_tile_result
 
 log = logging.getLogger("lightnet.coordinator")
 PHASES = ("session setup", "scene parsing", "lighting setup", "renderer setup", "render frame")
+NOTICE_AFTER_S = 3.0   # a node without a live worker this long is worth a word on stderr
+
+
+def stderr_notice(msg: str) -> None:
+    """Default notice sink: one line on stderr (after the progress bar's line)."""
+    sys.stderr.write(f"\nlightnet: warning: {msg}\n")
+    sys.stderr.flush()
 
 
 class _Heartbeat:
@@ -74,8 +82,9 @@ class Coordinator:
     """Publishes networks to a Redis cluster and renders frames on it."""
 
     def __init__(self, url: str, options: ClusterOptions | None = None, local_renderer: bool | None = None,
-                 session_ttl_ms: int = 10000):
+                 session_ttl_ms: int = 10000, notice: Callable[[str], None] | None = stderr_notice):
         self.url = url
+        self.notice = notice or (lambda msg: None)
         self.r = connect(url)
         self.options = options or ClusterOptions()
         self.options.check()
@@ -123,7 +132,11 @@ class ClusterSession:
         self.local: RendererWorker | None = None
         self.frames = 0
         self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
-        self.report: dict = {"session": self.sid}
+        self.report: dict = {"session": self.sid, "notices": [], "bad tile results": 0, "tiles redone": 0}
+        self._node_slots = S.node_slot_keys(manifest, self.options, self.keys)
+        self._unserved_since: dict[str, float] = {}
+        self._noticed: dict[str, float] = {}
+        self._next_watch = 0.0
 
     def wait_ready(self) -> dict[str, float]:
         """Sync point 1 (every replica set up), then sync point 2 (a renderer ready)."""
@@ -182,6 +195,8 @@ class ClusterSession:
                     raise ClusterError(f"no lightop worker is connected to {self.coord.url} (waited "
                                        f"{self.options.no_worker_timeout:.0f}s); start `lightnet serve lightop` "
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
+            if slots:
+                self._watch_workers()
             try:
                 ready = {k.decode(): json.loads(v) for k, v in self.r.hgetall(keys.ready).items()}
             except ConnectionErrors:
@@ -203,6 +218,44 @@ class ClusterSession:
                 raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: "
                                    f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
             time.sleep(0.01)
+
+    def _say(self, msg: str) -> None:
+        self.report["notices"].append(msg)
+        log.warning("%s", msg)
+        try:
+            self.coord.notice(msg)
+        except Exception:  # noqa: BLE001 - a broken sink must not end the frame
+            log.exception("notice callback failed")
+
+    def _watch_workers(self) -> None:
+        """Say so when no live worker holds any replica of a cluster node, and give up after
+        ``no_worker_timeout`` unless one returns (a spare, a restarted worker)."""
+        now = time.monotonic()
+        if now < self._next_watch:
+            return
+        self._next_watch = now + 0.5
+        try:
+            unserved = [n for n, ks in self._node_slots.items() if not self.r.exists(*ks)]
+        except ConnectionErrors:
+            return  # the heartbeat reports Redis trouble
+        for n in list(self._unserved_since):
+            if n not in unserved:
+                del self._unserved_since[n]
+                if self._noticed.pop(n, None) is not None:
+                    self._say(f"a worker serves node {n} again; going on")
+        limit = self.options.no_worker_timeout
+        for n in unserved:
+            since = self._unserved_since.setdefault(n, now)
+            waited = now - since
+            if waited > limit:
+                raise ClusterError(f"no live worker has served node {n} for {waited:.0f}s (no_worker_timeout "
+                                   f"{limit:g}s); the frame is abandoned: start `lightnet serve lightop` "
+                                   f"workers that serve {n}")
+            last = self._noticed.get(n)
+            if waited >= min(NOTICE_AFTER_S, limit / 2) and (last is None or now - last >= 5.0):
+                self._noticed[n] = now
+                self._say(f"no live worker serves node {n} (for {waited:.0f}s); the frame fails in "
+                          f"{limit - waited:.0f}s unless one returns (start `lightnet serve lightop`)")
 
     def _lightop_workers(self) -> int:
         try:
@@ -228,8 +281,11 @@ class ClusterSession:
         last, dead_last = b"0-0", b"0-0"
         t0 = last_progress = time.monotonic()
         by_index = {t.index: t for t in tiles}
+        aov_names = set(self.manifest.nodes)
+        redone: dict[int, int] = {}
         while len(done) < len(tiles):
             self.beat.check()
+            self._watch_workers()
             try:
                 resp = r.xread({keys.tile_results: last}, count=64, block=200)
             except ConnectionErrors:
@@ -239,23 +295,17 @@ class ClusterSession:
                 for eid, fields in entries:
                     last = eid
                     try:
-                        msg = decode(fields.get(b"b"), o.max_bytes)
-                        if int(msg.meta["frame"]) != frame:
-                            continue  # a late duplicate from an earlier frame
-                        idx = int(msg.meta["index"])
-                        tile = by_index[idx]
-                        rgb = msg.arrays["rgb"]
-                        if rgb.shape != (tile.height, tile.width, 3):
-                            raise ValueError(f"rgb shape {rgb.shape}")
-                    except (CodecError, KeyError, ValueError, TypeError) as exc:
-                        log.warning("ignoring malformed tile result %s: %s", eid, exc)
+                        res = read_tile_result(fields.get(b"b"), frame, by_index, self.manifest.name, aov_names,
+                                               o.max_bytes)
+                    except BadTileResult as exc:
+                        self._bad_tile_result(eid, fields, exc, frame, done, redone, by_index)
                         continue
+                    if res is None:
+                        continue  # a late duplicate from an earlier frame
+                    idx = res.tile.index
                     if idx in done:
                         continue  # a tile redone after its renderer died
                     done.add(idx)
-                    res = TileResult(tile, rgb, {k[4:]: v for k, v in msg.arrays.items() if k.startswith("aov:")},
-                                     int(msg.meta.get("camera_rays", 0)), int(msg.meta.get("requests", 0)),
-                                     float(msg.meta.get("seconds", 0.0)))
                     Renderer.place(image, aovs, res)
                     rays += res.camera_rays
                     requests += res.requests
@@ -272,6 +322,32 @@ class ClusterSession:
                 raise ClusterError(f"no tile finished for {o.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
         secs = time.monotonic() - t0
         return RenderResult(image, aovs, secs, cam.width * cam.height * settings.spp, rays, requests)
+
+    def _bad_tile_result(self, eid: bytes, fields: dict, exc: BadTileResult, frame: int, done: set[int],
+                         redone: dict[int, int], tiles: dict) -> None:
+        """Dead-letter an unusable tile result; hand its tile out again (a few times at most)."""
+        keys, reason = self.keys, str(exc)
+        self.report["bad tile results"] += 1
+        log.warning("tile result %s dead-lettered: %s", eid, reason)
+        raw = fields.get(b"b", b"")
+        entry = {"stream": keys.tile_results, "id": eid, "reason": reason[:2000], "delivered": 1,
+                 "consumer": "coordinator", "time": repr(time.time())}
+        if isinstance(raw, bytes) and len(raw) <= 1 << 20:
+            entry["payload"] = raw
+        i = exc.index
+        again = i is not None and i not in done and redone.get(i, 0) < self.options.max_deliveries
+        try:
+            p = self.r.pipeline(transaction=False)
+            p.xadd(keys.dead, entry, maxlen=1000, approximate=True)
+            if again:
+                p.xadd(keys.tiles, {b"t": encode_tile(frame, tiles[i])})
+            p.execute()
+        except redis.RedisError as err:
+            log.warning("cannot dead-letter tile result %s: %s", eid, err)
+            return
+        if again:
+            redone[i] = redone.get(i, 0) + 1
+            self.report["tiles redone"] += 1
 
     def _check_dead(self, last: bytes) -> bytes:
         keys = self.keys

@@ -67,6 +67,20 @@ def cluster_slots(manifest: Manifest, options: ClusterOptions) -> list[str]:
     return out
 
 
+def node_slot_keys(manifest: Manifest, options: ClusterOptions, keys: SessionKeys) -> dict[str, list[str]]:
+    """For each cluster node (and mux service), the slot keys of which at least one must be held
+    by a live worker for its requests to be served."""
+    out = {}
+    for name in manifest.order():
+        spec = manifest.nodes[name]
+        if spec.placement != "cluster":
+            continue
+        out[name] = [keys.slot(name, i) for i in range(spec.replicas)]
+        if spec.replicas > 1 and options.mux == "service":
+            out[f"{name} (mux service)"] = [keys.slot(name, "mux")]
+    return out
+
+
 def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int) -> None:
     """Create every work stream and its group, then make the session visible to workers."""
     keys = rec.keys()
