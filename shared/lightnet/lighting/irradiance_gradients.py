@@ -27,6 +27,7 @@ from ..scene.materials import DIFFUSE
 from .bundle import RequestBundle
 from .facade import LightOp, Param
 from .irradiance_records import RecordIndex, Records, record_estimates, stratified_directions
+from .lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
 from .registry import register
 
 # Hemisphere rays are named by ids that never collide with camera sample ids (small integers):
@@ -45,10 +46,6 @@ def _positive(v):
     return None if v > 0 else "must be > 0"
 
 
-def _spacing(v):
-    return None if v is None or v > 0 else "must be > 0 (or absent: a fraction of the scene's size)"
-
-
 @register("irradiance_gradients")
 class IrradianceGradients(LightOp):
     """Irradiance cache with gradients; outgoing radiance albedo / pi * E(P) at diffuse requests.
@@ -62,8 +59,10 @@ class IrradianceGradients(LightOp):
         "a": Param(float, 0.15, "error threshold: records count where w > 1/a", _positive),
         "M": Param(int, 12, "theta strata of a record's hemisphere", lambda v: None if 1 <= v <= 256 else "1..256"),
         "N": Param(int, 36, "phi strata (Ward & Heckbert: about pi * M)", lambda v: None if 3 <= v <= 1024 else "3..1024"),
-        "min_spacing": Param(float, None, "lower clamp of R in world units (default 0.5% of the scene's diagonal)", _spacing),
-        "max_spacing": Param(float, None, "upper clamp of R in world units (default 15% of the scene's diagonal)", _spacing),
+        "min_spacing": Param(LENGTH_TYPES, scene_length(0.005), "lower clamp of R: {scene: f} (fraction of the "
+                             "scene's diagonal), {world: x} or a bare number (world units)", length_check(allow_none=True)),
+        "max_spacing": Param(LENGTH_TYPES, scene_length(0.15), "upper clamp of R: {scene: f}, {world: x} or a "
+                             "bare number (world units)", length_check(allow_none=True)),
         "prepass_spp": Param(int, 1, "seeded camera first hits per pixel that place the records",
                              lambda v: None if 1 <= v <= 64 else "1..64"),
         "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle", lambda v: None if v >= 1024 else ">= 1024"),
@@ -78,11 +77,12 @@ class IrradianceGradients(LightOp):
         p.update(params)
         self.a = float(p["a"])
         self.M, self.N = int(p["M"]), int(p["N"])
-        ext = float(scene.extent)
-        self.min_spacing = float(p["min_spacing"]) if p["min_spacing"] is not None else 0.005 * ext
+        # None (what older callers pass for "default") is the default's fraction of the scene.
+        spacing = {k: self.PARAMS[k].default if p[k] is None else p[k] for k in ("min_spacing", "max_spacing")}
+        self.min_spacing = resolve_length(spacing["min_spacing"], scene)
         # Records with a very large R dominate Ward's weights far into darker corners (a +2-3 %
         # bias of the Cornell box's indirect light at 25 %); 15 % halves it.
-        self.max_spacing = float(p["max_spacing"]) if p["max_spacing"] is not None else 0.15 * ext
+        self.max_spacing = resolve_length(spacing["max_spacing"], scene)
         if self.min_spacing > self.max_spacing:
             raise ValueError(f"min_spacing {self.min_spacing} > max_spacing {self.max_spacing}")
         self.prepass_spp = int(p["prepass_spp"])

@@ -20,6 +20,7 @@ import numpy as np
 from .bundle import RequestBundle
 from .facade import LightOp, Param
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
+from .lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
 from .photon_tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
 from .registry import register
 
@@ -52,7 +53,8 @@ class PhotonMapOp(LightOp):
         "exclude_direct": Param(bool, False, "global map only: drop each path's first diffuse hit, so the map "
                                 "holds light that bounced diffusely at least once (sum with direct + caustic)"),
         "k": Param(int, 100, "nearest photons per estimate", _in_range(1, 10_000)),
-        "max_radius": Param(float, 0.1, "search radius bound (scene units)", _in_range(0.0, lo_open=True)),
+        "max_radius": Param(LENGTH_TYPES, scene_length(0.03), "search radius bound: {scene: f} (fraction of the "
+                            "scene's diagonal), {world: x} or a bare number (world units)", length_check()),
         "filter": Param(str, "cone", "density kernel: box, cone or epanechnikov", _one_of(FILTERS)),
         "cone_k": Param(float, 1.1, "cone filter constant k >= 1 (Jensen: 1.1)", _in_range(1.0)),
         "chunk_size": Param(int, 65_536, "photons per setup task; the map does not depend on it",
@@ -71,6 +73,8 @@ class PhotonMapOp(LightOp):
         super().__init__(scene, params, inputs, ctx)
         if params.get("exclude_direct") and params.get("map") == CAUSTIC:
             raise ValueError("exclude_direct applies to the global map only (a caustic map has no direct photons)")
+        # Lengths in world units, resolved once against this scene.
+        self.max_radius = resolve_length(params.get("max_radius", self.PARAMS["max_radius"].default), scene)
         self.map: PhotonMap | None = None
         self.precomputed: PrecomputedIrradiance | None = None
 
@@ -111,7 +115,7 @@ class PhotonMapOp(LightOp):
         self.precomputed = None
         if p["precompute"] and len(self.map):
             self.precomputed = PrecomputedIrradiance(
-                self.map, cat["normal"], p["precompute_stride"], p["k"], p["max_radius"], p["filter"],
+                self.map, cat["normal"], p["precompute_stride"], p["k"], self.max_radius, p["filter"],
                 p["cone_k"], threads=self._threads(1 << 30))
 
     def setup(self) -> None:
@@ -133,11 +137,11 @@ class PhotonMapOp(LightOp):
             return np.zeros((len(requests), 3))
         pos, nrm = requests.position, requests.normal
         if self.precomputed is None:
-            flux = self.map.flux_density(pos, nrm, p["k"], p["max_radius"], p["filter"], p["cone_k"])
+            flux = self.map.flux_density(pos, nrm, p["k"], self.max_radius, p["filter"], p["cone_k"])
         else:
             flux, ok = self.precomputed.lookup(pos, nrm)
             miss = np.nonzero(~ok)[0]
             if len(miss):   # no site nearby faces the same way: the sites' estimator, here
-                flux[miss] = self.precomputed.rest.flux_density(pos[miss], nrm[miss], p["k"], p["max_radius"],
+                flux[miss] = self.precomputed.rest.flux_density(pos[miss], nrm[miss], p["k"], self.max_radius,
                                                                 p["filter"], p["cone_k"])
         return self.scene.materials.albedo[requests.material] / np.pi * flux

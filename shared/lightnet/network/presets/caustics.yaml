@@ -8,7 +8,7 @@ nodes:
     params: {samples: 1}
   caustic:
     op: photonmap
-    params: {map: caustic, photons: 1000000, k: 100, max_radius: 0.05, filter: cone}
+    params: {map: caustic, photons: 1000000, k: 100, max_radius: {scene: 0.0145}, filter: cone}
   total:
     op: combine
     inputs: [direct, caustic]

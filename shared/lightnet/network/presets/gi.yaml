@@ -17,10 +17,10 @@ nodes:
     params: {samples: 1}
   caustics:
     op: photonmap
-    params: {map: caustic, photons: 100000, k: 100, max_radius: 0.05, filter: cone}
+    params: {map: caustic, photons: 100000, k: 100, max_radius: {scene: 0.0145}, filter: cone}
   global:
     op: photonmap
-    params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: 0.2, filter: cone,
+    params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: {scene: 0.058}, filter: cone,
              precompute: true, precompute_stride: 8, chunk_size: 50000}
   gather:
     op: combine

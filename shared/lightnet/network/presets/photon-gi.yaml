@@ -9,10 +9,10 @@ nodes:
     params: {samples: 1}
   caustic:
     op: photonmap
-    params: {map: caustic, photons: 1000000, k: 100, max_radius: 0.05, filter: cone}
+    params: {map: caustic, photons: 1000000, k: 100, max_radius: {scene: 0.0145}, filter: cone}
   global:
     op: photonmap
-    params: {map: global, exclude_direct: true, photons: 500000, k: 200, max_radius: 0.2, filter: cone}
+    params: {map: global, exclude_direct: true, photons: 500000, k: 200, max_radius: {scene: 0.058}, filter: cone}
   total:
     op: combine
     inputs: [direct, caustic, global]

@@ -1,0 +1,68 @@
+"""Lengths in op params, so that a manifest means the same thing at any scene unit.
+
+A length is written either relative to the scene, ``{scene: 0.015}`` (a fraction of the diagonal
+of the scene's bounding box, ``Scene.extent``), or in world units, ``{world: 0.05}``; a bare
+number is a world length too (what manifests wrote before the relative form existed). Presets and
+defaults use the relative form: a scene modelled in millimetres then gets the same search radii,
+relative to its size, as the same scene in metres.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+SCENE, WORLD = "scene", "world"
+UNITS = (SCENE, WORLD)
+LENGTH_TYPES = (float, dict)   # a bare int passes as a float (manifest type check)
+
+
+def scene_length(fraction: float) -> dict[str, float]:
+    """The relative form: ``fraction`` of the scene's bounding-box diagonal."""
+    return {SCENE: float(fraction)}
+
+
+def length_error(v: Any, allow_none: bool = False) -> str | None:
+    """Why ``v`` is not a positive length (bare number, {scene: f} or {world: x}), or None."""
+    if v is None and allow_none:
+        return None
+    if isinstance(v, dict):
+        if len(v) != 1 or next(iter(v)) not in UNITS:
+            return (f"a length is a number (world units), {{scene: f}} (fraction of the scene's diagonal) "
+                    f"or {{world: x}}; got {v!r}")
+        unit, x = next(iter(v.items()))
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            return f"{unit}: expected a number, got {type(x).__name__} {x!r}"
+        v = x
+        where = f"{unit}: "
+    else:
+        where = ""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return f"expected a number or {{scene: f}} / {{world: x}}, got {type(v).__name__} {v!r}"
+    if not math.isfinite(v):
+        return f"{where}must be a finite number, got {v}"
+    if v <= 0:
+        return f"{where}must be > 0, got {v!r}"
+    return None
+
+
+def length_check(allow_none: bool = False):
+    """A Param check for a positive length."""
+    return lambda v: length_error(v, allow_none)
+
+
+def resolve_length(v: Any, scene) -> float:
+    """The length in world units: a fraction of ``scene.extent`` for {scene: f}, else as given."""
+    err = length_error(v)
+    if err:
+        raise ValueError(err)
+    if isinstance(v, dict):
+        unit, x = next(iter(v.items()))
+        return float(x) * float(scene.extent) if unit == SCENE else float(x)
+    return float(v)
+
+
+def describe_length(v: Any, scene) -> str:
+    """``0.052 (1.5 % of the scene's diagonal)``, for messages."""
+    w = resolve_length(v, scene)
+    return f"{w:.4g} world units ({100 * w / float(scene.extent):.3g} % of the scene's diagonal)"
