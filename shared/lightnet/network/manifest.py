@@ -11,12 +11,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from ..documents import cut, read_document, shown
 from ..errors import ValidationError
 from ..lighting.registry import get_op, op_names
 
 PLACEMENTS = {"local", "threads", "cluster"}
+MAX_PROBLEMS = 30  # listed in one error; the rest are counted
 NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads"}
 
 
@@ -63,13 +63,7 @@ def load_manifest(path: str | Path) -> Manifest:
         found = preset_path(str(path))
         if found is not None:
             path = found
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ValidationError([f"cannot read manifest: {exc.strerror}"], str(path)) from None
-    except yaml.YAMLError as exc:
-        raise ValidationError([f"not valid YAML: {exc}"], str(path)) from None
-    return parse_manifest(doc, source=str(path))
+    return parse_manifest(read_document(path, "manifest"), source=str(path))
 
 
 def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
@@ -78,32 +72,41 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
         raise ValidationError(["a manifest is a mapping with nodes and output"], source)
     for k in doc:
         if k not in {"network", "output", "nodes", "seed"}:
-            probs.append(f"{k}: unknown key (allowed: network, nodes, output, seed)")
+            probs.append(f"{_key(k)}: unknown key (allowed: network, nodes, output, seed)")
     nodes_doc = doc.get("nodes")
     if not isinstance(nodes_doc, dict) or not nodes_doc:
         raise ValidationError(probs + ["nodes: missing or empty (a mapping from node names to nodes)"], source)
+    if len(nodes_doc) > MAX_NODES:
+        # Requests pass through a chain of nodes by nested calls: keep far from Python's stack limit.
+        raise ValidationError(probs + [f"nodes: {len(nodes_doc)} nodes, at most {MAX_NODES}"], source)
     name = doc.get("network", Path(source).stem if source else "network")
     if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
-        probs.append(f"network: must be a name of letters, digits, - and _, got {name!r}")
+        probs.append(f"network: must be a name of letters, digits, - and _, got {shown(name)}")
         name = "network"
     seed = doc.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        probs.append(f"seed: must be a non-negative integer, got {seed!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < MAX_SEED:
+        probs.append(f"seed: must be an integer from 0 to 2^63-1, got {shown(seed)}")
         seed = 0
     nodes: dict[str, NodeSpec] = {}
     for nname, nd in nodes_doc.items():
-        spec = _node(str(nname), nd, probs)
+        if not isinstance(nname, str) or not _is_name(nname):
+            probs.append(f"nodes.{_key(nname)}: a node name is a string of letters, digits, - and _, "
+                         f"got {type(nname).__name__} {shown(nname)}")
+            continue
+        spec = _node(nname, nd, probs)
         if spec is not None:
             nodes[spec.name] = spec
     output = doc.get("output")
     if output is None:
         probs.append("output: missing (the name of the node whose result the renderer uses)")
+    elif not isinstance(output, str):
+        probs.append(f"output: expected a node name, got {type(output).__name__} {shown(output)}")
     elif output not in nodes_doc:
-        probs.append(f"output: unknown node {output!r} (nodes: {', '.join(map(str, nodes_doc))})")
+        probs.append(f"output: unknown node {shown(output)} (nodes: {cut(', '.join(map(str, nodes_doc)), 120)})")
     for spec in nodes.values():
         for i, inp in enumerate(spec.inputs):
             if inp not in nodes_doc:
-                probs.append(f"nodes.{spec.name}.inputs[{i}]: unknown node {inp!r}")
+                probs.append(f"nodes.{spec.name}.inputs[{i}]: unknown node {shown(inp)}")
     if not probs:
         cyc = _find_cycle(nodes)
         if cyc:
@@ -114,11 +117,23 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
             if n not in used:
                 probs.append(f"nodes.{n}: unused (not reachable from output {output!r})")
     if probs:
-        raise ValidationError(probs, source)
+        more = len(probs) - MAX_PROBLEMS
+        raise ValidationError(probs[:MAX_PROBLEMS] + ([f"... and {more} more problems"] if more > 0 else []), source)
     return Manifest(name, output, nodes, seed, source, doc)
 
 
 RESERVED_NAMES = {"renderer"}  # the renderer's own random stream is keyed by this name
+MAX_SEED = 1 << 63
+MAX_NODES = 128
+
+
+def _is_name(n: str) -> bool:
+    return 0 < len(n) <= 64 and n.replace("-", "").replace("_", "").isalnum() and n.isascii()
+
+
+def _key(k: Any) -> str:
+    """A user's key as a path component in messages (any type, any length)."""
+    return cut(str(k), 40) if isinstance(k, str) else shown(k, 40)
 
 
 def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
@@ -131,11 +146,11 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
         return None
     for k in nd:
         if k not in NODE_KEYS:
-            probs.append(f"{path}.{k}: unknown key (allowed: {', '.join(sorted(NODE_KEYS))})")
+            probs.append(f"{path}.{_key(k)}: unknown key (allowed: {', '.join(sorted(NODE_KEYS))})")
     op = nd.get("op")
     cls = get_op(op) if isinstance(op, str) else None
     if cls is None:
-        probs.append(f"{path}.op: unknown op {op!r} (known: {', '.join(op_names())})")
+        probs.append(f"{path}.op: unknown op {shown(op)} (known: {', '.join(op_names())})")
         return None
     params = nd.get("params", {}) or {}
     if not isinstance(params, dict):
@@ -143,10 +158,10 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
         params = {}
     full = {}
     for pname, pval in params.items():
-        decl = cls.PARAMS.get(pname)
+        decl = cls.PARAMS.get(pname) if isinstance(pname, str) else None
         if decl is None:
             known = ", ".join(sorted(cls.PARAMS)) or "none"
-            probs.append(f"{path}.params.{pname}: unknown param for op {op!r} (known: {known})")
+            probs.append(f"{path}.params.{_key(pname)}: unknown param for op {op!r} (known: {known})")
             continue
         err = _check_param(pval, decl)
         if err:
@@ -166,15 +181,16 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
         want = f"exactly {lo}" if lo == hi else f"at least {lo}" if hi is None else f"{lo} to {hi}"
         probs.append(f"{path}.inputs: op {op!r} takes {want} input(s), got {len(inputs)}")
     placement = nd.get("placement", "local")
-    if placement not in PLACEMENTS:
-        probs.append(f"{path}.placement: must be one of {sorted(PLACEMENTS)}, got {placement!r}")
+    if not isinstance(placement, str) or placement not in PLACEMENTS:
+        probs.append(f"{path}.placement: must be one of {sorted(PLACEMENTS)}, got {shown(placement)}")
+        placement = "local"
     replicas = nd.get("replicas", 1)
     if not isinstance(replicas, int) or isinstance(replicas, bool) or not 1 <= replicas <= 256:
-        probs.append(f"{path}.replicas: must be an integer from 1 to 256, got {replicas!r}")
+        probs.append(f"{path}.replicas: must be an integer from 1 to 256, got {shown(replicas)}")
         replicas = 1
     threads = nd.get("threads", 1)
     if not isinstance(threads, int) or isinstance(threads, bool) or not 1 <= threads <= 256:
-        probs.append(f"{path}.threads: must be an integer from 1 to 256, got {threads!r}")
+        probs.append(f"{path}.threads: must be an integer from 1 to 256, got {shown(threads)}")
         threads = 1
     return NodeSpec(name, op, full, list(inputs), str(placement), replicas, threads)
 
@@ -186,11 +202,14 @@ def _check_param(v: Any, decl) -> str | None:
         ok = True
     if not ok:
         names = " or ".join(t.__name__ for t in types)
-        return f"expected {names}, got {type(v).__name__} {v!r}"
+        return f"expected {names}, got {type(v).__name__} {shown(v)}"
     if isinstance(v, float) and not math.isfinite(v):
         return f"must be a finite number, got {v}"
+    if isinstance(v, int) and not isinstance(v, bool) and float in types and abs(v) > 1e300:
+        return f"must be a finite number, got {shown(v)}"
     if decl.check is not None:
-        return decl.check(v)
+        err = decl.check(v)
+        return None if err is None else cut(str(err), 200)
     return None
 
 

@@ -11,23 +11,38 @@ from typing import Any
 
 import numpy as np
 
+from ..documents import cut, shown
+
+MAX_PROBLEMS = 30      # listed in one error; the rest are counted
+MAX_MAGNITUDE = 1e12   # coordinates and radiances beyond this are float32 noise for the tracer
+
 
 class Problems:
     """Accumulates ``path: message`` strings."""
 
     def __init__(self) -> None:
-        self.items: list[str] = []
+        self._items: list[str] = []
+        self.count = 0
 
     def add(self, path: str, msg: str) -> None:
-        self.items.append(f"{path}: {msg}" if path else msg)
+        self.count += 1
+        if self.count <= MAX_PROBLEMS:
+            self._items.append(f"{path}: {msg}" if path else msg)
+
+    @property
+    def items(self) -> list[str]:
+        """The first MAX_PROBLEMS problems, then how many more there are."""
+        more = self.count - len(self._items)
+        return self._items + ([f"... and {more} more problems"] if more else [])
 
     def __bool__(self) -> bool:
-        return bool(self.items)
+        return self.count > 0
 
 
 def join(path: str, key: str | int) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
+    key = cut(key, 40)  # a user's key may be any length
     return f"{path}.{key}" if path else key
 
 
@@ -41,7 +56,10 @@ def check_keys(d: dict, allowed: set[str], path: str, probs: Problems, required:
 
 
 def is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """An int or float (not a bool) that converts to float64 (ints beyond 1e300 do not)."""
+    if isinstance(v, float):
+        return True
+    return isinstance(v, int) and not isinstance(v, bool) and abs(v) < 1e300
 
 
 def read_number(d: dict, key: str, path: str, probs: Problems, default: float | None = None,
@@ -55,37 +73,40 @@ def read_number(d: dict, key: str, path: str, probs: Problems, default: float | 
     v = d[key]
     if integer:
         if not isinstance(v, int) or isinstance(v, bool):
-            probs.add(p, f"expected an integer, got {type(v).__name__} {v!r}")
+            probs.add(p, f"expected an integer, got {type(v).__name__} {shown(v)}")
             return default
     elif not is_number(v):
-        probs.add(p, f"expected a number, got {type(v).__name__} {v!r}")
+        probs.add(p, f"expected a number, got {type(v).__name__} {shown(v)}")
         return default
-    if not math.isfinite(v):
+    if isinstance(v, float) and not math.isfinite(v):
         probs.add(p, f"not a finite number ({v})")
         return default
     if minimum is not None and (v <= minimum if exclusive_min else v < minimum):
-        probs.add(p, f"must be {'>' if exclusive_min else '>='} {minimum}, got {v}")
+        probs.add(p, f"must be {'>' if exclusive_min else '>='} {minimum}, got {shown(v)}")
         return default
     if maximum is not None and v > maximum:
-        probs.add(p, f"must be <= {maximum}, got {v}")
+        probs.add(p, f"must be <= {maximum}, got {shown(v)}")
         return default
     return v
 
 
 def read_vector(v: Any, n: int, path: str, probs: Problems, nonnegative: bool = False) -> np.ndarray | None:
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        probs.add(path, f"expected a list of {n} numbers, got {v!r}")
+        probs.add(path, f"expected a list of {n} numbers, got {shown(v)}")
         return None
     bad = [i for i, x in enumerate(v) if not is_number(x)]
     if bad:
-        probs.add(path, f"expected numbers, element {bad[0]} is {v[bad[0]]!r}")
+        probs.add(path, f"expected numbers, element {bad[0]} is {shown(v[bad[0]])}")
         return None
     a = np.asarray(v, dtype=np.float64)
     if not np.isfinite(a).all():
         probs.add(path, "contains NaN or infinity")
         return None
+    if (np.abs(a) > MAX_MAGNITUDE).any():
+        probs.add(path, f"magnitude above {MAX_MAGNITUDE:g}, got {shown(list(v))}")
+        return None
     if nonnegative and (a < 0).any():
-        probs.add(path, f"must not be negative, got {list(v)}")
+        probs.add(path, f"must not be negative, got {shown(list(v))}")
         return None
     return a
 
@@ -110,7 +131,7 @@ def read_matrix(v: Any, path: str, probs: Problems) -> np.ndarray | None:
     elif isinstance(v, (list, tuple)) and len(v) == 16:
         flat = list(v)
     else:
-        probs.add(path, f"expected a 4x4 matrix (4 rows of 4 numbers), got {v!r}")
+        probs.add(path, f"expected a 4x4 matrix (4 rows of 4 numbers), got {shown(v)}")
         return None
     if any(not is_number(x) for x in flat):
         probs.add(path, "matrix entries must be numbers")
@@ -119,8 +140,11 @@ def read_matrix(v: Any, path: str, probs: Problems) -> np.ndarray | None:
     if not np.isfinite(m).all():
         probs.add(path, "matrix contains NaN or infinity")
         return None
+    if (np.abs(m) > MAX_MAGNITUDE).any():
+        probs.add(path, f"matrix entry of magnitude above {MAX_MAGNITUDE:g}")
+        return None
     if not np.allclose(m[3], [0, 0, 0, 1]):
-        probs.add(path, f"last row must be [0, 0, 0, 1] (affine transform), got {m[3].tolist()}")
+        probs.add(path, f"last row must be [0, 0, 0, 1] (affine transform), got {shown(m[3].tolist())}")
         return None
     if abs(np.linalg.det(m[:3, :3])) < 1e-12:
         probs.add(path, "not invertible")

@@ -5,14 +5,14 @@ The format is documented in docs/scene-format.md. Every problem is reported with
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from .. import limits
+from ..documents import read_document, shown
 from ..errors import ValidationError
 from .checks import Problems, check_keys, join, read_matrix, read_number, read_rgb, read_vector
 from .transform import look_at
@@ -70,14 +70,7 @@ class SceneDesc:
 def load_scene_file(path: str | Path) -> SceneDesc:
     """Parse and validate a scene file; raises ValidationError listing every problem."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValidationError([f"cannot read scene file: {exc.strerror}"], str(path)) from None
-    try:
-        doc = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ValidationError([f"not valid {'JSON' if path.suffix == '.json' else 'YAML'}: {exc}"], str(path)) from None
+    doc = read_document(path, "scene")
     return parse_scene(doc, path.resolve().parent, source=str(path))
 
 
@@ -131,8 +124,9 @@ def _camera(c: Any, probs: Problems) -> CameraDesc:
         probs.add("camera", "missing to_world or look_at")
     fov = read_number(c, "fov", "camera", probs, default=40.0, minimum=0, exclusive_min=True, maximum=179.0)
     axis = c.get("fov_axis", "smaller")
-    if axis not in FOV_AXES:
-        probs.add("camera.fov_axis", f"must be one of {sorted(FOV_AXES)}, got {axis!r}")
+    if not isinstance(axis, str) or axis not in FOV_AXES:
+        probs.add("camera.fov_axis", f"must be one of {sorted(FOV_AXES)}, got {shown(axis)}")
+        axis = "smaller"
     w = read_number(c, "width", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
     h = read_number(c, "height", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
     return CameraDesc(m if m is not None else np.eye(4), float(fov), str(axis), int(w), int(h))
@@ -143,8 +137,8 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
         probs.add(path, "expected a mapping with a type")
         return MaterialDesc(name, "diffuse")
     t = d.get("type")
-    if t not in MATERIAL_TYPES:
-        probs.add(join(path, "type"), f"must be one of {sorted(MATERIAL_TYPES)}, got {t!r}")
+    if not isinstance(t, str) or t not in MATERIAL_TYPES:
+        probs.add(join(path, "type"), f"must be one of {sorted(MATERIAL_TYPES)}, got {shown(t)}")
         return MaterialDesc(name, "diffuse")
     allowed = {"type", "reflectance", "twosided"} if t != "dielectric" else {"type", "ior"}
     check_keys(d, allowed, path, probs)
@@ -152,7 +146,7 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
     if t == "diffuse":
         r = read_rgb(d.get("reflectance", 0.5), join(path, "reflectance"), probs)
         if r is not None and r.max() > 1:
-            probs.add(join(path, "reflectance"), f"albedo above 1 creates energy, got {r.tolist()}")
+            probs.add(join(path, "reflectance"), f"albedo above 1 creates energy, got {shown(r.tolist())}")
         mat.reflectance = r if r is not None else mat.reflectance
     elif t == "mirror":
         r = read_rgb(d.get("reflectance", 1.0), join(path, "reflectance"), probs)
@@ -162,7 +156,7 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
         mat.reflectance = np.ones(3)
     tw = d.get("twosided", False)
     if not isinstance(tw, bool):
-        probs.add(join(path, "twosided"), f"expected true or false, got {tw!r}")
+        probs.add(join(path, "twosided"), f"expected true or false, got {shown(tw)}")
     mat.twosided = bool(tw) or t != "diffuse"
     return mat
 
@@ -185,13 +179,16 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
             probs.add(path, "expected a mapping with a type")
             continue
         t = s.get("type")
-        if t not in SHAPE_TYPES:
-            probs.add(join(path, "type"), f"must be one of {sorted(SHAPE_TYPES)}, got {t!r}")
+        if not isinstance(t, str) or t not in SHAPE_TYPES:
+            probs.add(join(path, "type"), f"must be one of {sorted(SHAPE_TYPES)}, got {shown(t)}")
             continue
         allowed = {"type", "name", "to_world", "material", "emitter"}
         allowed |= {"file"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
         check_keys(s, allowed, path, probs, required={"file"} if t == "mesh" else set())
-        name = str(s.get("name", f"{t}{i}"))
+        name = s.get("name", f"{t}{i}")
+        if not isinstance(name, str):
+            probs.add(join(path, "name"), f"expected a string, got {shown(name)}")
+            name = f"{t}{i}"
         m = read_matrix(s["to_world"], join(path, "to_world"), probs) if "to_world" in s else np.eye(4)
         mat = s.get("material", None)
         mat_name = _shape_material(mat, materials, path, probs, str(i))
@@ -220,7 +217,8 @@ def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, pro
         materials[key] = _material(key, mat, join(path, "material"), probs)
         return key
     if not isinstance(mat, str) or mat not in materials:
-        probs.add(join(path, "material"), f"unknown material {mat!r} (defined: {sorted(k for k in materials if not k.startswith('__'))})")
+        probs.add(join(path, "material"), f"unknown material {shown(mat)} (defined: "
+                  f"{shown(sorted(k for k in materials if not k.startswith('__')), 120)})")
         materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
         return "__default__"
     return mat
@@ -232,7 +230,7 @@ def _area_emitter(e: Any, path: str, probs: Problems) -> np.ndarray | None:
         return None
     check_keys(e, {"type", "radiance"}, path, probs, required={"radiance"})
     if e.get("type", "area") != "area":
-        probs.add(join(path, "type"), f"shapes carry only 'area' emitters, got {e.get('type')!r}")
+        probs.add(join(path, "type"), f"shapes carry only 'area' emitters, got {shown(e.get('type'))}")
     if "radiance" not in e:
         return None
     return read_rgb(e["radiance"], join(path, "radiance"), probs)
@@ -242,23 +240,32 @@ def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | Non
     if f is None:
         return None
     if not isinstance(f, str) or not f:
-        probs.add(path, f"expected a file path, got {f!r}")
+        probs.add(path, f"expected a file path, got {shown(f)}")
         return None
-    p = (base_dir / f).resolve()
-    if not p.is_relative_to(base_dir.resolve()):
-        probs.add(path, f"{f!r} escapes the scene's folder")
-        return None
-    if p.suffix.lower() not in (".obj", ".ply"):
-        probs.add(path, f"{f!r}: only .obj and .ply meshes are supported")
-        return None
-    if not p.is_file():
-        probs.add(path, f"{f!r}: no such file")
+    if "\0" in f:
+        probs.add(path, f"{shown(f)}: a file name cannot contain a NUL character")
         return None
     try:
+        p = (base_dir / f).resolve()
+        if not p.is_relative_to(base_dir.resolve()):
+            probs.add(path, f"{shown(f)} escapes the scene's folder")
+            return None
+        if p.suffix.lower() not in (".obj", ".ply"):
+            probs.add(path, f"{shown(f)}: only .obj and .ply meshes are supported")
+            return None
+        if not p.is_file():
+            probs.add(path, f"{shown(f)}: no such file")
+            return None
         with open(p, "rb"):
             pass
+        size = p.stat().st_size
     except OSError as exc:
-        probs.add(path, f"{f!r}: unreadable ({exc.strerror})")
+        probs.add(path, f"{shown(f)}: unreadable ({exc.strerror or exc})")
+        return None
+    cap = limits.limit(limits.MESH_BYTES)
+    if size > cap:
+        probs.add(path, f"{shown(f)} is {limits.format_bytes(size)}, above the {limits.format_bytes(cap)} "
+                  "limit for meshes (LIGHTNET_MAX_MESH_BYTES)")
         return None
     return p
 
@@ -274,7 +281,7 @@ def _emitters(es: Any, probs: Problems) -> list[PointLightDesc]:
             probs.add(path, "expected a mapping")
             continue
         if e.get("type") != "point":
-            probs.add(join(path, "type"), f"stand-alone emitters must be 'point' (area emitters go on shapes), got {e.get('type')!r}")
+            probs.add(join(path, "type"), f"stand-alone emitters must be 'point' (area emitters go on shapes), got {shown(e.get('type'))}")
             continue
         check_keys(e, {"type", "position", "intensity"}, path, probs, required={"position", "intensity"})
         pos = read_vector(e.get("position", [0, 0, 0]), 3, join(path, "position"), probs)
