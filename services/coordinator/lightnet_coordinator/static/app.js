@@ -24,6 +24,7 @@ const view = {
   stream: null,          // AbortController of the open event stream
   lastEventId: null,
   tiles: [],             // rectangles of tiles finished since the last image refresh
+  tilesSeen: 0,          // tile events received for the selected job
   imageTimer: null,
   imageBusy: false,
   imageAgain: false,
@@ -179,6 +180,7 @@ async function submit(ev) {
     const body = {
       scene, network: ui.network.value, spp: numberField("#spp"), seed: numberField("#seed"),
       width: numberField("#width"), height: numberField("#height"), priority: numberField("#priority"),
+      placement: $("#placement").value,
       aovs: true,  // keep every node's layer so the layer buttons work
     };
     const job = await api("/v1/jobs", {
@@ -226,6 +228,7 @@ async function selectJob(id, record) {
   view.stream = null;
   view.lastEventId = null;
   view.tiles = [];
+  view.tilesSeen = 0;
   view.layer = "";
   let job = record;
   try {
@@ -238,6 +241,7 @@ async function selectJob(id, record) {
   ui.title.textContent = job.id;
   ui.canvas.dataset.job = job.id;
   ui.canvas.dataset.final = "false";
+  ui.canvas.dataset.tilesSeen = "0";
   sizeCanvas(job.width, job.height);
   showJob(job);
   if (job.tiles.done > 0 || job.state === "done") refreshImage();
@@ -260,6 +264,7 @@ function onJobEvent({ event, data }) {
     job.tiles = { done: data.done, total: data.total };
     showProgress(job);
     view.tiles.push(data);
+    ui.canvas.dataset.tilesSeen = String(++view.tilesSeen);
     drawOverlay();
     scheduleImage(300);
   } else if (event === "attempt") {

@@ -1,0 +1,269 @@
+"""The web viewer at ``/`` driven in headless Chromium against a real coordinator.
+
+A real redis-server, a real ``lightnet serve lightop`` worker and a real ``lightnet serve
+coordinator`` (uvicorn) on free ports, with an API token set. The page is used as a person would:
+type the token, pick the example scene and a network, click Render; then the image the page shows
+(its canvas pixels) must equal the API's ``image.png``, for the beauty image, a node layer and an
+exposure. Chromium and chromedriver come from Debian (``scripts/ci-browser.sh``); under CI a missing
+browser fails these tests instead of skipping them.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests"))
+from distribution.helpers import REDIS_SERVER, RedisServer, Workers, free_port  # noqa: E402
+
+TOKEN = "viewer-test-token"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMEDRIVER = shutil.which("chromedriver")
+RENDER_TIMEOUT = 300  # first renders compile kernels on a 2-core machine
+CHROME_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--disable-dev-shm-usage", "--window-size=1500,950"]
+
+
+def _missing(what: str) -> None:
+    msg = f"{what} (scripts/ci-browser.sh installs chromium, chromium-driver and selenium)"
+    if os.environ.get("CI"):
+        pytest.fail(msg)  # CI installs the browser: its absence there is a broken build, not a skip
+    pytest.skip(msg)
+
+
+try:
+    from selenium import webdriver
+    from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select, WebDriverWait
+except ImportError:  # pragma: no cover - depends on the machine
+    webdriver = None
+
+
+class Coordinator:
+    """``lightnet serve coordinator`` in its own process, logging to a file."""
+
+    def __init__(self, redis_url: str, workdir: Path):
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = workdir / "coordinator.log"
+        env = dict(os.environ, LIGHTNET_API_TOKEN=TOKEN, LIGHTNET_CACHE=str(workdir / "cache"))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "lightnet.cli", "serve", "coordinator", "--port", str(self.port),
+             "--redis", redis_url, "--data-dir", str(workdir / "data")],
+            stdout=open(self.log, "wb"), stderr=subprocess.STDOUT, env=env)
+
+    def wait_ready(self, timeout: float = 90) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"coordinator exited: {self.log.read_text()[-3000:]}")
+            try:
+                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError(f"coordinator not ready: {self.log.read_text()[-3000:]}")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    if not Path(REDIS_SERVER).exists():
+        pytest.skip("redis-server not installed (.ci/run installs it)")
+    work = tmp_path_factory.mktemp("viewer")
+    redis_srv = RedisServer(work).start()
+    workers = Workers(redis_srv.url, work)
+    coord = None
+    try:
+        name = workers.start("lightop").name
+        workers.wait_alive(redis_srv.client(), "lightop", [name])
+        coord = Coordinator(redis_srv.url, work)
+        coord.wait_ready()
+        yield coord
+    finally:
+        if coord is not None:
+            coord.stop()
+        workers.stop_all()
+        redis_srv.kill()
+
+
+@pytest.fixture(scope="module")
+def browser(server):
+    if webdriver is None:
+        _missing("selenium is not installed")
+    if not CHROMIUM or not CHROMEDRIVER:
+        _missing("chromium or chromedriver not found")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in CHROME_FLAGS:
+        opts.add_argument(flag)
+    profile = tempfile.mkdtemp(prefix="lightnet-chromium-")
+    opts.add_argument(f"--user-data-dir={profile}")
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=opts)
+    driver.set_page_load_timeout(60)
+    try:
+        yield driver
+    finally:
+        try:
+            for entry in driver.get_log("browser"):
+                if entry["level"] == "SEVERE":
+                    print("browser console:", entry["message"])
+        finally:
+            driver.quit()
+            shutil.rmtree(profile, ignore_errors=True)
+
+
+def api(server, path: str) -> httpx.Response:
+    r = httpx.get(server.url + path, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=30)
+    r.raise_for_status()
+    return r
+
+
+def png_pixels(data: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def canvas_pixels(driver) -> np.ndarray:
+    url = driver.execute_script("return document.getElementById('image').toDataURL('image/png');")
+    assert url.startswith("data:image/png;base64,")
+    return png_pixels(base64.b64decode(url.split(",", 1)[1]))
+
+
+def wait(driver, cond, timeout: float, what: str):
+    try:
+        return WebDriverWait(driver, timeout, poll_frequency=0.1).until(lambda d: cond(d))
+    except TimeoutException:
+        state = driver.execute_script(
+            "const c = document.getElementById('image');"
+            "return [document.getElementById('job-state').dataset.state, JSON.stringify(c.dataset),"
+            " document.getElementById('job-reason').textContent, document.getElementById('form-error').textContent];")
+        pytest.fail(f"timed out waiting for {what}; page: {state}")
+
+
+def shown(driver, job: str, layer: str = "", exposure: str = "0"):
+    """The canvas holds the finished image of ``job`` for that layer and exposure."""
+    ds = driver.execute_script("return Object.assign({}, document.getElementById('image').dataset);")
+    return (ds.get("job") == job and ds.get("final") == "true" and ds.get("layer", "") == layer
+            and ds.get("exposure") == exposure)
+
+
+def screenshot(driver, name: str) -> None:
+    folder = os.environ.get("LIGHTNET_VIEWER_SHOTS")
+    if folder:
+        driver.save_screenshot(str(Path(folder) / f"viewer-{name}.png"))
+
+
+def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(server, browser):
+    browser.get(server.url + "/")
+    wait(browser, lambda d: "unauthorized" in d.find_element(By.ID, "form-error").text, 30,
+         "the page to report the missing token")
+    token = browser.find_element(By.ID, "token")
+    token.send_keys(TOKEN)
+    browser.execute_script("arguments[0].dispatchEvent(new Event('change'));", token)
+    wait(browser, lambda d: d.find_elements(By.CSS_SELECTOR, "#network option")
+         and d.find_elements(By.CSS_SELECTOR, "#scene-example option"), 30, "the choices to load")
+    assert browser.find_element(By.ID, "form-error").text == ""
+    examples = api(server, "/v1/examples").json()["examples"]
+    networks = api(server, "/v1/networks").json()["networks"]
+    shown_examples = [o.get_attribute("value") for o in browser.find_elements(By.CSS_SELECTOR, "#scene-example option")]
+    shown_networks = [o.get_attribute("value") for o in browser.find_elements(By.CSS_SELECTOR, "#network option")]
+    assert shown_examples == [e["scene"] for e in examples]
+    assert shown_networks == [n["name"] for n in networks]
+    assert "cornell-box" in [e["name"] for e in examples]
+    # Before any job, the graph shows the chosen preset.
+    Select(browser.find_element(By.ID, "network")).select_by_value("caustics")
+    preset = next(n for n in networks if n["name"] == "caustics")
+    drawn = {g.get_attribute("data-node") for g in browser.find_elements(By.CSS_SELECTOR, "#graph g.node")}
+    assert drawn == {n["name"] for n in preset["nodes"]}
+
+
+def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(server, browser):
+    if not browser.find_elements(By.CSS_SELECTOR, "#network option"):  # run alone: set the token first
+        test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(server, browser)
+    cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
+    Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
+    Select(browser.find_element(By.ID, "network")).select_by_value("caustics")
+    Select(browser.find_element(By.ID, "placement")).select_by_value("cluster")
+    for field, value in (("spp", "2"), ("width", "48"), ("height", "40"), ("seed", "7")):
+        el = browser.find_element(By.ID, field)
+        el.clear()
+        el.send_keys(value)
+    browser.find_element(By.ID, "submit").click()
+
+    wait(browser, lambda d: d.find_element(By.ID, "job-title").text.startswith("j"), 30, "the job to be submitted")
+    job_id = browser.find_element(By.ID, "job-title").text
+    wait(browser, lambda d: d.find_element(By.ID, "job-state").get_attribute("data-state") in ("rendering", "done"),
+         RENDER_TIMEOUT, "the job to render")
+    screenshot(browser, "rendering")
+    wait(browser, lambda d: shown(d, job_id), RENDER_TIMEOUT, "the finished image")
+    screenshot(browser, "done")
+
+    job = api(server, f"/v1/jobs/{job_id}").json()
+    assert job["state"] == "done"
+    assert (job["width"], job["height"], job["spp"], job["seed"]) == (48, 40, 2, 7)
+    assert job["network"] == "caustics"
+    total = job["tiles"]["total"]
+    assert browser.find_element(By.ID, "progress-text").text == f"{total} / {total} tiles"
+    # Every tile came through the page's event stream exactly once.
+    assert browser.find_element(By.ID, "image").get_attribute("data-tiles-seen") == str(total)
+
+    beauty = canvas_pixels(browser)
+    assert beauty.shape == (40, 48, 3)
+    api_png = png_pixels(api(server, f"/v1/jobs/{job_id}/image.png?exposure=0").content)
+    np.testing.assert_array_equal(beauty, api_png)
+    assert beauty.max() > 0, "the page shows a black image"
+
+    # The job is in the list, the graph shows its nodes, the table its phases.
+    rows = [tr.get_attribute("data-job") for tr in browser.find_elements(By.CSS_SELECTOR, "#jobs tbody tr")]
+    assert job_id in rows
+    drawn = {g.get_attribute("data-node") for g in browser.find_elements(By.CSS_SELECTOR, "#graph g.node")}
+    assert drawn == {n["name"] for n in job["nodes"]}
+    phases = {tr.find_elements(By.TAG_NAME, "td")[0].text: tr.find_elements(By.TAG_NAME, "td")[1].text
+              for tr in browser.find_elements(By.CSS_SELECTOR, "#phases tbody tr")}
+    for name, seconds in job["phases"].items():
+        assert phases[name] == f"{seconds:.3f}"
+    assert "render frame" in phases
+
+    # A node layer: the page's layer button shows exactly the API's layer image.
+    assert set(job["layers"]) >= {"direct", "caustic", "total"}
+    buttons = {b.get_attribute("data-layer"): b for b in browser.find_elements(By.CSS_SELECTOR, "#layers button")}
+    assert set(buttons) == {"", *job["layers"]}
+    buttons["direct"].click()
+    wait(browser, lambda d: shown(d, job_id, layer="direct"), 30, "the direct layer")
+    direct = canvas_pixels(browser)
+    np.testing.assert_array_equal(direct, png_pixels(api(server, f"/v1/jobs/{job_id}/image.png?layer=direct&exposure=0").content))
+    assert not np.array_equal(direct, beauty), "the direct layer looks like the beauty image (emitters missing?)"
+
+    # Exposure: one stop brighter, same as the API's.
+    browser.execute_script("const e = document.getElementById('exposure'); e.value = '1';"
+                           "e.dispatchEvent(new Event('change'));")
+    wait(browser, lambda d: shown(d, job_id, layer="direct", exposure="1"), 30, "the brighter layer")
+    np.testing.assert_array_equal(
+        canvas_pixels(browser), png_pixels(api(server, f"/v1/jobs/{job_id}/image.png?layer=direct&exposure=1").content))
