@@ -48,6 +48,22 @@ class PhotonMap:
             n += self.tree.indices.nbytes + 72 * self.tree.size
         return n
 
+    def probe_density(self, k: int, max_radius: float, probes: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+        """At up to ``probes`` stored photons (evenly spaced in the canonical order, so the same
+        every time): how many other photons lie within ``max_radius``, and the distance that holds
+        k of them (unbounded; inf when the map has fewer). The photons are where the map's light
+        is, so these are the lookups that matter."""
+        m = len(self)
+        if m < 2:
+            return np.zeros(m, dtype=np.int64), np.full(m, np.inf)
+        at = np.unique(np.linspace(0, m - 1, min(probes, m)).astype(np.int64))
+        kk = int(min(k + 1, m))   # + the probe's own photon, at distance 0
+        dist, _ = self.tree.query(self.position[at], k=kk, workers=1)
+        dist = dist.reshape(len(at), kk)[:, 1:]
+        inside = (dist <= max_radius).sum(axis=1)
+        r_k = dist[:, k - 1] if kk == k + 1 else np.full(len(at), np.inf)
+        return inside, r_k
+
     def flux_density(self, p: np.ndarray, n: np.ndarray, k: int, max_radius: float,
                      filter: str = "cone", cone_k: float = 1.1) -> np.ndarray:
         """Filtered incident flux per unit area, (len(p), 3): sum of w_i * power_i / (pi r^2).
@@ -72,8 +88,9 @@ class PhotonMap:
             ind = ind.reshape(b - a, k)
             found = np.isfinite(dist)
             full = found[:, -1]
-            # Coincident photons could make r zero; the floor keeps the estimate finite.
-            r = np.maximum(np.where(full, dist[:, -1], max_radius), 1e-12)
+            # Coincident photons could make r zero; the floor (relative, like every length) keeps
+            # the estimate finite.
+            r = np.maximum(np.where(full, dist[:, -1], max_radius), 1e-9 * max_radius)
             safe = np.where(found, ind, 0)
             g = self._dir_pow[safe]
             facing = np.einsum("ijk,ik->ij", g[..., :3], n[a:b].astype(np.float32)) < 0

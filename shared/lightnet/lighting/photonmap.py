@@ -19,13 +19,16 @@ import numpy as np
 
 from .bundle import RequestBundle
 from .facade import LightOp, Param
+from .diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
-from .lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
+from .lengths import LENGTH_TYPES, describe_length, length_check, resolve_length, scene_length
 from .photon_tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
 from .registry import register
 
 MAPS = (CAUSTIC, GLOBAL)
 RESULT_KEYS = ("position", "direction", "power")
+SPARSE_FRACTION = 0.5   # warn when more than this share of lookups holds fewer than k/4 photons
+WIDE_FRACTION = 0.1     # warn when max_radius exceeds this share of the scene's diagonal
 
 
 def _one_of(options):
@@ -49,7 +52,7 @@ class PhotonMapOp(LightOp):
     PARAMS = {
         "map": Param(str, GLOBAL, "caustic: L S+ D photons; global: photons at every diffuse hit", _one_of(MAPS)),
         "photons": Param(int, 200_000, "photons shot from the lights (not the number stored)",
-                         _in_range(1, 1 << 40)),
+                         _in_range(1, 1 << 32)),
         "exclude_direct": Param(bool, False, "global map only: drop each path's first diffuse hit, so the map "
                                 "holds light that bounced diffusely at least once (sum with direct + caustic)"),
         "k": Param(int, 100, "nearest photons per estimate", _in_range(1, 10_000)),
@@ -58,7 +61,7 @@ class PhotonMapOp(LightOp):
         "filter": Param(str, "cone", "density kernel: box, cone or epanechnikov", _one_of(FILTERS)),
         "cone_k": Param(float, 1.1, "cone filter constant k >= 1 (Jensen: 1.1)", _in_range(1.0)),
         "chunk_size": Param(int, 65_536, "photons per setup task; the map does not depend on it",
-                            _in_range(1, 1 << 30)),
+                            _in_range(1, 1 << 22)),
         "max_bounces": Param(int, 64, "hard cap on a photon's surface hits", _in_range(1, 4096)),
         "setup_threads": Param(int, 0, "threads shooting chunks in setup() and precomputing irradiance in "
                                "finish_setup(); 0 = all cores", _in_range(0, 256)),
@@ -77,6 +80,8 @@ class PhotonMapOp(LightOp):
         self.max_radius = resolve_length(params.get("max_radius", self.PARAMS["max_radius"].default), scene)
         self.map: PhotonMap | None = None
         self.precomputed: PrecomputedIrradiance | None = None
+        self.warnings = OpWarnings("photonmap", self.name)
+        self.stats: dict[str, float] = {}
 
     def _threads(self, n: int) -> int:
         return max(1, min(self.params["setup_threads"] or os.cpu_count() or 1, n))
@@ -117,6 +122,45 @@ class PhotonMapOp(LightOp):
             self.precomputed = PrecomputedIrradiance(
                 self.map, cat["normal"], p["precompute_stride"], p["k"], self.max_radius, p["filter"],
                 p["cone_k"], threads=self._threads(1 << 30))
+        self._diagnose()
+
+    def _diagnose(self) -> None:
+        """Stats of the map (shot, stored, photons per lookup) and the warnings of the module doc
+        of diagnostics.py: an empty map, a radius too small for the photon density, or one wider
+        than a tenth of the scene. Said once per setup."""
+        p, sc = self.params, self.scene
+        self.warnings.reset()
+        shot = p["photons"] if self.setup_tasks() else 0
+        stored = len(self.map)
+        self.stats = {"photons_shot": shot, "photons_stored": stored,
+                      "stored_per_shot": stored / shot if shot else 0.0}
+        what = "caustic map (L S+ D)" if p["map"] == CAUSTIC else "global map"
+        if not shot:
+            self.warnings.warn("empty", f"the {what} is empty: the scene has no mirror or glass material, so "
+                               "no light reaches a diffuse surface through one; the node adds nothing")
+        elif not stored:
+            self.warnings.warn("empty", f"the {what} is empty: none of the {shot} photons shot was stored; "
+                               "the node adds nothing")
+        if self.max_radius > WIDE_FRACTION * sc.extent:
+            self.warnings.warn("wide", f"max_radius {describe_length(p['max_radius'], sc)} is wider than a "
+                               "tenth of the scene: where photons are sparse, estimates blur light across "
+                               "surfaces; give it relative to the scene, e.g. {scene: 0.02}")
+        if stored:
+            # The map the lookups search: with precomputed irradiance, the photons that are not sites.
+            m = self.precomputed.rest if self.precomputed is not None else self.map
+            inside, r_k = m.probe_density(p["k"], self.max_radius)
+            sparse = float(np.mean(inside < p["k"] / 4)) if len(inside) else 1.0
+            self.stats.update(probe_sparse_fraction=sparse,
+                              probe_median_photons=float(np.median(inside)) if len(inside) else 0.0,
+                              probe_median_radius_k=float(np.median(r_k)) if len(r_k) else float("inf"))
+            if sparse > SPARSE_FRACTION:
+                med = np.median(r_k)
+                hint = (f"; {{scene: {float(f'{1.5 * med / sc.extent:.2g}')}}} would hold about k at most of them"
+                        if np.isfinite(med) else f"; the map holds fewer than k = {p['k']} photons")
+                self.warnings.warn("sparse", f"max_radius {describe_length(p['max_radius'], sc)} holds fewer than "
+                                   f"k/4 = {p['k'] / 4:g} photons at {100 * sparse:.0f} % of the stored photons "
+                                   f"(median {np.median(inside):.0f}): estimates there are noisy, fixed-radius "
+                                   f"ones; raise max_radius or photons{hint}")
 
     def setup(self) -> None:
         """Shoot all chunks on a thread pool (Embree and numpy release the GIL), merged in order."""

@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from ..lighting.bundle import RequestBundle
+from ..lighting.diagnostics import network_warnings
 from ..sampling.rng import stream_key, uniform
 from ..scene.bsdf import scatter_specular
 from .camera_kernels import camera_rays, sort_camera_hits
@@ -55,6 +56,7 @@ class RenderResult:
     rays: int
     requests: int
     phases: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)   # the network's ops' warnings (said once each)
 
 
 class Renderer:
@@ -170,7 +172,8 @@ class Renderer:
                     progress(res, done, len(tiles))
         secs = time.perf_counter() - t0
         return RenderResult(image, aovs, secs, cam.width * cam.height * self.settings.spp,
-                            self.scene.tracer.rays_traced - rays0, requests)
+                            self.scene.tracer.rays_traced - rays0, requests,
+                            warnings=network_warnings(self.network))
 
     @staticmethod
     def place(image: np.ndarray, aovs: dict[str, np.ndarray], res: TileResult) -> None:
