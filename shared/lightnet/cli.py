@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -35,10 +36,12 @@ def _progress_printer(stream):
 
 def cmd_render(a) -> int:
     from .io import write_exr, write_png
+    from .io.outputs import check_output
     from .network import build_network, load_manifest
     from .render import Renderer, RenderSettings
     from .scene import load_scene
 
+    out = check_output(a.output, also_png=a.png)  # before any work: a bad path must not cost a render
     t0 = time.perf_counter()
     scene = load_scene(a.scene)
     t_scene = time.perf_counter() - t0
@@ -51,7 +54,7 @@ def cmd_render(a) -> int:
         result = render_on_cluster(a.cluster, scene, manifest, settings, Path(a.scene),
                                    progress=None if a.quiet else _progress_printer(sys.stderr))
     else:
-        network = build_network(manifest, scene, memo=a.aovs, seed=settings.seed)
+        network = build_network(manifest, scene, memo=a.aovs, seed=settings.seed, threads=a.threads)
         t1 = time.perf_counter()
         network.setup()
         t_light = time.perf_counter() - t1
@@ -59,8 +62,6 @@ def cmd_render(a) -> int:
         result = renderer.render(progress=None if a.quiet else _progress_printer(sys.stderr))
         result.phases = {"scene parsing": t_scene, "lighting setup": t_light, "render frame": result.seconds}
         network.close()
-    out = Path(a.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".png":
         write_png(out, result.image, a.exposure)
     else:
@@ -94,10 +95,16 @@ def main(argv: list[str] | None = None) -> int:
     r.set_defaults(func=cmd_render)
     _add_extra_commands(sub)
     a = p.parse_args(argv)
-    for name in ("spp", "threads", "tile_size"):
+    for name, hi in (("spp", 1 << 20), ("threads", 1024), ("tile_size", 4096)):
         v = getattr(a, name, None)
-        if v is not None and v < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+        if v is not None and not 1 <= v <= hi:
+            p.error(f"--{name.replace('_', '-')} must be >= 1" + (f", got {v}" if v < 1 else f" and <= {hi}, got {v}"))
+    exposure = getattr(a, "exposure", None)
+    if exposure is not None and not (math.isfinite(exposure) and abs(exposure) <= 64):
+        p.error(f"--exposure must be a finite number of stops from -64 to 64, got {exposure}")
+    seed = getattr(a, "seed", None)
+    if seed is not None and not 0 <= seed < 1 << 63:
+        p.error(f"--seed must be from 0 to 2^63-1, got {seed}")
     try:
         return a.func(a)
     except LightnetError as exc:

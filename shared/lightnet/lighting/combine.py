@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .bundle import RequestBundle
@@ -12,6 +14,8 @@ from .registry import register
 def _check_weights(v):
     if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         return "must be a list of numbers"
+    if not all(math.isfinite(x) and abs(x) <= 1e6 for x in v):
+        return "weights must be finite numbers of magnitude at most 1e6"
     return None
 
 

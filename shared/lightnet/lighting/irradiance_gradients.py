@@ -65,9 +65,10 @@ class IrradianceGradients(LightOp):
                              "bare number (world units)", length_check(allow_none=True)),
         "prepass_spp": Param(int, 1, "seeded camera first hits per pixel that place the records",
                              lambda v: None if 1 <= v <= 64 else "1..64"),
-        "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle", lambda v: None if v >= 1024 else ">= 1024"),
+        "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle",
+                            lambda v: None if 1024 <= v <= 1 << 24 else "1024..16777216"),
         "setup_threads": Param(int, 0, "threads for record batches in setup (0: all cores)",
-                               lambda v: None if v >= 0 else ">= 0"),
+                               lambda v: None if 0 <= v <= 256 else "0..256"),
     }
     INPUTS = (1, 1)
 

@@ -21,8 +21,8 @@ from .registry import register
 _HARD_MAX_DEPTH = 256  # guarantees termination whatever the roulette draws
 
 
-def _int_at_least(lo):
-    return lambda v: None if v >= lo else f"must be >= {lo}"
+def _int_at_least(lo, hi):
+    return lambda v: None if lo <= v <= hi else f"must be from {lo} to {hi}, got {v}"
 
 
 @register("pathtrace")
@@ -30,11 +30,12 @@ class PathTrace(LightOp):
     """Path-traced reflected radiance (no emission at the request point itself; the renderer adds that)."""
 
     PARAMS = {
-        "max_depth": Param(int, -1, "bounces after the request point; -1 = unbounded (roulette)", _int_at_least(-1)),
-        "rr_depth": Param(int, 5, "bounce from which Russian roulette starts", _int_at_least(0)),
+        "max_depth": Param(int, -1, "bounces after the request point; -1 = unbounded (roulette, at most "
+                           f"{_HARD_MAX_DEPTH})", _int_at_least(-1, _HARD_MAX_DEPTH)),
+        "rr_depth": Param(int, 5, "bounce from which Russian roulette starts", _int_at_least(0, _HARD_MAX_DEPTH)),
         "max_diffuse_bounces": Param(int, -1, "diffuse vertices with NEE; 1 = emitted + direct + caustics",
-                                     _int_at_least(-1)),
-        "light_samples": Param(int, 1, "shadow rays per diffuse vertex", _int_at_least(1)),
+                                     _int_at_least(-1, _HARD_MAX_DEPTH)),
+        "light_samples": Param(int, 1, "shadow rays per diffuse vertex", _int_at_least(1, 1024)),
     }
 
     def compute(self, requests: RequestBundle) -> np.ndarray:

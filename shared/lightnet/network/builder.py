@@ -13,6 +13,7 @@ from ..errors import ValidationError
 from ..lighting.facade import LightOp, NodeContext
 from ..lighting.registry import get_op
 from .manifest import Manifest, NodeSpec
+from .memory import check_memory
 from .wrappers import Memo, ThreadSplit
 
 NodeFactory = Callable[[NodeSpec, list[LightOp], NodeContext], LightOp]
@@ -58,8 +59,14 @@ class Network:
 
 
 def build_network(manifest: Manifest, scene, memo: bool = False, make_node: NodeFactory | None = None,
-                  seed: int | None = None) -> Network:
-    """Instantiate every node, inputs first; ``memo`` wraps nodes so AOV passes reuse results."""
+                  seed: int | None = None, threads: int | None = None) -> Network:
+    """Instantiate every node, inputs first; ``memo`` wraps nodes so AOV passes reuse results.
+
+    First the network's memory is estimated (``threads`` rendering at once, default all cores):
+    above LIGHTNET_MAX_MEMORY it raises ValidationError naming the node and parameter, before
+    any operator is made or set up.
+    """
+    check_memory(manifest, scene, threads=threads, aovs=memo)
     nodes: dict[str, LightOp] = {}
     for name in manifest.order():
         spec = manifest.nodes[name]

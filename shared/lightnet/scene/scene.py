@@ -62,6 +62,7 @@ class Scene:
         self.tracer = RayTracer(self.triangles, self.tri_shape, self.tri_normal,
                                 self.sphere_center, self.sphere_radius, self.sphere_shape, self.shape_material)
         self.shape_emissive = self.shape_radiance.max(axis=1) > 0
+        _check_emitter_areas(self, source)
         et = self.shape_emissive[self.tri_shape] & (self.tri_area > 0)
         es = self.shape_emissive[self.sphere_shape] if len(self.sphere_shape) else np.zeros(0, dtype=bool)
         self.area_lights = AreaLights(
@@ -86,6 +87,19 @@ class Scene:
         side = np.sign(np.einsum("ij,ij->i", ng, d))
         side[side == 0] = 1.0
         return p + ng * (side * self.eps)[:, None]
+
+
+def _check_emitter_areas(sc: Scene, source: str | None) -> None:
+    """An emitter whose area is zero (or not a number) would emit nothing: a black render that
+    looks plausible. Reject it, naming the shape."""
+    area = np.bincount(sc.tri_shape, weights=sc.tri_area, minlength=len(sc.shape_radiance))
+    if len(sc.sphere_shape):
+        np.add.at(area, sc.sphere_shape, 4 * np.pi * sc.sphere_radius ** 2)
+    power = area * sc.shape_radiance.max(axis=1)
+    bad = np.nonzero(sc.shape_emissive & ~((area > 0) & np.isfinite(area) & (power > 0) & np.isfinite(power)))[0]
+    if len(bad):
+        raise ValidationError([f"shapes[{i}].emitter: the shape's area is {area[i]:.3g} after to_world, so it "
+                               "would emit nothing (or an infinite power)" for i in bad[:10]], source)
 
 
 def load_scene(path: str | Path) -> Scene:
