@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import logging
 import os
+import secrets
 import socket
 import threading
 import time
@@ -78,7 +79,8 @@ class Channel:
         if self._error is not None:
             fut.set_exception(self._error)
             return fut
-        bid = f"{self.caller}:{next(self._ids)}"
+        # Unpredictable: a reply forged in advance for a guessed id would complete the future.
+        bid = f"{self.caller}:{next(self._ids)}-{secrets.token_hex(8)}"
         header = Header("request", self.network, node, bid, reply_to=self.reply_stream,
                         trace_id=current_trace() or bid)
         payload = encode(header, arrays)

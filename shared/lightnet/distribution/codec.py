@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import math
 
+import secrets
 import time
-import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +19,7 @@ import msgpack
 import numpy as np
 
 from ..errors import LightnetError
+from .integrity import IntegrityError, sign, verify
 
 VERSION = 1
 KINDS = ("request", "result", "error", "data")
@@ -58,7 +59,7 @@ class Message:
 
 
 def new_id() -> str:
-    return uuid.uuid4().hex
+    return secrets.token_hex(16)
 
 
 def encode(header: Header, arrays: dict[str, np.ndarray] | None = None, meta: dict | None = None) -> bytes:
@@ -79,6 +80,10 @@ def decode(raw: Any, max_bytes: int = DEFAULT_MAX_BYTES) -> Message:
         raise CodecError(f"message: expected bytes, got {type(raw).__name__}")
     if len(raw) > max_bytes:
         raise CodecError(f"message: {len(raw)} bytes exceeds the limit of {max_bytes}")
+    try:
+        raw = verify(raw)
+    except IntegrityError as exc:
+        raise CodecError(str(exc)) from None
     try:
         doc = msgpack.unpackb(bytes(raw), raw=False, strict_map_key=True, use_list=True,
                               max_bin_len=max_bytes, max_str_len=1 << 20, max_array_len=1 << 16,

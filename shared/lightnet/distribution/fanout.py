@@ -12,10 +12,11 @@ import threading
 import time
 from typing import Callable
 
+import numpy as np
 import redis
 
 from ..lighting.facade import LightOp
-from .codec import Header, decode, encode
+from .codec import CodecError, Header, decode, encode
 from .keys import SessionKeys
 from .link import ClusterError
 
@@ -68,6 +69,13 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
     parts = []
     for i in range(n):
         raw = r.hget(results, str(i))
-        parts.append(decode(raw, max_bytes).arrays)
+        try:
+            arrays = decode(raw, max_bytes).arrays
+        except CodecError as exc:
+            raise ClusterError(f"node {node}: setup result {i} unusable: {exc}") from None
+        bad = [k for k, a in arrays.items() if a.dtype.kind == "f" and not np.isfinite(a).all()]
+        if bad:  # a kd-tree over NaN photons would give plausible wrong light, not an error
+            raise ClusterError(f"node {node}: setup result {i}: non-finite values in {', '.join(bad)}")
+        parts.append(arrays)
     op.finish_setup(parts)
     return {"tasks": n, "ran": ran}

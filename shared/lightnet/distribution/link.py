@@ -6,7 +6,9 @@ outage (a worker waiting for Redis to come back) wrap their body in ``Backoff``.
 
 from __future__ import annotations
 
+import os
 import random
+import re
 import threading
 import time
 
@@ -21,6 +23,54 @@ ConnectionErrors = (redis.ConnectionError, redis.TimeoutError)
 
 class ClusterError(LightnetError):
     """A distributed render cannot go on (Redis lost the session, no workers, a bundle failed)."""
+
+
+ENV_PASSWORD = "LIGHTNET_REDIS_PASSWORD"
+ENV_PASSWORD_FILE = "LIGHTNET_REDIS_PASSWORD_FILE"
+
+
+_USERINFO_PW = re.compile(r"^([a-z]+://[^/@:]*):([^/]*)@", re.I)  # up to the last @ of the authority
+_QUERY_PW = re.compile(r"([?&]password=)([^&#]*)", re.I)
+
+
+def redact(url: str) -> str:
+    """``url`` fit for logs, errors and process titles: any password replaced by ``***``."""
+    return _QUERY_PW.sub(r"\1***", _USERINFO_PW.sub(r"\1:***@", url))
+
+
+def without_password(url: str) -> tuple[str, str | None]:
+    """``url`` with its password (user info or ``?password=``) removed, and the password."""
+    pw = None
+    m = _USERINFO_PW.match(url)
+    if m:
+        pw = unquote(m.group(2))
+        url = m.group(1) + "@" + url[m.end():]
+        url = url.replace("://@", "://", 1)
+    m = _QUERY_PW.search(url)
+    if m:
+        pw = unquote(m.group(2))
+        sep, rest = m.group(1)[0], url[m.end():]
+        if rest.startswith("&"):  # keep the separator for the parameters that follow
+            url = url[:m.start()] + sep + rest[1:]
+        else:
+            url = url[:m.start()] + rest
+    return url, pw
+
+
+def password_from_env() -> str | None:
+    """The Redis password from ``LIGHTNET_REDIS_PASSWORD``, or the file ``LIGHTNET_REDIS_PASSWORD_FILE``
+    names (first line), so it need not appear on a command line."""
+    pw = os.environ.get(ENV_PASSWORD)
+    if pw:
+        return pw
+    path = os.environ.get(ENV_PASSWORD_FILE)
+    if path:
+        try:
+            with open(path, encoding="utf-8") as f:
+                return f.readline().rstrip("\r\n") or None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ClusterError(f"{ENV_PASSWORD_FILE}: cannot read {path}: {exc}") from None
+    return None
 
 
 def connect(url: str, socket_timeout: float = 15.0) -> redis.Redis:

@@ -16,7 +16,7 @@ import time
 import uuid
 
 from ..distribution import keys as K
-from ..distribution.link import Backoff, ClusterError, ConnectionErrors, connect
+from ..distribution.link import Backoff, ClusterError, ConnectionErrors, connect, redact
 from ..scene import load_scene
 from . import session as S
 from .scenestore import fetch_scene
@@ -104,7 +104,7 @@ class ServiceWorker:
     def run(self) -> None:
         """Serve until ``stop()``."""
         backoff = Backoff()
-        log.info("%s %s: serving %s", self.kind, self.id, self.url)
+        log.info("%s %s: serving %s", self.kind, self.id, redact(self.url))
         while not self.stopped.is_set():
             try:
                 self.step()

@@ -26,7 +26,7 @@ import numpy as np
 import redis
 
 from ..distribution import keys as K
-from ..distribution.link import ClusterError, ConnectionErrors, connect
+from ..distribution.link import ClusterError, ConnectionErrors, connect, redact
 from ..distribution.options import ClusterOptions
 from ..network.manifest import Manifest
 from ..render import Renderer, RenderResult, RenderSettings
@@ -121,7 +121,7 @@ class ClusterSession:
         try:
             self.r.ping()
         except ConnectionErrors as exc:
-            raise ClusterError(f"cannot reach Redis at {coord.url}: {exc}") from None
+            raise ClusterError(f"cannot reach Redis at {redact(coord.url)}: {exc}") from None
         self.sid = S.new_session_id(manifest.name)
         coord.last_session = self.sid
         self.keys = S.SessionKeys(self.sid)
@@ -137,6 +137,7 @@ class ClusterSession:
         self._unserved_since: dict[str, float] = {}
         self._noticed: dict[str, float] = {}
         self._next_watch = 0.0
+        self._bad_reports: set[str] = set()
 
     def wait_ready(self) -> dict[str, float]:
         """Sync point 1 (every replica set up), then sync point 2 (a renderer ready)."""
@@ -192,13 +193,18 @@ class ClusterSession:
                 # With no lightop worker connected at all, waiting the full setup timeout helps nobody.
                 next_worker_check = time.monotonic() + 0.5
                 if self._lightop_workers() == 0 and time.monotonic() - start > self.options.no_worker_timeout:
-                    raise ClusterError(f"no lightop worker is connected to {self.coord.url} (waited "
+                    raise ClusterError(f"no lightop worker is connected to {redact(self.coord.url)} (waited "
                                        f"{self.options.no_worker_timeout:.0f}s); start `lightnet serve lightop` "
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
             if slots:
                 self._watch_workers()
             try:
-                ready = {k.decode(): json.loads(v) for k, v in self.r.hgetall(keys.ready).items()}
+                ready = {k.decode(): S.read_ready(k.decode(), v) for k, v in self.r.hgetall(keys.ready).items()}
+                for k, why in ready.items():
+                    if isinstance(why, str) and k not in self._bad_reports:
+                        self._bad_reports.add(k)
+                        log.warning("ignoring setup report %s: %s", k, why)
+                ready = {k: v for k, v in ready.items() if isinstance(v, dict)}
             except ConnectionErrors:
                 ready = {}
             errors = {k: v["error"] for k, v in ready.items() if "error" in v

@@ -19,6 +19,7 @@ from ..distribution.host import OpHost
 from ..distribution.link import ClusterError
 from ..distribution.placement import ClusterPlacement
 from ..distribution.slots import SlotWatch
+from . import session as S
 from .base import Joined, ServiceWorker
 
 log = logging.getLogger("lightnet.lightop")
@@ -76,7 +77,7 @@ class LightOpSession(Joined):
             log.exception("slot %s: setup failed", s.key)
             try:
                 self.worker.r.hset(self.keys.ready, f"{s.node}:{s.index}",
-                                   json.dumps({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
+                                   S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
             except Exception:
                 pass
 
@@ -131,7 +132,7 @@ class LightOpSession(Joined):
             return
         report = {"worker": self.worker.id, "scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
                   "setup_seconds": time.perf_counter() - t1, **setup}
-        r.hset(k.ready, f"{s.node}:{s.index}", json.dumps(report))
+        r.hset(k.ready, f"{s.node}:{s.index}", S.ready_report(report))
         log.info("serving %s (%s)", s.key, report)
 
     def leave(self) -> None:

@@ -7,14 +7,15 @@ the manifest goes through the same parser as a file on disk.
 from __future__ import annotations
 
 import json
+import secrets
 import time
-import uuid
 from dataclasses import asdict, dataclass
 
 import redis
 
 from ..distribution import keys as K
 from ..distribution.keys import GROUP, SessionKeys
+from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.link import ClusterError, ensure_group
 from ..distribution.options import ClusterOptions
 from ..distribution.placement import work_streams
@@ -23,6 +24,7 @@ from ..network.manifest import Manifest, parse_manifest
 from ..render import RenderSettings
 
 MAX_RECORD = 4 << 20
+MAX_REPORT = 64 << 10
 
 
 @dataclass
@@ -51,7 +53,7 @@ class SessionRecord:
 
 
 def new_session_id(network: str) -> str:
-    return f"{network}-{uuid.uuid4().hex[:10]}"
+    return f"{network}-{secrets.token_hex(5)}"
 
 
 def cluster_slots(manifest: Manifest, options: ClusterOptions) -> list[str]:
@@ -91,7 +93,7 @@ def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int)
                 ensure_group(r, s, GROUP)
     ensure_group(r, keys.tiles, GROUP)
     ensure_group(r, keys.tile_results, "coordinator")  # exists before renderers reply (NOMKSTREAM)
-    r.set(keys.record, json.dumps(asdict(rec)), px=ttl_ms)
+    r.set(keys.record, sign(json.dumps(asdict(rec)).encode()), px=ttl_ms)
     r.hset(K.SESSIONS, rec.session, rec.network)
 
 
@@ -102,6 +104,10 @@ def read(r: redis.Redis, session: str) -> SessionRecord | None:
         return None
     if len(raw) > MAX_RECORD:
         raise ClusterError(f"session {session}: record of {len(raw)} bytes exceeds {MAX_RECORD}")
+    try:
+        raw = bytes(verify(raw, f"session {session}"))
+    except IntegrityError as exc:
+        raise ClusterError(str(exc)) from None
     try:
         doc = json.loads(raw)
         rec = SessionRecord(**doc)
@@ -116,6 +122,24 @@ def read(r: redis.Redis, session: str) -> SessionRecord | None:
     except (LightnetError, TypeError) as exc:
         raise ClusterError(f"session {session}: {exc}") from None
     return rec
+
+
+def ready_report(doc: dict) -> bytes:
+    """A setup report for the session's ready hash (signed when a cluster key is set)."""
+    return sign(json.dumps(doc).encode())
+
+
+def read_ready(field: str, raw: bytes) -> dict | str:
+    """A setup report from the ready hash, or why it cannot be trusted (forged, unsigned, malformed)."""
+    try:
+        if len(raw) > MAX_REPORT:
+            raise ValueError(f"{len(raw)} bytes")
+        doc = json.loads(bytes(verify(raw, f"ready report {field}")))
+        if not isinstance(doc, dict):
+            raise ValueError("not a JSON object")
+        return doc
+    except (IntegrityError, ValueError) as exc:
+        return str(exc)
 
 
 def make_record(session: str, manifest: Manifest, scene_digest: str, settings: RenderSettings,
