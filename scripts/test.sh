@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs the whole test suite; installs what the tests need (the venv, redis-server) first.
-# Extra arguments go to pytest.
+# Extra arguments go to pytest. Skips are listed (-rs); a skip whose reason does not start with
+# "optional:" (an optional tool) fails the run (tests/conftest.py, docs/testing.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,4 +12,4 @@ if ! command -v redis-server >/dev/null 2>&1; then
 fi
 # Tests start their own redis-server on free ports; a system service is not needed.
 bash scripts/setup.sh --no-render
-exec .venv/bin/python -m pytest -q -p no:cacheprovider "$@"
+exec .venv/bin/python -m pytest -q -rs -p no:cacheprovider "$@"

@@ -1,4 +1,7 @@
-"""Shared fixtures: the example scenes, the references beside the checkout, tiny scene builders."""
+"""Shared fixtures: the example scenes, the references beside the checkout, tiny scene builders;
+and the skip policy (docs/testing.md): a test may skip only for an optional tool, with a reason
+that starts with ``optional:``. Any other skip fails the run, so a missing reference, a missing
+redis-server or a deleted feature of the project shows up as a failure, not as a quiet "s"."""
 
 from __future__ import annotations
 
@@ -41,9 +44,41 @@ def small_cornell(tmp_path: Path, size: int = 32) -> Path:
 def reference(name: str) -> np.ndarray:
     from lightnet.io import read_exr
     path = REFERENCE / f"{name}.exr"
-    if not path.exists():
-        pytest.skip(f"reference image {path} not present beside the checkout")
+    assert path.exists(), f"reference image {path} missing: the tests need ../shared beside the checkout"
     return read_exr(path)[0]
+
+
+# -- skip policy -----------------------------------------------------------------------------------
+
+ALLOWED_SKIP_PREFIX = "optional:"
+_bad_skips: list[tuple[str, str]] = []
+
+
+def _skip_reason(report) -> str:
+    longrepr = report.longrepr
+    reason = longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+    return reason.removeprefix("Skipped: ").strip()
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and not hasattr(report, "wasxfail"):
+        reason = _skip_reason(report)
+        if not reason.startswith(ALLOWED_SKIP_PREFIX):
+            _bad_skips.append((report.nodeid, reason))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _bad_skips:
+        terminalreporter.section("skips that are not allowed", red=True)
+        for nodeid, reason in _bad_skips:
+            terminalreporter.line(f"{nodeid}: {reason}")
+        terminalreporter.line(f"only skips whose reason starts with {ALLOWED_SKIP_PREFIX!r} (an optional tool) "
+                              "are allowed; these fail the run")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _bad_skips and exitstatus == 0:
+        session.exitstatus = 1
 
 
 @pytest.fixture(scope="session")

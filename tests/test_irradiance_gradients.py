@@ -7,7 +7,6 @@ import copy
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 
 from lightnet.lighting.bundle import RequestBundle
@@ -334,6 +333,69 @@ def test_camera_seeing_nothing_leaves_an_empty_cache_and_fallbacks_work():
     assert (out > 0).all() and np.array_equal(out, op.compute(b))
 
 
+def _box_seen_from_outside() -> Scene:
+    """closed_box_scene with the camera outside the cube looking away: setup caches nothing."""
+    sc = closed_box_scene()
+    sc.camera.to_world = np.diag([1.0, 1.0, 1.0, 1.0])
+    sc.camera.to_world[:3, 3] = [0, 0, 5]         # looks along +z from above the cube: no hit
+    sc.camera.origin = sc.camera.to_world[:3, 3].copy()
+    return sc
+
+
+def _up_requests(points) -> RequestBundle:
+    p = np.asarray(points, dtype=np.float64)
+    up = np.tile([0, 0, 1.0], (len(p), 1))
+    return RequestBundle(p, up, up.copy(), np.zeros(len(p), np.int32), np.arange(len(p), dtype=np.uint64) + 77)
+
+
+def test_private_fallback_record_is_the_exact_estimate_at_the_request():
+    """With nothing cached, every request gets a private record at itself. Inside a closed box
+    whose every surface returns radiance L, a record's irradiance is exactly pi L (cosine-weighted
+    strata: each of the M x N rays carries pi / (M N) of it), so the outgoing radiance is exactly
+    albedo * L, whatever the position or normal."""
+    sc = _box_seen_from_outside()
+    inp = ConstantRadiance()
+    op = make_op(sc, inp, M=4, N=12, setup_threads=1)
+    op.setup()
+    assert len(op.cache) == 0
+    rng = np.random.default_rng(4)
+    k = 40
+    n = rng.normal(size=(k, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    b = RequestBundle(rng.uniform(-0.8, 0.8, (k, 3)), n, n.copy(), np.zeros(k, np.int32),
+                      np.arange(k, dtype=np.uint64) + 5)
+    albedo = sc.materials.albedo[0]
+    np.testing.assert_allclose(op.compute(b), np.tile(albedo * inp.L, (k, 1)), rtol=1e-12)
+    assert op.stats["fallback_records"] == k and op.stats["relaxed_lookups"] == 0
+
+
+def test_relaxed_lookup_is_wards_interpolation_at_twice_the_threshold():
+    """Hand-placed records (normals +z, no gradients, R = 0.5, a = 0.2, so a R = 0.1) and requests
+    on their plane at chosen distances d: Ward's weight is R / d, a record counts at threshold t
+    when d < t R. The expected values are computed here from that formula:
+      * d = 0.5 a R from one record: covered by the frozen cache, its E;
+      * d = 1.5 a R from one record: only the relaxed lookup (2a) covers it, again exactly its E;
+      * d = 1.2 and 1.3 a R from two records: relaxed, their weighted mean (w = R / d);
+      * d = 2.5 a R from the nearest record: not even relaxed, a private record (pi L, as above)."""
+    sc = _box_seen_from_outside()
+    inp = ConstantRadiance()
+    a, R = 0.2, 0.5
+    op = make_op(sc, inp, a=a, M=4, N=12, setup_threads=1)
+    op.setup()
+    pos = np.array([[-0.5, 0, 0], [0, 0.5, 0], [0.25, 0.5, 0], [0, -0.25, 0]])
+    E = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 9.0, 2.0], [8.0, 8.0, 8.0]])
+    k = len(pos)
+    op.cache.insert(Records(pos, np.tile([0, 0, 1.0], (k, 1)), E, np.full(k, R), np.zeros((k, 3, 3)),
+                            np.zeros((k, 3, 3))))
+    aR = a * R
+    q = [pos[0] + [0.5 * aR, 0, 0], pos[0] + [1.5 * aR, 0, 0], [1.2 * aR, 0.5, 0], pos[3] + [0, -2.5 * aR, 0]]
+    w1, w2 = R / (1.2 * aR), R / (1.3 * aR)     # q[2] lies 1.2 a R from record 1, 1.3 a R from record 2
+    albedo = sc.materials.albedo[0]
+    expected = albedo / np.pi * np.array([E[0], E[0], (w1 * E[1] + w2 * E[2]) / (w1 + w2), np.pi * inp.L])
+    np.testing.assert_allclose(op.compute(_up_requests(q)), expected, rtol=1e-12)
+    assert op.stats["relaxed_lookups"] == 2 and op.stats["fallback_records"] == 1
+
+
 def test_image_identical_for_one_thread_or_several():
     sc = small_cornell(32)
     net = ig_network(sc, M=4, N=12)
@@ -348,10 +410,7 @@ def test_image_identical_for_one_thread_or_several():
 # --- networks and validation ----------------------------------------------------------------------
 
 def test_gi_preset_loads():
-    if not (REPO / "networks" / "gi.yaml").exists():
-        pytest.skip("networks/gi.yaml not written")
-    if get_op("photonmap") is None:
-        pytest.skip("photonmap op not available")
+    assert get_op("photonmap") is not None
     m = load_manifest("gi")
     ops = {s.op for s in m.nodes.values()}
     assert {"irradiance_gradients", "direct", "photonmap", "combine"} <= ops
@@ -365,8 +424,6 @@ def _read(path):
 
 
 def test_cornell_mean_matches_full_reference():
-    if not FULL.exists():
-        pytest.skip("reference image not present")
     ref = _read(FULL)
     sc = make_scene(yaml.safe_load(CORNELL.read_text()))
     # Multi-bounce light through the network: path-traced radiance at the hemisphere hits (the
@@ -384,10 +441,6 @@ def test_cornell_mean_matches_full_reference():
 
 
 def test_gi_preset_mean_matches_full_reference():
-    if not FULL.exists():
-        pytest.skip("reference image not present")
-    if get_op("photonmap") is None:
-        pytest.skip("photonmap op not available")
     ref = _read(FULL)
     sc = make_scene(yaml.safe_load(CORNELL.read_text()))
     net = build_network(load_manifest("gi"), sc)

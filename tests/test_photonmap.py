@@ -245,26 +245,42 @@ def test_chunks_and_threads_give_the_identical_map():
 
 # Density estimate ---------------------------------------------------------------------------
 
+def knn_mean(filt: str, k: int, cone_k: float = 1.1) -> float:
+    """Exact mean of the k-nearest estimate over Poisson (or uniformly scattered) photons of flux
+    density 1 on a plane, far from edges. pi r_k^2 times the photon density is Gamma(k, 1), so
+    E[1 / (pi r^2 density)] = 1 / (k - 1); given r, the k - 1 inner photons are uniform in the
+    disc, where every kernel averages 1 (that is their normalisation), and the k-th lies at d = r.
+    So E[estimate] = (k - 1 + w(r)) / (k - 1): box w(r) = 1, cone (1 - 1/c) / (1 - 2/(3c)),
+    Epanechnikov 0."""
+    w_r = {"box": 1.0, "cone": (1 - 1 / cone_k) / (1 - 2 / (3 * cone_k)), "epanechnikov": 0.0}[filt]
+    return (k - 1 + w_r) / (k - 1)
+
+
 @pytest.mark.parametrize("filt", ["box", "cone", "epanechnikov"])
 def test_density_estimate_of_uniform_photons(filt):
-    """Photons spread uniformly over the square [-1,1]^2 (y = 0) with total power 4: the flux
-    density is 1 everywhere. Averaged over 400 interior points the kernels must agree with it.
-    Per point the k-NN estimate has relative sd ~ 1/sqrt(k) and bias ~ 1/(k - 1); neighbouring
-    points share photons, so the average's noise is taken as that of 100 independent points."""
+    """One million photons spread uniformly over the square [-1,1]^2 (y = 0), total power 4: flux
+    density 1. At 1600 interior points the estimate's mean must equal the exact mean of the
+    k-nearest estimator (knn_mean: its bias is computed, not allowed for) within 4 sd of the
+    mean. The points lie 0.046 apart and the k-nearest discs are 0.032 wide, so the discs do not
+    overlap, the estimates are independent and sd = sample sd / sqrt(1600) (about 0.18 %: the
+    bound is about 0.7 %). A normalisation 2 % off fails by more than 10 sd."""
     rng = np.random.default_rng(7)
-    m, k = 200_000, 100
+    m, k, side = 1_000_000, 200, 40
     xz = rng.uniform(-1, 1, (m, 2))
     pos = np.column_stack([xz[:, 0], np.zeros(m), xz[:, 1]])
     direction = np.tile([0.0, -1.0, 0.0], (m, 1))
     power = np.full((m, 3), 4.0 / m)
     pm = PhotonMap(pos, direction, power)
-    g = np.linspace(-0.6, 0.6, 20)
+    g = np.linspace(-0.9, 0.9, side)
     qx, qz = np.meshgrid(g, g)
-    q = np.column_stack([qx.ravel(), np.zeros(400), qz.ravel()])
-    up = np.tile([0.0, 1.0, 0.0], (400, 1))
-    est = pm.flux_density(q, up, k, max_radius=0.5, filter=filt)
-    tol = 1 / (k - 1) + 5 / np.sqrt(k * 100)
-    assert abs(est.mean() - 1.0) < tol, est.mean()
+    q = np.column_stack([qx.ravel(), np.zeros(side * side), qz.ravel()])
+    up = np.tile([0.0, 1.0, 0.0], (len(q), 1))
+    est = pm.flux_density(q, up, k, max_radius=0.5, filter=filt)[:, 0]
+    r_typical = np.sqrt(k / (np.pi * m / 4))
+    assert 2 * r_typical < g[1] - g[0]            # the independence the bound relies on
+    sd = est.std() / np.sqrt(len(est))
+    assert sd < 0.003                              # the bound really is tight
+    assert abs(est.mean() - knn_mean(filt, k)) < 4 * sd, (est.mean(), knn_mean(filt, k), sd)
     # Photons arriving from the other side of the surface are not counted.
     assert np.all(pm.flux_density(q, -up, k, 0.5, filt) == 0)
 
@@ -340,18 +356,41 @@ def test_caustic_aov_is_the_caustic_alone(caustic_images):
     assert c[mask].mean() > aov["direct"].mean(axis=2)[mask].mean()
 
 
+def block_sd_of_mean(diff: np.ndarray, block: int = 8) -> np.ndarray:
+    """Standard deviation of the image mean of ``diff`` (H, W, 3), per channel, from the spread of
+    its means over block x block tiles. A photon map's error is correlated over a density
+    estimate's disc (a pixel or two here), not over 8 pixels, so tile means are close to
+    independent and sd = (sd of the tile means) / sqrt(tiles). Whatever else varies from tile to
+    tile (the reference's own noise, bias that changes over the image) only widens it."""
+    h, w, _ = diff.shape
+    tiles = diff.reshape(h // block, block, w // block, block, 3).mean(axis=(1, 3)).reshape(-1, 3)
+    return tiles.std(axis=0, ddof=1) / np.sqrt(len(tiles))
+
+
 def test_photon_gi_matches_full_reference():
-    """photon-gi.yaml on the Cornell box against Mitsuba's full.exr: per-channel mean within 5%."""
-    if not FULL_REF.exists():
-        pytest.skip(f"{FULL_REF} not present beside the checkout")
+    """photon-gi.yaml on the Cornell box against Mitsuba's references, part by part, each within 4 sd
+    of its image mean (sd from block_sd_of_mean, computed here from the difference images):
+      * the `direct` AOV against direct.exr - emitters.exr (one bounce; Mitsuba's max_depth 2 less 1);
+      * the photon maps' AOVs (global + caustic) against full.exr - direct.exr (every later bounce).
+    Their sum with the emitters seen directly is the image. Compared whole, the image mean hides a
+    5 % error in either part (direct light is 22-24 % of the mean, and the light itself ~45 %); part
+    by part the bounds are about 1 %, so a 0.95x `direct` or a photon map 2 % off fails. The k-nearest
+    estimate's own bias on flat walls is 0.1 % (knn_mean(cone, 200)), well inside."""
     from lightnet.io import read_exr
-    ref = read_exr(FULL_REF)[0]
-    sc = small_scene(CORNELL, 64)
-    img = render(sc, load_manifest("photon-gi"), spp=16)[0].image
-    # With a box pixel filter, a 64x64 pixel is exactly the mean of its 4x4 block at 256x256.
-    ref64 = ref.reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
-    rel = img.mean(axis=(0, 1)) / ref64.mean(axis=(0, 1)) - 1
-    assert np.all(np.abs(rel) < 0.05), rel
+
+    def ref64(name):  # with a box pixel filter, a 64x64 pixel is exactly the mean of a 4x4 block at 256
+        return read_exr(FULL_REF.parent / name)[0].reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
+    full, direct, emitters = ref64("full.exr"), ref64("direct.exr"), ref64("emitters.exr")
+    res = render(small_scene(CORNELL, 64), load_manifest("photon-gi"), spp=16, aovs=True)[0]
+    a = res.aovs
+    parts = {"direct": (a["direct"], direct - emitters),
+             "photon maps": (a["global"] + a["caustic"], full - direct)}
+    for name, (ours, ref) in parts.items():
+        err = ours.mean(axis=(0, 1)) - ref.mean(axis=(0, 1))
+        bound = 4 * block_sd_of_mean(ours - ref)
+        rel = bound / ref.mean(axis=(0, 1))
+        assert np.all(rel < 0.015), (name, rel)        # tight enough to see a 2 % error
+        assert np.all(np.abs(err) < bound), (name, err / ref.mean(axis=(0, 1)), rel)
 
 
 def test_cli_aovs_write_the_caustic_layer(tmp_path):
@@ -375,8 +414,6 @@ def test_global_map_alone_gives_full_illumination():
     L D (S|D)* D: its image mean must match full.exr within 5% per channel. Direct light is
     22-24% of this image's mean and indirect 13-33% (R, G, B; photon-gi's AOVs at 256x256), so a
     map that lost either fails."""
-    if not FULL_REF.exists():
-        pytest.skip(f"{FULL_REF} not present beside the checkout")
     from lightnet.io import read_exr
     ref64 = read_exr(FULL_REF)[0].reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
     man = parse_manifest({"output": "g", "nodes": {"g": {"op": "photonmap", "params": {

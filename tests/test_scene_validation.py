@@ -27,8 +27,7 @@ def test_example_loads(cornell_scene):
 
 def test_example_is_reference_scene_one_to_one():
     ref_path = REFERENCE / "scene.json"
-    if not ref_path.exists():
-        pytest.skip("reference scene not beside the checkout")
+    assert ref_path.exists(), f"{ref_path} missing: the tests need ../shared beside the checkout"
     ref = json.loads(ref_path.read_text())
     desc = load_scene_file(EXAMPLES / "cornell-box" / "scene.yaml")
     np.testing.assert_array_equal(desc.camera.to_world, np.array(ref["sensor"]["to_world"]["matrix"]))

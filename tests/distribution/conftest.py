@@ -15,8 +15,8 @@ from .helpers import REDIS_SERVER, RedisServer, Workers
 
 @pytest.fixture(scope="session")
 def redis_server(tmp_path_factory):
-    if not Path(REDIS_SERVER).exists():
-        pytest.skip("redis-server not installed (.ci/run installs it)")
+    # Not optional: scripts/test.sh installs it, so its absence is a broken setup, not a skip.
+    assert Path(REDIS_SERVER).exists(), "redis-server not installed (scripts/test.sh installs it)"
     srv = RedisServer(tmp_path_factory.mktemp("redis")).start()
     yield srv
     srv.kill()

@@ -145,5 +145,18 @@ def scene_file(tmp_path: Path, size: int = 32, name: str = "scene.yaml") -> Path
     return p
 
 
+def wait_until(condition, timeout: float, what: str, poll: float = 0.02):
+    """Wait for ``condition()`` to be truthy and return its value; a generous ``timeout`` only turns a
+    hang into a clear failure (no test outcome depends on how long the wait took)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f}s waiting for {what}")
+        time.sleep(poll)
+
+
 def max_rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), 1e-6)).max())

@@ -15,6 +15,8 @@ from lightnet.distribution.target import LocalTarget
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
 
+from .helpers import wait_until
+
 
 def bundle(n: int, start: int = 0) -> RequestBundle:
     sid = np.arange(start, start + n, dtype=np.uint64)
@@ -91,13 +93,69 @@ def test_batcher_error_reaches_only_its_callers():
     bt.close()
 
 
-def test_mux_least_depth_prefers_the_fast_replica():
-    fast, slow = Echo("fast"), Echo("slow", delay=0.03)
-    targets = [LocalTarget(fast, window=3), LocalTarget(slow, window=3)]
-    mux = Mux("m", targets, "least-depth", max_requests=64, max_wait=0.0, window=3)
-    b = bundle(64 * 60)
-    assert np.array_equal(mux.compute(b), expected(b))
-    assert fast.calls > 3 * slow.calls
+class ReportedDepth(LocalTarget):
+    """A local replica whose queue depth is what the test says it is: the depth a remote replica
+    reports (piggybacked fill level or XLEN), driven directly so no timing decides the route."""
+
+    def __init__(self, op, depth: float = 0.0, window: int = 3):
+        super().__init__(op, window=window)
+        self.reported = depth
+
+    def depth(self) -> float:
+        return self.reported
+
+
+def _route_one_at_a_time(mux, n: int, start: int) -> None:
+    for i in range(n):  # one bundle per call: each is routed with the previous one answered
+        b = bundle(10, start + 10 * i)
+        assert np.array_equal(mux.compute(b), expected(b))
+
+
+@pytest.mark.parametrize("deep_first", [True, False], ids=["deep-replica-first", "deep-replica-second"])
+def test_mux_least_depth_routes_to_the_shallow_queue(deep_first):
+    """Every bundle goes to the replica reporting the shorter queue, whichever position it has;
+    when the depths swap, so does the route. "Always replica 0", "first live replica" and
+    round-robin each send some bundles to the deep queue in one of the two orders."""
+    a, b = Echo("a"), Echo("b")
+    ta, tb = ReportedDepth(a, depth=5), ReportedDepth(b, depth=0)    # a deep, b shallow
+    mux = Mux("m", [ta, tb] if deep_first else [tb, ta], "least-depth", max_requests=10, max_wait=0.0, window=3)
+    _route_one_at_a_time(mux, 6, 0)
+    assert (a.calls, b.calls) == (0, 6)
+    ta.reported, tb.reported = 1, 9     # b's queue grew (other callers), a drained
+    _route_one_at_a_time(mux, 6, 1000)
+    assert (a.calls, b.calls) == (6, 6)
+    mux.close()
+
+
+@pytest.mark.parametrize("dead_first", [True, False], ids=["dead-replica-first", "dead-replica-second"])
+def test_mux_least_depth_skips_a_dead_replica_even_with_the_shortest_queue(dead_first):
+    a, b = Echo("a"), Echo("b")
+    ta, tb = ReportedDepth(a, depth=0), ReportedDepth(b, depth=7)
+    ta.alive = lambda: False            # its slot expired: its queue looks empty, nobody serves it
+    mux = Mux("m", [ta, tb] if dead_first else [tb, ta], "least-depth", max_requests=10, max_wait=0.0)
+    _route_one_at_a_time(mux, 4, 0)
+    assert (a.calls, b.calls) == (0, 4)
+    mux.close()
+
+
+def test_mux_least_depth_counts_the_callers_own_bundles_in_flight():
+    """Equal reported depths: bundles this caller already has in flight at a replica count, so
+    a burst spreads over both instead of piling onto one (a replica's window is never exceeded)."""
+    gate = threading.Event()
+
+    class Held(Echo):
+        def compute(self, requests):
+            assert gate.wait(30), "test gate never opened"
+            return super().compute(requests)
+    a, b = Held("a"), Held("b")
+    ta, tb = ReportedDepth(a, depth=2, window=4), ReportedDepth(b, depth=2, window=4)
+    ta._pool, tb._pool = ThreadPoolExecutor(4), ThreadPoolExecutor(4)   # all in flight at once
+    mux = Mux("m", [ta, tb], "least-depth", max_requests=10, max_wait=0.0)
+    futs = [mux._route(bundle(10, 10 * i)) for i in range(6)]    # routed while none is answered
+    assert (ta.sent, tb.sent) == (3, 3)
+    gate.set()
+    for i, f in enumerate(futs):
+        assert np.array_equal(f.result(timeout=30), expected(bundle(10, 10 * i)))
     mux.close()
 
 
@@ -120,20 +178,25 @@ def test_mux_repackets_to_the_preferred_size_and_merges_in_order():
 
 
 def test_backpressure_bounds_the_queue():
+    """Window 1, room for 20 queued rows, 8 callers of 10 rows, replies held back: one bundle in
+    flight, two calls queued, and the other five callers wait for room instead of queueing. The
+    test waits for exactly that state (no sleep decides it); an unbounded queue never gets there."""
     gate = threading.Event()
     pool = ThreadPoolExecutor(2)
-    bt = Batcher(lambda b: pool.submit(lambda: (gate.wait(5), expected(b))[1]), max_requests=10,
-                 max_wait=0.0, window=1, max_queued=20)
-    started = []
+    dispatched = []
 
-    def call(i):
-        started.append(i)
-        return bt.compute(bundle(10, 100 * i))
+    def dispatch(b):
+        dispatched.append(len(b))
+        return pool.submit(lambda: (gate.wait(30), expected(b))[1])
+    bt = Batcher(dispatch, max_requests=10, max_wait=0.0, window=1, max_queued=20)
     callers = ThreadPoolExecutor(8)
-    futs = [callers.submit(call, i) for i in range(8)]
-    time.sleep(0.3)
-    assert bt._queued <= 20 + 10   # bounded: callers block instead of queueing without limit
-    gate.set()
+    futs = [callers.submit(bt.compute, bundle(10, 100 * i)) for i in range(8)]
+    try:
+        wait_until(lambda: bt.waiting_for_room == 5, 30, "five callers blocked by backpressure")
+        assert bt._queued == 20 and dispatched == [10]
+    finally:
+        gate.set()
     for i, f in enumerate(futs):
-        assert np.array_equal(f.result(timeout=10), expected(bundle(10, 100 * i)))
+        assert np.array_equal(f.result(timeout=30), expected(bundle(10, 100 * i)))
+    assert sum(dispatched) == 80 and bt.waiting_for_room == 0
     bt.close()

@@ -7,14 +7,13 @@ import os
 import subprocess
 import sys
 import threading
-import time
 
 import numpy as np
 import pytest
 from lightnet.io.exr import read_exr
 
 from . import plugin_ops  # noqa: F401  (registers test_chunks here too)
-from .helpers import REPO, cluster, embedded, manifest, max_rel_diff, scene_file, settings
+from .helpers import REPO, cluster, embedded, manifest, max_rel_diff, scene_file, settings, wait_until
 
 C = {"placement": "cluster"}
 
@@ -165,11 +164,10 @@ def test_no_workers_is_a_clear_error(redis_server, tmp_path):
     from lightnet.distribution.link import ClusterError
     m = manifest("nobody", {"d": {"op": "direct", **C}}, "d")
     sp = scene_file(tmp_path, 8)
-    t = time.monotonic()
-    # database 5 of the same server: the pool's workers watch database 0 only
-    with pytest.raises(ClusterError, match="not ready: d:0"):
+    # database 5 of the same server: the pool's workers watch database 0 only. The message names
+    # the 1.5 s timeout set here, so the test's own timeout was the one that fired.
+    with pytest.raises(ClusterError, match="waited 2s for lighting setup; not ready: d:0"):
         cluster(redis_server.url.rsplit("/", 1)[0] + "/5", sp, m, settings(), ready_timeout=1.5)
-    assert time.monotonic() - t < 20
 
 
 def test_coordinator_service_renders_queued_jobs(redis_server, workers_factory, pool, tmp_path):
@@ -183,11 +181,8 @@ def test_coordinator_service_renders_queued_jobs(redis_server, workers_factory, 
     job = {"scene": str(sp), "network": str(mf), "output": str(tmp_path / "job.exr"), "spp": 2}
     r.xadd("ln:jobs", {"job": json.dumps(job)})
     r.xadd("ln:jobs", {"job": "{not json"})
-    deadline = time.monotonic() + 60
-    got = []
-    while time.monotonic() < deadline and len(got) < 2:
-        got = [f for _, f in r.xrange("ln:job-results", min=f"({start.decode()}")]
-        time.sleep(0.1)
+    got = wait_until(lambda: (lambda g: g if len(g) >= 2 else None)(
+        [f for _, f in r.xrange("ln:job-results", min=f"({start.decode()}")]), 60, "two job results", poll=0.1)
     assert [f[b"status"] for f in got] == [b"done", b"failed"], got
     assert (tmp_path / "job.exr").exists() and b"render frame" in got[0][b"phases"]
     assert b"JSONDecodeError" in got[1][b"error"]

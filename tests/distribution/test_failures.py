@@ -4,20 +4,23 @@ worker keeps serving, a Redis restart mid-frame fails the frame clearly and the 
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
 
 from lightnet.distribution.channel import Channel
+from lightnet.distribution import slots
 from lightnet.distribution.codec import Header, encode
+from lightnet.distribution.keys import GROUP
 from lightnet.distribution.link import ClusterError, connect
 from lightnet.distribution.options import ClusterOptions
 from lightnet.lighting.bundle import RequestBundle
+from lightnet.network import build_network
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 
-from .helpers import FAST, RedisServer, cluster, embedded, manifest, max_rel_diff, scene_file, settings
+from .helpers import (FAST, RedisServer, cluster, embedded, manifest, max_rel_diff, scene_file, settings,
+                      wait_until)
 
 C = {"placement": "cluster"}
 
@@ -41,14 +44,88 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
         if done == total // 4 and not killed:
             procs[0].kill()          # SIGKILL: no cleanup, its bundles stay pending
             killed.append(done)
-    t0 = time.monotonic()
     res, coord = cluster(redis_server.url, sp, m, st, progress=progress)
     assert killed and procs[0].wait(5) == -9
     differ = int((res.image != ref).any(axis=2).sum())
     assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
-    assert time.monotonic() - t0 < 60
+    # End to end, either path may finish the frame (which one depends on when the kill lands);
+    # each path is pinned down on its own by the two tests below.
     log = procs[1].log.read_text()
     assert "reclaimed" in log or "adopting orphaned" in log     # the survivor took over the dead one's work
+
+
+def _floor_requests(n: int, start: int = 0) -> RequestBundle:
+    rng = np.random.default_rng(start)
+    pos = np.c_[rng.uniform(-0.9, 0.9, n), np.full(n, -1.0), rng.uniform(-0.9, 0.9, n)]
+    up = np.tile([0.0, 1.0, 0.0], (n, 1))
+    return RequestBundle(pos, up, up.copy(), np.zeros(n, np.int32), np.arange(start, start + n, dtype=np.uint64))
+
+
+def _one_worker_session(redis_server, workers_factory, tmp_path, network: str, hold_other_slot: bool):
+    """One worker, a session whose node ``d`` has two replicas: the worker serves one of them. With
+    ``hold_other_slot`` a consumer "ghost" holds the other replica's slot (a stuck holder, or a spare
+    that just claimed it), so nobody adopts that stream; without, the other slot is simply free."""
+    w = workers_factory(redis_server.url)
+    proc = w.start("lightop", "--network", network)
+    m = manifest(network, {"d": {"op": "direct", **C, "replicas": 2}}, "d")
+    sp = scene_file(tmp_path, 16)
+    st = settings()
+    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
+    s = coord.open(load_scene(sp), m, st, sp)
+    r = connect(redis_server.url)
+    k = s.keys
+    other = None
+    if hold_other_slot:
+        other = next(i for i in (1, 0) if slots.claim(r, k.slot("d", i), "ghost", 600_000))
+    ready = wait_until(lambda: [i for i in (0, 1) if r.hexists(k.ready, f"d:{i}")], 90, "the worker's replica")
+    assert len(ready) == 1 and ready[0] != other
+    served = ready[0]
+    if other is None:
+        other = 1 - served
+        assert not r.exists(k.slot("d", other))      # free: the worker must adopt its stream
+    local = build_network(m, load_scene(sp), seed=st.seed).nodes["d"]
+    return proc, s, r, k, other, local
+
+
+def test_a_dead_consumers_pending_bundles_are_reclaimed(redis_server, workers_factory, tmp_path):
+    """Bundles delivered to a consumer that died, on a replica whose slot is still held (so no one
+    adopts the stream), are only ever redone through XAUTOCLAIM after idle_ms."""
+    proc, s, r, k, ghost, local = _one_worker_session(redis_server, workers_factory, tmp_path, "reclaimnet", True)
+    try:
+        ch = Channel(r, k, "reclaimnet", reply_timeout=90)
+        stream = k.replica("d", ghost)
+        bundles = [_floor_requests(8, 100 * i) for i in range(3)]
+        futs = [ch.send(stream, "d", b.arrays(), len(b)) for b in bundles]
+        taken = r.xreadgroup(GROUP, "ghost", {stream: ">"}, count=10)   # delivered, then the ghost dies
+        assert len(taken[0][1]) == 3
+        assert r.xpending(stream, GROUP)["consumers"] == [{"name": b"ghost", "pending": 3}]
+        for b, f in zip(bundles, futs):
+            np.testing.assert_array_equal(f.result(timeout=60), local.compute(b))
+        assert proc.log.read_text().count(f"reclaimed {stream}") == 3
+        assert "adopting orphaned" not in proc.log.read_text()
+        wait_until(lambda: r.xpending(stream, GROUP)["pending"] == 0, 30, "the reclaimed entries' acks")
+        ch.close()
+    finally:
+        s.close()
+
+
+def test_a_free_replicas_undelivered_bundles_are_adopted(redis_server, workers_factory, tmp_path):
+    """Bundles routed to a replica that nobody holds were never delivered, so XAUTOCLAIM cannot see
+    them: only a sibling adopting the orphaned stream serves them."""
+    proc, s, r, k, free, local = _one_worker_session(redis_server, workers_factory, tmp_path, "adoptnet", False)
+    try:
+        ch = Channel(r, k, "adoptnet", reply_timeout=90)
+        stream = k.replica("d", free)
+        bundles = [_floor_requests(8, 100 * i) for i in range(3)]
+        futs = [ch.send(stream, "d", b.arrays(), len(b)) for b in bundles]
+        for b, f in zip(bundles, futs):
+            np.testing.assert_array_equal(f.result(timeout=60), local.compute(b))
+        log = proc.log.read_text()
+        assert "adopting orphaned streams" in log and stream in log
+        assert f"reclaimed {stream}" not in log
+        ch.close()
+    finally:
+        s.close()
 
 
 def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_serving(redis_server, workers_factory,
@@ -83,9 +160,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
         fut = ch.send(stream, "d", bad.arrays(), n)
         with pytest.raises(ClusterError, match="failed 3 times"):
             fut.result(timeout=60)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and r.xlen(k.dead) < 4:
-            time.sleep(0.1)
+        wait_until(lambda: r.xlen(k.dead) >= 4, 30, "four dead letters")
         reasons = [f[b"reason"].decode() for _, f in r.xrange(k.dead)]
         assert len(reasons) == 4, reasons
         assert sum("undecodable bundle" in x for x in reasons) == 2
@@ -122,10 +197,9 @@ def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_facto
                 srv.kill()
                 srv.start()
                 restarted.set()
-        t0 = time.monotonic()
         with pytest.raises(ClusterError, match="Redis lost the session"):
             cluster(srv.url, sp, m, st, progress=progress)
-        assert restarted.is_set() and time.monotonic() - t0 < 60
+        assert restarted.is_set()
         assert all(p.poll() is None for p in procs)
         # the workers reconnect by themselves and serve the next session on the new Redis
         w.wait_alive(srv.client(), "lightop", [p.name for p in procs], timeout=30)
@@ -139,11 +213,9 @@ def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_facto
 def test_no_lightop_worker_fails_fast_with_a_clear_error(tmp_path):
     srv = RedisServer(tmp_path).start()
     try:
-        t0 = time.monotonic()
-        with pytest.raises(ClusterError, match="no lightop worker is connected"):
+        # The message proves the fast path: the 90 s setup timeout would say "waited 90s for lighting setup".
+        with pytest.raises(ClusterError, match="no lightop worker is connected .*waited 1s"):
             cluster(srv.url, scene_file(tmp_path, 16), _pt("lonely"), settings(spp=1), no_worker_timeout=1.0)
-        # Well before the 90 s setup timeout the test options set.
-        assert time.monotonic() - t0 < 20
     finally:
         srv.kill()
 
@@ -156,9 +228,6 @@ def test_a_session_whose_coordinator_died_is_cleaned_up_by_the_workers(redis_ser
     # What a crashed coordinator leaves: listed, its record expired, its streams still there.
     r.hset("ln:sessions", "ghost-0001", "ghost")
     r.xadd("ln:ghost-0001:work:x:0", {b"b": b"left behind"})
-    deadline = time.monotonic() + 40
-    while time.monotonic() < deadline and (r.hexists("ln:sessions", "ghost-0001")
-                                           or r.exists("ln:ghost-0001:work:x:0")):
-        time.sleep(0.2)
-    assert not r.hexists("ln:sessions", "ghost-0001") and not r.exists("ln:ghost-0001:work:x:0")
+    wait_until(lambda: not r.hexists("ln:sessions", "ghost-0001") and not r.exists("ln:ghost-0001:work:x:0"),
+               40, "the workers to end the ghost session", poll=0.2)
     assert p.poll() is None

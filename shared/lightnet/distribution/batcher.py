@@ -55,6 +55,7 @@ class Batcher:
         self.max_queued = max_queued or max(64 * max_requests, 1 << 16)
         self._queue: deque = deque()   # (bundle, lo, hi, call, t_enqueued)
         self._queued = 0
+        self.waiting_for_room = 0      # callers blocked by backpressure right now (tests, stats)
         self._cv = threading.Condition()
         self._slots = threading.Semaphore(window)
         self._closed = False
@@ -70,7 +71,11 @@ class Batcher:
         now = time.monotonic()
         with self._cv:
             while self._queued >= self.max_queued and not self._closed:
-                self._cv.wait(0.5)
+                self.waiting_for_room += 1
+                try:
+                    self._cv.wait(0.5)
+                finally:
+                    self.waiting_for_room -= 1
             if self._closed:
                 raise ClusterError("remote node closed")
             for lo, hi in zip(bounds[:-1], bounds[1:]):
