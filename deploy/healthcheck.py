@@ -1,0 +1,62 @@
+"""Container health checks: is this container's worker announced in Redis, is the API ready?
+
+``lightnet serve lightop|mux|renderer`` renews ``ln:worker:{kind}:{kind}-{hostname}-...`` every
+poll (it expires after 3 s), so the key is there exactly while the worker's loop runs and reaches
+Redis. Exit 0 if it is, 1 if not.
+
+``--redis-down-ok`` (liveness probes) also passes when Redis itself is unreachable: workers ride
+out a Redis outage by design, and restarting them all would not bring Redis back.
+``coordinator``: ``GET /readyz`` on this container's API answers 200 (the API is up and reaches
+Redis); the port is ``LIGHTNET_PORT`` (default 8000).
+Usage: python healthcheck.py lightop|mux|renderer|coordinator [--redis-down-ok]
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import urllib.error
+import urllib.request
+
+import redis
+
+
+def coordinator_ready() -> int:
+    url = f"http://127.0.0.1:{os.environ.get('LIGHTNET_PORT', '8000')}/readyz"
+    try:
+        with urllib.request.urlopen(url, timeout=4) as resp:
+            print(f"{url}: {resp.status}")
+            return 0 if resp.status == 200 else 1
+    except (urllib.error.URLError, OSError) as exc:
+        print(f"{url}: {exc}")
+        return 1
+
+
+def main(argv: list[str]) -> int:
+    if argv and argv[0] == "coordinator":
+        return coordinator_ready()
+    if not argv or argv[0] not in ("lightop", "mux", "renderer"):
+        print("usage: healthcheck.py lightop|mux|renderer|coordinator [--redis-down-ok]", file=sys.stderr)
+        return 2
+    kind, down_ok = argv[0], "--redis-down-ok" in argv[1:]
+    url = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
+    pattern = f"ln:worker:{kind}:{kind}-{socket.gethostname()}-*"
+    try:
+        r = redis.Redis.from_url(url, socket_timeout=3, socket_connect_timeout=3)
+        found = next(iter(r.scan_iter(match=pattern, count=1000)), None)
+    except (redis.ConnectionError, redis.TimeoutError) as exc:
+        print(f"redis unreachable: {exc}")
+        return 0 if down_ok else 1
+    except redis.RedisError as exc:  # e.g. a wrong password: the worker cannot work either
+        print(f"redis error: {exc}")
+        return 1
+    if found is None:
+        print(f"no live {kind} worker of host {socket.gethostname()} in Redis")
+        return 1
+    print(f"ok: {found.decode()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

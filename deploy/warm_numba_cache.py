@@ -1,0 +1,53 @@
+"""Compile lightnet's numba kernels into NUMBA_CACHE_DIR at image build time.
+
+A fresh container then loads compiled kernels from the image instead of compiling them on its
+first frame (about 10 s). Renders every preset on tiny copies (8x8, 1 spp) of the example scenes:
+the Cornell box (diffuse only) and the caustics scene (glass and mirror, so the specular and
+caustic-photon kernels compile too). Usage: python warm_numba_cache.py EXAMPLES_DIR
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from lightnet.cli import main as lightnet
+from lightnet.network.presets import preset_names
+
+
+def tiny_copy(scene: Path, out_dir: Path) -> Path:
+    doc = yaml.safe_load(scene.read_text())
+    doc["camera"]["width"] = doc["camera"]["height"] = 8
+    out = out_dir / f"{scene.parent.name}.yaml"
+    out.write_text(yaml.safe_dump(doc))
+    return out
+
+
+def main(examples: Path) -> int:
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        print("warm_numba_cache: NUMBA_CACHE_DIR is not set; kernels would be cached beside the code",
+              file=sys.stderr)
+        return 2
+    scenes = [examples / "cornell-box" / "scene.yaml", examples / "caustics" / "scene.yaml"]
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        for scene in scenes:
+            small = tiny_copy(scene, Path(tmp))
+            for net in preset_names():
+                t = time.perf_counter()
+                rc = lightnet(["render", str(small), "--network", net, "--spp", "1", "--threads", "1",
+                               "--tile-size", "8", "-q", "-o", str(Path(tmp) / f"{net}.exr")])
+                if rc:
+                    return rc
+                print(f"warm_numba_cache: {scene.parent.name} {net}: {time.perf_counter() - t:.1f}s", flush=True)
+        print(f"warm_numba_cache: {time.perf_counter() - t0:.1f}s in all", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(Path(sys.argv[1] if len(sys.argv) > 1 else "examples")))
