@@ -79,7 +79,8 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
     if len(nodes_doc) > MAX_NODES:
         # Requests pass through a chain of nodes by nested calls: keep far from Python's stack limit.
         raise ValidationError(probs + [f"nodes: {len(nodes_doc)} nodes, at most {MAX_NODES}"], source)
-    name = doc.get("network", Path(source).stem if source else "network")
+    default_name = Path(source).stem if source else "network"
+    name = doc.get("network", default_name if _is_name(default_name) else "network")
     if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
         probs.append(f"network: must be a name of letters, digits, - and _, got {shown(name)}")
         name = "network"

@@ -62,15 +62,6 @@ class Scene:
         self.tracer = RayTracer(self.triangles, self.tri_shape, self.tri_normal,
                                 self.sphere_center, self.sphere_radius, self.sphere_shape, self.shape_material)
         self.shape_emissive = self.shape_radiance.max(axis=1) > 0
-        _check_emitter_areas(self, source)
-        et = self.shape_emissive[self.tri_shape] & (self.tri_area > 0)
-        es = self.shape_emissive[self.sphere_shape] if len(self.sphere_shape) else np.zeros(0, dtype=bool)
-        self.area_lights = AreaLights(
-            self.triangles[et], self.shape_radiance[self.tri_shape[et]], self.tri_normal[et], self.tri_area[et],
-            self.sphere_center[es], self.sphere_radius[es], self.shape_radiance[self.sphere_shape[es]])
-        pl = desc.point_lights
-        self.point_lights = PointLights(np.array([p.position for p in pl]).reshape(-1, 3),
-                                        np.array([p.intensity for p in pl]).reshape(-1, 3))
         pts = [self.triangles.reshape(-1, 3)]
         if len(self.sphere_radius):
             pts += [self.sphere_center - self.sphere_radius[:, None], self.sphere_center + self.sphere_radius[:, None]]
@@ -81,6 +72,15 @@ class Scene:
         # One ray offset for the whole scene, proportional to its size and to its largest coordinate
         # (float32 precision, in which Embree traces, is relative to that): the same image at any unit.
         self.eps = 1e-5 * max(extent, float(np.abs(self.bbox).max()), 1e-3)
+        _check_emitter_areas(self, source)
+        et = self.shape_emissive[self.tri_shape] & (self.tri_area > 0)
+        es = self.shape_emissive[self.sphere_shape] if len(self.sphere_shape) else np.zeros(0, dtype=bool)
+        self.area_lights = AreaLights(
+            self.triangles[et], self.shape_radiance[self.tri_shape[et]], self.tri_normal[et], self.tri_area[et],
+            self.sphere_center[es], self.sphere_radius[es], self.shape_radiance[self.sphere_shape[es]])
+        pl = desc.point_lights
+        self.point_lights = PointLights(np.array([p.position for p in pl]).reshape(-1, 3),
+                                        np.array([p.intensity for p in pl]).reshape(-1, 3))
 
     def offset(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origin pushed off the surface to the side the new direction leaves to."""
@@ -90,16 +90,19 @@ class Scene:
 
 
 def _check_emitter_areas(sc: Scene, source: str | None) -> None:
-    """An emitter whose area is zero (or not a number) would emit nothing: a black render that
-    looks plausible. Reject it, naming the shape."""
+    """An emitter whose area is zero, or a trillionth of the scene's squared size, emits nothing
+    visible: a black render that looks plausible. Reject it, naming the shape."""
     area = np.bincount(sc.tri_shape, weights=sc.tri_area, minlength=len(sc.shape_radiance))
     if len(sc.sphere_shape):
         np.add.at(area, sc.sphere_shape, 4 * np.pi * sc.sphere_radius ** 2)
     power = area * sc.shape_radiance.max(axis=1)
-    bad = np.nonzero(sc.shape_emissive & ~((area > 0) & np.isfinite(area) & (power > 0) & np.isfinite(power)))[0]
+    tiny = 1e-12 * sc.extent ** 2
+    ok = (area > tiny) & np.isfinite(area) & (power > 0) & np.isfinite(power)
+    bad = np.nonzero(sc.shape_emissive & ~ok)[0]
     if len(bad):
-        raise ValidationError([f"shapes[{i}].emitter: the shape's area is {area[i]:.3g} after to_world, so it "
-                               "would emit nothing (or an infinite power)" for i in bad[:10]], source)
+        raise ValidationError([f"shapes[{i}].emitter: the shape's area is {area[i]:.3g} after to_world "
+                               f"(the scene is {sc.extent:.3g} across), so it would emit nothing visible"
+                               for i in bad[:10]], source)
 
 
 def load_scene(path: str | Path) -> Scene:
