@@ -116,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _add_extra_commands(sub) -> None:
     """Commands of higher layers (serve, coordinator), registered only if those layers are installed."""
+    from .client_cli import add_commands as add_client_commands
+    add_client_commands(sub)  # submit, jobs, cancel: HTTP clients, httpx loads only when they run
     try:
         from .services.cli import add_commands
     except ImportError:

@@ -54,6 +54,10 @@ class SessionKeys:
     def state(self) -> str:           # hash: phase flags set by the coordinator
         return self._k("state")
 
+    @property
+    def stats(self) -> str:           # hash: "node:replica" -> json counters a serving worker publishes
+        return self._k("stats")
+
     def replica(self, node: str, r: int) -> str:
         return self._k("n", node, f"r{r}")
 

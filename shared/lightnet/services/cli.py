@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import json
 import logging
 import os
 import signal
@@ -11,7 +10,6 @@ import sys
 import threading
 
 DEFAULT_URL = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
-JOBS = "ln:jobs"
 
 
 def add_commands(sub) -> None:
@@ -21,9 +19,12 @@ def add_commands(sub) -> None:
     for kind, help_ in (("lightop", "host the LightOps sessions place on the cluster"),
                         ("mux", "multiplex replicated nodes (sessions with mux: service)"),
                         ("renderer", "render tiles of sessions"),
-                        ("coordinator", "render jobs queued on the ln:jobs stream (minimal)")):
+                        ("coordinator", "the HTTP API: render jobs, images, events, cluster state (docs/http-api.md)")):
         p = kinds.add_parser(kind, help=help_)
-        p.add_argument("--redis", default=DEFAULT_URL, help="redis://host:port/db (env LIGHTNET_REDIS)")
+        p.add_argument("--redis", default=DEFAULT_URL, help="redis://host:port/db (env LIGHTNET_REDIS); "
+                       "rediss:// for TLS. Password: env LIGHTNET_REDIS_PASSWORD or --redis-password-file")
+        p.add_argument("--redis-password-file", default=None, metavar="PATH",
+                       help="read the Redis password from this file (env LIGHTNET_REDIS_PASSWORD_FILE)")
         p.add_argument("--name", default=None, help="worker id (default: kind-host-pid-random)")
         p.add_argument("--network", default=None, help="serve only sessions of this network name")
         p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
@@ -33,16 +34,44 @@ def add_commands(sub) -> None:
             p.add_argument("--nodes", default=None, help="comma-separated node names to serve (default: all)")
         if kind == "renderer":
             p.add_argument("--threads", type=int, default=None, help="tile threads (default: the session's)")
+        if kind == "coordinator":
+            p.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0 in a container)")
+            p.add_argument("--port", type=int, default=8000)
+            p.add_argument("--data-dir", default=os.environ.get("LIGHTNET_DATA_DIR"),
+                           help="finished images and the scene cache (env LIGHTNET_DATA_DIR; default ./lightnet-data)")
+            p.add_argument("--concurrency", type=int, default=None,
+                           help="jobs this coordinator renders at once (env LIGHTNET_MAX_RUNNING; default 2)")
         p.set_defaults(func=_serve)
 
 
+def hide_password_in_argv(url: str) -> None:
+    """A password in ``url`` on the command line would show in ``ps`` for the life of the process:
+    re-execute this process (same pid) with the URL stripped of it and the password moved to the
+    environment (``LIGHTNET_REDIS_PASSWORD``), which only the process's owner can read. Call it
+    first thing, before threads start. A URL that came from the environment needs nothing."""
+    from ..distribution.link import ENV_PASSWORD, without_password
+    stripped, pw = without_password(url)
+    argv = getattr(sys, "orig_argv", None)
+    if pw is None or not argv:
+        return
+    new = [x.replace(url, stripped) for x in argv]
+    if new == argv:
+        return
+    sys.stderr.flush()
+    os.execve(sys.executable, new, {**os.environ, ENV_PASSWORD: pw})
+
+
 def _serve(a) -> int:
+    hide_password_in_argv(a.redis)
+    if a.redis_password_file:
+        os.environ["LIGHTNET_REDIS_PASSWORD_FILE"] = a.redis_password_file
     logging.basicConfig(level=a.log_level.upper(), stream=sys.stderr,
                         format=f"%(asctime)s {a.service} %(levelname)s %(message)s")
     for m in a.imports:
         importlib.import_module(m)
     if a.service == "coordinator":
         return _coordinator(a)
+    from ..distribution.link import redact
     from .lightop_worker import LightOpWorker, MuxWorker
     from .renderer_worker import RendererWorker
     kw = dict(name=a.name, network=a.network)
@@ -52,7 +81,7 @@ def _serve(a) -> int:
         nodes = [n for n in (a.nodes or "").split(",") if n] or None
         w = (LightOpWorker if a.service == "lightop" else MuxWorker)(a.redis, nodes=nodes, **kw)
     _stop_on_signals(w.stop)
-    print(f"lightnet serve {a.service}: {w.id} on {a.redis}", file=sys.stderr, flush=True)
+    print(f"lightnet serve {a.service}: {w.id} on {redact(a.redis)}", file=sys.stderr, flush=True)
     w.run()
     return 0
 
@@ -64,58 +93,26 @@ def _stop_on_signals(stop) -> None:
 
 
 def _coordinator(a) -> int:
-    """Jobs are JSON entries {scene, network, output, spp?, seed?} on stream ln:jobs; results go to
-    ln:job-results. The full HTTP API is a later service; this is the core behind a queue."""
+    """The coordinator service: the HTTP API (services/coordinator) under uvicorn, driving jobs."""
+    try:
+        import uvicorn
+        from lightnet_coordinator import AppSettings, create_app
+    except ImportError as exc:
+        from ..errors import LightnetError
+        raise LightnetError(f"the coordinator service needs the lightnet_coordinator package and uvicorn ({exc})") from None
     from pathlib import Path
 
-    import redis
-
-    from ..distribution.keys import GROUP
-    from ..distribution.link import Backoff, ConnectionErrors, connect, ensure_group
-    from ..errors import LightnetError
-    from ..io import write_exr, write_png
-    from ..network import load_manifest
-    from ..render import RenderSettings
-    from ..scene import load_scene
-    from .coordinator import Coordinator
-
-    r = connect(a.redis)
-    coord = Coordinator(a.redis)
-    stop = threading.Event()
-    _stop_on_signals(stop.set)
-    me = a.name or f"coordinator-{os.getpid()}"
-    backoff = Backoff()
-    print(f"lightnet serve coordinator on {a.redis}: waiting for jobs on ln:jobs", file=sys.stderr, flush=True)
-    while not stop.is_set():
-        try:
-            # A consumer group: coordinators share the queue; a job a crashed one left stays pending.
-            ensure_group(r, JOBS, GROUP)
-            resp = r.xreadgroup(GROUP, me, {JOBS: ">"}, count=1, block=500)
-            backoff.reset()
-        except (ConnectionErrors + (redis.ResponseError,)):
-            backoff.sleep(stop)
-            continue
-        for _, entries in resp or ():
-            for eid, f in entries:
-                out = {"job": eid}
-                try:
-                    raw = f.get(b"job", b"{}")
-                    if len(raw) > 1 << 16:
-                        raise ValueError("job: larger than 64 kB")
-                    job = json.loads(raw)
-                    if not isinstance(job, dict) or "scene" not in job:
-                        raise ValueError("job: expected a JSON object with scene, network, output, spp")
-                    scene = load_scene(job["scene"])
-                    manifest = load_manifest(job.get("network", "direct"))
-                    settings = RenderSettings(spp=int(job.get("spp", 16)), seed=int(job.get("seed", manifest.seed)))
-                    res = coord.render(scene, manifest, settings, Path(job["scene"]))
-                    path = Path(job.get("output", "out.exr"))
-                    (write_png if path.suffix.lower() == ".png" else write_exr)(path, res.image)
-                    out.update(status="done", output=str(path), phases=json.dumps(res.phases))
-                except (LightnetError, KeyError, ValueError, TypeError, OSError) as exc:
-                    out.update(status="failed", error=f"{type(exc).__name__}: {exc}")
-                p = r.pipeline(transaction=True)
-                p.xadd("ln:job-results", out, maxlen=1000, approximate=True)
-                p.xack(JOBS, GROUP, eid)
-                p.execute()
+    settings = AppSettings.from_env(redis_url=a.redis, data_dir=Path(a.data_dir) if a.data_dir else None,
+                                    concurrency=a.concurrency, name=a.name)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    app = create_app(settings)
+    print(f"lightnet serve coordinator: http://{a.host}:{a.port} on {_redact(settings.redis_url)}, data in "
+          f"{settings.data_dir}{', token required' if settings.token else ''}", file=sys.stderr, flush=True)
+    uvicorn.run(app, host=a.host, port=a.port, log_level=a.log_level.lower(), access_log=False)
     return 0
+
+
+def _redact(url: str) -> str:
+    """The URL without its password (logs must not carry it)."""
+    from ..distribution.link import redact
+    return redact(url)

@@ -166,6 +166,10 @@ class ClusterSession:
         self.report.update(lighting=reports, renderers=rreports)
         return self.phases
 
+    def abort(self, reason: str) -> None:
+        """Make the waits and the frame of this session stop with ClusterError(reason) (any thread)."""
+        self.beat.lost = reason
+
     def close(self) -> None:
         self.beat.stop()
         if self.local is not None:
@@ -269,13 +273,15 @@ class ClusterSession:
         except ConnectionErrors:
             return 1  # Redis trouble is reported by the heartbeat, not as "no workers"
 
-    def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
-        """Dispatch every tile, assemble the results (each tile once), return the frame."""
+    def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None,
+                     only: set[int] | None = None) -> RenderResult:
+        """Dispatch every tile (or the tiles whose index is in ``only``: a job resumed after its
+        coordinator died), assemble the results (each tile once), return the frame."""
         frame = self.frames
         self.frames += 1
         r, o, keys, scene, settings = self.r, self.options, self.keys, self.scene, self.settings
         cam = scene.camera
-        tiles = Renderer(scene, None, settings).tiles()
+        tiles = [t for t in Renderer(scene, None, settings).tiles() if only is None or t.index in only]
         p = r.pipeline(transaction=False)
         for t in tiles:
             p.xadd(keys.tiles, {b"t": encode_tile(frame, t)})

@@ -48,6 +48,7 @@ class LightOpSession(Joined):
 
     def tick(self) -> None:
         r, ttl = self.worker.r, self.options.slot_ttl_ms
+        self._publish_stats(r, ttl)
         for s in list(self.slots.values()):
             if not s.lost and not slots.renew(r, s.key, self.worker.id, ttl):
                 if not slots.claim(r, s.key, self.worker.id, ttl):
@@ -69,6 +70,18 @@ class LightOpSession(Joined):
                     s.thread = threading.Thread(target=self._serve, args=(s,), name=f"slot-{node}-{i}", daemon=True)
                     s.thread.start()
                     return
+
+    def _publish_stats(self, r, ttl: int) -> None:
+        """Counters of the replicas served here, for the coordinator's /v1/cluster and /metrics."""
+        stats = {f"{s.node}:{s.index}": json.dumps({"requests": s.host.requests, "bundles": s.host.worker.done,
+                                                    "compute_seconds": round(s.host.compute_seconds, 6),
+                                                    "worker": self.worker.id, "at": time.time()})
+                 for s in self.slots.values() if s.host is not None}
+        if stats:
+            p = r.pipeline(transaction=False)
+            p.hset(self.keys.stats, mapping=stats)
+            p.pexpire(self.keys.stats, 10 * ttl)  # written after the session ended, it still goes
+            p.execute()
 
     def _serve(self, s: _Slot) -> None:
         try:

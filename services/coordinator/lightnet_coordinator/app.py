@@ -1,0 +1,443 @@
+"""The coordinator's HTTP app: ``create_app(settings)`` -> FastAPI. Routes are thin: the job logic
+is ``lightnet.services.jobs`` / ``job_runner`` (shared with the CLI and tests); scenes arrive as
+content only (``scene_intake``), never as a path on this machine."""
+
+from __future__ import annotations
+
+import hmac
+import json
+import logging
+import re
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated
+
+import redis
+import redis.asyncio as aioredis
+import yaml
+from fastapi import APIRouter, Depends, FastAPI, Header, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.staticfiles import StaticFiles
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+
+from lightnet.distribution.link import ConnectionErrors, connect
+from lightnet.errors import LightnetError, ValidationError
+from lightnet.network.manifest import load_manifest, parse_manifest
+from lightnet.network.presets import preset_names, preset_path
+from lightnet.services import job_images as IMG
+from lightnet.services import scene_intake
+from lightnet.services.cluster_stats import ClusterSampler
+from lightnet.services.job_runner import JobRunner
+from lightnet.services.jobs import TERMINAL, JobKeys, JobSpec, JobStore, graph
+from lightnet.services.limits import LimitError
+from lightnet.services.scenestore import scene_files
+
+from . import models as M
+from .errors import ApiError, api_error_handler, from_limit, from_validation, not_found, request_validation_handler
+from .limits_middleware import BodyLimit
+from .metrics import Metrics
+from .settings import AppSettings
+
+log = logging.getLogger("lightnet.coordinator.api")
+STATIC = Path(__file__).resolve().parent / "static"
+YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yaml")
+EVENT_ID = re.compile(r"^\d{1,20}-\d{1,20}$")
+ERR = {"model": M.ErrorBody}
+COMMON = {401: {**ERR, "description": "missing or wrong bearer token (when LIGHTNET_API_TOKEN is set)"},
+          422: {**ERR, "description": "invalid request: every problem with its path, or a limit"}}
+JOB_404 = {404: {**ERR, "description": "no job with this id"}}
+
+SCENE_BODY = {"requestBody": {"required": True, "description": "the scene document (JSON or YAML), or "
+                              "multipart: part `scene` with the scene file, parts `files` with its meshes "
+                              "(filename = the path the scene uses)",
+                              "content": {
+    "application/json": {"schema": {"type": "object", "additionalProperties": True}},
+    "application/yaml": {"schema": {"type": "string"}},
+    "multipart/form-data": {"schema": {"type": "object", "required": ["scene"], "properties": {
+        "scene": {"type": "string", "format": "binary"},
+        "files": {"type": "array", "items": {"type": "string", "format": "binary"}}}}}}}}
+MANIFEST_BODY = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"type": "object", "additionalProperties": True}},
+    "application/yaml": {"schema": {"type": "string"}}}}}
+
+
+class State:
+    """What the routes share: Redis clients, the job store, the runner, metrics."""
+
+    def __init__(self, settings: AppSettings):
+        self.settings = settings
+        self.r = connect(settings.redis_url)
+        self.ar = aioredis.from_url(settings.redis_url, socket_connect_timeout=3.0)
+        self.store = JobStore(self.r)
+        self.sampler = ClusterSampler(self.r)
+        self.metrics = Metrics(self.sampler, self.store)
+        self.runner: JobRunner | None = None
+        self._examples: list[dict] | None = None
+
+    def examples(self) -> list[dict]:
+        if self._examples is None:
+            out = []
+            d = self.settings.examples_dir
+            for p in sorted(d.glob("*/scene.yaml")) if d and d.is_dir() else []:
+                try:
+                    files = scene_files(p)
+                    info = scene_intake.intake(self.r, files, p.name, self.settings.limits)
+                except LightnetError as exc:
+                    log.warning("example %s: %s", p, exc)
+                    continue
+                out.append({"name": p.parent.name, "scene": info["id"], **info["camera"]})
+            self._examples = out
+        return self._examples
+
+
+def create_app(settings: AppSettings | None = None) -> FastAPI:
+    """The API app; jobs are driven by a ``JobRunner`` started with the app (unless ``run_jobs`` is off)."""
+    settings = settings or AppSettings.from_env()
+    st = State(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        if settings.run_jobs:
+            st.runner = JobRunner(settings.redis_url, settings.data_dir, settings.concurrency, settings.lease_ms,
+                                  settings.options, name=settings.name, on_phase=st.metrics.on_phase,
+                                  on_done=st.metrics.on_done).start()
+        try:
+            yield
+        finally:
+            if st.runner is not None:
+                await run_in_threadpool(st.runner.stop)
+            await st.ar.aclose()
+
+    app = FastAPI(title="lightnet coordinator", version="1.0",
+                  description="Render jobs on a lightnet cluster: scenes, networks, jobs, images, live events, "
+                              "cluster state. Guide: docs/http-api.md.", lifespan=lifespan)
+    app.state.lightnet = st
+    app.add_exception_handler(ApiError, api_error_handler)
+    app.add_exception_handler(RequestValidationError, request_validation_handler)
+    app.add_middleware(BodyLimit, limit=settings.limits.max_upload_bytes)
+
+    bearer = HTTPBearer(auto_error=False)
+
+    def auth(creds: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)] = None) -> None:
+        token = settings.token
+        if not token:
+            return
+        given = creds.credentials.encode() if creds is not None else b""
+        if not hmac.compare_digest(given, token.encode()):
+            raise ApiError(401, "unauthorized", "missing or wrong bearer token (Authorization: Bearer <token>)",
+                           headers={"WWW-Authenticate": "Bearer"})
+
+    v1 = APIRouter(prefix="/v1", dependencies=[Depends(auth)] if settings.token else [])
+
+    # -- scenes ------------------------------------------------------------------------------------
+
+    @v1.post("/scenes", status_code=201, response_model=M.SceneInfo, tags=["scenes"], openapi_extra=SCENE_BODY,
+             responses={**COMMON, 413: {**ERR, "description": "upload or scene too large"},
+                        415: {**ERR, "description": "unsupported content type"}},
+             summary="Store a scene (JSON, YAML, or multipart with its meshes)")
+    async def post_scene(request: Request, response: Response):
+        ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        lim = settings.limits
+        if ctype == "multipart/form-data":
+            try:
+                form = await request.form(max_files=lim.max_meshes + 2, max_fields=lim.max_meshes + 2,
+                                          max_part_size=lim.max_upload_bytes)
+            except Exception as exc:  # noqa: BLE001 - the multipart parser's errors: malformed input
+                raise ApiError(422, "validation", f"multipart: {exc}", [{"path": "", "message": str(exc)}]) from None
+            files, main = {}, None
+            for key, value in form.multi_items():
+                data = await value.read() if hasattr(value, "read") else str(value).encode()
+                name = getattr(value, "filename", None)
+                if key == "scene":
+                    main = Path(name).name if name else "scene.yaml"
+                    files[main] = data
+                elif key == "files":
+                    if not name:
+                        raise ApiError(422, "validation", "files: every mesh part needs a filename (its path in "
+                                       "the scene)", [{"path": "files", "message": "a part without a filename"}])
+                    files[name] = data
+                else:
+                    raise ApiError(422, "validation", f"{key}: unknown part (expected scene and files)",
+                                   [{"path": key, "message": "unknown part"}])
+            if main is None:
+                raise ApiError(422, "validation", "scene: missing (the part with the scene file)",
+                               [{"path": "scene", "message": "missing"}])
+        elif ctype in ("application/json", *YAML_TYPES):
+            body = await request.body()
+            main = "scene.json" if ctype == "application/json" else "scene.yaml"
+            files = {main: body}
+        else:
+            raise ApiError(415, "unsupported", f"content type {ctype or '(none)'!r}: send application/json, "
+                           "application/yaml or multipart/form-data")
+        info = await run_in_threadpool(_intake, files, main)
+        response.headers["Location"] = f"/v1/scenes/{info['id']}"
+        return info
+
+    def _intake(files, main, width=None, height=None) -> dict:
+        try:
+            return scene_intake.intake(st.r, files, main, settings.limits, width, height)
+        except ValidationError as exc:
+            raise from_validation(exc, "scene") from None
+        except LimitError as exc:
+            raise from_limit(exc) from None
+
+    @v1.get("/scenes/{scene_id}", response_model=M.SceneInfo, tags=["scenes"],
+            responses={**COMMON, 404: {**ERR, "description": "no stored scene with this id"}})
+    def get_scene(scene_id: str):
+        info = scene_intake.scene_info(st.r, scene_id)
+        if info is None:
+            raise not_found("scene", scene_id)
+        return info
+
+    @v1.get("/examples", response_model=M.ExampleList, tags=["scenes"], responses=COMMON,
+            summary="The example scenes this coordinator ships, already stored")
+    def get_examples():
+        return {"examples": st.examples()}
+
+    # -- networks ----------------------------------------------------------------------------------
+
+    @v1.get("/networks", response_model=M.NetworkList, tags=["networks"], responses=COMMON)
+    def get_networks():
+        out = []
+        for name in preset_names():
+            try:
+                m = load_manifest(preset_path(name))
+            except LightnetError as exc:
+                log.warning("preset %s: %s", name, exc)
+                continue
+            out.append({"name": name, "output": m.output, "seed": m.seed, "nodes": graph(m)})
+        return {"networks": out}
+
+    @v1.post("/networks/validate", response_model=M.Network, tags=["networks"], openapi_extra=MANIFEST_BODY,
+             responses={**COMMON, 415: {**ERR, "description": "unsupported content type"}})
+    async def validate_network(request: Request):
+        ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        body = await request.body()
+        if ctype not in ("application/json", *YAML_TYPES):
+            raise ApiError(415, "unsupported", f"content type {ctype or '(none)'!r}: send application/json or "
+                           "application/yaml")
+        try:
+            text = body.decode("utf-8")
+            doc = json.loads(text) if ctype == "application/json" else yaml.safe_load(text)
+        except (UnicodeDecodeError, ValueError, yaml.YAMLError) as exc:
+            raise ApiError(422, "validation", f"manifest: not valid {'JSON' if ctype == 'application/json' else 'YAML'}",
+                           [{"path": "", "message": str(exc)[:500]}]) from None
+        try:
+            m = await run_in_threadpool(parse_manifest, doc, "manifest")
+        except ValidationError as exc:
+            raise from_validation(exc, "") from None
+        return {"name": m.name, "output": m.output, "seed": m.seed, "nodes": graph(m)}
+
+    # -- jobs --------------------------------------------------------------------------------------
+
+    def _job(job_id: str) -> dict:
+        j = st.store.get(job_id)
+        if j is None:
+            raise not_found("job", job_id)
+        return j
+
+    def _create(req: M.JobRequest) -> str:
+        lim = settings.limits
+        try:
+            lim.check_value("max_spp", "spp", req.spp)
+            for f in ("width", "height"):
+                v = getattr(req, f)
+                if v is not None:
+                    lim.check_value(f"max_{f}", f, v)
+        except LimitError as exc:
+            raise from_limit(exc) from None
+        if isinstance(req.network, str):
+            path = preset_path(req.network)
+            if path is None:
+                names = ", ".join(preset_names())
+                raise ApiError(422, "validation", f"network: unknown preset {req.network!r} (presets: {names})",
+                               [{"path": "network", "message": f"unknown preset {req.network!r} (presets: {names})"}])
+            manifest = load_manifest(path)
+        else:
+            try:
+                manifest = parse_manifest(req.network, source="network")
+            except ValidationError as exc:
+                raise from_validation(exc, "network") from None
+        if isinstance(req.scene, str):
+            info = scene_intake.scene_info(st.r, req.scene)
+            if info is None:
+                raise ApiError(422, "validation", f"scene: no stored scene with id {req.scene!r} (POST /v1/scenes first)",
+                               [{"path": "scene", "message": "unknown scene id"}])
+            cam = info["camera"]
+            if (req.width or cam["width"]) != cam["width"] or (req.height or cam["height"]) != cam["height"]:
+                try:
+                    info = scene_intake.derive(st.r, req.scene, lim, req.width, req.height)
+                except ValidationError as exc:
+                    raise from_validation(exc, "scene") from None
+                except LimitError as exc:
+                    raise from_limit(exc) from None
+        else:
+            info = _intake({"scene.json": json.dumps(req.scene).encode()}, "scene.json", req.width, req.height)
+        nodes = [{**n, "output": n["name"] == manifest.output} for n in graph(manifest)]
+        spec = JobSpec(scene=info["id"], network=manifest.name, manifest=manifest.raw, spp=req.spp,
+                       seed=req.seed if req.seed is not None else manifest.seed, width=info["camera"]["width"],
+                       height=info["camera"]["height"], tile_size=req.tile_size, aovs=req.aovs,
+                       placement=req.placement, priority=req.priority, nodes=nodes)
+        if req.placement == "cluster":
+            spec.nodes = [{**n, "placement": "cluster"} for n in nodes]
+        try:
+            spec.parsed_manifest()
+            jid = st.store.create(spec, lim)
+        except ValidationError as exc:
+            raise from_validation(exc, "network") from None
+        except LimitError as exc:
+            raise from_limit(exc) from None
+        if st.runner is not None:
+            st.runner.wake()
+        return jid
+
+    @v1.post("/jobs", status_code=202, response_model=M.Job, tags=["jobs"],
+             responses={**COMMON, 413: {**ERR, "description": "request too large"}},
+             summary="Queue a render job")
+    def post_job(req: M.JobRequest, response: Response):
+        jid = _create(req)
+        response.headers["Location"] = f"/v1/jobs/{jid}"
+        return _job(jid)
+
+    @v1.get("/jobs", response_model=M.JobList, tags=["jobs"], responses=COMMON, summary="Jobs, newest first")
+    def list_jobs(state: Annotated[M.JobState | None, Query()] = None,
+                  limit: Annotated[int, Query(ge=1, le=1000)] = 50):
+        return {"jobs": st.store.list(state, limit)}
+
+    @v1.get("/jobs/{job_id}", response_model=M.Job, tags=["jobs"], responses={**COMMON, **JOB_404})
+    def get_job(job_id: str):
+        return _job(job_id)
+
+    @v1.delete("/jobs/{job_id}", response_model=M.Job, tags=["jobs"], responses={**COMMON, **JOB_404},
+               summary="Cancel a job (its cluster session ends, workers drop its bundles)")
+    def cancel_job(job_id: str):
+        _job(job_id)
+        st.store.cancel(job_id)
+        return _job(job_id)
+
+    def _pixels(job: dict, layer: str | None):
+        if job["state"] == "cancelled":
+            raise ApiError(409, "conflict", f"job {job['id']}: cancelled, it has no image")
+        if layer is not None and layer not in job["layers"]:
+            have = ", ".join(job["layers"]) or "none: submit with aovs: true"
+            raise ApiError(404, "not_found", f"layer {layer!r}: not in job {job['id']} (layers: {have})")
+        if job["state"] == "done":
+            got = IMG.read_final(settings.data_dir, job["id"])
+            if got is None:
+                raise ApiError(409, "conflict", f"job {job['id']}: its image is not in this coordinator's data "
+                               "directory (share LIGHTNET_DATA_DIR between coordinators)")
+            image, aovs = got
+        else:
+            image, aovs = IMG.assemble(st.store.tiles(job["id"]), job["width"], job["height"], job["layers"])
+        return (aovs[layer] if layer else image), ({} if layer else aovs)
+
+    IMG_RESP = {**COMMON, **JOB_404, 409: {**ERR, "description": "the job was cancelled (no image)"}}
+
+    @v1.get("/jobs/{job_id}/image.exr", tags=["images"], response_class=Response,
+            responses={200: {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "float RGB (with aovs: one layer per node); partial while rendering"},
+                       **IMG_RESP})
+    def image_exr(job_id: str, layer: Annotated[str | None, Query(max_length=200)] = None):
+        job = _job(job_id)
+        if job["state"] == "done" and layer is None:
+            p = IMG.job_dir(settings.data_dir, job_id) / "image.exr"
+            if p.is_file():
+                return FileResponse(p, media_type="image/x-exr")
+        img, aovs = _pixels(job, layer)
+        return Response(IMG.exr_bytes(img, aovs), media_type="image/x-exr")
+
+    @v1.get("/jobs/{job_id}/image.png", tags=["images"], response_class=Response,
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "sRGB; partial while rendering"}, **IMG_RESP})
+    def image_png(job_id: str, layer: Annotated[str | None, Query(max_length=200)] = None,
+                  exposure: Annotated[float, Query(ge=-20, le=20, allow_inf_nan=False)] = 0.0):
+        img, _ = _pixels(_job(job_id), layer)
+        return Response(IMG.png_bytes(img, exposure), media_type="image/png",
+                        headers={"Cache-Control": "no-store"})
+
+    @v1.get("/jobs/{job_id}/events", tags=["jobs"], response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
+                             "description": "Server-Sent Events: state, attempt, phase, tile (docs/http-api.md)"},
+                       **COMMON, **JOB_404})
+    async def events(job_id: str, last_event_id: Annotated[str | None, Header(max_length=64)] = None):
+        await run_in_threadpool(_job, job_id)
+        start = last_event_id if last_event_id and EVENT_ID.match(last_event_id) else "0-0"
+        return StreamingResponse(_sse(job_id, start), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+
+    async def _sse(job_id: str, last: str):
+        k = JobKeys(job_id)
+        quiet = 0.0
+        while True:
+            try:
+                resp = await st.ar.xread({k.events: last}, count=500, block=1000)
+            except (redis.RedisError, OSError) as exc:
+                yield f": redis unavailable ({type(exc).__name__}); retry\n\n"
+                return
+            entries = resp[0][1] if resp else []
+            ended = False
+            for eid, f in entries:
+                last = eid.decode()
+                kind = f.get(b"e", b"").decode()
+                data = f.get(b"d", b"{}").decode()
+                yield f"id: {last}\nevent: {kind}\ndata: {data}\n\n"
+                if kind == "state":
+                    try:
+                        ended = json.loads(data).get("state") in TERMINAL
+                    except ValueError:
+                        pass
+            if ended:
+                return
+            if not entries:
+                quiet += 1.0
+                state = await st.ar.hget(k.record, "state")
+                if state is None or state.decode() in TERMINAL:
+                    return  # finished before this client (re)connected past its last event
+                if quiet >= 15:
+                    quiet = 0.0
+                    yield ": keepalive\n\n"
+
+    # -- cluster -----------------------------------------------------------------------------------
+
+    @v1.get("/cluster", response_model=M.Cluster, tags=["cluster"], responses=COMMON,
+            summary="Live workers, and per session each cluster node's queues and rates")
+    def cluster():
+        return st.sampler.snapshot()
+
+    app.include_router(v1)
+
+    # -- health, metrics, the web viewer ---------------------------------------------------------
+
+    @app.get("/healthz", response_model=M.Health, tags=["health"])
+    def healthz():
+        return {"status": "ok"}
+
+    @app.get("/readyz", response_model=M.Ready, tags=["health"],
+             responses={503: {"model": M.Ready, "description": "Redis unreachable"}})
+    def readyz():
+        try:
+            st.r.ping()
+        except (ConnectionErrors + (redis.RedisError, OSError)) as exc:
+            return JSONResponse({"status": "unavailable", "reason": f"Redis: {type(exc).__name__}"}, status_code=503)
+        return {"status": "ready", "reason": None}
+
+    @app.get("/metrics", tags=["health"], response_class=Response,
+             responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}},
+                              "description": "Prometheus text format"}})
+    def metrics():
+        return Response(generate_latest(st.metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+    @app.get("/", include_in_schema=False)
+    def index():
+        page = STATIC / "index.html"
+        if page.is_file():
+            return FileResponse(page, media_type="text/html")
+        return HTMLResponse("<!doctype html><title>lightnet</title><p>lightnet coordinator: the API is under "
+                            "<a href='/docs'>/docs</a>.</p>")
+
+    if STATIC.is_dir():
+        app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    return app

@@ -1,0 +1,64 @@
+"""One error shape for every 4xx (``ErrorBody``), from our errors and from request validation."""
+
+from __future__ import annotations
+
+from fastapi import Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from lightnet.errors import ValidationError
+from lightnet.services.limits import LimitError
+
+from .models import ErrorBody
+
+
+class ApiError(Exception):
+    def __init__(self, status: int, error: str, message: str, problems: list[dict] | None = None,
+                 limit: str | None = None, field: str | None = None, headers: dict | None = None):
+        self.status, self.headers = status, headers
+        self.body = ErrorBody(error=error, message=message, problems=problems or [], limit=limit, field=field)
+
+
+def not_found(what: str, ident: str) -> ApiError:
+    return ApiError(404, "not_found", f"{what} {ident!r}: not found")
+
+
+def split_problem(p: str) -> dict:
+    """``"camera.width: must be ..."`` -> path and message (loaders prefix every problem with its path)."""
+    head, sep, rest = p.partition(": ")
+    if sep and head and " " not in head.strip("'\""):
+        return {"path": head, "message": rest}
+    return {"path": "", "message": p}
+
+
+def from_validation(exc: ValidationError, prefix: str = "") -> ApiError:
+    probs = [split_problem(p) for p in exc.problems]
+    if prefix:
+        probs = [{**p, "path": f"{prefix}.{p['path']}" if p["path"] else prefix} for p in probs]
+    n = len(probs)
+    what = prefix or (exc.source or "document")
+    msg = f"{what}: {probs[0]['path'] + ': ' if n == 1 and probs[0]['path'] else ''}" \
+          f"{probs[0]['message'] if n == 1 else f'{n} problems'}"
+    return ApiError(422, "validation", msg, probs)
+
+
+def from_limit(exc: LimitError) -> ApiError:
+    return ApiError(413 if exc.too_large else 422, "limit", str(exc), [{"path": exc.field, "message": str(exc)}],
+                    limit=exc.limit, field=exc.field)
+
+
+async def api_error_handler(request: Request, exc: ApiError) -> JSONResponse:
+    return JSONResponse(exc.body.model_dump(), status_code=exc.status, headers=exc.headers)
+
+
+async def request_validation_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
+    probs = []
+    for e in exc.errors():
+        loc = [str(x) for x in e.get("loc", ()) if x not in ("body",)]
+        if loc and loc[0] in ("query", "path", "header"):
+            loc = loc[1:]
+        probs.append({"path": ".".join(loc), "message": e.get("msg", "invalid")})
+    n = len(probs)
+    msg = f"{probs[0]['path']}: {probs[0]['message']}" if n == 1 else f"request: {n} problems"
+    body = ErrorBody(error="validation", message=msg, problems=probs)
+    return JSONResponse(body.model_dump(), status_code=422)

@@ -1,0 +1,71 @@
+"""``/metrics``: Prometheus text from the cluster's state in Redis plus this process's job timings."""
+
+from __future__ import annotations
+
+import logging
+
+from prometheus_client import CollectorRegistry, Histogram
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+from lightnet.services.cluster_stats import ClusterSampler
+from lightnet.services.jobs import JobStore
+
+log = logging.getLogger("lightnet.coordinator.metrics")
+PHASE_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800)
+
+
+class _ClusterCollector:
+    def __init__(self, sampler: ClusterSampler, store: JobStore):
+        self.sampler, self.store = sampler, store
+
+    def collect(self):
+        lag = GaugeMetricFamily("lightnet_node_stream_length", "bundles in a node's streams not yet answered",
+                                labels=["session", "node"])
+        pend = GaugeMetricFamily("lightnet_node_pending", "bundles delivered to a worker, not acknowledged",
+                                 labels=["session", "node"])
+        req = CounterMetricFamily("lightnet_node_requests", "requests served by a node's cluster replicas",
+                                  labels=["session", "node"])
+        rps = GaugeMetricFamily("lightnet_node_requests_per_second", "requests/s served by a node",
+                                labels=["session", "node"])
+        bps = GaugeMetricFamily("lightnet_node_bundles_per_second", "bundles/s served by a node",
+                                labels=["session", "node"])
+        jobs = GaugeMetricFamily("lightnet_jobs", "jobs by state", labels=["state"])
+        workers = GaugeMetricFamily("lightnet_workers", "live workers by kind", labels=["kind"])
+        try:
+            snap = self.sampler.snapshot()
+            counts = self.store.counts()
+        except Exception as exc:  # noqa: BLE001 - a scrape while Redis is down still answers
+            log.warning("metrics: %s", exc)
+            return
+        for s in snap["sessions"]:
+            for n in s["nodes"]:
+                lab = [s["session"], n["name"]]
+                lag.add_metric(lab, n["stream_length"])
+                pend.add_metric(lab, n["pending"])
+                req.add_metric(lab, n["requests"])
+                rps.add_metric(lab, n["requests_per_s"])
+                bps.add_metric(lab, n["bundles_per_s"])
+        for st, c in counts.items():
+            jobs.add_metric([st], c)
+        for kind, ids in snap["workers"].items():
+            workers.add_metric([kind], len(ids))
+        yield from (lag, pend, req, rps, bps, jobs, workers)
+
+
+class Metrics:
+    """A registry per app (tests run several apps in one process)."""
+
+    def __init__(self, sampler: ClusterSampler, store: JobStore):
+        self.registry = CollectorRegistry()
+        self.registry.register(_ClusterCollector(sampler, store))
+        self.phase = Histogram("lightnet_job_phase_seconds", "job phase durations (this coordinator's jobs)",
+                               ["phase"], buckets=PHASE_BUCKETS, registry=self.registry)
+        self.job = Histogram("lightnet_job_seconds", "POST-to-done time of jobs this coordinator finished",
+                             buckets=PHASE_BUCKETS, registry=self.registry)
+
+    def on_phase(self, name: str, seconds: float) -> None:
+        self.phase.labels(name).observe(seconds)
+
+    def on_done(self, job: dict | None) -> None:
+        if job and job.get("finished") and job.get("created"):
+            self.job.observe(max(0.0, job["finished"] - job["created"]))

@@ -1,0 +1,206 @@
+"""The API's request and response bodies (pydantic), with examples for the OpenAPI schema."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SCENE_ID = "5f2c0d6a0e8b4bb1e8c1a7c3f0a2e1d9c4b7a6f5e4d3c2b1a0f9e8d7c6b5a4f3"
+JOB_ID = "j-8c1f0e2a9b3d4c5e"
+JobState = Literal["queued", "setup", "rendering", "done", "failed", "cancelled"]
+
+
+class Problem(BaseModel):
+    path: str = Field(description="where in the document (`camera.width`, `nodes.direct.op`, ...); empty for the whole")
+    message: str
+
+
+class ErrorBody(BaseModel):
+    """Every 4xx answer."""
+
+    error: Literal["validation", "limit", "not_found", "unauthorized", "conflict", "unsupported"]
+    message: str
+    problems: list[Problem] = []
+    limit: str | None = Field(None, description="for `limit`: the limit's name (LIGHTNET_LIMITS key)")
+    field: str | None = Field(None, description="for `limit`: the field that went past it")
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"error": "limit", "message": "spp: 100000 exceeds the limit max_spp = 4096", "problems": [],
+         "limit": "max_spp", "field": "spp"}]})
+
+
+class SceneFile(BaseModel):
+    name: str
+    bytes: int
+
+
+class Camera(BaseModel):
+    width: int
+    height: int
+
+
+class SceneInfo(BaseModel):
+    id: str = Field(description="sha256 of the scene and its meshes")
+    main: str
+    bytes: int
+    files: list[SceneFile]
+    camera: Camera
+    shapes: int
+    meshes: int
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"id": SCENE_ID, "main": "scene.yaml", "bytes": 2711, "files": [{"name": "scene.yaml", "bytes": 2711}],
+         "camera": {"width": 256, "height": 256}, "shapes": 8, "meshes": 0}]})
+
+
+class Example(BaseModel):
+    name: str
+    scene: str
+    width: int
+    height: int
+
+
+class ExampleList(BaseModel):
+    examples: list[Example]
+
+
+class NetworkNode(BaseModel):
+    name: str
+    op: str
+    inputs: list[str]
+    placement: str
+    replicas: int
+    params: dict[str, Any]
+
+
+class Network(BaseModel):
+    name: str
+    output: str
+    seed: int
+    nodes: list[NetworkNode]
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"name": "direct", "output": "direct", "seed": 0,
+         "nodes": [{"name": "direct", "op": "direct", "inputs": [], "placement": "local", "replicas": 1,
+                    "params": {"samples": 1}}]}]})
+
+
+class NetworkList(BaseModel):
+    networks: list[Network]
+
+
+class JobRequest(BaseModel):
+    """A render job: a stored scene (or an inline one) and a network (a preset or an inline manifest)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"scene": SCENE_ID, "network": "direct", "spp": 16, "width": 128, "height": 128, "priority": 0}]})
+
+    scene: str | dict[str, Any] = Field(description="a scene id from POST /v1/scenes, or an inline scene document")
+    network: str | dict[str, Any] = Field("direct", description="a preset name, or an inline manifest")
+    spp: int = Field(16, ge=1, description="samples per pixel (limit max_spp)")
+    width: int | None = Field(None, ge=1, description="resolution override (limit max_width)")
+    height: int | None = Field(None, ge=1, description="resolution override (limit max_height)")
+    seed: int | None = Field(None, ge=0, le=2**32 - 1, description="default: the manifest's")
+    priority: int = Field(0, ge=-100, le=100, description="higher first; then first come, first served")
+    tile_size: int = Field(32, ge=4, le=512)
+    aovs: bool = Field(False, description="keep one layer per network node (for ?layer=)")
+    placement: Literal["manifest", "cluster"] = Field(
+        "manifest", description="`cluster`: every node of the network runs on the lightop workers")
+
+
+class Tiles(BaseModel):
+    done: int
+    total: int
+
+
+class Attempt(BaseModel):
+    coordinator: str
+    started: float
+    tiles_todo: int
+
+
+class JobNode(NetworkNode):
+    requests: int = Field(description="requests served by the node's cluster replicas (reported every 0.2 s)")
+
+
+class Job(BaseModel):
+    id: str
+    state: JobState
+    reason: str | None
+    scene: str
+    network: str
+    spp: int
+    seed: int
+    width: int
+    height: int
+    tile_size: int
+    aovs: bool
+    placement: str
+    priority: int
+    created: float
+    started: float | None
+    finished: float | None
+    tiles: Tiles
+    phases: dict[str, float]
+    nodes: list[JobNode]
+    output: str
+    layers: list[str]
+    attempts: list[Attempt]
+    session: str | None
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"id": JOB_ID, "state": "rendering", "reason": None, "scene": SCENE_ID, "network": "direct", "spp": 16,
+         "seed": 0, "width": 128, "height": 128, "tile_size": 32, "aovs": False, "placement": "manifest",
+         "priority": 0, "created": 1765800000.12, "started": 1765800000.15, "finished": None,
+         "tiles": {"done": 7, "total": 16}, "phases": {"session setup": 0.012, "lighting setup": 0.051},
+         "nodes": [{"name": "direct", "op": "direct", "inputs": [], "placement": "local", "replicas": 1,
+                    "params": {"samples": 1}, "requests": 0}], "output": "direct", "layers": [],
+         "attempts": [{"coordinator": "coordinator-host-1234", "started": 1765800000.15, "tiles_todo": 16}],
+         "session": "direct-1a2b3c4d5e"}]})
+
+
+class JobList(BaseModel):
+    jobs: list[Job]
+
+
+class ClusterNode(BaseModel):
+    name: str
+    op: str
+    replicas: int
+    replicas_alive: int
+    stream_length: int = Field(description="bundles not yet answered")
+    pending: int = Field(description="delivered to a worker, not yet acknowledged (in flight)")
+    waiting: int = Field(description="not yet delivered")
+    requests: int
+    requests_per_s: float
+    bundles_per_s: float
+
+
+class ClusterSession(BaseModel):
+    session: str
+    network: str
+    job: str | None
+    nodes: list[ClusterNode]
+
+
+class Cluster(BaseModel):
+    workers: dict[str, list[str]] = Field(description="live worker ids by kind (lightop, mux, renderer, coordinator)")
+    sessions: list[ClusterSession]
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"workers": {"lightop": ["lightop-host-1-ab12"], "renderer": [], "mux": [],
+                     "coordinator": ["coordinator-host-1234"]},
+         "sessions": [{"session": "pt-1a2b3c4d5e", "network": "pt", "job": JOB_ID,
+                       "nodes": [{"name": "pathtrace", "op": "pathtrace", "replicas": 2, "replicas_alive": 2,
+                                  "stream_length": 3, "pending": 2, "waiting": 1, "requests": 120000,
+                                  "requests_per_s": 520000.0, "bundles_per_s": 64.0}]}]}]})
+
+
+class Health(BaseModel):
+    status: str
+
+
+class Ready(BaseModel):
+    status: Literal["ready", "unavailable"]
+    reason: str | None = None

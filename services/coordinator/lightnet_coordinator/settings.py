@@ -1,0 +1,65 @@
+"""How one coordinator service is configured (flags of ``lightnet serve coordinator``, environment)."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lightnet.distribution.options import ClusterOptions
+from lightnet.errors import LightnetError
+from lightnet.services.limits import Limits
+
+
+def _examples_dir() -> Path | None:
+    env = os.environ.get("LIGHTNET_EXAMPLES")
+    if env:
+        return Path(env)
+    import lightnet
+    p = Path(lightnet.__file__).resolve().parents[2] / "examples"  # a checkout: shared/lightnet -> repo
+    return p if p.is_dir() else None
+
+
+@dataclass
+class AppSettings:
+    redis_url: str = "redis://localhost:6379/0"
+    data_dir: Path = Path("lightnet-data")
+    token: str | None = None
+    concurrency: int = 2
+    lease_ms: int = 5000
+    limits: Limits = field(default_factory=Limits)
+    options: ClusterOptions = field(default_factory=ClusterOptions)
+    run_jobs: bool = True                 # False: an API-only process (jobs driven elsewhere)
+    examples_dir: Path | None = field(default_factory=_examples_dir)
+    name: str | None = None
+
+    @classmethod
+    def from_env(cls, **over) -> "AppSettings":
+        env = os.environ
+        kw: dict = {}
+        if env.get("LIGHTNET_REDIS"):
+            kw["redis_url"] = env["LIGHTNET_REDIS"]
+        if env.get("LIGHTNET_DATA_DIR"):
+            kw["data_dir"] = Path(env["LIGHTNET_DATA_DIR"])
+        if env.get("LIGHTNET_API_TOKEN"):
+            kw["token"] = env["LIGHTNET_API_TOKEN"]
+        for name, key in (("concurrency", "LIGHTNET_MAX_RUNNING"), ("lease_ms", "LIGHTNET_JOB_LEASE_MS")):
+            if env.get(key):
+                try:
+                    kw[name] = int(env[key])
+                except ValueError:
+                    raise LightnetError(f"{key}: expected an integer, got {env[key]!r}") from None
+        kw["limits"] = Limits.from_env()
+        if env.get("LIGHTNET_CLUSTER_OPTIONS"):
+            try:
+                kw["options"] = ClusterOptions.from_dict(json.loads(env["LIGHTNET_CLUSTER_OPTIONS"]))
+            except ValueError as exc:
+                raise LightnetError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
+        kw.update({k: v for k, v in over.items() if v is not None})
+        s = cls(**kw)
+        if s.concurrency < 1:
+            raise LightnetError(f"concurrency: must be >= 1, got {s.concurrency}")
+        if s.lease_ms < 500:
+            raise LightnetError(f"LIGHTNET_JOB_LEASE_MS: must be >= 500, got {s.lease_ms}")
+        return s

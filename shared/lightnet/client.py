@@ -1,0 +1,163 @@
+"""A client of the coordinator's HTTP API (docs/http-api.md), for ``lightnet submit | jobs | cancel``.
+
+Plain HTTP with httpx; nothing of the server (FastAPI) is imported. Scenes are uploaded with the
+meshes they reference, so the server never reads a path of this machine.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Iterator
+
+import httpx
+import yaml
+
+from .errors import LightnetError
+from .scene import load_scene_file
+
+
+class ApiError(LightnetError):
+    """The server refused a request; the message is the server's, with every problem listed."""
+
+    def __init__(self, status: int, body: dict | None, fallback: str):
+        self.status, self.body = status, body or {}
+        msg = self.body.get("message") or fallback
+        probs = [p for p in self.body.get("problems", []) if isinstance(p, dict)]
+        if len(probs) > 1 or (probs and probs[0].get("message") not in msg):
+            msg += "".join(f"\n  {p.get('path') + ': ' if p.get('path') else ''}{p.get('message')}" for p in probs)
+        super().__init__(f"HTTP {status}: {msg}")
+
+
+class ApiClient:
+    """``ApiClient("http://host:8000", token)``: scenes, jobs, images and events."""
+
+    def __init__(self, server: str, token: str | None = None, timeout: float = 60.0):
+        if not server.startswith(("http://", "https://")):
+            raise LightnetError(f"--server: expected http://host:port or https://..., got {server!r}")
+        self.server = server.rstrip("/")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.http = httpx.Client(base_url=self.server, headers=headers, timeout=timeout)
+
+    def close(self) -> None:
+        self.http.close()
+
+    def _call(self, method: str, url: str, **kw) -> httpx.Response:
+        try:
+            resp = self.http.request(method, url, **kw)
+        except httpx.HTTPError as exc:
+            raise LightnetError(f"cannot reach {self.server}: {exc}") from None
+        if resp.status_code >= 400:
+            try:
+                body = resp.json()
+            except ValueError:
+                body = None
+            raise ApiError(resp.status_code, body if isinstance(body, dict) else None, resp.text[:300])
+        return resp
+
+    def upload_scene(self, path: str | Path) -> dict:
+        """Upload a scene file with every mesh it references; returns the server's scene info."""
+        path = Path(path)
+        desc = load_scene_file(path)  # the same validation as a local render, before any upload
+        base = path.resolve().parent
+        parts = [("scene", (path.name, path.read_bytes(), "application/octet-stream"))]
+        for s in desc.shapes:
+            if s.file is not None:
+                p = Path(s.file).resolve()
+                try:
+                    rel = p.relative_to(base).as_posix()
+                except ValueError:
+                    raise LightnetError(f"{path}: mesh {p} is outside the scene's folder; the server only gets "
+                                        "files beside or below the scene") from None
+                parts.append(("files", (rel, p.read_bytes(), "application/octet-stream")))
+        return self._call("POST", "/v1/scenes", files=parts).json()
+
+    def submit(self, scene: str | dict, network: str | dict = "direct", **fields) -> dict:
+        body = {"scene": scene, "network": network, **{k: v for k, v in fields.items() if v is not None}}
+        return self._call("POST", "/v1/jobs", json=body).json()
+
+    def job(self, job_id: str) -> dict:
+        return self._call("GET", f"/v1/jobs/{job_id}").json()
+
+    def jobs(self, state: str | None = None, limit: int = 50) -> list[dict]:
+        params = {"limit": limit, **({"state": state} if state else {})}
+        return self._call("GET", "/v1/jobs", params=params).json()["jobs"]
+
+    def cancel(self, job_id: str) -> dict:
+        return self._call("DELETE", f"/v1/jobs/{job_id}").json()
+
+    def image(self, job_id: str, fmt: str = "exr", layer: str | None = None, exposure: float = 0.0) -> bytes:
+        params = {k: v for k, v in (("layer", layer), ("exposure", exposure if fmt == "png" else None)) if v is not None}
+        return self._call("GET", f"/v1/jobs/{job_id}/image.{fmt}", params=params).content
+
+    def events(self, job_id: str, last_event_id: str | None = None,
+               retries: int = 5) -> Iterator[tuple[str, str, dict]]:
+        """(id, event, data) until the job ends; a dropped stream is resumed with Last-Event-ID."""
+        failures = 0
+        while True:
+            headers = {"Last-Event-ID": last_event_id} if last_event_id else {}
+            try:
+                with self.http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
+                                      timeout=httpx.Timeout(30.0, read=60.0)) as resp:
+                    if resp.status_code >= 400:
+                        resp.read()
+                        self._raise(resp)
+                    for eid, kind, data in _parse_sse(resp.iter_lines()):
+                        last_event_id = eid or last_event_id
+                        failures = 0
+                        yield eid, kind, data
+                        if kind == "state" and data.get("state") in ("done", "failed", "cancelled"):
+                            return
+                return  # the server ended the stream: the job had ended
+            except (httpx.TransportError, httpx.StreamError) as exc:
+                failures += 1
+                if failures > retries:
+                    raise LightnetError(f"event stream of {job_id}: {exc}") from None
+                time.sleep(min(2.0, 0.2 * 2 ** failures))
+
+    def _raise(self, resp: httpx.Response) -> None:
+        try:
+            body = resp.json()
+        except ValueError:
+            body = None
+        raise ApiError(resp.status_code, body if isinstance(body, dict) else None, resp.text[:300])
+
+
+def _parse_sse(lines: Iterator[str]) -> Iterator[tuple[str, str, dict]]:
+    eid, kind, data = "", "message", []
+    for line in lines:
+        if line == "":
+            if data:
+                try:
+                    yield eid, kind, json.loads("\n".join(data))
+                except ValueError:
+                    pass
+            eid, kind, data = eid, "message", []
+            continue
+        if line.startswith(":"):
+            continue
+        field, _, value = line.partition(":")
+        value = value[1:] if value.startswith(" ") else value
+        if field == "id":
+            eid = value
+        elif field == "event":
+            kind = value
+        elif field == "data":
+            data.append(value)
+
+
+def network_arg(value: str) -> str | dict:
+    """A preset name as is; a manifest file read (YAML) and sent inline."""
+    p = Path(value)
+    if p.suffix.lower() in (".yaml", ".yml", ".json") or p.is_file():
+        try:
+            doc = yaml.safe_load(p.read_text())
+        except OSError as exc:
+            raise LightnetError(f"--network: cannot read {value}: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            raise LightnetError(f"--network: {value} is not valid YAML: {exc}") from None
+        if not isinstance(doc, dict):
+            raise LightnetError(f"--network: {value} must hold a manifest (a mapping)")
+        return doc
+    return value

@@ -1,0 +1,99 @@
+"""What the cluster is doing now: live workers by kind, and per session each cluster node's queues
+and throughput. Rates are differences between two samples (at most one sample per ``min_interval``).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import redis
+
+from ..distribution import keys as K
+from ..distribution.keys import GROUP, SessionKeys
+from ..distribution.link import ClusterError
+from ..distribution.placement import work_streams
+from . import session as S
+from .jobs import SESSION_JOBS
+
+WORKER_KINDS = ("lightop", "mux", "renderer", "coordinator")
+
+
+class ClusterSampler:
+    """Snapshots of the cluster for /v1/cluster and /metrics (thread-safe, cached briefly)."""
+
+    def __init__(self, r: redis.Redis, min_interval: float = 0.5):
+        self.r = r
+        self.min_interval = min_interval
+        self._lock = threading.Lock()
+        self._last: dict | None = None
+        self._last_t = 0.0
+        self._prev: dict[tuple[str, str], tuple[float, int, int]] = {}  # (session, node) -> (t, requests, bundles)
+
+    def snapshot(self) -> dict:
+        with self._lock:
+            now = time.monotonic()
+            if self._last is not None and now - self._last_t < self.min_interval:
+                return self._last
+            snap = self._sample(now)
+            self._last, self._last_t = snap, now
+            return snap
+
+    def workers(self) -> dict[str, list[str]]:
+        out = {}
+        for kind in WORKER_KINDS:
+            prefix = K.worker_alive(kind, "")
+            out[kind] = sorted(k.decode()[len(prefix):] for k in self.r.scan_iter(match=prefix + "*", count=1000))
+        return out
+
+    def _sample(self, now: float) -> dict:
+        r = self.r
+        sessions = []
+        jobs = {k.decode(): v.decode() for k, v in r.hgetall(SESSION_JOBS).items()}
+        seen = set()
+        for sid in sorted(k.decode() for k in r.hkeys(K.SESSIONS)):
+            try:
+                rec = S.read(r, sid)
+            except ClusterError:
+                continue
+            if rec is None:
+                continue
+            keys = SessionKeys(sid)
+            m = rec.parsed_manifest()
+            stats = {k.decode(): json.loads(v) for k, v in r.hgetall(keys.stats).items()}
+            nodes = []
+            for name in m.order():
+                spec = m.nodes[name]
+                if spec.placement != "cluster":
+                    continue
+                streams = work_streams(keys, spec)
+                p = r.pipeline(transaction=False)
+                for st in streams:
+                    p.xlen(st)
+                for st in streams:
+                    p.xpending(st, GROUP)
+                for i in range(spec.replicas):
+                    p.exists(keys.slot(name, i))
+                res = p.execute(raise_on_error=False)
+                n = len(streams)
+                length = sum(x for x in res[:n] if isinstance(x, int))
+                pending = sum(int(x.get("pending", 0)) for x in res[n:2 * n] if isinstance(x, dict))
+                alive = sum(1 for x in res[2 * n:] if x == 1)
+                mine = [v for k, v in stats.items() if k.rsplit(":", 1)[0] == name]
+                reqs = sum(int(v.get("requests", 0)) for v in mine)
+                bundles = sum(int(v.get("bundles", 0)) for v in mine)
+                key = (sid, name)
+                seen.add(key)
+                prev = self._prev.get(key)
+                rps = bps = 0.0
+                if prev is not None and now > prev[0]:
+                    dt = now - prev[0]
+                    rps, bps = max(0, reqs - prev[1]) / dt, max(0, bundles - prev[2]) / dt
+                self._prev[key] = (now, reqs, bundles)
+                nodes.append({"name": name, "op": spec.op, "replicas": spec.replicas, "replicas_alive": alive,
+                              "stream_length": length, "pending": pending, "waiting": max(0, length - pending),
+                              "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2)})
+            sessions.append({"session": sid, "network": rec.network, "job": jobs.get(sid), "nodes": nodes})
+        self._prev = {k: v for k, v in self._prev.items() if k in seen}
+        return {"workers": self.workers(), "sessions": sessions}

@@ -1,0 +1,282 @@
+"""The part of a coordinator process that drives jobs: take queued ones, render them, keep leases.
+
+``concurrency`` driver threads each take the first queued job (priority, then first come) and
+render it with the coordinator core (one cluster session per job; tiles already stored by an
+earlier coordinator are not rendered again). A maintenance thread renews the leases of the jobs
+this process drives, aborts the ones cancelled elsewhere, and re-queues jobs whose coordinator died.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import redis
+
+from ..distribution import keys as K
+from ..distribution.link import ClusterError, ConnectionErrors, connect
+from ..distribution.options import ClusterOptions
+from ..errors import LightnetError
+from ..render import Renderer, RenderSettings
+from ..scene import load_scene
+from . import job_images as IMG
+from .coordinator import Coordinator
+from .jobs import SESSION_JOBS, JobStore, end_session
+from .scenestore import fetch_scene
+
+log = logging.getLogger("lightnet.jobs")
+
+
+@dataclass
+class _Active:
+    job: str
+    session: object = None
+    cancelled: bool = False
+    lost: bool = False
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+class JobRunner:
+    """Drives jobs from the queue in Redis at ``url``; ``start()`` then ``stop()``."""
+
+    def __init__(self, url: str, data_dir: Path, concurrency: int = 2, lease_ms: int = 5000,
+                 options: ClusterOptions | None = None, name: str | None = None,
+                 on_phase=None, on_done=None):
+        if concurrency < 1:
+            raise LightnetError(f"concurrency: must be >= 1, got {concurrency}")
+        self.url = url
+        self.r = connect(url)
+        self.store = JobStore(self.r)
+        self.data_dir = Path(data_dir)
+        self.concurrency = concurrency
+        self.lease_ms = lease_ms
+        self.options = options or ClusterOptions()
+        self.id = name or f"coordinator-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
+        self.coord = Coordinator(url, self.options)
+        self.active: dict[str, _Active] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.on_phase = on_phase   # (phase, seconds) for metrics
+        self.on_done = on_done     # (job dict) for metrics
+
+    def start(self) -> "JobRunner":
+        self._threads = [threading.Thread(target=self._maintain, name="jobs-maintain", daemon=True)]
+        self._threads += [threading.Thread(target=self._drive_loop, name=f"jobs-driver-{i}", daemon=True)
+                          for i in range(self.concurrency)]
+        for t in self._threads:
+            t.start()
+        return self
+
+    def wake(self) -> None:
+        """A job was queued here: a free driver need not wait for its next poll."""
+        self._wake.set()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        self._wake.set()
+        with self._lock:
+            for a in self.active.values():
+                if a.session is not None:
+                    a.session.abort("the coordinator is shutting down")
+        for t in self._threads:
+            t.join(timeout=timeout)
+        try:
+            self.r.delete(K.worker_alive("coordinator", self.id))
+        except (ConnectionErrors + (redis.RedisError,)):
+            pass
+
+    # -- threads ---------------------------------------------------------------------------------
+
+    def _maintain(self) -> None:
+        period = max(0.05, self.lease_ms / 5000)
+        next_recover = 0.0
+        while not self._stop.wait(period):
+            try:
+                self.r.set(K.worker_alive("coordinator", self.id), "1", px=3000)
+                with self._lock:
+                    active = list(self.active.values())
+                for a in active:
+                    if not self.store.renew(a.job, self.id, self.lease_ms):
+                        self._abort(a, lost=True, reason="lost the job's lease")
+                    elif self.r.hget(f"{K.ROOT}:job:{a.job}", "state") in (b"cancelled", None):
+                        self._abort(a, cancelled=True, reason="cancelled")
+                if time.monotonic() >= next_recover:
+                    next_recover = time.monotonic() + self.lease_ms / 2000
+                    for jid in self.store.recover():
+                        log.warning("job %s: its coordinator died; queued again", jid)
+                        self._wake.set()
+            except (ConnectionErrors + (redis.RedisError,)) as exc:
+                log.warning("job maintenance: %s", exc)
+
+    def _abort(self, a: _Active, reason: str, lost: bool = False, cancelled: bool = False) -> None:
+        with a.lock:
+            a.lost |= lost
+            a.cancelled |= cancelled
+            if a.session is not None:
+                a.session.abort(reason)
+
+    def _drive_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                jid = self.store.claim(self.id, self.lease_ms)
+            except (ConnectionErrors + (redis.RedisError,)) as exc:
+                log.warning("claiming a job: %s", exc)
+                jid = None
+            if jid is None:
+                self._wake.wait(0.2)
+                self._wake.clear()
+                continue
+            a = _Active(jid)
+            with self._lock:
+                self.active[jid] = a
+            try:
+                self._drive(a)
+            except Exception as exc:  # noqa: BLE001 - one bad job must not stop the driver
+                log.exception("job %s failed", jid)
+                self._fail(a, f"{type(exc).__name__}: {exc}")
+            finally:
+                with self._lock:
+                    self.active.pop(jid, None)
+
+    # -- one job ---------------------------------------------------------------------------------
+
+    def _fail(self, a: _Active, reason: str) -> None:
+        if a.lost:
+            return
+        try:
+            if self.store.set_state(a.job, "failed", owner=self.id, reason=reason[:2000],
+                                    finished=repr(time.time())) == 1:
+                self.store.finished(a.job)
+            else:
+                self.store.release(a.job, self.id)
+        except (ConnectionErrors + (redis.RedisError,)):
+            pass
+
+    def _drive(self, a: _Active) -> None:
+        st, jid, me = self.store, a.job, self.id
+        spec = st.spec(jid)
+        h = st.raw(jid)
+        if spec is None or h is None or h["state"] not in ("queued", "setup", "rendering"):
+            st.release(jid, me)
+            return
+        old = h.get("session")
+        if old:  # the session of a coordinator that died with this job: workers may leave it now
+            end_session(self.r, old)
+        t_start = time.time()
+        scene_path = fetch_scene(self.r, spec.scene, self.data_dir / "scenes")
+        scene = load_scene(scene_path)
+        manifest = spec.parsed_manifest()
+        settings = RenderSettings(spp=spec.spp, seed=spec.seed, tile_size=spec.tile_size,
+                                  threads=os.cpu_count() or 1, aovs=spec.aovs)
+        tiles = Renderer(scene, None, settings).tiles()
+        done = st.tile_indices(jid)
+        todo = {t.index for t in tiles} - done
+        attempts = json.loads(h.get("attempts") or "[]")
+        attempts.append({"coordinator": me, "started": t_start, "tiles_todo": len(todo)})
+        fields = {"attempts": attempts, "tiles_total": str(len(tiles))}
+        if not h.get("started"):
+            fields["started"] = repr(t_start)
+        if st.set_state(jid, "setup", owner=me, **fields) != 1:
+            st.release(jid, me)
+            return
+        st.event(jid, "attempt", {"coordinator": me, "tiles_todo": len(todo), "at": t_start})
+        phases = json.loads(h.get("phases") or "{}")
+        s = self.coord.open(scene, manifest, settings, scene_path)
+        try:
+            with a.lock:
+                a.session = s
+                if a.cancelled or a.lost:
+                    s.abort("cancelled" if a.cancelled else "lost the job's lease")
+            self.r.hset(SESSION_JOBS, s.sid, jid)
+            st.update(jid, session=s.sid)
+            self._phase(jid, phases, "session setup", s.phases["session setup"])
+            s.wait_ready()
+            for name in ("scene parsing", "lighting setup", "renderer setup"):
+                if name in s.phases:
+                    self._phase(jid, phases, name, s.phases[name])
+            if st.set_state(jid, "rendering", owner=me, phases=phases) != 1:
+                return
+            network = manifest.name
+
+            def stored(res, n, total):
+                t = res.tile
+                got = st.store_tile(jid, me, t.index, IMG.encode_tile(res, network),
+                                    {"index": t.index, "x0": t.x0, "y0": t.y0, "x1": t.x1, "y1": t.y1,
+                                     "total": len(tiles), "seconds": round(res.seconds, 6), "coordinator": me})
+                if got < 0:
+                    s.abort("the job is no longer this coordinator's (cancelled or taken over)")
+            result = s.render_frame(stored, only=todo)
+            self._phase(jid, phases, "render frame", result.seconds, add=True)
+            requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest)
+        except ClusterError as exc:
+            if self._stop.is_set() and not a.cancelled:
+                st.release(jid, me)  # shutting down: another coordinator resumes it (recover)
+                return
+            if a.cancelled or a.lost or st.raw(jid) is None or st.raw(jid)["state"] == "cancelled":
+                return
+            self._fail(a, str(exc))
+            return
+        finally:
+            s.close()
+            self.r.hdel(SESSION_JOBS, s.sid)
+        layers = [n["name"] for n in spec.nodes] if spec.aovs else []
+        image, aovs = IMG.assemble(st.tiles(jid), scene.camera.width, scene.camera.height, layers)
+        IMG.write_final(self.data_dir, jid, image, aovs)
+        if st.set_state(jid, "done", owner=me, finished=repr(time.time()), phases=phases, requests=requests) == 1:
+            st.finished(jid)
+            if self.on_done:
+                self.on_done(st.get(jid))
+        else:
+            st.release(jid, me)
+
+    def _phase(self, jid: str, phases: dict, name: str, seconds: float, add: bool = False) -> None:
+        # A resumed job adds its render time to the first attempt's; setup phases are the latest.
+        phases[name] = round(phases.get(name, 0.0) + seconds if add else seconds, 6)
+        self.store.event(jid, "phase", {"name": name, "seconds": round(seconds, 6)})
+        self.store.update(jid, phases=phases)
+        if self.on_phase:
+            self.on_phase(name, seconds)
+
+    def _node_requests(self, sid: str, prev: dict, manifest) -> dict:
+        """Requests each cluster node served in session ``sid`` (plus ``prev``, earlier attempts).
+
+        Workers publish their counters every poll (0.2 s): wait for the first report made after
+        the frame ended (at most 0.5 s, and only if the network has cluster nodes)."""
+        out = dict(prev)
+        slots = {f"{n}:{i}" for n, spec in manifest.nodes.items() if spec.placement == "cluster"
+                 for i in range(spec.replicas)}
+        if not slots:
+            return out
+        t_end, deadline = time.time(), time.monotonic() + 0.5
+        while True:
+            try:
+                raw = self.r.hgetall(K.SessionKeys(sid).stats)
+            except (ConnectionErrors + (redis.RedisError,)):
+                return out
+            fresh = {k.decode() for k, v in raw.items() if _at(v) >= t_end}
+            if slots <= fresh or time.monotonic() > deadline:
+                break
+            time.sleep(0.02)
+        for k, v in raw.items():
+            node = k.decode().rsplit(":", 1)[0]
+            try:
+                out[node] = out.get(node, 0) + int(json.loads(v)["requests"])
+            except (ValueError, KeyError, TypeError):
+                continue
+        return out
+
+
+def _at(v: bytes) -> float:
+    try:
+        return float(json.loads(v)["at"])
+    except (ValueError, KeyError, TypeError):
+        return 0.0

@@ -1,0 +1,369 @@
+"""Render jobs in Redis: records, the priority queue, leases, finished tiles and events.
+
+A job lives under ``ln:job:{id}`` (a hash), its finished tiles under ``ln:job:{id}:tiles`` (tile
+index -> the encoded tile), its events under ``ln:job:{id}:events`` (a stream whose ids are the
+SSE event ids). Queued jobs wait in ``ln:jobs:queue`` (a sorted set: higher priority first, then
+first come). A coordinator that takes a job holds its lease ``ln:job:{id}:lease`` and renews it;
+when the lease expires (the coordinator died) any coordinator re-queues the job, and whoever takes
+it next renders only the tiles not yet stored. Every write a driving coordinator makes checks, in
+the same Lua script, that it still holds the lease and that the job is still active, so a
+cancelled job cannot be brought back by a late tile.
+
+This module is the job logic only; the HTTP app (services/coordinator) and the CLI call it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import uuid
+from dataclasses import asdict, dataclass, field
+
+import redis
+
+from ..distribution.keys import ROOT
+from ..errors import LightnetError
+from ..network.manifest import Manifest, parse_manifest
+from . import session as S
+from .limits import LimitError, Limits
+
+QUEUE = f"{ROOT}:jobs:queue"          # zset: job id -> score (priority, then arrival)
+INDEX = f"{ROOT}:jobs:index"          # zset: job id -> created (listing, newest first)
+RUNNING = f"{ROOT}:jobs:running"      # set: jobs some coordinator drives (or drove, if it died)
+SEQ = f"{ROOT}:jobs:seq"              # counter: arrival order
+SESSION_JOBS = f"{ROOT}:jobs:sessions"  # hash: cluster session id -> job id
+
+STATES = ("queued", "setup", "rendering", "done", "failed", "cancelled")
+ACTIVE = ("queued", "setup", "rendering")
+TERMINAL = ("done", "failed", "cancelled")
+KEEP_S = 7 * 24 * 3600        # finished jobs stay listed this long
+KEEP_CANCELLED_S = 24 * 3600
+MAX_EVENTS = 50000
+PRIORITY_RANGE = (-100, 100)
+
+
+class JobKeys:
+    def __init__(self, job_id: str):
+        self.id = job_id
+        self.record = f"{ROOT}:job:{job_id}"
+        self.tiles = self.record + ":tiles"
+        self.events = self.record + ":events"
+        self.lease = self.record + ":lease"
+
+
+def stats_key(session: str) -> str:
+    """Per-replica counters a lightop worker publishes while it serves ``session``."""
+    return f"{ROOT}:{session}:stats"
+
+
+@dataclass
+class JobSpec:
+    """What was asked for; fixed once the job is queued."""
+
+    scene: str                   # scene hash in the scene store (the resolution is the scene's)
+    network: str                 # the manifest's name
+    manifest: dict               # the manifest document, re-validated by every worker
+    spp: int = 16
+    seed: int = 0
+    width: int = 0
+    height: int = 0
+    tile_size: int = 32
+    aovs: bool = False
+    placement: str = "manifest"  # manifest | cluster (every node on the lightop workers)
+    priority: int = 0
+    nodes: list = field(default_factory=list)
+
+    def parsed_manifest(self) -> Manifest:
+        doc = self.manifest
+        if self.placement == "cluster":
+            doc = {**doc, "nodes": {n: {**nd, "placement": "cluster"} for n, nd in doc["nodes"].items()}}
+        return parse_manifest(doc, source=f"job network {self.network}")
+
+
+def graph(m: Manifest) -> list[dict]:
+    """The nodes of a manifest in dependency order, as the API shows them."""
+    return [{"name": n, "op": s.op, "inputs": list(s.inputs), "placement": s.placement, "replicas": s.replicas,
+             "params": s.params} for n, s in ((n, m.nodes[n]) for n in m.order())]
+
+
+def new_job_id() -> str:
+    return "j-" + uuid.uuid4().hex[:16]
+
+
+_SET_STATE = """
+-- KEYS: record, events, lease, tiles; ARGV: owner ('' = anyone), state, reason, maxlen, now, then field/value pairs
+local st = redis.call('HGET', KEYS[1], 'state')
+if not st then return -1 end
+if st == 'done' or st == 'failed' or st == 'cancelled' then return 0 end
+if ARGV[1] ~= '' and redis.call('GET', KEYS[3]) ~= ARGV[1] then return -2 end
+redis.call('HSET', KEYS[1], 'state', ARGV[2], 'reason', ARGV[3])
+for i = 6, #ARGV, 2 do redis.call('HSET', KEYS[1], ARGV[i], ARGV[i + 1]) end
+local total = tonumber(redis.call('HGET', KEYS[1], 'tiles_total') or '0')
+local done = redis.call('HLEN', KEYS[4])
+if ARGV[2] == 'done' then done = total end
+local ev = {state = ARGV[2], tiles_done = done, tiles_total = total, at = tonumber(ARGV[5])}
+if ARGV[3] ~= '' then ev.reason = ARGV[3] end
+redis.call('XADD', KEYS[2], 'MAXLEN', '~', ARGV[4], '*', 'e', 'state', 'd', cjson.encode(ev))
+return 1
+"""
+
+_STORE_TILE = """
+-- KEYS: record, tiles, events, lease; ARGV: owner, index, blob, maxlen, event json
+if redis.call('GET', KEYS[4]) ~= ARGV[1] then return -2 end
+if redis.call('HGET', KEYS[1], 'state') ~= 'rendering' then return -1 end
+redis.call('HSET', KEYS[2], ARGV[2], ARGV[3])
+local n = redis.call('HLEN', KEYS[2])
+local ev = cjson.decode(ARGV[5])
+ev.done = n
+redis.call('XADD', KEYS[3], 'MAXLEN', '~', ARGV[4], '*', 'e', 'tile', 'd', cjson.encode(ev))
+return n
+"""
+
+_CLAIM = """
+-- KEYS: queue, running; ARGV: owner, lease ms, key prefix
+local ids = redis.call('ZRANGE', KEYS[1], 0, 0)
+if #ids == 0 then return false end
+local id = ids[1]
+redis.call('ZREM', KEYS[1], id)
+redis.call('SADD', KEYS[2], id)
+redis.call('SET', ARGV[3] .. id .. ':lease', ARGV[1], 'PX', ARGV[2])
+return id
+"""
+
+_RENEW = """
+if redis.call('GET', KEYS[1]) == ARGV[1] then return redis.call('PEXPIRE', KEYS[1], ARGV[2]) end
+return 0
+"""
+
+_RECOVER = """
+-- KEYS: running, queue, lease, record; ARGV: id
+if redis.call('EXISTS', KEYS[3]) == 1 then return 0 end
+if redis.call('SREM', KEYS[1], ARGV[1]) == 0 then return 0 end
+local st = redis.call('HGET', KEYS[4], 'state')
+if st == 'queued' or st == 'setup' or st == 'rendering' then
+  redis.call('ZADD', KEYS[2], redis.call('HGET', KEYS[4], 'score'), ARGV[1])
+  redis.call('HSET', KEYS[4], 'state', 'queued')
+  return 1
+end
+return 0
+"""
+
+
+class JobStore:
+    """Jobs in one Redis; every method is safe to call from any coordinator process."""
+
+    def __init__(self, r: redis.Redis):
+        self.r = r
+        self._set_state = r.register_script(_SET_STATE)
+        self._store_tile = r.register_script(_STORE_TILE)
+        self._claim = r.register_script(_CLAIM)
+        self._renew = r.register_script(_RENEW)
+        self._recover = r.register_script(_RECOVER)
+
+    # -- submitting and reading ------------------------------------------------------------------
+
+    def create(self, spec: JobSpec, limits: Limits) -> str:
+        """Queue a job; raises LimitError when the queue is full."""
+        lo, hi = PRIORITY_RANGE
+        if not lo <= spec.priority <= hi:
+            raise LightnetError(f"priority: must be between {lo} and {hi}, got {spec.priority}")
+        queued = self.r.zcard(QUEUE)
+        if queued >= limits.max_queued_jobs:
+            raise LimitError("max_queued_jobs", "queue",
+                             f"queue: {queued} jobs are queued, the limit max_queued_jobs = {limits.max_queued_jobs}")
+        jid = new_job_id()
+        k = JobKeys(jid)
+        seq = self.r.incr(SEQ)
+        score = -spec.priority * 2.0 ** 40 + seq  # exact in a double: |priority| <= 100, seq < 2^40
+        now = time.time()
+        p = self.r.pipeline(transaction=True)
+        p.hset(k.record, mapping={"spec": json.dumps(asdict(spec)), "state": "queued", "reason": "",
+                                  "created": repr(now), "score": repr(score), "tiles_total": "0",
+                                  "phases": "{}", "requests": "{}", "attempts": "[]", "session": ""})
+        p.xadd(k.events, {"e": "state", "d": json.dumps({"state": "queued", "tiles_done": 0, "tiles_total": 0,
+                                                         "at": now})}, maxlen=MAX_EVENTS, approximate=True)
+        p.zadd(INDEX, {jid: now})
+        p.zadd(QUEUE, {jid: score})
+        p.execute()
+        return jid
+
+    def exists(self, jid: str) -> bool:
+        return isinstance(jid, str) and len(jid) < 64 and bool(self.r.exists(JobKeys(jid).record))
+
+    def raw(self, jid: str) -> dict[str, str] | None:
+        if not isinstance(jid, str) or len(jid) > 64:
+            return None
+        h = self.r.hgetall(JobKeys(jid).record)
+        if not h or b"spec" not in h:
+            return None
+        return {k.decode(): v.decode() for k, v in h.items()}
+
+    def spec(self, jid: str) -> JobSpec | None:
+        h = self.raw(jid)
+        return None if h is None else JobSpec(**json.loads(h["spec"]))
+
+    def get(self, jid: str) -> dict | None:
+        """The job as the API shows it (see docs/http-api.md), or None if unknown."""
+        h = self.raw(jid)
+        if h is None:
+            return None
+        spec = JobSpec(**json.loads(h["spec"]))
+        state = h["state"]
+        total = int(h.get("tiles_total") or 0)
+        done = total if state == "done" else int(self.r.hlen(JobKeys(jid).tiles))
+        requests = json.loads(h.get("requests") or "{}")
+        nodes = [{**n, "requests": int(requests.get(n["name"], 0))} for n in spec.nodes]
+        out = next((n["name"] for n in spec.nodes if n.get("output")), None)
+        return {"id": jid, "state": state, "reason": h.get("reason") or None, "scene": spec.scene,
+                "network": spec.network, "spp": spec.spp, "seed": spec.seed, "width": spec.width,
+                "height": spec.height, "tile_size": spec.tile_size, "aovs": spec.aovs,
+                "placement": spec.placement, "priority": spec.priority,
+                "created": float(h["created"]), "started": float(h["started"]) if h.get("started") else None,
+                "finished": float(h["finished"]) if h.get("finished") else None,
+                "tiles": {"done": done, "total": total}, "phases": json.loads(h.get("phases") or "{}"),
+                "nodes": [{k: v for k, v in n.items() if k != "output"} for n in nodes],
+                "output": out or spec.manifest.get("output", ""),
+                "layers": [n["name"] for n in spec.nodes] if spec.aovs else [],
+                "attempts": json.loads(h.get("attempts") or "[]"), "session": h.get("session") or None}
+
+    def list(self, state: str | None = None, limit: int = 50) -> list[dict]:
+        """Newest first; jobs whose record expired drop out of the index here."""
+        out, gone, start = [], [], 0
+        while len(out) < limit:
+            ids = [i.decode() for i in self.r.zrevrange(INDEX, start, start + 199)]
+            if not ids:
+                break
+            start += len(ids)
+            for jid in ids:
+                j = self.get(jid)
+                if j is None:
+                    gone.append(jid)
+                elif state is None or j["state"] == state:
+                    out.append(j)
+                    if len(out) >= limit:
+                        break
+        if gone:
+            self.r.zrem(INDEX, *gone)
+        return out
+
+    def counts(self) -> dict[str, int]:
+        """Jobs by state (over the listed jobs)."""
+        c = {s: 0 for s in STATES}
+        ids = [i.decode() for i in self.r.zrange(INDEX, 0, -1)]
+        p = self.r.pipeline(transaction=False)
+        for jid in ids:
+            p.hget(JobKeys(jid).record, "state")
+        for st in p.execute() if ids else []:
+            if st is not None and st.decode() in c:
+                c[st.decode()] += 1
+        return c
+
+    # -- driving (the coordinator that holds the lease) ------------------------------------------
+
+    def claim(self, owner: str, lease_ms: int) -> str | None:
+        """Take the first queued job (highest priority, then oldest) and its lease."""
+        jid = self._claim(keys=[QUEUE, RUNNING], args=[owner, lease_ms, f"{ROOT}:job:"])
+        return jid.decode() if jid else None
+
+    def renew(self, jid: str, owner: str, lease_ms: int) -> bool:
+        return bool(self._renew(keys=[JobKeys(jid).lease], args=[owner, lease_ms]))
+
+    def release(self, jid: str, owner: str) -> None:
+        k = JobKeys(jid)
+        if self.r.get(k.lease) == owner.encode():
+            self.r.delete(k.lease)
+        self.r.srem(RUNNING, jid)
+
+    def recover(self) -> list[str]:
+        """Re-queue running jobs whose lease expired (their coordinator died)."""
+        back = []
+        for raw_id in self.r.smembers(RUNNING):
+            jid = raw_id.decode()
+            k = JobKeys(jid)
+            if self._recover(keys=[RUNNING, QUEUE, k.lease, k.record], args=[jid]):
+                back.append(jid)
+                self.event(jid, "state", {"state": "queued", "reason": "its coordinator stopped renewing the "
+                                          "lease; queued again", "at": time.time()})
+        return back
+
+    def set_state(self, jid: str, state: str, owner: str = "", reason: str = "", **fields) -> int:
+        """Move an active job to ``state`` (1), or not: unknown (-1), already finished (0), lease lost (-2)."""
+        k = JobKeys(jid)
+        args = [owner, state, reason, MAX_EVENTS, repr(time.time())]
+        for f, v in fields.items():
+            args += [f, v if isinstance(v, str) else json.dumps(v)]
+        return int(self._set_state(keys=[k.record, k.events, k.lease, k.tiles], args=args))
+
+    def store_tile(self, jid: str, owner: str, index: int, blob: bytes, event: dict) -> int:
+        """Keep a finished tile; the number of tiles now done, or < 0 if the job is no longer ours."""
+        k = JobKeys(jid)
+        return int(self._store_tile(keys=[k.record, k.tiles, k.events, k.lease],
+                                    args=[owner, index, blob, MAX_EVENTS, json.dumps(event)]))
+
+    def tile_indices(self, jid: str) -> set[int]:
+        return {int(i) for i in self.r.hkeys(JobKeys(jid).tiles)}
+
+    def tiles(self, jid: str) -> dict[int, bytes]:
+        return {int(i): v for i, v in self.r.hgetall(JobKeys(jid).tiles).items()}
+
+    def update(self, jid: str, **fields) -> None:
+        self.r.hset(JobKeys(jid).record, mapping={f: v if isinstance(v, str) else json.dumps(v)
+                                                  for f, v in fields.items()})
+
+    def finished(self, jid: str) -> None:
+        """After ``done``/``failed``: drop the tiles (the image is on disk), keep the record a while."""
+        k = JobKeys(jid)
+        p = self.r.pipeline(transaction=False)
+        p.delete(k.tiles, k.lease)
+        p.srem(RUNNING, jid)
+        p.expire(k.record, KEEP_S)
+        p.expire(k.events, KEEP_S)
+        p.execute()
+
+    # -- events ----------------------------------------------------------------------------------
+
+    def event(self, jid: str, kind: str, data: dict) -> None:
+        self.r.xadd(JobKeys(jid).events, {"e": kind, "d": json.dumps(data)}, maxlen=MAX_EVENTS, approximate=True)
+
+    def events(self, jid: str, after: str = "0-0", block_ms: int | None = None,
+               count: int = 500) -> list[tuple[str, str, dict]]:
+        """(id, kind, data) of the events after ``after``; waits up to ``block_ms`` for one."""
+        if block_ms is None:
+            entries = self.r.xrange(JobKeys(jid).events, min=f"({after}" if after != "0-0" else "-", count=count)
+        else:
+            resp = self.r.xread({JobKeys(jid).events: after}, count=count, block=block_ms)
+            entries = resp[0][1] if resp else []
+        out = []
+        for eid, f in entries:
+            try:
+                out.append((eid.decode(), f[b"e"].decode(), json.loads(f[b"d"])))
+            except (KeyError, ValueError):
+                continue
+        return out
+
+    # -- cancelling ------------------------------------------------------------------------------
+
+    def cancel(self, jid: str, reason: str = "cancelled by request") -> bool:
+        """Cancel an active job: its session ends at once (workers drop its bundles), its tiles go.
+
+        Returns False if the job had already finished (nothing changes)."""
+        k = JobKeys(jid)
+        if self.set_state(jid, "cancelled", reason=reason, finished=repr(time.time())) != 1:
+            return False
+        self.r.zrem(QUEUE, jid)
+        sid = self.r.hget(k.record, "session")
+        if sid:
+            end_session(self.r, sid.decode())
+        p = self.r.pipeline(transaction=False)
+        p.delete(k.tiles, k.lease)
+        p.srem(RUNNING, jid)
+        p.expire(k.record, KEEP_CANCELLED_S)
+        p.expire(k.events, KEEP_CANCELLED_S)
+        p.execute()
+        return True
+
+
+def end_session(r: redis.Redis, sid: str) -> None:
+    """End a job's cluster session (idempotent): workers leave it, its keys go."""
+    r.hdel(SESSION_JOBS, sid)
+    S.end(r, sid)

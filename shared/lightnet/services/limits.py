@@ -1,0 +1,74 @@
+"""Limits of the job service: what one job or upload may ask for, configurable per deployment.
+
+Going past a limit is a ``LimitError`` naming the limit and the field, so an HTTP layer can answer
+413 (sizes) or 422 (values) with a message the user can act on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, fields
+
+from ..errors import LightnetError
+
+
+class LimitError(LightnetError):
+    """A request goes past a configured limit; ``too_large`` marks size limits (HTTP 413)."""
+
+    def __init__(self, limit: str, field: str, message: str, too_large: bool = False):
+        self.limit, self.field, self.too_large = limit, field, too_large
+        super().__init__(message)
+
+
+@dataclass
+class Limits:
+    """Per-deployment caps (override with LIGHTNET_LIMITS='{"max_spp": 256}')."""
+
+    max_width: int = 4096
+    max_height: int = 4096
+    max_pixels: int = 4096 * 4096
+    max_spp: int = 4096
+    max_scene_bytes: int = 16 << 20      # the scene document itself
+    max_upload_bytes: int = 256 << 20    # a whole upload: scene plus meshes
+    max_meshes: int = 64
+    max_queued_jobs: int = 1000
+
+    @classmethod
+    def from_env(cls, env: dict | None = None) -> "Limits":
+        raw = (env if env is not None else os.environ).get("LIGHTNET_LIMITS")
+        if not raw:
+            return cls()
+        try:
+            doc = json.loads(raw)
+        except ValueError as exc:
+            raise LightnetError(f"LIGHTNET_LIMITS: not valid JSON ({exc})") from None
+        if not isinstance(doc, dict):
+            raise LightnetError("LIGHTNET_LIMITS: expected a JSON object of limit names to integers")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(doc) - known)
+        if unknown:
+            raise LightnetError(f"LIGHTNET_LIMITS: unknown limit(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        for k, v in doc.items():
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise LightnetError(f"LIGHTNET_LIMITS: {k} must be a positive integer, got {v!r}")
+        return cls(**doc)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def check_value(self, limit: str, field: str, value: int) -> None:
+        cap = getattr(self, limit)
+        if value > cap:
+            raise LimitError(limit, field, f"{field}: {value} exceeds the limit {limit} = {cap}")
+
+    def check_size(self, limit: str, field: str, size: int) -> None:
+        cap = getattr(self, limit)
+        if size > cap:
+            raise LimitError(limit, field, f"{field}: {size} bytes exceeds the limit {limit} = {cap} bytes",
+                             too_large=True)
+
+    def check_resolution(self, width: int, height: int) -> None:
+        self.check_value("max_width", "width", width)
+        self.check_value("max_height", "height", height)
+        self.check_value("max_pixels", "width*height", width * height)

@@ -1,0 +1,160 @@
+"""Scenes that arrive as content (an upload, an inline document), checked and stored by hash.
+
+Nothing here reads a path on this machine that the sender chose: the scene's mesh paths must name
+files that came with it. The files are validated in a private temporary folder with the same
+loader as ``lightnet render`` (every problem with its path), then stored in the cluster's scene
+store (``ln:scene:{sha256}``), where workers fetch them.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path, PurePosixPath
+
+import msgpack
+import redis
+import yaml
+
+from ..distribution import keys
+from ..errors import ValidationError
+from ..scene import load_scene, load_scene_file
+from .limits import Limits
+from .scenestore import MAX_SCENE_BYTES, TTL_S, digest
+
+SCENE_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def _check_name(name: str, field: str, problems: list[str]) -> None:
+    p = PurePosixPath(name)
+    if (not name or len(name) > 255 or p.is_absolute() or ".." in p.parts or "\\" in name or "\0" in name
+            or name != p.as_posix()):
+        problems.append(f"{field}: {name!r} is not a relative path inside the scene folder")
+
+
+def _parse(main: str, text: bytes):
+    try:
+        s = text.decode("utf-8")
+        return json.loads(s) if main.endswith(".json") else yaml.safe_load(s)
+    except (UnicodeDecodeError, ValueError, yaml.YAMLError) as exc:
+        kind = "JSON" if main.endswith(".json") else "YAML"
+        raise ValidationError([f"not valid {kind}: {exc}"], "scene") from None
+
+
+def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
+           width: int | None = None, height: int | None = None) -> dict:
+    """Validate ``files`` (``main`` is the scene document), store them; returns the scene's info.
+
+    ``width``/``height`` override the camera's resolution (a new scene, with its own hash).
+    Raises ValidationError (every problem with its path) or LimitError.
+    """
+    problems: list[str] = []
+    _check_name(main, "scene", problems)
+    if not main.lower().endswith(SCENE_SUFFIXES):
+        problems.append(f"scene: file name {main!r} must end in .yaml, .yml or .json")
+    for name in files:
+        if name != main:
+            _check_name(name, f"files[{name!r}]", problems)
+    if problems:
+        raise ValidationError(problems, "scene")
+    limits.check_size("max_scene_bytes", "scene", len(files[main]))
+    limits.check_size("max_upload_bytes", "upload", sum(len(v) for v in files.values()))
+    limits.check_value("max_meshes", "files", len(files) - 1)
+    doc = _parse(main, files[main])
+    if width is not None or height is not None:
+        cam = doc.get("camera") if isinstance(doc, dict) else None
+        if isinstance(cam, dict):
+            if width is not None:
+                cam["width"] = width
+            if height is not None:
+                cam["height"] = height
+            files = {**files, main: json.dumps(doc).encode()}  # JSON is YAML: the name may stay
+    with tempfile.TemporaryDirectory(prefix="lightnet-upload-") as tmp:
+        root = Path(tmp).resolve()
+        for name, data in files.items():
+            out = root / name
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(data)
+        try:
+            desc = load_scene_file(root / main)
+        except ValidationError as exc:
+            raise ValidationError(exc.problems, "scene") from None
+        used = {main}
+        for i, s in enumerate(desc.shapes):
+            if s.file is None:
+                continue
+            p = Path(s.file).resolve()
+            try:
+                rel = p.relative_to(root).as_posix()
+            except ValueError:
+                rel = None
+            if rel is None or rel not in files:
+                problems.append(f"shapes[{i}].file: must name one of the uploaded files (a path relative "
+                                f"to the scene), got {str(s.file) if rel is None else rel!r}")
+            else:
+                used.add(rel)
+        for name in sorted(set(files) - used):
+            problems.append(f"files[{name!r}]: uploaded but not used by any shape")
+        if problems:
+            raise ValidationError(problems, "scene")
+        w, h = desc.camera.width, desc.camera.height
+        limits.check_resolution(w, h)
+        try:
+            load_scene(root / main)  # meshes parse, the scene compiles
+        except ValidationError as exc:
+            raise ValidationError(exc.problems, "scene") from None
+        except Exception as exc:  # noqa: BLE001 - a mesh the mesh loader cannot read
+            raise ValidationError([f"files: a mesh could not be loaded ({type(exc).__name__}: {exc})"], "scene") from None
+    d = digest(files, main)
+    key = keys.scene(d)
+    if not r.expire(key, TTL_S):
+        r.set(key, msgpack.packb({"main": main, "files": files}, use_bin_type=True), ex=TTL_S)
+    return _info(d, main, files, doc)
+
+
+def _info(d: str, main: str, files: dict[str, bytes], doc) -> dict:
+    cam = doc.get("camera", {}) if isinstance(doc, dict) else {}
+    shapes = doc.get("shapes", []) if isinstance(doc, dict) else []
+    return {"id": d, "main": main, "bytes": sum(len(v) for v in files.values()),
+            "files": [{"name": n, "bytes": len(files[n])} for n in [main] + sorted(set(files) - {main})],
+            "camera": {"width": int(cam.get("width", 0)), "height": int(cam.get("height", 0))},
+            "shapes": len(shapes) if isinstance(shapes, list) else 0, "meshes": len(files) - 1}
+
+
+def stored_files(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]] | None:
+    """The main file name and the files of stored scene ``d``, or None if it is not stored."""
+    if not (len(d) == 64 and all(c in "0123456789abcdef" for c in d)):
+        return None
+    raw = r.get(keys.scene(d))
+    if raw is None or len(raw) > MAX_SCENE_BYTES:
+        return None
+    try:
+        doc = msgpack.unpackb(raw, raw=False, max_bin_len=MAX_SCENE_BYTES, max_map_len=10000)
+        main, files = doc["main"], doc["files"]
+        if not (isinstance(main, str) and isinstance(files, dict) and main in files):
+            return None
+    except Exception:  # noqa: BLE001 - a malformed record is as good as none
+        return None
+    return main, files
+
+
+def scene_info(r: redis.Redis, d: str) -> dict | None:
+    """What ``intake`` answered for stored scene ``d`` (None if unknown)."""
+    got = stored_files(r, d)
+    if got is None:
+        return None
+    main, files = got
+    try:
+        doc = _parse(main, files[main])
+    except ValidationError:
+        doc = {}
+    return _info(d, main, files, doc)
+
+
+def derive(r: redis.Redis, d: str, limits: Limits, width: int | None, height: int | None) -> dict:
+    """Stored scene ``d`` at another resolution (stored as its own scene)."""
+    got = stored_files(r, d)
+    if got is None:
+        raise KeyError(d)
+    main, files = got
+    return intake(r, files, main, limits, width, height)
