@@ -1,0 +1,172 @@
+"""Secrets: a Redis password never shows in logs, errors or `ps`; it may come from the URL, the
+environment or a file; TLS (rediss://) against a redis-server with a self-signed certificate."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import redis
+
+from lightnet.distribution.link import ClusterError, connect, redact, without_password
+from lightnet.services.coordinator import Coordinator
+
+from .helpers import REDIS_SERVER, Workers, cluster, embedded, free_port, manifest, max_rel_diff, scene_file, settings
+
+PW = "s3cret-Pa55word-do-not-print"
+
+
+def test_redact_and_strip():
+    cases = {
+        f"redis://:{PW}@h:1/0": ("redis://:***@h:1/0", "redis://h:1/0"),
+        f"redis://lightop:{PW}@h:1/0": ("redis://lightop:***@h:1/0", "redis://lightop@h:1/0"),
+        f"rediss://u:{PW}@h/0?ssl_ca_certs=/ca.pem": ("rediss://u:***@h/0?ssl_ca_certs=/ca.pem",
+                                                       "rediss://u@h/0?ssl_ca_certs=/ca.pem"),
+        f"redis://h/0?password={PW}&db=1": ("redis://h/0?password=***&db=1", "redis://h/0?db=1"),
+        f"unix:///run/redis.sock?password={PW}": ("unix:///run/redis.sock?password=***", "unix:///run/redis.sock"),
+        "redis://h:1/0": ("redis://h:1/0", "redis://h:1/0"),
+    }
+    for url, (red, stripped) in cases.items():
+        assert redact(url) == red
+        assert without_password(url) == (stripped, None if stripped == url else PW)
+    assert without_password("redis://:p%40ss@h/0") == ("redis://h/0", "p@ss")   # URL-encoded
+
+
+def _start_redis(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, int]:
+    port = free_port()
+    p = subprocess.Popen([REDIS_SERVER, "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
+                          "--dir", str(tmp_path), *[a.replace("{port}", str(port)) for a in args]],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return p, port
+
+
+def _wait(client: redis.Redis, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            client.ping()
+            return
+        except redis.ConnectionError:
+            if proc.poll() is not None:
+                raise RuntimeError("redis-server exited")
+            time.sleep(0.05)
+    raise RuntimeError("redis-server did not start")
+
+
+@pytest.fixture
+def secured(tmp_path):
+    if not Path(REDIS_SERVER).exists():
+        pytest.skip("redis-server not installed")
+    proc, port = _start_redis(tmp_path, "--port", "{port}", "--requirepass", PW)
+    _wait(redis.Redis(port=port, password=PW), proc)
+    yield port
+    proc.kill()
+    proc.wait(10)
+
+
+def _cmdline(pid: int) -> str:
+    return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+
+
+def test_password_in_the_url_never_shows(secured, tmp_path, monkeypatch):
+    monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD", raising=False)
+    url = f"redis://:{PW}@127.0.0.1:{secured}/0"
+    w = Workers(url, tmp_path)
+    try:
+        p = w.start("lightop", "--network", "pw-url")
+        w.wait_alive(redis.Redis(port=secured, password=PW), "lightop", [p.name])
+        # `ps`: the worker re-executed itself with the password moved to its environment
+        cmd = _cmdline(p.pid)
+        assert PW not in cmd and f"127.0.0.1:{secured}" in cmd, cmd
+        m = manifest("pw-url", {"d": {"op": "direct", "placement": "cluster"}}, "d")
+        sp, st = scene_file(tmp_path, 16), settings()
+        res, _ = cluster(url, sp, m, st)
+        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
+        log = p.log.read_text()
+        assert "serving" in log and PW not in log
+        # Errors name the server, never the password
+        bad = f"redis://:wrong-{PW}@127.0.0.1:{secured}/0"
+        with pytest.raises(ClusterError) as e:
+            Coordinator(bad, local_renderer=True, notice=None).open(None, m, st, sp)
+        assert "***" in str(e.value) and PW not in str(e.value)
+        with pytest.raises(ClusterError) as e:
+            connect(f"http://:{PW}@h/0")
+        assert PW not in str(e.value)
+    finally:
+        w.stop_all()
+
+
+def test_password_from_the_environment_or_a_file(secured, tmp_path, monkeypatch):
+    url = f"redis://127.0.0.1:{secured}/0"
+    m = manifest("pw-env", {"d": {"op": "direct", "placement": "cluster"}}, "d")
+    sp, st = scene_file(tmp_path, 16), settings()
+    ref = embedded(sp, m, st)
+    pwfile = tmp_path / "redis-password"
+    pwfile.write_text(PW + "\n")
+    pwfile.chmod(0o600)
+    w = Workers(url, tmp_path)
+    try:
+        monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD", raising=False)
+        p1 = w.start("lightop", "--network", "pw-env", "--redis-password-file", str(pwfile))
+        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", PW)
+        p2 = w.start("lightop", "--network", "pw-env")
+        w.wait_alive(redis.Redis(port=secured, password=PW), "lightop", [p1.name, p2.name])
+        res, _ = cluster(url, sp, m, st)    # this process: the password from the environment
+        assert max_rel_diff(res.image, ref) <= 1e-5
+        monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD")
+        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD_FILE", str(pwfile))
+        res, _ = cluster(url, sp, m, st)    # and from the file
+        assert max_rel_diff(res.image, ref) <= 1e-5
+        monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD_FILE")
+        with pytest.raises(ClusterError, match="cannot reach Redis"):    # no password at all: a clear error
+            cluster(url, sp, m, st)
+        for p in (p1, p2):
+            assert PW not in _cmdline(p.pid) and PW not in p.log.read_text()
+    finally:
+        w.stop_all()
+
+
+def _certificates(d: Path) -> tuple[Path, Path, Path]:
+    """A CA and a server certificate for 127.0.0.1 it signed, made here with openssl."""
+    def run(*args):
+        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=d)
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.crt", "-days", "1",
+        "-subj", "/CN=lightnet-test-ca")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr",
+        "-subj", "/CN=127.0.0.1")
+    (d / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
+    run("x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key", "-CAcreateserial",
+        "-out", "server.crt", "-days", "1", "-extfile", "ext.cnf")
+    return d / "ca.crt", d / "server.crt", d / "server.key"
+
+
+def test_tls_rediss_with_a_self_signed_certificate(tmp_path, monkeypatch):
+    if not Path(REDIS_SERVER).exists() or shutil.which("openssl") is None:
+        pytest.skip("needs redis-server and openssl")
+    ca, crt, key = _certificates(tmp_path)
+    proc, port = _start_redis(tmp_path, "--port", "0", "--tls-port", "{port}", "--tls-cert-file", str(crt),
+                              "--tls-key-file", str(key), "--tls-ca-cert-file", str(ca),
+                              "--tls-auth-clients", "no", "--requirepass", PW)
+    url = f"rediss://127.0.0.1:{port}/0?ssl_ca_certs={ca}"
+    monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", PW)
+    w = Workers(url, tmp_path)
+    try:
+        _wait(connect(url), proc)
+        # The same port without TLS, and TLS without trusting the CA, are refused.
+        with pytest.raises(redis.ConnectionError):
+            redis.Redis(port=port, password=PW, socket_timeout=2, socket_connect_timeout=2).ping()
+        with pytest.raises(redis.ConnectionError):
+            connect(f"rediss://127.0.0.1:{port}/0").ping()
+        p = w.start("lightop", "--network", "tls")
+        w.wait_alive(connect(url), "lightop", [p.name])
+        m = manifest("tls", {"d": {"op": "direct", "placement": "cluster"}}, "d")
+        sp, st = scene_file(tmp_path, 16), settings()
+        res, _ = cluster(url, sp, m, st)
+        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
+    finally:
+        w.stop_all()
+        proc.kill()
+        proc.wait(10)
