@@ -27,3 +27,18 @@ class Chunks(LightOp):
     def compute(self, requests):
         assert self.order == sorted(self.order)
         return np.tile(self.total, (len(requests), 1)) * (1 + requests.material[:, None] * 0)
+
+
+POISON = np.uint64(1 << 40)   # requests with sample ids from here on make test_poisonable raise
+
+
+@register("test_poisonable")
+class Poisonable(LightOp):
+    """Radiance = f(sample_id), except that a bundle holding a sample id >= POISON raises: input that
+    passes every check and still fails the op on every attempt."""
+
+    def compute(self, requests):
+        if (requests.sample_id >= POISON).any():
+            raise RuntimeError("poisoned request")
+        s = (requests.sample_id % np.uint64(1000)).astype(float) / 1000.0
+        return np.stack([s, 1 - s, 0.5 + 0 * s], axis=1)

@@ -19,6 +19,7 @@ from lightnet.network import build_network
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 
+from . import plugin_ops
 from .helpers import (FAST, RedisServer, cluster, embedded, manifest, max_rel_diff, scene_file, settings,
                       wait_until)
 
@@ -133,7 +134,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
     w = workers_factory(redis_server.url)
     proc = w.start("lightop", "--network", "poison")
     w.wait_alive(redis_server.client(), "lightop", [proc.name])
-    m = manifest("poison", {"d": {"op": "direct", **C}}, "d")
+    m = manifest("poison", {"d": {"op": "test_poisonable", **C}}, "d")
     sp = scene_file(tmp_path, 24)
     st = settings()
     scene = load_scene(sp)
@@ -154,8 +155,8 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
                           np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
         foreign = Header("request", "another-network", "d", "x:1", reply_to=k.reply("x"))
         r.xadd(stream, {b"b": encode(foreign, b.arrays())})
-        # decodes fine, but material 999 makes the op fail on every attempt
-        bad = RequestBundle(b.position, b.normal, b.wo, np.full(n, 999, np.int32), b.sample_id)
+        # passes every check, but the op fails on it at every attempt
+        bad = RequestBundle(b.position, b.normal, b.wo, b.material, b.sample_id + plugin_ops.POISON)
         ch = Channel(r, k, "poison", reply_timeout=60)
         fut = ch.send(stream, "d", bad.arrays(), n)
         with pytest.raises(ClusterError, match="failed 3 times"):
@@ -165,7 +166,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
         assert len(reasons) == 4, reasons
         assert sum("undecodable bundle" in x for x in reasons) == 2
         assert any("another-network/d reached poison/d" in x for x in reasons)
-        assert any("failed 3 times" in x and "IndexError" in x for x in reasons)
+        assert any("failed 3 times" in x and "RuntimeError: poisoned request" in x for x in reasons)
         assert r.xlen(stream) == 0      # nothing left behind, nothing stuck
         # the worker is still up and serves the next frame correctly
         fut = ch.send(stream, "d", b.arrays(), n)
