@@ -64,14 +64,31 @@ def new_id() -> str:
 
 def encode(header: Header, arrays: dict[str, np.ndarray] | None = None, meta: dict | None = None) -> bytes:
     """Pack a header, named arrays and small plain metadata into one message."""
-    wire = {}
-    for name, a in (arrays or {}).items():
+    # The same msgpack document as packb({"v", "h", "a": {name: {dtype, shape, data}}, "m"}) would
+    # give, framed by hand: each array's buffer is copied once, straight into the message (packb
+    # copied every buffer twice and regrew its output: 0.8 ms for an 8192-request bundle).
+    arrays = arrays or {}
+    if len(arrays) > 0xFFFF:
+        raise CodecError(f"a: {len(arrays)} arrays, at most 65535")
+    parts = [b"\x84", _PACK("v"), _PACK(VERSION), _PACK("h"), _PACK({k: getattr(header, k) for k in Header._FIELDS}),
+             _PACK("a"), bytes([0x80 | len(arrays)]) if len(arrays) < 16 else b"\xde" + len(arrays).to_bytes(2, "big")]
+    for name, a in arrays.items():
         a = np.asarray(a)
         le = a.dtype.newbyteorder("<") if a.dtype.byteorder not in ("|", "<", "=") else a.dtype
         a = np.ascontiguousarray(a, dtype=le)
-        wire[name] = {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
-    doc = {"v": VERSION, "h": {k: getattr(header, k) for k in Header._FIELDS}, "a": wire, "m": meta or {}}
-    return msgpack.packb(doc, use_bin_type=True)
+        parts += [_PACK(name), _ARRAY_MAP, _PACK(a.dtype.str), _SHAPE, _PACK(list(a.shape)), _DATA,
+                  b"\xc6" + a.nbytes.to_bytes(4, "big"), memoryview(a).cast("B") if a.nbytes else b""]
+    parts += [_PACK("m"), _PACK(meta or {})]
+    return sign(b"".join(parts))  # tagged when a cluster key is set
+
+
+def _PACK(obj) -> bytes:
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+_ARRAY_MAP = b"\x83" + _PACK("dtype")   # {"dtype": ..., "shape": ..., "data": bin32}
+_SHAPE = _PACK("shape")
+_DATA = _PACK("data")
 
 
 def decode(raw: Any, max_bytes: int = DEFAULT_MAX_BYTES) -> Message:

@@ -16,6 +16,7 @@ import redis
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
+from redis.connection import Encoder, PythonRespSerializer
 from ..errors import LightnetError
 
 ConnectionErrors = (redis.ConnectionError, redis.TimeoutError)
@@ -81,7 +82,15 @@ def connect(url: str, socket_timeout: float = 15.0) -> redis.Redis:
         url, decode_responses=False, socket_timeout=socket_timeout, socket_connect_timeout=3.0,
         socket_read_size=1 << 20,  # bundles are hundreds of kB: fewer, larger reads
         retry=Retry(ExponentialBackoff(cap=0.5, base=0.02), 4),
-        retry_on_error=[redis.ConnectionError, redis.TimeoutError], health_check_interval=30)
+        retry_on_error=[redis.ConnectionError, redis.TimeoutError], health_check_interval=30,
+        command_packer=_PACKER)
+
+
+# Replies are parsed by hiredis (a dependency) when installed, but commands are packed by redis-py's
+# Python packer: it hands large arguments (bundles) to the socket as they are, where hiredis's packer
+# copies every bundle into one new buffer first (measured: 1.2 against 0.3 ms for a 720 kB XADD).
+# Stateless, so one instance serves every connection.
+_PACKER = PythonRespSerializer(6000, Encoder("utf-8", "strict", False).encode)
 
 
 class Backoff:

@@ -56,7 +56,8 @@ class ClusterPlacement:
     """Makes nodes for one process of a session (``hosted``: nodes this process serves itself)."""
 
     def __init__(self, scene, manifest: Manifest, keys: SessionKeys, channel: Channel, options: ClusterOptions,
-                 hosted: set[str] | None = None, roots: list[str] | None = None, embedded_mux: bool = False):
+                 hosted: set[str] | None = None, roots: list[str] | None = None, embedded_mux: bool = False,
+                 gate=None):
         self.scene = scene
         self.manifest = manifest
         self.keys = keys
@@ -64,6 +65,7 @@ class ClusterPlacement:
         self.options = options
         self.hosted = set(hosted or ())
         self.embedded_mux = embedded_mux
+        self.gate = gate  # overlap.Gate of the renderer's tile threads, given to every proxy
         self.need = needed(manifest, roots or list(manifest.nodes), self.hosted)
         self.proxies: list[LightOp] = []
 
@@ -72,6 +74,7 @@ class ClusterPlacement:
             return Unused(spec.name)
         if spec.placement == "cluster" and spec.name not in self.hosted:
             op = self.proxy(spec)
+            op.gate = self.gate
             self.proxies.append(op)
             return op
         return make_local_node(self.scene, spec, inputs, ctx)

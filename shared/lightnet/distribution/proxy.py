@@ -34,8 +34,13 @@ class _Remote(LightOp):
     def setup_tasks(self) -> int:
         return 0
 
+    gate = None   # an overlap.Gate: the calling thread gives its CPU token back while it waits
+
     def compute(self, requests: RequestBundle) -> np.ndarray:
-        return self._batcher.compute(requests)
+        if self.gate is None:
+            return self._batcher.compute(requests)
+        with self.gate.waiting():
+            return self._batcher.compute(requests)
 
     def close(self) -> None:
         self._batcher.close()

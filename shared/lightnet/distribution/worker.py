@@ -1,9 +1,9 @@
 """The consumer-group loop every lightnet worker runs (LightOp hosts, muxes, renderers).
 
 Guarantees, in Redis terms:
-  * an entry is acknowledged (XACK) and deleted (XDEL) by the same Lua script that writes its
-    reply, after it (a failing write stops the script before the ack), so a worker that dies
-    before replying leaves the entry pending, never lost;
+  * an entry is acknowledged (XACK) and deleted (XDEL) only after its reply was written (a failing
+    write leaves it unacknowledged), so a worker that dies before replying leaves the entry
+    pending, never lost; dead letters and their error replies go with the ack in one Lua script;
   * entries pending longer than ``idle_ms`` belong to a dead consumer: any worker reclaims them
     with XAUTOCLAIM and redoes them (live workers keep their own entries fresh with XCLAIM JUSTID,
     so slow work is not stolen);
@@ -217,13 +217,25 @@ class StreamWorker:
         self._add_then_ack(keys=[d.stream] + [a[0] for a in adds], args=args)
 
     def _commit(self, d: Delivery, reply: Reply) -> None:
+        # The reply first, then ack + delete in one round trip, only once the reply is written. Not
+        # the Lua script of _ack_with: copying a bundle through Lua cost Redis 0.45 ms against 0.05 ms
+        # for a plain XADD. A worker dying between the two leaves the entry pending: it is redone and
+        # the caller drops the second reply (by bundle id), as for any redone bundle.
         backoff = Backoff()
-        adds = [] if reply is None else [(reply[0], self.reply_maxlen, True, {b"b": reply[1]})]
+        written = reply is None
         for _ in range(8):
             if self._stop.is_set() and _ > 0:
                 return
             try:
-                self._ack_with(d, adds)
+                if not written:
+                    # NOMKSTREAM: a reply stream deleted with its caller (or session) is not recreated.
+                    self.r.xadd(reply[0], {b"b": reply[1]}, maxlen=self.reply_maxlen, approximate=True,
+                                nomkstream=True)
+                    written = True
+                p = self.r.pipeline(transaction=False)
+                p.xack(d.stream, GROUP, d.entry_id)
+                p.xdel(d.stream, d.entry_id)
+                p.execute()
                 return
             except ConnectionErrors:
                 backoff.sleep(self._stop)

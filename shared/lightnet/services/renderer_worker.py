@@ -16,12 +16,15 @@ import numpy as np
 
 from ..distribution.codec import Header, encode
 from ..distribution.link import ClusterError
+from ..distribution.overlap import Gate
 from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, PermanentError, StreamWorker
 from ..render import Renderer, Tile
 from .base import Joined, ServiceWorker
 
 log = logging.getLogger("lightnet.renderer")
+
+OVERLAP = 2   # tiles in progress per renderer thread when the network has remote nodes
 
 
 def encode_tile(frame: int, tile: Tile) -> bytes:
@@ -52,6 +55,7 @@ class RendererSession(Joined):
         self.stream_worker: StreamWorker | None = None
         self.network = None
         self.renderer = None
+        self.gate: Gate | None = None
         self._thread = threading.Thread(target=self._start, name=f"renderer-{rec.session}", daemon=True)
         self._thread.start()
 
@@ -65,13 +69,18 @@ class RendererSession(Joined):
             t0 = time.perf_counter()
             scene = self.scene()
             roots = list(self.manifest.nodes) if self.settings.aovs else [self.manifest.output]
-            placement = ClusterPlacement(scene, self.manifest, k, self.channel(), self.options, roots=roots)
+            threads = self.worker.threads or self.settings.threads
+            # OVERLAP tiles per thread, computing on at most `threads` at once: a tile waiting for
+            # remote lighting gives its token to one that traces camera rays (overlap.py).
+            self.gate = Gate(threads)
+            placement = ClusterPlacement(scene, self.manifest, k, self.channel(), self.options, roots=roots,
+                                         gate=self.gate)
             self.network = placement.build(memo=self.settings.aovs, seed=self.settings.seed)
             self.network.setup()
             self.renderer = Renderer(scene, self.network, self.settings)
-            threads = self.worker.threads or self.settings.threads
+            tiles_at_once = threads * OVERLAP if placement.proxies else threads
             self.stream_worker = StreamWorker(
-                r, self.worker.id, lambda: [k.tiles], self._tile, k.dead, threads=threads, prefetch=0,
+                r, self.worker.id, lambda: [k.tiles], self._tile, k.dead, threads=tiles_at_once, prefetch=0,
                 idle_ms=self.options.idle_ms, max_deliveries=self.options.max_deliveries, name="renderer").start()
             r.hset(k.ready, f"renderer:{self.worker.id}",
                    json.dumps({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
@@ -87,7 +96,8 @@ class RendererSession(Joined):
     def _tile(self, d: Delivery):
         cam = self.renderer.scene.camera
         frame, tile = decode_tile(d.fields.get(b"t"), cam.width, cam.height)
-        res = self.renderer.render_tile(tile)
+        with self.gate.hold():
+            res = self.renderer.render_tile(tile)
         arrays = {"rgb": res.rgb, **{f"aov:{name}": np.asarray(v) for name, v in res.aovs.items()}}
         meta = {"frame": frame, "index": tile.index, "camera_rays": res.camera_rays, "requests": res.requests,
                 "seconds": res.seconds, "worker": self.worker.id}
