@@ -63,10 +63,12 @@ def main() -> int:
     sp.write_text(yaml.safe_dump(doc))
     scene = load_scene(sp)
     g = np.random.default_rng(0)
-    b = RequestBundle(g.normal(size=(n, 3)), g.normal(size=(n, 3)), g.normal(size=(n, 3)),
+    def unit(v):
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+    b = RequestBundle(g.normal(size=(n, 3)), unit(g.normal(size=(n, 3))), unit(g.normal(size=(n, 3))),
                       np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
     os.environ["PYTHONPATH"] = os.pathsep.join([str(BENCH), str(REPO / "shared"), os.environ.get("PYTHONPATH", "")])
-    rows = []
+    rows: list = []
     with LocalCluster(workers=max(a.workers), extra_args=["--import", "broker"]) as c:
         r = connect(c.url)
         for k in a.workers:
@@ -87,6 +89,7 @@ def main() -> int:
                         op.compute(b)
                         count[0] += 1
                 cpu0 = _redis_cpu(r)
+                procs0 = _proc_cpus(c)
                 t0 = time.perf_counter()
                 ts = [threading.Thread(target=drive) for _ in range(a.threads)]
                 for t in ts:
@@ -95,7 +98,9 @@ def main() -> int:
                     t.join()
                 wall = time.perf_counter() - t0
                 cpu = (_redis_cpu(r) - cpu0) / wall
-                rows.append((k, count[0] / wall, count[0] * n / wall, ch.stats.bytes_out / wall / 1e6, cpu))
+                procs1 = _proc_cpus(c)
+                per = {p: (procs1[p] - procs0[p]) / max(count[0], 1) * 1e3 for p in procs0}
+                rows.append((k, count[0] / wall, count[0] * n / wall, ch.stats.bytes_out / wall / 1e6, cpu, per))
                 net.close()
                 ch.close()
             finally:
@@ -111,15 +116,34 @@ def main() -> int:
           f"W={opts.window}, {a.threads} client threads, {a.seconds:.0f}s, {os.cpu_count()} cores\n")
     print(f"{'workers':>8s}{'bundles/s':>12s}{'requests/s':>14s}{'MB/s out':>10s}{'Redis CPU':>11s}"
           f"{'ceiling bundles/s':>19s}{'ceiling requests/s':>20s}")
-    for k, bps, rps, mbs, cpu in rows:
+    for k, bps, rps, mbs, cpu, _ in rows:
         ceil = bps / max(cpu, 1e-3)
         print(f"{k:8d}{bps:12.0f}{rps:14.0f}{mbs:10.1f}{cpu * 100:10.0f}%{ceil:19.0f}{ceil * n:20.0f}")
+    print(f"\nCPU ms per bundle (round trip: request out, reply back), by process:")
+    print(f"{'workers':>8s}{'client':>9s}{'workers':>9s}{'redis':>9s}{'total':>9s}")
+    for k, *_, per in rows:
+        w = sum(v for p, v in per.items() if p.startswith("worker"))
+        print(f"{k:8d}{per['client']:9.3f}{w:9.3f}{per['redis']:9.3f}{per['client'] + w + per['redis']:9.3f}")
     best = max(rows, key=lambda x: x[1])
+    best = best[:5]
     ceil_rps = best[1] / max(best[4], 1e-3) * n
     print(f"\none pathtrace worker consumes {per_worker:,.0f} requests/s (embedded, 1 thread, this machine)")
     print(f"measured: {best[2]:,.0f} requests/s through Redis = {best[2] / per_worker:.0f} workers' worth")
     print(f"extrapolated Redis ceiling: {ceil_rps:,.0f} requests/s = about {ceil_rps / per_worker:.0f} pathtrace workers")
     return 0
+
+
+def _proc_cpus(c) -> dict[str, float]:
+    """CPU seconds so far of this process (client), the workers and redis-server, from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def cpu(pid: int) -> float:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / tick
+    out = {"client": cpu(os.getpid()), "redis": cpu(c.procs[0].pid)}
+    for i, p in enumerate(c.procs[1:]):
+        out[f"worker{i}"] = cpu(p.pid)
+    return out
 
 
 def _redis_cpu(r) -> float:
