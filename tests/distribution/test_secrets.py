@@ -170,3 +170,54 @@ def test_tls_rediss_with_a_self_signed_certificate(tmp_path, monkeypatch):
         w.stop_all()
         proc.kill()
         proc.wait(10)
+
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "security.md"
+
+
+def test_the_acl_users_of_docs_security_render_a_frame(tmp_path, monkeypatch):
+    if not Path(REDIS_SERVER).exists():
+        pytest.skip("redis-server not installed")
+    rules = [line.split() for line in DOCS.read_text().splitlines() if line.startswith("ACL SETUSER ")]
+    roles = [r[2] for r in rules if r[2] != "default"]
+    assert roles == ["lightop", "mux", "renderer", "coordinator"]
+    proc, port = _start_redis(tmp_path, "--port", "{port}")
+    try:
+        admin = redis.Redis(port=port)
+        _wait(admin, proc)
+        for rule in rules:   # the default user goes off last
+            admin.execute_command(*[w.replace("CHANGE-ME-", "test-pw-") for w in rule])
+        with pytest.raises(redis.AuthenticationError):
+            redis.Redis(port=port).ping()
+        url = {role: f"redis://{role}@127.0.0.1:{port}/0" for role in roles}
+        pools = []
+
+        def start(role, kind, *args):
+            monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", f"test-pw-{role}")
+            w = Workers(url[role], tmp_path)
+            pools.append(w)
+            return w.start(kind, *args)
+        procs = [start("lightop", "lightop") for _ in range(2)] + [start("renderer", "renderer"), start("mux", "mux")]
+        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", "test-pw-coordinator")
+        watch = connect(url["coordinator"])
+        pools[0].wait_alive(watch, "lightop", [p.name for p in procs[:2]])
+        pools[0].wait_alive(watch, "renderer", [procs[2].name])
+        pools[0].wait_alive(watch, "mux", [procs[3].name])
+        m = manifest("acl", {"pm": {"op": "photonmap", "placement": "cluster", "replicas": 2,
+                                    "params": {"map": "global", "photons": 20000, "chunk_size": 4000, "k": 20}}},
+                     "pm")
+        sp, st = scene_file(tmp_path, 16), settings()
+        res, coord = cluster(url["coordinator"], sp, m, st, local_renderer=False, mux="service")
+        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
+        assert coord.last_report["renderers"]            # the renderer service rendered it
+        assert "pm:mux" in coord.last_report["lighting"]  # through the mux service
+        assert sum(v.get("ran", 0) for v in coord.last_report["lighting"].values()) == 5   # chunks fanned out
+        for p in procs:
+            assert p.poll() is None
+            log = p.log.read_text()
+            assert "NOPERM" not in log and "no permissions" not in log, log[-3000:]
+    finally:
+        for w in pools:
+            w.stop_all()
+        proc.kill()
+        proc.wait(10)

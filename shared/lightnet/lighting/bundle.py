@@ -57,20 +57,25 @@ class RequestBundle:
             lo, hi = int(a.min()), int(a.max())
             if lo < 0 or hi >= size:
                 out.append(f"{f}: values must be in [0, {size}) (the {table} table), got min {lo} max {hi}")
+        finite = {}
         for f in self.FINITE_FIELDS:
             a = getattr(self, f)
-            if not np.isfinite(a).all():
+            finite[f] = bool(np.isfinite(a).all())
+            if not finite[f]:
                 bad = int(np.count_nonzero(~np.isfinite(a).all(axis=-1) if a.ndim > 1 else ~np.isfinite(a)))
                 out.append(f"{f}: values must be finite, {bad} of {len(a)} rows are not")
         for f in self.UNIT_FIELDS:
             a = getattr(self, f)
-            if not len(a) or not np.isfinite(a).all():
+            if not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
                 continue
-            length = np.sqrt(np.einsum("ij,ij->i", a, a))
-            off = np.abs(length - 1.0)
-            if off.max() > self.UNIT_TOLERANCE:
-                out.append(f"{f}: vectors must have unit length, got lengths from {length.min():.6g} "
-                           f"to {length.max():.6g} ({int(np.count_nonzero(off > self.UNIT_TOLERANCE))} rows off)")
+            # | |v|^2 - 1 | <= 2 tol is | |v| - 1 | <= tol to first order: no square root unless it fails
+            sq = np.einsum("ij,ij->i", a, a)
+            if np.abs(sq - 1.0).max() > 2 * self.UNIT_TOLERANCE:
+                length = np.sqrt(sq)
+                off = np.abs(length - 1.0) > self.UNIT_TOLERANCE
+                if off.any():
+                    out.append(f"{f}: vectors must have unit length, got lengths from {length.min():.6g} "
+                               f"to {length.max():.6g} ({int(np.count_nonzero(off))} rows off)")
         return out
 
     @classmethod
