@@ -12,11 +12,13 @@ import re
 import threading
 import time
 
+from urllib.parse import unquote
+
 import redis
 from redis.backoff import ExponentialBackoff
+from redis.connection import Encoder, PythonRespSerializer
 from redis.retry import Retry
 
-from redis.connection import Encoder, PythonRespSerializer
 from ..errors import LightnetError
 
 ConnectionErrors = (redis.ConnectionError, redis.TimeoutError)
@@ -77,9 +79,10 @@ def password_from_env() -> str | None:
 def connect(url: str, socket_timeout: float = 15.0) -> redis.Redis:
     """A client for ``redis://host:port/db``; thread-safe (a pool), bytes in and out."""
     if not url.startswith(("redis://", "rediss://", "unix://")):
-        raise ClusterError(f"cluster URL must start with redis://, rediss:// or unix://, got {url!r}")
+        raise ClusterError(f"cluster URL must start with redis://, rediss:// or unix://, got {redact(url)!r}")
+    # A password in the URL wins (redis-py lets URL options override keywords).
     return redis.Redis.from_url(
-        url, decode_responses=False, socket_timeout=socket_timeout, socket_connect_timeout=3.0,
+        url, password=password_from_env(), decode_responses=False, socket_timeout=socket_timeout, socket_connect_timeout=3.0,
         socket_read_size=1 << 20,  # bundles are hundreds of kB: fewer, larger reads
         retry=Retry(ExponentialBackoff(cap=0.5, base=0.02), 4),
         retry_on_error=[redis.ConnectionError, redis.TimeoutError], health_check_interval=30,

@@ -6,7 +6,6 @@ The renderer is the embedded one, unchanged: it gets a network whose cluster nod
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -15,11 +14,13 @@ import msgpack
 import numpy as np
 
 from ..distribution.codec import Header, encode
+from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.link import ClusterError
 from ..distribution.overlap import Gate
 from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, PermanentError, StreamWorker
 from ..render import Renderer, Tile
+from . import session as S
 from .base import Joined, ServiceWorker
 
 log = logging.getLogger("lightnet.renderer")
@@ -28,13 +29,17 @@ OVERLAP = 2   # tiles in progress per renderer thread when the network has remot
 
 
 def encode_tile(frame: int, tile: Tile) -> bytes:
-    return msgpack.packb([frame, tile.index, tile.x0, tile.y0, tile.x1, tile.y1])
+    return sign(msgpack.packb([frame, tile.index, tile.x0, tile.y0, tile.x1, tile.y1]))
 
 
 def decode_tile(raw, width: int, height: int) -> tuple[int, Tile]:
     """A (frame, tile) from the stream, checked against the camera."""
-    if not isinstance(raw, bytes) or len(raw) > 256:
+    if not isinstance(raw, bytes) or len(raw) > 320:
         raise PermanentError("tile: expected a short msgpack array")
+    try:
+        raw = bytes(verify(raw, "tile"))
+    except IntegrityError as exc:
+        raise PermanentError(str(exc)) from None
     try:
         v = msgpack.unpackb(raw, max_array_len=8, max_map_len=0, max_str_len=0, max_bin_len=0)
     except Exception as exc:
@@ -83,13 +88,13 @@ class RendererSession(Joined):
                 r, self.worker.id, lambda: [k.tiles], self._tile, k.dead, threads=tiles_at_once, prefetch=0,
                 idle_ms=self.options.idle_ms, max_deliveries=self.options.max_deliveries, name="renderer").start()
             r.hset(k.ready, f"renderer:{self.worker.id}",
-                   json.dumps({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
+                   S.ready_report({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
                                "setup_seconds": time.perf_counter() - t0, "threads": threads}))
         except Exception as exc:
             log.exception("renderer setup failed")
             try:
                 self.worker.r.hset(self.keys.ready, f"renderer:{self.worker.id}",
-                                   json.dumps({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
+                                   S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
             except Exception:
                 pass
 
