@@ -115,3 +115,11 @@ def test_a_world_radius_in_a_scene_modelled_in_centimetres_is_reported(tmp_path)
     rel = photon_op(sc, map="caustic", photons=200_000, k=100, max_radius={"scene": 0.05})
     assert "sparse" not in codes(rel)
     assert np.isclose(rel.stats["photons_stored"], op.stats["photons_stored"])
+
+
+def test_shipped_presets_raise_no_radius_warnings_on_the_caustics_scene(caustics_scene):
+    for name in ("caustics", "photon-gi", "gi"):
+        doc = yaml.safe_load((REPO / "networks" / f"{name}.yaml").read_text())
+        net = build_network(parse_manifest(doc), caustics_scene)
+        net.setup()
+        assert network_warnings(net) == [], (name, network_warnings(net))

@@ -15,6 +15,7 @@ from ..sampling.warp import cosine_hemisphere, dot, to_world
 from ..scene.bsdf import scatter_specular
 from ..scene.materials import DIFFUSE
 from .photon_kernels import photon_bounce
+from .photon_projection import aim_fast as aim
 
 # Dimensions of a photon's random stream: emission first, then a fixed block per bounce.
 DIM_SELECT, DIM_POS1, DIM_POS2, DIM_DIR1, DIM_DIR2 = 0, 1, 2, 3, 4
@@ -23,14 +24,16 @@ DIM_BOUNCE0, DIMS_PER_BOUNCE = 5, 3   # per bounce: direction u1 (or Fresnel), d
 CAUSTIC, GLOBAL = "caustic", "global"
 
 
-def emit(scene, key: np.uint64, index: np.ndarray, total: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def emit(scene, key: np.uint64, index: np.ndarray, total: int,
+         toward: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Origins, directions and RGB powers of photons ``index`` out of ``total``.
 
     Each photon picks its light by a power CDF with its own random number and carries
     flux / (total * selection probability), so the map's power sums to the lights' flux in
     expectation and the photon count per light follows power without any fixed split.
     Area lights: position by area, direction cosine-weighted about the emitter normal.
-    Point lights: direction uniform over the sphere.
+    Point lights: direction uniform over the sphere. With ``toward`` (bounding spheres, see
+    photon_projection.py) directions are aimed at those spheres instead, power x p/q.
     """
     m = len(index)
     o = np.zeros((m, 3))
@@ -51,10 +54,14 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int) -> tuple[np.ndarr
         u_sel = np.minimum(u[i, 0] / frac_area, np.nextafter(1.0, 0.0))
         pos, nrm, rad, pdf_area = al.sample(u_sel, u[i, 1], u[i, 2])
         di = to_world(cosine_hemisphere(u[i, 3], u[i, 4]), nrm)
+        f = 1.0
+        if toward is not None:
+            da, f, aimed = aim(pos, nrm, u[i, 3], u[i, 4], toward)
+            di[aimed] = da[aimed]
         o[i] = scene.offset(pos, nrm, di)
         d[i] = di
         # flux of the sampled point and direction: L cos / (pdf_area * cos/pi) = pi L / pdf_area
-        power[i] = rad * (np.pi / (pdf_area * frac_area * total))[:, None]
+        power[i] = rad * (f * np.pi / (pdf_area * frac_area * total))[:, None]
     if (~is_area).any():
         i = np.nonzero(~is_area)[0]
         w = pl.intensity.mean(axis=1)
@@ -66,15 +73,20 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int) -> tuple[np.ndarr
         z = 1 - 2 * u[i, 3]
         r = np.sqrt(np.maximum(0.0, 1 - z * z))
         phi = 2 * np.pi * u[i, 4]
-        d[i] = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        di = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        f = 1.0
+        if toward is not None:
+            da, f, aimed = aim(pl.position[k], None, u[i, 3], u[i, 4], toward)
+            di[aimed] = da[aimed]
+        d[i] = di
         o[i] = pl.position[k]
-        power[i] = pl.intensity[k] * (4 * np.pi / ((1.0 - frac_area) * pmf[k] * total))[:, None]
+        power[i] = pl.intensity[k] * (f * 4 * np.pi / ((1.0 - frac_area) * pmf[k] * total))[:, None]
     return o, d, power
 
 
 def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
                   exclude_direct: bool = False, max_bounces: int = 64,
-                  with_normal: bool = False) -> dict[str, np.ndarray]:
+                  with_normal: bool = False, toward=None) -> dict[str, np.ndarray]:
     """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored:
     the rules of ``trace_photons_numpy`` (its docstring has them), each bounce's work after
     ``intersect`` done by the jitted ``photon_kernels.photon_bounce``: the same random numbers for
@@ -85,7 +97,7 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
     ior_tab = np.ascontiguousarray(mats.ior, dtype=np.float64)
     twosided_tab = np.ascontiguousarray(mats.twosided)
     idx = np.arange(first, first + count, dtype=np.uint64)
-    o, d, power = emit(scene, key, idx, total)
+    o, d, power = emit(scene, key, idx, total, toward)
     live = np.nonzero(power.max(axis=1) > 0)[0]
     idx, o, d, power = idx[live], o[live], d[live], power[live]
     specular = np.zeros(len(idx), dtype=np.bool_)
@@ -120,7 +132,7 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
 
 def trace_photons_numpy(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
                         exclude_direct: bool = False, max_bounces: int = 64,
-                        with_normal: bool = False) -> dict[str, np.ndarray]:
+                        with_normal: bool = False, toward=None) -> dict[str, np.ndarray]:
     """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored.
 
     kind ``caustic`` stores at the first diffuse hit of paths with at least one specular bounce
@@ -133,11 +145,12 @@ def trace_photons_numpy(scene, key: np.uint64, first: int, count: int, total: in
     pointing into the surface) and ``power`` (m,3) float32, ordered by (photon index, bounce), so
     chunks concatenated in index order give the same map however the range was split. With
     ``with_normal`` also ``normal`` (m,3) float32: the surface's geometric normal on the side the
-    photon arrived from (for precomputed irradiance).
+    photon arrived from (for precomputed irradiance). ``toward``: bounding spheres to aim the
+    photons at (a caustic map's projection, photon_projection.py); None shoots as the lights emit.
     """
     mats = scene.materials
     idx = np.arange(first, first + count, dtype=np.uint64)
-    o, d, power = emit(scene, key, idx, total)
+    o, d, power = emit(scene, key, idx, total, toward)
     live = np.nonzero(power.max(axis=1) > 0)[0]
     idx, o, d, power = idx[live], o[live], d[live], power[live]
     specular = np.zeros(len(idx), dtype=bool)     # a specular bounce since leaving the light

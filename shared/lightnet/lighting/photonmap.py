@@ -22,6 +22,7 @@ from .facade import LightOp, Param
 from .diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
 from .lengths import LENGTH_TYPES, describe_length, length_check, resolve_length, scene_length
+from .photon_projection import specular_bounds
 from .photon_tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
 from .registry import register
 
@@ -67,6 +68,8 @@ class PhotonMapOp(LightOp):
                                "finish_setup(); 0 = all cores", _in_range(0, 256)),
         "precompute": Param(bool, False, "precompute the estimate at a subset of the stored photons "
                             "(Christensen 1999); compute() then reads the nearest one whose normal agrees"),
+        "projection": Param(bool, True, "caustic map: shoot only toward mirror and glass objects, power x the "
+                            "covered fraction (Jensen's projection maps); the global map shoots everywhere"),
         "precompute_stride": Param(int, 4, "with precompute: estimate at every n-th stored photon, "
                                    "from the others (so >= 2)", _in_range(2, 1 << 20)),
     }
@@ -78,6 +81,9 @@ class PhotonMapOp(LightOp):
             raise ValueError("exclude_direct applies to the global map only (a caustic map has no direct photons)")
         # Lengths in world units, resolved once against this scene.
         self.max_radius = resolve_length(params.get("max_radius", self.PARAMS["max_radius"].default), scene)
+        # Caustic photons aimed at the specular objects' bounding spheres (photon_projection.py).
+        self.toward = (specular_bounds(scene) if params.get("map") == CAUSTIC and params.get("projection", True)
+                       else None)
         self.map: PhotonMap | None = None
         self.precomputed: PrecomputedIrradiance | None = None
         self.warnings = OpWarnings("photonmap", self.name)
@@ -104,7 +110,7 @@ class PhotonMapOp(LightOp):
         first = index * c
         return trace_photons(self.scene, self.key, first, min(c, n - first), n, self.params["map"],
                              self.params["exclude_direct"], self.params["max_bounces"],
-                             with_normal=self.params["precompute"])
+                             with_normal=self.params["precompute"], toward=self.toward)
 
     def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
         """Concatenate chunk results in index order, build the kd-tree and, with ``precompute``,

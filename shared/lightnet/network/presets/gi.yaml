@@ -7,7 +7,9 @@
 # Every light path is counted once: emitted (renderer) + direct + caustic + indirect diffuse.
 # The global map precomputes irradiance at every 8th stored photon (Christensen 1999), so each of
 # the gather's lookups is one nearest-site query instead of k = 30 nearest photons (docs/photonmap.md).
-# In a scene without mirrors or glass (the Cornell box) the caustic map is empty and shoots nothing.
+# In a scene without mirrors or glass (the Cornell box) the caustic map is empty and shoots nothing
+# (and says so once); elsewhere its photons are aimed at the mirrors and glass (projection maps).
+# Radii are fractions of the scene's diagonal ({scene: f}), the same at any scene unit.
 # chunk_size 50000: the global map in two equal setup tasks (the map does not depend on it).
 network: gi
 output: total
@@ -17,7 +19,7 @@ nodes:
     params: {samples: 1}
   caustics:
     op: photonmap
-    params: {map: caustic, photons: 100000, k: 100, max_radius: {scene: 0.0145}, filter: cone}
+    params: {map: caustic, photons: 200000, k: 50, max_radius: {scene: 0.01}, filter: cone}
   global:
     op: photonmap
     params: {map: global, exclude_direct: true, photons: 100000, k: 30, max_radius: {scene: 0.058}, filter: cone,
