@@ -18,6 +18,7 @@ import redis
 from ..lighting.facade import LightOp
 from .codec import CodecError, Header, decode, encode
 from .keys import SessionKeys
+from .guard import live_call
 from .link import ClusterError
 
 
@@ -34,16 +35,18 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
 
     def run(i: int) -> None:
         nonlocal ran
-        r.hset(claims, str(i), f"{worker}|{time.time()}")
+        # Only while the session lives: a result written after its end would recreate the hash
+        # without an expiry (guard.py).
+        live_call(r, keys.record, "hset", claims, str(i), f"{worker}|{time.time()}")
         part = op.run_setup_task(i)
-        r.hset(results, str(i), encode(Header("data", network, node, f"setup:{i}"), part))
+        live_call(r, keys.record, "hset", results, str(i), encode(Header("data", network, node, f"setup:{i}"), part))
         ran += 1
 
     while True:
         if stop is not None and stop.is_set():
             # The session ended (or was given up) mid-setup: a deleted counter would restart at 0.
             raise ClusterError(f"node {node}: setup interrupted")
-        i = int(r.incr(nxt)) - 1
+        i = int(live_call(r, keys.record, "incr", nxt)) - 1
         if i >= n:
             break
         run(i)

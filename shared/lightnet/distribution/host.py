@@ -43,7 +43,7 @@ class OpHost:
         self.worker = StreamWorker(r, consumer, streams, self._handle, keys.dead, threads=threads,
                                    idle_ms=idle_ms, max_deliveries=max_deliveries,
                                    reclaim_streams=reclaim_streams, on_dead=self._on_dead, on_lost=on_lost,
-                                   name=f"host-{node}")
+                                   name=f"host-{node}", session_key=keys.record)
 
     def start(self) -> "OpHost":
         self.worker.start()

@@ -33,11 +33,15 @@ log = logging.getLogger("lightnet.worker")
 # and the bundle would be lost. In a script an error stops everything after it.
 # Replies use NOMKSTREAM: their streams exist for the life of the caller (or session), so a reply
 # that arrives after they were deleted is dropped instead of recreating a key nobody will delete.
-#   KEYS[1] = work stream, KEYS[2..] = streams to append to
-#   ARGV = group, entry id, then per appended stream: maxlen, nomkstream (0/1), n fields, field, value, ...
+# A stream the script may create (the dead-letter stream) gets an expiry when the session's record is
+# gone: created after the session ended, it would otherwise stay forever.
+#   KEYS[1] = work stream, KEYS[2] = the session record, KEYS[3..] = streams to append to
+#   ARGV = group, entry id, expiry in s of a stream created without a session (0: none), then per
+#          appended stream: maxlen, nomkstream (0/1), n fields, field, value, ...
 _ADD_THEN_ACK = """
-local i = 3
-for k = 2, #KEYS do
+local i = 4
+local ended = tonumber(ARGV[3]) > 0 and redis.call('EXISTS', KEYS[2]) == 0
+for k = 3, #KEYS do
   local args = {'XADD', KEYS[k]}
   if ARGV[i + 1] == '1' then args[#args + 1] = 'NOMKSTREAM' end
   for _, a in ipairs({'MAXLEN', '~', ARGV[i], '*'}) do args[#args + 1] = a end
@@ -48,6 +52,7 @@ for k = 2, #KEYS do
     i = i + 1
   end
   redis.call(unpack(args))
+  if ended and redis.call('TTL', KEYS[k]) == -1 then redis.call('EXPIRE', KEYS[k], ARGV[3]) end
 end
 redis.call('XACK', KEYS[1], ARGV[1], ARGV[2])
 redis.call('XDEL', KEYS[1], ARGV[2])
@@ -79,7 +84,7 @@ class StreamWorker:
                  reclaim_streams: Callable[[], list[str]] | None = None,
                  on_dead: Callable[[Delivery, str], Reply] | None = None,
                  on_lost: Callable[[Exception], None] | None = None, reply_maxlen: int = 10000,
-                 name: str = "worker"):
+                 name: str = "worker", session_key: str | None = None, orphan_ttl_s: int = 24 * 3600):
         self.r = r
         self.consumer = consumer
         self.streams = streams
@@ -93,6 +98,10 @@ class StreamWorker:
         self.idle_ms = idle_ms
         self.max_deliveries = max_deliveries
         self.reply_maxlen = reply_maxlen
+        # The session's record: a dead letter written once it is gone gets orphan_ttl_s (the day a
+        # session's dead letters are kept after it ends) instead of living forever.
+        self.session_key = session_key
+        self.orphan_ttl_s = orphan_ttl_s
         self._add_then_ack = r.register_script(_ADD_THEN_ACK)
         self.name = name
         self.backlog = 0          # XLEN of the first stream, refreshed by the maintenance loop
@@ -209,12 +218,12 @@ class StreamWorker:
     def _ack_with(self, d: Delivery, adds: list[tuple[str, int, bool, dict]]) -> None:
         """Append ``adds`` [(stream, maxlen, only_if_it_exists, fields)], then ack and delete ``d``:
         all or nothing."""
-        args: list = [GROUP, d.entry_id]
+        args: list = [GROUP, d.entry_id, self.orphan_ttl_s if self.session_key else 0]
         for _, maxlen, existing, fields in adds:
             args += [maxlen, "1" if existing else "0", len(fields)]
             for k, v in fields.items():
                 args += [k, v]
-        self._add_then_ack(keys=[d.stream] + [a[0] for a in adds], args=args)
+        self._add_then_ack(keys=[d.stream, self.session_key or d.stream] + [a[0] for a in adds], args=args)
 
     def _commit(self, d: Delivery, reply: Reply) -> None:
         # The reply first, then ack + delete in one round trip, only once the reply is written. Not

@@ -15,6 +15,7 @@ import time
 
 from ..distribution import slots
 from ..distribution.fanout import run_setup
+from ..distribution.guard import SessionEnded, live_call
 from ..distribution.host import OpHost
 from ..distribution.link import ClusterError
 from ..distribution.placement import ClusterPlacement
@@ -40,6 +41,7 @@ class LightOpSession(Joined):
     def __init__(self, worker: "LightOpWorker", rec):
         super().__init__(worker, rec)
         self.slots: dict[str, _Slot] = {}
+        self.failed: set[str] = set()   # nodes whose setup failed here: not claimed again this session
         mux = worker.kind == "mux"
         self.candidates = [n for n in self.manifest.order()
                            if self.manifest.nodes[n].placement == "cluster"
@@ -55,12 +57,14 @@ class LightOpSession(Joined):
                     log.warning("lost slot %s", s.key)
                     s.lost = True
                     if s.host:
-                        s.host.stop()
+                        # Not here: stop() joins the host's threads and waits for its running bundles,
+                        # and this tick must go on renewing the other slots (they would expire too).
+                        threading.Thread(target=s.host.stop, name=f"stop-{s.key}", daemon=True).start()
                     del self.slots[s.node]
         # One new slot per tick: with several workers polling, the slots of a network spread over
         # them instead of the first worker to look taking every node.
         for node in self.candidates:
-            if node in self.slots:
+            if node in self.slots or node in self.failed:
                 continue
             spec = self.manifest.nodes[node]
             for i in (["mux"] if self.worker.kind == "mux" else range(spec.replicas)):
@@ -87,10 +91,21 @@ class LightOpSession(Joined):
         try:
             self._start(s)
         except Exception as exc:
+            # Give the replica up, so a spare worker may take it: a slot held (and renewed) by a worker
+            # whose setup failed would stay unserved for the rest of the session.
+            self.failed.add(s.node)
+            self.slots.pop(s.node, None)
+            s.lost = True
+            if s.host is not None:
+                s.host.stop()
+            slots.release(self.worker.r, s.key, self.worker.id)
+            if isinstance(exc, SessionEnded) or self.stop.is_set():
+                log.info("slot %s: session ended during setup", s.key)
+                return
             log.exception("slot %s: setup failed", s.key)
             try:
-                self.worker.r.hset(self.keys.ready, f"{s.node}:{s.index}",
-                                   S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
+                live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, f"{s.node}:{s.index}",
+                          S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
             except Exception:
                 pass
 
@@ -145,7 +160,7 @@ class LightOpSession(Joined):
             return
         report = {"worker": self.worker.id, "scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
                   "setup_seconds": time.perf_counter() - t1, **setup}
-        r.hset(k.ready, f"{s.node}:{s.index}", S.ready_report(report))
+        live_call(r, k.record, "hset", k.ready, f"{s.node}:{s.index}", S.ready_report(report))
         log.info("serving %s (%s)", s.key, report)
 
     def leave(self) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 from ..distribution.codec import Header, encode
 from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.link import ClusterError
+from ..distribution.guard import live_call
 from ..distribution.overlap import Gate
 from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, PermanentError, StreamWorker
@@ -86,14 +87,15 @@ class RendererSession(Joined):
             tiles_at_once = threads * OVERLAP if placement.proxies else threads
             self.stream_worker = StreamWorker(
                 r, self.worker.id, lambda: [k.tiles], self._tile, k.dead, threads=tiles_at_once, prefetch=0,
-                idle_ms=self.options.idle_ms, max_deliveries=self.options.max_deliveries, name="renderer").start()
-            r.hset(k.ready, f"renderer:{self.worker.id}",
+                idle_ms=self.options.idle_ms, max_deliveries=self.options.max_deliveries, name="renderer",
+                session_key=k.record).start()
+            live_call(r, k.record, "hset", k.ready, f"renderer:{self.worker.id}",
                    S.ready_report({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
                                "setup_seconds": time.perf_counter() - t0, "threads": threads}))
         except Exception as exc:
             log.exception("renderer setup failed")
             try:
-                self.worker.r.hset(self.keys.ready, f"renderer:{self.worker.id}",
+                live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, f"renderer:{self.worker.id}",
                                    S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
             except Exception:
                 pass
