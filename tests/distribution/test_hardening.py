@@ -4,6 +4,10 @@ clear message; the workers survive and the frame equals the embedded render."""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -18,7 +22,7 @@ from lightnet.lighting.bundle import RequestBundle
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 
-from .helpers import FAST, RedisServer, embedded, manifest, max_rel_diff, scene_file, settings
+from .helpers import FAST, REPO, RedisServer, embedded, manifest, max_rel_diff, scene_file, settings
 
 C = {"placement": "cluster"}
 
@@ -155,7 +159,7 @@ def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, work
     sp = scene_file(tmp_path, 40)
     st = settings(spp=4, tile=8)
     ref = embedded(sp, m, st)
-    said = []
+    said, status = [], []
     noticed = threading.Event()
     started = []
 
@@ -174,11 +178,32 @@ def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, work
             first.kill()
             threading.Thread(target=replace, daemon=True).start()
     coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 120.0}),
-                        local_renderer=True, notice=notice)
+                        local_renderer=True, notice=notice, status=status.append)
     t0 = time.monotonic()
     res = coord.render(load_scene(sp), m, st, sp, progress)
     assert first.wait(5) == -9 and started and started[0].poll() is None
     assert any("serves node pt again" in x for x in said), said
+    assert any(x.startswith("no live worker serves node pt: ") for x in status), status   # the progress line
     differ = int((res.image != ref).any(axis=2).sum())
     assert differ == 0, f"{differ} pixels differ"
     assert time.monotonic() - t0 < 120
+
+
+def test_the_cli_says_so_when_the_cluster_is_empty(tmp_path):
+    srv = RedisServer(tmp_path).start()
+    try:
+        net = tmp_path / "net.yaml"
+        net.write_text("network: cli-empty\noutput: pt\nnodes:\n  pt: {op: pathtrace, placement: cluster}\n")
+        env = dict(os.environ, LIGHTNET_CLUSTER_OPTIONS=json.dumps({"no_worker_timeout": 2.0}))
+        t0 = time.monotonic()
+        p = subprocess.run([sys.executable, "-m", "lightnet.cli", "render", str(scene_file(tmp_path, 16)),
+                            "--network", str(net), "--cluster", srv.url, "--spp", "1", "-o", str(tmp_path / "o.exr")],
+                           capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
+        assert p.returncode == 2, p.stderr
+        assert "lightnet: warning: no live worker serves node pt" in p.stderr
+        assert "[waiting] no live worker serves node pt: " in p.stderr          # the progress line
+        assert "lightnet: error: no lightop worker is connected" in p.stderr
+        assert "Traceback" not in p.stderr
+        assert time.monotonic() - t0 < 60
+    finally:
+        srv.kill()

@@ -47,6 +47,13 @@ def stderr_notice(msg: str) -> None:
     sys.stderr.flush()
 
 
+def stderr_status(msg: str) -> None:
+    """The CLI's progress line while the frame is stalled: rewritten in place (``\\r``), as the
+    progress bar is; the bar takes the line back when tiles come in again."""
+    sys.stderr.write(f"\r[waiting] {msg}   ")
+    sys.stderr.flush()
+
+
 class _Heartbeat:
     """Keeps the session record alive; notices when Redis has lost it."""
 
@@ -82,9 +89,11 @@ class Coordinator:
     """Publishes networks to a Redis cluster and renders frames on it."""
 
     def __init__(self, url: str, options: ClusterOptions | None = None, local_renderer: bool | None = None,
-                 session_ttl_ms: int = 10000, notice: Callable[[str], None] | None = stderr_notice):
+                 session_ttl_ms: int = 10000, notice: Callable[[str], None] | None = stderr_notice,
+                 status: Callable[[str], None] | None = None):
         self.url = url
         self.notice = notice or (lambda msg: None)
+        self.status = status or (lambda msg: None)   # a progress line, if there is one (the CLI's)
         self.r = connect(url)
         self.options = options or ClusterOptions()
         self.options.check()
@@ -136,6 +145,7 @@ class ClusterSession:
         self._node_slots = S.node_slot_keys(manifest, self.options, self.keys)
         self._unserved_since: dict[str, float] = {}
         self._noticed: dict[str, float] = {}
+        self._status_at = 0.0
         self._next_watch = 0.0
         self._bad_reports: set[str] = set()
 
@@ -261,11 +271,20 @@ class ClusterSession:
                 raise ClusterError(f"no live worker has served node {n} for {waited:.0f}s (no_worker_timeout "
                                    f"{limit:g}s); the frame is abandoned: start `lightnet serve lightop` "
                                    f"workers that serve {n}")
+            if waited < min(NOTICE_AFTER_S, limit / 2):
+                continue
             last = self._noticed.get(n)
-            if waited >= min(NOTICE_AFTER_S, limit / 2) and (last is None or now - last >= 5.0):
+            if last is None or now - last >= 30.0:
                 self._noticed[n] = now
                 self._say(f"no live worker serves node {n} (for {waited:.0f}s); the frame fails in "
                           f"{limit - waited:.0f}s unless one returns (start `lightnet serve lightop`)")
+            if now - self._status_at >= 1.0:
+                self._status_at = now
+                try:
+                    self.coord.status(f"no live worker serves node {n}: {waited:.0f}s, the frame fails in "
+                                      f"{limit - waited:.0f}s")
+                except Exception:  # noqa: BLE001 - a broken sink must not end the frame
+                    log.exception("status callback failed")
 
     def _lightop_workers(self) -> int:
         try:
@@ -386,4 +405,5 @@ def render_on_cluster(url: str, scene, manifest: Manifest, settings: RenderSetti
             options = ClusterOptions.from_dict(json.loads(os.environ["LIGHTNET_CLUSTER_OPTIONS"]))
         except ValueError as exc:
             raise ClusterError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
-    return Coordinator(url, options, local_renderer).render(scene, manifest, settings, scene_path, progress)
+    coord = Coordinator(url, options, local_renderer, status=stderr_status if progress else None)
+    return coord.render(scene, manifest, settings, scene_path, progress)
