@@ -14,11 +14,7 @@ import base64
 import io
 import os
 import shutil
-import signal
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import httpx
@@ -26,9 +22,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tests"))
-from distribution.helpers import REDIS_SERVER, RedisServer, Workers, free_port  # noqa: E402
+from .apihelpers import Coordinator
 
 TOKEN = "viewer-test-token"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -56,65 +50,18 @@ except ImportError:  # pragma: no cover - depends on the machine
     webdriver = None
 
 
-class Coordinator:
-    """``lightnet serve coordinator`` in its own process, logging to a file."""
-
-    def __init__(self, redis_url: str, workdir: Path):
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.log = workdir / "coordinator.log"
-        env = dict(os.environ, LIGHTNET_API_TOKEN=TOKEN, LIGHTNET_CACHE=str(workdir / "cache"))
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "lightnet.cli", "serve", "coordinator", "--port", str(self.port),
-             "--redis", redis_url, "--data-dir", str(workdir / "data")],
-            stdout=open(self.log, "wb"), stderr=subprocess.STDOUT, env=env)
-
-    def wait_ready(self, timeout: float = 90) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"coordinator exited: {self.log.read_text()[-3000:]}")
-            try:
-                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise TimeoutError(f"coordinator not ready: {self.log.read_text()[-3000:]}")
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-
-
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    if not Path(REDIS_SERVER).exists():
-        pytest.skip("redis-server not installed (.ci/run installs it)")
-    work = tmp_path_factory.mktemp("viewer")
-    redis_srv = RedisServer(work).start()
-    workers = Workers(redis_srv.url, work)
-    coord = None
+def server(redis_srv, lightop, tmp_path_factory):
+    """A real coordinator (uvicorn) with an API token, beside a real lightop worker."""
+    coord = Coordinator(redis_srv.url, tmp_path_factory.mktemp("viewer"), env={"LIGHTNET_API_TOKEN": TOKEN})
     try:
-        name = workers.start("lightop").name
-        workers.wait_alive(redis_srv.client(), "lightop", [name])
-        coord = Coordinator(redis_srv.url, work)
-        coord.wait_ready()
-        yield coord
+        yield coord.wait_ready()
     finally:
-        if coord is not None:
-            coord.stop()
-        workers.stop_all()
-        redis_srv.kill()
+        coord.stop()
 
 
 @pytest.fixture(scope="module")
-def browser(server):
+def browser():
     if webdriver is None:
         _missing("selenium is not installed")
     if not CHROMIUM or not CHROMEDRIVER:
@@ -174,13 +121,19 @@ def shown(driver, job: str, layer: str = "", exposure: str = "0"):
             and ds.get("exposure") == exposure)
 
 
+def graph_nodes(driver) -> set[str]:
+    # One script call: the graph is redrawn every second, so element handles go stale.
+    return set(driver.execute_script(
+        "return [...document.querySelectorAll('#graph g.node')].map((g) => g.dataset.node);"))
+
+
 def screenshot(driver, name: str) -> None:
     folder = os.environ.get("LIGHTNET_VIEWER_SHOTS")
     if folder:
         driver.save_screenshot(str(Path(folder) / f"viewer-{name}.png"))
 
 
-def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(server, browser):
+def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(browser, server):
     browser.get(server.url + "/")
     wait(browser, lambda d: "unauthorized" in d.find_element(By.ID, "form-error").text, 30,
          "the page to report the missing token")
@@ -200,13 +153,13 @@ def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(serv
     # Before any job, the graph shows the chosen preset.
     Select(browser.find_element(By.ID, "network")).select_by_value("caustics")
     preset = next(n for n in networks if n["name"] == "caustics")
-    drawn = {g.get_attribute("data-node") for g in browser.find_elements(By.CSS_SELECTOR, "#graph g.node")}
-    assert drawn == {n["name"] for n in preset["nodes"]}
+    want = {n["name"] for n in preset["nodes"]}
+    wait(browser, lambda d: graph_nodes(d) == want, 10, f"the graph of {sorted(want)}")
 
 
-def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(server, browser):
+def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(browser, server):
     if not browser.find_elements(By.CSS_SELECTOR, "#network option"):  # run alone: set the token first
-        test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(server, browser)
+        test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(browser, server)
     cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
     Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
     Select(browser.find_element(By.ID, "network")).select_by_value("caustics")
@@ -243,8 +196,7 @@ def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(server, bro
     # The job is in the list, the graph shows its nodes, the table its phases.
     rows = [tr.get_attribute("data-job") for tr in browser.find_elements(By.CSS_SELECTOR, "#jobs tbody tr")]
     assert job_id in rows
-    drawn = {g.get_attribute("data-node") for g in browser.find_elements(By.CSS_SELECTOR, "#graph g.node")}
-    assert drawn == {n["name"] for n in job["nodes"]}
+    assert graph_nodes(browser) == {n["name"] for n in job["nodes"]}
     phases = {tr.find_elements(By.TAG_NAME, "td")[0].text: tr.find_elements(By.TAG_NAME, "td")[1].text
               for tr in browser.find_elements(By.CSS_SELECTOR, "#phases tbody tr")}
     for name, seconds in job["phases"].items():

@@ -29,6 +29,7 @@ const view = {
   imageBusy: false,
   imageAgain: false,
   blobUrl: null,
+  unauthorized: false,   // the token was refused: polling waits for a new one
 };
 
 // ---- HTTP ---------------------------------------------------------------------------------
@@ -59,6 +60,7 @@ async function api(path, opts = {}) {
   const res = await fetch(path, { ...opts, headers: authHeaders(opts.headers || {}) });
   const type = res.headers.get("content-type") || "";
   const body = type.includes("json") ? await res.json().catch(() => null) : null;
+  if (res.status === 401) view.unauthorized = true;
   if (!res.ok) throw new ApiError(res.status, body);
   return body;
 }
@@ -133,8 +135,9 @@ async function loadChoices() {
     const [ex, nets] = await Promise.all([api("/v1/examples"), api("/v1/networks")]);
     fillSelect(ui.example, ex.examples.map((e) => [e.scene, `${e.name} (${e.width}×${e.height})`]));
     view.networks = new Map(nets.networks.map((n) => [n.name, n]));
+    const first = ui.network.options.length === 0;
     fillSelect(ui.network, nets.networks.map((n) => [n.name, n.name]));
-    if (view.networks.has("direct")) ui.network.value = "direct";
+    if (first && view.networks.has("direct")) ui.network.value = "direct";
     if (!view.job) drawGraph(view.networks.get(ui.network.value), null);
   } catch (err) {
     ui.formError.textContent = err.message;
@@ -198,6 +201,7 @@ async function submit(ev) {
 // ---- Jobs list -------------------------------------------------------------------------------
 
 async function refreshJobs() {
+  if (view.unauthorized) return;
   try {
     const { jobs } = await api("/v1/jobs?limit=20");
     ui.jobs.replaceChildren(...jobs.map((j) => {
@@ -416,6 +420,7 @@ function drawOverlay() {
 let lastCluster = null;
 
 async function refreshCluster() {
+  if (view.unauthorized) { ui.workers.textContent = "(token needed)"; return; }
   try {
     lastCluster = await api("/v1/cluster");
     const w = lastCluster.workers || {};
@@ -429,7 +434,7 @@ async function refreshCluster() {
 }
 
 function sessionNodes(graph, cluster) {
-  if (!cluster || !graph || !graph.id) return new Map();
+  if (!cluster || !graph || !graph.id || TERMINAL.has(graph.state)) return new Map();
   const s = (cluster.sessions || []).find((x) => x.job === graph.id || (graph.session && x.session === graph.session));
   return new Map(((s && s.nodes) || []).map((n) => [n.name, n]));
 }
@@ -473,7 +478,11 @@ function drawGraph(graph, cluster) {
     pos.set(n.name, { x: PAD + lanes + off + i * (W + GX), y: PAD + li * (H + GY) });
   }));
   svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
-  svg.style.height = `${Math.round(height * Math.min(1.4, svg.clientWidth / width || 1))}px`;
+  // Fill the panel's width, but never enlarge the text past 1.15x (small networks stay small).
+  const avail = svg.parentElement.clientWidth - 24 || width;
+  const scale = Math.min(1.15, avail / width);
+  svg.style.width = `${Math.round(width * scale)}px`;
+  svg.style.height = `${Math.round(height * scale)}px`;
   const el = (tag, attrs, text) => {
     const e = document.createElementNS(SVG, tag);
     for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
@@ -521,7 +530,7 @@ function drawGraph(graph, cluster) {
     if (st) {
       lines = [`queue ${st.stream_length} · ${st.pending} in flight`, `${fmtRate(st.requests_per_s || 0)} req/s`];
     } else if (n.requests) {
-      lines = [`${fmtRate(n.requests)} requests served`];
+      lines = [`${fmtRate(n.requests)} requests`];
     } else if (n.placement !== "cluster") {
       lines = ["in the renderer"];
     }
@@ -564,6 +573,7 @@ ui.cancel.addEventListener("click", async () => {
 ui.token.value = localStorage.getItem("lightnet-token") || "";
 ui.token.addEventListener("change", () => {
   localStorage.setItem("lightnet-token", ui.token.value.trim());
+  view.unauthorized = false;
   loadChoices();
   refreshJobs();
 });
