@@ -109,12 +109,15 @@ class ApiClient:
                         yield eid, kind, data
                         if kind == "state" and data.get("state") in ("done", "failed", "cancelled"):
                             return
-                return  # the server ended the stream: the job had ended
+                if self.job(job_id)["state"] in ("done", "failed", "cancelled"):
+                    return  # ended before the events this client had not seen yet
+                problem = "the server ended the stream early"
             except (httpx.TransportError, httpx.StreamError) as exc:
-                failures += 1
-                if failures > retries:
-                    raise LightnetError(f"event stream of {job_id}: {exc}") from None
-                time.sleep(min(2.0, 0.2 * 2 ** failures))
+                problem = str(exc)
+            failures += 1
+            if failures > retries:
+                raise LightnetError(f"event stream of {job_id}: {problem}")
+            time.sleep(min(2.0, 0.2 * 2 ** failures))
 
     def _raise(self, resp: httpx.Response) -> None:
         try:

@@ -23,7 +23,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from lightnet.distribution.link import ConnectionErrors, connect
+from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
 from lightnet.errors import LightnetError, ValidationError
 from lightnet.network.manifest import load_manifest, parse_manifest
 from lightnet.network.presets import preset_names, preset_path
@@ -70,7 +70,8 @@ class State:
     def __init__(self, settings: AppSettings):
         self.settings = settings
         self.r = connect(settings.redis_url)
-        self.ar = aioredis.from_url(settings.redis_url, socket_connect_timeout=3.0)
+        # the event streams read Redis without a thread each; the same URL and password as connect()
+        self.ar = aioredis.from_url(settings.redis_url, password=password_from_env(), socket_connect_timeout=3.0)
         self.store = JobStore(self.r)
         self.sampler = ClusterSampler(self.r)
         self.metrics = Metrics(self.sampler, self.store)
@@ -121,7 +122,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     bearer = HTTPBearer(auto_error=False)
 
-    def auth(creds: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)] = None) -> None:
+    def auth(creds: HTTPAuthorizationCredentials | None = Depends(bearer)) -> None:  # noqa: B008
         token = settings.token
         if not token:
             return
@@ -276,6 +277,10 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
                     raise from_limit(exc) from None
         else:
             info = _intake({"scene.json": json.dumps(req.scene).encode()}, "scene.json", req.width, req.height)
+        try:
+            lim.check_resolution(info["camera"]["width"], info["camera"]["height"])
+        except LimitError as exc:
+            raise from_limit(exc) from None
         nodes = [{**n, "output": n["name"] == manifest.output} for n in graph(manifest)]
         spec = JobSpec(scene=info["id"], network=manifest.name, manifest=manifest.raw, spp=req.spp,
                        seed=req.seed if req.seed is not None else manifest.seed, width=info["camera"]["width"],

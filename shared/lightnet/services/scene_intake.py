@@ -97,8 +97,6 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
             problems.append(f"files[{name!r}]: uploaded but not used by any shape")
         if problems:
             raise ValidationError(problems, "scene")
-        w, h = desc.camera.width, desc.camera.height
-        limits.check_resolution(w, h)
         try:
             load_scene(root / main)  # meshes parse, the scene compiles
         except ValidationError as exc:

@@ -1,0 +1,160 @@
+"""Helpers of the API tests: a real ``lightnet serve coordinator`` (uvicorn) process on a free port,
+SSE reading, embedded renders to compare against."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests"))
+from distribution.helpers import REDIS_SERVER, RedisServer, Workers, free_port, max_rel_diff  # noqa: E402,F401
+
+CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
+CAUSTICS = REPO / "examples" / "caustics" / "scene.yaml"
+
+
+class Coordinator:
+    """``python -m lightnet.cli serve coordinator`` in its own process (killable with kill -9)."""
+
+    def __init__(self, redis_url: str, workdir: Path, env: dict | None = None, data_dir: Path | None = None,
+                 concurrency: int = 2, name: str | None = None):
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        n = len(list(workdir.glob("coordinator*.log")))
+        self.log = workdir / f"coordinator{n}.log"
+        self.data_dir = data_dir or workdir / "data"
+        full_env = dict(os.environ, LIGHTNET_CACHE=str(workdir / "cache"), **(env or {}))
+        cmd = [sys.executable, "-m", "lightnet.cli", "serve", "coordinator", "--port", str(self.port),
+               "--redis", redis_url, "--data-dir", str(self.data_dir), "--concurrency", str(concurrency),
+               "--log-level", "INFO"]
+        if name:
+            cmd += ["--name", name]
+        self.proc = subprocess.Popen(cmd, stdout=open(self.log, "wb"), stderr=subprocess.STDOUT, env=full_env)
+
+    def wait_ready(self, timeout: float = 90) -> "Coordinator":
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"coordinator exited: {self.log.read_text()[-3000:]}")
+            try:
+                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError(f"coordinator not ready: {self.log.read_text()[-3000:]}")
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=60)
+
+    def kill9(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+
+
+def sse(client: httpx.Client, job_id: str, last_event_id: str | None = None, stop=None,
+        timeout: float = 300) -> list[tuple[str, str, dict]]:
+    """Every event of the stream until the server ends it (or ``stop(event)`` says so)."""
+    out = []
+    headers = {"Last-Event-ID": last_event_id} if last_event_id else {}
+    with client.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
+                       timeout=httpx.Timeout(timeout, read=timeout)) as resp:
+        assert resp.status_code == 200, resp.read()
+        assert resp.headers["content-type"].startswith("text/event-stream")
+        eid, kind, data = None, None, []
+        for line in resp.iter_lines():
+            if line.startswith(":"):
+                continue
+            if line == "":
+                if data:
+                    ev = (eid, kind, json.loads("\n".join(data)))
+                    out.append(ev)
+                    if stop is not None and stop(ev):
+                        return out
+                eid, kind, data = None, None, []
+                continue
+            f, _, v = line.partition(": ")
+            if f == "id":
+                eid = v
+            elif f == "event":
+                kind = v
+            elif f == "data":
+                data.append(v)
+    return out
+
+
+def wait_job(client: httpx.Client, job_id: str, timeout: float = 300, states=("done", "failed", "cancelled")) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        j = client.get(f"/v1/jobs/{job_id}").json()
+        if j["state"] in states:
+            return j
+        time.sleep(0.1)
+    raise TimeoutError(f"job {job_id} still {j['state']} after {timeout}s")
+
+
+def wait_until(ok, timeout: float, what: str, poll: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = ok()
+        if v:
+            return v
+        time.sleep(poll)
+    raise TimeoutError(what)
+
+
+def scene_at(tmp: Path, src: Path, width: int, height: int, name: str = "scene.yaml") -> Path:
+    doc = copy.deepcopy(yaml.safe_load(src.read_text()))
+    doc["camera"]["width"], doc["camera"]["height"] = width, height
+    p = tmp / name
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def embedded(scene_path: Path, manifest_doc: dict, spp: int, seed: int, tile: int = 32, aovs: bool = False):
+    """The embedded render of the same job (image, aovs) in float32, as the API's EXR holds it."""
+    from lightnet.network import build_network, parse_manifest
+    from lightnet.render import Renderer, RenderSettings
+    from lightnet.scene import load_scene
+    m = parse_manifest(manifest_doc, source="test")
+    st = RenderSettings(spp=spp, seed=seed, tile_size=tile, threads=2, aovs=aovs)
+    scene = load_scene(scene_path)
+    net = build_network(m, scene, memo=aovs, seed=seed)
+    net.setup()
+    res = Renderer(scene, net, st).render()
+    net.close()
+    return res.image.astype(np.float32), {k: v.astype(np.float32) for k, v in res.aovs.items()}
+
+
+def preset(name: str) -> dict:
+    from lightnet.network.presets import preset_path
+    return yaml.safe_load(preset_path(name).read_text())
+
+
+def exr_from(data: bytes, tmp: Path):
+    from lightnet.io import read_exr
+    p = tmp / f"got-{time.monotonic_ns()}.exr"
+    p.write_bytes(data)
+    rgb, layers = read_exr(p)
+    return rgb.astype(np.float32), {k: v.astype(np.float32) for k, v in layers.items()}

@@ -1,0 +1,104 @@
+"""Auth: with LIGHTNET_API_TOKEN set every /v1 endpoint needs the bearer token (health stays open);
+the Redis URL carries a password (redis-server --requirepass) and every service uses it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import redis
+
+from .apihelpers import CORNELL, REDIS_SERVER, Coordinator, Workers, free_port, sse, wait_job
+
+TOKEN = "t0ken-with-some-length"
+PASSWORD = "s3cret-redis-pw"
+
+
+@pytest.fixture(scope="module")
+def secured(tmp_path_factory):
+    if not Path(REDIS_SERVER).exists():
+        pytest.skip("redis-server not installed (.ci/run installs it)")
+    work = tmp_path_factory.mktemp("auth")
+    port = free_port()
+    srv = subprocess.Popen([REDIS_SERVER, "--port", str(port), "--bind", "127.0.0.1", "--save", "",
+                            "--appendonly", "no", "--dir", str(work), "--requirepass", PASSWORD],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"redis://:{PASSWORD}@127.0.0.1:{port}/0"
+    r = redis.Redis.from_url(url, socket_timeout=2)
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            r.ping()
+            break
+        except redis.ConnectionError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+    with pytest.raises(redis.AuthenticationError):
+        redis.Redis(port=port, socket_timeout=2).ping()  # the password is really required
+    workers = Workers(url, work)
+    coord = None
+    try:
+        name = workers.start("lightop").name
+        workers.wait_alive(r, "lightop", [name])
+        coord = Coordinator(url, work, env={"LIGHTNET_API_TOKEN": TOKEN}).wait_ready()
+        yield coord, r, work
+    finally:
+        if coord is not None:
+            coord.stop()
+        workers.stop_all()
+        srv.kill()
+        srv.wait(timeout=10)
+
+
+def test_token_required_everywhere_under_v1_and_health_open(secured):
+    coord, _, _ = secured
+    with coord.client() as anon, coord.client("wrong-token-of-same-len") as wrong:
+        for method, url in (("GET", "/v1/jobs"), ("POST", "/v1/jobs"), ("GET", "/v1/jobs/j-x"),
+                            ("DELETE", "/v1/jobs/j-x"), ("GET", "/v1/jobs/j-x/image.exr"),
+                            ("GET", "/v1/jobs/j-x/image.png"), ("GET", "/v1/jobs/j-x/events"),
+                            ("POST", "/v1/scenes"), ("GET", "/v1/networks"), ("POST", "/v1/networks/validate"),
+                            ("GET", "/v1/cluster")):
+            for c in (anon, wrong):
+                r = c.request(method, url)
+                assert r.status_code == 401, (method, url, r.status_code, r.text)
+                assert r.json()["error"] == "unauthorized" and r.headers["www-authenticate"] == "Bearer"
+        for url in ("/healthz", "/readyz", "/metrics", "/openapi.json"):
+            assert anon.get(url).status_code == 200, url
+        assert anon.get("/v1/jobs", headers={"Authorization": f"Basic {TOKEN}"}).status_code == 401
+    schema = coord.client().get("/openapi.json").json()
+    assert "HTTPBearer" in schema["components"]["securitySchemes"]
+
+
+def test_a_cluster_job_over_a_password_protected_redis(secured, tmp_path):
+    coord, r, work = secured
+    with coord.client(TOKEN) as http:
+        sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
+                        headers={"Content-Type": "application/yaml"}).json()["id"]
+        j = http.post("/v1/jobs", json={"scene": sid, "network": "direct", "spp": 1, "width": 24, "height": 24,
+                                        "placement": "cluster"})
+        assert j.status_code == 202, j.text
+        events = sse(http, j.json()["id"])
+        assert events[-1][2]["state"] == "done", events[-1]
+        done = wait_job(http, j.json()["id"])
+        assert done["nodes"][0]["requests"] > 0  # the lightop worker (password URL) served it
+        assert http.get(f"/v1/jobs/{done['id']}/image.png").status_code == 200
+    # the password never reaches a log
+    for log in list(work.glob("*.log")):
+        assert PASSWORD not in log.read_text(errors="replace"), log
+    # the CLI client with --token
+    out = tmp_path / "o.png"
+    small = tmp_path / "s.yaml"
+    small.write_text(CORNELL.read_text().replace("width: 256", "width: 16").replace("height: 256", "height: 16"))
+    p = subprocess.run([sys.executable, "-m", "lightnet.cli", "submit", str(small), "--spp", "1", "-q",
+                        "--server", coord.url, "--token", TOKEN, "-o", str(out)],
+                       capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert p.returncode == 0, p.stderr
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    p = subprocess.run([sys.executable, "-m", "lightnet.cli", "jobs", "--server", coord.url],
+                       capture_output=True, text=True, timeout=60, env={**os.environ, "LIGHTNET_API_TOKEN": ""})
+    assert p.returncode == 2 and "401" in p.stderr

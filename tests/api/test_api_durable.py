@@ -1,0 +1,110 @@
+"""Durable jobs: kill -9 the coordinator mid-job, start another: the job finishes, only the tiles not
+yet stored are rendered again, and the image equals the embedded render. Jobs start by priority,
+then first come; several render at once; four different jobs submitted together all come out right."""
+
+from __future__ import annotations
+
+import pytest
+
+from lightnet.services.jobs import JobSpec, JobStore
+from lightnet.services.limits import LimitError, Limits
+
+from .apihelpers import (CAUSTICS, CORNELL, Coordinator, embedded, exr_from, max_rel_diff, preset, scene_at, sse,
+                         wait_job)
+
+FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
+
+
+def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_srv, tmp_path):
+    data = tmp_path / "data"  # shared by both coordinators, as a volume would be
+    a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a").wait_ready()
+    b = None
+    try:
+        with a.client() as http:
+            sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
+                            headers={"Content-Type": "application/yaml"}).json()["id"]
+            job = http.post("/v1/jobs", json={"scene": sid, "network": "pathtrace", "spp": 128, "width": 64,
+                                              "height": 64, "tile_size": 16, "seed": 11}).json()
+            first = sse(http, job["id"], stop=lambda ev: ev[1] == "tile")
+        a.kill9()  # mid-frame: at least one tile stored, the frame far from done
+        b = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-b").wait_ready()
+        with b.client() as http:
+            done = wait_job(http, job["id"], timeout=600)
+            assert done["state"] == "done", done
+            events = sse(http, job["id"])
+            tiles = [d for _, k, d in events if k == "tile"]
+            by_a = {t["index"] for t in tiles if t["coordinator"] == "coord-a"}
+            by_b = [t["index"] for t in tiles if t["coordinator"] == "coord-b"]
+            assert first[-1][2]["index"] in by_a
+            assert len(by_a) < 16, "the kill came before the frame was done"
+            assert sorted(by_a | set(by_b)) == list(range(16)) and not by_a & set(by_b) and len(by_b) == len(set(by_b))
+            att = done["attempts"]
+            assert [x["coordinator"] for x in att] == ["coord-a", "coord-b"]
+            assert att[0]["tiles_todo"] == 16 and att[1]["tiles_todo"] == 16 - len(by_a)
+            states = [d["state"] for _, k, d in events if k == "state"]
+            assert states.count("queued") == 2 and states[-1] == "done"  # queued again after the lease expired
+            got, _ = exr_from(http.get(f"/v1/jobs/{job['id']}/image.exr").content, tmp_path)
+        want, _ = embedded(scene_at(tmp_path, CORNELL, 64, 64), preset("pathtrace"), 128, 11, tile=16)
+        assert max_rel_diff(got, want) <= 1e-5
+    finally:
+        a.stop()
+        if b is not None:
+            b.stop()
+
+
+def test_queue_order_priority_then_first_come(redis_srv):
+    r = redis_srv.client()
+    store = JobStore(r)
+    while store.claim("drain", 1000):  # leave no earlier test's job in the way
+        pass
+    spec = dict(scene="0" * 64, network="direct", manifest=preset("direct"))
+    ids = {name: store.create(JobSpec(**spec, priority=p), Limits()) for name, p in
+           (("low1", -5), ("mid1", 0), ("high", 50), ("mid2", 0), ("low2", -5))}
+    order = [store.claim("tester", 5000) for _ in range(5)]
+    assert order == [ids[n] for n in ("high", "mid1", "mid2", "low1", "low2")]
+    assert store.claim("tester", 5000) is None
+    for jid in order:
+        assert r.get(f"ln:job:{jid}:lease") == b"tester"
+        store.cancel(jid)
+    with pytest.raises(LimitError) as e:
+        full = Limits(max_queued_jobs=1)
+        store.create(JobSpec(**spec), full)
+        store.create(JobSpec(**spec), full)
+    assert e.value.limit == "max_queued_jobs"
+
+
+def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
+    c = Coordinator(redis_srv.url, tmp_path, concurrency=2).wait_ready()
+    small_caustics = {"network": "small-caustics", "output": "total", "nodes": {
+        "direct": {"op": "direct"},
+        "caustic": {"op": "photonmap", "params": {"map": "caustic", "photons": 20000, "k": 20, "max_radius": 0.05}},
+        "total": {"op": "combine", "inputs": ["direct", "caustic"]}}}
+    try:
+        with c.client() as http:
+            up = {}
+            for name, path in (("cornell", CORNELL), ("caustics", CAUSTICS)):
+                up[name] = http.post("/v1/scenes", content=path.read_bytes(),
+                                     headers={"Content-Type": "application/yaml"}).json()["id"]
+            jobs = [
+                ("cornell", CORNELL, "direct", preset("direct"), dict(spp=4, width=48, height=48, placement="cluster")),
+                ("cornell", CORNELL, "pathtrace", preset("pathtrace"), dict(spp=8, width=40, height=32)),
+                ("caustics", CAUSTICS, small_caustics, small_caustics, dict(spp=4, width=48, height=48)),
+                ("caustics", CAUSTICS, "direct", preset("direct"), dict(spp=2, width=32, height=48, aovs=True)),
+            ]
+            ids = []
+            for i, (scene, _, net, _, kw) in enumerate(jobs):
+                r = http.post("/v1/jobs", json={"scene": up[scene], "network": net, "seed": 20 + i, **kw})
+                assert r.status_code == 202, r.text
+                ids.append(r.json()["id"])
+            done = [wait_job(http, jid, timeout=600) for jid in ids]
+            assert [d["state"] for d in done] == ["done"] * 4, [(d["state"], d["reason"]) for d in done]
+            # two drivers: some two jobs rendered at the same time
+            spans = sorted((d["started"], d["finished"]) for d in done)
+            assert any(s2 < f1 for (_, f1), (s2, _) in zip(spans, spans[1:])), spans
+            for (scene, path, _, doc, kw), d in zip(jobs, done):
+                got, _ = exr_from(http.get(f"/v1/jobs/{d['id']}/image.exr").content, tmp_path)
+                want, _ = embedded(scene_at(tmp_path, path, kw["width"], kw["height"]), doc, kw["spp"], d["seed"],
+                                   aovs=kw.get("aovs", False))
+                assert got.shape == want.shape and max_rel_diff(got, want) <= 1e-5, d["id"]
+    finally:
+        c.stop()
