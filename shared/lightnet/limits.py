@@ -19,7 +19,7 @@ DOCUMENT_BYTES = ("LIGHTNET_MAX_DOCUMENT_BYTES", 4 * MIB)
 # OBJ/PLY files: trimesh holds roughly ten times the file in memory while parsing.
 MESH_BYTES = ("LIGHTNET_MAX_MESH_BYTES", 512 * MIB)
 # Values in one document after alias expansion (a YAML "billion laughs" stops here).
-DOCUMENT_VALUES = ("LIGHTNET_MAX_DOCUMENT_VALUES", 250_000)
+DOCUMENT_VALUES = ("LIGHTNET_MAX_DOCUMENT_VALUES", 100_000)
 # Nesting of lists and mappings (real scenes nest about 5 deep).
 DOCUMENT_DEPTH = ("LIGHTNET_MAX_DOCUMENT_DEPTH", 64)
 # Digits of an integer literal (Python refuses above 4300 and nothing needs more than 20).
