@@ -21,6 +21,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
@@ -36,7 +37,8 @@ from lightnet.services.limits import LimitError
 from lightnet.services.scenestore import scene_files
 
 from . import models as M
-from .errors import ApiError, api_error_handler, from_limit, from_validation, not_found, request_validation_handler
+from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler, not_found,
+                     request_validation_handler)
 from .limits_middleware import BodyLimit
 from .metrics import Metrics
 from .settings import AppSettings
@@ -49,12 +51,16 @@ ERR = {"model": M.ErrorBody}
 COMMON = {401: {**ERR, "description": "missing or wrong bearer token (when LIGHTNET_API_TOKEN is set)"},
           422: {**ERR, "description": "invalid request: every problem with its path, or a limit"}}
 JOB_404 = {404: {**ERR, "description": "no job with this id"}}
+LOCATION = {"Location": {"description": "the new resource", "schema": {"type": "string"}}}
+JOB_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
+             for name, op in (("GetJob", "get_job"), ("CancelJob", "cancel_job"), ("ImageExr", "image_exr"),
+                              ("ImagePng", "image_png"))}
 
 SCENE_BODY = {"requestBody": {"required": True, "description": "the scene document (JSON or YAML), or "
                               "multipart: part `scene` with the scene file, parts `files` with its meshes "
                               "(filename = the path the scene uses)",
                               "content": {
-    "application/json": {"schema": {"type": "object", "additionalProperties": True}},
+    "application/json": {"schema": {"type": "object", "additionalProperties": True}, "example": M.EXAMPLE_SCENE},
     "application/yaml": {"schema": {"type": "string"}},
     "multipart/form-data": {"schema": {"type": "object", "required": ["scene"], "properties": {
         "scene": {"type": "string", "format": "binary"},
@@ -112,12 +118,13 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
                 await run_in_threadpool(st.runner.stop)
             await st.ar.aclose()
 
-    app = FastAPI(title="lightnet coordinator", version="1.0",
+    app = FastAPI(title="lightnet coordinator", version="1.0", generate_unique_id_function=lambda route: route.name,
                   description="Render jobs on a lightnet cluster: scenes, networks, jobs, images, live events, "
                               "cluster state. Guide: docs/http-api.md.", lifespan=lifespan)
     app.state.lightnet = st
     app.add_exception_handler(ApiError, api_error_handler)
     app.add_exception_handler(RequestValidationError, request_validation_handler)
+    app.add_exception_handler(StarletteHTTPException, http_exception_handler)
     app.add_middleware(BodyLimit, limit=settings.limits.max_upload_bytes)
 
     bearer = HTTPBearer(auto_error=False)
@@ -136,7 +143,9 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     # -- scenes ------------------------------------------------------------------------------------
 
     @v1.post("/scenes", status_code=201, response_model=M.SceneInfo, tags=["scenes"], openapi_extra=SCENE_BODY,
-             responses={**COMMON, 413: {**ERR, "description": "upload or scene too large"},
+             responses={201: {"description": "stored", "headers": LOCATION, "links": {"GetScene": {
+                 "operationId": "get_scene", "parameters": {"scene_id": "$response.body#/id"}}}},
+                        **COMMON, 413: {**ERR, "description": "upload or scene too large"},
                         415: {**ERR, "description": "unsupported content type"}},
              summary="Store a scene (JSON, YAML, or multipart with its meshes)")
     async def post_scene(request: Request, response: Response):
@@ -300,7 +309,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         return jid
 
     @v1.post("/jobs", status_code=202, response_model=M.Job, tags=["jobs"],
-             responses={**COMMON, 413: {**ERR, "description": "request too large"}},
+             responses={202: {"description": "queued", "headers": LOCATION, "links": JOB_LINKS},
+                        **COMMON, 413: {**ERR, "description": "request too large"}},
              summary="Queue a render job")
     def post_job(req: M.JobRequest, response: Response):
         jid = _create(req)

@@ -62,3 +62,18 @@ async def request_validation_handler(request: Request, exc: RequestValidationErr
     msg = f"{probs[0]['path']}: {probs[0]['message']}" if n == 1 else f"request: {n} problems"
     body = ErrorBody(error="validation", message=msg, problems=probs)
     return JSONResponse(body.model_dump(), status_code=422)
+
+
+_KINDS = {401: "unauthorized", 404: "not_found", 409: "conflict", 413: "limit", 415: "unsupported"}
+
+
+async def http_exception_handler(request: Request, exc) -> JSONResponse:
+    """Starlette's own errors in our shape; a body that does not parse is a validation error (422)."""
+    status = exc.status_code
+    if status == 400:  # "There was an error parsing the body": malformed JSON
+        body = ErrorBody(error="validation", message=f"body: {exc.detail}",
+                         problems=[{"path": "body", "message": str(exc.detail)}])
+        return JSONResponse(body.model_dump(), status_code=422)
+    kind = _KINDS.get(status, "not_found" if status < 500 else "conflict")
+    body = ErrorBody(error=kind if status != 405 else "unsupported", message=str(exc.detail))
+    return JSONResponse(body.model_dump(), status_code=status, headers=getattr(exc, "headers", None))

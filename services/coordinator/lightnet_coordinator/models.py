@@ -8,6 +8,17 @@ from pydantic import BaseModel, ConfigDict, Field
 
 SCENE_ID = "5f2c0d6a0e8b4bb1e8c1a7c3f0a2e1d9c4b7a6f5e4d3c2b1a0f9e8d7c6b5a4f3"
 JOB_ID = "j-8c1f0e2a9b3d4c5e"
+# A tiny valid scene (the Cornell box's light over its floor, 16x16): the schema's examples submit it.
+EXAMPLE_SCENE = {
+    "camera": {"fov": 39.3077, "fov_axis": "smaller", "width": 16, "height": 16,
+               "to_world": [[-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 3.9], [0.0, 0.0, 0.0, 1.0]]},
+    "materials": {"white": {"type": "diffuse", "reflectance": [0.885809, 0.698859, 0.666422]}},
+    "shapes": [
+        {"name": "light", "type": "rectangle", "material": "white",
+         "emitter": {"type": "area", "radiance": [18.387, 13.9873, 6.75357]},
+         "to_world": [[0.23, 0.0, 0.0, 0.0], [0.0, 0.0, -0.19, 0.99], [0.0, 0.19, 0.0, 0.01], [0.0, 0.0, 0.0, 1.0]]},
+        {"name": "floor", "type": "rectangle", "material": "white",
+         "to_world": [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]}]}
 JobState = Literal["queued", "setup", "rendering", "done", "failed", "cancelled"]
 
 
@@ -94,6 +105,7 @@ class JobRequest(BaseModel):
     """A render job: a stored scene (or an inline one) and a network (a preset or an inline manifest)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"scene": EXAMPLE_SCENE, "network": "direct", "spp": 1, "priority": 0},
         {"scene": SCENE_ID, "network": "direct", "spp": 16, "width": 128, "height": 128, "priority": 0}]})
 
     scene: str | dict[str, Any] = Field(description="a scene id from POST /v1/scenes, or an inline scene document")
