@@ -157,7 +157,8 @@ class _StrictConstructor(SafeConstructor):
         return super().construct_mapping(node, deep=deep)
 
     def construct_yaml_int(self, node):
-        digits = sum(c.isdigit() for c in str(node.value))
+        text = str(node.value)
+        digits = len(text) if len(text) <= limits.INT_DIGITS else sum(c.isdigit() for c in text)
         if digits > limits.INT_DIGITS:
             raise ConstructorError(None, None, f"integer of {digits} digits (at most {limits.INT_DIGITS})",
                                    node.start_mark)
@@ -165,7 +166,6 @@ class _StrictConstructor(SafeConstructor):
 
 
 _StrictConstructor.add_constructor("tag:yaml.org,2002:int", _StrictConstructor.construct_yaml_int)
-_StrictConstructor.add_constructor("tag:yaml.org,2002:map", SafeConstructor.construct_yaml_map)
 
 
 if _Reader is None:
