@@ -67,6 +67,7 @@ def test_bad_ids_and_directions_mid_frame_are_dead_lettered_at_once(redis_server
         (_with(g, "wo", 5, [np.inf, 0, 0]), r"wo: values must be finite"),
         (_with(g, "normal", 4, [0, 0, 2.0]), r"normal: vectors must have unit length"),
         (_with(g, "wo", 9, [0, 0, 0.0]), r"wo: vectors must have unit length"),
+        (_with(g, "position", 6, [1e300, 0, 0]), r"position: points must lie in the scene's box"),
     ]
     coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
     s = coord.open(scene, m, st, sp)

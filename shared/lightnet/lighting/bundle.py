@@ -32,6 +32,7 @@ class RequestBundle:
     FINITE_FIELDS = ("position", "normal", "wo")
     UNIT_FIELDS = ("normal", "wo")                # kernels build frames and cosines from them
     UNIT_TOLERANCE = 1e-3                         # | |v| - 1 | allowed (float32 hit normals pass)
+    BOXED_FIELDS = ("position",)                  # surface points: inside the scene's box (``table_sizes``)
 
     def __len__(self) -> int:
         return len(self.sample_id)
@@ -45,8 +46,9 @@ class RequestBundle:
     def problems(self, tables: dict[str, int]) -> list[str]:
         """What is wrong with this bundle for tables of ``tables`` sizes, one line per field.
 
-        ``tables`` maps a table name (``INDEX_FIELDS`` values) to its length; an index field whose
-        table is unknown is not checked. Empty when the bundle is safe to compute.
+        ``tables`` maps a table name (``INDEX_FIELDS`` values) to its length, and ``"box"`` to the
+        (2, 3) corners that ``BOXED_FIELDS`` must lie within; what ``tables`` lacks is not checked.
+        Empty when the bundle is safe to compute.
         """
         out = []
         for f, table in self.INDEX_FIELDS.items():
@@ -64,6 +66,15 @@ class RequestBundle:
             if not finite[f]:
                 bad = int(np.count_nonzero(~np.isfinite(a).all(axis=-1) if a.ndim > 1 else ~np.isfinite(a)))
                 out.append(f"{f}: values must be finite, {bad} of {len(a)} rows are not")
+        box = tables.get("box")
+        for f in self.BOXED_FIELDS if box is not None else ():
+            a = getattr(self, f)
+            if not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
+                continue
+            lo, hi = a.min(axis=0), a.max(axis=0)
+            if (lo < box[0]).any() or (hi > box[1]).any():
+                out.append(f"{f}: points must lie in the scene's box {np.round(box, 6).tolist()}, got "
+                           f"{np.round([lo, hi], 6).tolist()}")
         for f in self.UNIT_FIELDS:
             a = getattr(self, f)
             if not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
@@ -91,6 +102,8 @@ class RequestBundle:
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64))
 
 
-def table_sizes(scene) -> dict[str, int]:
-    """The lengths of the scene tables that request fields index (``RequestBundle.INDEX_FIELDS``)."""
-    return {"materials": len(scene.materials.kind)}
+def table_sizes(scene) -> dict:
+    """What ``RequestBundle.problems`` checks against: the lengths of the scene tables request
+    fields index, and the scene's bounding box grown by a margin (requests are surface points)."""
+    margin = 1e-3 * scene.extent + 10 * scene.eps
+    return {"materials": len(scene.materials.kind), "box": scene.bbox + np.array([[-margin], [margin]])}
