@@ -65,7 +65,8 @@ def main() -> int:
     g = np.random.default_rng(0)
     def unit(v):
         return v / np.linalg.norm(v, axis=1, keepdims=True)
-    b = RequestBundle(g.normal(size=(n, 3)), unit(g.normal(size=(n, 3))), unit(g.normal(size=(n, 3))),
+    # Points inside the scene's box: the host refuses requests off the scene (RequestBundle.problems).
+    b = RequestBundle(g.uniform(-0.9, 0.9, size=(n, 3)), unit(g.normal(size=(n, 3))), unit(g.normal(size=(n, 3))),
                       np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
     os.environ["PYTHONPATH"] = os.pathsep.join([str(BENCH), str(REPO / "shared"), os.environ.get("PYTHONPATH", "")])
     rows: list = []
