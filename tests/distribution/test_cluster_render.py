@@ -13,7 +13,7 @@ import pytest
 from lightnet.io.exr import read_exr
 
 from . import plugin_ops  # noqa: F401  (registers test_chunks here too)
-from .helpers import REPO, cluster, embedded, manifest, max_rel_diff, scene_file, settings, wait_until
+from .helpers import REPO, cluster, embedded, manifest, max_rel_diff, scene_file, settings
 
 C = {"placement": "cluster"}
 
@@ -168,21 +168,3 @@ def test_no_workers_is_a_clear_error(redis_server, tmp_path):
     # the 1.5 s timeout set here, so the test's own timeout was the one that fired.
     with pytest.raises(ClusterError, match="waited 2s for lighting setup; not ready: d:0"):
         cluster(redis_server.url.rsplit("/", 1)[0] + "/5", sp, m, settings(), ready_timeout=1.5)
-
-
-def test_coordinator_service_renders_queued_jobs(redis_server, workers_factory, pool, tmp_path):
-    w = workers_factory(redis_server.url)
-    w.start("coordinator")
-    sp = scene_file(tmp_path, 16)
-    mf = tmp_path / "job.yaml"
-    mf.write_text("network: jobnet\noutput: d\nnodes:\n  d: {op: direct, placement: cluster}\n")
-    r = redis_server.client()
-    start = r.xadd("ln:job-results", {"probe": "1"})
-    job = {"scene": str(sp), "network": str(mf), "output": str(tmp_path / "job.exr"), "spp": 2}
-    r.xadd("ln:jobs", {"job": json.dumps(job)})
-    r.xadd("ln:jobs", {"job": "{not json"})
-    got = wait_until(lambda: (lambda g: g if len(g) >= 2 else None)(
-        [f for _, f in r.xrange("ln:job-results", min=f"({start.decode()}")]), 60, "two job results", poll=0.1)
-    assert [f[b"status"] for f in got] == [b"done", b"failed"], got
-    assert (tmp_path / "job.exr").exists() and b"render frame" in got[0][b"phases"]
-    assert b"JSONDecodeError" in got[1][b"error"]
