@@ -11,6 +11,7 @@ browser fails these tests instead of skipping them.
 from __future__ import annotations
 
 import base64
+import copy
 import io
 import os
 import shutil
@@ -20,9 +21,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+import yaml
 from PIL import Image
 
-from .apihelpers import Coordinator
+from .apihelpers import CORNELL, Coordinator
 
 TOKEN = "viewer-test-token"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -133,7 +135,21 @@ def screenshot(driver, name: str) -> None:
         driver.save_screenshot(str(Path(folder) / f"viewer-{name}.png"))
 
 
+def open_page(browser, server) -> None:
+    """The page, fresh, with the token it kept in localStorage (typed in when there is none)."""
+    browser.get(server.url + "/")
+    token = browser.find_element(By.ID, "token")
+    if token.get_attribute("value") != TOKEN:
+        token.clear()
+        token.send_keys(TOKEN)
+        browser.execute_script("arguments[0].dispatchEvent(new Event('change'));", token)
+    wait(browser, lambda d: d.find_elements(By.CSS_SELECTOR, "#network option")
+         and d.find_elements(By.CSS_SELECTOR, "#scene-example option"), 30, "the choices to load")
+
+
 def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(browser, server):
+    browser.get(server.url + "/")
+    browser.execute_script("localStorage.clear();")
     browser.get(server.url + "/")
     wait(browser, lambda d: "unauthorized" in d.find_element(By.ID, "form-error").text, 30,
          "the page to report the missing token")
@@ -158,8 +174,7 @@ def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(brow
 
 
 def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(browser, server):
-    if not browser.find_elements(By.CSS_SELECTOR, "#network option"):  # run alone: set the token first
-        test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(browser, server)
+    open_page(browser, server)
     cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
     Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
     Select(browser.find_element(By.ID, "network")).select_by_value("caustics")
@@ -219,3 +234,43 @@ def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(browser, se
     wait(browser, lambda d: shown(d, job_id, layer="direct", exposure="1"), 30, "the brighter layer")
     np.testing.assert_array_equal(
         canvas_pixels(browser), png_pixels(api(server, f"/v1/jobs/{job_id}/image.png?layer=direct&exposure=1").content))
+
+
+def test_upload_a_scene_folder_with_a_mesh_and_see_validation_problems(browser, server, tmp_path):
+    open_page(browser, server)
+    doc = yaml.safe_load(CORNELL.read_text())
+    doc["camera"]["width"], doc["camera"]["height"] = 32, 24
+    doc["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "white"})
+    folder = tmp_path / "upload"
+    (folder / "meshes").mkdir(parents=True)
+    (folder / "meshes" / "tri.obj").write_text("v -0.3 -1 -0.3\nv 0.3 -1 -0.3\nv 0 -0.4 0\nf 1 2 3\n")
+    (folder / "scene.yaml").write_text(yaml.safe_dump(doc))
+    bad = copy.deepcopy(doc)
+    bad["camera"]["width"] = -3
+    del bad["shapes"][-1]
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))
+    Select(browser.find_element(By.ID, "network")).select_by_value("direct")
+    Select(browser.find_element(By.ID, "placement")).select_by_value("manifest")
+    for field in ("width", "height"):
+        browser.find_element(By.ID, field).clear()
+
+    # A scene that does not validate: the page lists the problem with its path, no job starts.
+    before = browser.find_element(By.ID, "job-title").text
+    browser.find_element(By.ID, "scene-file").send_keys(str(tmp_path / "bad.yaml"))
+    browser.find_element(By.ID, "submit").click()
+    wait(browser, lambda d: "camera.width" in d.find_element(By.ID, "form-error").text, 30, "the validation problem")
+    assert browser.find_element(By.ID, "job-title").text == before
+
+    # A folder: the scene and its mesh under the path the scene names.
+    browser.find_element(By.ID, "scene-folder").send_keys(str(folder))
+    assert browser.find_element(By.CSS_SELECTOR, "input[name=scene-src][value=folder]").is_selected()
+    browser.find_element(By.ID, "submit").click()
+    wait(browser, lambda d: d.find_element(By.ID, "job-title").text not in (before, ""), 30, "the upload's job")
+    job_id = browser.find_element(By.ID, "job-title").text
+    wait(browser, lambda d: shown(d, job_id), RENDER_TIMEOUT, "the uploaded scene's image")
+    job = api(server, f"/v1/jobs/{job_id}").json()
+    scene = api(server, f"/v1/scenes/{job['scene']}").json()
+    assert scene["meshes"] == 1 and {f["name"] for f in scene["files"]} == {"scene.yaml", "meshes/tri.obj"}
+    assert (job["width"], job["height"], job["network"]) == (32, 24, "direct")
+    np.testing.assert_array_equal(canvas_pixels(browser),
+                                  png_pixels(api(server, f"/v1/jobs/{job_id}/image.png?exposure=0").content))

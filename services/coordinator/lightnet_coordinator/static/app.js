@@ -152,16 +152,22 @@ function fillSelect(sel, options) {
 
 // ---- Submitting ------------------------------------------------------------------------------
 
+// The scene file: the shallowest .yaml/.json, preferring one named scene.*; the other files are
+// its meshes, each sent under its path relative to the scene's folder (the path the scene names).
 async function uploadScene(files) {
-  const list = [...files];
-  const main = list.find((f) => /\.(ya?ml|json)$/i.test(f.name));
-  if (!main) throw new Error("upload: choose the scene file (.yaml or .json) and the meshes it references");
+  const list = [...files].map((f) => ({ f, path: (f.webkitRelativePath || f.name).split("/") }));
+  if (list.some((x) => x.path.length > 1)) list.forEach((x) => x.path.shift());  // a folder: drop its name
+  const scenes = list.filter((x) => /\.(ya?ml|json)$/i.test(x.f.name))
+    .sort((a, b) => a.path.length - b.path.length || /^scene\./i.test(b.f.name) - /^scene\./i.test(a.f.name));
+  if (!scenes.length) throw new Error("upload: choose the scene file (.yaml or .json) and the meshes it references");
+  const main = scenes[0];
+  const base = main.path.slice(0, -1).join("/");
   const form = new FormData();
-  form.append("scene", main, main.name);
-  for (const f of list) {
-    if (f === main) continue;
-    // A mesh part is named by the path the scene uses; files picked together sit beside the scene.
-    form.append("files", f, f.webkitRelativePath ? f.webkitRelativePath.split("/").slice(1).join("/") : f.name);
+  form.append("scene", main.f, main.f.name);
+  for (const x of list) {
+    if (x === main || /\.(ya?ml|json)$/i.test(x.f.name)) continue;
+    const p = x.path.join("/");
+    form.append("files", x.f, base && p.startsWith(base + "/") ? p.slice(base.length + 1) : p);
   }
   const stored = await api("/v1/scenes", { method: "POST", body: form });
   return stored.id;
@@ -178,7 +184,8 @@ async function submit(ev) {
   ui.submit.disabled = true;
   try {
     const src = ui.form.querySelector("input[name=scene-src]:checked").value;
-    const scene = src === "upload" ? await uploadScene(ui.file.files) : ui.example.value;
+    const scene = src === "example" ? ui.example.value
+      : await uploadScene(src === "folder" ? $("#scene-folder").files : ui.file.files);
     if (!scene) throw new Error("scene: choose an example or upload a scene file");
     const body = {
       scene, network: ui.network.value, spp: numberField("#spp"), seed: numberField("#seed"),
@@ -561,6 +568,7 @@ async function refreshHealth() {
 ui.form.addEventListener("submit", submit);
 ui.network.addEventListener("change", () => { if (!view.job) drawGraph(view.networks.get(ui.network.value), lastCluster); });
 ui.file.addEventListener("change", () => { ui.form.querySelector("input[value=upload]").checked = true; });
+$("#scene-folder").addEventListener("change", () => { ui.form.querySelector("input[value=folder]").checked = true; });
 ui.example.addEventListener("change", () => { ui.form.querySelector("input[value=example]").checked = true; });
 ui.exposure.addEventListener("input", () => { ui.exposureOut.textContent = ui.exposure.value; });
 ui.exposure.addEventListener("change", () => refreshImage());
