@@ -136,12 +136,17 @@ MUTATIONS = [
              "        return 0.95 * self.scene.materials.albedo[requests.material] / np.pi * e",
              [PM + "::test_photon_gi_matches_full_reference", PM + "::test_caustics_match_pathtrace_image_mean"],
              "`direct` 5 % low (each photon image test alone must fail)", extra=["--each"]),
-    Mutation("mesh-lighting-0.9", L + "direct.py",
-             "        return self.scene.materials.albedo[requests.material] / np.pi * e",
-             "        return self.scene.materials.albedo[requests.material] / np.pi * e * "
-             "np.where(requests.material[:, None] == self.scene.materials.albedo.shape[0] - 1, 0.9, 1.0)",
-             ["tests/test_real_meshes.py"],
-             "direct light on the last material (the mesh's) 10 % low"),
+    Mutation("point-light-no-offset", L + "light_sampling.py",
+             "        o = scene.offset(p[idx], n[idx], w[idx])",
+             "        o = p[idx]",
+             ["tests/test_real_meshes.py::test_bunny_direct_light_matches_the_closed_form"],
+             "point-light shadow rays start on the surface (shadow acne on the scan)"),
+    Mutation("mesh-normals-flipped", "shared/lightnet/scene/scene.py",
+             "        self.tri_normal, self.tri_area = triangle_normals(self.triangles)",
+             "        self.tri_normal, self.tri_area = triangle_normals(self.triangles)\n"
+             "        self.tri_normal = np.where((self.tri_shape == len(desc.shapes) - 1)[:, None], -1, 1) * self.tri_normal",
+             ["tests/test_real_meshes.py::test_bunny_direct_light_matches_the_closed_form"],
+             "the last shape's (the mesh's) geometric normals flipped"),
 ]
 
 

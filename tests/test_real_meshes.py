@@ -91,7 +91,8 @@ def test_bunny_direct_light_matches_the_closed_form(tmp_path):
     tri = sc.triangles[h.prim[i]]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", n, h.ng[i])), 1.0, atol=1e-5)
+    # The tracer's normal is the winding's (the file's front side), so one-sided materials see the right side.
+    np.testing.assert_allclose(np.einsum("ij,ij->i", n, h.ng[i]), 1.0, atol=1e-5)
     n = np.where((np.einsum("ij,ij->i", n, d[i]) < 0)[:, None], n, -n)   # the side the camera sees
     p = h.position[i]
     to_l = light - p
