@@ -8,7 +8,7 @@
 #
 # Environment (shell or .env): REDIS_PASSWORD (required; URL-safe characters: it goes into the
 # Redis URL), LIGHTNET_API_TOKEN (optional: then the API needs `Authorization: Bearer <token>`),
-# LIGHTNET_PORT (host port, default 8000), LIGHTNET_BIND (host address, default 127.0.0.1), REDIS_IMAGE, LIGHTNET_TAG, REDIS_MAXMEMORY.
+# LIGHTNET_MAX_RUNNING (jobs the coordinator drives at once, default 2), LIGHTNET_PORT (host port, default 8000), LIGHTNET_BIND (host address, default 127.0.0.1), REDIS_IMAGE, LIGHTNET_TAG, REDIS_MAXMEMORY.
 #
 # The command and environment of each lightnet service are the ones the Helm chart runs
 # (tests/deploy/test_chart_compose_parity.py checks it).
@@ -20,6 +20,10 @@ x-lightnet: &lightnet
       condition: service_healthy
   environment: &lightnet-env
     LIGHTNET_REDIS: "redis://:${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}@redis:6379/0"
+    LIGHTNET_PRESETS: /etc/lightnet/presets
+  # The checkout's presets (networks/), searched before the image's: edit one, no rebuild.
+  volumes: &lightnet-volumes
+    - ./networks:/etc/lightnet/presets:ro
 
 services:
   redis:
@@ -48,9 +52,11 @@ services:
       <<: *lightnet-env
       LIGHTNET_DATA_DIR: /data
       LIGHTNET_API_TOKEN: "${LIGHTNET_API_TOKEN:-}"
+      LIGHTNET_MAX_RUNNING: "${LIGHTNET_MAX_RUNNING:-2}"
     ports:
       - "${LIGHTNET_BIND:-127.0.0.1}:${LIGHTNET_PORT:-8000}:8000"
     volumes:
+      - ./networks:/etc/lightnet/presets:ro
       - coordinator-data:/data
     healthcheck:
       test: ["CMD", "python", "/opt/lightnet/bin/healthcheck.py", "coordinator"]

@@ -294,7 +294,8 @@ def main() -> int:
     a = p.parse_args()
     c = Cluster(a.project, a.port, a.token)
     try:
-        c.wait_healthy()
+        with phase("wait until every container is healthy"):
+            c.wait_healthy()
         run(c, a.scale)
     except (Failed, subprocess.CalledProcessError) as exc:
         detail = f"{exc}\n{exc.stderr}" if isinstance(exc, subprocess.CalledProcessError) else str(exc)

@@ -1,0 +1,125 @@
+"""The Helm chart and docker-compose.yml run each service the same way: the same command (also the
+one its image's Dockerfile names), the same environment (values from the Secret on Kubernetes, from
+the shell on compose), the same health check, the same mounts, and Redis with the same options."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from .chart import REPO, RELEASE, ROLES, by_kind, compose, container, need_helm, render, secret_value
+
+ENV = {"REDIS_PASSWORD": "pw-from-env", "LIGHTNET_API_TOKEN": "token-from-env"}
+SECRET = f"{RELEASE}-lightnet-secrets"
+# Values that come from a secret: compose takes them from the shell, the chart from the Secret.
+FROM_SECRET = {"LIGHTNET_API_TOKEN": "api-token", "LIGHTNET_REDIS": "redis-url"}
+
+
+@pytest.fixture(scope="module")
+def docs():
+    need_helm()
+    return render()
+
+
+@pytest.fixture(scope="module")
+def services():
+    return compose(ENV)["services"]
+
+
+def redis_url_shape(url: str) -> str:
+    """redis://:PASSWORD@HOST:6379/0 whatever the password and the host."""
+    m = re.fullmatch(r"redis://:([^@]+)@([^:/]+):(\d+)/(\d+)", url)
+    assert m, f"not a redis URL with a password: {url}"
+    return f"redis://:PASSWORD@HOST:{m.group(3)}/{m.group(4)}"
+
+
+def dockerfile_instruction(role: str, instruction: str) -> list[str]:
+    """The JSON command of an instruction (CMD, or HEALTHCHECK ... CMD [...]) of the role's Dockerfile."""
+    text = (REPO / "services" / role / "Dockerfile").read_text().replace("\\\n", " ")
+    (line,) = [ln for ln in text.splitlines() if ln.split(" ", 1)[0] == instruction]
+    return json.loads(line[line.index("["):])
+
+
+def chart_env(docs, role: str) -> dict[str, str]:
+    out = {}
+    for e in container(docs, role)["env"]:
+        if "valueFrom" in e:
+            ref = e["valueFrom"]["secretKeyRef"]
+            assert ref["name"] == SECRET
+            out[e["name"]] = ("secret", ref["key"], secret_value(docs, SECRET, ref["key"]))
+        else:
+            out[e["name"]] = e["value"]
+    return out
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_same_command_in_compose_chart_and_image(docs, services, role):
+    cmd = services[role]["command"]
+    assert cmd[:3] == ["lightnet", "serve", role]
+    assert container(docs, role)["command"] == cmd
+    assert dockerfile_instruction(role, "CMD") == cmd
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_same_environment(docs, services, role):
+    ce = {k: str(v) for k, v in services[role]["environment"].items()}
+    ke = chart_env(docs, role)
+    assert set(ce) == set(ke), f"{role}: compose {sorted(ce)} != chart {sorted(ke)}"
+    for name, value in ce.items():
+        if name in FROM_SECRET:
+            kind, key, secret = ke[name]
+            assert key == FROM_SECRET[name], name
+            if name == "LIGHTNET_REDIS":
+                assert ENV["REDIS_PASSWORD"] in value
+                assert redis_url_shape(value) == redis_url_shape(secret)
+            else:
+                assert value == ENV[name] and secret
+        else:
+            assert ke[name] == value, f"{role}: {name} is {value!r} in compose, {ke[name]!r} in the chart"
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_same_health_check(docs, services, role):
+    """Compose's health check is the image's, and the chart's readiness probe checks the same."""
+    test = services[role]["healthcheck"]["test"]
+    assert test[0] == "CMD" and dockerfile_instruction(role, "HEALTHCHECK") == test[1:]
+    probe = container(docs, role)["readinessProbe"]
+    if role == "coordinator":
+        assert test[1:] == ["python", "/opt/lightnet/bin/healthcheck.py", "coordinator"]  # GET /readyz
+        assert probe["httpGet"]["path"] == "/readyz"
+    else:
+        assert probe["exec"]["command"] == test[1:]
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_same_mounts(docs, services, role):
+    compose_targets = {v.split(":")[1] for v in services[role].get("volumes", [])}
+    chart_targets = {m["mountPath"] for m in container(docs, role)["volumeMounts"]}
+    assert compose_targets == chart_targets
+
+
+def test_redis_runs_with_the_same_options(docs, services):
+    def norm(cmd):
+        cmd = list(cmd)
+        cmd[cmd.index("--requirepass") + 1] = "PASSWORD"
+        return cmd
+    compose_cmd = services["redis"]["command"]
+    assert ENV["REDIS_PASSWORD"] in compose_cmd
+    (rc,) = by_kind(docs, "StatefulSet")[f"{RELEASE}-lightnet-redis"]["spec"]["template"]["spec"]["containers"]
+    assert norm(rc["command"]) == norm(compose_cmd)
+    assert compose_cmd[compose_cmd.index("--appendonly") + 1] == "yes"
+
+
+def test_compose_needs_the_redis_password():
+    with pytest.raises(KeyError, match="REDIS_PASSWORD"):
+        compose({})
+
+
+def test_compose_services_wait_for_redis_health(services):
+    assert services["redis"]["healthcheck"]["test"]
+    for role in ROLES:
+        assert services[role]["depends_on"] == {"redis": {"condition": "service_healthy"}}
+        assert services[role]["healthcheck"]["test"]
+    assert services["coordinator"]["ports"] == ["127.0.0.1:8000:8000"]
