@@ -286,3 +286,29 @@ def test_resolution_override_is_a_new_scene(http, cornell_id):
     assert info["camera"] == {"width": 20, "height": 10}
     assert http.get(f"/v1/scenes/{cornell_id}").json()["camera"]["width"] == 256
     assert wait_job(http, j["id"])["state"] == "done"
+
+
+def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, lightop, cornell_id, redis_srv):
+    r = redis_srv.client()
+    j = http.post("/v1/jobs", json={"scene": cornell_id, "network": "pathtrace", "spp": 64, "width": 64,
+                                    "height": 64, "tile_size": 16, "placement": "cluster"}).json()
+    sse(http, j["id"], stop=lambda ev: ev[1] == "tile")  # rendering, bundles on the way to the worker
+    sid = http.get(f"/v1/jobs/{j['id']}").json()["session"]
+    assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
+    wait_until(lambda: not [k for k in r.scan_iter(match=f"ln:{sid}:*") if not k.endswith(b":dead")], 10,
+               "the session's keys removed")
+    log = lightop.procs[0].log
+    wait_until(lambda: f"leaving session {sid}" in log.read_text(), 10, "the worker leaves the session")
+    wait_until(lambda: not r.hexists("ln:jobs:sessions", sid), 30, "the driving coordinator let go of it")
+    assert not r.exists(f"ln:job:{j['id']}:tiles"), "no late tile brought the job back"
+    done = http.get(f"/v1/jobs/{j['id']}").json()
+    assert done["state"] == "cancelled" and done["tiles"]["done"] == 0
+    assert http.get("/healthz").status_code == 200
+
+
+def test_metrics_after_jobs(http):
+    text = http.get("/metrics").text
+    assert 'lightnet_job_phase_seconds_count{phase="render frame"}' in text
+    assert "lightnet_job_seconds_count" in text
+    done = [ln for ln in text.splitlines() if ln.startswith('lightnet_jobs{state="done"}')]
+    assert done and float(done[0].split()[-1]) >= 3

@@ -9,8 +9,8 @@ import pytest
 from lightnet.services.jobs import JobSpec, JobStore
 from lightnet.services.limits import LimitError, Limits
 
-from .apihelpers import (CAUSTICS, CORNELL, Coordinator, embedded, exr_from, max_rel_diff, preset, scene_at, sse,
-                         wait_job)
+from .apihelpers import (CAUSTICS, CORNELL, Coordinator, RedisServer, embedded, exr_from, max_rel_diff, preset,
+                         scene_at, sse, wait_job, wait_until)
 
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
 
@@ -74,7 +74,10 @@ def test_queue_order_priority_then_first_come(redis_srv):
 
 
 def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
-    c = Coordinator(redis_srv.url, tmp_path, concurrency=2).wait_ready()
+    """One coordinator renders two at a time, a second one (same data directory) one more; each job
+    is driven by exactly one of them."""
+    c = Coordinator(redis_srv.url, tmp_path, concurrency=2, data_dir=tmp_path / "data").wait_ready()
+    c2 = Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data").wait_ready()
     small_caustics = {"network": "small-caustics", "output": "total", "nodes": {
         "direct": {"op": "direct"},
         "caustic": {"op": "photonmap", "params": {"map": "caustic", "photons": 20000, "k": 20, "max_radius": 0.05}},
@@ -98,6 +101,7 @@ def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
                 ids.append(r.json()["id"])
             done = [wait_job(http, jid, timeout=600) for jid in ids]
             assert [d["state"] for d in done] == ["done"] * 4, [(d["state"], d["reason"]) for d in done]
+            assert [len(d["attempts"]) for d in done] == [1] * 4
             # two drivers: some two jobs rendered at the same time
             spans = sorted((d["started"], d["finished"]) for d in done)
             assert any(s2 < f1 for (_, f1), (s2, _) in zip(spans, spans[1:])), spans
@@ -108,3 +112,23 @@ def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
                 assert got.shape == want.shape and max_rel_diff(got, want) <= 1e-5, d["id"]
     finally:
         c.stop()
+        c2.stop()
+
+
+def test_redis_down_is_503_and_not_ready_then_recovers(tmp_path):
+    srv = RedisServer(tmp_path).start()
+    c = Coordinator(srv.url, tmp_path).wait_ready()
+    try:
+        with c.client() as http:
+            srv.kill()
+            assert http.get("/healthz").status_code == 200
+            ready = http.get("/readyz")
+            assert ready.status_code == 503 and ready.json()["status"] == "unavailable"
+            r = http.get("/v1/jobs")
+            assert r.status_code == 503 and r.json()["error"] == "unavailable"
+            srv.start()
+            wait_until(lambda: http.get("/readyz").status_code == 200, 30, "ready again")
+            assert http.get("/v1/jobs").json() == {"jobs": []}
+    finally:
+        c.stop()
+        srv.kill()

@@ -37,8 +37,8 @@ from lightnet.services.limits import LimitError
 from lightnet.services.scenestore import scene_files
 
 from . import models as M
-from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler, not_found,
-                     request_validation_handler)
+from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler,
+                     lightnet_error_handler, not_found, redis_error_handler, request_validation_handler)
 from .limits_middleware import BodyLimit
 from .metrics import Metrics
 from .settings import AppSettings
@@ -49,7 +49,8 @@ YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yam
 EVENT_ID = re.compile(r"^\d{1,20}-\d{1,20}$")
 ERR = {"model": M.ErrorBody}
 COMMON = {401: {**ERR, "description": "missing or wrong bearer token (when LIGHTNET_API_TOKEN is set)"},
-          422: {**ERR, "description": "invalid request: every problem with its path, or a limit"}}
+          422: {**ERR, "description": "invalid request: every problem with its path, or a limit"},
+          503: {**ERR, "description": "Redis is unavailable"}}
 JOB_404 = {404: {**ERR, "description": "no job with this id"}}
 LOCATION = {"Location": {"description": "the new resource", "schema": {"type": "string"}}}
 JOB_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
@@ -125,6 +126,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     app.add_exception_handler(ApiError, api_error_handler)
     app.add_exception_handler(RequestValidationError, request_validation_handler)
     app.add_exception_handler(StarletteHTTPException, http_exception_handler)
+    app.add_exception_handler(LightnetError, lightnet_error_handler)
+    app.add_exception_handler(redis.RedisError, redis_error_handler)
     app.add_middleware(BodyLimit, limit=settings.limits.max_upload_bytes)
 
     bearer = HTTPBearer(auto_error=False)

@@ -6,7 +6,7 @@ from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from lightnet.errors import ValidationError
+from lightnet.errors import LightnetError, ValidationError
 from lightnet.services.limits import LimitError
 
 from .models import ErrorBody
@@ -77,3 +77,19 @@ async def http_exception_handler(request: Request, exc) -> JSONResponse:
     kind = _KINDS.get(status, "not_found" if status < 500 else "conflict")
     body = ErrorBody(error=kind if status != 405 else "unsupported", message=str(exc.detail))
     return JSONResponse(body.model_dump(), status_code=status, headers=getattr(exc, "headers", None))
+
+
+async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONResponse:
+    """A lightnet error that no route turned into a precise answer: still the user's input, never a 500."""
+    if isinstance(exc, ValidationError):
+        e = from_validation(exc)
+    elif isinstance(exc, LimitError):
+        e = from_limit(exc)
+    else:
+        e = ApiError(422, "validation", str(exc), [{"path": "", "message": str(exc)}])
+    return await api_error_handler(request, e)
+
+
+async def redis_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    body = ErrorBody(error="unavailable", message=f"Redis is unavailable ({type(exc).__name__}); try again")
+    return JSONResponse(body.model_dump(), status_code=503, headers={"Retry-After": "1"})

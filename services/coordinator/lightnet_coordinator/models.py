@@ -30,7 +30,7 @@ class Problem(BaseModel):
 class ErrorBody(BaseModel):
     """Every 4xx answer."""
 
-    error: Literal["validation", "limit", "not_found", "unauthorized", "conflict", "unsupported"]
+    error: Literal["validation", "limit", "not_found", "unauthorized", "conflict", "unsupported", "unavailable"]
     message: str
     problems: list[Problem] = []
     limit: str | None = Field(None, description="for `limit`: the limit's name (LIGHTNET_LIMITS key)")
