@@ -274,3 +274,26 @@ def test_upload_a_scene_folder_with_a_mesh_and_see_validation_problems(browser, 
     assert (job["width"], job["height"], job["network"]) == (32, 24, "direct")
     np.testing.assert_array_equal(canvas_pixels(browser),
                                   png_pixels(api(server, f"/v1/jobs/{job_id}/image.png?exposure=0").content))
+
+
+def test_cancel_from_the_page(browser, server):
+    open_page(browser, server)
+    cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
+    Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
+    Select(browser.find_element(By.ID, "network")).select_by_value("pathtrace")
+    Select(browser.find_element(By.ID, "placement")).select_by_value("cluster")
+    # Minutes of work on any machine, so the click lands while it renders.
+    for field, value in (("spp", "2048"), ("width", "128"), ("height", "128")):
+        el = browser.find_element(By.ID, field)
+        el.clear()
+        el.send_keys(value)
+    before = browser.find_element(By.ID, "job-title").text
+    browser.find_element(By.ID, "submit").click()
+    wait(browser, lambda d: d.find_element(By.ID, "job-title").text not in (before, ""), 30, "the job")
+    job_id = browser.find_element(By.ID, "job-title").text
+    wait(browser, lambda d: d.find_element(By.ID, "cancel").is_displayed(), 30, "the cancel button")
+    browser.find_element(By.ID, "cancel").click()
+    wait(browser, lambda d: d.find_element(By.ID, "job-state").get_attribute("data-state") == "cancelled", 60,
+         "the page to show the cancellation")
+    assert api(server, f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
+    assert not browser.find_element(By.ID, "cancel").is_displayed()
