@@ -25,6 +25,7 @@ const view = {
   lastEventId: null,
   tiles: [],             // rectangles of tiles finished since the last image refresh
   tilesSeen: 0,          // tile events received for the selected job
+  attempts: 0,           // attempt events received for the selected job
   imageTimer: null,
   imageBusy: false,
   imageAgain: false,
@@ -240,6 +241,7 @@ async function selectJob(id, record) {
   view.lastEventId = null;
   view.tiles = [];
   view.tilesSeen = 0;
+  view.attempts = 0;
   view.layer = "";
   let job = record;
   try {
@@ -279,8 +281,8 @@ function onJobEvent({ event, data }) {
     drawOverlay();
     scheduleImage(300);
   } else if (event === "attempt") {
-    ui.reason.textContent = data.tiles_todo != null && job.attempts && job.attempts.length
-      ? `taken over by ${data.coordinator}: ${data.tiles_todo} tiles to go` : "";
+    // A second attempt means a coordinator died and another took the job over.
+    if (++view.attempts > 1) showReason(`taken over by ${data.coordinator}: ${data.tiles_todo} tiles to go`);
   }
 }
 
