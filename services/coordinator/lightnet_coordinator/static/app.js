@@ -537,7 +537,8 @@ function drawGraph(graph, cluster) {
     g.append(el("text", { x: 7, y: 28, class: "op" }, n.op));
     let lines = [];
     if (st) {
-      lines = [`queue ${st.stream_length} · ${st.pending} in flight`, `${fmtRate(st.requests_per_s || 0)} req/s`];
+      lines = [`queue ${st.stream_length} · ${st.in_flight ?? st.pending} in flight`,
+        `${fmtRate(st.requests_per_s || 0)} req/s`];
     } else if (n.requests) {
       lines = [`${fmtRate(n.requests)} requests`];
     } else if (n.placement !== "cluster") {
