@@ -220,7 +220,9 @@ def test_partial_image_cluster_view_and_cancel(http, coord, cornell_id, redis_sr
                                    None), 30, "the job's session in /v1/cluster")
     node = sess["nodes"][0]
     assert node["name"] == "zzz" and node["replicas"] == 2
-    assert {"stream_length", "pending", "waiting", "requests_per_s", "bundles_per_s"} <= set(node)
+    assert {"stream_length", "pending", "waiting", "in_flight", "requests_per_s", "bundles_per_s"} <= set(node)
+    wait_until(lambda: next(s for s in http.get("/v1/cluster").json()["sessions"] if s["job"] == j["id"])
+               ["nodes"][0]["replicas_alive"] == 1, 30, "the one worker holds replica 0", poll=0.3)
     cl = http.get("/v1/cluster").json()
     assert len(cl["workers"]["lightop"]) == 1 and len(cl["workers"]["coordinator"]) == 1
     img, _ = exr_from(http.get(f"/v1/jobs/{j['id']}/image.exr").content, coord.data_dir)
@@ -290,10 +292,15 @@ def test_resolution_override_is_a_new_scene(http, cornell_id):
 
 def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, lightop, cornell_id, redis_srv):
     r = redis_srv.client()
-    j = http.post("/v1/jobs", json={"scene": cornell_id, "network": "pathtrace", "spp": 64, "width": 64,
-                                    "height": 64, "tile_size": 16, "placement": "cluster"}).json()
+    j = http.post("/v1/jobs", json={"scene": cornell_id, "network": "pathtrace", "spp": 64, "width": 128,
+                                    "height": 128, "tile_size": 16, "placement": "cluster"}).json()
     sse(http, j["id"], stop=lambda ev: ev[1] == "tile")  # rendering, bundles on the way to the worker
     sid = http.get(f"/v1/jobs/{j['id']}").json()["session"]
+
+    def live_rate():
+        s = next((s for s in http.get("/v1/cluster").json()["sessions"] if s["session"] == sid), None)
+        return s is not None and s["nodes"][0]["requests_per_s"] > 0 and s["nodes"][0]["requests"] > 0
+    wait_until(live_rate, 60, "the node's requests/s in /v1/cluster while it renders", poll=0.3)
     assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
     wait_until(lambda: not [k for k in r.scan_iter(match=f"ln:{sid}:*") if not k.endswith(b":dead")], 10,
                "the session's keys removed")

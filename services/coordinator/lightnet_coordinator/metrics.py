@@ -23,6 +23,8 @@ class _ClusterCollector:
                                 labels=["session", "node"])
         pend = GaugeMetricFamily("lightnet_node_pending", "bundles delivered to a worker, not acknowledged",
                                  labels=["session", "node"])
+        infl = GaugeMetricFamily("lightnet_node_in_flight", "bundles a node's live workers have taken, unfinished",
+                                 labels=["session", "node"])
         req = CounterMetricFamily("lightnet_node_requests", "requests served by a node's cluster replicas",
                                   labels=["session", "node"])
         rps = GaugeMetricFamily("lightnet_node_requests_per_second", "requests/s served by a node",
@@ -42,6 +44,7 @@ class _ClusterCollector:
                 lab = [s["session"], n["name"]]
                 lag.add_metric(lab, n["stream_length"])
                 pend.add_metric(lab, n["pending"])
+                infl.add_metric(lab, n["in_flight"])
                 req.add_metric(lab, n["requests"])
                 rps.add_metric(lab, n["requests_per_s"])
                 bps.add_metric(lab, n["bundles_per_s"])
@@ -49,7 +52,7 @@ class _ClusterCollector:
             jobs.add_metric([st], c)
         for kind, ids in snap["workers"].items():
             workers.add_metric([kind], len(ids))
-        yield from (lag, pend, req, rps, bps, jobs, workers)
+        yield from (lag, pend, infl, req, rps, bps, jobs, workers)
 
 
 class Metrics:

@@ -184,6 +184,7 @@ class ClusterNode(BaseModel):
     stream_length: int = Field(description="bundles not yet answered")
     pending: int = Field(description="delivered to a worker, not yet acknowledged (in flight)")
     waiting: int = Field(description="not yet delivered")
+    in_flight: int = Field(description="bundles the node's live workers have taken and not finished (their queue fill)")
     requests: int
     requests_per_s: float
     bundles_per_s: float
@@ -205,7 +206,7 @@ class Cluster(BaseModel):
                      "coordinator": ["coordinator-host-1234"]},
          "sessions": [{"session": "pt-1a2b3c4d5e", "network": "pt", "job": JOB_ID,
                        "nodes": [{"name": "pathtrace", "op": "pathtrace", "replicas": 2, "replicas_alive": 2,
-                                  "stream_length": 3, "pending": 2, "waiting": 1, "requests": 120000,
+                                  "stream_length": 3, "pending": 2, "waiting": 1, "in_flight": 2, "requests": 120000,
                                   "requests_per_s": 520000.0, "bundles_per_s": 64.0}]}]}]})
 
 

@@ -83,6 +83,7 @@ class ClusterSampler:
                 mine = [v for k, v in stats.items() if k.rsplit(":", 1)[0] == name]
                 reqs = sum(int(v.get("requests", 0)) for v in mine)
                 bundles = sum(int(v.get("bundles", 0)) for v in mine)
+                in_flight = sum(int(v.get("in_flight", 0)) for v in mine)
                 key = (sid, name)
                 seen.add(key)
                 prev = self._prev.get(key)
@@ -92,7 +93,7 @@ class ClusterSampler:
                     rps, bps = max(0, reqs - prev[1]) / dt, max(0, bundles - prev[2]) / dt
                 self._prev[key] = (now, reqs, bundles)
                 nodes.append({"name": name, "op": spec.op, "replicas": spec.replicas, "replicas_alive": alive,
-                              "stream_length": length, "pending": pending, "waiting": max(0, length - pending),
+                              "stream_length": length, "pending": pending, "waiting": max(0, length - pending), "in_flight": in_flight,
                               "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2)})
             sessions.append({"session": sid, "network": rec.network, "job": jobs.get(sid), "nodes": nodes})
         self._prev = {k: v for k, v in self._prev.items() if k in seen}

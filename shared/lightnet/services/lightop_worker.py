@@ -53,7 +53,7 @@ class LightOpSession(Joined):
         self._publish_stats(r, ttl)
         for s in list(self.slots.values()):
             if not s.lost and not slots.renew(r, s.key, self.worker.id, ttl):
-                if not slots.claim(r, s.key, self.worker.id, ttl):
+                if not slots.claim(r, s.key, self.worker.id, ttl, record=self.keys.record):
                     log.warning("lost slot %s", s.key)
                     s.lost = True
                     if s.host:
@@ -69,7 +69,7 @@ class LightOpSession(Joined):
             spec = self.manifest.nodes[node]
             for i in (["mux"] if self.worker.kind == "mux" else range(spec.replicas)):
                 key = self.keys.slot(node, i)
-                if slots.claim(r, key, self.worker.id, ttl):
+                if slots.claim(r, key, self.worker.id, ttl, record=self.keys.record):
                     s = self.slots[node] = _Slot(node, i, key)
                     s.thread = threading.Thread(target=self._serve, args=(s,), name=f"slot-{node}-{i}", daemon=True)
                     s.thread.start()
@@ -78,6 +78,7 @@ class LightOpSession(Joined):
     def _publish_stats(self, r, ttl: int) -> None:
         """Counters of the replicas served here, for the coordinator's /v1/cluster and /metrics."""
         stats = {f"{s.node}:{s.index}": json.dumps({"requests": s.host.requests, "bundles": s.host.worker.done,
+                                                    "in_flight": s.host.worker.fill(),
                                                     "compute_seconds": round(s.host.compute_seconds, 6),
                                                     "worker": self.worker.id, "at": time.time()})
                  for s in self.slots.values() if s.host is not None}
