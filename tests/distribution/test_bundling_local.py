@@ -139,8 +139,10 @@ def test_mux_least_depth_skips_a_dead_replica_even_with_the_shortest_queue(dead_
 
 
 def test_mux_least_depth_counts_the_callers_own_bundles_in_flight():
-    """Equal reported depths: bundles this caller already has in flight at a replica count, so
-    a burst spreads over both instead of piling onto one (a replica's window is never exceeded)."""
+    """Bundles this caller already has in flight at a replica count toward its depth: with reported
+    depths 3 and 0 and nothing answered yet, the shallow replica takes three, then the two are
+    level (3 + 0 and 0 + 3, ties go to the one sent fewer) and they alternate. Ignoring its own
+    bundles, a caller would pile all five onto the replica that reported 0."""
     gate = threading.Event()
 
     class Held(Echo):
@@ -148,12 +150,14 @@ def test_mux_least_depth_counts_the_callers_own_bundles_in_flight():
             assert gate.wait(30), "test gate never opened"
             return super().compute(requests)
     a, b = Held("a"), Held("b")
-    ta, tb = ReportedDepth(a, depth=2, window=4), ReportedDepth(b, depth=2, window=4)
-    ta._pool, tb._pool = ThreadPoolExecutor(4), ThreadPoolExecutor(4)   # all in flight at once
+    ta, tb = ReportedDepth(a, depth=3, window=8), ReportedDepth(b, depth=0, window=8)
+    ta._pool, tb._pool = ThreadPoolExecutor(8), ThreadPoolExecutor(8)   # all in flight at once
     mux = Mux("m", [ta, tb], "least-depth", max_requests=10, max_wait=0.0)
-    futs = [mux._route(bundle(10, 10 * i)) for i in range(6)]    # routed while none is answered
-    assert (ta.sent, tb.sent) == (3, 3)
-    gate.set()
+    try:
+        futs = [mux._route(bundle(10, 10 * i)) for i in range(5)]    # routed while none is answered
+        assert (ta.sent, tb.sent) == (1, 4)
+    finally:
+        gate.set()
     for i, f in enumerate(futs):
         assert np.array_equal(f.result(timeout=30), expected(bundle(10, 10 * i)))
     mux.close()
