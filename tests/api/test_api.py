@@ -252,6 +252,11 @@ def test_cli_submit_jobs_cancel(coord, tmp_path):
     import subprocess
     import sys
     small = scene_at(tmp_path, CORNELL, 32, 32)
+    doc = yaml.safe_load(small.read_text())  # with a mesh in a subfolder: uploaded with the scene
+    doc["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "white"})
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "tri.obj").write_text("v -0.3 -1 -0.3\nv 0.3 -1 -0.3\nv 0 -0.4 0\nf 1 2 3\n")
+    small.write_text(yaml.safe_dump(doc))
     out = tmp_path / "out.exr"
     p = subprocess.run([sys.executable, "-m", "lightnet.cli", "submit", str(small), "--network", "direct",
                         "--spp", "2", "--seed", "3", "--server", coord.url, "-o", str(out)],

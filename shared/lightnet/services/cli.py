@@ -108,7 +108,10 @@ def _coordinator(a) -> int:
     app = create_app(settings)
     print(f"lightnet serve coordinator: http://{a.host}:{a.port} on {_redact(settings.redis_url)}, data in "
           f"{settings.data_dir}{', token required' if settings.token else ''}", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=a.host, port=a.port, log_level=a.log_level.lower(), access_log=False)
+    # Event streams stay open while their job runs: on SIGTERM give them 5 s, then close them, so the
+    # jobs go back to the queue (another coordinator resumes them) instead of the stop hanging.
+    uvicorn.run(app, host=a.host, port=a.port, log_level=a.log_level.lower(), access_log=False,
+                timeout_graceful_shutdown=5)
     return 0
 
 
