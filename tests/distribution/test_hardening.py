@@ -208,3 +208,25 @@ def test_the_cli_says_so_when_the_cluster_is_empty(tmp_path):
         assert time.monotonic() - t0 < 60
     finally:
         srv.kill()
+
+
+def test_a_tile_that_only_ever_comes_back_unusable_fails_the_frame(redis_server, workers_factory, tmp_path):
+    w = workers_factory(redis_server.url)
+    proc = w.start("lightop", "--network", "tilebad")
+    w.wait_alive(redis_server.client(), "lightop", [proc.name])
+    m = manifest("tilebad", {"d": {"op": "direct", **C}}, "d")
+    sp = scene_file(tmp_path, 16)
+    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
+    s = coord.open(load_scene(sp), m, settings(spp=1, tile=8), sp)
+    try:
+        s.wait_ready()
+        r = connect(redis_server.url)
+        bad = encode(Header("data", "tilebad", "renderer", "tile:0"), {"rgb": np.full((8, 8, 3), np.nan)},
+                     {"frame": 0, "index": 0})
+        for _ in range(4):   # more unusable results for tile 0 than it may be redone
+            r.xadd(s.keys.tile_results, {b"b": bad})
+        with pytest.raises(ClusterError, match=r"tile 0: 4 unusable results \(last: a.rgb: non-finite values\)"):
+            s.render_frame()
+        assert s.report["tiles redone"] == 3
+    finally:
+        s.close()

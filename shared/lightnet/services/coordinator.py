@@ -379,6 +379,10 @@ class ClusterSession:
         if again:
             redone[i] = redone.get(i, 0) + 1
             self.report["tiles redone"] += 1
+        elif i is not None and i not in done:
+            # Its renderers keep producing something unusable: waiting longer would not help.
+            raise ClusterError(f"tile {i}: {redone.get(i, 0) + 1} unusable results (last: {reason}); "
+                               "the frame is abandoned")
 
     def _check_dead(self, last: bytes) -> bytes:
         keys = self.keys
