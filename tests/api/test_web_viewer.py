@@ -14,6 +14,7 @@ import base64
 import copy
 import io
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -292,6 +293,14 @@ def test_cancel_from_the_page(browser, server):
     wait(browser, lambda d: d.find_element(By.ID, "job-title").text not in (before, ""), 30, "the job")
     job_id = browser.find_element(By.ID, "job-title").text
     wait(browser, lambda d: d.find_element(By.ID, "cancel").is_displayed(), 30, "the cancel button")
+    # While it renders, the graph shows the node's live queue and rate from GET /v1/cluster.
+    nodes = {n["name"] for n in api(server, f"/v1/jobs/{job_id}").json()["nodes"]}
+    live = "return [...document.querySelectorAll('#graph text.stats.live')].map((t) => [t.dataset.stat, t.textContent]);"
+    busy = re.compile(r"^(?!0 )[0-9.]+[kM]? req/s$")  # a rate above zero: the node is computing
+    got = wait(browser, lambda d: [x for x in d.execute_script(live) if x[0] in nodes and busy.match(x[1])],
+               RENDER_TIMEOUT, "a live request rate in the graph")
+    assert all(name in nodes for name, _ in got)
+    screenshot(browser, "live-graph")
     browser.find_element(By.ID, "cancel").click()
     wait(browser, lambda d: d.find_element(By.ID, "job-state").get_attribute("data-state") == "cancelled", 60,
          "the page to show the cancellation")

@@ -454,6 +454,12 @@ function fmtRate(x) {
   return `${Math.round(x)}`;
 }
 
+const measure = document.createElement("canvas").getContext("2d");
+function textWidth(text, px) {
+  measure.font = `${px}px ${getComputedStyle(document.body).fontFamily}`;
+  return measure.measureText(String(text)).width;
+}
+
 // Rows by longest path from a source node (inputs above their consumers), edges input -> consumer.
 function drawGraph(graph, cluster) {
   const svg = ui.graph;
@@ -472,7 +478,12 @@ function drawGraph(graph, cluster) {
   nodes.forEach((n) => depthOf(n));
   const levels = [];
   for (const n of nodes) (levels[depth.get(n.name)] ||= []).push(n);
-  const W = 124, H = 64, GX = 14, GY = 30, PAD = 6;
+  const where = (n) => (n.placement === "cluster" ? `cluster ×${n.replicas || 1}` : (n.placement || "local"));
+  // Boxes wide enough for the longest name + placement tag, op, and stats line.
+  const W = Math.ceil(Math.max(124, ...nodes.map((n) => Math.max(
+    textWidth(n.name, 12) + textWidth(where(n), 10) + 20, textWidth(n.op, 10) + 14,
+    textWidth("queue 000 · 00 in flight", 10) + 14))));
+  const H = 64, GX = 14, GY = 30, PAD = 6;
   // Edges that skip a level run in lanes beside the nodes instead of behind them.
   const skips = nodes.flatMap((n) => (n.inputs || []).filter((i) => byName.has(i) && depth.get(n.name) - depth.get(i) > 1)
     .map((i) => [i, n.name]));
@@ -532,8 +543,7 @@ function drawGraph(graph, cluster) {
     const g = el("g", { class: cls, transform: `translate(${p.x},${p.y})`, "data-node": n.name });
     g.append(el("rect", { width: W, height: H }));
     g.append(el("text", { x: 7, y: 15 }, n.name));
-    const where = n.placement === "cluster" ? `cluster ×${n.replicas || 1}` : (n.placement || "local");
-    g.append(el("text", { x: W - 6, y: 15, class: "op", "text-anchor": "end" }, where));
+    g.append(el("text", { x: W - 6, y: 15, class: "op", "text-anchor": "end" }, where(n)));
     g.append(el("text", { x: 7, y: 28, class: "op" }, n.op));
     let lines = [];
     if (st) {
