@@ -390,7 +390,7 @@ async function refreshImage() {
     const blob = await res.blob();
     // No colour conversion: the canvas holds exactly the PNG's sRGB bytes.
     const bmp = await createImageBitmap(blob, { colorSpaceConversion: "none", premultiplyAlpha: "none" });
-    if (view.job !== job) return;
+    if (!view.job || view.job.id !== job.id) return;  // another job was selected meanwhile
     sizeCanvas(bmp.width, bmp.height);
     ui.canvas.getContext("2d").drawImage(bmp, 0, 0);
     view.tiles.splice(0, pending);  // these tiles are in the picture now
