@@ -24,6 +24,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
+from lightnet.distribution.keys import scene as scene_key
 from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
 from lightnet.errors import LightnetError, ValidationError
 from lightnet.network.manifest import load_manifest, parse_manifest
@@ -86,6 +87,9 @@ class State:
         self._examples: list[dict] | None = None
 
     def examples(self) -> list[dict]:
+        """The shipped example scenes, stored (again, if Redis lost them) and listed."""
+        if self._examples is not None and not all(self.r.exists(scene_key(e["scene"])) for e in self._examples):
+            self._examples = None
         if self._examples is None:
             out = []
             d = self.settings.examples_dir

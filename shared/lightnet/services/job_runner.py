@@ -28,7 +28,7 @@ from ..render import Renderer, RenderSettings
 from ..scene import load_scene
 from . import job_images as IMG
 from .coordinator import Coordinator
-from .jobs import SESSION_JOBS, JobStore, end_session
+from .jobs import SESSION_JOBS, JobKeys, JobStore, end_session
 from .scenestore import fetch_scene
 
 log = logging.getLogger("lightnet.jobs")
@@ -107,7 +107,7 @@ class JobRunner:
                 for a in active:
                     if not self.store.renew(a.job, self.id, self.lease_ms):
                         self._abort(a, lost=True, reason="lost the job's lease")
-                    elif self.r.hget(f"{K.ROOT}:job:{a.job}", "state") in (b"cancelled", None):
+                    elif self.r.hget(JobKeys(a.job).record, "state") in (b"cancelled", None):
                         self._abort(a, cancelled=True, reason="cancelled")
                 if time.monotonic() >= next_recover:
                     next_recover = time.monotonic() + self.lease_ms / 2000

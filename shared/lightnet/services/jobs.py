@@ -51,11 +51,6 @@ class JobKeys:
         self.lease = self.record + ":lease"
 
 
-def stats_key(session: str) -> str:
-    """Per-replica counters a lightop worker publishes while it serves ``session``."""
-    return f"{ROOT}:{session}:stats"
-
-
 @dataclass
 class JobSpec:
     """What was asked for; fixed once the job is queued."""
