@@ -4,6 +4,8 @@ photon, and the render time of networks/caustics.yaml at 256x256 for 100k and 1M
 
 usage: python bench/photons.py [--spp 16] [--threads N] [--photons 100000 1000000] [--quick]
        python bench/photons.py --gi-setup [--rounds 4]   (networks/gi.yaml's setup per node)
+       python bench/photons.py --projection [--photons ...] [--rounds 2]   (caustic map: stored / shot
+                                                   and setup time with and without projection maps)
 Prints numbers only; nothing is asserted.
 """
 
@@ -161,6 +163,29 @@ def bench_gi_setup(rounds: int) -> None:
     print(f"  global-map lookups from the gather: {n}, {s:.3f} s summed over threads")
 
 
+def bench_projection(photon_counts: list[int], rounds: int, threads: int) -> None:
+    """The caustic map of the caustics example, shot as the lights emit and aimed at the specular
+    objects (projection maps): photons stored per photon shot, setup seconds (best of ``rounds``,
+    interleaved), stored photons per setup second."""
+    scene = load_scene(SCENE)
+    make_op(scene, map="caustic", photons=20_000).setup()    # JIT warm-up
+    print(f"caustic map on {SCENE.relative_to(REPO)}, {threads} setup threads, best of {rounds}:")
+    for n in photon_counts:
+        best = {}
+        for _ in range(rounds):
+            for proj in (False, True):
+                op = make_op(scene, map="caustic", photons=n, projection=proj, setup_threads=threads)
+                t0 = time.perf_counter()
+                op.setup()
+                t = time.perf_counter() - t0
+                if proj not in best or t < best[proj][0]:
+                    best[proj] = (t, op.stats["photons_stored"])
+        for proj in (False, True):
+            t, stored = best[proj]
+            print(f"  {n:>9d} shot, projection {'on ' if proj else 'off'}: {stored:>9d} stored "
+                  f"({100 * stored / n:5.1f} % of shot)  setup {t:6.2f} s  {stored / t / 1e3:8.1f} k stored/s")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--spp", type=int, default=16)
@@ -168,8 +193,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--photons", type=int, nargs="+", default=[100_000, 1_000_000])
     p.add_argument("--quick", action="store_true", help="small counts, for a smoke run")
     p.add_argument("--gi-setup", action="store_true", help="only gi.yaml's setup time per node")
-    p.add_argument("--rounds", type=int, default=4, help="with --gi-setup: best of N")
+    p.add_argument("--rounds", type=int, default=4, help="with --gi-setup or --projection: best of N")
+    p.add_argument("--projection", action="store_true", help="only the caustic map with and without projection")
     a = p.parse_args(argv)
+    if a.projection:
+        bench_projection(a.photons, a.rounds, a.threads)
+        return 0
     if a.gi_setup:
         bench_gi_setup(a.rounds)
         return 0

@@ -1,51 +1,58 @@
-"""A stored photon map and its density estimate (k nearest photons by scipy's cKDTree), and
-irradiance precomputed at a subset of its photons (Christensen 1999)."""
+"""A stored photon map and its density estimate (the k nearest photons, by the jitted kd-tree of
+photon_knn.py), and irradiance precomputed at a subset of its photons (Christensen 1999)."""
 
 from __future__ import annotations
 
 import threading
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from .photon_knn import BOX, CONE, EPANECHNIKOV, PhotonTree
 
 FILTERS = ("box", "cone", "epanechnikov")
-_QUERY_BATCH = 8192  # bounds the (batch, k) neighbour arrays to a few tens of MB
+_FILTER_CODES = {"box": BOX, "cone": CONE, "epanechnikov": EPANECHNIKOV}
+
+
+def filter_code(name: str) -> int:
+    try:
+        return _FILTER_CODES[name]
+    except KeyError:
+        raise ValueError(f"unknown filter {name!r} (known: {', '.join(FILTERS)})") from None
 
 
 class PhotonMap:
     """Photons (position, travel direction, RGB power) and a kd-tree over their positions."""
 
     def __init__(self, position: np.ndarray, direction: np.ndarray, power: np.ndarray):
-        # float64 and contiguous: the kd-tree then keeps this very array, so points are held once.
         self.position = np.ascontiguousarray(np.asarray(position, dtype=np.float64).reshape(-1, 3))
-        # Direction and power side by side: a lookup gathers each neighbour's 6 floats in one go.
+        # Direction and power side by side: a lookup reads each neighbour's 6 floats in one go.
         self._dir_pow = np.hstack([np.asarray(direction, dtype=np.float32).reshape(-1, 3),
                                    np.asarray(power, dtype=np.float32).reshape(-1, 3)])
         self.direction = self._dir_pow[:, :3]
         self.power = self._dir_pow[:, 3:]
-        self._tree = None
+        self._tree: PhotonTree | None = None
         self._lock = threading.Lock()
 
     @property
-    def tree(self) -> cKDTree | None:
-        """The kd-tree over the positions, built on first use (a map whose lookups are all answered
-        from precomputed irradiance never needs it). balanced_tree=False builds by sliding
-        midpoint: much faster than median splits and deterministic for the same input order."""
+    def tree(self) -> PhotonTree | None:
+        """The kd-tree (photons copied into tree order), built on first use: a map whose lookups
+        are all answered from precomputed irradiance never needs it. Deterministic for the same
+        input order."""
         if self._tree is None and len(self.position):
             with self._lock:
                 if self._tree is None:
-                    self._tree = cKDTree(self.position, balanced_tree=False)
+                    self._tree = PhotonTree(self.position, self._dir_pow)
         return self._tree
 
     def __len__(self) -> int:
         return len(self.position)
 
     def nbytes(self) -> int:
-        """Bytes held per map: points (the tree keeps the same array), directions, powers, the tree's
-        index array and its nodes (scipy's ckdtreenode is 9 machine words); builds the tree."""
+        """Bytes held per map: points, directions, powers and the tree (its copy of them in tree
+        order, the permutation and the node table); builds the tree."""
         n = self.position.nbytes + self._dir_pow.nbytes
         if self.tree is not None:
-            n += self.tree.indices.nbytes + 72 * self.tree.size
+            n += self.tree.nbytes()
         return n
 
     def probe_density(self, k: int, max_radius: float, probes: int = 2048) -> tuple[np.ndarray, np.ndarray]:
@@ -57,15 +64,12 @@ class PhotonMap:
         if m < 2:
             return np.zeros(m, dtype=np.int64), np.full(m, np.inf)
         at = np.unique(np.linspace(0, m - 1, min(probes, m)).astype(np.int64))
-        kk = int(min(k + 1, m))   # + the probe's own photon, at distance 0
-        dist, _ = self.tree.query(self.position[at], k=kk, workers=1)
-        dist = dist.reshape(len(at), kk)[:, 1:]
+        dist, _ = self.tree.kth_distance(self.position[at], k, skip_zero=True)
         inside = (dist <= max_radius).sum(axis=1)
-        r_k = dist[:, k - 1] if kk == k + 1 else np.full(len(at), np.inf)
-        return inside, r_k
+        return inside, dist[:, k - 1]
 
     def flux_density(self, p: np.ndarray, n: np.ndarray, k: int, max_radius: float,
-                     filter: str = "cone", cone_k: float = 1.1) -> np.ndarray:
+                     filter: str = "cone", cone_k: float = 1.1, counts: bool = False):
         """Filtered incident flux per unit area, (len(p), 3): sum of w_i * power_i / (pi r^2).
 
         r is the distance of the k-th nearest photon, or ``max_radius`` when fewer than k lie
@@ -73,41 +77,15 @@ class PhotonMap:
         Only photons whose travel direction points into the side ``n`` faces count, so light on
         the far side of a thin wall does not leak through. Kernels are normalized to integrate
         to pi r^2 over the disc: box w = 1; cone w = (1 - d / (cone_k r)) / (1 - 2 / (3 cone_k));
-        Epanechnikov w = 2 (1 - d^2 / r^2).
+        Epanechnikov w = 2 (1 - d^2 / r^2). With ``counts`` also the photons found per row.
         """
+        code = filter_code(filter)
         m = len(p)
-        out = np.zeros((m, 3))
         if m == 0 or not len(self):
-            return out
-        k = int(min(k, len(self)))
-        tree = self.tree
-        for a in range(0, m, _QUERY_BATCH):
-            b = min(m, a + _QUERY_BATCH)
-            dist, ind = tree.query(p[a:b], k=k, distance_upper_bound=max_radius, workers=1)
-            dist = dist.reshape(b - a, k)
-            ind = ind.reshape(b - a, k)
-            found = np.isfinite(dist)
-            full = found[:, -1]
-            # Coincident photons could make r zero; the floor (relative, like every length) keeps
-            # the estimate finite.
-            r = np.maximum(np.where(full, dist[:, -1], max_radius), 1e-9 * max_radius)
-            safe = np.where(found, ind, 0)
-            g = self._dir_pow[safe]
-            facing = np.einsum("ijk,ik->ij", g[..., :3], n[a:b].astype(np.float32)) < 0
-            use = found & facing
-            d = np.where(found, dist, 0.0)
-            rr = r[:, None]
-            if filter == "box":
-                w = use.astype(np.float64)
-            elif filter == "cone":
-                w = use * (1.0 - d / (cone_k * rr)) / (1.0 - 2.0 / (3.0 * cone_k))
-            elif filter == "epanechnikov":
-                w = use * 2.0 * (1.0 - (d / rr) ** 2)
-            else:
-                raise ValueError(f"unknown filter {filter!r} (known: {', '.join(FILTERS)})")
-            flux = (w[:, None, :] @ g[..., 3:].astype(np.float64))[:, 0]
-            out[a:b] = flux / (np.pi * r * r)[:, None]
-        return out
+            out, found = np.zeros((m, 3)), np.zeros(m, dtype=np.int64)
+        else:
+            out, found = self.tree.flux_density(p, n, k, max_radius, code, cone_k)
+        return (out, found) if counts else out
 
 
 _SLICE = 8192  # precomputation work item: a fixed slice of sites, whatever the thread count
@@ -159,7 +137,9 @@ class PrecomputedIrradiance:
         else:
             for a in starts:
                 work(a)
-        self.tree = cKDTree(self.position, balanced_tree=False) if m else None
+        # The sites' tree carries their normals as payload and their values in tree order.
+        self.tree = PhotonTree(self.position, self.normal) if m else None
+        self._flux_tree_order = np.ascontiguousarray(self.flux[self.tree.perm]) if m else None
 
     def __len__(self) -> int:
         return len(self.position)
@@ -168,27 +148,13 @@ class PrecomputedIrradiance:
         """Sites (points, normals, values, their kd-tree) and the map less the sites (``rest``)."""
         n = self.position.nbytes + self.normal.nbytes + self.flux.nbytes + self.rest.nbytes()
         if self.tree is not None:
-            n += self.tree.indices.nbytes + 72 * self.tree.size
+            n += self.tree.nbytes() + self._flux_tree_order.nbytes
         return n
 
     def lookup(self, p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(flux density (len(p), 3), found (len(p),) bool); rows not found hold zeros."""
         m = len(p)
-        out = np.zeros((m, 3))
-        ok = np.zeros(m, dtype=bool)
         if self.tree is None or m == 0:
-            return out, ok
-        c = int(min(self.candidates, len(self)))
-        rows = np.arange(min(m, _QUERY_BATCH))
-        for a in range(0, m, _QUERY_BATCH):
-            b = min(m, a + _QUERY_BATCH)
-            dist, ind = self.tree.query(p[a:b], k=c, distance_upper_bound=self.max_radius, workers=1)
-            dist = dist.reshape(b - a, c)
-            safe = np.where(np.isfinite(dist), ind.reshape(b - a, c), 0)
-            agree = np.einsum("ijk,ik->ij", self.normal[safe], n[a:b].astype(np.float32)) > self.min_dot
-            good = np.isfinite(dist) & agree
-            first = good.argmax(axis=1)     # the nearest agreeing site (candidates come sorted)
-            r = rows[:b - a]
-            ok[a:b] = good[r, first]
-            out[a:b] = np.where(ok[a:b, None], self.flux[safe[r, first]], 0.0)
-        return out, ok
+            return np.zeros((m, 3)), np.zeros(m, dtype=bool)
+        return self.tree.nearest_agreeing(p, n, self._flux_tree_order, self.candidates, self.max_radius,
+                                          self.min_dot)

@@ -1,0 +1,311 @@
+"""A kd-tree over photons and the k-nearest density estimate as jitted kernels.
+
+The estimate asks for the k nearest photons at every camera hit (photon-gi.yaml: k = 200). scipy's
+cKDTree answered the query, and numpy then gathered the (rows, k) neighbours' directions and
+powers and weighted them; that took about 115 us a lookup at k = 200 (measured on the caustics
+example), most of a photon-gi render. Here one pass per request walks the tree with a bounded
+max-heap of the k best and sums the filtered power directly (GIL released, so tile threads run in
+parallel).
+
+Tree: photons are permuted into tree order; node i covers rows [lo_i, hi_i), split at the median of
+its widest axis (children 2i+1, 2i+2), leaves hold at most LEAF photons. Building is a pure
+function of the input order (deterministic).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..sampling.jit import jit
+
+LEAF = 8
+BOX, CONE, EPANECHNIKOV = 0, 1, 2
+_STACK = 128
+
+
+class PhotonTree:
+    """Points in tree order (positions float64, a float32 payload per point: a photon's direction
+    and power, a precomputation site's normal) and the node table."""
+
+    def __init__(self, position: np.ndarray, dir_pow: np.ndarray):
+        n = len(position)
+        pos = np.ascontiguousarray(position, dtype=np.float64)
+        nodes = 1
+        while (n + nodes - 1) // nodes > LEAF:   # a complete binary tree deep enough for LEAF
+            nodes *= 2
+        self.size = 2 * nodes - 1
+        self.lo = np.zeros(self.size, dtype=np.int64)
+        self.hi = np.zeros(self.size, dtype=np.int64)
+        self.dim = np.full(self.size, -1, dtype=np.int64)
+        self.split = np.zeros(self.size)
+        perm = np.arange(n, dtype=np.int64)
+        _build(pos, perm, self.lo, self.hi, self.dim, self.split)
+        self.perm = perm
+        self.position = np.ascontiguousarray(pos[perm])
+        self.dir_pow = np.ascontiguousarray(np.asarray(dir_pow, dtype=np.float32)[perm])
+
+    def nbytes(self) -> int:
+        return (self.position.nbytes + self.dir_pow.nbytes + self.perm.nbytes + self.lo.nbytes
+                + self.hi.nbytes + self.dim.nbytes + self.split.nbytes)
+
+    def flux_density(self, p: np.ndarray, n: np.ndarray, k: int, max_radius: float, filt: int,
+                     cone_k: float) -> tuple[np.ndarray, np.ndarray]:
+        """(flux density (m,3), photons found within the radius (m,)): PhotonMap.flux_density's
+        estimate (its docstring has the rules)."""
+        m = len(p)
+        out = np.zeros((m, 3))
+        found = np.zeros(m, dtype=np.int64)
+        if m and len(self.position):
+            _estimate(self.position, self.dir_pow, self.lo, self.hi, self.dim, self.split,
+                      np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(n, dtype=np.float64),
+                      int(min(k, len(self.position))), float(max_radius), int(filt), float(cone_k), out, found)
+        return out, found
+
+    def nearest_agreeing(self, p: np.ndarray, n: np.ndarray, value: np.ndarray, candidates: int,
+                         max_radius: float, min_dot: float) -> tuple[np.ndarray, np.ndarray]:
+        """For points whose payload is a unit normal: ``value`` (tree order, (size, 3)) of the nearest
+        of the ``candidates`` nearest points within ``max_radius`` whose normal has dot > ``min_dot``
+        with the request's; (values (m,3), found (m,) bool), zeros where none agrees."""
+        m = len(p)
+        out = np.zeros((m, 3))
+        ok = np.zeros(m, dtype=np.bool_)
+        if m and len(self.position):
+            _nearest_agreeing(self.position, self.dir_pow, np.ascontiguousarray(value, dtype=np.float64), self.lo,
+                              self.hi, self.dim, self.split, np.ascontiguousarray(p, dtype=np.float64),
+                              np.ascontiguousarray(n, dtype=np.float64), int(min(candidates, len(self.position))),
+                              float(max_radius), float(min_dot), out, ok)
+        return out, ok
+
+    def kth_distance(self, p: np.ndarray, k: int, skip_zero: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Unbounded: distances (m, k) to the k nearest photons, sorted (inf where fewer exist);
+        ``skip_zero`` drops one photon at distance 0 (the probe's own)."""
+        m = len(p)
+        kk = int(k + (1 if skip_zero else 0))
+        d = np.full((m, kk), np.inf)
+        if m and len(self.position):
+            _knn_dist(self.position, self.lo, self.hi, self.dim, self.split,
+                      np.ascontiguousarray(p, dtype=np.float64), min(kk, len(self.position)), d)
+        return (d[:, 1:] if skip_zero else d), d
+
+
+@jit
+def _build(pos, perm, lo, hi, dim, split):
+    n = perm.shape[0]
+    size = lo.shape[0]
+    lo[0], hi[0] = 0, n
+    for node in range(size):
+        a, b = lo[node], hi[node]
+        left = 2 * node + 1
+        if left >= size:
+            continue                       # a leaf of the complete tree
+        if b - a <= LEAF:
+            # Too few photons to split: the node stays a leaf (dim -1), its children empty.
+            lo[left], hi[left] = b, b
+            lo[left + 1], hi[left + 1] = b, b
+            continue
+        best, ax = -1.0, 0
+        for d in range(3):
+            mn, mx = np.inf, -np.inf
+            for i in range(a, b):
+                v = pos[perm[i], d]
+                mn = min(mn, v)
+                mx = max(mx, v)
+            if mx - mn > best:
+                best, ax = mx - mn, d
+        mid = (a + b) // 2
+        _select(pos, perm, a, b, mid, ax)
+        dim[node] = ax
+        split[node] = pos[perm[mid], ax]
+        lo[left], hi[left] = a, mid
+        lo[left + 1], hi[left + 1] = mid, b
+
+
+@jit
+def _select(pos, perm, a, b, kth, ax):
+    """Reorder perm[a:b] so that perm[kth] holds the element of rank kth - a by coordinate ax,
+    smaller-or-equal ones before it, larger-or-equal after (Hoare's quickselect, median of 3)."""
+    lo, hi = a, b - 1
+    while hi > lo:
+        m = (lo + hi) // 2
+        x0, x1, x2 = pos[perm[lo], ax], pos[perm[m], ax], pos[perm[hi], ax]
+        pivot = max(min(x0, x1), min(max(x0, x1), x2))
+        i, j = lo, hi
+        while i <= j:
+            while pos[perm[i], ax] < pivot:
+                i += 1
+            while pos[perm[j], ax] > pivot:
+                j -= 1
+            if i <= j:
+                t = perm[i]
+                perm[i] = perm[j]
+                perm[j] = t
+                i += 1
+                j -= 1
+        if kth <= j:
+            hi = j
+        elif kth >= i:
+            lo = i
+        else:
+            return
+
+
+@jit
+def _heap_push(hd, hi_, count, k, d2, idx):
+    """Max-heap of the k smallest d2 seen (hd: distances, hi_: indices); returns the new count."""
+    if count < k:
+        c = count
+        count += 1
+    elif d2 < hd[0]:
+        # Replace the root, then sift down.
+        c = 0
+        while True:
+            l = 2 * c + 1
+            if l >= k:
+                break
+            r = l + 1
+            big = r if r < k and hd[r] > hd[l] else l
+            if hd[big] <= d2:
+                break
+            hd[c] = hd[big]
+            hi_[c] = hi_[big]
+            c = big
+        hd[c] = d2
+        hi_[c] = idx
+        return count
+    else:
+        return count
+    # Sift up the new element.
+    while c > 0:
+        parent = (c - 1) // 2
+        if hd[parent] >= d2:
+            break
+        hd[c] = hd[parent]
+        hi_[c] = hi_[parent]
+        c = parent
+    hd[c] = d2
+    hi_[c] = idx
+    return count
+
+
+@jit
+def _search(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, st_node, st_d2):
+    """The k nearest photons to (x, y, z) within sqrt(r2): fills the heap, returns the count."""
+    count = 0
+    st_node[0] = 0
+    st_d2[0] = 0.0
+    top = 1
+    while top > 0:
+        top -= 1
+        node = st_node[top]
+        bound = hd[0] if count == k else r2
+        if st_d2[top] > bound:
+            continue
+        while True:
+            ax = dim[node]
+            if ax < 0:
+                bound = hd[0] if count == k else r2
+                for i in range(lo[node], hi[node]):
+                    dx = pos[i, 0] - x
+                    dy = pos[i, 1] - y
+                    dz = pos[i, 2] - z
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 <= bound:
+                        count = _heap_push(hd, hidx, count, k, d2, i)
+                        if count == k:
+                            bound = hd[0]
+                break
+            q = x if ax == 0 else (y if ax == 1 else z)
+            diff = q - split[node]
+            near = 2 * node + 1 if diff < 0 else 2 * node + 2
+            far = 2 * node + 2 if diff < 0 else 2 * node + 1
+            bound = hd[0] if count == k else r2
+            # The stack holds at most one far child per level of the tree (depth < 64).
+            if diff * diff <= bound:
+                st_node[top] = far
+                st_d2[top] = diff * diff
+                top += 1
+            node = near
+    return count
+
+
+@jit
+def _estimate(pos, dir_pow, lo, hi, dim, split, p, n, k, max_radius, filt, cone_k, out, found):
+    hd = np.empty(k)
+    hidx = np.empty(k, dtype=np.int64)
+    st_node = np.empty(_STACK, dtype=np.int64)
+    st_d2 = np.empty(_STACK)
+    r2max = max_radius * max_radius
+    norm_cone = 1.0 / (1.0 - 2.0 / (3.0 * cone_k))
+    for row in range(p.shape[0]):
+        x, y, z = p[row, 0], p[row, 1], p[row, 2]
+        c = _search(pos, lo, hi, dim, split, x, y, z, k, r2max, hd, hidx, st_node, st_d2)
+        found[row] = c
+        if c == 0:
+            continue
+        # r: the k-th distance when k were found, else the fixed radius (Jensen).
+        r = math.sqrt(hd[0]) if c == k else max_radius
+        r = max(r, 1e-9 * max_radius)
+        nx, ny, nz = n[row, 0], n[row, 1], n[row, 2]
+        s0 = s1 = s2 = 0.0
+        for j in range(c):
+            i = hidx[j]
+            # Only photons arriving on the side the normal faces (float32 products, as before).
+            facing = (np.float32(dir_pow[i, 0]) * np.float32(nx) + np.float32(dir_pow[i, 1]) * np.float32(ny)
+                      + np.float32(dir_pow[i, 2]) * np.float32(nz))
+            if facing >= 0:
+                continue
+            if filt == BOX:
+                w = 1.0
+            elif filt == CONE:
+                w = (1.0 - math.sqrt(hd[j]) / (cone_k * r)) * norm_cone
+            else:
+                t = math.sqrt(hd[j]) / r
+                w = 2.0 * (1.0 - t * t)
+            s0 += w * dir_pow[i, 3]
+            s1 += w * dir_pow[i, 4]
+            s2 += w * dir_pow[i, 5]
+        area = math.pi * r * r
+        out[row, 0] = s0 / area
+        out[row, 1] = s1 / area
+        out[row, 2] = s2 / area
+
+
+@jit
+def _knn_dist(pos, lo, hi, dim, split, p, k, d):
+    hd = np.empty(k)
+    hidx = np.empty(k, dtype=np.int64)
+    st_node = np.empty(_STACK, dtype=np.int64)
+    st_d2 = np.empty(_STACK)
+    for row in range(p.shape[0]):
+        c = _search(pos, lo, hi, dim, split, p[row, 0], p[row, 1], p[row, 2], k, np.inf, hd, hidx,
+                    st_node, st_d2)
+        srt = np.sort(hd[:c])
+        for j in range(c):
+            d[row, j] = math.sqrt(srt[j])
+
+
+@jit
+def _nearest_agreeing(pos, normal, value, lo, hi, dim, split, p, n, k, max_radius, min_dot, out, ok):
+    hd = np.empty(k)
+    hidx = np.empty(k, dtype=np.int64)
+    st_node = np.empty(_STACK, dtype=np.int64)
+    st_d2 = np.empty(_STACK)
+    r2 = max_radius * max_radius
+    for row in range(p.shape[0]):
+        c = _search(pos, lo, hi, dim, split, p[row, 0], p[row, 1], p[row, 2], k, r2, hd, hidx, st_node, st_d2)
+        best, best_d = -1, np.inf
+        for j in range(c):
+            i = hidx[j]
+            # float32 products, as the numpy version's einsum over float32 normals
+            dot = (np.float32(normal[i, 0]) * np.float32(n[row, 0]) + np.float32(normal[i, 1]) * np.float32(n[row, 1])
+                   + np.float32(normal[i, 2]) * np.float32(n[row, 2]))
+            # Nearest first; among equal distances the lower tree index, so the answer is unique.
+            if dot > min_dot and (hd[j] < best_d or (hd[j] == best_d and i < best)):
+                best, best_d = i, hd[j]
+        if best >= 0:
+            ok[row] = True
+            out[row, 0] = value[best, 0]
+            out[row, 1] = value[best, 1]
+            out[row, 2] = value[best, 2]
