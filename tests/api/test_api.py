@@ -295,7 +295,8 @@ def test_resolution_override_is_a_new_scene(http, cornell_id):
     assert wait_job(http, j["id"])["state"] == "done"
 
 
-def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, lightop, cornell_id, redis_srv):
+def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, lightop, cornell_id, redis_srv,
+                                                                          tmp_path):
     r = redis_srv.client()
     j = http.post("/v1/jobs", json={"scene": cornell_id, "network": "pathtrace", "spp": 64, "width": 128,
                                     "height": 128, "tile_size": 16, "placement": "cluster"}).json()
@@ -306,6 +307,10 @@ def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, 
         s = next((s for s in http.get("/v1/cluster").json()["sessions"] if s["session"] == sid), None)
         return s is not None and s["nodes"][0]["requests_per_s"] > 0 and s["nodes"][0]["requests"] > 0
     wait_until(live_rate, 60, "the node's requests/s in /v1/cluster while it renders", poll=0.3)
+    # the partial image: every tile reported done so far is there, equal to the embedded render
+    seen = [d for _, k, d in sse(http, j["id"], stop=lambda ev: ev[1] == "tile" and ev[2]["done"] >= 2)
+            if k == "tile"]
+    partial, _ = exr_from(http.get(f"/v1/jobs/{j['id']}/image.exr").content, tmp_path)
     assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
     wait_until(lambda: not [k for k in r.scan_iter(match=f"ln:{sid}:*") if not k.endswith(b":dead")], 10,
                "the session's keys removed")
@@ -315,7 +320,10 @@ def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, 
     assert not r.exists(f"ln:job:{j['id']}:tiles"), "no late tile brought the job back"
     done = http.get(f"/v1/jobs/{j['id']}").json()
     assert done["state"] == "cancelled" and done["tiles"]["done"] == 0
-    assert http.get("/healthz").status_code == 200
+    want, _ = embedded(scene_at(tmp_path, CORNELL, 128, 128), preset("pathtrace"), 64, 0, tile=16)
+    for t in seen:
+        region = (slice(t["y0"], t["y1"]), slice(t["x0"], t["x1"]))
+        assert partial[region].any() and max_rel_diff(partial[region], want[region]) <= 1e-5, t
 
 
 def test_metrics_after_jobs(http):

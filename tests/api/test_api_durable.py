@@ -8,6 +8,7 @@ import pytest
 
 from lightnet.services.jobs import JobSpec, JobStore
 from lightnet.services.limits import LimitError, Limits
+from lightnet_coordinator.models import EXAMPLE_SCENE as EXAMPLE
 
 from .apihelpers import (CAUSTICS, CORNELL, Coordinator, RedisServer, embedded, exr_from, max_rel_diff, preset,
                          scene_at, sse, wait_job, wait_until)
@@ -132,3 +133,26 @@ def test_redis_down_is_503_and_not_ready_then_recovers(tmp_path):
     finally:
         c.stop()
         srv.kill()
+
+
+def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_path):
+    """One driver busy with a job whose setup waits (replica 1 of `zzz` has no worker), one job queued:
+    the next POST goes past max_queued_jobs = 1."""
+    c = Coordinator(redis_srv.url, tmp_path, concurrency=1,
+                    env={"LIGHTNET_LIMITS": '{"max_queued_jobs": 1}'}).wait_ready()
+    stuck = {"network": "stuck2", "output": "zzz", "nodes": {"zzz": {"op": "direct", "placement": "cluster",
+                                                                     "replicas": 2}}}
+    try:
+        with c.client() as http:
+            body = {"scene": EXAMPLE, "network": stuck, "spp": 1}
+            first = http.post("/v1/jobs", json=body).json()
+            wait_job(http, first["id"], timeout=60, states=("setup",))
+            second = http.post("/v1/jobs", json=body)
+            assert second.status_code == 202
+            third = http.post("/v1/jobs", json=body)
+            assert third.status_code == 422, third.text
+            assert (third.json()["limit"], third.json()["field"]) == ("max_queued_jobs", "queue")
+            for j in (first, second.json()):
+                assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
+    finally:
+        c.stop()
