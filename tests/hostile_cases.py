@@ -175,5 +175,5 @@ def make_cases(tmp: Path) -> list[Case]:
     huge = _cornell(16384)  # the largest image the format allows: 6 GiB of float64 RGB alone
     (tmp / "huge-image.yaml").write_text(yaml.safe_dump(huge))
     cases.append(Case("args: 16384x16384 image (memory)", [str(tmp / "huge-image.yaml"), "-o", out],
-                      "camera (image)", {"LIGHTNET_MAX_MEMORY": "2G"}))
+                      "camera.width x height (the image)", {"LIGHTNET_MAX_MEMORY": "2G"}))
     return cases

@@ -31,6 +31,8 @@ _REQUEST = 600               # bytes per request row of an op's own temporaries
 _NEIGHBOUR = 64              # bytes per (row, neighbour) pair of a kd-tree query batch
 _RECORD = 400                # bytes per irradiance record (and per prepass point)
 _HEMISPHERE_RAY = 400        # bytes per hemisphere ray of a record batch (its bundle and radiance)
+_TRIANGLE = 300              # bytes per scene triangle: its arrays and Embree's BVH
+PROCESS_BASE = 192 << 20     # the interpreter, numpy, numba's compiled kernels, Embree
 
 
 @dataclass
@@ -119,6 +121,9 @@ def estimate(manifest: Manifest, scene, threads: int | None = None, aovs: bool =
         layers = 1 + (len(manifest.nodes) if aovs else 0)
         items.append(Item("", "image", cam.width * cam.height * 24.0 * layers * 2,
                           f"{cam.width}x{cam.height} image, {layers} layer(s)"))
+    tris = len(getattr(scene, "triangles", ()))
+    items.append(Item("", "triangles", tris * _TRIANGLE, f"{tris} triangles"))
+    items.append(Item("", "base", PROCESS_BASE, "the process itself"))
     return sorted(items, key=lambda it: -it.bytes)
 
 
@@ -132,10 +137,11 @@ def check_memory(manifest: Manifest, scene, threads: int | None = None, aovs: bo
     if total <= cap:
         return total
     problems = []
-    for it in items[:3]:
+    for it in [it for it in items if it.param != "base"][:3]:
         if it.bytes < 0.1 * total:
             break
-        where = f"nodes.{it.node}.params.{it.param}" if it.node else f"camera ({it.param})"
+        where = (f"nodes.{it.node}.params.{it.param}" if it.node else
+                 "camera.width x height (the image)" if it.param == "image" else "the scene's geometry")
         problems.append(f"{where}: about {limits.format_bytes(it.bytes)}" + (f" ({it.what})" if it.what else ""))
     head = (f"the network would need about {limits.format_bytes(total)}, above the "
             f"{limits.format_bytes(cap)} limit (LIGHTNET_MAX_MEMORY)")
