@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+from ..documents import cut
 from ..errors import ValidationError
 from ..lighting.facade import LightOp, NodeContext
 from ..lighting.registry import get_op
@@ -25,7 +26,7 @@ def make_local_node(scene, spec: NodeSpec, inputs: list[LightOp], ctx: NodeConte
         op = get_op(spec.op)(scene, dict(spec.params), inputs, ctx)
     except ValueError as exc:
         # Checks that involve several params (or the scene) live in the op's constructor.
-        raise ValidationError([f"nodes.{spec.name}.params: {exc}"]) from None
+        raise ValidationError([f"nodes.{spec.name}.params: {cut(str(exc), 200)}"]) from None
     if spec.placement == "threads" and spec.threads > 1:
         op = ThreadSplit(op, spec.threads)
     return op

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..documents import cut
 from ..errors import ValidationError
 from ..geometry import RayTracer
 from .camera import Camera
@@ -41,7 +42,7 @@ class Scene:
                 try:
                     t = mesh_triangles(s.file, s.to_world)
                 except ValueError as exc:
-                    problems.append(f"shapes[{i}].file: {exc}")
+                    problems.append(f"shapes[{i}].file: {cut(str(exc), 200)}")  # trimesh's messages can be long
                     continue
             else:
                 scale = float(np.cbrt(abs(np.linalg.det(s.to_world[:3, :3]))))
