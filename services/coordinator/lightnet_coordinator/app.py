@@ -85,6 +85,20 @@ class State:
         self.metrics = Metrics(self.sampler, self.store)
         self.runner: JobRunner | None = None
         self._examples: list[dict] | None = None
+        self._scenes: dict[str, dict] = {}
+
+    def scene_info(self, scene_id: str) -> dict | None:
+        """``scene_intake.scene_info``, remembered: a scene id names its content, which never changes
+        (only whether Redis still holds it, checked every time)."""
+        info = self._scenes.get(scene_id)
+        if info is not None and self.r.exists(scene_key(scene_id)):
+            return info
+        info = scene_intake.scene_info(self.r, scene_id)
+        if info is not None:
+            if len(self._scenes) > 1000:
+                self._scenes.clear()
+            self._scenes[scene_id] = info
+        return info
 
     def examples(self) -> list[dict]:
         """The shipped example scenes, stored (again, if Redis lost them) and listed."""
@@ -204,7 +218,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     @v1.get("/scenes/{scene_id}", response_model=M.SceneInfo, tags=["scenes"],
             responses={**COMMON, 404: {**ERR, "description": "no stored scene with this id"}})
     def get_scene(scene_id: str):
-        info = scene_intake.scene_info(st.r, scene_id)
+        info = st.scene_info(scene_id)
         if info is None:
             raise not_found("scene", scene_id)
         return info
@@ -279,7 +293,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             except ValidationError as exc:
                 raise from_validation(exc, "network") from None
         if isinstance(req.scene, str):
-            info = scene_intake.scene_info(st.r, req.scene)
+            info = st.scene_info(req.scene)
             if info is None:
                 raise ApiError(422, "validation", f"scene: no stored scene with id {req.scene!r} (POST /v1/scenes first)",
                                [{"path": "scene", "message": "unknown scene id"}])
