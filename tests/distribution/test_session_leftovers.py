@@ -9,11 +9,15 @@ import numpy as np
 import pytest
 import redis
 
+from lightnet.distribution.codec import Header, encode
 from lightnet.distribution.fanout import run_setup
+from lightnet.distribution.host import OpHost
 from lightnet.distribution.guard import SessionEnded, live_call
 from lightnet.distribution.keys import GROUP, SessionKeys
 from lightnet.distribution.link import ClusterError, ensure_group
 from lightnet.distribution.worker import Delivery, StreamWorker
+from lightnet.lighting.bundle import RequestBundle
+from lightnet.lighting.facade import LightOp
 from lightnet.scene import load_scene
 from lightnet.services import session as S
 from lightnet.services.coordinator import Coordinator
@@ -80,17 +84,17 @@ def test_a_dead_letter_after_the_session_ended_expires(redis_server):
     assert 0 < r.ttl(ended.dead) <= 24 * 3600                     # kept a day, like any ended session's
 
 
-class _StuckHost:
-    """A host whose stop() waits (for its running bundles, say) until the test lets it go."""
+class _Stuck(LightOp):
+    """An op whose compute waits until the test lets it go: stopping its host waits for it."""
 
     def __init__(self):
-        self.requests, self.compute_seconds = 0, 0.0
-        self.worker = type("W", (), {"done": 0})()
-        self.stopping, self.release = threading.Event(), threading.Event()
+        self.name, self.inputs, self.params, self.scene = "a", [], {}, None
+        self.computing, self.release = threading.Event(), threading.Event()
 
-    def stop(self) -> None:
-        self.stopping.set()
+    def compute(self, requests):
+        self.computing.set()
         self.release.wait(60)
+        return np.zeros((len(requests), 3))
 
 
 def test_a_lost_slots_host_is_stopped_off_the_main_tick(redis_server, tmp_path):
@@ -101,11 +105,19 @@ def test_a_lost_slots_host_is_stopped_off_the_main_tick(redis_server, tmp_path):
     s = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
         load_scene(sp), m, settings(), sp)
     w = LightOpWorker(redis_server.url, name="lostslot-worker")
+    op = _Stuck()
     try:
         j = LightOpSession(w, S.read(w.r, s.sid))
         j.candidates = []                                  # only the two slots below, no new claims
         lost, kept = _Slot("a", 0, s.keys.slot("a", 0)), _Slot("b", 0, s.keys.slot("b", 0))
-        lost.host = _StuckHost()
+        stream = s.keys.replica("a", 0)
+        lost.host = OpHost(w.r, s.keys, m.name, "a", op, w.id, lambda: [stream]).start()
+        n = 4
+        req = RequestBundle(np.zeros((n, 3)), np.tile([0.0, 1.0, 0.0], (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1)),
+                            np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
+        r.xadd(stream, {b"b": encode(Header("request", m.name, "a", "x:1", reply_to=s.keys.reply("x")),
+                                     req.arrays())})
+        assert op.computing.wait(30)                       # the host is busy: its stop() must wait
         j.slots = {"a": lost, "b": kept}
         r.set(lost.key, "another-worker", px=60000)        # someone else holds it now: it is lost
         r.set(kept.key, w.id, px=100)                      # ours, about to expire unless renewed
@@ -113,11 +125,12 @@ def test_a_lost_slots_host_is_stopped_off_the_main_tick(redis_server, tmp_path):
         t.start()
         t.join(30)
         assert not t.is_alive(), "the tick waited for the lost slot's host to stop"
-        assert lost.host.stopping.wait(30) and not lost.host.release.is_set()   # stopping, off the tick
-        assert "a" not in j.slots and "b" in j.slots
+        assert lost.lost and "a" not in j.slots and "b" in j.slots
         assert r.pttl(kept.key) > 100                      # the tick went on renewing the other slot
-        lost.host.release.set()
+        assert wait_until(lambda: lost.host.worker._stop.is_set(), 30, "the host being stopped")
+        assert not op.release.is_set()                     # ...while its bundle is still computing
     finally:
+        op.release.set()
         s.close()
 
 

@@ -127,8 +127,9 @@ class Batcher:
             take = self._take()
             if take is None:
                 return
-            if len(take) == 1 and take[0][1] == 0 and take[0][2] == len(take[0][0]):
-                bundle = take[0][0]
+            if len(take) == 1:   # one piece: a view of the caller's rows (no copy; blobs.py knows it again)
+                b, lo, hi = take[0][:3]
+                bundle = b if lo == 0 and hi == len(b) else b.subset(slice(lo, hi))
             else:
                 bundle = RequestBundle.concat([b.subset(slice(lo, hi)) for b, lo, hi, _, _ in take])
             try:

@@ -20,6 +20,7 @@ from concurrent.futures import Future
 import numpy as np
 import redis
 
+from .blobs import SentBlobs
 from .codec import CodecError, Header, decode, encode
 from .keys import SessionKeys
 from .link import Backoff, ClusterError, ConnectionErrors, ensure_group
@@ -65,6 +66,7 @@ class Channel:
         self.reply_timeout = reply_timeout
         self.max_bytes = max_bytes
         self.stats = ChannelStats()
+        self.blobs = SentBlobs(keys.blobs(self.caller), network)
         self._ids = itertools.count()
         self._pending: dict[str, tuple[Future, float, str]] = {}
         self._lock = threading.Lock()
@@ -73,8 +75,11 @@ class Channel:
         self._thread = threading.Thread(target=self._listen, name=f"replies-{self.caller}", daemon=True)
         self._thread.start()
 
-    def send(self, stream: str, node: str, arrays: dict[str, np.ndarray], rows: int) -> Future:
-        """Queue one bundle on ``stream``; the future yields the result arrays' ``radiance``."""
+    def send(self, stream: str, node: str, arrays: dict[str, np.ndarray], rows: int, share: bool = False) -> Future:
+        """Queue one bundle on ``stream``; the future yields the result arrays' ``radiance``.
+
+        ``share``: the same bundle is likely asked of other nodes too; it is stored once as a blob
+        and the request names it (blobs.py)."""
         fut: Future = Future()
         if self._error is not None:
             fut.set_exception(self._error)
@@ -83,14 +88,32 @@ class Channel:
         bid = f"{self.caller}:{next(self._ids)}-{secrets.token_hex(8)}"
         header = Header("request", self.network, node, bid, reply_to=self.reply_stream,
                         trace_id=current_trace() or bid)
-        payload = encode(header, arrays)
+        blob = blob_payload = None
+        deletes: list[str] = []
+        if share:
+            blob, blob_payload, deletes = self.blobs.use(arrays)
+            payload = encode(header, None, {"blob": blob})
+        else:
+            payload = encode(header, arrays)
+            deletes = self.blobs.pending_deletes() if self.blobs.stored else []
         with self._lock:
             self._pending[bid] = (fut, time.monotonic(), node)
             self.stats.bundles += 1
             self.stats.requests += rows
-            self.stats.bytes_out += len(payload)
+            self.stats.bytes_out += len(payload) + (len(blob_payload) if blob_payload else 0)
+        if blob is not None:
+            fut.add_done_callback(lambda _f, blob=blob: self.blobs.release(blob))
         try:
-            self.r.xadd(stream, {b"b": payload})
+            if blob_payload is None and not deletes:
+                self.r.xadd(stream, {b"b": payload})
+            else:   # one round trip: store the blob (and drop unneeded ones) before the request naming it
+                p = self.r.pipeline(transaction=False)
+                if blob_payload is not None:
+                    p.set(blob, blob_payload, px=int(self.reply_timeout * 1000) + 60000)
+                if deletes:
+                    p.unlink(*deletes)
+                p.xadd(stream, {b"b": payload})
+                p.execute()
         except (redis.RedisError, OSError) as exc:
             with self._lock:
                 self._pending.pop(bid, None)
@@ -111,7 +134,7 @@ class Channel:
         self._thread.join(timeout=3)
         self.fail_all(ClusterError("channel closed"))
         try:
-            self.r.delete(self.reply_stream)
+            self.r.delete(self.reply_stream, *self.blobs.all_keys())
         except redis.RedisError:
             pass
 

@@ -12,9 +12,11 @@ import redis
 from .link import ClusterError
 
 # KEYS[1] = the session record, KEYS[2] = the key written; ARGV = command, then its arguments.
+# Answers 0 when the session ended, else {the command's answer} (a nil answer, SET NX on a taken
+# key, arrives as [None]).
 _IF_LIVE = """
-if redis.call('exists', KEYS[1]) == 0 then return false end
-return redis.call(ARGV[1], KEYS[2], unpack(ARGV, 2))
+if redis.call('exists', KEYS[1]) == 0 then return 0 end
+return {redis.call(ARGV[1], KEYS[2], unpack(ARGV, 2))}
 """
 
 
@@ -26,6 +28,6 @@ def live_call(r: redis.Redis, record: str, command: str, key: str, *args):
     """Run ``command key *args`` if the session whose record is ``record`` still exists, else raise
     SessionEnded (nothing is written)."""
     out = r.register_script(_IF_LIVE)(keys=[record, key], args=[command, *args])
-    if out is None:
+    if not isinstance(out, list):
         raise SessionEnded(f"session ended (its record {record} is gone); {command} {key} not written")
-    return out
+    return out[0] if out else None

@@ -9,6 +9,7 @@ node, are dead-lettered at once; a caller waiting on one gets an error reply, no
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -16,6 +17,7 @@ import redis
 
 from ..lighting.bundle import RequestBundle, table_sizes
 from ..lighting.facade import LightOp
+from . import blobs
 from .channel import set_trace
 from .codec import CodecError, Header, decode, encode, request_arrays
 from .keys import SessionKeys
@@ -40,6 +42,8 @@ class OpHost:
         self.tables = table_sizes(op.scene) if getattr(op, "scene", None) is not None else {}
         self.compute_seconds = 0.0
         self.requests = 0
+        self.r = r
+        self._checked: OrderedDict[str, bool] = OrderedDict()   # blobs that passed the checks here
         self.worker = StreamWorker(r, consumer, streams, self._handle, keys.dead, threads=threads,
                                    idle_ms=idle_ms, max_deliveries=max_deliveries,
                                    reclaim_streams=reclaim_streams, on_dead=self._on_dead, on_lost=on_lost,
@@ -69,16 +73,30 @@ class OpHost:
 
     def _request(self, d: Delivery):
         h, msg = self._header(d)
+        blob = msg.meta.get("blob")
         try:
-            arrays = request_arrays(msg)
+            if blob is None:
+                arrays = request_arrays(msg)
+            elif not (isinstance(blob, str) and blob.startswith(self.keys.prefix + "blob:") and len(blob) < 512):
+                raise PermanentError(f"m.blob: {str(blob)[:80]!r} is not a blob of this session")
+            else:
+                arrays = blobs.CACHE.arrays(self.r, blob, self.max_bytes)
         except CodecError as exc:
             raise PermanentError(f"bad request bundle: {exc}") from None
+        except blobs.BlobMissing as exc:
+            raise PermanentError(str(exc)) from None
         bundle = RequestBundle.from_arrays(arrays)
         # Before any kernel: numba indexes the scene's tables unchecked, so a bad id would read or
         # write past an array (a segfault kills the worker, and then each sibling that redoes it).
-        problems = bundle.problems(self.tables)
-        if problems:
-            raise PermanentError("bad request bundle: " + "; ".join(problems))
+        # A blob asked of several nodes is checked once per host.
+        if blob is None or blob not in self._checked:
+            problems = bundle.problems(self.tables)
+            if problems:
+                raise PermanentError("bad request bundle: " + "; ".join(problems))
+            if blob is not None:
+                self._checked[blob] = True
+                while len(self._checked) > 64:
+                    self._checked.popitem(last=False)
         return h, bundle
 
     def _handle(self, d: Delivery) -> Reply:

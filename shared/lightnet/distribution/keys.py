@@ -73,6 +73,9 @@ class SessionKeys:
     def reply(self, caller: str) -> str:
         return self._k("reply", caller)
 
+    def blobs(self, caller: str) -> str:   # prefix of a caller's shared request bundles (blobs.py)
+        return self._k("blob", caller) + ":"
+
     def setup_next(self, node: str) -> str:
         return self._k("setup", node, "next")
 

@@ -52,6 +52,21 @@ def needed(manifest: Manifest, roots: list[str], hosted: set[str]) -> set[str]:
     return seen
 
 
+def shared_remote_inputs(manifest: Manifest, need: set[str], hosted: set[str]) -> set[str]:
+    """Remote nodes that a node built here asks together with another remote node: a combine asks
+    all its inputs with the same bundle, so those bundles are worth storing once (blobs.py)."""
+    def remote(n: str) -> bool:
+        return manifest.nodes[n].placement == "cluster" and n not in hosted
+    out: set[str] = set()
+    for n in need:
+        if remote(n):
+            continue
+        ins = [i for i in manifest.nodes[n].inputs if remote(i)]
+        if len(ins) >= 2:
+            out.update(ins)
+    return out
+
+
 class ClusterPlacement:
     """Makes nodes for one process of a session (``hosted``: nodes this process serves itself)."""
 
@@ -67,6 +82,7 @@ class ClusterPlacement:
         self.embedded_mux = embedded_mux
         self.gate = gate  # overlap.Gate of the renderer's tile threads, given to every proxy
         self.need = needed(manifest, roots or list(manifest.nodes), self.hosted)
+        self.shared_inputs = shared_remote_inputs(manifest, self.need, self.hosted)
         self.proxies: list[LightOp] = []
 
     def make_node(self, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
@@ -81,18 +97,20 @@ class ClusterPlacement:
 
     def proxy(self, spec: NodeSpec) -> LightOp:
         o, k, name = self.options, self.keys, spec.name
+        share = name in self.shared_inputs
         kw = dict(max_requests=o.max_requests, max_wait=o.max_wait)
         if spec.replicas == 1:
-            t = StreamTarget(self.channel, k.replica(name, 0), name, o.window, o.preferred)
+            t = StreamTarget(self.channel, k.replica(name, 0), name, o.window, o.preferred, share=share)
             return RemoteOp(name, t, window=o.window, **kw)
         if o.mux == "service" and not self.embedded_mux:
-            t = StreamTarget(self.channel, k.mux_in(name), name, o.window * spec.replicas, o.preferred)
+            t = StreamTarget(self.channel, k.mux_in(name), name, o.window * spec.replicas, o.preferred, share=share)
             return RemoteOp(name, t, window=o.window * spec.replicas, **kw)
         if o.strategy == "shared":
-            t = StreamTarget(self.channel, k.shared(name), name, o.window * spec.replicas, o.preferred)
+            t = StreamTarget(self.channel, k.shared(name), name, o.window * spec.replicas, o.preferred, share=share)
             return Mux(name, [t], "shared", window=o.window, **kw)
         watch = SlotWatch(self.channel.r, [k.slot(name, i) for i in range(spec.replicas)])
-        targets = [StreamTarget(self.channel, k.replica(name, i), name, o.window, o.preferred, alive=watch.alive(i))
+        targets = [StreamTarget(self.channel, k.replica(name, i), name, o.window, o.preferred, alive=watch.alive(i),
+                                share=share)
                    for i in range(spec.replicas)]
         return Mux(name, targets, o.strategy, window=o.window, **kw)
 

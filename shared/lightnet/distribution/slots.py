@@ -16,8 +16,16 @@ _RENEW = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('pexpi
 _RELEASE = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) else return 0 end"
 
 
-def claim(r: redis.Redis, key: str, owner: str, ttl_ms: int) -> bool:
-    return bool(r.set(key, owner, nx=True, px=ttl_ms))
+def claim(r: redis.Redis, key: str, owner: str, ttl_ms: int, record: str | None = None) -> bool:
+    """Take a free slot; with ``record`` (the session's record key), only while the session lives:
+    a claim racing with the session's end would bring the deleted slot key back."""
+    if record is None:
+        return bool(r.set(key, owner, nx=True, px=ttl_ms))
+    from .guard import SessionEnded, live_call
+    try:
+        return bool(live_call(r, record, "set", key, owner, "NX", "PX", ttl_ms))
+    except SessionEnded:
+        return False
 
 
 def renew(r: redis.Redis, key: str, owner: str, ttl_ms: int) -> bool:

@@ -25,13 +25,14 @@ class StreamTarget:
     """One work stream (a replica, a shared group, a mux service) reached through a channel."""
 
     def __init__(self, channel: Channel, stream: str, node: str, window: int = 3, preferred: int = 8192,
-                 alive: Callable[[], bool] | None = None):
+                 alive: Callable[[], bool] | None = None, share: bool = False):
         self.channel = channel
         self.stream = stream
         self.node = node
         self.window = window
         self.preferred = preferred
         self._alive = alive
+        self.share = share   # bundles also asked of other nodes: send them as blobs (blobs.py)
         self._slots = threading.Semaphore(window)
         self.inflight = 0
         self.sent = 0
@@ -45,7 +46,7 @@ class StreamTarget:
         with self._lock:
             self.inflight += 1
             self.sent += 1
-        fut = self.channel.send(self.stream, self.node, bundle.arrays(), len(bundle))
+        fut = self.channel.send(self.stream, self.node, bundle.arrays(), len(bundle), share=self.share)
         fut.add_done_callback(self._done)
         return fut
 

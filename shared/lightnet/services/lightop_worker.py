@@ -53,7 +53,7 @@ class LightOpSession(Joined):
         self._publish_stats(r, ttl)
         for s in list(self.slots.values()):
             if not s.lost and not slots.renew(r, s.key, self.worker.id, ttl):
-                if not slots.claim(r, s.key, self.worker.id, ttl):
+                if not slots.claim(r, s.key, self.worker.id, ttl, record=self.keys.record):
                     log.warning("lost slot %s", s.key)
                     s.lost = True
                     if s.host:
@@ -69,7 +69,7 @@ class LightOpSession(Joined):
             spec = self.manifest.nodes[node]
             for i in (["mux"] if self.worker.kind == "mux" else range(spec.replicas)):
                 key = self.keys.slot(node, i)
-                if slots.claim(r, key, self.worker.id, ttl):
+                if slots.claim(r, key, self.worker.id, ttl, record=self.keys.record):
                     s = self.slots[node] = _Slot(node, i, key)
                     s.thread = threading.Thread(target=self._serve, args=(s,), name=f"slot-{node}-{i}", daemon=True)
                     s.thread.start()
