@@ -2,8 +2,8 @@
 
 Against a running `docker-compose up` (images built, every container healthy), over HTTP:
 
-  readme       the README's example: the Cornell box with the `gi` preset, image against the
-               embedded render of the same job
+  readme       the README's example, `lightnet submit` of the Cornell box with the `gi` preset:
+               the saved EXR against the embedded render of the same job
   scale        `--scale lightop=4`, then a job whose node asks for 4 replicas: it can only finish
                when the 4 workers (one replica each) serve it; image against embedded
   kill-lightop `docker kill` of the lightop container holding a replica, mid-job: the job still
@@ -230,12 +230,18 @@ def run(c: Cluster, scale_to: int) -> None:
 
     scene_id = c.upload(CORNELL)
 
-    with phase("readme job (gi) and its embedded render"):
-        jid = c.submit({"scene": scene_id, **README_JOB})
-        ref = embedded(CORNELL, README_JOB["network"], README_JOB["spp"], README_JOB["width"],
-                       README_JOB["height"], README_JOB["seed"])
-        c.wait_done(jid)
-        compare(c.image(jid), ref, "gi job")
+    with phase("readme example: lightnet submit ... --network gi, and its embedded render"):
+        out = Path(tempfile.mkdtemp()) / "cb.exr"
+        j = README_JOB
+        cmd = [sys.executable, "-m", "lightnet.cli", "submit", str(CORNELL), "--network", j["network"],
+               "--server", c.base, "--spp", str(j["spp"]), "--width", str(j["width"]), "--height", str(j["height"]),
+               "--seed", str(j["seed"]), "-q", "-o", str(out)] + (["--token", c.token] if c.token else [])
+        submit = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        ref = embedded(CORNELL, j["network"], j["spp"], j["width"], j["height"], j["seed"])
+        log, _ = submit.communicate(timeout=JOB_TIMEOUT)
+        check(submit.returncode == 0, f"lightnet submit exited {submit.returncode}: {log[-500:]}")
+        from lightnet.io import read_exr
+        compare(read_exr(out)[0], ref, "gi job (lightnet submit)")
 
     with phase("pathtrace embedded reference"):
         pt_ref = embedded(CORNELL, pt_manifest("pt", 1), **PT_JOB)
