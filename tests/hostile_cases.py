@@ -126,6 +126,19 @@ def make_cases(tmp: Path) -> list[Case]:
                       "shapes[8].emitter"))
     cases.append(Case("scene: mesh above LIGHTNET_MAX_MESH_BYTES", [str(mesh_dir / "scene.yaml"), "-o", out],
                       "LIGHTNET_MAX_MESH_BYTES", {"LIGHTNET_MAX_MESH_BYTES": "100"}))
+    corrupt = {"index past the vertices.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 999999\n",
+               "negative index past the start.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -9\n",
+               "NaN vertex.obj": "v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+               "10^12 vertices claimed.ply": "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\n"
+               "property float x\nproperty float y\nproperty float z\nend_header\n\0\0",
+               "random bytes.ply": bytes(range(256)) * 8}
+    for label, data in corrupt.items():
+        f = mesh_dir / _slug(label)
+        f = f.with_name(f.name[:-4] + label[-4:])
+        f.write_bytes(data if isinstance(data, bytes) else data.encode())
+        mesh_doc["shapes"][-1] = {"type": "mesh", "file": f.name}
+        (mesh_dir / f"{f.stem}.yaml").write_text(yaml.safe_dump(mesh_doc))
+        cases.append(Case(f"mesh: {label}", [str(mesh_dir / f"{f.stem}.yaml"), "-o", out], "shapes[8].file"))
     cases.append(Case("scene: a directory", [str(tmp), "-o", out], "cannot read scene file"))
     cases.append(Case("scene: /dev/zero", ["/dev/zero", "-o", out], "not a regular file"))
     cases.append(Case("scene: bad LIGHTNET_MAX_DOCUMENT_BYTES", [str(good_scene), "-o", out],
