@@ -411,16 +411,22 @@ def test_cli_aovs_write_the_caustic_layer(tmp_path):
 
 def test_global_map_alone_gives_full_illumination():
     """A global map of every diffuse hit, visualized directly with no `direct` node, carries all of
-    L D (S|D)* D: its image mean must match full.exr within 5% per channel. Direct light is
-    22-24% of this image's mean and indirect 13-33% (R, G, B; photon-gi's AOVs at 256x256), so a
-    map that lost either fails."""
+    L D (S|D)* D: its AOV must match full.exr - emitters.exr (everything but the light seen
+    directly) within 4 sd of the image mean (block_sd_of_mean: 1.2 to 1.9 % here; measured error
+    -0.1 to +0.2 %). Direct light is 22-24 % of this image's mean and indirect 13-33 %, so a map
+    that lost either fails by far, and a density estimate 2 % off fails too."""
     from lightnet.io import read_exr
-    ref64 = read_exr(FULL_REF)[0].reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
+
+    def ref64(name):
+        return read_exr(FULL_REF.parent / name)[0].reshape(64, 4, 64, 4, 3).mean(axis=(1, 3))
+    ref = ref64("full.exr") - ref64("emitters.exr")
     man = parse_manifest({"output": "g", "nodes": {"g": {"op": "photonmap", "params": {
         "map": "global", "photons": 500_000, "k": 200, "max_radius": 0.2}}}})
-    img = render(small_scene(CORNELL, 64), man, spp=4)[0].image
-    rel = img.mean(axis=(0, 1)) / ref64.mean(axis=(0, 1)) - 1
-    assert np.all(np.abs(rel) < 0.05), rel
+    g = render(small_scene(CORNELL, 64), man, spp=4, aovs=True)[0].aovs["g"]
+    err = g.mean(axis=(0, 1)) - ref.mean(axis=(0, 1))
+    bound = 4 * block_sd_of_mean(g - ref)
+    assert np.all(bound / ref.mean(axis=(0, 1)) < 0.02), bound / ref.mean(axis=(0, 1))
+    assert np.all(np.abs(err) < bound), (err / ref.mean(axis=(0, 1)), bound / ref.mean(axis=(0, 1)))
 
 
 # An empty caustic map without specular materials --------------------------------------------
