@@ -4,6 +4,8 @@ photon, and the render time of networks/caustics.yaml at 256x256 for 100k and 1M
 
 usage: python bench/photons.py [--spp 16] [--threads N] [--photons 100000 1000000] [--quick]
        python bench/photons.py --gi-setup [--rounds 4]   (networks/gi.yaml's setup per node)
+       python bench/photons.py --photon-gi-vs-gi [--size 256] [--spp 16] [--rounds 2]   (whole time of
+                                                   both presets on the caustics example, wall and CPU)
        python bench/photons.py --projection [--photons ...] [--rounds 2]   (caustic map: stored / shot
                                                    and setup time with and without projection maps)
 Prints numbers only; nothing is asserted.
@@ -186,6 +188,42 @@ def bench_projection(photon_counts: list[int], rounds: int, threads: int) -> Non
                   f"({100 * stored / n:5.1f} % of shot)  setup {t:6.2f} s  {stored / t / 1e3:8.1f} k stored/s")
 
 
+def bench_photon_gi_vs_gi(size: int, spp: int, rounds: int, threads: int) -> None:
+    """photon-gi.yaml against gi.yaml at equal spp on the caustics example: setup + render, wall
+    and process CPU seconds (CPU time is what to compare on a machine other jobs share), best of
+    ``rounds``, the two interleaved."""
+    import tempfile
+
+    import yaml
+
+    doc = yaml.safe_load(SCENE.read_text())
+    doc["camera"]["width"] = doc["camera"]["height"] = size
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "scene.yaml"
+        path.write_text(yaml.safe_dump(doc))
+        scene = load_scene(path)
+    best: dict[str, tuple] = {}
+    for _ in range(rounds):
+        for name in ("gi", "photon-gi"):
+            net = build_network(load_manifest(name), scene, seed=0)
+            c0, t0 = time.process_time(), time.perf_counter()
+            net.setup()
+            cs, ts = time.process_time() - c0, time.perf_counter() - t0
+            c0 = time.process_time()
+            res = Renderer(scene, net, RenderSettings(spp=spp, threads=threads)).render()
+            cr = time.process_time() - c0
+            net.close()
+            row = (ts + res.seconds, cs + cr, ts, res.seconds, cs, cr)
+            if name not in best or row[1] < best[name][1]:
+                best[name] = row
+    print(f"caustics example {size}x{size}, {spp} spp, {threads} threads, best CPU of {rounds}:")
+    for name, (w, c, ts, tr, cs, cr) in best.items():
+        print(f"  {name:10s} wall {w:6.2f} s (setup {ts:.2f} + render {tr:.2f})  CPU {c:6.2f} s "
+              f"(setup {cs:.2f} + render {cr:.2f})")
+    g, p = best["gi"], best["photon-gi"]
+    print(f"  photon-gi / gi: wall {p[0] / g[0]:.2f}x  CPU {p[1] / g[1]:.2f}x")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--spp", type=int, default=16)
@@ -195,7 +233,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gi-setup", action="store_true", help="only gi.yaml's setup time per node")
     p.add_argument("--rounds", type=int, default=4, help="with --gi-setup or --projection: best of N")
     p.add_argument("--projection", action="store_true", help="only the caustic map with and without projection")
+    p.add_argument("--photon-gi-vs-gi", action="store_true", help="only photon-gi.yaml against gi.yaml")
+    p.add_argument("--size", type=int, default=256, help="with --photon-gi-vs-gi: image size")
     a = p.parse_args(argv)
+    if a.photon_gi_vs_gi:
+        bench_photon_gi_vs_gi(a.size, a.spp, a.rounds, a.threads)
+        return 0
     if a.projection:
         bench_projection(a.photons, a.rounds, a.threads)
         return 0
