@@ -33,7 +33,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[2]
 CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 TOLERANCE = 1e-5          # tests/distribution: max_rel_diff(cluster, embedded) <= 1e-5
-JOB_TIMEOUT = 300.0
+JOB_TIMEOUT = 180.0
 
 # One pathtrace job, rendered with different replica counts: placement and replicas do not change
 # the image, so one embedded render is the reference for all of them. 64 tiles: long enough to

@@ -1,7 +1,8 @@
 {{- /* Per worker Deployment: a KEDA ScaledObject (autoscaling.keda.enabled) or an HPA on CPU.
      KEDA's triggers read the coordinator's /metrics through Prometheus: lightnet's work streams
      are per session (ln:{session}:n:{node}:r{i}), so there is no fixed stream name for KEDA's
-     redis-streams scaler to watch; the coordinator sums them for every live session. */}}
+     redis-streams scaler to watch; the coordinator reports them for every live session. Every
+     coordinator reports the whole cluster (read from Redis): `max by` counts each series once. */}}
 {{- if .Values.autoscaling.enabled }}
 {{- $k := .Values.autoscaling.keda }}
 {{- range $role := list "renderer" "lightop" "mux" }}
@@ -33,7 +34,7 @@ spec:
       name: active-jobs
       metadata:
         serverAddress: {{ $k.prometheusAddress | quote }}
-        query: sum(lightnet_jobs{state=~"queued|setup|rendering"}) or vector(0)
+        query: sum(max by (state) (lightnet_jobs{state=~"queued|setup|rendering"})) or vector(0)
         threshold: {{ $k.jobsPerRenderer | quote }}
     {{- else }}
     # Lag: bundles in the nodes' streams not yet delivered to a worker.
@@ -41,7 +42,7 @@ spec:
       name: stream-lag
       metadata:
         serverAddress: {{ $k.prometheusAddress | quote }}
-        query: (sum(lightnet_node_stream_length) - sum(lightnet_node_pending)) or vector(0)
+        query: (sum(max by (session, node) (lightnet_node_stream_length)) - sum(max by (session, node) (lightnet_node_pending))) or vector(0)
         threshold: {{ $k.lagPerReplica | quote }}
     # Pending: delivered, not yet answered (in flight). Lag reads zero while workers hold every
     # bundle, so without this trigger busy workers would be scaled in mid-frame.
@@ -49,7 +50,7 @@ spec:
       name: stream-pending
       metadata:
         serverAddress: {{ $k.prometheusAddress | quote }}
-        query: sum(lightnet_node_pending) or vector(0)
+        query: sum(max by (session, node) (lightnet_node_pending)) or vector(0)
         threshold: {{ $k.pendingPerReplica | quote }}
     {{- end }}
 {{- else }}
