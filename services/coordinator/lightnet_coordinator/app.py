@@ -100,6 +100,16 @@ class State:
             self._scenes[scene_id] = info
         return info
 
+    def derive(self, scene_id: str, width: int | None, height: int | None) -> dict:
+        """``scene_intake.derive``, remembered like ``scene_info`` (same content in, same scene out)."""
+        key = f"{scene_id}@{width}x{height}"
+        info = self._scenes.get(key)
+        if info is not None and self.r.exists(scene_key(info["id"])):
+            return info
+        info = scene_intake.derive(self.r, scene_id, self.settings.limits, width, height)
+        self._scenes[key] = info
+        return info
+
     def examples(self) -> list[dict]:
         """The shipped example scenes, stored (again, if Redis lost them) and listed."""
         if self._examples is not None and not all(self.r.exists(scene_key(e["scene"])) for e in self._examples):
@@ -300,7 +310,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             cam = info["camera"]
             if (req.width or cam["width"]) != cam["width"] or (req.height or cam["height"]) != cam["height"]:
                 try:
-                    info = scene_intake.derive(st.r, req.scene, lim, req.width, req.height)
+                    info = st.derive(req.scene, req.width, req.height)
                 except ValidationError as exc:
                     raise from_validation(exc, "scene") from None
                 except LimitError as exc:
