@@ -470,5 +470,9 @@ def test_gi_counts_every_path_once_with_glass_and_mirror(tmp_path):
         return Renderer(sc, net, RenderSettings(spp=spp)).render().image
 
     gi, pt = render("gi", 16), render("pathtrace", 256)
-    # Issue 4's bound for the image mean (measured: +0.5 %).
+    # Issue 4's acceptance bound for the image mean (measured: +0.5 %), not a derived one: the
+    # 4-sd bound of this comparison (tile means of the difference, as in test_photonmap's
+    # block_sd_of_mean) is 3-5 % per channel, dominated by the path tracer's caustics. What it
+    # guards against is gross: a second copy of the direct light (29 % of this image's mean) or
+    # of the global map (10-28 %). The tight checks of the parts are in test_photonmap.py.
     assert abs(gi.mean() / pt.mean() - 1) < 0.02
