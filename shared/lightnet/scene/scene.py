@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -13,14 +15,21 @@ from .camera import Camera
 from .description import SceneDesc, load_scene_file
 from .lights import AreaLights, PointLights
 from .materials import MaterialTable
-from .shapes import cube_triangles, mesh_triangles, rectangle_triangles, triangle_normals
+from .meshes import load_mesh, mtl_material_desc
+from .shapes import cube_triangles, rectangle_triangles, transform_triangles, triangle_normals
 from .transform import apply_point
+
+log = logging.getLogger("lightnet.scene")
 
 
 class Scene:
     """Everything the renderer and LightOps need; immutable after construction and shared by threads."""
 
     def __init__(self, desc: SceneDesc, source: str | None = None):
+        # Mesh files load first: an OBJ's usemtl groups become shapes of their own (with the MTL's
+        # materials) before the material table and shape arrays are built.
+        self.warnings: list[str] = []
+        desc, meshes = _load_meshes(desc, source, self.warnings)
         self.desc = desc
         self.camera = Camera(desc.camera)
         mats = list(desc.materials.values())
@@ -39,11 +48,7 @@ class Scene:
             elif s.type == "cube":
                 t = cube_triangles(s.to_world)
             elif s.type == "mesh":
-                try:
-                    t = mesh_triangles(s.file, s.to_world)
-                except ValueError as exc:
-                    problems.append(f"shapes[{i}].file: {cut(str(exc), 200)}")  # trimesh's messages can be long
-                    continue
+                t = transform_triangles(meshes[i], s.to_world)
             else:
                 scale = float(np.cbrt(abs(np.linalg.det(s.to_world[:3, :3]))))
                 sph_c.append(apply_point(s.to_world, s.center[None])[0])
@@ -88,6 +93,47 @@ class Scene:
         side = np.sign(np.einsum("ij,ij->i", ng, d))
         side[side == 0] = 1.0
         return p + ng * (side * self.eps)[:, None]
+
+
+def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str]) -> tuple[SceneDesc, dict]:
+    """Read every mesh file; a mesh without a ``material`` in the scene takes the materials its
+    OBJ names (usemtl + MTL), one shape per material (``name/material``), MTL ``Ke`` as its area
+    emitter unless the scene gives one. Returns the description to compile and the object-space
+    triangles of each mesh shape by its (new) index."""
+    shapes, meshes, problems = [], {}, []
+    materials = dict(desc.materials)
+    for i, s in enumerate(desc.shapes):
+        if s.type != "mesh":
+            shapes.append(s)
+            continue
+        try:
+            mesh = load_mesh(s.file)
+        except (ValueError, OSError) as exc:
+            problems.append(f"shapes[{i}].file: {cut(str(exc), 200)}")  # trimesh's messages can be long
+            continue
+        for w in mesh.warnings:
+            if w not in warnings:
+                warnings.append(w)
+                log.warning("lightnet: warning: %s", w)
+        used = np.unique(mesh.tri_group)
+        if s.material != "__default__" or all(mesh.groups[g] is None for g in used):
+            meshes[len(shapes)] = mesh.triangles
+            shapes.append(s)
+            continue
+        for g in used:
+            mat = mesh.groups[g]
+            sub = dataclasses.replace(s)
+            if mat is not None:
+                key = f"__mtl__{i}__{mat.name}"
+                materials[key] = mtl_material_desc(key, mat)
+                sub.material, sub.name = key, f"{s.name}/{mat.name}"
+                if s.radiance is None and mat.ke is not None and mat.ke.max() > 0:
+                    sub.radiance = mat.ke
+            meshes[len(shapes)] = mesh.triangles[mesh.tri_group == g]
+            shapes.append(sub)
+    if problems:
+        raise ValidationError(problems, source)
+    return dataclasses.replace(desc, shapes=shapes, materials=materials), meshes
 
 
 def _check_emitter_areas(sc: Scene, source: str | None) -> None:

@@ -1,7 +1,7 @@
 """Shape primitives in Mitsuba 3's conventions, as world-space triangles (and analytic spheres).
 
 rectangle: [-1,1]^2 in z=0 facing +z; cube: [-1,1]^3 with outward normals; sphere: exact, kept
-analytic because tessellated glass would bend caustics; mesh: triangles of an OBJ/PLY file.
+analytic because tessellated glass would bend caustics; mesh: triangles of an OBJ/PLY file (meshes.py).
 """
 
 from __future__ import annotations
@@ -54,19 +54,14 @@ def _transform_tris(tris: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 def mesh_triangles(path: Path, to_world: np.ndarray) -> np.ndarray:
     """Load an OBJ/PLY file as a (T,3,3) triangle array; raises ValueError with a readable reason."""
-    import trimesh  # imported lazily: loading it costs ~0.3 s and only mesh scenes need it
+    from .meshes import load_mesh  # meshes reads materials (description); shapes stays below it
 
-    try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for corrupt files
-        raise ValueError(f"cannot read mesh: {exc}") from None
-    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
-    verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    if len(faces) == 0:
-        raise ValueError("mesh has no triangles")
-    if not np.isfinite(verts).all():
-        raise ValueError("mesh has NaN or infinite vertices")
-    return _transform_tris(verts[faces], to_world)
+    return transform_triangles(load_mesh(path).triangles, to_world)
+
+
+def transform_triangles(tris: np.ndarray, to_world: np.ndarray) -> np.ndarray:
+    """(T,3,3) object-space triangles to world space, winding kept consistent with the normals."""
+    return _transform_tris(tris, to_world)
 
 
 def triangle_normals(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

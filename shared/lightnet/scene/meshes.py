@@ -1,0 +1,89 @@
+"""Mesh files as world-space triangles with the materials their files name.
+
+OBJ goes through lightnet's own parser (obj_loader: negative indices, n-gons, usemtl/MTL read
+right); PLY through trimesh, whose PLY reader has no such trap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import limits
+from .description import MaterialDesc
+from .obj_loader import MtlMaterial, read_mtl, read_obj
+
+
+@dataclass
+class LoadedMesh:
+    """Triangles (T,3,3) before to_world; ``tri_group`` indexes ``groups`` (one entry per material
+    the file names, None where no usemtl applies)."""
+
+    triangles: np.ndarray
+    tri_group: np.ndarray
+    groups: list[MtlMaterial | None]
+    warnings: list[str] = field(default_factory=list)
+
+
+def load_mesh(path: Path) -> LoadedMesh:
+    """Read an OBJ or PLY file; raises ValueError with a readable reason."""
+    if path.suffix.lower() == ".obj":
+        return _load_obj(path)
+    return _load_ply(path)
+
+
+def _load_obj(path: Path) -> LoadedMesh:
+    m = read_obj(path, max_bytes=limits.limit(limits.MESH_BYTES))
+    warnings = [f"{path.name}: {w}" for w in m.warnings]
+    library: dict[str, MtlMaterial] = {}
+    for lib in m.mtllibs:
+        p = (path.parent / lib).resolve()
+        if not p.is_relative_to(path.parent.resolve()) or not p.is_file():
+            warnings.append(f"{path.name}: material library {lib!r} not found next to it; its materials are grey diffuse")
+            continue
+        library.update(read_mtl(p))
+    groups: list[MtlMaterial | None] = []
+    missing = []
+    for name in m.material_names:
+        mat = library.get(name)
+        if mat is None and library:
+            missing.append(name)
+        groups.append(mat)
+    if missing:
+        warnings.append(f"{path.name}: usemtl {', '.join(repr(n) for n in missing[:5])} not in its MTL files; grey diffuse")
+    approx = [f"{g.name!r} ({g.approximated})" for g in groups if g is not None and g.approximated]
+    if approx:
+        warnings.append(f"{path.name}: materials approximated: {'; '.join(approx[:6])}"
+                        + (f" and {len(approx) - 6} more" if len(approx) > 6 else ""))
+    tri_group = m.face_material.astype(np.int64)
+    if (tri_group < 0).any():
+        groups.append(None)
+        tri_group = np.where(tri_group < 0, len(groups) - 1, tri_group)
+    return LoadedMesh(m.triangles(), tri_group, groups, warnings)
+
+
+def _load_ply(path: Path) -> LoadedMesh:
+    import trimesh  # imported lazily: loading it costs ~0.3 s and only PLY scenes need it
+
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise ValueError(f"cannot read mesh: {exc}") from None
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
+    verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    if len(faces) == 0:
+        raise ValueError("mesh has no triangles")
+    if not np.isfinite(verts).all():
+        raise ValueError("mesh has NaN or infinite vertices")
+    return LoadedMesh(verts[faces], np.zeros(len(faces), dtype=np.int64), [None])
+
+
+def mtl_material_desc(key: str, m: MtlMaterial) -> MaterialDesc:
+    """The scene material an MTL material stands for (see read_mtl for the mapping)."""
+    if m.kind == "mirror":
+        return MaterialDesc(key, "mirror", reflectance=np.ones(3), twosided=True)
+    if m.kind == "dielectric":
+        return MaterialDesc(key, "dielectric", reflectance=np.ones(3), ior=m.ior, twosided=True)
+    return MaterialDesc(key, "diffuse", reflectance=np.clip(m.kd, 0.0, 1.0))

@@ -1,0 +1,195 @@
+"""OBJ files load with the right geometry: positions and areas, not only triangle counts."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+import yaml
+
+from lightnet.errors import ValidationError
+from lightnet.scene import load_scene
+from lightnet.scene.obj_loader import parse_obj
+
+
+def _areas(tris: np.ndarray) -> np.ndarray:
+    return 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+
+
+def _obj(text: str):
+    return parse_obj(text.encode())
+
+
+# Two unit squares, the second written with negative indices after more vertices were read: resolved
+# against the final count (trimesh's bug) the second square would reuse the first's corners.
+NEGATIVE = """\
+v 0 0 0
+v 1 0 0
+v 1 1 0
+v 0 1 0
+f -4 -3 -2 -1
+v 0 0 5
+v 2 0 5
+v 2 2 5
+v 0 2 5
+f -4 -3 -2
+f -4 -2 -1
+"""
+
+
+def test_negative_indices_count_back_from_the_vertices_read_so_far():
+    m = _obj(NEGATIVE)
+    tris = m.triangles()
+    np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    np.testing.assert_allclose(tris[2], [[0, 0, 5], [2, 0, 5], [2, 2, 5]])
+    np.testing.assert_allclose(_areas(tris), [0.5, 0.5, 2.0, 2.0])
+    assert _areas(tris)[2:].sum() == pytest.approx(4.0)  # the second square is 2 x 2 at z = 5
+
+
+def test_ngon_is_fan_triangulated_with_its_area():
+    # A regular hexagon of circumradius 1 (area 3*sqrt(3)/2) and a quad, with v/vt/vn parts.
+    ang = np.arange(6) * np.pi / 3
+    lines = [f"v {np.cos(a):.17g} {np.sin(a):.17g} 0" for a in ang]
+    lines += ["v 3 0 0", "v 4 0 0", "v 4 2 0", "v 3 2 0", "vt 0 0", "vt 1 0", "vn 0 0 1"]
+    lines += ["f 1/1/1 2/2/1 3/1/1 4//1 5/2 6", "f 7//1 8//1 9//1 10//1"]
+    m = _obj("\n".join(lines) + "\n")
+    tris = m.triangles()
+    assert len(tris) == 4 + 2
+    assert _areas(tris[:4]).sum() == pytest.approx(3 * np.sqrt(3) / 2, rel=1e-12)
+    assert _areas(tris[4:]).sum() == pytest.approx(2.0)
+    # Fan from the first corner: every hexagon triangle has vertex 0 at (1, 0, 0).
+    np.testing.assert_allclose(tris[:4, 0], np.tile([1.0, 0, 0], (4, 1)), atol=1e-15)
+    np.testing.assert_allclose(tris[3, 2], [np.cos(ang[5]), np.sin(ang[5]), 0])
+    # Missing parts are -1, given ones resolved.
+    np.testing.assert_array_equal(m.uv_index[:4], [[0, 1, 0], [0, 0, -1], [0, -1, 1], [0, 1, -1]])
+    np.testing.assert_array_equal(m.normal_index[4:], [[0, 0, 0], [0, 0, 0]])
+    assert (m.normal_index[3] == [0, -1, -1]).all()
+
+
+def test_objects_groups_and_usemtl_keep_each_face_in_place():
+    text = """\
+mtllib scene.mtl
+o floor
+v -1 0 -1
+v 1 0 -1
+v 1 0 1
+v -1 0 1
+usemtl white
+f 1 4 3 2
+g wall
+v -1 0 -1
+v -1 2 -1
+v 1 2 -1
+v 1 0 -1
+usemtl red
+f -4 -3 -2 -1
+o light
+v -0.25 1.9 -0.25
+v 0.25 1.9 -0.25
+v 0.25 1.9 0.25
+usemtl lamp
+f -3 -1 -2
+"""
+    m = _obj(text)
+    tris = m.triangles()
+    assert m.groups == ["floor", "wall", "light"]
+    assert m.material_names == ["white", "red", "lamp"]
+    np.testing.assert_array_equal(m.face_material, [0, 0, 1, 1, 2])
+    np.testing.assert_allclose(_areas(tris), [2, 2, 2, 2, 0.125])
+    np.testing.assert_allclose(tris[2:4].reshape(-1, 3)[:, 2], -1)  # the wall lies in z = -1
+    np.testing.assert_allclose(tris[4], [[-0.25, 1.9, -0.25], [0.25, 1.9, 0.25], [0.25, 1.9, -0.25]])
+
+
+@pytest.mark.parametrize("text, message", [
+    ("v 0 0 0\nv 1 0 0\nf 1 2 -3\n", "line 3: vertex index -3 is out of range (2 read before"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", "line 4: vertex index 0 is out of range"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", "line 4: a face needs at least 3 vertices"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n", "line 4: a face reference must be"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3-\n", "line 4: a face reference must be"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2 3\n", "line 4: texture coordinate index 1 is out of range"),
+    ("v 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "line 1: 'v' needs 3 numbers"),
+    ("v 0 0 0\n", "no faces"),
+])
+def test_malformed_obj_names_the_line(text, message):
+    with pytest.raises(ValueError, match=None) as exc:
+        _obj(text)
+    assert message in str(exc.value)
+
+
+def _scene_with(tmp_path, obj_text: str, mtl_text: str | None, shape_extra: dict | None = None):
+    (tmp_path / "m.obj").write_text(obj_text)
+    if mtl_text is not None:
+        (tmp_path / "scene.mtl").write_text(mtl_text)
+    shape = {"type": "mesh", "file": "m.obj", "name": "room", **(shape_extra or {})}
+    doc = {"camera": {"look_at": {"origin": [0, 1, 4], "target": [0, 1, 0]}, "fov": 40, "width": 8, "height": 8},
+           "materials": {}, "shapes": [shape],
+           "emitters": [{"type": "point", "position": [0, 1.5, 0], "intensity": 1}]}
+    (tmp_path / "scene.yaml").write_text(yaml.safe_dump(doc))
+    return tmp_path / "scene.yaml"
+
+
+MTL = """\
+newmtl white
+Kd 0.8 0.8 0.8
+newmtl red
+Kd 0.6 0.1 0.1
+illum 2
+newmtl lamp
+Kd 0 0 0
+Ke 4 4 3
+newmtl chrome
+illum 3
+newmtl glass
+Ni 1.33
+illum 7
+newmtl odd
+Kd 0.3 0.3 0.3
+illum 9
+"""
+
+
+def test_mtl_materials_become_shapes_with_their_materials(tmp_path, caplog):
+    obj = "mtllib scene.mtl\n" + "".join(
+        f"v {x} 0 {z}\nv {x + 1} 0 {z}\nv {x + 1} 1 {z}\nusemtl {name}\nf -3 -2 -1\n"
+        for x, z, name in [(0, 0, "white"), (2, 0, "red"), (4, 0, "lamp"), (6, 0, "chrome"),
+                           (8, 0, "glass"), (10, 0, "odd"), (12, 0, "white")])
+    path = _scene_with(tmp_path, obj, MTL)
+    with caplog.at_level(logging.WARNING, logger="lightnet.scene"):
+        sc = load_scene(path)
+    by = {n: i for i, n in enumerate(sc.shape_names)}
+    assert set(by) == {f"room/{n}" for n in ("white", "red", "lamp", "chrome", "glass", "odd")}
+    mats = sc.materials
+    kind = {n: int(mats.kind[sc.shape_material[i]]) for n, i in by.items()}
+    assert kind == {"room/white": 0, "room/red": 0, "room/lamp": 0, "room/chrome": 1, "room/glass": 2, "room/odd": 0}
+    np.testing.assert_allclose(mats.albedo[sc.shape_material[by["room/red"]]], [0.6, 0.1, 0.1])
+    assert mats.ior[sc.shape_material[by["room/glass"]]] == pytest.approx(1.33)
+    np.testing.assert_allclose(sc.shape_radiance[by["room/lamp"]], [4, 4, 3])
+    assert not sc.shape_emissive[by["room/white"]]
+    # Both white triangles (x = 0 and x = 12) went to the one white shape, in place.
+    white = sc.triangles[sc.tri_shape == by["room/white"]]
+    np.testing.assert_allclose(sorted(white[:, 0, 0]), [0, 12])
+    assert sc.area_lights.count == 1 and sc.area_lights.area[0] == pytest.approx(0.5)
+    # The one approximation is said once, naming the material and what was done.
+    said = [r.getMessage() for r in caplog.records if "approximated" in r.getMessage()]
+    assert len(said) == 1 and "'odd' (illum 9 drawn as diffuse)" in said[0]
+    assert said == [f"lightnet: warning: {w}" for w in sc.warnings if "approximated" in w]
+
+
+def test_a_material_in_the_scene_overrides_the_obj_materials(tmp_path):
+    obj = "mtllib scene.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nusemtl red\nf 1 2 3\nusemtl white\nf 1 3 2\n"
+    path = _scene_with(tmp_path, obj, MTL, {"material": {"type": "diffuse", "reflectance": 0.25}})
+    sc = load_scene(path)
+    assert sc.shape_names == ["room"]
+    np.testing.assert_allclose(sc.materials.albedo[sc.shape_material[0]], 0.25)
+
+
+def test_a_negative_index_obj_in_a_scene_gets_its_area(tmp_path):
+    sc = load_scene(_scene_with(tmp_path, NEGATIVE, None))
+    assert sc.tri_area.sum() == pytest.approx(1.0 + 4.0)
+    np.testing.assert_allclose(sc.bbox, [[0, 0, 0], [2, 2, 5]])
+
+
+def test_a_bad_face_line_is_a_scene_error_naming_the_shape(tmp_path):
+    with pytest.raises(ValidationError, match=r"shapes\[0\]\.file: line 4: vertex index 7 is out of range"):
+        load_scene(_scene_with(tmp_path, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", None))
