@@ -156,3 +156,24 @@ def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_pa
                 assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
     finally:
         c.stop()
+
+
+def test_api_only_coordinator_and_image_collection(redis_srv, tmp_path):
+    """--concurrency 0 serves the API only: a job posted there is rendered by another coordinator.
+    Image folders of jobs whose record is gone are collected; live jobs' stay."""
+    from lightnet.services.job_runner import JobRunner
+    api = Coordinator(redis_srv.url, tmp_path, concurrency=0, data_dir=tmp_path / "data").wait_ready()
+    worker = Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", name="renders").wait_ready()
+    try:
+        with api.client() as http:
+            j = http.post("/v1/jobs", json={"scene": EXAMPLE, "spp": 1}).json()
+            done = wait_job(http, j["id"])
+            assert done["state"] == "done" and done["attempts"][0]["coordinator"] == "renders"
+            assert http.get(f"/v1/jobs/{j['id']}/image.png").status_code == 200
+        runner = JobRunner(redis_srv.url, tmp_path / "data", concurrency=1)
+        (tmp_path / "data" / "jobs" / "j-long-gone").mkdir(parents=True)
+        assert runner.collect_images(min_age_s=0) == ["j-long-gone"]
+        assert (tmp_path / "data" / "jobs" / j["id"] / "image.exr").is_file()
+    finally:
+        api.stop()
+        worker.stop()

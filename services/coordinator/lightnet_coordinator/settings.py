@@ -58,8 +58,10 @@ class AppSettings:
                 raise LightnetError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
         kw.update({k: v for k, v in over.items() if v is not None})
         s = cls(**kw)
-        if s.concurrency < 1:
-            raise LightnetError(f"concurrency: must be >= 1, got {s.concurrency}")
+        if s.concurrency < 0:
+            raise LightnetError(f"concurrency: must be >= 0 (0: serve the API only), got {s.concurrency}")
+        if s.concurrency == 0:
+            s.run_jobs = False
         if s.lease_ms < 500:
             raise LightnetError(f"LIGHTNET_JOB_LEASE_MS: must be >= 500, got {s.lease_ms}")
         return s

@@ -40,7 +40,8 @@ def add_commands(sub) -> None:
             p.add_argument("--data-dir", default=os.environ.get("LIGHTNET_DATA_DIR"),
                            help="finished images and the scene cache (env LIGHTNET_DATA_DIR; default ./lightnet-data)")
             p.add_argument("--concurrency", type=int, default=None,
-                           help="jobs this coordinator renders at once (env LIGHTNET_MAX_RUNNING; default 2)")
+                           help="jobs this coordinator renders at once (env LIGHTNET_MAX_RUNNING; default 2; "
+                                "0: serve the API only, other coordinators render)")
         p.set_defaults(func=_serve)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import socket
 import threading
 import time
@@ -32,6 +33,7 @@ from .jobs import SESSION_JOBS, JobKeys, JobStore, end_session
 from .scenestore import fetch_scene
 
 log = logging.getLogger("lightnet.jobs")
+GC_PERIOD_S = 600.0  # how often finished jobs' images are looked at for removal
 
 
 @dataclass
@@ -98,7 +100,7 @@ class JobRunner:
 
     def _maintain(self) -> None:
         period = max(0.05, self.lease_ms / 5000)
-        next_recover = 0.0
+        next_recover, next_gc = 0.0, time.monotonic() + 60
         while not self._stop.wait(period):
             try:
                 self.r.set(K.worker_alive("coordinator", self.id), "1", px=3000)
@@ -114,8 +116,28 @@ class JobRunner:
                     for jid in self.store.recover():
                         log.warning("job %s: its coordinator died; queued again", jid)
                         self._wake.set()
+                if time.monotonic() >= next_gc:
+                    next_gc = time.monotonic() + GC_PERIOD_S
+                    self.collect_images()
             except (ConnectionErrors + (redis.RedisError,)) as exc:
                 log.warning("job maintenance: %s", exc)
+
+    def collect_images(self, min_age_s: float = 3600) -> list[str]:
+        """Delete the image folders of jobs whose record is gone (expired, or Redis flushed); a
+        folder younger than ``min_age_s`` stays (its job may be being written by another coordinator)."""
+        root = self.data_dir / "jobs"
+        gone = []
+        if not root.is_dir():
+            return gone
+        now = time.time()
+        for d in root.iterdir():
+            try:
+                if d.is_dir() and now - d.stat().st_mtime > min_age_s and not self.store.exists(d.name):
+                    shutil.rmtree(d, ignore_errors=True)
+                    gone.append(d.name)
+            except OSError:
+                continue
+        return gone
 
     def _abort(self, a: _Active, reason: str, lost: bool = False, cancelled: bool = False) -> None:
         with a.lock:
