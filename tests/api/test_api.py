@@ -127,6 +127,9 @@ def test_limits_name_the_limit_and_the_field(http, cornell_id):
                                                                  for i in range(3)]
     r = http.post("/v1/scenes", files=files)
     assert r.status_code == 422 and r.json()["limit"] == "max_meshes" and r.json()["field"] == "files"
+    many = files + [("files", (f"n{i}.obj", b"v 0 0 0\n")) for i in range(10)]  # past the parser's own cap
+    r = http.post("/v1/scenes", files=many)
+    assert r.status_code == 422 and r.json()["limit"] == "max_meshes", r.text
 
 
 def test_job_request_validation(http, cornell_id):

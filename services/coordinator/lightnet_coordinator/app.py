@@ -187,6 +187,9 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
                 form = await request.form(max_files=lim.max_meshes + 2, max_fields=lim.max_meshes + 2,
                                           max_part_size=lim.max_upload_bytes)
             except Exception as exc:  # noqa: BLE001 - the multipart parser's errors: malformed input
+                if "too many" in str(exc).lower():
+                    raise from_limit(LimitError("max_meshes", "files", f"files: more than the limit max_meshes = "
+                                                f"{lim.max_meshes} mesh files")) from None
                 raise ApiError(422, "validation", f"multipart: {exc}", [{"path": "", "message": str(exc)}]) from None
             files, main = {}, None
             for key, value in form.multi_items():
