@@ -156,7 +156,7 @@ def test_tls_rediss_with_a_self_signed_certificate(tmp_path, monkeypatch):
     try:
         _wait(connect(url), proc)
         # The same port without TLS, and TLS without trusting the CA, are refused.
-        with pytest.raises(redis.ConnectionError):
+        with pytest.raises((redis.ConnectionError, redis.TimeoutError)):
             redis.Redis(port=port, password=PW, socket_timeout=2, socket_connect_timeout=2).ping()
         with pytest.raises(redis.ConnectionError):
             connect(f"rediss://127.0.0.1:{port}/0").ping()
