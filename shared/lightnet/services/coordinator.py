@@ -267,9 +267,10 @@ class ClusterSession:
         for n in unserved:
             since = self._unserved_since.setdefault(n, now)
             waited = now - since
+            service = "`lightnet serve mux`" if n.endswith("(mux service)") else "`lightnet serve lightop`"
             if waited > limit:
                 raise ClusterError(f"no live worker has served node {n} for {waited:.0f}s (no_worker_timeout "
-                                   f"{limit:g}s); the frame is abandoned: start `lightnet serve lightop` "
+                                   f"{limit:g}s); the frame is abandoned: start {service} "
                                    f"workers that serve {n}")
             if waited < min(NOTICE_AFTER_S, limit / 2):
                 continue
@@ -277,7 +278,7 @@ class ClusterSession:
             if last is None or now - last >= 30.0:
                 self._noticed[n] = now
                 self._say(f"no live worker serves node {n} (for {waited:.0f}s); the frame fails in "
-                          f"{limit - waited:.0f}s unless one returns (start `lightnet serve lightop`)")
+                          f"{limit - waited:.0f}s unless one returns (start {service})")
             if now - self._status_at >= 1.0:
                 self._status_at = now
                 try:
