@@ -44,16 +44,20 @@ def main() -> int:
     from lightnet.distribution.link import connect
     from lightnet.distribution.options import ClusterOptions
     from lightnet.distribution.placement import ClusterPlacement
-    from lightnet.network import build_network, load_manifest, parse_manifest
-    from lightnet.render import Renderer, RenderSettings
+    from lightnet.network import parse_manifest
+    from lightnet.render import RenderSettings
     from lightnet.scene import load_scene
     from lightnet.services.coordinator import Coordinator
     from lightnet.services.local import LocalCluster
+    from cluster_cpu import on_cluster, scene_copy
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--threads", type=int, default=2, help="client threads calling compute")
+    ap.add_argument("--networks", nargs="*", default=["pathtrace", "gi"], help="real networks to measure")
+    ap.add_argument("--size", type=int, default=128, help="image size of the real-network frames")
+    ap.add_argument("--spp", type=int, default=16)
     a = ap.parse_args()
     opts = ClusterOptions()
     n = opts.max_requests
@@ -69,6 +73,7 @@ def main() -> int:
     b = RequestBundle(g.uniform(-0.9, 0.9, size=(n, 3)), unit(g.normal(size=(n, 3))), unit(g.normal(size=(n, 3))),
                       np.zeros(n, np.int32), np.arange(n, dtype=np.uint64))
     os.environ["PYTHONPATH"] = os.pathsep.join([str(BENCH), str(REPO / "shared"), os.environ.get("PYTHONPATH", "")])
+    cpu_scene = scene_copy(a.size)
     rows: list = []
     with LocalCluster(workers=max(a.workers), extra_args=["--import", "broker"]) as c:
         r = connect(c.url)
@@ -106,13 +111,13 @@ def main() -> int:
                 ch.close()
             finally:
                 s.close()
-    # What one pathtrace worker consumes, to turn the ceiling into a number of workers.
-    st = RenderSettings(spp=4, threads=1)
-    net = build_network(load_manifest("pathtrace"), scene)
-    rend = Renderer(scene, net, st)
-    rend.render()
-    fr = rend.render()
-    per_worker = fr.requests / fr.seconds
+        # Real networks: one frame each on one worker; the worker's CPU per Redis CPU is how many such
+        # workers one Redis core keeps busy (both scale with the bundles moved).
+        fed = {}
+        for name in a.networks:
+            got = on_cluster(c, cpu_scene, name, RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=1), opts)
+            fed[name] = (got["requests"], got["cpu"]["worker"], got["cpu"]["redis"],
+                         got["commands"].get("xadd", (0, 0))[0], got["cpu"]["client"])
     print(f"\nbroker: null op, {n} requests per bundle ({n * 88 / 1e3:.0f} kB out, {n * 24 / 1e3:.0f} kB back), "
           f"W={opts.window}, {a.threads} client threads, {a.seconds:.0f}s, {os.cpu_count()} cores\n")
     print(f"{'workers':>8s}{'bundles/s':>12s}{'requests/s':>14s}{'MB/s out':>10s}{'Redis CPU':>11s}"
@@ -120,17 +125,22 @@ def main() -> int:
     for k, bps, rps, mbs, cpu, _ in rows:
         ceil = bps / max(cpu, 1e-3)
         print(f"{k:8d}{bps:12.0f}{rps:14.0f}{mbs:10.1f}{cpu * 100:10.0f}%{ceil:19.0f}{ceil * n:20.0f}")
-    print(f"\nCPU ms per bundle (round trip: request out, reply back), by process:")
+    print("\nCPU ms per bundle (round trip: request out, reply back), by process:")
     print(f"{'workers':>8s}{'client':>9s}{'workers':>9s}{'redis':>9s}{'total':>9s}")
     for k, *_, per in rows:
         w = sum(v for p, v in per.items() if p.startswith("worker"))
         print(f"{k:8d}{per['client']:9.3f}{w:9.3f}{per['redis']:9.3f}{per['client'] + w + per['redis']:9.3f}")
     best = max(rows, key=lambda x: x[1])
-    best = best[:5]
-    ceil_rps = best[1] / max(best[4], 1e-3) * n
-    print(f"\none pathtrace worker consumes {per_worker:,.0f} requests/s (embedded, 1 thread, this machine)")
-    print(f"measured: {best[2]:,.0f} requests/s through Redis = {best[2] / per_worker:.0f} workers' worth")
-    print(f"extrapolated Redis ceiling: {ceil_rps:,.0f} requests/s = about {ceil_rps / per_worker:.0f} pathtrace workers")
+    print(f"\nextrapolated to a full Redis core: {best[1] / max(best[4], 1e-3):,.0f} bundles/s, "
+          f"{best[1] / max(best[4], 1e-3) * n:,.0f} requests/s (null op)")
+    print(f"\nreal networks, one worker, Cornell box {a.size}x{a.size}, {a.spp} spp (CPU seconds of the frame):\n")
+    print(f"{'network':>10s}{'requests':>11s}{'worker CPU':>12s}{'Redis CPU':>11s}{'XADDs':>8s}"
+          f"{'req/s per worker':>18s}{'req/s per Redis core':>22s}{'workers one Redis feeds':>25s}")
+    for name, (req, wcpu, rcpu, xadds, _) in fed.items():
+        print(f"{name:>10s}{req:11d}{wcpu:12.2f}{rcpu:11.2f}{xadds:8d}{req / max(wcpu, 1e-3):18,.0f}"
+              f"{req / max(rcpu, 1e-3):22,.0f}{wcpu / max(rcpu, 1e-3):25.0f}")
+    print("\n(workers one Redis feeds = worker CPU / Redis CPU for the same frame: Redis's work grows with the "
+          "bytes and bundles moved,\n the workers' with the requests; target >= 100)")
     return 0
 
 

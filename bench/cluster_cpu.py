@@ -84,8 +84,7 @@ def commandstats(r) -> dict[str, tuple[int, int]]:
 
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: ClusterOptions) -> dict:
-    redis_pid, worker_pid = c.procs[0].pid, c.procs[1].pid
-    pids = {"client": os.getpid(), "worker": worker_pid, "redis": redis_pid}
+    pids = {"client": os.getpid(), "redis": c.procs[0].pid, **{f"w{i}": p.pid for i, p in enumerate(c.procs[1:])}}
     r = connect(c.url)
     coord = Coordinator(c.url, opts, local_renderer=True)
     s = coord.open(load_scene(sp), cluster_variant(name), st, sp)
@@ -104,7 +103,10 @@ def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: C
         s.close()
     cmds = {k: (v[0] - cs0.get(k, (0, 0))[0], v[1] - cs0.get(k, (0, 0))[1]) for k, v in cs1.items()}
     moved = sum(net1[k] - net0[k] for k in ("total_net_input_bytes", "total_net_output_bytes"))
-    return {"cpu": {k: after[k] - before[k] for k in pids}, "wall": wall, "image": res.image,
+    cpu = {k: after[k] - before[k] for k in pids}
+    cpu = {"client": cpu["client"], "worker": sum(v for k, v in cpu.items() if k.startswith("w")),
+           "redis": cpu["redis"]}   # "worker": every worker process (spares poll too)
+    return {"cpu": cpu, "wall": wall, "image": res.image,
             "requests": res.requests, "commands": {k: v for k, v in cmds.items() if v[0] > 0}, "bytes": moved}
 
 
@@ -122,21 +124,21 @@ def main() -> int:
     import json
     opts = ClusterOptions.from_dict(json.loads(a.options))
     sp = scene_copy(a.size)
-    rows = []
-    for name in a.networks:
-        best = None
-        for _ in range(0 if a.cluster_only else a.repeat):
-            e = embedded(sp, name, RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=1))
-            best = e if best is None or e[0] < best[0] else best
-        rows.append({"name": name, "embedded": best or (float("nan"), float("nan"), np.zeros(1))})
+    rows = [{"name": name, "embedded": None, "cluster": None} for name in a.networks]
+    # Rounds interleave embedded and cluster frames, so a change in the machine's load (CPU seconds
+    # grow on a contended machine too) hits both alike; the least CPU of each configuration counts.
     with LocalCluster(workers=1) as c:
-        for row in rows:
-            st = RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=a.renderer_threads)
-            best = None
-            for _ in range(a.repeat):
+        for _ in range(a.repeat):
+            for row in rows:
+                if not a.cluster_only:
+                    e = embedded(sp, row["name"], RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=1))
+                    row["embedded"] = e if row["embedded"] is None or e[0] < row["embedded"][0] else row["embedded"]
+                st = RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=a.renderer_threads)
                 got = on_cluster(c, sp, row["name"], st, opts)
-                best = got if best is None or sum(got["cpu"].values()) < sum(best["cpu"].values()) else best
-            row["cluster"] = best
+                if row["cluster"] is None or sum(got["cpu"].values()) < sum(row["cluster"]["cpu"].values()):
+                    row["cluster"] = got
+    for row in rows:
+        row["embedded"] = row["embedded"] or (float("nan"), float("nan"), np.zeros(1))
     try:
         load = os.getloadavg()[0]
     except OSError:

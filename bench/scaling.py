@@ -1,12 +1,23 @@
-"""Scaling, the paper's Table 2: embedded on one thread and on all threads, then 1 and 2 LightOp worker
-processes over Redis, with the phase table (session setup, scene parsing, lighting setup, renderer
-setup, render frame).
+"""Scaling, the paper's Table 2: embedded on one thread, then the network on 1, 2, 4, ... LightOp
+workers over Redis, with the phase table (session setup, scene parsing, lighting setup, renderer
+setup, render frame), speed-up and efficiency; then what the measured serial parts allow.
 
-    .venv/bin/python bench/scaling.py [--size 128] [--spp 16] [--network pathtrace] [--repeat 3]
+    .venv/bin/python bench/scaling.py [--workers 1,2,4,8,14] [--networks pathtrace gi] [--size 128]
+                                      [--spp 16] [--repeat 1] [--renderer-threads 2]
 
-Cluster rows run the renderer (in the coordinator process) with 1 and with 2 tile threads: a tile
-thread blocks while its bundles are out, so a second one overlaps camera rays with remote lighting.
-Targets: 2 workers >= 1.8x one worker; 1 worker over Redis within 10% of embedded one thread.
+Each node placed on the cluster gets as many replicas as there are workers (gi: direct, caustics,
+global and indirect; gather and total stay with the renderer). The renderer runs in this process
+(the coordinator's in-process renderer) with ``--renderer-threads`` tile threads (and two tiles in
+progress per thread, overlap.py). Speed-up = embedded render frame / cluster render frame;
+efficiency = speed-up / workers. Targets (docs/performance.md): 8 workers >= 7x one worker.
+
+Projection: CPU seconds per frame of each process are read from /proc (this process = renderer,
+coordinator and client half-wrappers; the workers; redis-server). The workers' part divides over
+the workers; the renderer process and Redis (one core each) do not. On a machine with fewer cores
+than processes the measured wall times say little, so the table ends with the speed-up that the
+measured parts allow at 8, 64 and 256 workers, labelled as a projection:
+  overlapped  frame >= max(workers' CPU / n, renderer CPU, Redis CPU)   (perfect pipelining)
+  serial      frame  = workers' CPU / n + renderer CPU + Redis CPU      (no overlap at all)
 """
 
 from __future__ import annotations
@@ -32,162 +43,125 @@ from lightnet.services.coordinator import Coordinator  # noqa: E402
 from lightnet.services.local import LocalCluster  # noqa: E402
 
 PHASES = ["session setup", "scene parsing", "lighting setup", "renderer setup", "render frame"]
+PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def proc_cpu(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
 
 
 def scene_copy(size: int) -> Path:
-    doc = yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text())
-    doc = copy.deepcopy(doc)
+    doc = copy.deepcopy(yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text()))
     doc["camera"]["width"] = doc["camera"]["height"] = size
     p = Path(tempfile.mkdtemp()) / "scene.yaml"
     p.write_text(yaml.safe_dump(doc))
     return p
 
 
-def placed(manifest, replicas: int):
-    doc = copy.deepcopy(manifest.raw)
-    doc["network"] = f"{manifest.name}-r{replicas}"
-    for nd in doc["nodes"].values():
-        nd["placement"], nd["replicas"] = "cluster", replicas
-    return parse_manifest(doc)
+def placed(name: str, replicas: int):
+    doc = copy.deepcopy(load_manifest(name).raw)
+    doc["network"] = f"{name}-r{replicas}"
+    for node in PLACED.get(name, list(doc["nodes"])):
+        doc["nodes"][node]["placement"], doc["nodes"][node]["replicas"] = "cluster", replicas
+    return parse_manifest(doc, source=f"{name} on {replicas} workers")
 
 
-def cpu_seconds(cluster) -> float:
-    """CPU time used so far by this process and the cluster's processes (Redis, workers)."""
-    total = time.process_time()
-    tick = os.sysconf("SC_CLK_TCK")
-    for p in cluster.procs:
-        try:
-            fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
-            total += (int(fields[11]) + int(fields[12])) / tick
-        except (OSError, IndexError, ValueError):
-            pass
-    return total
+def embedded(sp: Path, name: str, st: RenderSettings) -> dict:
+    t = time.perf_counter()
+    scene = load_scene(sp)
+    parse = time.perf_counter() - t
+    net = build_network(load_manifest(name), scene, seed=st.seed)
+    t = time.perf_counter()
+    net.setup()
+    setup = time.perf_counter() - t
+    rend = Renderer(scene, net, st)
+    c0 = proc_cpu(os.getpid())
+    f = rend.render()
+    cpu = proc_cpu(os.getpid()) - c0
+    net.close()
+    return {"scene parsing": parse, "lighting setup": setup, "render frame": f.seconds, "requests": f.requests,
+            "cpu": {"client": cpu}}
 
 
-class Embedded:
-    """An in-process network and renderer, set up once; ``frame()`` renders and times one frame."""
-
-    def __init__(self, sp: Path, m, st: RenderSettings):
-        t = time.perf_counter()
-        scene = load_scene(sp)
-        t_scene = time.perf_counter() - t
-        self.net = build_network(m, scene, seed=st.seed)
-        t = time.perf_counter()
-        self.net.setup()
-        self.phases = {"scene parsing": t_scene, "lighting setup": time.perf_counter() - t}
-        self.renderer = Renderer(scene, self.net, st)
-
-    def frame(self):
-        return self.renderer.render()
-
-    def close(self) -> None:
-        self.net.close()
-
-
-class OnCluster:
-    """A session on the cluster, set up once; ``frame()`` renders one frame in it."""
-
-    def __init__(self, url: str, sp: Path, m, st: RenderSettings, **opts):
-        coord = Coordinator(url, ClusterOptions(**opts), local_renderer=True)
-        self.s = coord.open(load_scene(sp), m, st, sp)
-        try:
-            self.phases = dict(self.s.wait_ready())
-        except BaseException:
-            self.s.close()
-            raise
-
-    def frame(self):
-        return self.s.render_frame()
-
-    def close(self) -> None:
-        self.s.close()
+def on_cluster(c: LocalCluster, sp: Path, name: str, n: int, st: RenderSettings, opts: ClusterOptions) -> dict:
+    pids = {"client": os.getpid(), "redis": c.procs[0].pid, **{f"w{i}": p.pid for i, p in enumerate(c.procs[1:])}}
+    s = Coordinator(c.url, opts, local_renderer=True).open(load_scene(sp), placed(name, n), st, sp)
+    try:
+        row = dict(s.wait_ready())
+        c0 = {k: proc_cpu(p) for k, p in pids.items()}
+        f = s.render_frame()
+        c1 = {k: proc_cpu(p) for k, p in pids.items()}
+    finally:
+        s.close()
+    cpu = {k: c1[k] - c0[k] for k in pids}
+    row.update({"render frame": f.seconds, "requests": f.requests,
+                "cpu": {"client": cpu["client"], "redis": cpu["redis"],
+                        "workers": sum(v for k, v in cpu.items() if k.startswith("w"))}})
+    return row
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts, e.g. 1,2,4,8,14")
+    ap.add_argument("--networks", nargs="+", default=["pathtrace", "gi"])
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--spp", type=int, default=16)
-    ap.add_argument("--network", default="pathtrace")
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--redis", default=None, help="use this Redis instead of starting one")
-    ap.add_argument("--photons", type=int, default=400_000, help="photon setup table (0: skip)")
+    ap.add_argument("--repeat", type=int, default=1, help="frames per configuration (the fastest counts)")
+    ap.add_argument("--renderer-threads", type=int, default=2)
+    ap.add_argument("--strategy", default="least-depth")
     ap.add_argument("--max-requests", type=int, default=ClusterOptions.max_requests, help="requests per bundle")
     a = ap.parse_args()
+    counts = sorted({int(x) for x in a.workers.split(",") if x.strip()})
+    if not counts or counts[0] < 1:
+        print("lightnet: error: --workers: expected positive integers like 1,2,4", file=sys.stderr)
+        return 2
+    opts = ClusterOptions(max_requests=a.max_requests, preferred=a.max_requests, strategy=a.strategy)
     sp = scene_copy(a.size)
-    base = load_manifest(a.network)
     cores = os.cpu_count() or 1
-
-    def st(threads: int) -> RenderSettings:
-        return RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=threads)
-    pm = parse_manifest({"network": "photons", "output": "pm", "nodes": {"pm": {
-        "op": "photonmap", "params": {"map": "global", "photons": max(a.photons, 1),
-                                      "chunk_size": max(1, a.photons // 16), "setup_threads": 1}}}})
-    photon_rows = {}
-    runners = {}
-    try:
-        with LocalCluster(workers=2, url=a.redis) as c:
-            if a.photons:   # setup only: photon shooting embedded on one thread, then over 1 and 2 replicas
-                e = Embedded(sp, pm, st(1))
-                photon_rows["embedded, 1 thread"] = e.phases
-                e.close()
-                for n in (1, 2):
-                    o = OnCluster(c.url, sp, placed(pm, n), st(1))
-                    photon_rows[f"Redis, {n} worker{'s' if n > 1 else ''}"] = o.phases
-                    o.close()
-            runners["embedded, 1 thread"] = Embedded(sp, base, st(1))
-            runners[f"embedded, {cores} threads"] = Embedded(sp, base, st(cores))
-            for n in (1, 2):
-                for rt in (1, 2):
-                    runners[f"Redis, {n} worker{'s' if n > 1 else ''}, r{rt}"] = OnCluster(
-                        c.url, sp, placed(base, n), st(rt), max_requests=a.max_requests)
-            for strategy in ("round-robin", "shared"):
-                runners[f"Redis, 2 workers, r2, {strategy}"] = OnCluster(c.url, sp, placed(base, 2), st(2),
-                                                                         strategy=strategy, max_requests=a.max_requests)
-            # Rounds interleave the configurations, so a change in machine load hits them all alike.
-            # CPU seconds (this process + workers + Redis) do not depend on what else the machine runs.
-            best: dict[str, object] = {}
-            cpu: dict[str, float] = {}
-            for _ in range(a.repeat):
-                for name, run in runners.items():
-                    c0 = cpu_seconds(c)
-                    f = run.frame()
-                    used = cpu_seconds(c) - c0
-                    cpu[name] = min(cpu.get(name, 1e9), used)
-                    if name not in best or f.seconds < best[name].seconds:
-                        best[name] = f
-            for run in runners.values():
-                run.close()
-    finally:
-        for run in runners.values():
-            try:
-                run.close()
-            except Exception:
-                pass
-    rows = {name: {**runners[name].phases, "render frame": f.seconds, "requests": f.requests, "cpu": cpu[name]}
-            for name, f in best.items()}
-    print(f"\nscaling: {a.network}, {a.size}x{a.size}, {a.spp} spp, {rows['embedded, 1 thread']['requests']} "
-          f"requests/frame, bundles of {a.max_requests}, {cores} cores, best of {a.repeat} interleaved rounds; "
-          f"seconds\n")
-    print(f"{'':36s}" + "".join(f"{p:>16s}" for p in PHASES) + f"{'speed-up':>10s}{'CPU s/frame':>13s}")
-    ref = rows["embedded, 1 thread"]["render frame"]
-    for name, row in rows.items():
-        cells = "".join(f"{row[p]:16.3f}" if p in row else f"{'-':>16s}" for p in PHASES)
-        print(f"{name:36s}{cells}{ref / row['render frame']:9.2f}x{row['cpu']:13.3f}")
-    print("\n(rN: the renderer, in the coordinator process, runs N tile threads; a worker computes on one thread;"
-          "\n the mux strategy is least-depth unless named)")
-    for rt in (1, 2):
-        one, two = rows[f"Redis, 1 worker, r{rt}"]["render frame"], rows[f"Redis, 2 workers, r{rt}"]["render frame"]
-        print(f"renderer {rt} thread(s): 2 workers vs 1 worker {one / two:.2f}x (target >= 1.8x); "
-              f"1 worker vs embedded 1 thread {one / ref:.3f} (target 0.90 .. 1.10)")
-    e1, c1 = rows["embedded, 1 thread"]["cpu"], rows["Redis, 1 worker, r1"]["cpu"]
-    print(f"CPU per frame, 1 worker over Redis vs embedded 1 thread: {c1 / e1:.3f} "
-          f"(the distribution overhead, whatever the machine's load)")
-    if photon_rows:
-        print(f"\nphoton setup: photonmap (global), {a.photons} photons in 16 chunks fanned out over the replicas\n")
-        print(f"{'':24s}{'lighting setup s':>18s}{'speed-up':>10s}")
-        pref = photon_rows["embedded, 1 thread"]["lighting setup"]
-        for name, row in photon_rows.items():
-            print(f"{name:24s}{row['lighting setup']:18.3f}{pref / row['lighting setup']:9.2f}x")
+    results: dict[str, dict[str, dict]] = {net: {} for net in a.networks}
+    with LocalCluster(workers=max(counts)) as c:
+        for _ in range(a.repeat):   # rounds interleave configurations: load changes hit them alike
+            for net in a.networks:
+                rows = results[net]
+                runs = {"embedded, 1 thread": lambda: embedded(sp, net, RenderSettings(spp=a.spp, seed=0, threads=1))}
+                for n in counts:
+                    st = RenderSettings(spp=a.spp, seed=0, threads=a.renderer_threads)
+                    runs[f"Redis, {n} worker{'s' if n > 1 else ''}"] = (
+                        lambda n=n, st=st: on_cluster(c, sp, net, n, st, opts))
+                for label, run in runs.items():
+                    got = run()
+                    if label not in rows or got["render frame"] < rows[label]["render frame"]:
+                        rows[label] = got
+    for net, rows in results.items():
+        ref = rows["embedded, 1 thread"]
+        one = rows[f"Redis, {counts[0]} worker{'s' if counts[0] > 1 else ''}"]
+        print(f"\nscaling: {net}, Cornell box {a.size}x{a.size}, {a.spp} spp, {ref['requests']} requests/frame, "
+              f"bundles of {a.max_requests}, renderer {a.renderer_threads} thread(s), {cores} cores, "
+              f"load {os.getloadavg()[0]:.1f}, best of {a.repeat}; seconds\n")
+        print(f"{'':22s}" + "".join(f"{p:>15s}" for p in PHASES) + f"{'speed-up':>10s}{'vs 1 worker':>12s}"
+              f"{'efficiency':>11s}{'CPU s/frame':>12s}")
+        for label, row in rows.items():
+            n = int(label.split()[1]) if label.startswith("Redis") else 1
+            cells = "".join(f"{row[p]:15.3f}" if p in row else f"{'-':>15s}" for p in PHASES)
+            su = ref["render frame"] / row["render frame"]
+            vs1 = one["render frame"] / row["render frame"] if label.startswith("Redis") else float("nan")
+            print(f"{label:22s}{cells}{su:9.2f}x{vs1:11.2f}x{su / n:11.2f}{sum(row['cpu'].values()):12.3f}")
+        # The projection from the measured CPU of the 1-worker frame.
+        w, cl, rd = one["cpu"]["workers"], one["cpu"]["client"], one["cpu"]["redis"]
+        base = ref["cpu"]["client"]
+        print(f"\n  CPU per frame with {counts[0]} worker(s): workers {w:.3f} s, renderer process {cl:.3f} s, "
+              f"Redis {rd:.3f} s; embedded 1 thread {base:.3f} s")
+        print("  PROJECTION (not measured: the speed-up over embedded 1 thread that these parts allow)")
+        print(f"  {'workers':>9s}{'overlapped':>12s}{'serial':>9s}   limited by")
+        for n in (8, 64, 256):
+            over = max(w / n, cl, rd)
+            lim = "workers" if over == w / n else ("renderer process" if over == cl else "Redis")
+            print(f"  {n:9d}{base / over:11.1f}x{base / (w / n + cl + rd):8.1f}x   {lim}")
+    print("\n(speed-up: over embedded on one thread; vs 1 worker: over the cluster's first row; efficiency = "
+          "speed-up / workers.\n On this machine the workers, the renderer and Redis share "
+          f"{cores} cores: wall times beyond {cores} processes measure the machine, not the design.)")
     return 0
 
 
