@@ -18,7 +18,7 @@ from .checks import Problems, check_keys, join, read_matrix, read_number, read_r
 from .transform import look_at
 
 MATERIAL_TYPES = {"diffuse", "mirror", "dielectric"}
-SHAPE_TYPES = {"rectangle", "cube", "sphere", "mesh"}
+SHAPE_TYPES = {"rectangle", "cube", "disk", "sphere", "mesh"}
 FOV_AXES = {"x", "y", "smaller", "larger"}
 
 
@@ -50,6 +50,7 @@ class ShapeDesc:
     file: Path | None = None
     center: np.ndarray | None = None
     radius: float | None = None
+    shape_index: int | None = None  # which mesh of a Mitsuba .serialized file
 
 
 @dataclass
@@ -70,6 +71,12 @@ class SceneDesc:
 def load_scene_file(path: str | Path) -> SceneDesc:
     """Parse and validate a scene file; raises ValidationError listing every problem."""
     path = Path(path)
+    if path.suffix.lower() == ".xml":
+        from .mitsuba_xml import read_mitsuba, report  # Mitsuba XML: translated to the same document
+
+        ms = read_mitsuba(path)
+        report(ms.warnings)
+        return parse_scene(ms.doc, ms.base_dir, source=str(path))
     doc = read_document(path, "scene")
     return parse_scene(doc, path.resolve().parent, source=str(path))
 
@@ -183,7 +190,7 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
             probs.add(join(path, "type"), f"must be one of {sorted(SHAPE_TYPES)}, got {shown(t)}")
             continue
         allowed = {"type", "name", "to_world", "material", "emitter"}
-        allowed |= {"file"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
+        allowed |= {"file", "shape_index"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
         check_keys(s, allowed, path, probs, required={"file"} if t == "mesh" else set())
         name = s.get("name", f"{t}{i}")
         if not isinstance(name, str):
@@ -204,6 +211,9 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
                     probs.add(join(path, "to_world"), "a sphere's to_world must scale uniformly")
         if t == "mesh":
             shape.file = _mesh_path(s.get("file"), base_dir, join(path, "file"), probs)
+            if "shape_index" in s or (shape.file is not None and shape.file.suffix.lower() == ".serialized"):
+                shape.shape_index = int(read_number(s, "shape_index", path, probs, default=0, minimum=0,
+                                                    maximum=2 ** 31, integer=True))
         out.append(shape)
     return out
 
@@ -250,8 +260,8 @@ def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | Non
         if not p.is_relative_to(base_dir.resolve()):
             probs.add(path, f"{shown(f)} escapes the scene's folder")
             return None
-        if p.suffix.lower() not in (".obj", ".ply"):
-            probs.add(path, f"{shown(f)}: only .obj and .ply meshes are supported")
+        if p.suffix.lower() not in (".obj", ".ply", ".serialized"):
+            probs.add(path, f"{shown(f)}: only .obj, .ply and Mitsuba .serialized meshes are supported")
             return None
         if not p.is_file():
             probs.add(path, f"{shown(f)}: no such file")

@@ -14,6 +14,7 @@ import numpy as np
 from .. import limits
 from .description import MaterialDesc
 from .obj_loader import MtlMaterial, read_mtl, read_obj
+from .serialized import read_serialized
 
 
 @dataclass
@@ -27,10 +28,15 @@ class LoadedMesh:
     warnings: list[str] = field(default_factory=list)
 
 
-def load_mesh(path: Path) -> LoadedMesh:
-    """Read an OBJ or PLY file; raises ValueError with a readable reason."""
-    if path.suffix.lower() == ".obj":
+def load_mesh(path: Path, shape_index: int | None = None) -> LoadedMesh:
+    """Read an OBJ, PLY or Mitsuba .serialized file (mesh ``shape_index`` of it); raises
+    ValueError with a readable reason."""
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
         return _load_obj(path)
+    if suffix == ".serialized":
+        tris = read_serialized(path, shape_index or 0, limits.limit(limits.MESH_BYTES))
+        return LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None])
     return _load_ply(path)
 
 

@@ -16,7 +16,7 @@ from .description import SceneDesc, load_scene_file
 from .lights import AreaLights, PointLights
 from .materials import MaterialTable
 from .meshes import load_mesh, mtl_material_desc
-from .shapes import cube_triangles, rectangle_triangles, transform_triangles, triangle_normals
+from .shapes import cube_triangles, disk_triangles, rectangle_triangles, transform_triangles, triangle_normals
 from .transform import apply_point
 
 log = logging.getLogger("lightnet.scene")
@@ -47,6 +47,8 @@ class Scene:
                 t = rectangle_triangles(s.to_world)
             elif s.type == "cube":
                 t = cube_triangles(s.to_world)
+            elif s.type == "disk":
+                t = disk_triangles(s.to_world)
             elif s.type == "mesh":
                 t = transform_triangles(meshes[i], s.to_world)
             else:
@@ -107,7 +109,7 @@ def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str]) -> tu
             shapes.append(s)
             continue
         try:
-            mesh = load_mesh(s.file)
+            mesh = load_mesh(s.file, s.shape_index)
         except (ValueError, OSError) as exc:
             problems.append(f"shapes[{i}].file: {cut(str(exc), 200)}")  # trimesh's messages can be long
             continue

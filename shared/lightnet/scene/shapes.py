@@ -1,6 +1,6 @@
 """Shape primitives in Mitsuba 3's conventions, as world-space triangles (and analytic spheres).
 
-rectangle: [-1,1]^2 in z=0 facing +z; cube: [-1,1]^3 with outward normals; sphere: exact, kept
+rectangle: [-1,1]^2 in z=0 facing +z; disk: unit disk in z=0 facing +z; cube: [-1,1]^3 with outward normals; sphere: exact, kept
 analytic because tessellated glass would bend caustics; mesh: triangles of an OBJ/PLY file (meshes.py).
 """
 
@@ -35,6 +35,13 @@ def _cube_triangles() -> np.ndarray:
 
 _CUBE = _cube_triangles()
 
+# Mitsuba's disk: the unit disk in z=0 facing +z, here as a fan of 256 triangles (area within
+# 0.01 % of pi; an emitting disk's power is that of the fan, which is what is drawn).
+_DISK_SEGMENTS = 256
+_phi = np.linspace(0.0, 2 * np.pi, _DISK_SEGMENTS + 1)
+_ring = np.stack([np.cos(_phi), np.sin(_phi), np.zeros_like(_phi)], axis=1)
+_DISK = np.stack([np.zeros((_DISK_SEGMENTS, 3)), _ring[:-1], _ring[1:]], axis=1)
+
 
 def rectangle_triangles(to_world: np.ndarray) -> np.ndarray:
     return _transform_tris(_RECT, to_world)
@@ -42,6 +49,10 @@ def rectangle_triangles(to_world: np.ndarray) -> np.ndarray:
 
 def cube_triangles(to_world: np.ndarray) -> np.ndarray:
     return _transform_tris(_CUBE, to_world)
+
+
+def disk_triangles(to_world: np.ndarray) -> np.ndarray:
+    return _transform_tris(_DISK, to_world)
 
 
 def _transform_tris(tris: np.ndarray, m: np.ndarray) -> np.ndarray:

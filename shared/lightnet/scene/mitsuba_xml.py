@@ -1,0 +1,746 @@
+"""Mitsuba 0.6 and 3 scene XML translated into lightnet's scene document (docs/scene-format.md).
+
+The result is the same plain mapping a YAML scene file holds, so it is validated by the same
+``parse_scene`` and ``lightnet convert`` can write it out. Both dialects: property names are
+compared in snake case (``toWorld`` is ``to_world``, ``intIOR`` is ``int_ior``).
+
+What cannot be drawn exactly is drawn as the nearest supported thing and said once per kind
+(``roughplastic (line 44 and 5 more) drawn as diffuse ...``); what cannot be drawn at all is
+skipped and said once by element and line. Nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ValidationError
+from .transform import look_at
+from .xml_reader import Element, read_xml
+
+log = logging.getLogger("lightnet.scene")
+MAX_INCLUDES = 64
+_CAMEL = re.compile(r"(?<=[a-z0-9])([A-Z])|(?<=[A-Z])([A-Z])(?=[a-z])")
+_PARAM = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
+_PROPERTY_TAGS = {"float", "integer", "boolean", "string", "rgb", "srgb", "spectrum", "color", "vector",
+                  "point", "transform", "ref", "blackbody"}
+_OBJECT_TAGS = {"bsdf", "texture", "emitter", "shape", "sensor", "film", "sampler", "rfilter",
+                "integrator", "medium", "phase", "volume"}
+
+# Named IORs (Mitsuba's table, the ones scenes use).
+_IOR = {"vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
+        "water": 1.333, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461, "glycerol": 1.4729,
+        "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
+        "pyrex": 1.47, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
+        "amber": 1.55, "pet": 1.575, "diamond": 2.419}
+# Normal-incidence reflectance (linear RGB) of Mitsuba's named conductors, for a mirror's colour.
+_CONDUCTOR_F0 = {"none": (1.0, 1.0, 1.0), "au": (1.0, 0.766, 0.336), "ag": (0.972, 0.960, 0.915),
+                 "al": (0.913, 0.922, 0.924), "cu": (0.955, 0.638, 0.538), "cr": (0.550, 0.556, 0.554),
+                 "fe": (0.562, 0.565, 0.578), "w": (0.504, 0.498, 0.478), "ni": (0.660, 0.609, 0.526),
+                 "ti": (0.542, 0.497, 0.449), "pt": (0.673, 0.637, 0.585)}
+
+
+def snake(name: str) -> str:
+    """``toWorld`` -> ``to_world``, ``intIOR`` -> ``int_ior``, ``shapeIndex`` -> ``shape_index``."""
+    return _CAMEL.sub(lambda m: "_" + (m.group(1) or m.group(2)), name).lower()
+
+
+@dataclass
+class MitsubaScene:
+    """The translated document, what was approximated or skipped (one line each), and the XML's
+    folder (mesh paths in ``doc`` are relative to it)."""
+
+    doc: dict
+    warnings: list[str]
+    base_dir: Path
+
+
+def read_mitsuba(path: str | Path) -> MitsubaScene:
+    """Translate a Mitsuba XML scene; ValidationError listing every hard problem (by line)."""
+    path = Path(path)
+    conv = _Converter(path.resolve().parent, str(path))
+    doc = conv.convert(read_xml(path))
+    return MitsubaScene(doc, conv.warnings(), path.resolve().parent)
+
+
+def report(warnings: list[str]) -> None:
+    """Each translation warning once, on the ``lightnet.scene`` logger (stderr by default)."""
+    for w in warnings:
+        log.warning("lightnet: warning: %s", w)
+
+
+@dataclass
+class _Note:
+    text: str
+    lines: list[int] = field(default_factory=list)
+
+    def render(self) -> str:
+        more = f" and {len(self.lines) - 1} more" if len(self.lines) > 1 else ""
+        return self.text.replace("{where}", f"line {self.lines[0]}{more}")
+
+
+class _Converter:
+    def __init__(self, base_dir: Path, source: str):
+        self.base = base_dir
+        self.source = source
+        self.problems: list[str] = []
+        self.notes: dict[tuple, _Note] = {}
+        self.params: dict[str, str] = {}
+        self.ids: dict[str, Element] = {}
+        self.materials: dict[str, dict] = {}
+        self.material_of: dict[int, str] = {}  # id(bsdf element) -> material name
+        self.includes = 0
+        self.dialect = "0.6"
+
+    # --- reporting --------------------------------------------------------------------------
+
+    def note(self, key: tuple, el: Element, text: str) -> None:
+        """Say ``text`` once per ``key``; ``{where}`` becomes the first line and how many more."""
+        n = self.notes.setdefault(key, _Note(text))
+        n.lines.append(el.line)
+
+    def problem(self, el: Element, text: str) -> None:
+        self.problems.append(f"{self._rel(el.file)}line {el.line}: {text}")
+
+    def _rel(self, f: Path) -> str:
+        return "" if str(f) == self.source or f == Path(self.source) else f"{f.name}: "
+
+    def warnings(self) -> list[str]:
+        return [n.render() for n in self.notes.values()]
+
+    # --- structure --------------------------------------------------------------------------
+
+    def convert(self, root: Element) -> dict:
+        if root.tag != "scene":
+            raise ValidationError([f"line {root.line}: the root element must be <scene>, got <{root.tag}>"], self.source)
+        version = root.attrs.get("version", "")
+        self.dialect = "3" if version.split(".")[0] not in ("0", "") else "0.6"
+        top = self._expand(root, 0)
+        for el in top:
+            if el.tag == "default":
+                name, value = el.attrs.get("name"), el.attrs.get("value")
+                if name is None or value is None:
+                    self.problem(el, "<default> needs name and value")
+                else:
+                    self.params.setdefault(name, value)
+        for el in top:
+            self._substitute(el)
+        for el in top:
+            self._register(el)
+        doc: dict[str, Any] = {"materials": self.materials, "shapes": [], "emitters": []}
+        sensors = 0
+        for el in top:
+            if el.tag == "default":
+                continue
+            if el.tag == "sensor":
+                sensors += 1
+                if sensors == 1:
+                    doc["camera"] = self._sensor(el)
+                else:
+                    self.note(("sensor", "extra"), el, "<sensor> ({where}) skipped: the first sensor is the camera")
+            elif el.tag == "shape":
+                s = self._shape(el)
+                if s is not None:
+                    doc["shapes"].append(s)
+            elif el.tag == "emitter":
+                e = self._emitter(el)
+                if e is not None:
+                    doc["emitters"].append(e)
+            elif el.tag in ("bsdf", "texture"):
+                pass  # definitions, used where referenced
+            elif el.tag in ("integrator", "sampler"):
+                self.note((el.tag,), el, f"<{el.tag} type=\"{el.attrs.get('type', '')}\"> ({{where}}) ignored: "
+                          "lightnet's lighting comes from the network manifest, its samples from --spp")
+            else:
+                self.note(("unsupported", el.tag, el.attrs.get("type")), el,
+                          f"<{el.tag}{_type_attr(el)}> ({{where}}) is not supported: skipped")
+        if sensors == 0:
+            self.problems.append("no <sensor>: lightnet needs a perspective camera")
+        if not doc["emitters"]:
+            del doc["emitters"]
+        if self.problems:
+            raise ValidationError(self.problems, self.source)
+        return doc
+
+    def _expand(self, root: Element, depth: int) -> list[Element]:
+        """Top-level children with <include> files spliced in (inside the scene's folder)."""
+        out = []
+        for el in root.children:
+            if el.tag != "include":
+                out.append(el)
+                continue
+            name = el.attrs.get("filename", "")
+            self._substitute(el)
+            name = el.attrs.get("filename", "")
+            p = (el.file.parent / name).resolve()
+            self.includes += 1
+            if depth >= 8 or self.includes > MAX_INCLUDES:
+                self.problem(el, "too many or too deeply nested <include>s")
+            elif not name or not p.is_relative_to(self.base):
+                self.problem(el, f"<include filename={name!r}> must name a file inside the scene's folder")
+            elif not p.is_file():
+                self.problem(el, f"<include filename={name!r}>: no such file")
+            else:
+                sub = read_xml(p)
+                if sub.tag != "scene":
+                    self.problem(el, f"{name}: the root element must be <scene>")
+                else:
+                    out.extend(self._expand(sub, depth + 1))
+        return out
+
+    def _substitute(self, el: Element) -> None:
+        for k, v in el.attrs.items():
+            if "$" in v:
+                def sub(m, el=el):
+                    if m.group(1) not in self.params:
+                        self.problem(el, f"${m.group(1)} has no <default name=\"{m.group(1)}\" value=...>")
+                        return m.group(0)
+                    return self.params[m.group(1)]
+                el.attrs[k] = _PARAM.sub(sub, v)
+        for c in el.children:
+            self._substitute(c)
+
+    def _register(self, el: Element) -> None:
+        if "id" in el.attrs and el.tag in _OBJECT_TAGS:
+            self.ids.setdefault(el.attrs["id"], el)
+        kind = el.attrs.get("type")
+        if el.tag == "bsdf" and kind in ("bumpmap", "normalmap"):
+            # Said here: scenes often refer to the nested bsdf by its id, never reaching the wrapper.
+            self.note(("approx", kind), el, f"{kind} ({{where}}) drawn as its nested bsdf: the {kind} is ignored")
+        for c in el.children:
+            self._register(c)
+
+    def _props(self, el: Element) -> "_Props":
+        return _Props(self, el)
+
+    # --- values -----------------------------------------------------------------------------
+
+    def numbers(self, el: Element, text: str | None, n: int | None = None) -> list[float] | None:
+        try:
+            vals = [float(x) for x in re.split(r"[\s,]+", (text or "").strip()) if x]
+        except ValueError:
+            vals = None
+        if vals is None or (n is not None and len(vals) != n) or not all(math.isfinite(v) for v in vals):
+            self.problem(el, f"<{el.tag} name=\"{el.attrs.get('name', '')}\">: expected "
+                         f"{n if n else 'some'} numbers, got {str(text)[:40]!r}")
+            return None
+        return vals
+
+    def color(self, el: Element) -> list[float] | None:
+        """rgb, srgb or spectrum as linear RGB."""
+        v = el.attrs.get("value", "")
+        if el.tag == "spectrum":
+            if "filename" in el.attrs:
+                self.note(("spectrum-file",), el, "<spectrum filename=...> ({where}) not read: drawn as grey 0.5")
+                return [0.5] * 3
+            if ":" in v:
+                pairs = [p.split(":") for p in re.split(r"[\s,]+", v.strip()) if p]
+                vals = self.numbers(el, " ".join(p[-1] for p in pairs))
+                if vals is None:
+                    return None
+                self.note(("spectrum-sampled",), el, "a sampled <spectrum> ({where}) drawn as the grey of its mean")
+                g = float(np.mean(vals))
+                return [g] * 3
+            vals = self.numbers(el, v)
+            if vals is None:
+                return None
+            return [vals[0]] * 3 if len(vals) == 1 else (vals if len(vals) == 3 else self._bad(el, v))
+        if el.tag == "blackbody":
+            self.note(("blackbody",), el, "<blackbody> ({where}) not supported: drawn as white of its scale")
+            return [float(el.attrs.get("scale", 1.0))] * 3
+        if el.tag == "srgb" and v.startswith("#") and len(v) == 7:
+            try:
+                vals = [int(v[i:i + 2], 16) / 255 for i in (1, 3, 5)]
+            except ValueError:
+                return self._bad(el, v)
+        else:
+            vals = self.numbers(el, v)
+            if vals is None:
+                return None
+            if len(vals) == 1:
+                vals = vals * 3
+            if len(vals) != 3:
+                return self._bad(el, v)
+        if el.tag == "srgb":
+            vals = [_srgb_to_linear(x) for x in vals]
+        return vals
+
+    def _bad(self, el: Element, v: str):
+        self.problem(el, f"<{el.tag}>: expected 1 or 3 numbers, got {v[:40]!r}")
+        return None
+
+    def transform(self, el: Element) -> list[list[float]] | None:
+        m = np.eye(4)
+        for op in el.children:
+            a = op.attrs
+            if op.tag == "translate":
+                v = self.numbers(op, a["value"], 3) if "value" in a else \
+                    [float(a.get(k, 0)) for k in "xyz"] if self._floats(op, "xyz") else None
+                if v is None:
+                    return None
+                t = np.eye(4)
+                t[:3, 3] = v
+            elif op.tag == "scale":
+                if "value" in a:
+                    v = self.numbers(op, a["value"])
+                    if v is None or len(v) not in (1, 3):
+                        return None
+                    v = v * 3 if len(v) == 1 else v
+                elif self._floats(op, "xyz"):
+                    v = [float(a.get(k, 1)) for k in "xyz"]
+                else:
+                    return None
+                t = np.diag(v + [1.0])
+            elif op.tag == "rotate":
+                axis = self.numbers(op, a["value"] if "value" in a else a["axis"], 3) if ("value" in a or "axis" in a) \
+                    else [float(a.get(k, 0)) for k in "xyz"] if self._floats(op, "xyz") else None
+                angle = self.numbers(op, a.get("angle", "0"), 1)
+                if axis is None or angle is None or np.linalg.norm(axis) == 0:
+                    self.problem(op, "<rotate> needs a non-zero axis and an angle")
+                    return None
+                t = np.eye(4)
+                t[:3, :3] = _rotation(np.array(axis), math.radians(angle[0]))
+            elif op.tag == "matrix":
+                v = self.numbers(op, a.get("value"))
+                if v is None or len(v) not in (9, 16):
+                    self.problem(op, "<matrix> needs 16 (or 9) numbers")
+                    return None
+                t = np.eye(4)
+                if len(v) == 16:
+                    t = np.array(v).reshape(4, 4)
+                else:
+                    t[:3, :3] = np.array(v).reshape(3, 3)
+            elif op.tag == "lookat":
+                o = self.numbers(op, a.get("origin"), 3)
+                tg = self.numbers(op, a.get("target"), 3)
+                up = self.numbers(op, a.get("up", "0 1 0"), 3)
+                if o is None or tg is None or up is None:
+                    return None
+                d = np.array(tg) - np.array(o)
+                if np.linalg.norm(d) == 0 or np.linalg.norm(np.cross(up, d)) < 1e-12:
+                    self.problem(op, "<lookat>: origin equals target, or up is parallel to the view")
+                    return None
+                t = look_at(np.array(o), np.array(tg), np.array(up))
+            else:
+                self.note(("transform-op", op.tag), op, f"<{op.tag}> in a <transform> ({{where}}) is not supported: skipped")
+                continue
+            m = t @ m  # each operation applies after the ones before it
+        return m.tolist()
+
+    def _floats(self, op: Element, keys: str) -> bool:
+        try:
+            for k in keys:
+                float(op.attrs.get(k, 0))
+            return True
+        except ValueError:
+            self.problem(op, f"<{op.tag}>: x, y, z must be numbers")
+            return False
+
+    # --- objects ----------------------------------------------------------------------------
+
+    def _sensor(self, el: Element) -> dict:
+        p = self._props(el)
+        kind = el.attrs.get("type", "")
+        if kind == "thinlens":
+            self.note(("thinlens",), el, "thinlens sensor ({where}) drawn as perspective: no depth of field")
+        elif kind != "perspective":
+            self.note(("sensor", kind), el, f"<sensor type=\"{kind}\"> ({{where}}) drawn as perspective")
+        if kind == "thinlens":
+            p.ignore("aperture_radius", "focus_distance")
+        cam: dict[str, Any] = {}
+        m = p.transform("to_world")
+        cam["to_world"] = m if m is not None else np.eye(4).tolist()
+        width, height = 768, 576
+        film = p.object("film")
+        if film is not None:
+            fp = self._props(film)
+            width = int(fp.number("width", 768))
+            height = int(fp.number("height", 576))
+            fp.ignore("gamma", "banner", "pixel_format", "file_format", "component_format", "high_quality_edges",
+                      "tonemap_method", "exposure", "attach_log", "sample_border")
+            fp.object("rfilter")  # the pixel filter: lightnet's is a box, the common choice
+            fp.done()
+        fov = p.number("fov", None)
+        axis = p.string("fov_axis", "x")
+        if fov is None:
+            fl = p.string("focal_length", "50mm")
+            try:
+                f_mm = float(fl.rstrip("m"))
+                fov = math.degrees(2 * math.atan(36.0 / (2 * f_mm)))
+                axis = "x"
+            except ValueError:
+                self.problem(el, f"focal_length: expected a length such as 50mm, got {fl[:20]!r}")
+                fov = 40.0
+        if axis == "diagonal":
+            fov = math.degrees(2 * math.atan(math.tan(math.radians(fov) / 2) * width / math.hypot(width, height)))
+            axis = "x"
+        p.object("sampler")  # sample counts come from --spp
+        p.ignore("near_clip", "far_clip", "shutter_open", "shutter_close", "shutter_open_time")
+        p.done()
+        cam.update(fov=fov, fov_axis=axis, width=width, height=height)
+        return cam
+
+    def _shape(self, el: Element) -> dict | None:
+        kind = el.attrs.get("type", "")
+        p = self._props(el)
+        name = el.attrs.get("id") or f"{kind}@line{el.line}"
+        s: dict[str, Any] = {"name": name}
+        if kind in ("obj", "ply", "serialized"):
+            fname = p.string("filename", None)
+            if fname is None:
+                self.problem(el, f"shape {kind}: missing filename")
+                return None
+            rel = (el.file.parent / fname).resolve()
+            s["type"] = "mesh"
+            s["file"] = str(rel.relative_to(self.base)) if rel.is_relative_to(self.base) else fname
+            if kind == "serialized":
+                s["shape_index"] = int(p.number("shape_index", 0))
+            p.ignore("face_normals", "max_smooth_angle")  # lightnet's meshes are flat-shaded anyway
+            if p.boolean("flip_normals", False):
+                self.note(("flip_normals", kind), el, f"flip_normals on a {kind} shape ({{where}}) is not supported: normals kept")
+            p.ignore("flip_tex_coords", "collapse")
+        elif kind in ("rectangle", "cube", "disk"):
+            s["type"] = kind
+        elif kind == "sphere":
+            s["type"] = "sphere"
+            c = p.point("center", None)
+            if c is not None:
+                s["center"] = c
+            s["radius"] = p.number("radius", 1.0)
+        else:
+            self.note(("unsupported", "shape", kind), el, f"<shape type=\"{kind}\"> ({{where}}) is not supported: skipped")
+            return None
+        m = p.transform("to_world")
+        flip = kind in ("rectangle", "disk", "sphere", "cube") and p.boolean("flip_normals", False)
+        if flip and kind in ("rectangle", "disk"):
+            # Mirroring z maps the flat shape onto itself with its normal reversed.
+            m = (np.array(m if m is not None else np.eye(4)) @ np.diag([1.0, 1.0, -1.0, 1.0])).tolist()
+        elif flip:
+            self.note(("flip_normals", kind), el, f"flip_normals on a {kind} ({{where}}) is not supported: normals kept")
+        if m is not None:
+            s["to_world"] = m
+        bsdf = p.object("bsdf")
+        if bsdf is not None:
+            mat = self.material(bsdf)
+            if mat is not None:
+                s["material"] = mat
+        em = p.object("emitter")
+        if em is not None:
+            e = self._area(em)
+            if e is not None:
+                s["emitter"] = e
+        p.done()
+        return s
+
+    def _area(self, el: Element) -> dict | None:
+        kind = el.attrs.get("type", "")
+        if kind != "area":
+            self.note(("unsupported", "emitter", kind), el,
+                      f"<emitter type=\"{kind}\"> inside a shape ({{where}}) is not supported: skipped")
+            return None
+        p = self._props(el)
+        rad = p.color("radiance", None)
+        p.ignore("sampling_weight")
+        p.done()
+        if rad is None:
+            self.problem(el, "area emitter: missing radiance")
+            return None
+        return {"type": "area", "radiance": rad}
+
+    def _emitter(self, el: Element) -> dict | None:
+        kind = el.attrs.get("type", "")
+        p = self._props(el)
+        if kind == "point":
+            pos = p.point("position", None)
+            m = p.transform("to_world")
+            if pos is None:
+                pos = (np.array(m)[:3, 3].tolist() if m is not None else [0.0, 0.0, 0.0])
+            inten = p.color("intensity", [1.0, 1.0, 1.0])
+            p.ignore("sampling_weight")
+            p.done()
+            return {"type": "point", "position": pos, "intensity": inten}
+        if kind == "constant":
+            self.note(("constant",), el, "<emitter type=\"constant\"> ({where}) is not supported yet: skipped, "
+                      "so the background is black and lights nothing")
+            return None
+        self.note(("unsupported", "emitter", kind), el, f"<emitter type=\"{kind}\"> ({{where}}) is not supported: skipped")
+        return None
+
+    def material(self, el: Element) -> str | None:
+        """The name of the lightnet material a <bsdf> stands for (defined on first use)."""
+        if id(el) in self.material_of:
+            return self.material_of[id(el)]
+        desc = self._bsdf(el)
+        if desc is None:
+            return None
+        name = el.attrs.get("id") or f"bsdf@line{el.line}"
+        while name in self.materials:
+            name += "_"
+        self.materials[name] = desc
+        self.material_of[id(el)] = name
+        return name
+
+    def _bsdf(self, el: Element) -> dict | None:
+        kind = el.attrs.get("type", "")
+        p = self._props(el)
+        if kind == "twosided":
+            inner = p.object("bsdf")
+            p.done()
+            if inner is None:
+                self.problem(el, "twosided: needs a nested <bsdf>")
+                return None
+            d = self._bsdf(inner)
+            if d is not None and d["type"] == "diffuse":
+                d["twosided"] = True
+            return d
+        if kind in ("bumpmap", "normalmap", "mask"):
+            inner = p.object("bsdf")
+            p.all_used()
+            if kind == "mask":
+                self.note(("approx", kind), el, "mask ({where}) drawn as its nested bsdf: the opacity is ignored")
+            return self._bsdf(inner) if inner is not None else {"type": "diffuse"}
+        if kind == "diffuse":
+            r = p.reflectance("reflectance", 0.5)
+            p.done()
+            return {"type": "diffuse", "reflectance": r}
+        if kind in ("dielectric", "thindielectric", "roughdielectric"):
+            ior = p.ior("int_ior", 1.5046) / p.ior("ext_ior", 1.000277)
+            if kind == "thindielectric":
+                self.note(("approx", kind), el, "thindielectric ({where}) drawn as dielectric: a solid glass boundary, "
+                          "not a thin sheet (light bends where a pane would not bend it)")
+            elif kind == "roughdielectric":
+                p.all_used()
+                self.note(("approx", kind), el, "roughdielectric ({where}) drawn as smooth dielectric")
+            if ior < 1.0:
+                self.note(("ior<1",), el, "a dielectric with int_ior below ext_ior ({where}) drawn with 1/ior "
+                          "(lightnet's glass has air outside)")
+                ior = 1.0 / ior
+            p.done()
+            return {"type": "dielectric", "ior": float(min(max(ior, 1.0), 4.0))}
+        if kind in ("conductor", "roughconductor"):
+            spec = p.reflectance("specular_reflectance", 1.0)
+            f0 = self._conductor_f0(p, el)
+            if kind == "roughconductor":
+                p.all_used()
+                self.note(("approx", kind), el, "roughconductor ({where}) drawn as a smooth mirror")
+            p.done()
+            self.note(("conductor",), el, "conductor ({where}) drawn as a mirror with its normal-incidence colour "
+                      "(no change of colour with angle)")
+            return {"type": "mirror", "reflectance": [float(a * b) for a, b in zip(_rgb3(spec), f0)]}
+        if kind in ("plastic", "roughplastic", "phong", "ward", "principled", "roughdiffuse"):
+            key = {"principled": "base_color"}.get(kind, "diffuse_reflectance" if kind != "roughdiffuse" else "reflectance")
+            r = p.reflectance(key, 0.5)
+            p.all_used()
+            self.note(("approx", kind), el, f"{kind} ({{where}}) drawn as diffuse with its {key}: "
+                      "the glossy part is dropped")
+            return {"type": "diffuse", "reflectance": r}
+        self.note(("unsupported", "bsdf", kind), el, f"<bsdf type=\"{kind}\"> ({{where}}) is not supported: "
+                  "drawn as grey diffuse 0.5")
+        p.all_used()
+        return None
+
+    def _conductor_f0(self, p: "_Props", el: Element) -> list[float]:
+        eta = p.color("eta", None)
+        k = p.color("k", None)
+        name = p.string("material", "cu" if self.dialect == "0.6" else "none").lower()
+        p.ignore("ext_eta")
+        if eta is not None and k is not None:
+            n, kk = np.array(eta), np.array(k)
+            return (((n - 1) ** 2 + kk ** 2) / ((n + 1) ** 2 + kk ** 2)).tolist()
+        if name not in _CONDUCTOR_F0:
+            self.note(("conductor-material", name), el, f"conductor material {name!r} ({{where}}) unknown: drawn as a perfect mirror")
+            return [1.0, 1.0, 1.0]
+        return list(_CONDUCTOR_F0[name])
+
+    def texture_colour(self, el: Element) -> float | list[float]:
+        """A texture's mean colour: the nearest single reflectance (textures are not drawn yet)."""
+        kind = el.attrs.get("type", "")
+        p = self._props(el)
+        if kind == "bitmap":
+            fname = p.string("filename", "")
+            p.all_used()
+            mean = _image_mean(el.file.parent / fname, self.base)
+            if mean is None:
+                self.note(("texture-missing",), el, "bitmap texture ({where}) unreadable or outside the scene's folder: "
+                          "drawn as grey 0.5")
+                return 0.5
+            self.note(("texture",), el, "bitmap texture ({where}) drawn as its mean colour: textures are not "
+                      "drawn yet")
+            return [float(min(max(x, 0.0), 1.0)) for x in mean]
+        p.all_used()
+        self.note(("texture", kind), el, f"<texture type=\"{kind}\"> ({{where}}) drawn as grey 0.5")
+        return 0.5
+
+
+class _Props:
+    """The properties and nested objects of one element, by snake-case name; reports what is left
+    unread by ``done``."""
+
+    def __init__(self, conv: _Converter, el: Element):
+        self.conv, self.el = conv, el
+        self.named: dict[str, Element] = {}
+        self.anonymous: list[Element] = []
+        self.used: set[str] = set()
+        for c in el.children:
+            if c.tag not in _PROPERTY_TAGS and c.tag not in _OBJECT_TAGS:
+                conv.note(("unknown-tag", c.tag), c, f"<{c.tag}> ({{where}}) is not a Mitsuba property or object: skipped")
+                continue
+            if c.tag == "ref":
+                target = conv.ids.get(c.attrs.get("id", ""))
+                if target is None:
+                    conv.problem(c, f"<ref id=\"{c.attrs.get('id', '')}\">: no object with that id")
+                    continue
+                c = _Resolved(target, c.attrs.get("name"))
+            name = c.attrs.get("name") if not isinstance(c, _Resolved) else c.name
+            if name:
+                self.named[snake(name)] = c.el if isinstance(c, _Resolved) else c
+            else:
+                self.anonymous.append(c.el if isinstance(c, _Resolved) else c)
+
+    def _get(self, name: str) -> Element | None:
+        self.used.add(name)
+        return self.named.get(name)
+
+    def ignore(self, *names: str) -> None:
+        self.used.update(names)
+
+    def all_used(self) -> None:
+        self.used.update(self.named)
+        self.anonymous = []
+
+    def object(self, tag: str) -> Element | None:
+        """The nested (or referenced) object of this kind: by name (``bsdf``) or the first unnamed."""
+        el = self._get(tag)
+        if el is not None and el.tag == tag:
+            return el
+        for i, a in enumerate(self.anonymous):
+            if a.tag == tag:
+                return self.anonymous.pop(i)
+        return None
+
+    def number(self, name: str, default):
+        el = self._get(name)
+        if el is None:
+            return default
+        v = self.conv.numbers(el, el.attrs.get("value"), 1)
+        return v[0] if v else default
+
+    def string(self, name: str, default):
+        el = self._get(name)
+        return default if el is None else el.attrs.get("value", default)
+
+    def boolean(self, name: str, default: bool) -> bool:
+        el = self._get(name)
+        if el is None:
+            return default
+        v = el.attrs.get("value", "").lower()
+        if v not in ("true", "false"):
+            self.conv.problem(el, f"<boolean name=\"{name}\">: expected true or false, got {v[:20]!r}")
+        return v == "true"
+
+    def point(self, name: str, default):
+        el = self._get(name)
+        if el is None:
+            return default
+        if "value" in el.attrs:
+            return self.conv.numbers(el, el.attrs["value"], 3) or default
+        try:
+            return [float(el.attrs.get(k, 0)) for k in "xyz"]
+        except ValueError:
+            self.conv.problem(el, f"<{el.tag} name=\"{name}\">: x, y, z must be numbers")
+            return default
+
+    def color(self, name: str, default):
+        el = self._get(name)
+        if el is None:
+            return default
+        if el.tag in ("float", "integer"):
+            v = self.conv.numbers(el, el.attrs.get("value"), 1)
+            return [v[0]] * 3 if v else default
+        if el.tag in ("texture",):
+            return _rgb3(self.conv.texture_colour(el))
+        c = self.conv.color(el)
+        return c if c is not None else default
+
+    def reflectance(self, name: str, default):
+        c = self.color(name, None)
+        return default if c is None else c
+
+    def ior(self, name: str, default: float) -> float:
+        el = self._get(name)
+        if el is None:
+            return default
+        v = el.attrs.get("value", "")
+        if el.tag == "string":
+            if v.lower() not in _IOR:
+                self.conv.problem(el, f"{name}: unknown IOR name {v[:30]!r} (known: {', '.join(sorted(_IOR))})")
+                return default
+            return _IOR[v.lower()]
+        n = self.conv.numbers(el, v, 1)
+        return n[0] if n and n[0] > 0 else default
+
+    def transform(self, name: str):
+        el = self._get(name)
+        if el is None:
+            return None
+        return self.conv.transform(el)
+
+    def done(self) -> None:
+        """Report properties and objects this element carries that nothing read."""
+        for n in sorted(set(self.named) - self.used):
+            c = self.named[n]
+            self.conv.note(("ignored", self.el.tag, self.el.attrs.get("type"), n), c,
+                           f"{self.el.tag}{_type_attr(self.el)} property {n!r} ({{where}}) is not supported: ignored")
+        for c in self.anonymous:
+            self.conv.note(("ignored-object", self.el.tag, c.tag, c.attrs.get("type")), c,
+                           f"<{c.tag}{_type_attr(c)}> inside <{self.el.tag}> ({{where}}) is not supported: ignored")
+
+
+@dataclass
+class _Resolved:
+    el: Element
+    name: str | None
+
+
+def _type_attr(el: Element) -> str:
+    t = el.attrs.get("type")
+    return f" type=\"{t}\"" if t else ""
+
+
+def _rgb3(v) -> list[float]:
+    return [float(v)] * 3 if isinstance(v, (int, float)) else [float(x) for x in v]
+
+
+def _srgb_to_linear(x: float) -> float:
+    return x / 12.92 if x <= 0.04045 else ((x + 0.055) / 1.055) ** 2.4
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    a = axis / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+
+
+def _image_mean(path: Path, base: Path) -> list[float] | None:
+    """Mean linear RGB of an sRGB image (read small: a JPEG decodes at reduced size)."""
+    try:
+        p = path.resolve()
+        if not p.is_relative_to(base) or not p.is_file():
+            return None
+        from PIL import Image
+
+        with Image.open(p) as im:
+            im.draft("RGB", (64, 64))
+            im = im.convert("RGB")
+            im.thumbnail((64, 64))
+            a = np.asarray(im, dtype=np.float64) / 255.0
+    except Exception:  # PIL raises many kinds for broken images; the caller says so
+        return None
+    lin = np.where(a <= 0.04045, a / 12.92, ((a + 0.055) / 1.055) ** 2.4)
+    return lin.reshape(-1, 3).mean(axis=0).tolist()
