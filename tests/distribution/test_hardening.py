@@ -230,3 +230,49 @@ def test_a_tile_that_only_ever_comes_back_unusable_fails_the_frame(redis_server,
         assert s.report["tiles redone"] == 3
     finally:
         s.close()
+
+
+def test_the_only_renderer_service_dies_mid_frame_the_coordinator_says_so(redis_server, workers_factory,
+                                                                          tmp_path):
+    w = workers_factory(redis_server.url)
+    lightop = w.start("lightop", "--network", "norender")
+    renderer = w.start("renderer", "--network", "norender")
+    w.wait_alive(redis_server.client(), "lightop", [lightop.name])
+    w.wait_alive(redis_server.client(), "renderer", [renderer.name])
+    m = _pt("norender", replicas=1)
+    sp = scene_file(tmp_path, 40)
+    said = []
+
+    def progress(res, done, total):
+        if done == 2 and renderer.poll() is None:
+            renderer.kill()
+    coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 4.0}),
+                        local_renderer=False, notice=said.append)
+    with pytest.raises(ClusterError, match=r"no live worker has served the tiles .*start `lightnet serve renderer`"):
+        coord.render(load_scene(sp), m, settings(spp=4, tile=8), sp, progress)
+    assert renderer.wait(5) == -9 and lightop.poll() is None
+    assert any("no live worker serves the tiles" in x for x in said), said
+
+
+def test_renderer_services_gone_mid_frame_the_coordinator_renders_the_rest(redis_server, workers_factory, tmp_path):
+    w = workers_factory(redis_server.url)
+    lightop = w.start("lightop", "--network", "takeover")
+    renderer = w.start("renderer", "--network", "takeover")
+    w.wait_alive(redis_server.client(), "lightop", [lightop.name])
+    w.wait_alive(redis_server.client(), "renderer", [renderer.name])
+    m = _pt("takeover", replicas=1)
+    sp = scene_file(tmp_path, 40)
+    st = settings(spp=4, tile=8)
+    ref = embedded(sp, m, st)
+    said = []
+
+    def progress(res, done, total):
+        if done == 2 and renderer.poll() is None:
+            renderer.kill()
+    coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 60.0}),
+                        local_renderer=None, notice=said.append)   # auto: services if any are alive
+    res = coord.render(load_scene(sp), m, st, sp, progress)
+    assert renderer.wait(5) == -9
+    assert any("rendering the remaining tiles in this process" in x for x in said), said
+    differ = int((res.image != ref).any(axis=2).sum())
+    assert differ == 0, f"{differ} pixels differ"

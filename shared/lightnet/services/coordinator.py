@@ -39,6 +39,11 @@ from .tile_results import BadTileResult, read_tile_result
 log = logging.getLogger("lightnet.coordinator")
 PHASES = ("session setup", "scene parsing", "lighting setup", "renderer setup", "render frame")
 NOTICE_AFTER_S = 3.0   # a node without a live worker this long is worth a word on stderr
+RENDERERS = "renderer"   # watched like a node while renderer services render the frame
+
+
+def _what(n: str) -> str:
+    return "the tiles (no renderer service is alive)" if n == RENDERERS else f"node {n}"
 
 
 def stderr_notice(msg: str) -> None:
@@ -146,6 +151,7 @@ class ClusterSession:
         self._unserved_since: dict[str, float] = {}
         self._noticed: dict[str, float] = {}
         self._status_at = 0.0
+        self._watch_renderers = False
         self._next_watch = 0.0
         self._bad_reports: set[str] = set()
 
@@ -256,33 +262,44 @@ class ClusterSession:
         self._next_watch = now + 0.5
         try:
             unserved = [n for n, ks in self._node_slots.items() if not self.r.exists(*ks)]
+            if self._watch_renderers and self.local is None and not any(
+                    True for _ in self.r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000)):
+                unserved.append(RENDERERS)
         except ConnectionErrors:
             return  # the heartbeat reports Redis trouble
         for n in list(self._unserved_since):
             if n not in unserved:
                 del self._unserved_since[n]
                 if self._noticed.pop(n, None) is not None:
-                    self._say(f"a worker serves node {n} again; going on")
+                    self._say(f"a worker serves {_what(n)} again; going on")
         limit = self.options.no_worker_timeout
         for n in unserved:
             since = self._unserved_since.setdefault(n, now)
             waited = now - since
-            service = "`lightnet serve mux`" if n.endswith("(mux service)") else "`lightnet serve lightop`"
+            service = ("`lightnet serve mux`" if n.endswith("(mux service)") else
+                       "`lightnet serve renderer`" if n == RENDERERS else "`lightnet serve lightop`")
             if waited > limit:
-                raise ClusterError(f"no live worker has served node {n} for {waited:.0f}s (no_worker_timeout "
+                raise ClusterError(f"no live worker has served {_what(n)} for {waited:.0f}s (no_worker_timeout "
                                    f"{limit:g}s); the frame is abandoned: start {service} "
-                                   f"workers that serve {n}")
+                                   f"workers{'' if n == RENDERERS else ' that serve ' + n}")
             if waited < min(NOTICE_AFTER_S, limit / 2):
+                continue
+            if n == RENDERERS and self.coord.local_renderer is None:
+                # Renderer services were chosen only because they were there: render here instead
+                # (the tiles the dead ones held are reclaimed after idle_ms).
+                self._say("no renderer service is alive any more; rendering the remaining tiles in this process")
+                self._start_local_renderer()
+                del self._unserved_since[n]
                 continue
             last = self._noticed.get(n)
             if last is None or now - last >= 30.0:
                 self._noticed[n] = now
-                self._say(f"no live worker serves node {n} (for {waited:.0f}s); the frame fails in "
+                self._say(f"no live worker serves {_what(n)} (for {waited:.0f}s); the frame fails in "
                           f"{limit - waited:.0f}s unless one returns (start {service})")
             if now - self._status_at >= 1.0:
                 self._status_at = now
                 try:
-                    self.coord.status(f"no live worker serves node {n}: {waited:.0f}s, the frame fails in "
+                    self.coord.status(f"no live worker serves {_what(n)}: {waited:.0f}s, the frame fails in "
                                       f"{limit - waited:.0f}s")
                 except Exception:  # noqa: BLE001 - a broken sink must not end the frame
                     log.exception("status callback failed")
@@ -315,6 +332,7 @@ class ClusterSession:
         by_index = {t.index: t for t in tiles}
         aov_names = set(self.manifest.nodes)
         redone: dict[int, int] = {}
+        self._watch_renderers = True
         while len(done) < len(tiles):
             self.beat.check()
             self._watch_workers()
