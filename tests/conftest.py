@@ -67,6 +67,11 @@ def pytest_runtest_logreport(report):
             _bad_skips.append((report.nodeid, reason))
 
 
+def pytest_collectreport(report):
+    # A whole module skipped while collecting (importorskip, allow_module_level) counts too.
+    pytest_runtest_logreport(report)
+
+
 def pytest_terminal_summary(terminalreporter):
     if _bad_skips:
         terminalreporter.section("skips that are not allowed", red=True)
