@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import os
 import sys
@@ -34,18 +35,37 @@ def _progress_printer(stream):
     return show
 
 
+def _process_age() -> float | None:
+    """Seconds since this process started (Linux /proc), or None."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = float(f.read().rpartition(")")[2].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def cmd_render(a) -> int:
+    t_start = time.perf_counter()
+    age0 = _process_age()
+    from .render.numba_startup import install as fast_kernel_loads
+    fast_kernel_loads()   # cached kernels load without numba's registry set-up (render/numba_startup.py)
     from .io import write_exr, write_png
     from .io.outputs import check_output
     from .network import build_network, load_manifest
     from .render import Renderer, RenderSettings
     from .scene import load_scene
+    t_imports = time.perf_counter() - t_start
 
     out = check_output(a.output, also_png=a.png)  # before any work: a bad path must not cost a render
     t0 = time.perf_counter()
     scene = load_scene(a.scene)
     t_scene = time.perf_counter() - t0
+    t0 = time.perf_counter()
     manifest = load_manifest(a.network)
+    t_manifest = time.perf_counter() - t0
     settings = RenderSettings(spp=a.spp, seed=a.seed if a.seed is not None else manifest.seed,
                               threads=a.threads, aovs=a.aovs, tile_size=a.tile_size)
     if a.cluster:
@@ -62,25 +82,48 @@ def cmd_render(a) -> int:
         result = renderer.render(progress=None if a.quiet else _progress_printer(sys.stderr))
         result.phases = {"scene parsing": t_scene, "lighting setup": t_light, "render frame": result.seconds}
         network.close()
+    t0 = time.perf_counter()
     if out.suffix.lower() == ".png":
         write_png(out, result.image, a.exposure)
     else:
         write_exr(out, result.image, result.aovs if a.aovs else None)
         if a.png:
             write_png(out.with_suffix(".png"), result.image, a.exposure)
+    t_write = time.perf_counter() - t0
     s = result.seconds
     phases = "  ".join(f"{k}: {v:.2f}s" for k, v in result.phases.items())
     print(f"{out}: {scene.camera.width}x{scene.camera.height} {a.spp} spp in {s:.2f}s  "
           f"{result.samples / s / 1e3:.1f}k samples/s  {result.rays / s / 1e6:.2f}M rays/s  "
-          f"{result.requests} requests  [{phases}]")
+          f"{result.requests} requests  [{phases}]", flush=True)
+    if a.verbose:
+        _print_breakdown(age0, t_imports, t_scene, t_manifest, result.phases, t_write, time.perf_counter() - t_start)
     return 0
+
+
+def _print_breakdown(age0, t_imports, t_scene, t_manifest, phases, t_write, t_total) -> None:
+    """Where the whole process's time went (``render --verbose``), on stderr."""
+    from .render.numba_startup import stats
+
+    rows = [("python start-up and lightnet.cli import", age0),
+            ("imports (numpy, numba, Embree, lightnet)", t_imports),
+            ("scene parsing", t_scene),
+            ("manifest and its ops' modules", t_manifest)]
+    rows += [(k, v) for k, v in phases.items() if k != "scene parsing"]
+    rows += [("image output", t_write)]
+    for name, v in rows:
+        if v is not None:
+            print(f"  {name:42s} {v:7.3f} s", file=sys.stderr)
+    print(f"  {'  of which: kernels loaded from the cache':42s} {stats['seconds']:7.3f} s  "
+          f"({stats['kernels']} kernels)", file=sys.stderr)
+    whole = (age0 or 0.0) + t_total
+    print(f"  {'whole process':42s} {whole:7.3f} s", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="lightnet", description="Render with a network of LightOps.")
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="render a scene")
-    r.add_argument("scene", help="scene file (YAML or JSON)")
+    r.add_argument("scene", help="scene file (YAML, JSON or Mitsuba XML)")
     r.add_argument("--network", default="direct", help="manifest file, or a preset name (direct, pathtrace, ...)")
     r.add_argument("-o", "--output", default="out.exr", help="output .exr (float RGB) or .png (sRGB)")
     r.add_argument("--spp", type=int, default=16, help="samples per pixel")
@@ -92,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("--cluster", default=None, metavar="REDIS_URL", help="render on a cluster (redis://...)")
     r.add_argument("-q", "--quiet", action="store_true")
+    r.add_argument("-v", "--verbose", action="store_true", help="print where the whole process's time went")
     r.set_defaults(func=cmd_render)
     _add_extra_commands(sub)
     a = p.parse_args(argv)
@@ -112,12 +156,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    finally:
+        if argv is None:
+            # Run as the program: the interpreter's shutdown would walk every object numba and the
+            # ops made (0.4-0.5 s of a 1-spp render's whole process); frozen objects are skipped.
+            gc.freeze()
 
 
 def _add_extra_commands(sub) -> None:
     """Commands of higher layers (serve, coordinator), registered only if those layers are installed."""
     from .client_cli import add_commands as add_client_commands
     add_client_commands(sub)  # submit, jobs, cancel: HTTP clients, httpx loads only when they run
+    from .convert import add_commands as add_convert_commands
+    add_convert_commands(sub)  # convert: Mitsuba XML to a lightnet scene file
     try:
         from .services.cli import add_commands
     except ImportError:

@@ -18,7 +18,6 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..sampling.rng import mix64, uniform, uniforms
 from ..sampling.warp import dot
@@ -307,6 +306,10 @@ def select_sites(p: np.ndarray, n: np.ndarray, spacing: float, a: float) -> np.n
     first = np.sort(first)
     if len(first) < 2:
         return first
+    # scipy loads here, not at import: a render whose network has no irradiance cache never pays
+    # for it (~0.2 s of a 1-spp render's whole process, docs/performance.md).
+    from scipy.spatial import cKDTree
+
     pairs = cKDTree(p[first]).query_pairs(spacing, output_type="ndarray")
     if len(pairs):
         i, j = pairs.min(axis=1), pairs.max(axis=1)
