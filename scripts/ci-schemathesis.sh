@@ -44,7 +44,7 @@ $PY -m schemathesis.cli run "http://127.0.0.1:$APORT/openapi.json" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance \
   -H "Authorization: Bearer $TOKEN" \
   --phases examples,coverage,fuzzing,stateful \
-  --max-examples "$EXAMPLES" --request-timeout 30 --seed "${SCHEMATHESIS_SEED:-1}" --no-color \
+  --max-examples "$EXAMPLES" --request-timeout 30 --generation-database none --seed "${SCHEMATHESIS_SEED:-1}" --no-color \
   --exclude-path /v1/jobs/{job_id}/events \
   --report junit --report-dir "$WORK/report"
 rc=$?
