@@ -5,7 +5,7 @@
 # Usage: bash scripts/ci-schemathesis.sh [max examples per operation, default 40]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY=.venv/bin/python
+PY="$PWD/.venv/bin/python"
 EXAMPLES="${1:-40}"
 if ! $PY -c "import schemathesis" 2>/dev/null; then
   $PY -m pip install -q "schemathesis>=4.0"
@@ -40,13 +40,14 @@ for _ in $(seq 300); do curl -sf "http://127.0.0.1:$APORT/readyz" >/dev/null 2>&
 curl -sf "http://127.0.0.1:$APORT/readyz" >/dev/null || { echo "coordinator did not start:"; tail -50 "$WORK/coordinator.log"; exit 1; }
 
 set +e
-$PY -m schemathesis.cli run "http://127.0.0.1:$APORT/openapi.json" \
+# Run inside $WORK: schemathesis keeps a cache folder (.schemathesis) in its working directory.
+(cd "$WORK" && $PY -m schemathesis.cli run "http://127.0.0.1:$APORT/openapi.json" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance \
   -H "Authorization: Bearer $TOKEN" \
   --phases examples,coverage,fuzzing,stateful \
   --max-examples "$EXAMPLES" --request-timeout 30 --generation-database none --seed "${SCHEMATHESIS_SEED:-1}" --no-color \
   --exclude-path /v1/jobs/{job_id}/events \
-  --report junit --report-dir "$WORK/report"
+  --report junit --report-dir "$WORK/report")
 rc=$?
 set -e
 # The event stream is checked by hand: schemathesis cannot read a stream that stays open.
