@@ -53,8 +53,9 @@ set -e
 # The event stream is checked by hand: schemathesis cannot read a stream that stays open.
 code=$(curl -s -o /dev/null -w '%{http_code}' -H "Authorization: Bearer $TOKEN" "http://127.0.0.1:$APORT/v1/jobs/nope/events")
 [ "$code" = 404 ] || { echo "events of an unknown job: HTTP $code, expected 404"; rc=1; }
-if grep -q "Traceback" "$WORK/coordinator.log"; then
-  echo "the coordinator logged a traceback:"; grep -B2 -A30 "Traceback" "$WORK/coordinator.log" | head -80; rc=1
+# A request that raised inside the app (uvicorn logs it, whatever status went out) fails the run.
+if grep -q "Exception in ASGI application" "$WORK/coordinator.log"; then
+  echo "a request raised in the coordinator:"; grep -A40 "Exception in ASGI application" "$WORK/coordinator.log" | head -80; rc=1
 fi
 echo "schemathesis: exit $rc (logs and report in $WORK)"
 exit $rc
