@@ -5,7 +5,8 @@
 # the embedded render, --scale lightop=4, docker kill of a lightop mid-job, docker restart of the
 # coordinator mid-job) and takes it down with `docker-compose down -v`. Prints each phase's time.
 # Target: under 20 minutes (a first build on a new machine: debootstrap ~2.5 min + base ~1.5 min).
-# Usage: bash scripts/ci-compose.sh
+# Usage: bash scripts/ci-compose.sh   (LIGHTNET_COMPOSE_ARGS="--coordinator-stop kill": docker kill + start
+# instead of docker restart for the coordinator phase)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -68,5 +69,5 @@ phase_end
 
 phase_start "jobs over HTTP (compose_driver.py)"
 .venv/bin/python tests/deploy/compose_driver.py --project "$PROJECT" --port "$LIGHTNET_PORT" \
-  --token "$LIGHTNET_API_TOKEN" --scale 4
+  --token "$LIGHTNET_API_TOKEN" --scale 4 ${LIGHTNET_COMPOSE_ARGS:-}
 phase_end

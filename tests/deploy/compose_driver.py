@@ -220,7 +220,7 @@ def mid_job(c: Cluster, jid: str) -> dict:
     return j
 
 
-def run(c: Cluster, scale_to: int) -> None:
+def run(c: Cluster, scale_to: int, coordinator_stop: str = "restart") -> None:
     with phase("auth"):
         if c.token:
             r = httpx.post(f"{c.base}/v1/jobs", json={"scene": "x"}, timeout=30)
@@ -278,12 +278,16 @@ def run(c: Cluster, scale_to: int) -> None:
         c.wait_done(jid)
         compare(c.image(jid), pt_ref, "job whose lightop was killed")
 
-    with phase("docker restart the coordinator mid-job"):
+    with phase(f"docker {coordinator_stop} the coordinator mid-job"):
         jid = c.submit({"scene": scene_id, "network": pt_manifest("pt-restart", 2), **PT_JOB})
         j = mid_job(c, jid)
         coord = c.containers("coordinator")[0]
-        sh("docker", "restart", "-t", "1", coord)
-        print(f"  restarted coordinator container {coord[:12]} at {j['tiles']['done']}/{j['tiles']['total']} tiles",
+        if coordinator_stop == "restart":  # SIGTERM, then SIGKILL after 1 s, then start again
+            sh("docker", "restart", "-t", "1", coord)
+        else:  # SIGKILL, then start again
+            sh("docker", "kill", coord)
+            sh("docker", "start", coord)
+        print(f"  {coordinator_stop}: coordinator container {coord[:12]} at {j['tiles']['done']}/{j['tiles']['total']} tiles",
               flush=True)
         j = c.wait_done(jid)
         check(len(j["attempts"]) >= 2, f"job driven by {len(j['attempts'])} coordinator processes "
@@ -297,12 +301,14 @@ def main() -> int:
     p.add_argument("--port", type=int, required=True)
     p.add_argument("--token", default=None)
     p.add_argument("--scale", type=int, default=4)
+    p.add_argument("--coordinator-stop", choices=["restart", "kill"], default="restart",
+                   help="how the coordinator is stopped mid-job: docker restart (SIGTERM) or docker kill")
     a = p.parse_args()
     c = Cluster(a.project, a.port, a.token)
     try:
         with phase("wait until every container is healthy"):
             c.wait_healthy()
-        run(c, a.scale)
+        run(c, a.scale, a.coordinator_stop)
     except (Failed, subprocess.CalledProcessError) as exc:
         detail = f"{exc}\n{exc.stderr}" if isinstance(exc, subprocess.CalledProcessError) else str(exc)
         print(f"[compose-test] FAILED: {detail}", file=sys.stderr, flush=True)
