@@ -28,7 +28,7 @@ class Coordinator:
     """``python -m lightnet.cli serve coordinator`` in its own process (killable with kill -9)."""
 
     def __init__(self, redis_url: str, workdir: Path, env: dict | None = None, data_dir: Path | None = None,
-                 concurrency: int = 2, name: str | None = None):
+                 concurrency: int = 2, name: str | None = None, threads: int | None = None):
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         n = len(list(workdir.glob("coordinator*.log")))
@@ -40,6 +40,8 @@ class Coordinator:
                "--log-level", "INFO"]
         if name:
             cmd += ["--name", name]
+        if threads:
+            cmd += ["--threads", str(threads)]
         self.proc = subprocess.Popen(cmd, stdout=open(self.log, "wb"), stderr=subprocess.STDOUT, env=full_env)
 
     def wait_ready(self, timeout: float = 90) -> "Coordinator":

@@ -18,13 +18,14 @@ FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
 
 def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_srv, tmp_path):
     data = tmp_path / "data"  # shared by both coordinators, as a volume would be
-    a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a").wait_ready()
+    # one tile thread: tiles finish one after another, however many cores the machine has
+    a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a", threads=1).wait_ready()
     b = None
     try:
         with a.client() as http:
             sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
                             headers={"Content-Type": "application/yaml"}).json()["id"]
-            job = http.post("/v1/jobs", json={"scene": sid, "network": "pathtrace", "spp": 128, "width": 64,
+            job = http.post("/v1/jobs", json={"scene": sid, "network": "pathtrace", "spp": 64, "width": 64,
                                               "height": 64, "tile_size": 16, "seed": 11}).json()
             first = sse(http, job["id"], stop=lambda ev: ev[1] == "tile")
         a.kill9()  # mid-frame: at least one tile stored, the frame far from done
@@ -45,7 +46,7 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             states = [d["state"] for _, k, d in events if k == "state"]
             assert states.count("queued") == 2 and states[-1] == "done"  # queued again after the lease expired
             got, _ = exr_from(http.get(f"/v1/jobs/{job['id']}/image.exr").content, tmp_path)
-        want, _ = embedded(scene_at(tmp_path, CORNELL, 64, 64), preset("pathtrace"), 128, 11, tile=16)
+        want, _ = embedded(scene_at(tmp_path, CORNELL, 64, 64), preset("pathtrace"), 64, 11, tile=16)
         assert max_rel_diff(got, want) <= 1e-5
     finally:
         a.stop()

@@ -138,7 +138,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         if settings.run_jobs:
             st.runner = JobRunner(settings.redis_url, settings.data_dir, settings.concurrency, settings.lease_ms,
-                                  settings.options, name=settings.name, on_phase=st.metrics.on_phase,
+                                  settings.options, name=settings.name, render_threads=settings.render_threads,
+                                  on_phase=st.metrics.on_phase,
                                   on_done=st.metrics.on_done).start()
         try:
             yield

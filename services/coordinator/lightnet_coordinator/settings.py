@@ -27,6 +27,7 @@ class AppSettings:
     data_dir: Path = Path("lightnet-data")
     token: str | None = None
     concurrency: int = 2
+    render_threads: int | None = None     # tile threads per job (in-process renderer); None: all cores
     lease_ms: int = 5000
     limits: Limits = field(default_factory=Limits)
     options: ClusterOptions = field(default_factory=ClusterOptions)
@@ -44,7 +45,8 @@ class AppSettings:
             kw["data_dir"] = Path(env["LIGHTNET_DATA_DIR"])
         if env.get("LIGHTNET_API_TOKEN"):
             kw["token"] = env["LIGHTNET_API_TOKEN"]
-        for name, key in (("concurrency", "LIGHTNET_MAX_RUNNING"), ("lease_ms", "LIGHTNET_JOB_LEASE_MS")):
+        for name, key in (("concurrency", "LIGHTNET_MAX_RUNNING"), ("lease_ms", "LIGHTNET_JOB_LEASE_MS"),
+                          ("render_threads", "LIGHTNET_RENDER_THREADS")):
             if env.get(key):
                 try:
                     kw[name] = int(env[key])
@@ -60,6 +62,8 @@ class AppSettings:
         s = cls(**kw)
         if s.concurrency < 0:
             raise LightnetError(f"concurrency: must be >= 0 (0: serve the API only), got {s.concurrency}")
+        if s.render_threads is not None and s.render_threads < 1:
+            raise LightnetError(f"render threads: must be >= 1, got {s.render_threads}")
         if s.concurrency == 0:
             s.run_jobs = False
         if s.lease_ms < 500:

@@ -39,6 +39,9 @@ def add_commands(sub) -> None:
             p.add_argument("--port", type=int, default=8000)
             p.add_argument("--data-dir", default=os.environ.get("LIGHTNET_DATA_DIR"),
                            help="finished images and the scene cache (env LIGHTNET_DATA_DIR; default ./lightnet-data)")
+            p.add_argument("--threads", type=int, default=None,
+                           help="tile threads of the in-process renderer per job (env LIGHTNET_RENDER_THREADS; "
+                                "default: all cores)")
             p.add_argument("--concurrency", type=int, default=None,
                            help="jobs this coordinator renders at once (env LIGHTNET_MAX_RUNNING; default 2; "
                                 "0: serve the API only, other coordinators render)")
@@ -104,7 +107,7 @@ def _coordinator(a) -> int:
     from pathlib import Path
 
     settings = AppSettings.from_env(redis_url=a.redis, data_dir=Path(a.data_dir) if a.data_dir else None,
-                                    concurrency=a.concurrency, name=a.name)
+                                    concurrency=a.concurrency, render_threads=a.threads, name=a.name)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     app = create_app(settings)
     print(f"lightnet serve coordinator: http://{a.host}:{a.port} on {_redact(settings.redis_url)}, data in "

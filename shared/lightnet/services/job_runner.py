@@ -50,7 +50,7 @@ class JobRunner:
 
     def __init__(self, url: str, data_dir: Path, concurrency: int = 2, lease_ms: int = 5000,
                  options: ClusterOptions | None = None, name: str | None = None,
-                 on_phase=None, on_done=None):
+                 render_threads: int | None = None, on_phase=None, on_done=None):
         if concurrency < 1:
             raise LightnetError(f"concurrency: must be >= 1, got {concurrency}")
         self.url = url
@@ -58,6 +58,7 @@ class JobRunner:
         self.store = JobStore(self.r)
         self.data_dir = Path(data_dir)
         self.concurrency = concurrency
+        self.render_threads = render_threads or os.cpu_count() or 1
         self.lease_ms = lease_ms
         self.options = options or ClusterOptions()
         self.id = name or f"coordinator-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
@@ -198,7 +199,7 @@ class JobRunner:
         scene = load_scene(scene_path)
         manifest = spec.parsed_manifest()
         settings = RenderSettings(spp=spec.spp, seed=spec.seed, tile_size=spec.tile_size,
-                                  threads=os.cpu_count() or 1, aovs=spec.aovs)
+                                  threads=self.render_threads, aovs=spec.aovs)
         tiles = Renderer(scene, None, settings).tiles()
         done = st.tile_indices(jid)
         todo = {t.index for t in tiles} - done
