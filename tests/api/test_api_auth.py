@@ -102,3 +102,23 @@ def test_a_cluster_job_over_a_password_protected_redis(secured, tmp_path):
     p = subprocess.run([sys.executable, "-m", "lightnet.cli", "jobs", "--server", coord.url],
                        capture_output=True, text=True, timeout=60, env={**os.environ, "LIGHTNET_API_TOKEN": ""})
     assert p.returncode == 2 and "401" in p.stderr
+
+
+def test_a_failing_job_says_why_and_keeps_the_password_out(secured, tmp_path):
+    url = f"redis://:{PASSWORD}@127.0.0.1:{secured[1].connection_pool.connection_kwargs['port']}/0"
+    c = Coordinator(url, tmp_path, env={"LIGHTNET_API_TOKEN": TOKEN,
+                                        "LIGHTNET_CLUSTER_OPTIONS": '{"ready_timeout": 2}'}).wait_ready()
+    stuck = {"network": "never-ready", "output": "zzz",
+             "nodes": {"zzz": {"op": "direct", "placement": "cluster", "replicas": 2}}}
+    try:
+        with c.client(TOKEN) as http:
+            sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
+                            headers={"Content-Type": "application/yaml"}).json()["id"]
+            j = http.post("/v1/jobs", json={"scene": sid, "network": stuck, "spp": 1, "width": 8, "height": 8}).json()
+            last = sse(http, j["id"])[-1]
+            assert last[1] == "state" and last[2]["state"] == "failed" and "zzz:1" in last[2]["reason"], last
+            job = wait_job(http, j["id"])
+            assert job["state"] == "failed" and "zzz:1" in job["reason"] and PASSWORD not in job["reason"]
+    finally:
+        c.stop()
+    assert PASSWORD not in c.log.read_text(errors="replace")

@@ -22,7 +22,7 @@ from pathlib import Path
 import redis
 
 from ..distribution import keys as K
-from ..distribution.link import ClusterError, ConnectionErrors, connect
+from ..distribution.link import ClusterError, ConnectionErrors, connect, password_from_env, without_password
 from ..distribution.options import ClusterOptions
 from ..errors import LightnetError
 from ..render import Renderer, RenderSettings
@@ -59,6 +59,7 @@ class JobRunner:
         self.data_dir = Path(data_dir)
         self.concurrency = concurrency
         self.render_threads = render_threads or os.cpu_count() or 1
+        self._secrets = [p for p in (without_password(url)[1], password_from_env()) if p]
         self.lease_ms = lease_ms
         self.options = options or ClusterOptions()
         self.id = name or f"coordinator-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
@@ -175,6 +176,8 @@ class JobRunner:
     def _fail(self, a: _Active, reason: str) -> None:
         if a.lost:
             return
+        for pw in self._secrets:  # a reason is shown to API users: no Redis password in it
+            reason = reason.replace(pw, "***")
         try:
             if self.store.set_state(a.job, "failed", owner=self.id, reason=reason[:2000],
                                     finished=repr(time.time())) == 1:
@@ -252,7 +255,12 @@ class JobRunner:
             s.close()
             self.r.hdel(SESSION_JOBS, s.sid)
         layers = [n["name"] for n in spec.nodes] if spec.aovs else []
-        image, aovs = IMG.assemble(st.tiles(jid), scene.camera.width, scene.camera.height, layers)
+        blobs = st.tiles(jid)
+        missing = sorted({t.index for t in tiles} - set(blobs))
+        if missing:  # never a finished image with black holes
+            self._fail(a, f"tiles {missing[:10]} missing from the stored tiles after the frame")
+            return
+        image, aovs = IMG.assemble(blobs, scene.camera.width, scene.camera.height, layers)
         IMG.write_final(self.data_dir, jid, image, aovs)
         if st.set_state(jid, "done", owner=me, finished=repr(time.time()), phases=phases, requests=requests) == 1:
             st.finished(jid)
