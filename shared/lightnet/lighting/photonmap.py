@@ -7,7 +7,10 @@ random number keyed by the photon's global index, so one thread, a thread pool o
 replicas merging chunks in index order all build the identical map. With ``precompute``,
 finish_setup() also estimates irradiance at every n-th stored photon (Christensen 1999) and
 compute() reads the nearest such site instead of gathering k photons. A caustic map in a scene
-with no mirror or glass is empty whatever is traced, so it declares no setup tasks at all.
+with no mirror or glass is empty whatever is traced, so it declares no setup tasks at all; in
+other scenes its photons are aimed at the mirrors and glass (projection maps,
+photon_projection.py). Radii are lengths relative to the scene (lengths.py); an empty map or a
+radius unfit for the photon density or the scene is reported once per setup (diagnostics.py).
 """
 
 from __future__ import annotations
