@@ -36,8 +36,13 @@ LIGHTNET_CLUSTER_OPTIONS='{"no_worker_timeout": 2, "ready_timeout": 10}' \
   $PY -m lightnet.cli serve coordinator --port "$APORT" --redis "$URL" --data-dir "$WORK/data" \
       >"$WORK/coordinator.log" 2>&1 &
 PIDS+=($!)
-for _ in $(seq 300); do curl -sf "http://127.0.0.1:$APORT/readyz" >/dev/null 2>&1 && break; sleep 0.1; done
-curl -sf "http://127.0.0.1:$APORT/readyz" >/dev/null || { echo "coordinator did not start:"; tail -50 "$WORK/coordinator.log"; exit 1; }
+# HTTP status of a GET (curl may not be installed): status URL [bearer token]
+status() { $PY -c "import sys, httpx
+h = {'Authorization': 'Bearer ' + sys.argv[2]} if len(sys.argv) > 2 else {}
+try: print(httpx.get(sys.argv[1], headers=h, timeout=5).status_code)
+except httpx.HTTPError: print(0)" "$@"; }
+for _ in $(seq 300); do [ "$(status "http://127.0.0.1:$APORT/readyz")" = 200 ] && break; sleep 0.1; done
+[ "$(status "http://127.0.0.1:$APORT/readyz")" = 200 ] || { echo "coordinator did not start:"; tail -50 "$WORK/coordinator.log"; exit 1; }
 
 set +e
 # Run inside $WORK: schemathesis keeps a cache folder (.schemathesis) in its working directory.
@@ -51,7 +56,7 @@ set +e
 rc=$?
 set -e
 # The event stream is checked by hand: schemathesis cannot read a stream that stays open.
-code=$(curl -s -o /dev/null -w '%{http_code}' -H "Authorization: Bearer $TOKEN" "http://127.0.0.1:$APORT/v1/jobs/nope/events")
+code=$(status "http://127.0.0.1:$APORT/v1/jobs/nope/events" "$TOKEN")
 [ "$code" = 404 ] || { echo "events of an unknown job: HTTP $code, expected 404"; rc=1; }
 # A request that raised inside the app (uvicorn logs it, whatever status went out) fails the run.
 if grep -q "Exception in ASGI application" "$WORK/coordinator.log"; then
