@@ -367,3 +367,22 @@ def test_render_command_takes_xml(tmp_path):
                         "--threads", "1", "-q"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert out.stat().st_size > 0 and "16x16 1 spp" in r.stdout
+
+
+def test_every_file_the_scene_reads_is_listed(tmp_path):
+    """What the scene store must carry: a texture or MTL left behind would draw grey, not fail."""
+    from PIL import Image
+
+    from lightnet.scene.dependencies import scene_files_used
+
+    (tmp_path / "tex").mkdir()
+    Image.new("RGB", (2, 2), (10, 200, 30)).save(tmp_path / "tex" / "g.png")
+    (tmp_path / "m.mtl").write_text("newmtl a\nKd 0.2 0.2 0.2\n")
+    (tmp_path / "m.obj").write_text("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl a\nf 1 2 3\n")
+    (tmp_path / "more.xml").write_text('<scene version="3.0.0"><shape type="obj"><string name="filename" value="m.obj"/>'
+                                       '</shape></scene>')
+    p = _xml(tmp_path, '<include filename="more.xml"/><bsdf type="diffuse" id="t"><texture name="reflectance" '
+             'type="bitmap"><string name="filename" value="tex/g.png"/></texture></bsdf>'
+             '<shape type="cube"><ref id="t"/></shape>')
+    names = sorted(f.relative_to(tmp_path).as_posix() for f in scene_files_used(load_scene_file(p)))
+    assert names == ["m.mtl", "m.obj", "more.xml", "tex/g.png"]

@@ -66,6 +66,8 @@ class SceneDesc:
     shapes: list[ShapeDesc]
     point_lights: list[PointLightDesc]
     base_dir: Path
+    # Files read besides the meshes (a Mitsuba XML's includes and textures): see dependencies.py.
+    extra_files: list[Path] = field(default_factory=list)
 
 
 def load_scene_file(path: str | Path) -> SceneDesc:
@@ -76,7 +78,9 @@ def load_scene_file(path: str | Path) -> SceneDesc:
 
         ms = read_mitsuba(path)
         report(ms.warnings)
-        return parse_scene(ms.doc, ms.base_dir, source=str(path))
+        desc = parse_scene(ms.doc, ms.base_dir, source=str(path))
+        desc.extra_files = ms.files
+        return desc
     doc = read_document(path, "scene")
     return parse_scene(doc, path.resolve().parent, source=str(path))
 

@@ -6,6 +6,7 @@ right); PLY through trimesh, whose PLY reader has no such trap.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,22 @@ def load_mesh(path: Path, shape_index: int | None = None) -> LoadedMesh:
         tris = read_serialized(path, shape_index or 0, limits.limit(limits.MESH_BYTES))
         return LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None])
     return _load_ply(path)
+
+
+def mesh_companions(path: Path) -> list[Path]:
+    """Files a mesh file reads besides itself: an OBJ's MTL libraries (those that exist beside it)."""
+    if path.suffix.lower() != ".obj":
+        return []
+    with open(path, "rb") as f:
+        data = f.read(limits.limit(limits.MESH_BYTES))
+    names = [n.decode("utf-8", "replace") for line in re.findall(rb"^[ \t]*mtllib[ \t]+([^\r\n]+)", data, re.M)
+             for n in line.split()]
+    out = []
+    for n in names:
+        p = (path.parent / n).resolve()
+        if p.is_relative_to(path.parent.resolve()) and p.is_file():
+            out.append(p)
+    return out
 
 
 def _load_obj(path: Path) -> LoadedMesh:

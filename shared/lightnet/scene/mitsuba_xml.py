@@ -59,6 +59,7 @@ class MitsubaScene:
     doc: dict
     warnings: list[str]
     base_dir: Path
+    files: list[Path] = field(default_factory=list)  # included XML files and textures it read
 
 
 def read_mitsuba(path: str | Path) -> MitsubaScene:
@@ -66,7 +67,7 @@ def read_mitsuba(path: str | Path) -> MitsubaScene:
     path = Path(path)
     conv = _Converter(path.resolve().parent, str(path))
     doc = conv.convert(read_xml(path))
-    return MitsubaScene(doc, conv.warnings(), path.resolve().parent)
+    return MitsubaScene(doc, conv.warnings(), path.resolve().parent, list(dict.fromkeys(conv.files)))
 
 
 def report(warnings: list[str]) -> None:
@@ -96,6 +97,7 @@ class _Converter:
         self.materials: dict[str, dict] = {}
         self.material_of: dict[int, str] = {}  # id(bsdf element) -> material name
         self.includes = 0
+        self.files: list[Path] = []
         self.dialect = "0.6"
 
     # --- reporting --------------------------------------------------------------------------
@@ -187,6 +189,7 @@ class _Converter:
             elif not p.is_file():
                 self.problem(el, f"<include filename={name!r}>: no such file")
             else:
+                self.files.append(p)
                 sub = read_xml(p)
                 if sub.tag != "scene":
                     self.problem(el, f"{name}: the root element must be <scene>")
@@ -566,6 +569,8 @@ class _Converter:
             fname = p.string("filename", "")
             p.all_used()
             mean = _image_mean(el.file.parent / fname, self.base)
+            if mean is not None:
+                self.files.append((el.file.parent / fname).resolve())
             if mean is None:
                 self.note(("texture-missing",), el, "bitmap texture ({where}) unreadable or outside the scene's folder: "
                           "drawn as grey 0.5")
