@@ -107,3 +107,22 @@ def test_bad_lengths_are_named(value, message):
     with pytest.raises(ValidationError) as exc:
         parse_manifest(copy.deepcopy(doc))
     assert any(p.startswith(f"nodes.a.params.max_radius: {message}") for p in exc.value.problems), exc.value.problems
+
+
+def test_irradiance_cache_spacings_take_both_forms(scenes):
+    from lightnet.lighting.facade import NodeContext
+    from lightnet.lighting.irradiance_gradients import IrradianceGradients
+
+    sc = scenes[1e2]
+    full = {k: p.default for k, p in IrradianceGradients.PARAMS.items()}
+
+    def op(**kw):
+        return IrradianceGradients(sc, {**full, **kw}, [None], NodeContext(name="ig"))
+
+    d = op()
+    assert d.min_spacing == pytest.approx(0.005 * sc.extent) and d.max_spacing == pytest.approx(0.15 * sc.extent)
+    w = op(min_spacing={"world": 1.0}, max_spacing=30.0)
+    assert (w.min_spacing, w.max_spacing) == (1.0, 30.0)
+    assert op(min_spacing=None).min_spacing == d.min_spacing      # None: the default fraction
+    with pytest.raises(ValueError, match="min_spacing"):
+        op(min_spacing={"scene": 0.2}, max_spacing={"scene": 0.1})
