@@ -8,8 +8,8 @@ import threading
 import numpy as np
 import pytest
 
-from lightnet.distribution.channel import Channel
 from lightnet.distribution import slots
+from lightnet.distribution.channel import Channel
 from lightnet.distribution.codec import Header, encode
 from lightnet.distribution.keys import GROUP
 from lightnet.distribution.link import ClusterError, connect
