@@ -4,6 +4,8 @@
 # Where no registry is reachable, deploy/build-local-base.sh makes a local stand-in for BASE_IMAGE.
 ARG BASE_IMAGE=python:3.11-slim
 FROM ${BASE_IMAGE}
+# deploy/build-images.sh prunes untagged images with this label (earlier builds), no others.
+LABEL io.lightnet.image="lightnet"
 
 ENV VIRTUAL_ENV=/opt/lightnet/venv \
     PATH=/opt/lightnet/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \

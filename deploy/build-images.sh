@@ -44,4 +44,6 @@ for role in "${ROLES[@]}"; do
   build "lightnet-$role:$TAG" "services/$role/Dockerfile" --build-arg LIGHTNET_IMAGE="lightnet:$TAG"
   echo "build-images: lightnet-$role:$TAG: $(took "$t")"
 done
+# Earlier builds of these images, now untagged: only ours (the base's label), only untagged ones.
+docker image prune -f --filter label=io.lightnet.image >/dev/null || true
 echo "REDIS_IMAGE=$REDIS_IMAGE"
