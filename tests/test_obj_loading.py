@@ -193,3 +193,16 @@ def test_a_negative_index_obj_in_a_scene_gets_its_area(tmp_path):
 def test_a_bad_face_line_is_a_scene_error_naming_the_shape(tmp_path):
     with pytest.raises(ValidationError, match=r"shapes\[0\]\.file: line 4: vertex index 7 is out of range"):
         load_scene(_scene_with(tmp_path, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", None))
+
+
+@pytest.mark.parametrize("refs, uv, normal", [
+    ("-3/1/2 -2/2/1 -1/3/2", [0, 1, 2], [1, 0, 1]),   # every reference a/b/c (the fast reader)
+    ("1//2 2//1 3//2", [-1, -1, -1], [1, 0, 1]),      # every reference a//c
+    ("1/3 2/2 3/1", [2, 1, 0], [-1, -1, -1]),         # every reference a/b
+    ("1/3 2//2 3/1/1", [2, -1, 0], [-1, 1, 0]),       # mixed forms (the general reader)
+])
+def test_each_reference_form_resolves_the_same(refs, uv, normal):
+    m = _obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvn 0 0 1\nvn 0 0 -1\nf " + refs + "\n")
+    np.testing.assert_array_equal(m.faces, [[0, 1, 2]])
+    np.testing.assert_array_equal(m.uv_index, [uv])
+    np.testing.assert_array_equal(m.normal_index, [normal])

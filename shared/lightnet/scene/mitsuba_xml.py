@@ -741,6 +741,8 @@ def _image_mean(path: Path, base: Path) -> list[float] | None:
         from PIL import Image
 
         with Image.open(p) as im:
+            if im.width * im.height > 100_000_000:  # decoding would take GBs; PIL itself refuses 179M
+                return None
             im.draft("RGB", (64, 64))
             im = im.convert("RGB")
             im.thumbnail((64, 64))

@@ -13,6 +13,7 @@ are counted and named in one warning.
 
 from __future__ import annotations
 
+import warnings as pywarnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,7 +132,12 @@ def _numbers(lines: list[bytes], idx: np.ndarray, width: int, name: str) -> np.n
     if len(idx) == 0:
         return np.zeros((0, width))
     bodies = [lines[i][len(name):] for i in idx]
-    flat = np.fromstring(b" ".join(bodies), sep=" ") if bodies else np.zeros(0)  # C float parsing
+    with pywarnings.catch_warnings():
+        pywarnings.simplefilter("ignore")  # a short read (a bad number) is detected below
+        try:
+            flat = np.fromstring(b" ".join(bodies), sep=" ")  # C float parsing
+        except ValueError:  # what the short read is when warnings are errors
+            flat = np.zeros(0)
     if len(flat) == width * len(idx):
         return flat.reshape(-1, width)
     counts = np.array([len(b.split()) for b in bodies])
@@ -144,6 +150,8 @@ def _numbers(lines: list[bytes], idx: np.ndarray, width: int, name: str) -> np.n
             if len(vals) < (width if name != "vt" else 1):
                 raise ValueError(f"line {i + 1}: '{name}' needs {width} numbers, got "
                                  f"{lines[i][:60].decode('utf-8', 'replace')!r}")
+        if len(flat) != counts.sum():  # numbers Python reads and numpy's C reader does not
+            flat = np.array([float(x) for b in bodies for x in b.split()])
     out = np.zeros((len(idx), width))
     start = np.concatenate([[0], np.cumsum(counts)[:-1]])
     for c in range(width):  # a 1-component vt leaves v = 0
@@ -160,6 +168,9 @@ def _face_refs(lines: list[bytes], face_lines: np.ndarray):
     field number is the count of slashes since its start, its value the digits of that field."""
     text = b"\n".join(lines[i][1:] for i in face_lines) + b"\n"
     c = np.frombuffer(text, dtype=np.uint8)
+    fast = _uniform_face_refs(text, c)
+    if fast is not None:
+        return fast[0], fast[1], None
     newline = c == 10
     space = (c == 32) | newline
     slash = c == 47
@@ -206,6 +217,43 @@ def _face_refs(lines: list[bytes], face_lines: np.ndarray):
         return None, None, int(face_lines[face_id[np.nonzero(start)[0][first]]])
     face_of_ref = face_id[start]
     return np.concatenate([value, present.astype(np.int64)], axis=1), face_of_ref, None
+
+
+def _uniform_face_refs(text: bytes, c: np.ndarray):
+    """The common files, where every reference has the same form (``a``, ``a/b``, ``a//c`` or
+    ``a/b/c``): parsed by numpy's C integer reader. None when the form varies or anything is
+    unusual; the general parser then reads it (and names the bad line, if any)."""
+    if text.translate(None, b"0123456789-/ \n"):
+        return None
+    space = (c == 32) | (c == 10)
+    start = ~space & np.concatenate([[True], space[:-1]])
+    n_refs = int(np.count_nonzero(start))
+    slashes, doubles = text.count(b"/"), text.count(b"//")
+    if slashes == 0:
+        fields, present, flat = 1, (1, 0, 0), text
+    elif slashes == n_refs and doubles == 0:
+        fields, present, flat = 2, (1, 1, 0), text.replace(b"/", b" ")
+    elif slashes == 2 * n_refs and doubles == n_refs:
+        fields, present, flat = 2, (1, 0, 1), text.replace(b"//", b" ")
+    elif slashes == 2 * n_refs and doubles == 0:
+        fields, present, flat = 3, (1, 1, 1), text.replace(b"/", b" ")
+    else:
+        return None
+    with pywarnings.catch_warnings():
+        pywarnings.simplefilter("ignore")  # a short read is detected by the count below
+        try:
+            vals = np.fromstring(flat, dtype=np.int64, sep=" ")
+        except ValueError:  # what the short read is when warnings are errors
+            return None
+    if len(vals) != fields * n_refs:
+        return None
+    vals = vals.reshape(n_refs, fields)
+    refs = np.zeros((n_refs, 6), dtype=np.int64)
+    cols = [k for k in range(3) if present[k]]
+    refs[:, cols] = vals
+    refs[:, [3 + k for k in cols]] = 1
+    face_of_ref = (np.cumsum(c == 10, dtype=np.int64) - (c == 10))[start]
+    return refs, face_of_ref
 
 
 def _face_materials(lines, kind, face_lines, tri_face):
