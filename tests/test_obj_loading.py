@@ -206,3 +206,9 @@ def test_each_reference_form_resolves_the_same(refs, uv, normal):
     np.testing.assert_array_equal(m.faces, [[0, 1, 2]])
     np.testing.assert_array_equal(m.uv_index, [uv])
     np.testing.assert_array_equal(m.normal_index, [normal])
+
+
+def test_lines_of_other_kinds_are_named_once():
+    m = _obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\nvp 0.5\nf 1 2 3\nl 2 3\ncurv 0 1 1 2\n")
+    assert len(m.faces) == 1
+    assert m.warnings == ["ignored 4 OBJ lines of kind curv, l, vp (first at line 4)"]
