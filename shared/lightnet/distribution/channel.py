@@ -145,7 +145,8 @@ class Channel:
         untrimmed = False
         while not self._stop.is_set():
             try:
-                resp = self.r.xread({self.reply_stream: last}, count=256, block=250)
+                # Long blocks: an idle caller wakes once a second (idle polling is CPU every frame pays).
+                resp = self.r.xread({self.reply_stream: last}, count=256, block=1000)
                 backoff.reset()
             except ConnectionErrors:
                 backoff.sleep(self._stop)

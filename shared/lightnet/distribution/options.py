@@ -12,9 +12,10 @@ class ClusterOptions:
     """How bundles are packed, routed and recovered; one value per session."""
 
     window: int = 3                  # bundles in flight per target (the paper's W)
-    max_requests: int = 8192         # requests per bundle (ops lose speed below ~4k; each bundle costs ~2 ms CPU)
+    max_requests: int = 16384        # requests per bundle (fixed costs per bundle: round trips, thread hand-offs;
+                                     # measured in docs/performance.md; ops compute as fast at 8k as at 64k)
     max_wait: float = 0.002          # seconds a bundle waits to fill
-    preferred: int = 8192            # a replica's preferred bundle size (the mux splits larger ones)
+    preferred: int = 16384           # a replica's preferred bundle size (the mux splits larger ones)
     strategy: str = "least-depth"    # least-depth | round-robin | shared
     mux: str = "embedded"            # embedded (in each caller) | service (lightnet serve mux)
     idle_ms: int = 5000              # a pending bundle idle this long belongs to a dead worker

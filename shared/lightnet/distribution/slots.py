@@ -32,6 +32,16 @@ def renew(r: redis.Redis, key: str, owner: str, ttl_ms: int) -> bool:
     return bool(r.eval(_RENEW, 1, key, owner, ttl_ms))
 
 
+def renew_all(r: redis.Redis, keys: list[str], owner: str, ttl_ms: int) -> list[bool]:
+    """``renew`` for several slots in one round trip (a worker renews its slots five times a second)."""
+    if not keys:
+        return []
+    p = r.pipeline(transaction=False)
+    for k in keys:   # EVAL, not a registered script: a pipeline would need SCRIPT EXISTS (docs/security.md ACLs)
+        p.eval(_RENEW, 1, k, owner, ttl_ms)
+    return [bool(v) for v in p.execute()]
+
+
 def release(r: redis.Redis, key: str, owner: str) -> None:
     try:
         r.eval(_RELEASE, 1, key, owner)

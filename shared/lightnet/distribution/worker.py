@@ -61,6 +61,10 @@ return 1
 Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, or nothing
 
 
+# An idle reader wakes this often (to see new streams, or stop); every wake costs CPU on both ends.
+IDLE_BLOCK_MS = 1000
+
+
 class PermanentError(Exception):
     """Input that no retry can fix (garbage, wrong network): dead-letter it at once."""
 
@@ -151,7 +155,7 @@ class StreamWorker:
             try:
                 # COUNT applies to each stream: split what we can take so we never hold more.
                 resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams},
-                                         count=max(1, free // len(streams)), block=200)
+                                         count=max(1, free // len(streams)), block=IDLE_BLOCK_MS)
                 backoff.reset()
             except ConnectionErrors as exc:
                 self._lost(exc)
@@ -291,12 +295,19 @@ class StreamWorker:
     def _maintain_loop(self) -> None:
         period = max(0.05, self.idle_ms / 1000 / 4)
         last_keep = 0.0
+        seen = -1
         while not self._stop.wait(min(period, 0.25)):
             try:
+                now = time.monotonic()
+                # Idle (nothing taken, nothing done since the last look): the backlog is refreshed and
+                # the dead reclaimed every `period` only, not four times a second.
+                idle = self._inflight == 0 and self.done == seen
+                seen = self.done
+                if idle and now - last_keep < period:
+                    continue
                 streams = self.streams()
                 if streams:
                     self.backlog = int(self.r.xlen(streams[0]))
-                now = time.monotonic()
                 if now - last_keep >= period:
                     last_keep = now
                     self._keepalive()

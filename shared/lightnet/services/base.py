@@ -130,12 +130,19 @@ class ServiceWorker:
                 pass
 
     def step(self) -> None:
+        # One round trip for the poll (it runs five times a second in every worker, frame or not).
+        joined = list(self.sessions)
+        p = self.r.pipeline(transaction=False)
         if self.announce:
-            self.r.set(K.worker_alive(self.kind, self.id), "1", px=3000)
-        listed = {k.decode(): v.decode() for k, v in self.r.hgetall(K.SESSIONS).items()}
+            p.set(K.worker_alive(self.kind, self.id), "1", px=3000)
+        p.hgetall(K.SESSIONS)
+        for sid in joined:
+            p.exists(self.sessions[sid].keys.record)
+        got = p.execute()[1 if self.announce else 0:]
+        listed = {k.decode(): v.decode() for k, v in got[0].items()}
         self._ignored &= set(listed)
-        for sid in list(self.sessions):
-            if sid not in listed or not self.r.exists(self.sessions[sid].keys.record):
+        for sid, alive in zip(joined, got[1:]):
+            if sid not in listed or not alive:
                 self._leave(sid)
         for sid, net in listed.items():
             if self.only_session and sid != self.only_session:

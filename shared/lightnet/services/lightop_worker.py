@@ -51,8 +51,9 @@ class LightOpSession(Joined):
     def tick(self) -> None:
         r, ttl = self.worker.r, self.options.slot_ttl_ms
         self._publish_stats(r, ttl)
-        for s in list(self.slots.values()):
-            if not s.lost and not slots.renew(r, s.key, self.worker.id, ttl):
+        held = [s for s in list(self.slots.values()) if not s.lost]
+        for s, renewed in zip(held, slots.renew_all(r, [s.key for s in held], self.worker.id, ttl)):
+            if not renewed:
                 if not slots.claim(r, s.key, self.worker.id, ttl, record=self.keys.record):
                     log.warning("lost slot %s", s.key)
                     s.lost = True
