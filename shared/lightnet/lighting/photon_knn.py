@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import jit
+from ..sampling.jit import jit, jit_inline
 
 LEAF = 8
 BOX, CONE, EPANECHNIKOV = 0, 1, 2
@@ -151,7 +151,7 @@ def _select(pos, perm, a, b, kth, ax):
             return
 
 
-@jit
+@jit_inline
 def _heap_push(hd, hi_, count, k, d2, idx):
     """Max-heap of the k smallest d2 seen (hd: distances, hi_: indices); returns the new count."""
     if count < k:
@@ -189,7 +189,9 @@ def _heap_push(hd, hi_, count, k, d2, idx):
     return count
 
 
-@jit
+# Inlined, like the project's other per-ray helpers: a call passing arrays costs ~90 ns, and a
+# k = 100 query pushes a few hundred candidates.
+@jit_inline
 def _search(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, st_node, st_d2):
     """The k nearest photons to (x, y, z) within sqrt(r2): fills the heap, returns the count."""
     count = 0
