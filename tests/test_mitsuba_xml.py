@@ -386,3 +386,9 @@ def test_every_file_the_scene_reads_is_listed(tmp_path):
              '<shape type="cube"><ref id="t"/></shape>')
     names = sorted(f.relative_to(tmp_path).as_posix() for f in scene_files_used(load_scene_file(p)))
     assert names == ["m.mtl", "m.obj", "more.xml", "tex/g.png"]
+
+
+def test_the_compiled_scene_keeps_the_translation_warnings(tmp_path):
+    p = _xml(tmp_path, '<shape type="cube"><bsdf type="roughplastic"/></shape>')
+    sc = Scene(load_scene_file(p))
+    assert len(sc.warnings) == 1 and sc.warnings[0].startswith("roughplastic (line 7)")

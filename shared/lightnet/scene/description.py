@@ -68,6 +68,7 @@ class SceneDesc:
     base_dir: Path
     # Files read besides the meshes (a Mitsuba XML's includes and textures): see dependencies.py.
     extra_files: list[Path] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # approximations made reading it (already logged)
 
 
 def load_scene_file(path: str | Path) -> SceneDesc:
@@ -80,6 +81,7 @@ def load_scene_file(path: str | Path) -> SceneDesc:
         report(ms.warnings)
         desc = parse_scene(ms.doc, ms.base_dir, source=str(path))
         desc.extra_files = ms.files
+        desc.warnings = list(ms.warnings)
         return desc
     doc = read_document(path, "scene")
     return parse_scene(doc, path.resolve().parent, source=str(path))

@@ -28,7 +28,7 @@ class Scene:
     def __init__(self, desc: SceneDesc, source: str | None = None):
         # Mesh files load first: an OBJ's usemtl groups become shapes of their own (with the MTL's
         # materials) before the material table and shape arrays are built.
-        self.warnings: list[str] = []
+        self.warnings: list[str] = list(desc.warnings)  # what was approximated, said once each
         desc, meshes = _load_meshes(desc, source, self.warnings)
         self.desc = desc
         self.camera = Camera(desc.camera)
