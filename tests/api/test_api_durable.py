@@ -16,7 +16,8 @@ from .apihelpers import (CAUSTICS, CORNELL, Coordinator, RedisServer, embedded, 
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
 
 
-def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_srv, tmp_path):
+@pytest.mark.parametrize("stop", ["kill9", "stop"], ids=["kill -9", "SIGTERM"])
+def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_srv, tmp_path, stop):
     data = tmp_path / "data"  # shared by both coordinators, as a volume would be
     # one tile thread: tiles finish one after another, however many cores the machine has
     a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a", threads=1).wait_ready()
@@ -28,7 +29,9 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             job = http.post("/v1/jobs", json={"scene": sid, "network": "pathtrace", "spp": 64, "width": 64,
                                               "height": 64, "tile_size": 16, "seed": 11}).json()
             first = sse(http, job["id"], stop=lambda ev: ev[1] == "tile")
-        a.kill9()  # mid-frame: at least one tile stored, the frame far from done
+        # mid-frame: at least one tile stored, the frame far from done. kill -9: the lease expires and
+        # the job is recovered; SIGTERM (docker restart): the coordinator hands the job back itself
+        getattr(a, stop)()
         b = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-b").wait_ready()
         with b.client() as http:
             done = wait_job(http, job["id"], timeout=600)
@@ -44,7 +47,7 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             assert [x["coordinator"] for x in att] == ["coord-a", "coord-b"]
             assert att[0]["tiles_todo"] == 16 and att[1]["tiles_todo"] == 16 - len(by_a)
             states = [d["state"] for _, k, d in events if k == "state"]
-            assert states.count("queued") == 2 and states[-1] == "done"  # queued again after the lease expired
+            assert states.count("queued") == 2 and states[-1] == "done"  # queued again (lease expired or handed back)
             got, _ = exr_from(http.get(f"/v1/jobs/{job['id']}/image.exr").content, tmp_path)
         want, _ = embedded(scene_at(tmp_path, CORNELL, 64, 64), preset("pathtrace"), 64, 11, tile=16)
         assert max_rel_diff(got, want) <= 1e-5

@@ -245,7 +245,7 @@ class JobRunner:
             requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest)
         except ClusterError as exc:
             if self._stop.is_set() and not a.cancelled:
-                st.release(jid, me)  # shutting down: another coordinator resumes it (recover)
+                st.hand_back(jid, me)  # shutting down: queued again, another coordinator resumes it
                 return
             if a.cancelled or a.lost or st.raw(jid) is None or st.raw(jid)["state"] == "cancelled":
                 return

@@ -269,6 +269,19 @@ class JobStore:
             self.r.delete(k.lease)
         self.r.srem(RUNNING, jid)
 
+    def hand_back(self, jid: str, owner: str) -> bool:
+        """Shutting down: put a job ``owner`` drives back in the queue at its old place, so another
+        coordinator (or this one, restarted) resumes it at once, redoing only its unfinished tiles.
+        A plain release would drop it from the running set, where ``recover`` looks for it."""
+        k = JobKeys(jid)
+        if self.r.get(k.lease) == owner.encode():
+            self.r.delete(k.lease)
+        if self._recover(keys=[RUNNING, QUEUE, k.lease, k.record], args=[jid]):
+            self.event(jid, "state", {"state": "queued", "reason": "its coordinator shut down; queued again",
+                                      "at": time.time()})
+            return True
+        return False
+
     def recover(self) -> list[str]:
         """Re-queue running jobs whose lease expired (their coordinator died)."""
         back = []
