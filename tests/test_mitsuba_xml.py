@@ -392,3 +392,10 @@ def test_the_compiled_scene_keeps_the_translation_warnings(tmp_path):
     p = _xml(tmp_path, '<shape type="cube"><bsdf type="roughplastic"/></shape>')
     sc = Scene(load_scene_file(p))
     assert len(sc.warnings) == 1 and sc.warnings[0].startswith("roughplastic (line 7)")
+
+
+def test_a_missing_texture_is_an_error_not_grey(tmp_path):
+    p = _xml(tmp_path, '<bsdf type="diffuse" id="t"><texture name="reflectance" type="bitmap">'
+             '<string name="filename" value="nowhere.jpg"/></texture></bsdf><shape type="cube"><ref id="t"/></shape>')
+    with pytest.raises(ValidationError, match=r"line 7: bitmap texture 'nowhere.jpg': missing, unreadable"):
+        read_mitsuba(p)

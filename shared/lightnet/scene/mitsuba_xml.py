@@ -569,12 +569,13 @@ class _Converter:
             fname = p.string("filename", "")
             p.all_used()
             mean = _image_mean(el.file.parent / fname, self.base)
-            if mean is not None:
-                self.files.append((el.file.parent / fname).resolve())
             if mean is None:
-                self.note(("texture-missing",), el, "bitmap texture ({where}) unreadable or outside the scene's folder: "
-                          "drawn as grey 0.5")
+                # An error, as in Mitsuba: drawn grey it would be a plausible wrong picture (and a
+                # copy of the scene without its textures would render differently from the original).
+                self.problem(el, f"bitmap texture {fname[:80]!r}: missing, unreadable, above 100 megapixels "
+                             "or outside the scene's folder")
                 return 0.5
+            self.files.append((el.file.parent / fname).resolve())
             self.note(("texture",), el, "bitmap texture ({where}) drawn as its mean colour: textures are not "
                       "drawn yet")
             return [float(min(max(x, 0.0), 1.0)) for x in mean]
