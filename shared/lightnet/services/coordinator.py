@@ -171,11 +171,11 @@ class ClusterSession:
             self._start_local_renderer()
             rreports = self._wait_ready(None, "renderer")
         else:
-            try:  # renderer services were seen alive; if none turns up (all just died), render here
-                rreports = self._wait_ready(None, "renderer", timeout=5.0 if auto else None)
-            except ClusterError:
-                if self.coord.local_renderer is not None:
-                    raise
+            # Renderer services were seen alive: wait for one as long as one stays alive (a large
+            # scene's renderer setup outlasts any fixed grace, and rendering here too would set up
+            # the network twice); if they all die first, render here.
+            rreports = self._wait_ready(None, "renderer", while_renderers_alive=auto)
+            if rreports is None:
                 self._start_local_renderer()
                 rreports = self._wait_ready(None, "renderer")
         self.phases["renderer setup"] = time.perf_counter() - t2
@@ -201,7 +201,10 @@ class ClusterSession:
                                     poll=0.02, announce=False)
         threading.Thread(target=self.local.run, name="local-renderer", daemon=True).start()
 
-    def _wait_ready(self, slots: list[str] | None, what: str, timeout: float | None = None) -> dict:
+    def _wait_ready(self, slots: list[str] | None, what: str, timeout: float | None = None,
+                    while_renderers_alive: bool = False) -> dict | None:
+        """The setup reports of ``slots`` (or of a renderer, for None) once all are in; with
+        ``while_renderers_alive``, None as soon as no renderer service is alive."""
         keys = self.keys
         timeout = self.options.ready_timeout if timeout is None else timeout
         start = time.monotonic()
@@ -209,6 +212,10 @@ class ClusterSession:
         next_worker_check = start
         while True:
             self.beat.check()
+            if while_renderers_alive and time.monotonic() >= next_worker_check:
+                next_worker_check = time.monotonic() + 0.5
+                if not any(True for _ in self.r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000)):
+                    return None
             if slots and time.monotonic() >= next_worker_check:
                 # With no lightop worker connected at all, waiting the full setup timeout helps nobody.
                 next_worker_check = time.monotonic() + 0.5
