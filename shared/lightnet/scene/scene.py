@@ -50,7 +50,7 @@ class Scene:
             elif s.type == "disk":
                 t = disk_triangles(s.to_world)
             elif s.type == "mesh":
-                t = transform_triangles(meshes[i], s.to_world)
+                t = transform_triangles(meshes.pop(i), s.to_world)  # each object-space copy freed as used
             else:
                 scale = float(np.cbrt(abs(np.linalg.det(s.to_world[:3, :3]))))
                 sph_c.append(apply_point(s.to_world, s.center[None])[0])
