@@ -126,3 +126,24 @@ def test_irradiance_cache_spacings_take_both_forms(scenes):
     assert op(min_spacing=None).min_spacing == d.min_spacing      # None: the default fraction
     with pytest.raises(ValueError, match="min_spacing"):
         op(min_spacing={"scene": 0.2}, max_spacing={"scene": 0.1})
+
+
+def test_a_radius_derived_from_the_photon_density(scenes):
+    # {photons: c}: c times the median radius holding k photons around the stored photons; scale
+    # free by construction, and resolved by the map itself once it is built.
+    doc = preset("caustics", 0.05)
+    doc["nodes"]["caustic"]["params"]["max_radius"] = {"photons": 1.5}
+    net = build_network(parse_manifest(doc), scenes[1.0])
+    net.setup()
+    op = net.nodes["caustic"]
+    r_k = op.map.probe_density(op.params["k"], np.inf)[1]
+    assert op.max_radius == pytest.approx(1.5 * np.median(r_k[np.isfinite(r_k)]))
+    assert op.stats["max_radius"] == op.max_radius and "sparse" not in op.warnings._messages
+    unit, big = render(scenes[1.0], doc), render(scenes[1e3], doc)
+    assert np.abs(big.mean(axis=(0, 1)) / unit.mean(axis=(0, 1)) - 1).max() < 0.005
+    # Only a photon map knows its photons: the irradiance cache's spacings refuse the form.
+    bad = {"output": "a", "nodes": {"g": {"op": "direct"}, "a": {"op": "irradiance_gradients", "inputs": ["g"],
+                                                                "params": {"min_spacing": {"photons": 1}}}}}
+    with pytest.raises(ValidationError) as exc:
+        parse_manifest(bad)
+    assert any("min_spacing: a length is a number" in p for p in exc.value.problems), exc.value.problems

@@ -2,7 +2,9 @@
 
 A length is written either relative to the scene, ``{scene: 0.015}`` (a fraction of the diagonal
 of the scene's bounding box, ``Scene.extent``), or in world units, ``{world: 0.05}``; a bare
-number is a world length too (what manifests wrote before the relative form existed). Presets and
+number is a world length too (what manifests wrote before the relative form existed). A photon
+map's radius may also be derived from its photon density, ``{photons: 1.5}``: 1.5 times the
+median distance that holds k photons around the stored photons (resolved by the map itself). Presets and
 defaults use the relative form: a scene modelled in millimetres then gets the same search radii,
 relative to its size, as the same scene in metres.
 """
@@ -12,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-SCENE, WORLD = "scene", "world"
+SCENE, WORLD, PHOTONS = "scene", "world", "photons"
 UNITS = (SCENE, WORLD)
 LENGTH_TYPES = (float, dict)   # a bare int passes as a float (manifest type check)
 
@@ -22,14 +24,17 @@ def scene_length(fraction: float) -> dict[str, float]:
     return {SCENE: float(fraction)}
 
 
-def length_error(v: Any, allow_none: bool = False) -> str | None:
-    """Why ``v`` is not a positive length (bare number, {scene: f} or {world: x}), or None."""
+def length_error(v: Any, allow_none: bool = False, allow_photons: bool = False) -> str | None:
+    """Why ``v`` is not a positive length (bare number, {scene: f}, {world: x}, and with
+    ``allow_photons`` {photons: c}), or None."""
     if v is None and allow_none:
         return None
     if isinstance(v, dict):
-        if len(v) != 1 or next(iter(v)) not in UNITS:
-            return (f"a length is a number (world units), {{scene: f}} (fraction of the scene's diagonal) "
-                    f"or {{world: x}}; got {v!r}")
+        units = UNITS + ((PHOTONS,) if allow_photons else ())
+        if len(v) != 1 or next(iter(v)) not in units:
+            return (f"a length is a number (world units), {{scene: f}} (fraction of the scene's diagonal)"
+                    + (", {photons: c} (c times the radius holding k photons)" if allow_photons else "")
+                    + f" or {{world: x}}; got {v!r}")
         unit, x = next(iter(v.items()))
         if isinstance(x, bool) or not isinstance(x, (int, float)):
             return f"{unit}: expected a number, got {type(x).__name__} {x!r}"
@@ -46,9 +51,16 @@ def length_error(v: Any, allow_none: bool = False) -> str | None:
     return None
 
 
-def length_check(allow_none: bool = False):
+def length_check(allow_none: bool = False, allow_photons: bool = False):
     """A Param check for a positive length."""
-    return lambda v: length_error(v, allow_none)
+    return lambda v: length_error(v, allow_none, allow_photons)
+
+
+def density_factor(v: Any) -> float | None:
+    """c of a {photons: c} length, else None."""
+    if isinstance(v, dict) and len(v) == 1 and PHOTONS in v:
+        return float(v[PHOTONS])
+    return None
 
 
 def resolve_length(v: Any, scene) -> float:
@@ -63,6 +75,7 @@ def resolve_length(v: Any, scene) -> float:
 
 
 def describe_length(v: Any, scene) -> str:
-    """``0.052 (1.5 % of the scene's diagonal)``, for messages."""
-    w = resolve_length(v, scene)
+    """``0.052 world units (1.5 % of the scene's diagonal)``, for messages (a float: world units,
+    already resolved)."""
+    w = v if isinstance(v, float) else resolve_length(v, scene)
     return f"{w:.4g} world units ({100 * w / float(scene.extent):.3g} % of the scene's diagonal)"

@@ -24,7 +24,7 @@ from .bundle import RequestBundle
 from .facade import LightOp, Param
 from .diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
-from .lengths import LENGTH_TYPES, describe_length, length_check, resolve_length, scene_length
+from .lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
 from .photon_projection import specular_bounds
 from .photon_tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
 from .registry import register
@@ -61,7 +61,8 @@ class PhotonMapOp(LightOp):
                                 "holds light that bounced diffusely at least once (sum with direct + caustic)"),
         "k": Param(int, 100, "nearest photons per estimate", _in_range(1, 10_000)),
         "max_radius": Param(LENGTH_TYPES, scene_length(0.03), "search radius bound: {scene: f} (fraction of the "
-                            "scene's diagonal), {world: x} or a bare number (world units)", length_check()),
+                            "scene's diagonal), {photons: c} (c times the median radius holding k photons), "
+                            "{world: x} or a bare number (world units)", length_check(allow_photons=True)),
         "filter": Param(str, "cone", "density kernel: box, cone or epanechnikov", _one_of(FILTERS)),
         "cone_k": Param(float, 1.1, "cone filter constant k >= 1 (Jensen: 1.1)", _in_range(1.0)),
         "chunk_size": Param(int, 65_536, "photons per setup task; the map does not depend on it",
@@ -82,8 +83,11 @@ class PhotonMapOp(LightOp):
         super().__init__(scene, params, inputs, ctx)
         if params.get("exclude_direct") and params.get("map") == CAUSTIC:
             raise ValueError("exclude_direct applies to the global map only (a caustic map has no direct photons)")
-        # Lengths in world units, resolved once against this scene.
-        self.max_radius = resolve_length(params.get("max_radius", self.PARAMS["max_radius"].default), scene)
+        # Lengths in world units, resolved once against this scene; {photons: c} once the map exists.
+        radius = params.get("max_radius", self.PARAMS["max_radius"].default)
+        self.radius_factor = density_factor(radius)
+        self.max_radius = (WIDE_FRACTION * scene.extent if self.radius_factor is not None
+                           else resolve_length(radius, scene))
         # Caustic photons aimed at the specular objects' bounding spheres (photon_projection.py).
         self.toward = (specular_bounds(scene) if params.get("map") == CAUSTIC and params.get("projection", True)
                        else None)
@@ -126,6 +130,12 @@ class PhotonMapOp(LightOp):
         cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
                for k in keys}
         self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
+        if self.radius_factor is not None and len(self.map) > 1:
+            # The radius that holds k photons at the median stored photon (deterministic probes).
+            r_k = self.map.probe_density(p["k"], np.inf)[1]
+            r_k = r_k[np.isfinite(r_k)]
+            if len(r_k):
+                self.max_radius = self.radius_factor * float(np.median(r_k))
         self.precomputed = None
         if p["precompute"] and len(self.map):
             self.precomputed = PrecomputedIrradiance(
@@ -150,8 +160,9 @@ class PhotonMapOp(LightOp):
         elif not stored:
             self.warnings.warn("empty", f"the {what} is empty: none of the {shot} photons shot was stored; "
                                "the node adds nothing")
+        self.stats["max_radius"] = self.max_radius
         if self.max_radius > WIDE_FRACTION * sc.extent:
-            self.warnings.warn("wide", f"max_radius {describe_length(p['max_radius'], sc)} is wider than a "
+            self.warnings.warn("wide", f"max_radius {describe_length(self.max_radius, sc)} is wider than a "
                                "tenth of the scene: where photons are sparse, estimates blur light across "
                                "surfaces; give it relative to the scene, e.g. {scene: 0.02}")
         if stored:
@@ -166,7 +177,7 @@ class PhotonMapOp(LightOp):
                 med = np.median(r_k)
                 hint = (f"; {{scene: {float(f'{1.5 * med / sc.extent:.2g}')}}} would hold about k at most of them"
                         if np.isfinite(med) else f"; the map holds fewer than k = {p['k']} photons")
-                self.warnings.warn("sparse", f"max_radius {describe_length(p['max_radius'], sc)} holds fewer than "
+                self.warnings.warn("sparse", f"max_radius {describe_length(self.max_radius, sc)} holds fewer than "
                                    f"k/4 = {p['k'] / 4:g} photons at {100 * sparse:.0f} % of the stored photons "
                                    f"(median {np.median(inside):.0f}): estimates there are noisy, fixed-radius "
                                    f"ones; raise max_radius or photons{hint}")
