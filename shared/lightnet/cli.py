@@ -48,6 +48,9 @@ def _process_age() -> float | None:
 
 
 def cmd_render(a) -> int:
+    if a.cluster:  # first, before any thread starts: a password in the URL must not stay in `ps`
+        from .services.cli import hide_password_in_argv
+        hide_password_in_argv(a.cluster)
     t_start = time.perf_counter()
     age0 = _process_age()
     from .render.numba_startup import install as fast_kernel_loads

@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Iterator
 
 import httpx
-import yaml
 
+from .documents import read_document
 from .errors import LightnetError
 from .scene import load_scene_file
 
@@ -154,12 +154,7 @@ def network_arg(value: str) -> str | dict:
     """A preset name as is; a manifest file read (YAML) and sent inline."""
     p = Path(value)
     if p.suffix.lower() in (".yaml", ".yml", ".json") or p.is_file():
-        try:
-            doc = yaml.safe_load(p.read_text())
-        except OSError as exc:
-            raise LightnetError(f"--network: cannot read {value}: {exc.strerror}") from None
-        except yaml.YAMLError as exc:
-            raise LightnetError(f"--network: {value} is not valid YAML: {exc}") from None
+        doc = read_document(p, "manifest")  # the same limits as every manifest file (ValidationError)
         if not isinstance(doc, dict):
             raise LightnetError(f"--network: {value} must hold a manifest (a mapping)")
         return doc
