@@ -12,7 +12,7 @@ from .apihelpers import REDIS_SERVER, RedisServer, Workers
 @pytest.fixture(scope="module")
 def redis_srv(tmp_path_factory):
     if not Path(REDIS_SERVER).exists():
-        pytest.skip("redis-server not installed (.ci/run installs it)")
+        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
     srv = RedisServer(tmp_path_factory.mktemp("redis")).start()
     yield srv
     srv.kill()

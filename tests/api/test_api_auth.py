@@ -21,7 +21,7 @@ PASSWORD = "s3cret-redis-pw"
 @pytest.fixture(scope="module")
 def secured(tmp_path_factory):
     if not Path(REDIS_SERVER).exists():
-        pytest.skip("redis-server not installed (.ci/run installs it)")
+        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
     work = tmp_path_factory.mktemp("auth")
     port = free_port()
     srv = subprocess.Popen([REDIS_SERVER, "--port", str(port), "--bind", "127.0.0.1", "--save", "",

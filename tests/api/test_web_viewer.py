@@ -4,7 +4,7 @@ A real redis-server, a real ``lightnet serve lightop`` worker and a real ``light
 coordinator`` (uvicorn) on free ports, with an API token set. The page is used as a person would:
 type the token, pick the example scene and a network, click Render; then the image the page shows
 (its canvas pixels) must equal the API's ``image.png``, for the beauty image, a node layer and an
-exposure. Chromium and chromedriver come from Debian (``scripts/ci-browser.sh``); under CI a missing
+exposure. Chromium and chromedriver come from Debian (``scripts/ci-browser.sh``, run by scripts/test.sh); a missing
 browser fails these tests instead of skipping them.
 """
 
@@ -37,10 +37,8 @@ CHROME_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
 
 
 def _missing(what: str) -> None:
-    msg = f"{what} (scripts/ci-browser.sh installs chromium, chromium-driver and selenium)"
-    if os.environ.get("CI"):
-        pytest.fail(msg)  # CI installs the browser: its absence there is a broken build, not a skip
-    pytest.skip(msg)
+    # scripts/test.sh installs the browser: its absence is a broken setup, not a skip
+    pytest.fail(f"{what} (scripts/test.sh installs chromium, chromium-driver and selenium)")
 
 
 try:

@@ -32,7 +32,7 @@ def helm_binary() -> str | None:
 def need_helm() -> str:
     h = helm_binary()
     if h is None:
-        pytest.skip("helm not installed (bash scripts/ci-helm.sh builds it)")
+        pytest.fail("helm not installed (scripts/test.sh builds it with scripts/ci-helm.sh)")
     return h
 
 

@@ -59,7 +59,7 @@ def _wait(client: redis.Redis, proc: subprocess.Popen) -> None:
 @pytest.fixture
 def secured(tmp_path):
     if not Path(REDIS_SERVER).exists():
-        pytest.skip("redis-server not installed")
+        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
     proc, port = _start_redis(tmp_path, "--port", "{port}", "--requirepass", PW)
     _wait(redis.Redis(port=port, password=PW), proc)
     yield port
@@ -145,7 +145,7 @@ def _certificates(d: Path) -> tuple[Path, Path, Path]:
 
 def test_tls_rediss_with_a_self_signed_certificate(tmp_path, monkeypatch):
     if not Path(REDIS_SERVER).exists() or shutil.which("openssl") is None:
-        pytest.skip("needs redis-server and openssl")
+        pytest.fail("needs redis-server and openssl (scripts/test.sh installs redis-server)")
     ca, crt, key = _certificates(tmp_path)
     proc, port = _start_redis(tmp_path, "--port", "0", "--tls-port", "{port}", "--tls-cert-file", str(crt),
                               "--tls-key-file", str(key), "--tls-ca-cert-file", str(ca),
@@ -177,7 +177,7 @@ DOCS = Path(__file__).resolve().parents[2] / "docs" / "security.md"
 
 def test_the_acl_users_of_docs_security_render_a_frame(tmp_path, monkeypatch):
     if not Path(REDIS_SERVER).exists():
-        pytest.skip("redis-server not installed")
+        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
     rules = [line.split() for line in DOCS.read_text().splitlines() if line.startswith("ACL SETUSER ")]
     roles = [r[2] for r in rules if r[2] != "default"]
     assert roles == ["lightop", "mux", "renderer", "coordinator"]
