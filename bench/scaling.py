@@ -159,6 +159,11 @@ def main() -> int:
             over = max(w / n, cl, rd)
             lim = "workers" if over == w / n else ("renderer process" if over == cl else "Redis")
             print(f"  {n:9d}{base / over:11.1f}x{base / (w / n + cl + rd):8.1f}x   {lim}")
+        k = 8
+        print(f"  (the renderer bound is one renderer process's CPU; renderer services scale out too: with one "
+              f"`lightnet serve renderer` per {k} workers,\n   256 workers would allow "
+              f"{base / max(w / 256, cl / (256 / k), rd):.1f}x overlapped, then bound by "
+              f"{'Redis' if rd >= max(w / 256, cl / (256 / k)) else 'the workers'})")
     print("\n(speed-up: over embedded on one thread; vs 1 worker: over the cluster's first row; efficiency = "
           "speed-up / workers.\n On this machine the workers, the renderer and Redis share "
           f"{cores} cores: wall times beyond {cores} processes measure the machine, not the design.)")
