@@ -46,6 +46,22 @@ def rmse(img: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sqrt(np.mean((img - ref) ** 2)))
 
 
+def block_p95(img: np.ndarray, ref: np.ndarray, block: int = 8) -> float:
+    """p95 of the relative error of 8x8-pixel block means (luminance), the block errors blurred
+    3x3 first (issue 13): the low-frequency error, blotches, that RMSE mixes with pixel noise."""
+    w = np.array([0.2126, 0.7152, 0.0722])
+    H, W = (img.shape[0] // block) * block, (img.shape[1] // block) * block
+
+    def means(a):
+        return (a[:H, :W] @ w).reshape(H // block, block, W // block, block).mean(axis=(1, 3))
+
+    bt, br = means(img), means(ref)
+    rel = bt / np.maximum(br, 1e-6 * max(float(br.max()), 1e-30)) - 1
+    pad = np.pad(rel, 1, mode="edge")
+    blur = sum(pad[i:i + rel.shape[0], j:j + rel.shape[1]] for i in range(3) for j in range(3)) / 9
+    return float(np.quantile(np.abs(blur), 0.95))
+
+
 MANIFESTS = {"gi": "gi", "pathtrace": "pathtrace"}  # row name -> manifest path or preset (--gi)
 
 
@@ -72,14 +88,16 @@ def warm_up(scene, name: str) -> None:
     r.render(tiles=r.tiles()[:2])
 
 
-def climb(scene, name: str, target: float, ref: np.ndarray, threads: int):
-    """Climb the spp ladder until the image reaches ``target``: (spp, rmse, reached). The image is a
-    pure function of (scene, network, spp, seed), so one run per rung settles its RMSE."""
+def climb(scene, name: str, target: float, ref: np.ndarray, threads: int, target_p95: float | None = None):
+    """Climb the spp ladder until the image reaches ``target`` RMSE and, if given, ``target_p95``
+    block error (equal quality means both): (spp, rmse, reached). The image is a pure function of
+    (scene, network, spp, seed), so one run per rung settles its errors."""
     for spp in LADDERS[name]:
         img, ts, tr, _ = run_network(scene, name, spp, threads)
-        e = rmse(img, ref)
-        print(f"  {name:9s} {spp:4d} spp  rmse {e:.5f}  (setup {ts:5.2f}s render {tr:5.2f}s)", flush=True)
-        if e <= target:
+        e, b = rmse(img, ref), block_p95(img, ref)
+        print(f"  {name:9s} {spp:4d} spp  rmse {e:.5f}  block p95 {b * 100:5.2f} %  "
+              f"(setup {ts:5.2f}s render {tr:5.2f}s)", flush=True)
+        if e <= target and (target_p95 is None or b <= target_p95):
             return spp, e, True
     return spp, e, False
 
@@ -92,15 +110,15 @@ def mitsuba_variants() -> list[str]:
     return mitsuba_ref.available_variants()
 
 
-def mitsuba_run(variant: str, ref: np.ndarray, spp: int = 64) -> tuple[float, float] | None:
-    """(rmse, seconds) of Mitsuba's path tracer at ``spp`` with ``variant``, None if it fails."""
+def mitsuba_run(variant: str, ref: np.ndarray, spp: int = 64) -> tuple[float, float, float] | None:
+    """(rmse, seconds, block p95) of Mitsuba's path tracer at ``spp`` with ``variant``, None if it fails."""
     import mitsuba_ref
     try:
         img, secs = mitsuba_ref.render(variant, spp)
     except Exception as exc:  # a variant that loads may still fail to render here
         print(f"  mitsuba {variant}: failed ({exc})")
         return None
-    return rmse(img, ref), secs
+    return rmse(img, ref), secs, block_p95(img, ref)
 
 
 def profile_gi(scene, spp: int) -> str:
@@ -126,6 +144,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--target", type=float, default=None, help="RMSE to reach (default: Mitsuba's 64 spp RMSE)")
+    ap.add_argument("--target-p95", type=float, default=None,
+                    help="8x8-block error p95 to reach as well (default: Mitsuba's 64 spp one; none without Mitsuba)")
     ap.add_argument("--repeat", type=int, default=2, help="best of N timings (the machine is shared and noisy)")
     ap.add_argument("--gi", default="gi", help="manifest (or preset name) standing for gi.yaml")
     ap.add_argument("--no-mitsuba", action="store_true")
@@ -141,7 +161,8 @@ def main() -> None:
         r = mitsuba_run(v, ref)
         if r is not None:
             mit[v] = r
-            print(f"  mitsuba   {v:12s}   64 spp  rmse {r[0]:.5f}  ({r[1]:5.2f}s)", flush=True)
+            print(f"  mitsuba   {v:12s}   64 spp  rmse {r[0]:.5f}  block p95 {r[2] * 100:5.2f} %  ({r[1]:5.2f}s)",
+                  flush=True)
     if a.target is not None:
         target, why = a.target, "--target"
     elif mit:
@@ -149,10 +170,13 @@ def main() -> None:
         target, why = mit[v][0], f"Mitsuba {v} 64 spp"
     else:
         target, why = README_64SPP, "README's Mitsuba 64 spp"
-    print(f"target rmse {target:.5f} ({why})")
+    target_p95 = a.target_p95
+    if target_p95 is None and mit:
+        target_p95 = mit["llvm_ad_rgb" if "llvm_ad_rgb" in mit else next(iter(mit))][2]
+    print(f"target rmse {target:.5f} ({why})" + (f", block p95 {target_p95 * 100:.2f} %" if target_p95 else ""))
     for name in ("gi", "pathtrace"):
         warm_up(scene, name)
-    reached = {name: climb(scene, name, target, ref, a.threads) for name in ("gi", "pathtrace")}
+    reached = {name: climb(scene, name, target, ref, a.threads, target_p95) for name in ("gi", "pathtrace")}
     # Timings interleaved round by round, best of --repeat: the machine's load drifts, and
     # measuring each system in its own stretch of time would compare loads, not renderers.
     best: dict[str, tuple[float, float, float]] = {}
