@@ -31,15 +31,17 @@ class LocalCluster:
     instead of starting one)."""
 
     def __init__(self, workers: int = 1, url: str | None = None, network: str | None = None,
-                 extra_args: list[str] | None = None):
+                 extra_args: list[str] | None = None, unix_socket: bool = False):
         self.n = workers
         self.network = network
         self.extra = extra_args or []
         self.own_redis = url is None
         self.port = free_port() if url is None else None
-        self.url = url or f"redis://127.0.0.1:{self.port}/0"
         self.procs: list[subprocess.Popen] = []
         self.dir = tempfile.mkdtemp(prefix="lightnet-cluster-")
+        # unix_socket: everything on this machine talks to Redis over a Unix socket (no TCP stack)
+        self.socket = os.path.join(self.dir, "redis.sock") if unix_socket and url is None else None
+        self.url = url or (f"unix://{self.socket}?db=0" if self.socket else f"redis://127.0.0.1:{self.port}/0")
 
     def __enter__(self) -> "LocalCluster":
         try:
@@ -47,7 +49,8 @@ class LocalCluster:
                 exe = shutil.which("redis-server") or "/usr/bin/redis-server"
                 self.procs.append(subprocess.Popen(
                     [exe, "--port", str(self.port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
-                     "--dir", self.dir], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                     "--dir", self.dir, *(["--unixsocket", self.socket, "--unixsocketperm", "700"] if self.socket else [])],
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
                 self._wait(lambda: redis.Redis.from_url(self.url, socket_timeout=1).ping(), "redis-server")
             for i in range(self.n):
                 self.add_worker()
