@@ -66,6 +66,10 @@ class IrradianceGradients(LightOp):
                              lambda v: None if 1 <= v <= 64 else "1..64"),
         "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle",
                             lambda v: None if 1024 <= v <= 1 << 24 else "1024..16777216"),
+        "gradient_limit": Param(bool, False, "limit each record's R by its translational gradient, R <= E / |grad E| "
+                                "(irradiance may change by at most its own value over R)"),
+        "neighbour_clamp": Param(bool, False, "clamp each new record's R by its neighbours', R_i <= R_j + |P_i - P_j| "
+                                 "(Krivanek et al. 2006)"),
         "setup_threads": Param(int, 0, "threads for record batches in setup (0: all cores)",
                                lambda v: None if 0 <= v <= 256 else "0..256"),
     }
@@ -86,6 +90,8 @@ class IrradianceGradients(LightOp):
         if self.min_spacing > self.max_spacing:
             raise ValueError(f"min_spacing {self.min_spacing} > max_spacing {self.max_spacing}")
         self.prepass_spp = int(p["prepass_spp"])
+        self.gradient_limit = bool(p.get("gradient_limit", False))
+        self.neighbour_clamp = bool(p.get("neighbour_clamp", False))
         self.batch_rays = int(p["batch_rays"])
         self.setup_threads = int(p["setup_threads"]) or (os.cpu_count() or 1)
         self.cache = RecordIndex(self.a)
@@ -125,6 +131,15 @@ class IrradianceGradients(LightOp):
                                 d.reshape(-1, 3), ray_id.ravel())
         E, R, gr, gt = record_estimates(normal, d, cos_t, sin_t, L.reshape(B, M, N, 3), dist.reshape(B, M, N))
         R = np.clip(R, self.min_spacing, self.max_spacing)
+        if self.gradient_limit:
+            # Where irradiance changes fast the record's R must be small whatever the geometry says:
+            # the harmonic mean distance alone left record-sized blotches (issue 13, item 6).
+            lum = np.array([0.2126, 0.7152, 0.0722])
+            g = np.linalg.norm(np.einsum("c,bcx->bx", lum, gt), axis=1)
+            e = E @ lum
+            with np.errstate(divide="ignore", invalid="ignore"):
+                R = np.where(g > 0, np.minimum(R, e / g), R)
+            R = np.maximum(R, self.min_spacing)
         return Records(position.copy(), normal.copy(), E, R, gr, gt)
 
     def incident(self, p: np.ndarray, n: np.ndarray, d: np.ndarray,
@@ -240,6 +255,8 @@ class IrradianceGradients(LightOp):
             base = len(self.cache)
             rid = np.arange(base, base + len(sites), dtype=np.uint64)
             recs = self.make_records(p[sites], n[sites], RECORD_BIT | (rid * np.uint64(self.M * self.N)))
+            if self.neighbour_clamp:
+                recs.R = neighbour_clamped(self.cache.records, recs)
             self.cache.insert(recs)
             spacing = max(floor, 0.5 * spacing)
             it += 1
@@ -286,6 +303,29 @@ class IrradianceGradients(LightOp):
             return np.zeros((0, 3))
         E = self.irradiance(requests.position, requests.normal, requests.sample_id)
         return self.scene.materials.albedo[requests.material] / np.pi * E
+
+
+def neighbour_clamped(old: Records, new: Records) -> np.ndarray:
+    """New records' R clamped by the triangle inequality against every record inserted before
+    them: R_i <= R_j + |P_i - P_j| (Krivanek et al. 2006), so radii cannot jump between neighbours."""
+    from scipy.spatial import cKDTree
+
+    P = np.concatenate([old.position, new.position])
+    R = np.concatenate([old.R, new.R])
+    m = len(old)
+    out = new.R.copy()
+    if len(P) < 2:
+        return out
+    tree = cKDTree(P)
+    # In insertion order, each against the clamped radii before it: then R_i <= R_j + |P_i - P_j|
+    # holds for every j inserted before i. (A loop over one round's new records, a few hundred.)
+    for i, (pi, ri) in enumerate(zip(new.position, new.R)):
+        js = np.array(tree.query_ball_point(pi, ri), dtype=np.int64)
+        js = js[js < m + i]
+        if len(js):
+            out[i] = min(ri, float((R[js] + np.linalg.norm(P[js] - pi, axis=1)).min()))
+            R[m + i] = out[i]
+    return out
 
 
 def select_sites(p: np.ndarray, n: np.ndarray, spacing: float, a: float) -> np.ndarray:

@@ -11,6 +11,9 @@
 # (and says so once); elsewhere its photons are aimed at the mirrors and glass (projection maps).
 # Radii are fractions of the scene's diagonal ({scene: f}), the same at any scene unit.
 # chunk_size 50000: the global map in two equal setup tasks (the map does not depend on it).
+# The cache limits each record's radius by its gradient (R <= E / |grad E|) and takes 10 x 30 rays
+# per record: on the Cornell box at 25 spp that halves the 8x8-block error p95 (8.0 % -> 4.1 %,
+# bench/equal_quality.py) for ~0.3 s more setup; RMSE is unchanged (docs/irradiance-gradients.md).
 network: gi
 output: total
 nodes:
@@ -29,7 +32,7 @@ nodes:
     inputs: [direct, caustics, global]
   indirect:
     op: irradiance_gradients
-    params: {a: 0.4, M: 6, N: 18}
+    params: {a: 0.4, M: 10, N: 30, gradient_limit: true}
     inputs: [gather]
   total:
     op: combine
