@@ -155,7 +155,11 @@ def main() -> None:
     ap.add_argument("--only", default="bunny,sponza,staircase,synthetic")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--tmp", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--make", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.make:
+        _synthetic(Path(a.tmp), a.synthetic)
+        return
     if a.one:
         print(json.dumps(measure(a.one, a.size, a.spp, a.synthetic, a.tmp)))
         return
@@ -163,7 +167,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         names = a.only.split(",")
         if "synthetic" in names:
-            _synthetic(Path(tmp), a.synthetic)
+            # In a process of its own: a child's peak memory (ru_maxrss) starts from its parent's
+            # size at fork, so this process must stay small.
+            subprocess.run([sys.executable, __file__, "--make", "--tmp", tmp, "--synthetic", str(a.synthetic)], check=True)
         for name in names:
             env = {**os.environ, "PYTHONPATH": str(REPO / "shared")}
             p = subprocess.run([sys.executable, __file__, "--one", name, "--size", str(a.size), "--spp", str(a.spp),
