@@ -212,3 +212,17 @@ def test_lines_of_other_kinds_are_named_once():
     m = _obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\nvp 0.5\nf 1 2 3\nl 2 3\ncurv 0 1 1 2\n")
     assert len(m.faces) == 1
     assert m.warnings == ["ignored 4 OBJ lines of kind curv, l, vp (first at line 4)"]
+
+
+def test_ply_quads_and_ngons_keep_their_area(tmp_path):
+    from lightnet.scene.meshes import load_mesh
+
+    (tmp_path / "q.ply").write_text(
+        "ply\nformat ascii 1.0\nelement vertex 9\nproperty float x\nproperty float y\nproperty float z\n"
+        "element face 2\nproperty list uchar int vertex_indices\nend_header\n"
+        "0 0 0\n2 0 0\n2 2 0\n0 2 0\n0 0 1\n1 0 1\n1.5 1 1\n0.5 2 1\n-0.5 1 1\n4 0 1 2 3\n5 4 5 6 7 8\n")
+    tris = load_mesh(tmp_path / "q.ply").triangles
+    a = _areas(tris)
+    assert len(tris) == 2 + 3
+    assert a[:2].sum() == pytest.approx(4.0) and a[2:].sum() == pytest.approx(2.5)  # shoelace of the pentagon
+    np.testing.assert_allclose(tris[2:].reshape(-1, 3)[:, 2], 1.0)
