@@ -67,16 +67,29 @@ def cluster_variant(name: str):
     return parse_manifest(doc, source=f"{name} (cluster variant)")
 
 
-def embedded(sp: Path, name: str, st: RenderSettings) -> tuple[float, float, np.ndarray]:
+def embedded(sp: Path, name: str, st: RenderSettings) -> tuple[float, float, np.ndarray, float]:
+    """(CPU s, wall s, image, CPU s of the lighting) of one embedded frame."""
     scene = load_scene(sp)
     net = build_network(load_manifest(name), scene, seed=st.seed)
     net.setup()
     rend = Renderer(scene, net, st)
+    # The lighting's share (the network's output, timed on the calling thread), so the cluster's
+    # overhead can be told apart: client - renderer, worker - lighting.
+    op, lighting = net.output, [0.0]
+    compute = op.compute
+
+    def timed(requests):
+        t = time.thread_time()
+        try:
+            return compute(requests)
+        finally:
+            lighting[0] += time.thread_time() - t
+    op.compute = timed
     c0, t0 = proc_cpu(os.getpid()), time.perf_counter()
     img = rend.render().image
     cpu, wall = proc_cpu(os.getpid()) - c0, time.perf_counter() - t0
     net.close()
-    return cpu, wall, img
+    return cpu, wall, img, lighting[0]
 
 
 def commandstats(r) -> dict[str, tuple[int, int]]:
@@ -138,7 +151,7 @@ def main() -> int:
                 if row["cluster"] is None or sum(got["cpu"].values()) < sum(row["cluster"]["cpu"].values()):
                     row["cluster"] = got
     for row in rows:
-        row["embedded"] = row["embedded"] or (float("nan"), float("nan"), np.zeros(1))
+        row["embedded"] = row["embedded"] or (float("nan"), float("nan"), np.zeros(1), float("nan"))
     try:
         load = os.getloadavg()[0]
     except OSError:
@@ -150,7 +163,7 @@ def main() -> int:
            f"{'ratio':>7s}{'wall emb':>10s}{'wall clu':>10s}{'bundles':>9s}{'MB':>8s}{'max rel diff':>14s}")
     print(hdr)
     for row in rows:
-        ecpu, ewall, eimg = row["embedded"]
+        ecpu, ewall, eimg, _ = row["embedded"]
         cl = row["cluster"]
         tot = sum(cl["cpu"].values())
         bundles = cl["commands"].get("xadd", (0, 0))[0]
@@ -158,6 +171,13 @@ def main() -> int:
         print(f"{row['name']:12s}{ecpu:12.2f}{cl['cpu']['client']:9.2f}{cl['cpu']['worker']:9.2f}"
               f"{cl['cpu']['redis']:9.2f}{tot:9.2f}{tot / ecpu:7.2f}{ewall:10.2f}{cl['wall']:10.2f}"
               f"{bundles:9d}{cl['bytes'] / 1e6:8.1f}{diff:14.2e}")
+    print("\nwhere the cluster's extra CPU goes (embedded split into renderer and lighting, timed on its thread):")
+    for row in rows:
+        ecpu, _, _, light = row["embedded"]
+        cl = row["cluster"]["cpu"]
+        print(f"  {row['name']:10s} embedded: renderer {ecpu - light:.2f} + lighting {light:.2f};  cluster extra: "
+              f"client {cl['client'] - (ecpu - light):+.2f}, worker {cl['worker'] - light:+.2f}, "
+              f"redis {cl['redis']:+.2f}")
     print("\n(bundles: XADDs in Redis during the frame, requests and replies and tiles; target ratio <= 1.15;"
           " images must agree: max rel diff 0)")
     if a.commandstats:
