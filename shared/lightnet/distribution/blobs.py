@@ -121,30 +121,42 @@ class BlobCache:
     def __init__(self, capacity: int = 32):
         self.capacity = capacity
         self._lru: OrderedDict[str, dict] = OrderedDict()
+        self._fetching: dict[str, threading.Event] = {}
         self._lock = threading.Lock()
         self.fetched = self.hits = 0
 
     def arrays(self, r: redis.Redis, key: str, max_bytes: int) -> dict[str, np.ndarray]:
         """The request arrays stored under ``key`` (checked against the RequestBundle layout)."""
-        with self._lock:
-            got = self._lru.get(key)
-            if got is not None:
-                self._lru.move_to_end(key)
-                self.hits += 1
-                return got
-        raw = r.get(key)
-        if raw is None:
-            raise BlobMissing(f"blob {key} is not stored (any more)")
-        msg = decode(raw, max_bytes)
-        if msg.header.kind != "data" or msg.header.bundle_id != key:
-            raise CodecError(f"blob {key}: holds {msg.header.kind} {msg.header.bundle_id!r}")
-        arrays = request_arrays(msg)
-        with self._lock:
-            self._lru[key] = arrays
-            while len(self._lru) > self.capacity:
-                self._lru.popitem(last=False)
-            self.fetched += 1
-        return arrays
+        while True:
+            with self._lock:
+                got = self._lru.get(key)
+                if got is not None:
+                    self._lru.move_to_end(key)
+                    self.hits += 1
+                    return got
+                busy = self._fetching.get(key)
+                if busy is None:   # this thread fetches it; hosts asking meanwhile wait for it
+                    busy = self._fetching[key] = threading.Event()
+                    break
+            busy.wait(30)
+        try:
+            raw = r.get(key)
+            if raw is None:
+                raise BlobMissing(f"blob {key} is not stored (any more)")
+            msg = decode(raw, max_bytes)
+            if msg.header.kind != "data" or msg.header.bundle_id != key:
+                raise CodecError(f"blob {key}: holds {msg.header.kind} {msg.header.bundle_id!r}")
+            arrays = request_arrays(msg)
+            with self._lock:
+                self._lru[key] = arrays
+                while len(self._lru) > self.capacity:
+                    self._lru.popitem(last=False)
+                self.fetched += 1
+            return arrays
+        finally:
+            with self._lock:
+                self._fetching.pop(key, None)
+            busy.set()
 
 
 CACHE = BlobCache()
