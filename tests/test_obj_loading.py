@@ -226,3 +226,17 @@ def test_ply_quads_and_ngons_keep_their_area(tmp_path):
     assert len(tris) == 2 + 3
     assert a[:2].sum() == pytest.approx(4.0) and a[2:].sum() == pytest.approx(2.5)  # shoelace of the pentagon
     np.testing.assert_allclose(tris[2:].reshape(-1, 3)[:, 2], 1.0)
+
+
+@pytest.mark.parametrize("vertices, face, message", [
+    ("0 0 0\n1 0 0\n0 1 0\n", "3 0 1 7", r"face vertex indices must be in \[0, 3\), got min 0 max 7"),
+    ("0 0 0\n1e300 0 0\n0 1 0\n", "3 0 1 2", r"vertex coordinate of magnitude above 1e\+12"),
+])
+def test_a_corrupt_ply_is_an_error_not_a_traceback(tmp_path, vertices, face, message):
+    from lightnet.scene.meshes import load_mesh
+
+    (tmp_path / "bad.ply").write_text(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\n"
+        f"element face 1\nproperty list uchar int vertex_indices\nend_header\n{vertices}{face}\n")
+    with pytest.raises(ValueError, match=message):
+        load_mesh(tmp_path / "bad.ply")

@@ -16,6 +16,7 @@ import httpx
 from .documents import read_document
 from .errors import LightnetError
 from .scene import load_scene_file
+from .scene.dependencies import scene_files_used
 
 
 class ApiError(LightnetError):
@@ -62,15 +63,13 @@ class ApiClient:
         desc = load_scene_file(path)  # the same validation as a local render, before any upload
         base = path.resolve().parent
         parts = [("scene", (path.name, path.read_bytes(), "application/octet-stream"))]
-        for s in desc.shapes:
-            if s.file is not None:
-                p = Path(s.file).resolve()
-                try:
-                    rel = p.relative_to(base).as_posix()
-                except ValueError:
-                    raise LightnetError(f"{path}: mesh {p} is outside the scene's folder; the server only gets "
-                                        "files beside or below the scene") from None
-                parts.append(("files", (rel, p.read_bytes(), "application/octet-stream")))
+        for p in scene_files_used(desc):  # meshes and what they read (an OBJ's MTL, textures)
+            try:
+                rel = p.relative_to(base).as_posix()
+            except ValueError:
+                raise LightnetError(f"{path}: {p} is outside the scene's folder; the server only gets "
+                                    "files beside or below the scene") from None
+            parts.append(("files", (rel, p.read_bytes(), "application/octet-stream")))
         return self._call("POST", "/v1/scenes", files=parts).json()
 
     def submit(self, scene: str | dict, network: str | dict = "direct", **fields) -> dict:

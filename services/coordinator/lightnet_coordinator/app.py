@@ -14,7 +14,6 @@ from typing import Annotated
 
 import redis
 import redis.asyncio as aioredis
-import yaml
 from fastapi import APIRouter, Depends, FastAPI, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
@@ -24,6 +23,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
+from lightnet import documents
 from lightnet.distribution.keys import scene as scene_key
 from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
 from lightnet.errors import LightnetError, ValidationError
@@ -127,6 +127,12 @@ class State:
                 out.append({"name": p.parent.name, "scene": info["id"], **info["camera"]})
             self._examples = out
         return self._examples
+
+
+def _manifest_from_body(body: bytes, is_json: bool):
+    text = documents.decode(body, "manifest", "manifest")
+    doc = documents.parse_json(text, "manifest") if is_json else documents.parse_yaml(text, "manifest")
+    return parse_manifest(doc, "manifest")
 
 
 def create_app(settings: AppSettings | None = None) -> FastAPI:
@@ -264,14 +270,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         if ctype not in ("application/json", *YAML_TYPES):
             raise ApiError(415, "unsupported", f"content type {ctype or '(none)'!r}: send application/json or "
                            "application/yaml")
-        try:
-            text = body.decode("utf-8")
-            doc = json.loads(text) if ctype == "application/json" else yaml.safe_load(text)
-        except (UnicodeDecodeError, ValueError, yaml.YAMLError) as exc:
-            raise ApiError(422, "validation", f"manifest: not valid {'JSON' if ctype == 'application/json' else 'YAML'}",
-                           [{"path": "", "message": str(exc)[:500]}]) from None
-        try:
-            m = await run_in_threadpool(parse_manifest, doc, "manifest")
+        try:  # the one document reader: UTF-8, bounded alias expansion and depth, no duplicate keys
+            m = await run_in_threadpool(_manifest_from_body, body, ctype == "application/json")
         except ValidationError as exc:
             raise from_validation(exc, "") from None
         return {"name": m.name, "output": m.output, "seed": m.seed, "nodes": graph(m)}

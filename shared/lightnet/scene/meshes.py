@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import limits
+from .checks import MAX_MAGNITUDE
 from .description import MaterialDesc
 from .obj_loader import MtlMaterial, read_mtl, read_obj
 from .serialized import read_serialized
@@ -34,11 +35,16 @@ def load_mesh(path: Path, shape_index: int | None = None) -> LoadedMesh:
     ValueError with a readable reason."""
     suffix = path.suffix.lower()
     if suffix == ".obj":
-        return _load_obj(path)
-    if suffix == ".serialized":
+        mesh = _load_obj(path)
+    elif suffix == ".serialized":
         tris = read_serialized(path, shape_index or 0, limits.limit(limits.MESH_BYTES))
-        return LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None])
-    return _load_ply(path)
+        mesh = LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None])
+    else:
+        mesh = _load_ply(path)
+    # One vertex at 1e300 would make the scene's size (and every length relative to it) infinite.
+    if len(mesh.triangles) and np.abs(mesh.triangles).max() > MAX_MAGNITUDE:
+        raise ValueError(f"mesh has a vertex coordinate of magnitude above {MAX_MAGNITUDE:g}")
+    return mesh
 
 
 def mesh_companions(path: Path) -> list[Path]:
@@ -100,6 +106,8 @@ def _load_ply(path: Path) -> LoadedMesh:
         raise ValueError("mesh has no triangles")
     if not np.isfinite(verts).all():
         raise ValueError("mesh has NaN or infinite vertices")
+    if faces.min() < 0 or faces.max() >= len(verts):
+        raise ValueError(f"face vertex indices must be in [0, {len(verts)}), got min {faces.min()} max {faces.max()}")
     return LoadedMesh(verts[faces], np.zeros(len(faces), dtype=np.int64), [None])
 
 

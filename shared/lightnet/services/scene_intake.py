@@ -14,11 +14,12 @@ from pathlib import Path, PurePosixPath
 
 import msgpack
 import redis
-import yaml
 
+from .. import documents
 from ..distribution import keys
 from ..errors import ValidationError
 from ..scene import load_scene, load_scene_file
+from ..scene.dependencies import scene_files_used
 from .limits import Limits
 from .scenestore import MAX_SCENE_BYTES, TTL_S, digest
 
@@ -33,12 +34,10 @@ def _check_name(name: str, field: str, problems: list[str]) -> None:
 
 
 def _parse(main: str, text: bytes):
-    try:
-        s = text.decode("utf-8")
-        return json.loads(s) if main.endswith(".json") else yaml.safe_load(s)
-    except (UnicodeDecodeError, ValueError, yaml.YAMLError) as exc:
-        kind = "JSON" if main.endswith(".json") else "YAML"
-        raise ValidationError([f"not valid {kind}: {exc}"], "scene") from None
+    """The uploaded scene document, read with the same limits as a scene file (aliases, depth,
+    duplicate keys, UTF-8): network input never reaches a plain YAML loader."""
+    s = documents.decode(text, "scene", "scene")
+    return documents.parse_json(s, "scene") if main.endswith(".json") else documents.parse_yaml(s, "scene")
 
 
 def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
@@ -91,10 +90,13 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
             if rel is None or rel not in files:
                 problems.append(f"shapes[{i}].file: must name one of the uploaded files (a path relative "
                                 f"to the scene), got {str(s.file) if rel is None else rel!r}")
-            else:
-                used.add(rel)
+        for p in scene_files_used(desc):  # meshes and what they read (an OBJ's MTL, its textures)
+            try:
+                used.add(p.relative_to(root).as_posix())
+            except ValueError:
+                pass
         for name in sorted(set(files) - used):
-            problems.append(f"files[{name!r}]: uploaded but not used by any shape")
+            problems.append(f"files[{name!r}]: uploaded but not used by the scene")
         if problems:
             raise ValidationError(problems, "scene")
         try:

@@ -18,21 +18,25 @@ import redis
 from ..distribution import keys
 from ..distribution.link import ClusterError
 from ..scene import load_scene_file
+from ..scene.dependencies import scene_files_used
 
 MAX_SCENE_BYTES = 256 << 20
 TTL_S = 7 * 24 * 3600
 
 
 def scene_files(scene_path: Path) -> dict[str, bytes]:
-    """The scene file and its meshes, by path relative to the scene's folder."""
+    """The scene file and every file it reads (meshes, an OBJ's MTL, textures, XML includes), by
+    path relative to the scene's folder: a worker missing one would draw a different picture."""
     scene_path = Path(scene_path).resolve()
     desc = load_scene_file(scene_path)
     base = scene_path.parent
     files = {scene_path.name: scene_path.read_bytes()}
-    for s in desc.shapes:
-        if s.file is not None:
-            p = Path(s.file).resolve()
+    for p in scene_files_used(desc):
+        try:
             files[p.relative_to(base).as_posix()] = p.read_bytes()
+        except ValueError:
+            raise ClusterError(f"{scene_path.name}: {p} is outside the scene's folder; workers get only "
+                               "the files beside or below the scene") from None
     return files
 
 
