@@ -113,6 +113,21 @@ def test_invalid_scene_lists_every_problem_with_its_path(http):
     assert http.post("/v1/scenes", content=b"x", headers={"Content-Type": "text/plain"}).status_code == 415
 
 
+def test_hostile_documents_over_http_are_422_naming_the_problem(http):
+    # network input goes through the same hardened reader as files: a billion-alias YAML stops at
+    # the expansion limit, duplicate keys are refused (a plain yaml.safe_load accepts both)
+    lines = ['l0: &l0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    lines += [f"l{i}: &l{i} [" + ",".join([f"*l{i - 1}"] * 9) + "]" for i in range(1, 9)]
+    bomb = "\n".join(lines).encode()
+    dup = yaml.safe_dump(yaml.safe_load(CORNELL.read_text())).encode() + b"camera: {}\n"
+    for url, body, what in (("/v1/scenes", bomb, "aliases are expanded"),
+                            ("/v1/networks/validate", bomb + b"\noutput: n\n", "aliases are expanded"),
+                            ("/v1/scenes", dup, "duplicate key")):
+        r = http.post(url, content=body, headers={"Content-Type": "application/yaml"})
+        assert r.status_code == 422, (url, r.status_code, r.text[:300])
+        assert what in r.text, (url, r.text[:300])
+
+
 def test_limits_name_the_limit_and_the_field(http, cornell_id):
     r = http.post("/v1/jobs", json={"scene": cornell_id, "spp": 65})
     assert r.status_code == 422
