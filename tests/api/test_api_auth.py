@@ -119,6 +119,9 @@ def test_a_failing_job_says_why_and_keeps_the_password_out(secured, tmp_path):
             assert last[1] == "state" and last[2]["state"] == "failed" and "zzz:1" in last[2]["reason"], last
             job = wait_job(http, j["id"])
             assert job["state"] == "failed" and "zzz:1" in job["reason"] and PASSWORD not in job["reason"]
+            for ext in ("png", "exr"):  # a failed job has no image: never an all-black one
+                img = http.get(f"/v1/jobs/{j['id']}/image.{ext}")
+                assert img.status_code == 409 and "failed" in img.json()["message"], img.text[:200]
     finally:
         c.stop()
     assert PASSWORD not in c.log.read_text(errors="replace")

@@ -57,6 +57,28 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             b.stop()
 
 
+def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successor(redis_srv):
+    """A stalls past its lease, B takes the job over, A then lets go of it: the job must stay B's,
+    and when B dies too it must be queued again (not left 'rendering' outside every set)."""
+    r = redis_srv.client()
+    store = JobStore(r)
+    while store.claim("drain", 1000):
+        pass
+    jid = store.create(JobSpec(scene="0" * 64, network="direct", manifest=preset("direct")), Limits())
+    assert store.claim("coord-a", 60000) == jid
+    assert store.set_state(jid, "rendering", owner="coord-a") == 1
+    r.delete(f"ln:job:{jid}:lease")                     # A's lease expired while it stalled
+    assert store.recover() == [jid]                      # queued again
+    assert store.claim("coord-b", 60000) == jid
+    assert store.set_state(jid, "rendering", owner="coord-b") == 1
+    assert store.set_state(jid, "failed", owner="coord-a", reason="late") == -2   # A: lease lost
+    store.release(jid, "coord-a")                        # A lets go (its failure path)
+    assert r.get(f"ln:job:{jid}:lease") == b"coord-b" and r.sismember("ln:jobs:running", jid)
+    r.delete(f"ln:job:{jid}:lease")                      # B dies
+    assert store.recover() == [jid] and store.get(jid)["state"] == "queued"
+    store.cancel(jid)
+
+
 def test_queue_order_priority_then_first_come(redis_srv):
     r = redis_srv.client()
     store = JobStore(r)
@@ -176,8 +198,12 @@ def test_api_only_coordinator_and_image_collection(redis_srv, tmp_path):
             assert http.get(f"/v1/jobs/{j['id']}/image.png").status_code == 200
         runner = JobRunner(redis_srv.url, tmp_path / "data", concurrency=1)
         (tmp_path / "data" / "jobs" / "j-long-gone").mkdir(parents=True)
-        assert runner.collect_images(min_age_s=0) == ["j-long-gone"]
+        (tmp_path / "data" / "scenes" / ("f" * 64)).mkdir(parents=True)  # a scene the store no longer has
+        live_scenes = {d.name for d in (tmp_path / "data" / "scenes").iterdir()} - {"f" * 64}
+        assert live_scenes, "the job's scene was fetched into the data directory"
+        assert sorted(runner.collect_images(min_age_s=0)) == sorted(["j-long-gone", "f" * 64])
         assert (tmp_path / "data" / "jobs" / j["id"] / "image.exr").is_file()
+        assert {d.name for d in (tmp_path / "data" / "scenes").iterdir()} == live_scenes
     finally:
         api.stop()
         worker.stop()

@@ -369,8 +369,9 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         return _job(job_id)
 
     def _pixels(job: dict, layer: str | None):
-        if job["state"] == "cancelled":
-            raise ApiError(409, "conflict", f"job {job['id']}: cancelled, it has no image")
+        if job["state"] in ("cancelled", "failed"):  # never an all-black picture for a job that has none
+            raise ApiError(409, "conflict", f"job {job['id']}: {job['state']}, it has no image"
+                           + (f" ({job['reason']})" if job.get("reason") else ""))
         if layer is not None and layer not in job["layers"]:
             have = ", ".join(job["layers"]) or "none: submit with aovs: true"
             raise ApiError(404, "not_found", f"layer {layer!r}: not in job {job['id']} (layers: {have})")
@@ -384,7 +385,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             image, aovs = IMG.assemble(st.store.tiles(job["id"]), job["width"], job["height"], job["layers"])
         return (aovs[layer] if layer else image), ({} if layer else aovs)
 
-    IMG_RESP = {**COMMON, **JOB_404, 409: {**ERR, "description": "the job was cancelled (no image)"}}
+    IMG_RESP = {**COMMON, **JOB_404, 409: {**ERR, "description": "the job was cancelled or failed (no image)"}}
 
     @v1.get("/jobs/{job_id}/image.exr", tags=["images"], response_class=Response,
             responses={200: {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}},

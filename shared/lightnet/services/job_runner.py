@@ -125,16 +125,23 @@ class JobRunner:
                 log.warning("job maintenance: %s", exc)
 
     def collect_images(self, min_age_s: float = 3600) -> list[str]:
-        """Delete the image folders of jobs whose record is gone (expired, or Redis flushed); a
-        folder younger than ``min_age_s`` stays (its job may be being written by another coordinator)."""
-        root = self.data_dir / "jobs"
-        gone = []
+        """Delete the image folders of jobs whose record is gone (expired, or Redis flushed), and the
+        local copies of scenes no longer in the scene store, so the data volume does not fill up; a
+        folder younger than ``min_age_s`` stays (another coordinator may be writing or reading it)."""
+        gone = self._collect(self.data_dir / "jobs", min_age_s, lambda name: self.store.exists(name))
+        gone += self._collect(self.data_dir / "scenes", min_age_s,
+                              lambda name: bool(self.r.exists(K.scene(name))))
+        return gone
+
+    @staticmethod
+    def _collect(root: Path, min_age_s: float, still_wanted) -> list[str]:
+        gone: list[str] = []
         if not root.is_dir():
             return gone
         now = time.time()
         for d in root.iterdir():
             try:
-                if d.is_dir() and now - d.stat().st_mtime > min_age_s and not self.store.exists(d.name):
+                if d.is_dir() and now - d.stat().st_mtime > min_age_s and not still_wanted(d.name):
                     shutil.rmtree(d, ignore_errors=True)
                     gone.append(d.name)
             except OSError:

@@ -130,6 +130,20 @@ if redis.call('GET', KEYS[1]) == ARGV[1] then return redis.call('PEXPIRE', KEYS[
 return 0
 """
 
+_RELEASE = """
+-- KEYS: lease, running, record; ARGV: owner, id
+-- Only the lease holder (or anyone, once no one holds it) may let go, and an active job stays in
+-- the running set so recover() queues it again: a coordinator that lost its lease while stalled
+-- must not take the job away from the one that took it over.
+local holder = redis.call('GET', KEYS[1])
+if holder and holder ~= ARGV[1] then return 0 end
+if holder then redis.call('DEL', KEYS[1]) end
+local st = redis.call('HGET', KEYS[3], 'state')
+if st == 'queued' or st == 'setup' or st == 'rendering' then return 0 end
+redis.call('SREM', KEYS[2], ARGV[2])
+return 1
+"""
+
 _RECOVER = """
 -- KEYS: running, queue, lease, record; ARGV: id
 if redis.call('EXISTS', KEYS[3]) == 1 then return 0 end
@@ -154,6 +168,7 @@ class JobStore:
         self._claim = r.register_script(_CLAIM)
         self._renew = r.register_script(_RENEW)
         self._recover = r.register_script(_RECOVER)
+        self._release = r.register_script(_RELEASE)
 
     # -- submitting and reading ------------------------------------------------------------------
 
@@ -264,10 +279,10 @@ class JobStore:
         return bool(self._renew(keys=[JobKeys(jid).lease], args=[owner, lease_ms]))
 
     def release(self, jid: str, owner: str) -> None:
+        """Let go of a job ``owner`` no longer drives: its lease if still ``owner``'s, its place in
+        the running set only if it has ended (an active one is queued again by ``recover``)."""
         k = JobKeys(jid)
-        if self.r.get(k.lease) == owner.encode():
-            self.r.delete(k.lease)
-        self.r.srem(RUNNING, jid)
+        self._release(keys=[k.lease, RUNNING, k.record], args=[owner, jid])
 
     def hand_back(self, jid: str, owner: str) -> bool:
         """Shutting down: put a job ``owner`` drives back in the queue at its old place, so another
