@@ -21,6 +21,8 @@ import urllib.request
 
 import redis
 
+from lightnet.distribution.link import ClusterError, connect
+
 
 def coordinator_ready() -> int:
     url = f"http://127.0.0.1:{os.environ.get('LIGHTNET_PORT', '8000')}/readyz"
@@ -42,13 +44,18 @@ def main(argv: list[str]) -> int:
     kind, down_ok = argv[0], "--redis-down-ok" in argv[1:]
     url = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
     pattern = f"ln:worker:{kind}:{kind}-{socket.gethostname()}-*"
-    try:
-        r = redis.Redis.from_url(url, socket_timeout=3, socket_connect_timeout=3)
+    try:  # the services' own connect: password from the URL, LIGHTNET_REDIS_PASSWORD(_FILE); TLS
+        r = connect(url, socket_timeout=3)
         found = next(iter(r.scan_iter(match=pattern, count=1000)), None)
+    except (redis.AuthenticationError, redis.ResponseError, ClusterError) as exc:
+        # a wrong or missing password is no outage to ride out (AuthenticationError is a
+        # ConnectionError to redis-py): the worker cannot work either
+        print(f"redis refused: {exc}")
+        return 1
     except (redis.ConnectionError, redis.TimeoutError) as exc:
         print(f"redis unreachable: {exc}")
         return 0 if down_ok else 1
-    except redis.RedisError as exc:  # e.g. a wrong password: the worker cannot work either
+    except redis.RedisError as exc:
         print(f"redis error: {exc}")
         return 1
     if found is None:
