@@ -240,3 +240,100 @@ def test_a_corrupt_ply_is_an_error_not_a_traceback(tmp_path, vertices, face, mes
         f"element face 1\nproperty list uchar int vertex_indices\nend_header\n{vertices}{face}\n")
     with pytest.raises(ValueError, match=message):
         load_mesh(tmp_path / "bad.ply")
+
+
+# Three a/b/c references and three plain ones: as many slashes as an all-a/b file has. Read as
+# a/b, the face lists pair the wrong numbers ([[0, 0, 1], [2, 2, 4]]) and no error says so.
+MIXED_FORMS = ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 3\nv 2 0 3\nv 0 2 3\n"
+               + "vt 0 0\nvt 1 0\nvt 0 1\nvt 0 0\nvt 1 0\nvt 0 1\n"
+               + "vn 0 0 1\nvn 0 0 1\nvn 0 0 1\nvn 0 0 1\nvn 0 0 1\nvn 0 0 1\n"
+               + "f 1/1/1 2/2/2 3/3/3\nf 4 5 6\n")
+
+
+def test_a_file_mixing_reference_forms_line_by_line_keeps_its_geometry():
+    m = _obj(MIXED_FORMS)
+    np.testing.assert_array_equal(m.faces, [[0, 1, 2], [3, 4, 5]])
+    tris = m.triangles()
+    np.testing.assert_allclose(tris[1], [[0, 0, 3], [2, 0, 3], [0, 2, 3]])
+    np.testing.assert_allclose(_areas(tris), [0.5, 2.0])
+    np.testing.assert_array_equal(m.uv_index, [[0, 1, 2], [-1, -1, -1]])
+    np.testing.assert_array_equal(m.normal_index, [[0, 1, 2], [-1, -1, -1]])
+
+
+@pytest.mark.parametrize("refs", ["1/1 2/2 3/3\nf 4//1 5//2 6//3", "1/1/1 2//2 3/3/3\nf 4/1/1 5//2 6/3/3"])
+def test_reference_forms_that_vary_per_reference_are_read_by_the_general_parser(refs):
+    m = _obj(MIXED_FORMS.rsplit("f ", 2)[0] + "f " + refs + "\n")
+    np.testing.assert_array_equal(m.faces, [[0, 1, 2], [3, 4, 5]])
+    np.testing.assert_allclose(_areas(m.triangles()), [0.5, 2.0])
+
+
+@pytest.mark.parametrize("text, message", [
+    # The total count of numbers is 3 x lines, so the fast reader used to shift numbers along.
+    ("v 0 0 0 1\nv 1 0\nv 0 1 0\nf 1 2 3\n", "line 2: 'v' needs 3 numbers"),
+    ("v 0 0 0 1 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "line 1: 'v' needs 3 numbers (4 with w, 6 with a colour)"),
+    ("v 0 0 0\nv 1 x 0\nv 0 1 0\nf 1 2 3\n", "line 2: 'v' needs 3 numbers"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1 0\nvn 0 0\nf 1 2 3\n", "line 4: 'vn' needs 3 numbers"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0 0 0\nvt 1\nf 1 2 3\n", "line 4: 'vt' needs 1 to 3 numbers"),
+])
+def test_a_vertex_line_with_the_wrong_count_is_an_error_naming_it(text, message):
+    with pytest.raises(ValueError) as exc:
+        _obj(text)
+    assert message in str(exc.value)
+
+
+def test_vertex_lines_of_varying_allowed_widths_keep_their_numbers():
+    # vt with 3, 1 and 2 numbers (the sum is 2 x lines): each line's u, v stay its own.
+    m = _obj("v 0 0 0 1\nv 1 0 0 0.5 0.5 0.5\nv 0 1 0\nvt 0.1 0.2 0.3\nvt 0.4\nvt 0.5 0.6\nf 1/1 2/2 3/3\n")
+    np.testing.assert_allclose(m.vertices, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_allclose(m.uvs, [[0.1, 0.2], [0.4, 0.0], [0.5, 0.6]])
+    m = _obj("v 0 0 0 1\nv 1 0 0 1\nv 0 1 0 1\nvt 0.5\nvt 0.25\nf 1/1 2/2 3/1\n")  # every line alike
+    np.testing.assert_allclose(m.vertices, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_allclose(m.uvs, [[0.5, 0.0], [0.25, 0.0]])
+
+
+TRANSPARENT_MTL = """\
+newmtl pane
+Kd 0.9 0.9 0.9
+Ni 1.45
+d 0.1
+illum 2
+newmtl veil
+Kd 0.5 0.5 0.5
+Tr 0.7
+newmtl sheet
+Kd 0.4 0.4 0.4
+Ni 1.3
+d 1.0
+Tr 0.5
+newmtl plain
+Kd 0.3 0.3 0.3
+Ni 1.5
+d 1
+"""
+
+
+def test_mtl_transparency_becomes_glass_with_ni_or_is_said_ignored(tmp_path):
+    from lightnet.scene.obj_loader import read_mtl
+
+    (tmp_path / "t.mtl").write_text(TRANSPARENT_MTL)
+    ms = read_mtl(tmp_path / "t.mtl")
+    assert ms["pane"].kind == "dielectric" and ms["pane"].ior == pytest.approx(1.45)
+    assert "d 0.1 with Ni drawn as clear glass of IOR 1.45" in ms["pane"].approximated
+    assert ms["veil"].kind == "diffuse" and "Tr 0.7 transparency ignored (no Ni" in ms["veil"].approximated
+    # d wins over Tr (exporters that write Tr inverted): d 1 is opaque.
+    assert ms["sheet"].kind == "diffuse" and ms["sheet"].approximated is None
+    assert ms["plain"].kind == "diffuse" and ms["plain"].approximated is None
+
+
+def test_transparent_mtl_in_a_scene_is_glass_and_said_once(tmp_path, caplog):
+    obj = "mtllib scene.mtl\n" + "".join(
+        f"v {x} 0 0\nv {x + 1} 0 0\nv {x + 1} 1 0\nusemtl {name}\nf -3 -2 -1\n"
+        for x, name in [(0, "pane"), (2, "veil"), (4, "plain")])
+    path = _scene_with(tmp_path, obj, TRANSPARENT_MTL)
+    with caplog.at_level(logging.WARNING, logger="lightnet.scene"):
+        sc = load_scene(path)
+    by = {n: i for i, n in enumerate(sc.shape_names)}
+    kind = {n: int(sc.materials.kind[sc.shape_material[i]]) for n, i in by.items()}
+    assert kind == {"room/pane": 2, "room/veil": 0, "room/plain": 0}
+    said = [r.getMessage() for r in caplog.records if "approximated" in r.getMessage()]
+    assert len(said) == 1 and "'pane' (d 0.1 with Ni" in said[0] and "'veil' (Tr 0.7" in said[0]

@@ -127,37 +127,60 @@ def _rest(line: bytes) -> str:
     return parts[1].strip().decode("utf-8", "replace") if len(parts) > 1 else ""
 
 
+# How many numbers each kind of line may hold: ``v x y z`` (or with ``w``, or ``r g b``),
+# ``vt u [v [w]]``, ``vn x y z``. Anything else is an error naming the line: a lenient count lets one
+# short line shift every later vertex along by a number (a plausible wrong mesh).
+_ALLOWED = {"v": (3, 4, 6), "vt": (1, 2, 3), "vn": (3,)}
+_NEEDS = {"v": "3 numbers (4 with w, 6 with a colour)", "vt": "1 to 3 numbers", "vn": "3 numbers"}
+
+
 def _numbers(lines: list[bytes], idx: np.ndarray, width: int, name: str) -> np.ndarray:
-    """The first ``width`` numbers of each given line (``v x y z [w | r g b]``)."""
+    """The first ``width`` numbers of each given line; a 1-number ``vt`` leaves v = 0."""
     if len(idx) == 0:
         return np.zeros((0, width))
     bodies = [lines[i][len(name):] for i in idx]
+    text = b"\n".join(bodies) + b"\n"
+    counts = _tokens_per_line(text, len(idx))
+    bad = ~np.isin(counts, _ALLOWED[name])
+    if bad.any():
+        _bad_line(lines, idx[int(np.argmax(bad))], name)
     with pywarnings.catch_warnings():
         pywarnings.simplefilter("ignore")  # a short read (a bad number) is detected below
         try:
-            flat = np.fromstring(b" ".join(bodies), sep=" ")  # C float parsing
+            flat = np.fromstring(text, sep=" ")  # C float parsing; the separator matches newlines too
         except ValueError:  # what the short read is when warnings are errors
             flat = np.zeros(0)
-    if len(flat) == width * len(idx):
-        return flat.reshape(-1, width)
-    counts = np.array([len(b.split()) for b in bodies])
-    if len(flat) != counts.sum() or (counts < (width if name != "vt" else 1)).any():
+    if len(flat) != counts.sum():  # a word numpy's C reader cannot read: name it, or read it as Python does
+        vals = []
         for i, b in zip(idx, bodies):
             try:
-                vals = [float(x) for x in b.split()]
+                vals.extend(float(x) for x in b.split())
             except ValueError:
-                vals = []
-            if len(vals) < (width if name != "vt" else 1):
-                raise ValueError(f"line {i + 1}: '{name}' needs {width} numbers, got "
-                                 f"{lines[i][:60].decode('utf-8', 'replace')!r}")
-        if len(flat) != counts.sum():  # numbers Python reads and numpy's C reader does not
-            flat = np.array([float(x) for b in bodies for x in b.split()])
+                _bad_line(lines, i, name)
+        flat = np.array(vals)
+    if (counts == counts[0]).all():  # the common file: every line alike
+        return flat.reshape(len(idx), counts[0])[:, :width].copy() if counts[0] >= width else \
+            np.pad(flat.reshape(len(idx), counts[0]), ((0, 0), (0, width - counts[0])))
     out = np.zeros((len(idx), width))
     start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    for c in range(width):  # a 1-component vt leaves v = 0
+    for c in range(width):
         has = counts > c
         out[has, c] = flat[start[has] + c]
     return out
+
+
+def _tokens_per_line(text: bytes, n_lines: int) -> np.ndarray:
+    """Whitespace-separated words on each newline-ended line of ``text``."""
+    c = np.frombuffer(text, dtype=np.uint8)
+    space = (c == 32) | (c == 10)
+    start = ~space & np.concatenate([[True], space[:-1]])
+    line = np.cumsum(c == 10) - (c == 10)
+    return np.bincount(line[start], minlength=n_lines)
+
+
+def _bad_line(lines: list[bytes], i: int, name: str):
+    raise ValueError(f"line {i + 1}: '{name}' needs {_NEEDS[name]}, got "
+                     f"{lines[i][:60].decode('utf-8', 'replace')!r}")
 
 
 def _face_refs(lines: list[bytes], face_lines: np.ndarray):
@@ -228,14 +251,23 @@ def _uniform_face_refs(text: bytes, c: np.ndarray):
     space = (c == 32) | (c == 10)
     start = ~space & np.concatenate([[True], space[:-1]])
     n_refs = int(np.count_nonzero(start))
-    slashes, doubles = text.count(b"/"), text.count(b"//")
-    if slashes == 0:
+    # The form must be the same for EVERY reference, not only on average over the file: totals
+    # alone pass ``1/1/1 2/2/2 3/3/3`` + ``4 5 6`` as ``a/b`` and pair up the wrong numbers.
+    ref_id = np.cumsum(start) - 1
+    slash = c == 47
+    double = slash & np.concatenate([slash[1:], [False]])
+    slashes = np.bincount(ref_id[slash], minlength=n_refs)
+    doubles = np.bincount(ref_id[double], minlength=n_refs)
+    if n_refs == 0 or (slashes != slashes[0]).any() or (doubles != doubles[0]).any():
+        return None
+    form = (int(slashes[0]), int(doubles[0]))
+    if form == (0, 0):
         fields, present, flat = 1, (1, 0, 0), text
-    elif slashes == n_refs and doubles == 0:
+    elif form == (1, 0):
         fields, present, flat = 2, (1, 1, 0), text.replace(b"/", b" ")
-    elif slashes == 2 * n_refs and doubles == n_refs:
+    elif form == (2, 1):
         fields, present, flat = 2, (1, 0, 1), text.replace(b"//", b" ")
-    elif slashes == 2 * n_refs and doubles == 0:
+    elif form == (2, 0):
         fields, present, flat = 3, (1, 1, 1), text.replace(b"/", b" ")
     else:
         return None
@@ -284,7 +316,9 @@ class MtlMaterial:
 
 def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
     """MTL materials: Kd (clamped to [0,1]), map_Kd, Ke as emission, illum 3/5 as mirror and 4/6/7
-    (or Ni with Tr/d transparency) as glass; everything else diffuse, with the reason kept."""
+    as glass of IOR Ni; a transparent diffuse (``d`` below 1 or ``Tr`` above 0) with ``Ni`` drawn
+    as clear glass, without ``Ni`` drawn opaque; everything else diffuse. What is only close to
+    the file is kept in ``approximated`` (said in the loader's one warning per file)."""
     with open(path, "rb") as f:
         data = f.read(max_bytes + 1)
     if len(data) > max_bytes:
@@ -292,6 +326,8 @@ def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
     out: dict[str, MtlMaterial] = {}
     cur: MtlMaterial | None = None
     illum: dict[str, int] = {}
+    has_ni: set[str] = set()
+    opacity: dict[tuple[str, str], tuple[float, str]] = {}  # (material, d|tr) -> opacity, its line
     for raw in data.decode("utf-8", "replace").splitlines():
         parts = raw.strip().split()
         if not parts or parts[0].startswith("#"):
@@ -309,6 +345,13 @@ def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
                 cur.ke = _rgb(args)
             elif key == "ni":
                 cur.ior = float(args[0])
+                has_ni.add(cur.name)
+            elif key in ("d", "tr"):
+                # d is opacity, Tr its complement; "-halo" (a d option) comes before the number.
+                v = float(args[-1])
+                if not 0.0 <= v <= 1.0:
+                    raise ValueError
+                opacity[cur.name, key] = (v if key == "d" else 1.0 - v, " ".join(parts[:1] + args))
             elif key == "illum":
                 illum[cur.name] = int(float(args[0]))
             elif key == "map_kd" and args:
@@ -324,8 +367,17 @@ def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
             m.ior = float(np.clip(m.ior if m.ior > 1 else 1.5, 1.0, 4.0))
         elif il not in (0, 1, 2):
             m.approximated = f"illum {il} drawn as diffuse"
+        # d is the standard; some exporters write Tr inverted, so where both are given d wins.
+        d, said = opacity.get((m.name, "d")) or opacity.get((m.name, "tr")) or (1.0, "")
+        if d < 1.0 and m.kind == "diffuse" and il in (0, 1, 2) and m.name in has_ni:
+            m.kind = "dielectric"
+            m.ior = float(np.clip(m.ior if m.ior > 1 else 1.5, 1.0, 4.0))
+            m.approximated = f"{said} with Ni drawn as clear glass of IOR {m.ior:g}: partial transparency is not drawn"
+        elif d < 1.0 and m.kind != "dielectric":
+            m.approximated = (m.approximated + "; " if m.approximated else "") + f"{said} transparency ignored" + \
+                (" (no Ni to make it glass)" if m.kind == "diffuse" and m.name not in has_ni else "") + ": drawn opaque"
         if m.kind == "diffuse" and (m.kd > 1).any():
-            m.approximated = f"Kd {m.kd.tolist()} above 1 clamped"
+            m.approximated = (m.approximated + "; " if m.approximated else "") + f"Kd {m.kd.tolist()} above 1 clamped"
             m.kd = np.minimum(m.kd, 1.0)
         if m.kind == "diffuse" and m.map_kd:
             m.approximated = (m.approximated + "; " if m.approximated else "") + \
