@@ -81,3 +81,23 @@ def test_a_combine_of_two_remote_nodes_sends_its_bundles_once(pool, redis_server
     assert blobs
     left = [k.decode() for k in r.scan_iter(match=f"ln:{coord.last_session}:*")]
     assert left in ([], [f"ln:{coord.last_session}:dead"])         # no blob outlives the session
+
+
+def test_a_blob_fetched_again_is_checked_again(redis_server):
+    # the host's "already checked" mark belongs to the fetched entry: once the entry has left the
+    # cache, whatever Redis holds under the key now is new input and must pass the checks again
+    r = redis_server.client()
+    sent = SentBlobs("ln:blobtest:blob:d:", "net")
+    key, payload, _ = sent.use(_bundle(seed=4).arrays())
+    r.set(key, payload, px=60000)
+    cache = BlobCache(capacity=1)
+    host = object()
+    first = cache.arrays(r, key, 1 << 20)
+    assert not cache.is_checked(key, first, host)
+    cache.mark_checked(key, first, host)
+    assert cache.is_checked(key, first, host) and not cache.is_checked(key, first, object())
+    other, payload2, _ = sent.use(_bundle(seed=5).arrays())
+    r.set(other, payload2, px=60000)
+    cache.arrays(r, other, 1 << 20)                       # evicts the first entry
+    again = cache.arrays(r, key, 1 << 20)                 # fetched anew
+    assert again is not first and not cache.is_checked(key, again, host)

@@ -122,8 +122,20 @@ class BlobCache:
         self.capacity = capacity
         self._lru: OrderedDict[str, dict] = OrderedDict()
         self._fetching: dict[str, threading.Event] = {}
+        self._checked: dict[str, set] = {}   # per cached entry: who has checked it (gone with it)
         self._lock = threading.Lock()
         self.fetched = self.hits = 0
+
+    def is_checked(self, key: str, arrays: dict, checker: object) -> bool:
+        """Whether ``checker`` has checked these very ``arrays`` (not an earlier fetch of ``key``,
+        which Redis may have held different contents for)."""
+        with self._lock:
+            return self._lru.get(key) is arrays and id(checker) in self._checked.get(key, ())
+
+    def mark_checked(self, key: str, arrays: dict, checker: object) -> None:
+        with self._lock:
+            if self._lru.get(key) is arrays:
+                self._checked.setdefault(key, set()).add(id(checker))
 
     def arrays(self, r: redis.Redis, key: str, max_bytes: int) -> dict[str, np.ndarray]:
         """The request arrays stored under ``key`` (checked against the RequestBundle layout)."""
@@ -149,8 +161,9 @@ class BlobCache:
             arrays = request_arrays(msg)
             with self._lock:
                 self._lru[key] = arrays
+                self._checked.pop(key, None)   # a new fetch is unchecked, whatever came before
                 while len(self._lru) > self.capacity:
-                    self._lru.popitem(last=False)
+                    self._checked.pop(self._lru.popitem(last=False)[0], None)
                 self.fetched += 1
             return arrays
         finally:

@@ -9,7 +9,6 @@ node, are dead-lettered at once; a caller waiting on one gets an error reply, no
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -43,7 +42,6 @@ class OpHost:
         self.compute_seconds = 0.0
         self.requests = 0
         self.r = r
-        self._checked: OrderedDict[str, bool] = OrderedDict()   # blobs that passed the checks here
         self.worker = StreamWorker(r, consumer, streams, self._handle, keys.dead, threads=threads,
                                    idle_ms=idle_ms, max_deliveries=max_deliveries,
                                    reclaim_streams=reclaim_streams, on_dead=self._on_dead, on_lost=on_lost,
@@ -88,15 +86,14 @@ class OpHost:
         bundle = RequestBundle.from_arrays(arrays)
         # Before any kernel: numba indexes the scene's tables unchecked, so a bad id would read or
         # write past an array (a segfault kills the worker, and then each sibling that redoes it).
-        # A blob asked of several nodes is checked once per host.
-        if blob is None or blob not in self._checked:
+        # A blob asked of several nodes is checked once per host and fetch: the mark lives on the
+        # cache entry, so a blob fetched again (its contents may have changed) is checked again.
+        if blob is None or not blobs.CACHE.is_checked(blob, arrays, self):
             problems = bundle.problems(self.tables)
             if problems:
                 raise PermanentError("bad request bundle: " + "; ".join(problems))
             if blob is not None:
-                self._checked[blob] = True
-                while len(self._checked) > 64:
-                    self._checked.popitem(last=False)
+                blobs.CACHE.mark_checked(blob, arrays, self)
         return h, bundle
 
     def _handle(self, d: Delivery) -> Reply:
