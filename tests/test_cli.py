@@ -48,3 +48,13 @@ def test_bad_network_and_arguments(tmp_path):
     assert r.returncode == 2 and "cannot read manifest" in r.stderr and "Traceback" not in r.stderr
     r = lightnet("render", scene, "--spp", 0)
     assert r.returncode == 2 and "--spp must be >= 1" in r.stderr
+
+
+def test_submit_checks_its_output_before_any_upload(tmp_path):
+    # no server listens on port 9: the output must be refused before the client ever connects
+    scene = small_cornell(tmp_path, 8)
+    (tmp_path / "a-dir.exr").mkdir()
+    for out, said in ((tmp_path / "x.jpg", "unknown image format '.jpg'"),
+                      (tmp_path / "a-dir.exr", "is a directory")):
+        p = lightnet("submit", str(scene), "--server", "http://127.0.0.1:9", "-o", str(out))
+        assert p.returncode == 2 and said in p.stderr and "Traceback" not in p.stderr, p.stderr

@@ -56,10 +56,11 @@ def cmd_submit(a) -> int:
     from .client import ApiClient, network_arg
     from .errors import LightnetError
 
-    out = Path(a.output)
-    fmt = "png" if out.suffix.lower() == ".png" else "exr"
     cl = ApiClient(a.server, a.token)
     try:
+        from .io.outputs import check_output
+        out = check_output(a.output)  # before the upload: a bad path must not cost a render
+        fmt = "png" if out.suffix.lower() == ".png" else "exr"
         scene = cl.upload_scene(a.scene)
         job = cl.submit(scene["id"], network_arg(a.network), spp=a.spp, width=a.width, height=a.height,
                         seed=a.seed, priority=a.priority, aovs=a.aovs or None, placement=a.placement)
