@@ -259,6 +259,18 @@ def test_bsdfs_and_their_nearest_materials(tmp_path):
     _one_warning(ms, "roughconductor (line", "smooth mirror")
     _one_warning(ms, "conductor (line", "and 2 more", "normal-incidence colour")
     _one_warning(ms, '<bsdf type="hair"> (line', "not supported")
+    # The conductors are one-sided (no twosided wrapper): drawn two-sided, and said once.
+    _one_warning(ms, "a one-sided conductor (line 11 and 2 more)", "drawn two-sided", "Mitsuba draws black")
+
+
+def test_a_twosided_conductor_is_not_warned_as_one_sided(tmp_path):
+    ms = _read(tmp_path, """<bsdf type="twosided" id="m"><bsdf type="conductor"/></bsdf>
+      <bsdf type="twosided" id="g"><bsdf type="dielectric"/></bsdf>
+      <shape type="cube"><ref id="m"/></shape><shape type="cube"><ref id="g"/></shape>""")
+    assert ms.doc["materials"]["m"]["type"] == "mirror"
+    assert not [w for w in ms.warnings if "one-sided" in w], ms.warnings
+    scene = Scene(load_scene_file(_xml(tmp_path, '<bsdf type="conductor" id="m"/><shape type="cube"><ref id="m"/></shape>')))
+    assert scene.materials.twosided.all()  # drawn two-sided (the renderer is unchanged), as the warning says
 
 
 def test_bumpmap_wrapper_and_textures_are_named(tmp_path):
@@ -300,7 +312,18 @@ def test_sensor_fov_axis_focal_length_and_film(tmp_path):
     assert math.tan(math.radians(cam["fov"]) / 2) == pytest.approx(math.tan(math.radians(30)) * 300 / 500)
     cam = _read(tmp_path, '<sensor type="perspective"><string name="focal_length" value="50mm"/></sensor>',
                 sensor=False).doc["camera"]
-    assert cam["fov"] == pytest.approx(math.degrees(2 * math.atan(18 / 50))) and (cam["width"], cam["height"]) == (768, 576)
+    assert (cam["width"], cam["height"], cam["fov_axis"]) == (768, 576, "x")
+    # Mitsuba's parse_fov: a focal length gives the fov across the 36 x 24 mm film's diagonal; the
+    # horizontal half-angle's tangent is then the diagonal one's times width / diagonal of the film.
+    diag_fov = 2 * math.atan(math.hypot(36, 24) / (2 * 50))
+    want_x = 2 * math.atan(math.tan(diag_fov / 2) * 768 / math.hypot(768, 576))
+    assert cam["fov"] == pytest.approx(math.degrees(want_x), rel=1e-12)
+    assert cam["fov"] == pytest.approx(38.18, abs=0.01)  # not the 39.60 of 36 mm across x
+    cam = _read(tmp_path, '<sensor type="perspective"><string name="focal_length" value="35mm"/>'
+                '<string name="fov_axis" value="y"/><film type="hdrfilm"><integer name="width" value="400"/>'
+                '<integer name="height" value="400"/></film></sensor>', sensor=False).doc["camera"]
+    # A square film: the horizontal fov's tangent is the diagonal one's over sqrt(2); fov_axis is overridden.
+    assert math.tan(math.radians(cam["fov"]) / 2) == pytest.approx(math.hypot(36, 24) / 70 / math.sqrt(2), rel=1e-12)
     ms = _read(tmp_path, '<sensor type="thinlens"><float name="fov" value="30"/><float name="aperture_radius" value="0.1"/>'
                '<float name="near_clip" value="0.1"/><float name="weird_knob" value="2"/></sensor>', sensor=False)
     _one_warning(ms, "thinlens sensor", "no depth of field")
@@ -392,6 +415,19 @@ def test_the_compiled_scene_keeps_the_translation_warnings(tmp_path):
     p = _xml(tmp_path, '<shape type="cube"><bsdf type="roughplastic"/></shape>')
     sc = Scene(load_scene_file(p))
     assert len(sc.warnings) == 1 and sc.warnings[0].startswith("roughplastic (line 7)")
+
+
+def test_a_raw_bitmap_is_not_srgb_decoded(tmp_path):
+    from PIL import Image
+
+    Image.new("RGB", (4, 4), (128, 64, 255)).save(tmp_path / "n.png")
+    tex = '<texture name="reflectance" type="bitmap"><string name="filename" value="n.png"/>{}</texture>'
+    ms = _read(tmp_path, f"""<bsdf type="diffuse" id="raw">{tex.format('<boolean name="raw" value="true"/>')}</bsdf>
+      <bsdf type="diffuse" id="srgb">{tex.format('')}</bsdf>
+      <shape type="cube"><ref id="raw"/></shape><shape type="cube"><ref id="srgb"/></shape>""")
+    m = ms.doc["materials"]
+    np.testing.assert_allclose(m["raw"]["reflectance"], [128 / 255, 64 / 255, 1.0])
+    np.testing.assert_allclose(m["srgb"]["reflectance"], [((x / 255 + 0.055) / 1.055) ** 2.4 for x in (128, 64, 255)])
 
 
 def test_a_missing_texture_is_an_error_not_grey(tmp_path):

@@ -375,8 +375,9 @@ class _Converter:
             fl = p.string("focal_length", "50mm")
             try:
                 f_mm = float(fl.rstrip("m"))
-                fov = math.degrees(2 * math.atan(36.0 / (2 * f_mm)))
-                axis = "x"
+                # As Mitsuba's parse_fov: a 35 mm film's diagonal (36 x 24 mm), whatever fov_axis says.
+                fov = math.degrees(2 * math.atan(math.hypot(36.0, 24.0) / (2 * f_mm)))
+                axis = "diagonal"
             except ValueError:
                 self.problem(el, f"focal_length: expected a length such as 50mm, got {fl[:20]!r}")
                 fov = 40.0
@@ -489,7 +490,7 @@ class _Converter:
         self.material_of[id(el)] = name
         return name
 
-    def _bsdf(self, el: Element) -> dict | None:
+    def _bsdf(self, el: Element, twosided: bool = False) -> dict | None:
         kind = el.attrs.get("type", "")
         p = self._props(el)
         if kind == "twosided":
@@ -498,7 +499,7 @@ class _Converter:
             if inner is None:
                 self.problem(el, "twosided: needs a nested <bsdf>")
                 return None
-            d = self._bsdf(inner)
+            d = self._bsdf(inner, twosided=True)
             if d is not None and d["type"] == "diffuse":
                 d["twosided"] = True
             return d
@@ -507,7 +508,7 @@ class _Converter:
             p.all_used()
             if kind == "mask":
                 self.note(("approx", kind), el, "mask ({where}) drawn as its nested bsdf: the opacity is ignored")
-            return self._bsdf(inner) if inner is not None else {"type": "diffuse"}
+            return self._bsdf(inner, twosided) if inner is not None else {"type": "diffuse"}
         if kind == "diffuse":
             r = p.reflectance("reflectance", 0.5)
             p.done()
@@ -535,6 +536,10 @@ class _Converter:
             p.done()
             self.note(("conductor",), el, "conductor ({where}) drawn as a mirror with its normal-incidence colour "
                       "(no change of colour with angle)")
+            if not twosided:
+                # lightnet's mirrors reflect on both sides; Mitsuba draws a one-sided one black from behind.
+                self.note(("one-sided-mirror",), el, "a one-sided conductor ({where}) is drawn two-sided: "
+                          "its back reflects where Mitsuba draws black")
             return {"type": "mirror", "reflectance": [float(a * b) for a, b in zip(_rgb3(spec), f0)]}
         if kind in ("plastic", "roughplastic", "phong", "ward", "principled", "roughdiffuse"):
             key = {"principled": "base_color"}.get(kind, "diffuse_reflectance" if kind != "roughdiffuse" else "reflectance")
@@ -567,8 +572,9 @@ class _Converter:
         p = self._props(el)
         if kind == "bitmap":
             fname = p.string("filename", "")
+            raw = p.boolean("raw", False)  # Mitsuba 3: the stored values are linear already
             p.all_used()
-            mean = _image_mean(el.file.parent / fname, self.base)
+            mean = _image_mean(el.file.parent / fname, self.base, srgb=not raw)
             if mean is None:
                 # An error, as in Mitsuba: drawn grey it would be a plausible wrong picture (and a
                 # copy of the scene without its textures would render differently from the original).
@@ -733,8 +739,9 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
 
 
-def _image_mean(path: Path, base: Path) -> list[float] | None:
-    """Mean linear RGB of an sRGB image (read small: a JPEG decodes at reduced size)."""
+def _image_mean(path: Path, base: Path, srgb: bool = True) -> list[float] | None:
+    """Mean linear RGB of an image, sRGB-decoded unless ``srgb`` is false (read small: a JPEG
+    decodes at reduced size)."""
     try:
         p = path.resolve()
         if not p.is_relative_to(base) or not p.is_file():
@@ -750,5 +757,5 @@ def _image_mean(path: Path, base: Path) -> list[float] | None:
             a = np.asarray(im, dtype=np.float64) / 255.0
     except Exception:  # PIL raises many kinds for broken images; the caller says so
         return None
-    lin = np.where(a <= 0.04045, a / 12.92, ((a + 0.055) / 1.055) ** 2.4)
+    lin = np.where(a <= 0.04045, a / 12.92, ((a + 0.055) / 1.055) ** 2.4) if srgb else a
     return lin.reshape(-1, 3).mean(axis=0).tolist()
