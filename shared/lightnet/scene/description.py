@@ -170,6 +170,8 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
     tw = d.get("twosided", False)
     if not isinstance(tw, bool):
         probs.add(join(path, "twosided"), f"expected true or false, got {shown(tw)}")
+    # Glass has an inside, so it must be two-sided; mirrors are drawn two-sided too (Mitsuba's
+    # one-sided conductors are said so by the XML reader).
     mat.twosided = bool(tw) or t != "diffuse"
     return mat
 

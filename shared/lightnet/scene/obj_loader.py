@@ -5,8 +5,9 @@ Why not trimesh: it resolves negative (relative) indices against the file's fina
 count and collapsed geometry: a plausible wrong picture. Here a negative index counts back from
 the vertices read *before* its face line, as the format says (and pbrt and Blender do).
 
-Read: ``v`` (extra w or colour components ignored), ``vt``, ``vn``, ``f`` with ``a``, ``a/b``,
-``a//c`` or ``a/b/c`` references (quads and n-gons fan-triangulated), ``o``/``g`` (faces stay in
+Read: ``v`` (3 numbers, or 4 with w or 6 with a colour: the extras ignored), ``vt`` (1 to 3),
+``vn`` (3) -- another count is an error naming the line --, ``f`` with ``a``, ``a/b``, ``a//c`` or
+``a/b/c`` references, mixed freely (quads and n-gons fan-triangulated), ``o``/``g`` (faces stay in
 one mesh; groups only name), ``usemtl``/``mtllib``. Lines of other kinds (``l``, ``p``, curves)
 are counted and named in one warning.
 """
