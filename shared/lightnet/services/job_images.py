@@ -23,8 +23,9 @@ MAX_TILE_BYTES = 64 << 20
 
 def encode_tile(res: TileResult, network: str) -> bytes:
     t = res.tile
-    arrays = {"rgb": np.asarray(res.rgb, dtype=np.float64),
-              **{f"aov:{k}": np.asarray(v, dtype=np.float64) for k, v in res.aovs.items()}}
+    # float32, as the EXR they end in: half the Redis memory of a job's finished tiles
+    arrays = {"rgb": np.asarray(res.rgb, dtype=np.float32),
+              **{f"aov:{k}": np.asarray(v, dtype=np.float32) for k, v in res.aovs.items()}}
     meta = {"index": t.index, "x0": t.x0, "y0": t.y0, "x1": t.x1, "y1": t.y1, "camera_rays": res.camera_rays,
             "requests": res.requests}
     return encode(Header("data", network, "renderer", f"tile:{t.index}"), arrays, meta)
