@@ -27,7 +27,8 @@ from lightnet import documents
 from lightnet.distribution.keys import scene as scene_key
 from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
 from lightnet.errors import LightnetError, ValidationError
-from lightnet.network.manifest import load_manifest, parse_manifest
+from lightnet.network.manifest import Manifest, load_manifest, parse_manifest
+from lightnet.network.memory import check_memory
 from lightnet.network.presets import preset_names, preset_path
 from lightnet.services import job_images as IMG
 from lightnet.services import scene_intake
@@ -35,7 +36,8 @@ from lightnet.services.cluster_stats import ClusterSampler
 from lightnet.services.job_runner import JobRunner
 from lightnet.services.jobs import TERMINAL, JobKeys, JobSpec, JobStore, graph
 from lightnet.services.limits import LimitError
-from lightnet.services.scenestore import scene_files
+from lightnet.scene import Scene, load_scene
+from lightnet.services.scenestore import fetch_scene, scene_files
 
 from . import models as M
 from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler,
@@ -54,6 +56,7 @@ COMMON = {401: {**ERR, "description": "missing or wrong bearer token (when LIGHT
           503: {**ERR, "description": "Redis is unavailable"}}
 JOB_404 = {404: {**ERR, "description": "no job with this id"}}
 LOCATION = {"Location": {"description": "the new resource", "schema": {"type": "string"}}}
+MEMORY_PATH = re.compile(r"(nodes\.[^ :]+\.params\.\w+)")
 JOB_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
              for name, op in (("GetJob", "get_job"), ("CancelJob", "cancel_job"), ("ImageExr", "image_exr"),
                               ("ImagePng", "image_png"))}
@@ -86,6 +89,17 @@ class State:
         self.runner: JobRunner | None = None
         self._examples: list[dict] | None = None
         self._scenes: dict[str, dict] = {}
+        self._loaded: dict[str, Scene] = {}
+
+    def loaded_scene(self, scene_id: str) -> Scene:
+        """Stored scene ``scene_id`` compiled (for the memory estimate at submit time); the last few are
+        kept, a scene id naming its content."""
+        scene = self._loaded.get(scene_id)
+        if scene is None:
+            scene = load_scene(fetch_scene(self.r, scene_id, self.settings.data_dir / "scenes"))
+            # rebound, not mutated: routes run on several threads
+            self._loaded = {**dict(list(self._loaded.items())[-3:]), scene_id: scene}
+        return scene
 
     def scene_info(self, scene_id: str) -> dict | None:
         """``scene_intake.scene_info``, remembered: a scene id names its content, which never changes
@@ -156,7 +170,10 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     app = FastAPI(title="lightnet coordinator", version="1.0", generate_unique_id_function=lambda route: route.name,
                   description="Render jobs on a lightnet cluster: scenes, networks, jobs, images, live events, "
-                              "cluster state. Guide: docs/http-api.md.", lifespan=lifespan)
+                              "cluster state. Guide: docs/http-api.md.", lifespan=lifespan,
+                  # Swagger UI and ReDoc load their scripts from a CDN a cluster often cannot reach: the
+                  # schema itself (/openapi.json) is what clients and tools read
+                  docs_url=None, redoc_url=None)
     app.state.lightnet = st
     app.add_exception_handler(ApiError, api_error_handler)
     app.add_exception_handler(RequestValidationError, request_validation_handler)
@@ -193,29 +210,40 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             try:
                 form = await request.form(max_files=lim.max_meshes + 2, max_fields=lim.max_meshes + 2,
                                           max_part_size=lim.max_upload_bytes)
+            except StarletteHTTPException:  # the body limit (413), not malformed input
+                raise
             except Exception as exc:  # noqa: BLE001 - the multipart parser's errors: malformed input
                 if "too many" in str(exc).lower():
                     raise from_limit(LimitError("max_meshes", "files", f"files: more than the limit max_meshes = "
                                                 f"{lim.max_meshes} mesh files")) from None
                 raise ApiError(422, "validation", f"multipart: {exc}", [{"path": "", "message": str(exc)}]) from None
-            files, main = {}, None
+            files, main, twice = {}, None, []
             for key, value in form.multi_items():
                 data = await value.read() if hasattr(value, "read") else str(value).encode()
                 name = getattr(value, "filename", None)
                 if key == "scene":
+                    if main is not None:
+                        raise ApiError(422, "validation", "scene: more than one scene part",
+                                       [{"path": "scene", "message": "more than one scene part"}])
                     main = Path(name).name if name else "scene.yaml"
-                    files[main] = data
+                    name = main
                 elif key == "files":
                     if not name:
                         raise ApiError(422, "validation", "files: every mesh part needs a filename (its path in "
                                        "the scene)", [{"path": "files", "message": "a part without a filename"}])
-                    files[name] = data
                 else:
                     raise ApiError(422, "validation", f"{key}: unknown part (expected scene and files)",
                                    [{"path": key, "message": "unknown part"}])
+                if name in files:  # a second part of the same name would silently replace the first
+                    twice.append(name)
+                files[name] = data
             if main is None:
                 raise ApiError(422, "validation", "scene: missing (the part with the scene file)",
                                [{"path": "scene", "message": "missing"}])
+            if twice:
+                raise from_validation(ValidationError(
+                    [f"files[{n!r}]: " + ("has the scene's name" if n == main else "is uploaded twice")
+                     for n in dict.fromkeys(twice)], "scene"), "scene")
         elif ctype in ("application/json", *YAML_TYPES):
             body = await request.body()
             main = "scene.json" if ctype == "application/json" else "scene.yaml"
@@ -325,6 +353,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             lim.check_resolution(info["camera"]["width"], info["camera"]["height"])
         except LimitError as exc:
             raise from_limit(exc) from None
+        _check_memory(manifest, info["id"], req.aovs)
         nodes = [{**n, "output": n["name"] == manifest.output} for n in graph(manifest)]
         spec = JobSpec(scene=info["id"], network=manifest.name, manifest=manifest.raw, spp=req.spp,
                        seed=req.seed if req.seed is not None else manifest.seed, width=info["camera"]["width"],
@@ -342,6 +371,18 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         if st.runner is not None:
             st.runner.wake()
         return jid
+
+    def _check_memory(manifest: Manifest, scene_id: str, aovs: bool) -> None:
+        """The network's memory estimate on this scene (at the job's resolution) now, as the render's
+        own build_network would make it: a 422 naming the node and parameter instead of a job that
+        is accepted and fails in setup."""
+        try:
+            check_memory(manifest, st.loaded_scene(scene_id), threads=settings.render_threads, aovs=aovs)
+        except ValidationError as exc:
+            msg = exc.problems[0] if exc.problems else str(exc)
+            where = MEMORY_PATH.search(msg)
+            path = f"network.{where.group(1)}" if where else "network"
+            raise ApiError(422, "validation", f"network: {msg}", [{"path": path, "message": msg}]) from None
 
     @v1.post("/jobs", status_code=202, response_model=M.Job, tags=["jobs"],
              responses={202: {"description": "queued", "headers": LOCATION, "links": JOB_LINKS},
@@ -487,7 +528,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         if page.is_file():
             return FileResponse(page, media_type="text/html")
         return HTMLResponse("<!doctype html><title>lightnet</title><p>lightnet coordinator: the API is under "
-                            "<a href='/docs'>/docs</a>.</p>")
+                            "/v1, described by <a href='/openapi.json'>/openapi.json</a>.</p>")
 
     if STATIC.is_dir():
         app.mount("/static", StaticFiles(directory=STATIC), name="static")

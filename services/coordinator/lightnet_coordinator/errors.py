@@ -75,7 +75,10 @@ async def http_exception_handler(request: Request, exc) -> JSONResponse:
                          problems=[{"path": "body", "message": str(exc.detail)}])
         return JSONResponse(body.model_dump(), status_code=422)
     kind = _KINDS.get(status, "not_found" if status < 500 else "conflict")
-    body = ErrorBody(error=kind if status != 405 else "unsupported", message=str(exc.detail))
+    limit, field = getattr(exc, "limit", None), getattr(exc, "field", None)  # BodyTooLarge names both
+    probs = [{"path": field, "message": str(exc.detail)}] if limit else []
+    body = ErrorBody(error=kind if status != 405 else "unsupported", message=str(exc.detail), problems=probs,
+                     limit=limit, field=field)
     return JSONResponse(body.model_dump(), status_code=status, headers=getattr(exc, "headers", None))
 
 

@@ -4,9 +4,20 @@ from __future__ import annotations
 
 import json
 
+from starlette.exceptions import HTTPException
 
-class _TooLarge(Exception):
-    pass
+
+class BodyTooLarge(HTTPException):
+    """A chunked body passed the limit while the app was reading it. An HTTPException, so the body
+    parsers (FastAPI's, a route's ``except Exception``) let it through to the handler as a 413."""
+
+    def __init__(self, limit: int):
+        self.limit, self.field = "max_upload_bytes", "upload"
+        super().__init__(413, _message(limit))
+
+
+def _message(limit: int) -> str:
+    return f"upload: the request body exceeds the limit max_upload_bytes = {limit} bytes"
 
 
 class BodyLimit:
@@ -35,7 +46,7 @@ class BodyLimit:
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
                 if seen > self.limit:
-                    raise _TooLarge()
+                    raise BodyTooLarge(self.limit)
             return msg
 
         async def tracking_send(msg):
@@ -46,13 +57,12 @@ class BodyLimit:
 
         try:
             await self.app(scope, counting_receive, tracking_send)
-        except _TooLarge:
+        except BodyTooLarge:  # raised where no handler turned it into the answer
             if not started:
                 await self._refuse(send)
 
     async def _refuse(self, send):
-        body = json.dumps({"error": "limit", "message": f"upload: the request body exceeds the limit "
-                           f"max_upload_bytes = {self.limit} bytes", "problems": [],
+        body = json.dumps({"error": "limit", "message": _message(self.limit), "problems": [],
                            "limit": "max_upload_bytes", "field": "upload"}).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})

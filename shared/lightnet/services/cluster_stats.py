@@ -5,6 +5,7 @@ and throughput. Rates are differences between two samples (at most one sample pe
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 
@@ -18,6 +19,26 @@ from . import session as S
 from .jobs import SESSION_JOBS
 
 WORKER_KINDS = ("lightop", "mux", "renderer", "coordinator")
+STAT_FIELDS = ("requests", "bundles", "in_flight")
+log = logging.getLogger("lightnet.cluster_stats")
+
+
+def parse_stats(raw: bytes) -> dict[str, int] | None:
+    """One worker's stats entry (JSON of non-negative integer counters), or None if it is malformed:
+    the hash is written by workers, so one bad entry must not take the whole cluster view down."""
+    try:
+        doc = json.loads(raw)
+    except (ValueError, TypeError):
+        return None
+    if not isinstance(doc, dict):
+        return None
+    out = {}
+    for k in STAT_FIELDS:
+        v = doc.get(k, 0)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            return None
+        out[k] = v
+    return out
 
 
 class ClusterSampler:
@@ -30,6 +51,7 @@ class ClusterSampler:
         self._last: dict | None = None
         self._last_t = 0.0
         self._prev: dict[tuple[str, str], tuple[float, int, int]] = {}  # (session, node) -> (t, requests, bundles)
+        self._warned: set[str] = set()  # sessions whose malformed stats were logged (once each)
 
     def snapshot(self) -> dict:
         with self._lock:
@@ -47,6 +69,21 @@ class ClusterSampler:
             out[kind] = sorted(k.decode()[len(prefix):] for k in self.r.scan_iter(match=prefix + "*", count=1000))
         return out
 
+    def _stats(self, sid: str, raw: dict) -> dict[str, dict[str, int]]:
+        out, bad = {}, []
+        for k, v in raw.items():
+            name = k.decode(errors="replace")
+            got = parse_stats(v)
+            if got is None:
+                bad.append(name)
+            else:
+                out[name] = got
+        if bad and sid not in self._warned:
+            self._warned.add(sid)
+            log.warning("session %s: skipping malformed worker stats %s (expected JSON integer counters)",
+                        sid, ", ".join(sorted(bad)[:5]))
+        return out
+
     def _sample(self, now: float) -> dict:
         r = self.r
         sessions = []
@@ -61,7 +98,7 @@ class ClusterSampler:
                 continue
             keys = SessionKeys(sid)
             m = rec.parsed_manifest()
-            stats = {k.decode(): json.loads(v) for k, v in r.hgetall(keys.stats).items()}
+            stats = self._stats(sid, r.hgetall(keys.stats))
             nodes = []
             for name in m.order():
                 spec = m.nodes[name]
@@ -81,9 +118,9 @@ class ClusterSampler:
                 pending = sum(int(x.get("pending", 0)) for x in res[n:2 * n] if isinstance(x, dict))
                 alive = sum(1 for x in res[2 * n:] if x == 1)
                 mine = [v for k, v in stats.items() if k.rsplit(":", 1)[0] == name]
-                reqs = sum(int(v.get("requests", 0)) for v in mine)
-                bundles = sum(int(v.get("bundles", 0)) for v in mine)
-                in_flight = sum(int(v.get("in_flight", 0)) for v in mine)
+                reqs = sum(v["requests"] for v in mine)
+                bundles = sum(v["bundles"] for v in mine)
+                in_flight = sum(v["in_flight"] for v in mine)
                 key = (sid, name)
                 seen.add(key)
                 prev = self._prev.get(key)
@@ -97,4 +134,5 @@ class ClusterSampler:
                               "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2)})
             sessions.append({"session": sid, "network": rec.network, "job": jobs.get(sid), "nodes": nodes})
         self._prev = {k: v for k, v in self._prev.items() if k in seen}
+        self._warned &= {sid for sid, _ in seen} | {s["session"] for s in sessions}
         return {"workers": self.workers(), "sessions": sessions}

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 
+from .. import limits as document_limits
 from ..errors import LightnetError
 
 
@@ -29,7 +30,9 @@ class Limits:
     max_height: int = 4096
     max_pixels: int = 4096 * 4096
     max_spp: int = 4096
-    max_scene_bytes: int = 16 << 20      # the scene document itself
+    # the scene document itself; by default the document reader's cap (LIGHTNET_MAX_DOCUMENT_BYTES),
+    # which also bounds it: one limit, named max_scene_bytes in the API's answers
+    max_scene_bytes: int = field(default_factory=lambda: document_limits.limit(document_limits.DOCUMENT_BYTES))
     max_upload_bytes: int = 256 << 20    # a whole upload: scene plus meshes
     max_meshes: int = 64
     max_queued_jobs: int = 1000

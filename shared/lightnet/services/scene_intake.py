@@ -10,27 +10,50 @@ from __future__ import annotations
 
 import json
 import tempfile
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import msgpack
 import redis
 
 from .. import documents
+from .. import limits as document_limits
 from ..distribution import keys
 from ..errors import ValidationError
 from ..scene import load_scene, load_scene_file
 from ..scene.dependencies import scene_files_used
-from .limits import Limits
-from .scenestore import MAX_SCENE_BYTES, TTL_S, digest
+from .limits import LimitError, Limits
+from .scenestore import MAX_SCENE_BYTES, TTL_S, digest, name_conflicts, safe_relative_name
 
 SCENE_SUFFIXES = (".yaml", ".yml", ".json")
 
 
 def _check_name(name: str, field: str, problems: list[str]) -> None:
-    p = PurePosixPath(name)
-    if (not name or len(name) > 255 or p.is_absolute() or ".." in p.parts or "\\" in name or "\0" in name
-            or name != p.as_posix()):
-        problems.append(f"{field}: {name!r} is not a relative path inside the scene folder")
+    try:
+        safe_relative_name(name)
+    except ValueError as exc:
+        problems.append(f"{field}: {documents.cut(repr(name), 80)} is not a relative path inside the scene "
+                        f"folder: it {exc}")
+
+
+def _field(name: str, main: str) -> str:
+    return "scene" if name == main else f"files[{name!r}]"
+
+
+def _check_scene_size(main: str, size: int, limits: Limits) -> None:
+    """One limit on the scene document, ``max_scene_bytes`` (by default the document reader's own cap,
+    which also bounds it: a larger document could not be read)."""
+    doc_cap = document_limits.limit(document_limits.DOCUMENT_BYTES)
+    cap = min(limits.max_scene_bytes, doc_cap)
+    if size > cap:
+        why = (f" (capped by LIGHTNET_MAX_DOCUMENT_BYTES; max_scene_bytes is {limits.max_scene_bytes})"
+               if cap < limits.max_scene_bytes else "")
+        raise LimitError("max_scene_bytes", "scene", f"scene: {size} bytes exceeds the limit max_scene_bytes = "
+                         f"{cap} bytes{why}", too_large=True)
+
+
+def _private(text: str, root: Path) -> str:
+    """A message about the upload with its private temporary folder replaced by relative names."""
+    return text.replace(str(root) + "/", "").replace(str(root), ".")
 
 
 def _parse(main: str, text: bytes):
@@ -54,9 +77,12 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
     for name in files:
         if name != main:
             _check_name(name, f"files[{name!r}]", problems)
+    for name, why in name_conflicts(list(files)):
+        problems.append(f"{_field(name, main)}: {documents.cut(repr(name), 80)} {why}: a name cannot be both a "
+                        "file and a folder")
     if problems:
         raise ValidationError(problems, "scene")
-    limits.check_size("max_scene_bytes", "scene", len(files[main]))
+    _check_scene_size(main, len(files[main]), limits)
     limits.check_size("max_upload_bytes", "upload", sum(len(v) for v in files.values()))
     limits.check_value("max_meshes", "files", len(files) - 1)
     doc = _parse(main, files[main])
@@ -77,7 +103,7 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
         try:
             desc = load_scene_file(root / main)
         except ValidationError as exc:
-            raise ValidationError(exc.problems, "scene") from None
+            raise ValidationError([_private(p, root) for p in exc.problems], "scene") from None
         used = {main}
         for i, s in enumerate(desc.shapes):
             if s.file is None:
@@ -90,6 +116,8 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
             if rel is None or rel not in files:
                 problems.append(f"shapes[{i}].file: must name one of the uploaded files (a path relative "
                                 f"to the scene), got {str(s.file) if rel is None else rel!r}")
+        if problems:  # before reading any mesh (for its MTL libraries): one may be outside the upload
+            raise ValidationError(problems, "scene")
         for p in scene_files_used(desc):  # meshes and what they read (an OBJ's MTL, its textures)
             try:
                 used.add(p.relative_to(root).as_posix())
@@ -102,9 +130,10 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
         try:
             load_scene(root / main)  # meshes parse, the scene compiles
         except ValidationError as exc:
-            raise ValidationError(exc.problems, "scene") from None
+            raise ValidationError([_private(p, root) for p in exc.problems], "scene") from None
         except Exception as exc:  # noqa: BLE001 - a mesh the mesh loader cannot read
-            raise ValidationError([f"files: a mesh could not be loaded ({type(exc).__name__}: {exc})"], "scene") from None
+            why = documents.cut(_private(f"{type(exc).__name__}: {exc}", root), 80)
+            raise ValidationError([f"files: a mesh could not be loaded ({why})"], "scene") from None
     d = digest(files, main)
     key = keys.scene(d)
     if not r.expire(key, TTL_S):

@@ -22,6 +22,46 @@ from ..scene.dependencies import scene_files_used
 
 MAX_SCENE_BYTES = 256 << 20
 TTL_S = 7 * 24 * 3600
+MAX_NAME = 255
+_DONE = ".complete"  # marks a finished cache folder (fetch_scene); no scene file may take its name
+
+
+def safe_relative_name(name: object) -> str:
+    """``name`` if it is a safe relative POSIX path inside a scene folder, else ValueError saying why.
+
+    The one rule for every scene file name that comes from outside (an upload, a stored record):
+    not empty, at most 255 characters, no NUL, control characters or backslashes, not absolute, no
+    empty, ``.`` or ``..`` parts (``a//b`` and ``./a`` are refused, not normalised: the name is the
+    key the scene's paths are matched against)."""
+    if not isinstance(name, str) or not name:
+        raise ValueError("is empty")
+    if len(name) > MAX_NAME:
+        raise ValueError(f"is longer than {MAX_NAME} characters")
+    if any(c < " " or c == "\x7f" for c in name):
+        raise ValueError("contains a NUL or control character")
+    if "\\" in name:
+        raise ValueError("contains a backslash (use / between folders)")
+    if name.startswith("/"):
+        raise ValueError("is an absolute path")
+    parts = name.split("/")
+    if any(p in ("", ".", "..") for p in parts):
+        raise ValueError("has an empty, '.' or '..' part")
+    if name == _DONE:
+        raise ValueError(f"{_DONE!r} is reserved")
+    return name
+
+
+def name_conflicts(names: list[str]) -> list[tuple[str, str]]:
+    """(name, why) for names that cannot all be files of one folder: a name that is another's folder
+    (``a`` beside ``a/b``) or a name given twice."""
+    out, seen = [], set()
+    for n in names:
+        if n in seen:
+            out.append((n, "is given twice"))
+        seen.add(n)
+    folders = {"/".join(n.split("/")[:i]) for n in seen for i in range(1, n.count("/") + 1)}
+    out += [(n, "is also a folder of another file") for n in sorted(seen & folders)]
+    return out
 
 
 def scene_files(scene_path: Path) -> dict[str, bytes]:
@@ -83,11 +123,17 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
         raise ClusterError(f"scene {d[:12]}: content does not match its hash")
     root.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{d[:12]}-", dir=root.parent))
+    bad = name_conflicts(list(files))
+    if bad:
+        raise ClusterError(f"scene {d[:12]}: file name {bad[0][0]!r} {bad[0][1]}")
     for name, data in files.items():
-        pp = PurePosixPath(name)
-        if pp.is_absolute() or ".." in pp.parts or not isinstance(data, bytes):
-            raise ClusterError(f"scene {d[:12]}: file name {name!r} escapes the scene folder")
-        out = tmp / pp
+        try:
+            safe_relative_name(name)
+        except ValueError as exc:
+            raise ClusterError(f"scene {d[:12]}: file name {name!r} {exc}") from None
+        if not isinstance(data, bytes):
+            raise ClusterError(f"scene {d[:12]}: file {name!r} is not bytes")
+        out = tmp / PurePosixPath(name)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_bytes(data)
     (tmp / ".complete").write_text(main)
