@@ -82,3 +82,30 @@ def test_verbose_prints_the_breakdown(tmp_path):
         assert phase in p.stderr, (phase, p.stderr)
     whole = float(p.stderr.split("whole process")[1].split()[0])
     assert whole > 0
+
+
+def test_a_corrupted_cache_file_is_compiled_again_not_a_traceback(tmp_path):
+    # A truncated cache file (a full disk, a killed build) must cost a compile, not the render.
+    (tmp_path / "kern.py").write_text(textwrap.dedent("""
+        import numba
+        @numba.njit(cache=True)
+        def twice(x):
+            return 2.0 * x
+    """))
+    code = textwrap.dedent("""
+        from lightnet.render.numba_startup import install
+        assert install()
+        import kern
+        print(kern.twice(21.0))
+    """)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path)}
+    env.pop("LIGHTNET_NUMBA_FULL_REFRESH", None)
+    first = run_py(code, env=env)
+    assert first.returncode == 0 and first.stdout.strip() == "42.0", first.stderr
+    cached = [p for p in (tmp_path / "cache").rglob("*") if p.suffix in (".nbc", ".nbi")]
+    assert any(p.suffix == ".nbc" for p in cached), cached
+    for p in cached:
+        if p.suffix == ".nbc":
+            p.write_bytes(p.read_bytes()[:7])   # truncated
+    again = run_py(code, env=env)
+    assert again.returncode == 0 and again.stdout.strip() == "42.0", again.stderr

@@ -41,8 +41,11 @@ def install() -> bool:
     def load_overload(self, sig, target_context):
         t0 = time.perf_counter()
         rtsys.initialize(target_context)      # what the rebuilt code links against
-        with self._guard_against_spurious_io_errors():
-            out = self._load_overload(sig, target_context)
+        try:
+            with self._guard_against_spurious_io_errors():
+                out = self._load_overload(sig, target_context)
+        except Exception:  # noqa: BLE001 - a truncated or corrupted cache file (UnpicklingError,
+            out = None     # EOFError, ...): compile the kernel again instead of ending the render
         stats["kernels"] += out is not None
         stats["seconds"] += time.perf_counter() - t0
         return out
