@@ -179,3 +179,10 @@ def test_a_malformed_worker_stats_entry_does_not_break_the_cluster_view(http, re
         assert sess["nodes"][0]["requests"] == 7  # the good entry counted, the bad ones skipped
     finally:
         S.end(r, sid)
+
+
+def test_no_cdn_docs_pages_but_the_schema_stays(http):
+    # Swagger UI and ReDoc pull their scripts from a CDN: on a cluster without internet a blank page
+    assert http.get("/docs").status_code == 404 and http.get("/redoc").status_code == 404
+    schema = http.get("/openapi.json")
+    assert schema.status_code == 200 and "/v1/scenes" in schema.json()["paths"]
