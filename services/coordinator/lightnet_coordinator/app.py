@@ -42,7 +42,7 @@ from lightnet.services.scenestore import fetch_scene, scene_files
 from . import models as M
 from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler,
                      lightnet_error_handler, not_found, redis_error_handler, request_validation_handler)
-from .limits_middleware import BodyLimit
+from .limits_middleware import BodyLimit, BodyTooLarge
 from .metrics import Metrics
 from .settings import AppSettings
 
@@ -210,7 +210,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             try:
                 form = await request.form(max_files=lim.max_meshes + 2, max_fields=lim.max_meshes + 2,
                                           max_part_size=lim.max_upload_bytes)
-            except StarletteHTTPException:  # the body limit (413), not malformed input
+            except BodyTooLarge:  # the body limit (413), not malformed input
                 raise
             except Exception as exc:  # noqa: BLE001 - the multipart parser's errors: malformed input
                 if "too many" in str(exc).lower():
