@@ -73,6 +73,8 @@ def test_a_part_twice_or_with_the_scenes_name_is_422_not_a_silent_replacement(ht
     r = _upload(http, _scene("t.obj"), [("t.obj", TRI), ("t.obj", b"v 0 0 0\n")])
     assert r.status_code == 422 and "scene.files['t.obj']" in _paths(r), r.text[:400]
     assert "twice" in r.text
+    r = _upload(http, _scene("my t.obj"), [("my t.obj", TRI), ("my t.obj", TRI)])  # a space in the name
+    assert r.status_code == 422 and "scene.files['my t.obj']" in _paths(r), r.text[:400]
     # a files part named like the scene would replace the scene document with the mesh
     r = _upload(http, _scene("t.obj"), [("t.obj", TRI), ("scene.yaml", b"camera: {}\n")])
     assert r.status_code == 422 and "scene.files['scene.yaml']" in _paths(r), r.text[:400]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -10,6 +12,9 @@ from lightnet.errors import LightnetError, ValidationError
 from lightnet.services.limits import LimitError
 
 from .models import ErrorBody
+
+
+_QUOTED_KEY = re.compile(r"""\['[^']*'\]|\["[^"]*"\]""")
 
 
 class ApiError(Exception):
@@ -26,7 +31,7 @@ def not_found(what: str, ident: str) -> ApiError:
 def split_problem(p: str) -> dict:
     """``"camera.width: must be ..."`` -> path and message (loaders prefix every problem with its path)."""
     head, sep, rest = p.partition(": ")
-    if sep and head and " " not in head.strip("'\""):
+    if sep and head and " " not in _QUOTED_KEY.sub("", head).strip("'\""):  # files['my mesh.obj'] is a path
         return {"path": head, "message": rest}
     return {"path": "", "message": p}
 

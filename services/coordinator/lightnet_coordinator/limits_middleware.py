@@ -62,7 +62,8 @@ class BodyLimit:
                 await self._refuse(send)
 
     async def _refuse(self, send):
-        body = json.dumps({"error": "limit", "message": _message(self.limit), "problems": [],
+        body = json.dumps({"error": "limit", "message": _message(self.limit),
+                           "problems": [{"path": "upload", "message": _message(self.limit)}],
                            "limit": "max_upload_bytes", "field": "upload"}).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
