@@ -130,7 +130,8 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
         try:
             safe_relative_name(name)
         except ValueError as exc:
-            raise ClusterError(f"scene {d[:12]}: file name {name!r} {exc}") from None
+            raise ClusterError(f"scene {d[:12]}: file name {name!r} escapes the scene folder or is unsafe: "
+                               f"it {exc}") from None
         if not isinstance(data, bytes):
             raise ClusterError(f"scene {d[:12]}: file {name!r} is not bytes")
         out = tmp / PurePosixPath(name)
