@@ -2,8 +2,8 @@
 # Runs every check; installs what they need first (redis-server, chromium, the venv, helm, docker).
 #   1. the Helm chart checks (scripts/ci-helm.sh: builds helm once, lint, template, chart tests)
 #   2. schemathesis against the live HTTP API (scripts/ci-schemathesis.sh)
-#   3. the compose cluster for real (scripts/ci-compose.sh; LIGHTNET_SKIP_COMPOSE=1 leaves it out,
-#      and says so)
+#   3. the compose cluster for real, with docker-compose 1.29 and `docker compose` v2
+#      (scripts/ci-compose.sh, ci-compose-v2.sh; LIGHTNET_SKIP_COMPOSE=1 leaves them out, and says so)
 #   4. the pytest suite, last, so its summary closes the output. Extra arguments go to pytest.
 # Skips are listed (-rs); a skip whose reason does not start with "optional:" (an optional tool)
 # fails the run (tests/conftest.py, docs/testing.md).
@@ -24,5 +24,6 @@ if [ -n "${LIGHTNET_SKIP_COMPOSE:-}" ]; then
   echo "[test] SKIPPED: the compose cluster test (LIGHTNET_SKIP_COMPOSE is set)"
 else
   bash scripts/ci-compose.sh
+  bash scripts/ci-compose-v2.sh   # the same test with `docker compose` v2
 fi
 exec .venv/bin/python -m pytest -q -rs -p no:cacheprovider "$@"
