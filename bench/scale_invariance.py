@@ -22,21 +22,13 @@ from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+from scaled_scenes import scale_scene_doc  # noqa: E402  (one scaling for the test and this bench)
 
 
 def scaled_scene(doc: dict, s: float, size: int, folder: Path):
-    d = copy.deepcopy(doc)
+    d = scale_scene_doc(doc, s)
     d["camera"]["width"] = d["camera"]["height"] = size
-    m = np.diag([s, s, s, 1.0])
-    for sh in d["shapes"]:
-        if "to_world" in sh:
-            sh["to_world"] = (m @ np.array(sh["to_world"])).tolist()
-        if "center" in sh:
-            sh["center"] = [c * s for c in sh["center"]]
-            sh["radius"] = sh["radius"] * s
-    cam = np.array(d["camera"]["to_world"])
-    cam[:3, 3] *= s
-    d["camera"]["to_world"] = cam.tolist()
     p = folder / f"scene_{s:g}.yaml"
     p.write_text(yaml.safe_dump(d))
     return load_scene(p)

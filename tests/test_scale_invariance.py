@@ -20,6 +20,7 @@ from lightnet.lighting.lengths import resolve_length
 from lightnet.network import build_network, parse_manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene
+from scaled_scenes import scale_scene_doc
 
 SIZE, SPP = 24, 2
 SCALES = (1e-3, 1e2, 1e3, 1e4)
@@ -29,17 +30,7 @@ PRESETS = ("direct", "pathtrace", "caustics", "photon-gi", "gi")
 def caustics_doc(scale: float) -> dict:
     doc = yaml.safe_load((EXAMPLES / "caustics" / "scene.yaml").read_text())
     doc["camera"]["width"] = doc["camera"]["height"] = SIZE
-    s = np.diag([scale, scale, scale, 1.0])
-    for sh in doc["shapes"]:
-        if "to_world" in sh:
-            sh["to_world"] = (s @ np.array(sh["to_world"])).tolist()
-        if "center" in sh:
-            sh["center"] = [c * scale for c in sh["center"]]
-            sh["radius"] = sh["radius"] * scale
-    cam = np.array(doc["camera"]["to_world"])
-    cam[:3, 3] *= scale
-    doc["camera"]["to_world"] = cam.tolist()
-    return doc
+    return scale_scene_doc(doc, scale)
 
 
 def preset(name: str, photon_fraction: float = 0.1) -> dict:
