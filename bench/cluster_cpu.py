@@ -17,54 +17,28 @@ Target: cluster / embedded <= 1.15 for both.
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "shared"))
 
 from lightnet.distribution.link import connect  # noqa: E402
 from lightnet.distribution.options import ClusterOptions  # noqa: E402
-from lightnet.network import build_network, load_manifest, parse_manifest  # noqa: E402
+from lightnet.network import build_network, load_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
 from lightnet.services.coordinator import Coordinator  # noqa: E402
 from lightnet.services.local import LocalCluster  # noqa: E402
-
-# Which nodes of each network the cluster variant places on the cluster (the issue's table).
-PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
-TICK = os.sysconf("SC_CLK_TCK")
-
-
-def proc_cpu(pid: int) -> float:
-    """utime + stime of a process (all its threads), in seconds."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
-
-
-def scene_copy(size: int) -> Path:
-    doc = copy.deepcopy(yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text()))
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    p = Path(tempfile.mkdtemp()) / "scene.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
-
+from cluster_common import placed, proc_cpu, scene_copy  # noqa: E402
 
 def cluster_variant(name: str):
-    """The network with the nodes of PLACED on the cluster, one replica each, under its own name."""
-    doc = copy.deepcopy(load_manifest(name).raw)
-    doc["network"] = f"{name}-cluster"
-    for node in PLACED.get(name, list(doc["nodes"])):
-        doc["nodes"][node]["placement"] = "cluster"
-        doc["nodes"][node]["replicas"] = 1
-    return parse_manifest(doc, source=f"{name} (cluster variant)")
+    """The network with the nodes of cluster_common.PLACED on the cluster, one replica each."""
+    return placed(name, 1, f"{name}-cluster")
 
 
 def embedded(sp: Path, name: str, st: RenderSettings) -> tuple[float, float, np.ndarray, float]:

@@ -23,49 +23,28 @@ measured parts allow at 8, 64 and 256 workers, labelled as a projection:
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "shared"))
 
 from lightnet.distribution.options import ClusterOptions  # noqa: E402
-from lightnet.network import build_network, load_manifest, parse_manifest  # noqa: E402
+from lightnet.network import build_network, load_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
 from lightnet.services.coordinator import Coordinator  # noqa: E402
 from lightnet.services.local import LocalCluster  # noqa: E402
+from cluster_common import placed, proc_cpu, scene_copy  # noqa: E402
 
 PHASES = ["session setup", "scene parsing", "lighting setup", "renderer setup", "render frame"]
-PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
-TICK = os.sysconf("SC_CLK_TCK")
 
 
-def proc_cpu(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
-
-
-def scene_copy(size: int) -> Path:
-    doc = copy.deepcopy(yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text()))
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    p = Path(tempfile.mkdtemp()) / "scene.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
-
-
-def placed(name: str, replicas: int):
-    doc = copy.deepcopy(load_manifest(name).raw)
-    doc["network"] = f"{name}-r{replicas}"
-    for node in PLACED.get(name, list(doc["nodes"])):
-        doc["nodes"][node]["placement"], doc["nodes"][node]["replicas"] = "cluster", replicas
-    return parse_manifest(doc, source=f"{name} on {replicas} workers")
+def placed_on(name: str, replicas: int):
+    return placed(name, replicas, f"{name}-r{replicas}")
 
 
 def embedded(sp: Path, name: str, st: RenderSettings) -> dict:
@@ -87,7 +66,7 @@ def embedded(sp: Path, name: str, st: RenderSettings) -> dict:
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, n: int, st: RenderSettings, opts: ClusterOptions) -> dict:
     pids = {"client": os.getpid(), "redis": c.procs[0].pid, **{f"w{i}": p.pid for i, p in enumerate(c.procs[1:])}}
-    s = Coordinator(c.url, opts, local_renderer=True).open(load_scene(sp), placed(name, n), st, sp)
+    s = Coordinator(c.url, opts, local_renderer=True).open(load_scene(sp), placed_on(name, n), st, sp)
     try:
         row = dict(s.wait_ready())
         c0 = {k: proc_cpu(p) for k, p in pids.items()}

@@ -1,0 +1,41 @@
+"""What the cluster benchmarks (cluster_cpu.py, scaling.py) share: the nodes each network places on
+the cluster (the issue's table), a process's CPU time from /proc, and a resized Cornell box."""
+
+from __future__ import annotations
+
+import copy
+import os
+import tempfile
+from pathlib import Path
+
+import yaml
+
+from lightnet.network import load_manifest, parse_manifest
+
+REPO = Path(__file__).resolve().parents[1]
+# Which nodes of each network the cluster variants place on the cluster.
+PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def proc_cpu(pid: int) -> float:
+    """utime + stime of a process (all its threads), in seconds."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def scene_copy(size: int) -> Path:
+    doc = copy.deepcopy(yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text()))
+    doc["camera"]["width"] = doc["camera"]["height"] = size
+    p = Path(tempfile.mkdtemp()) / "scene.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def placed(name: str, replicas: int, network: str):
+    """Preset ``name`` with the nodes of PLACED on the cluster, ``replicas`` each, named ``network``."""
+    doc = copy.deepcopy(load_manifest(name).raw)
+    doc["network"] = network
+    for node in PLACED.get(name, list(doc["nodes"])):
+        doc["nodes"][node]["placement"], doc["nodes"][node]["replicas"] = "cluster", replicas
+    return parse_manifest(doc, source=f"{name} on {replicas} cluster replica(s) per node")
