@@ -62,3 +62,16 @@ def test_neighbour_clamp_in_a_fill(tmp_path):
 def test_params_default_off():
     assert IrradianceGradients.PARAMS["gradient_limit"].default is False
     assert IrradianceGradients.PARAMS["neighbour_clamp"].default is False
+
+
+def test_record_luminance_does_not_depend_on_the_rows_around_it():
+    # Private records are made per bundle at render time, so a row's radius must not depend on which
+    # other rows share its batch. A BLAS product (E @ LUM) rounds a row differently by its position
+    # and the batch size (seen on this machine: 4 of 59,465 rows); the element-wise form cannot.
+    from lightnet.lighting.irradiance_gradients import luminance
+    E = np.random.default_rng(1).random((5000, 3)) * np.array([1e-3, 7, 0.3])
+    full = luminance(E)
+    for n in list(range(1, 70)) + [100, 127, 128, 129, 500, 1000, 4096]:
+        for off in (0, 1, 2, 3, 5, 8, 13):
+            assert np.array_equal(luminance(E[off:off + n]), full[off:off + n]), (n, off)
+    np.testing.assert_allclose(full, E @ LUM, rtol=1e-15)

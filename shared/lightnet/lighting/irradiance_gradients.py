@@ -45,6 +45,16 @@ def _positive(v):
     return None if v > 0 else "must be > 0"
 
 
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """Rec. 709 luminance of each row, element by element: a BLAS product (``rgb @ LUMINANCE``)
+    rounds a row differently depending on where it sits in the matrix and how many rows there are,
+    so private records (made per bundle at render time) would depend on how requests were bundled."""
+    return rgb[:, 0] * LUMINANCE[0] + rgb[:, 1] * LUMINANCE[1] + rgb[:, 2] * LUMINANCE[2]
+
+
 @register("irradiance_gradients")
 class IrradianceGradients(LightOp):
     """Irradiance cache with gradients; outgoing radiance albedo / pi * E(P) at diffuse requests.
@@ -134,9 +144,8 @@ class IrradianceGradients(LightOp):
         if self.gradient_limit:
             # Where irradiance changes fast the record's R must be small whatever the geometry says:
             # the harmonic mean distance alone left record-sized blotches (issue 13, item 6).
-            lum = np.array([0.2126, 0.7152, 0.0722])
-            g = np.linalg.norm(np.einsum("c,bcx->bx", lum, gt), axis=1)
-            e = E @ lum
+            g = np.linalg.norm(np.einsum("c,bcx->bx", LUMINANCE, gt), axis=1)
+            e = luminance(E)
             with np.errstate(divide="ignore", invalid="ignore"):
                 R = np.where(g > 0, np.minimum(R, e / g), R)
             R = np.maximum(R, self.min_spacing)
