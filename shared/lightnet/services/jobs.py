@@ -333,14 +333,15 @@ class JobStore:
         self.r.hset(JobKeys(jid).record, mapping={f: v if isinstance(v, str) else json.dumps(v)
                                                   for f, v in fields.items()})
 
-    def finished(self, jid: str) -> None:
-        """After ``done``/``failed``: drop the tiles (the image is on disk), keep the record a while."""
+    def finished(self, jid: str, keep_s: int = KEEP_S) -> None:
+        """After ``done``/``failed``/``cancelled``: drop the tiles (a finished image is on disk) and
+        the lease, leave the running set, keep the record and events ``keep_s`` seconds."""
         k = JobKeys(jid)
         p = self.r.pipeline(transaction=False)
         p.delete(k.tiles, k.lease)
         p.srem(RUNNING, jid)
-        p.expire(k.record, KEEP_S)
-        p.expire(k.events, KEEP_S)
+        p.expire(k.record, keep_s)
+        p.expire(k.events, keep_s)
         p.execute()
 
     # -- events ----------------------------------------------------------------------------------
@@ -377,12 +378,7 @@ class JobStore:
         sid = self.r.hget(k.record, "session")
         if sid:
             end_session(self.r, sid.decode())
-        p = self.r.pipeline(transaction=False)
-        p.delete(k.tiles, k.lease)
-        p.srem(RUNNING, jid)
-        p.expire(k.record, KEEP_CANCELLED_S)
-        p.expire(k.events, KEEP_CANCELLED_S)
-        p.execute()
+        self.finished(jid, KEEP_CANCELLED_S)
         return True
 
 
