@@ -260,11 +260,11 @@ class ClusterSession:
         except Exception:  # noqa: BLE001 - a broken sink must not end the frame
             log.exception("notice callback failed")
 
-    def _watch_workers(self) -> None:
+    def _watch_workers(self, force: bool = False) -> None:
         """Say so when no live worker holds any replica of a cluster node, and give up after
         ``no_worker_timeout`` unless one returns (a spare, a restarted worker)."""
         now = time.monotonic()
-        if now < self._next_watch:
+        if now < self._next_watch and not force:
             return
         self._next_watch = now + 0.5
         try:
@@ -377,6 +377,14 @@ class ClusterSession:
             dead_last = self._check_dead(dead_last)
             if time.monotonic() - last_progress > o.reply_timeout:
                 raise ClusterError(f"no tile finished for {o.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
+        if self._noticed:
+            # A returning worker can finish the frame between two throttled checks; the report
+            # should still say that the node it left unserved came back. The frame is whole, so a
+            # node that is still unserved no longer abandons it.
+            try:
+                self._watch_workers(force=True)
+            except ClusterError:
+                pass
         secs = time.monotonic() - t0
         return RenderResult(image, aovs, secs, cam.width * cam.height * settings.spp, rays, requests)
 
