@@ -19,3 +19,11 @@ class ValidationError(LightnetError):
         else:
             msg = head + f"{len(self.problems)} problems:\n" + "\n".join("  " + p for p in self.problems)
         super().__init__(msg)
+
+
+class ClusterError(LightnetError):
+    """A distributed render cannot go on (Redis lost the session, no workers, a bundle failed)."""
+
+
+class CodecError(LightnetError):
+    """A message that cannot be decoded; the text names the offending field."""

@@ -85,7 +85,7 @@ def test_a_part_twice_or_with_the_scenes_name_is_422_not_a_silent_replacement(ht
 
 def test_the_scene_store_applies_the_same_name_rule_to_stored_records(redis_srv, tmp_path):
     from lightnet.distribution.keys import scene as scene_key
-    from lightnet.distribution.link import ClusterError
+    from lightnet.errors import ClusterError
     from lightnet.services.scenestore import digest, fetch_scene
     r = redis_srv.client()
     main = "scene.yaml"

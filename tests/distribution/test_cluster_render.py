@@ -161,7 +161,7 @@ def test_cli_render_cluster_equals_embedded(pool, redis_server, tmp_path):
 
 
 def test_no_workers_is_a_clear_error(redis_server, tmp_path):
-    from lightnet.distribution.link import ClusterError
+    from lightnet.errors import ClusterError
     m = manifest("nobody", {"d": {"op": "direct", **C}}, "d")
     sp = scene_file(tmp_path, 8)
     # database 5 of the same server: the pool's workers watch database 0 only. The message names

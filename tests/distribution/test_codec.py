@@ -8,7 +8,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from lightnet.distribution.codec import CodecError, Header, decode, encode, request_arrays
+from lightnet.distribution.codec import Header, decode, encode, request_arrays
+from lightnet.errors import CodecError
 from lightnet.lighting.bundle import RequestBundle
 
 
@@ -129,7 +130,8 @@ def test_shapes_whose_size_overflows_are_rejected():
     """A shape whose element count overflows 64 bits must not pass the length check as 0 bytes."""
     import msgpack
 
-    from lightnet.distribution.codec import CodecError, Header, decode, encode
+    from lightnet.distribution.codec import Header, decode, encode
+    from lightnet.errors import CodecError
 
     raw = msgpack.unpackb(encode(Header("data", "n", "x", "b1"), {"v": np.zeros(3)}), raw=False)
     raw["a"]["v"] = {"dtype": "<f8", "shape": [2 ** 39, 2 ** 39], "data": b""}

@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from lightnet.distribution import integrity  # noqa: E402
-from lightnet.distribution.codec import CodecError, Header, decode, encode, request_arrays  # noqa: E402
+from lightnet.distribution.codec import Header, decode, encode, request_arrays  # noqa: E402
+from lightnet.errors import CodecError
 from lightnet.lighting.bundle import RequestBundle  # noqa: E402
 
 FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])

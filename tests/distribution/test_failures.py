@@ -12,8 +12,9 @@ from lightnet.distribution import slots
 from lightnet.distribution.channel import Channel
 from lightnet.distribution.codec import Header, encode
 from lightnet.distribution.keys import GROUP
-from lightnet.distribution.link import ClusterError, connect
+from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
+from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.network import build_network
 from lightnet.scene import load_scene

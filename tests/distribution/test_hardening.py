@@ -16,8 +16,9 @@ import pytest
 
 from lightnet.distribution.channel import Channel
 from lightnet.distribution.codec import Header, encode
-from lightnet.distribution.link import ClusterError, connect
+from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
+from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from lightnet.distribution import integrity
-from lightnet.distribution.codec import CodecError, Header, decode, encode
+from lightnet.distribution.codec import Header, decode, encode
 from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
+from lightnet.errors import CodecError
 from lightnet.scene import load_scene
 from lightnet.services import session as S
 from lightnet.services.coordinator import Coordinator

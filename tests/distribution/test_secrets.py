@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 import redis
 
-from lightnet.distribution.link import ClusterError, connect, redact, without_password
+from lightnet.distribution.link import connect, redact, without_password
+from lightnet.errors import ClusterError
 from lightnet.services.coordinator import Coordinator
 
 from .helpers import REDIS_SERVER, Workers, cluster, embedded, free_port, manifest, max_rel_diff, scene_file, settings

@@ -14,8 +14,9 @@ from lightnet.distribution.fanout import run_setup
 from lightnet.distribution.host import OpHost
 from lightnet.distribution.guard import SessionEnded, live_call
 from lightnet.distribution.keys import GROUP, SessionKeys
-from lightnet.distribution.link import ClusterError, ensure_group
+from lightnet.distribution.link import ensure_group
 from lightnet.distribution.worker import Delivery, StreamWorker
+from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp
 from lightnet.scene import load_scene

@@ -12,7 +12,8 @@ import pytest
 from lightnet.distribution.channel import Channel
 from lightnet.distribution.codec import Header, decode, encode
 from lightnet.distribution.keys import GROUP, SessionKeys
-from lightnet.distribution.link import ClusterError, connect, ensure_group, xautoclaim
+from lightnet.distribution.link import connect, ensure_group, xautoclaim
+from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.services import scenestore
 from lightnet.scene import load_scene

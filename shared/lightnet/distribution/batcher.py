@@ -16,8 +16,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import ClusterError
 from ..lighting.bundle import RequestBundle
-from .link import ClusterError
 
 Dispatch = Callable[[RequestBundle], Future]
 

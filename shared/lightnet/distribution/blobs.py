@@ -23,7 +23,8 @@ from collections import OrderedDict
 import numpy as np
 import redis
 
-from .codec import CodecError, Header, decode, encode, request_arrays
+from ..errors import CodecError
+from .codec import Header, decode, encode, request_arrays
 
 
 class _Sent:

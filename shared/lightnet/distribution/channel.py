@@ -20,10 +20,11 @@ from concurrent.futures import Future
 import numpy as np
 import redis
 
+from ..errors import ClusterError, CodecError
 from .blobs import SentBlobs
-from .codec import CodecError, Header, decode, encode
+from .codec import Header, decode, encode
 from .keys import SessionKeys
-from .link import Backoff, ClusterError, ConnectionErrors, ensure_group
+from .link import Backoff, ConnectionErrors, ensure_group
 
 log = logging.getLogger(__name__)
 

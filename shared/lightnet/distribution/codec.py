@@ -18,7 +18,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from ..errors import LightnetError
+from ..errors import CodecError
 from .integrity import IntegrityError, sign, verify
 
 VERSION = 1
@@ -26,10 +26,6 @@ KINDS = ("request", "result", "error", "data")
 DTYPES = {"<f8", "<f4", "<i4", "<i8", "<u4", "<u8", "|u1", "|b1"}
 MAX_RANK = 3
 DEFAULT_MAX_BYTES = 64 << 20
-
-
-class CodecError(LightnetError):
-    """A message that cannot be decoded; the text names the offending field."""
 
 
 @dataclass

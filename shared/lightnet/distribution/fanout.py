@@ -15,11 +15,11 @@ from typing import Callable
 import numpy as np
 import redis
 
+from ..errors import ClusterError, CodecError
 from ..lighting.facade import LightOp
-from .codec import CodecError, Header, decode, encode
+from .codec import Header, decode, encode
 from .keys import SessionKeys
 from .guard import live_call
-from .link import ClusterError
 
 
 def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node: str, worker: str,

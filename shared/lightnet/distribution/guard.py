@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import redis
 
-from .link import ClusterError
+from ..errors import ClusterError
 
 # KEYS[1] = the session record, KEYS[2] = the key written; ARGV = command, then its arguments.
 # Answers 0 when the session ended, else {the command's answer} (a nil answer, SET NX on a taken

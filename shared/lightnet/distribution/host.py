@@ -14,11 +14,12 @@ from typing import Callable
 import numpy as np
 import redis
 
+from ..errors import CodecError
 from ..lighting.bundle import RequestBundle, table_sizes
 from ..lighting.facade import LightOp
 from . import blobs
 from .channel import set_trace
-from .codec import CodecError, Header, decode, encode, request_arrays
+from .codec import Header, decode, encode, request_arrays
 from .keys import SessionKeys
 from .worker import Delivery, PermanentError, Reply, StreamWorker
 

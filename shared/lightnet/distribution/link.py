@@ -19,14 +19,9 @@ from redis.backoff import ExponentialBackoff
 from redis.connection import Encoder, PythonRespSerializer
 from redis.retry import Retry
 
-from ..errors import LightnetError
+from ..errors import ClusterError
 
 ConnectionErrors = (redis.ConnectionError, redis.TimeoutError)
-
-
-class ClusterError(LightnetError):
-    """A distributed render cannot go on (Redis lost the session, no workers, a bundle failed)."""
-
 
 ENV_PASSWORD = "LIGHTNET_REDIS_PASSWORD"
 ENV_PASSWORD_FILE = "LIGHTNET_REDIS_PASSWORD_FILE"

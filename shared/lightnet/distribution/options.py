@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+from ..errors import ClusterError
 from .proxy import STRATEGIES
 
 
@@ -32,7 +33,6 @@ class ClusterOptions:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ClusterOptions":
-        from .link import ClusterError
         if not isinstance(d, dict):
             raise ClusterError("options: expected a mapping of option names to values")
         known = {f.name for f in fields(cls)}
@@ -45,7 +45,6 @@ class ClusterOptions:
         return opts
 
     def check(self) -> None:
-        from .link import ClusterError
         if self.strategy not in STRATEGIES:
             raise ClusterError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}")
         if self.mux not in ("embedded", "service"):

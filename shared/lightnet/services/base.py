@@ -16,7 +16,8 @@ import time
 import uuid
 
 from ..distribution import keys as K
-from ..distribution.link import Backoff, ClusterError, ConnectionErrors, connect, redact
+from ..distribution.link import Backoff, ConnectionErrors, connect, redact
+from ..errors import ClusterError
 from ..scene import load_scene
 from . import session as S
 from .scenestore import fetch_scene

@@ -13,8 +13,8 @@ import redis
 
 from ..distribution import keys as K
 from ..distribution.keys import GROUP, SessionKeys
-from ..distribution.link import ClusterError
 from ..distribution.placement import work_streams
+from ..errors import ClusterError
 from . import session as S
 from .jobs import SESSION_JOBS
 

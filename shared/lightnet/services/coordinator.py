@@ -26,8 +26,9 @@ import numpy as np
 import redis
 
 from ..distribution import keys as K
-from ..distribution.link import ClusterError, ConnectionErrors, connect, redact
+from ..distribution.link import ConnectionErrors, connect, redact
 from ..distribution.options import ClusterOptions
+from ..errors import ClusterError
 from ..network.manifest import Manifest
 from ..render import Renderer, RenderResult, RenderSettings
 from ..render.renderer import TileResult

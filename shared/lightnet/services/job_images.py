@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..distribution.codec import CodecError, Header, decode, encode
+from ..distribution.codec import Header, decode, encode
+from ..errors import CodecError
 from ..io import read_exr, write_exr
 from ..io.png import to_srgb8
 from ..render.renderer import TileResult

@@ -22,9 +22,9 @@ from pathlib import Path
 import redis
 
 from ..distribution import keys as K
-from ..distribution.link import ClusterError, ConnectionErrors, connect, password_from_env, without_password
+from ..distribution.link import ConnectionErrors, connect, password_from_env, without_password
 from ..distribution.options import ClusterOptions
-from ..errors import LightnetError
+from ..errors import ClusterError, LightnetError
 from ..render import Renderer, RenderSettings
 from ..scene import load_scene
 from . import job_images as IMG

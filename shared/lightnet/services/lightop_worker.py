@@ -17,9 +17,9 @@ from ..distribution import slots
 from ..distribution.fanout import run_setup
 from ..distribution.guard import SessionEnded, live_call
 from ..distribution.host import OpHost
-from ..distribution.link import ClusterError
 from ..distribution.placement import ClusterPlacement
 from ..distribution.slots import SlotWatch
+from ..errors import ClusterError
 from . import session as S
 from .base import Joined, ServiceWorker
 

@@ -15,11 +15,11 @@ import numpy as np
 
 from ..distribution.codec import Header, encode
 from ..distribution.integrity import IntegrityError, sign, verify
-from ..distribution.link import ClusterError
 from ..distribution.guard import live_call
 from ..distribution.overlap import Gate
 from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, PermanentError, StreamWorker
+from ..errors import ClusterError
 from ..render import Renderer, Tile
 from . import session as S
 from .base import Joined, ServiceWorker

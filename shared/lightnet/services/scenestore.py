@@ -16,7 +16,7 @@ import msgpack
 import redis
 
 from ..distribution import keys
-from ..distribution.link import ClusterError
+from ..errors import ClusterError
 from ..scene import load_scene_file
 from ..scene.dependencies import scene_files_used
 

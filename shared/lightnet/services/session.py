@@ -16,10 +16,10 @@ import redis
 from ..distribution import keys as K
 from ..distribution.keys import GROUP, SessionKeys
 from ..distribution.integrity import IntegrityError, sign, verify
-from ..distribution.link import ClusterError, ensure_group
+from ..distribution.link import ensure_group
 from ..distribution.options import ClusterOptions
 from ..distribution.placement import work_streams
-from ..errors import LightnetError
+from ..errors import ClusterError, LightnetError
 from ..network.manifest import Manifest, parse_manifest
 from ..render import RenderSettings
 

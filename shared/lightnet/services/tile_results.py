@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..distribution.codec import CodecError, decode
+from ..distribution.codec import decode
+from ..errors import CodecError
 from ..render.renderer import Tile, TileResult
 
 
