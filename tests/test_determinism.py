@@ -54,7 +54,7 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
     import math
 
     from lightnet.render.camera_kernels import camera_rays
-    from lightnet.render.pixel_samples import pixel_offsets
+    from oracles import pixel_offsets
 
     cam = cornell_scene.camera
     key = stream_key(3, "renderer")

@@ -11,9 +11,9 @@ import pytest
 
 from lightnet.distribution.batcher import Batcher
 from lightnet.distribution.proxy import Mux
-from lightnet.distribution.target import LocalTarget
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
+from oracles import LocalTarget
 
 from .helpers import wait_until
 

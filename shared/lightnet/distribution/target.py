@@ -1,4 +1,4 @@
-"""Destinations for bundles: a replica's stream over Redis, or an op in this process.
+"""Destinations for bundles: a replica's stream over Redis.
 
 A target keeps its own window (at most ``window`` bundles in flight) and what it knows of its
 load: the queue fill level the host piggybacks on every reply, or, when that is stale, the
@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from typing import Callable
 
 import redis
 
 from ..lighting.bundle import RequestBundle
-from ..lighting.facade import LightOp
 from .channel import Channel
 
 FRESH = 0.5   # seconds a piggybacked fill level stays trusted
@@ -74,36 +73,3 @@ class StreamTarget:
     def alive(self) -> bool:
         return True if self._alive is None else self._alive()
 
-
-class LocalTarget:
-    """An op in this process behind the same interface (mixing local replicas; testing the mux)."""
-
-    def __init__(self, op: LightOp, threads: int = 1, preferred: int = 8192, window: int = 3):
-        self.op = op
-        self.window = window
-        self.preferred = preferred
-        self.inflight = 0
-        self.sent = 0
-        self._lock = threading.Lock()
-        self._pool = ThreadPoolExecutor(threads, thread_name_prefix=f"local-{op.name}")
-
-    def submit(self, bundle: RequestBundle) -> Future:
-        with self._lock:
-            self.inflight += 1
-            self.sent += 1
-        fut = self._pool.submit(self.op.compute, bundle)
-        fut.add_done_callback(self._done)
-        return fut
-
-    def _done(self, _fut) -> None:
-        with self._lock:
-            self.inflight -= 1
-
-    def depth(self) -> float:
-        return float(self.inflight)
-
-    def alive(self) -> bool:
-        return True
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=False)

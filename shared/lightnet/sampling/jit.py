@@ -1,7 +1,7 @@
-"""Scalar versions of the counter-based stream and warps for numba kernels.
+"""The counter-based stream and warps as scalar numba kernels: the one source of their arithmetic.
 
-They compute bit-for-bit what ``rng.uniform`` computes, so jitted and numpy code draw the same
-numbers for the same (key, index, dimension).
+Kernels inline them per ray; ``rng`` and ``warp`` run them over arrays for numpy code, so jitted
+and numpy code draw the same numbers for the same (key, index, dimension).
 """
 
 from __future__ import annotations
@@ -50,19 +50,18 @@ def uniform_at(base, dim):
 
 
 @jit_inline
-def uniform1(key, index, dim):
-    """Same value as rng.uniform(key, index, dim) for one index and dimension."""
-    return uniform_at(stream_base(key, index), dim)
+def tangents(nx, ny, nz):
+    """Tangents t, s completing unit normal n to an orthonormal frame (Duff et al. 2017, branchless)."""
+    sign = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    return 1.0 + sign * nx * nx * a, sign * b, -sign * nx, b, sign + ny * ny * a, -ny
 
 
 @jit_inline
 def frame_to_world(lx, ly, lz, nx, ny, nz):
-    """Local (x, y, z) around unit normal n to world (Duff et al. 2017 frame, as warp.frame)."""
-    sign = 1.0 if nz >= 0.0 else -1.0
-    a = -1.0 / (sign + nz)
-    b = nx * ny * a
-    tx, ty, tz = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
-    sx, sy, sz = b, sign + ny * ny * a, -ny
+    """Local (x, y, z) in the frame (t, s, n) of unit normal n, to world."""
+    tx, ty, tz, sx, sy, sz = tangents(nx, ny, nz)
     return (tx * lx + sx * ly + nx * lz, ty * lx + sy * ly + ny * lz, tz * lx + sz * ly + nz * lz)
 
 

@@ -2,7 +2,8 @@
 
 A key is derived from (seed, node name); the index is a pixel-sample, photon or record id; the
 dimension numbers the draws along one path. No state is carried, so results never depend on how
-requests were bundled, which thread ran them, or which machine.
+requests were bundled, which thread ran them, or which machine. The arithmetic is written once,
+as the scalar kernels of ``sampling.jit``; these functions run them over arrays for numpy code.
 """
 
 from __future__ import annotations
@@ -11,19 +12,8 @@ import hashlib
 
 import numpy as np
 
-_C1 = np.uint64(0xBF58476D1CE4E5B9)
-_C2 = np.uint64(0x94D049BB133111EB)
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-
-
-def mix64(x: np.ndarray) -> np.ndarray:
-    """SplitMix64's finalizer: a bijective avalanche mix of uint64 values."""
-    x = x ^ (x >> _S30)
-    x = x * _C1
-    x = x ^ (x >> _S27)
-    x = x * _C2
-    return x ^ (x >> _S31)
+from .jit import jit, stream_base, uniform_at
+from .jit import mix64 as mix64_scalar
 
 
 def stream_key(seed: int, name: str) -> np.uint64:
@@ -32,16 +22,36 @@ def stream_key(seed: int, name: str) -> np.uint64:
     return np.uint64(int.from_bytes(h, "little"))
 
 
-def uniform(key: np.uint64, index: np.ndarray, dim: int | np.ndarray) -> np.ndarray:
-    """Uniform floats in [0, 1) for each index at the given dimension(s) (broadcast)."""
-    with np.errstate(over="ignore"):
-        idx = np.asarray(index, dtype=np.uint64)
-        d = np.asarray(dim, dtype=np.uint64)
-        h = mix64(mix64(idx ^ key) + (d + np.uint64(1)) * _GOLDEN)
-    return (h >> _S11).astype(np.float64) * (1.0 / 9007199254740992.0)
+@jit
+def _mix64_each(x, out):
+    for i in range(x.shape[0]):
+        out[i] = mix64_scalar(x[i])
+
+
+@jit
+def _uniforms(key, index, first_dim, out):
+    for i in range(index.shape[0]):
+        base = stream_base(key, index[i])
+        for j in range(out.shape[1]):
+            out[i, j] = uniform_at(base, first_dim + j)
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64's finalizer, a bijective avalanche mix, on every uint64 of x."""
+    x = np.ascontiguousarray(x, dtype=np.uint64)
+    out = np.empty_like(x)
+    _mix64_each(x.reshape(-1), out.reshape(-1))
+    return out
 
 
 def uniforms(key: np.uint64, index: np.ndarray, first_dim: int, count: int) -> np.ndarray:
-    """(n, count) uniforms at dimensions first_dim .. first_dim + count - 1."""
-    dims = np.arange(first_dim, first_dim + count, dtype=np.uint64)
-    return uniform(key, np.asarray(index, dtype=np.uint64)[:, None], dims[None, :])
+    """Uniform floats in [0, 1), shape index.shape + (count,), at dimensions first_dim .. first_dim + count - 1."""
+    idx = np.ascontiguousarray(index, dtype=np.uint64)
+    out = np.empty(idx.shape + (count,))
+    _uniforms(np.uint64(key), idx.reshape(-1), int(first_dim), out.reshape(-1, count))
+    return out
+
+
+def uniform(key: np.uint64, index: np.ndarray, dim: int) -> np.ndarray:
+    """Uniform floats in [0, 1) for each index at one dimension."""
+    return uniforms(key, index, dim, 1)[..., 0]

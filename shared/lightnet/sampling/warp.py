@@ -4,28 +4,39 @@ from __future__ import annotations
 
 import numpy as np
 
+from .jit import frame_to_world, jit, tangents
+
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, b)
 
 
-def normalize(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
+@jit
+def _frames(n, t, s):
+    for i in range(n.shape[0]):
+        t[i, 0], t[i, 1], t[i, 2], s[i, 0], s[i, 1], s[i, 2] = tangents(n[i, 0], n[i, 1], n[i, 2])
+
+
+@jit
+def _to_world(local, n, out):
+    for i in range(n.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = frame_to_world(local[i, 0], local[i, 1], local[i, 2], n[i, 0], n[i, 1], n[i, 2])
 
 
 def frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two tangents completing unit normals n to orthonormal frames (Duff et al. 2017, branchless)."""
-    sign = np.where(n[:, 2] >= 0, 1.0, -1.0)
-    a = -1.0 / (sign + n[:, 2])
-    b = n[:, 0] * n[:, 1] * a
-    t = np.stack([1 + sign * n[:, 0] ** 2 * a, sign * b, -sign * n[:, 0]], axis=1)
-    s = np.stack([b, sign + n[:, 1] ** 2 * a, -n[:, 1]], axis=1)
+    """Two tangents completing unit normals n (m, 3) to orthonormal frames (``jit.tangents``)."""
+    n = np.ascontiguousarray(n, dtype=np.float64)
+    t, s = np.empty_like(n), np.empty_like(n)
+    _frames(n, t, s)
     return t, s
 
 
 def to_world(local: np.ndarray, n: np.ndarray) -> np.ndarray:
-    t, s = frame(n)
-    return t * local[:, :1] + s * local[:, 1:2] + n * local[:, 2:3]
+    """Local directions (m, 3) in the frames of unit normals n (m, 3), to world."""
+    n = np.ascontiguousarray(n, dtype=np.float64)
+    out = np.empty_like(n)
+    _to_world(np.ascontiguousarray(local, dtype=np.float64), n, out)
+    return out
 
 
 def cosine_hemisphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
