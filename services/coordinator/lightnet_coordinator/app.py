@@ -24,17 +24,17 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from lightnet import documents
-from lightnet.distribution.keys import scene as scene_key
+from lightnet.distribution.keys import JobKeys, scene as scene_key
 from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
 from lightnet.errors import LightnetError, ValidationError
 from lightnet.network.manifest import Manifest, load_manifest, parse_manifest
 from lightnet.network.memory import check_memory
 from lightnet.network.presets import preset_names, preset_path
-from lightnet.services import job_images as IMG
+from lightnet.services import job_images
 from lightnet.services import scene_intake
 from lightnet.services.cluster_stats import ClusterSampler
 from lightnet.services.job_runner import JobRunner
-from lightnet.services.jobs import TERMINAL, JobKeys, JobSpec, JobStore, graph
+from lightnet.services.jobs import TERMINAL, JobSpec, JobStore, graph
 from lightnet.services.limits import LimitError
 from lightnet.scene import Scene, load_scene
 from lightnet.services.scenestore import fetch_scene, scene_files
@@ -417,13 +417,13 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             have = ", ".join(job["layers"]) or "none: submit with aovs: true"
             raise ApiError(404, "not_found", f"layer {layer!r}: not in job {job['id']} (layers: {have})")
         if job["state"] == "done":
-            got = IMG.read_final(settings.data_dir, job["id"])
+            got = job_images.read_final(settings.data_dir, job["id"])
             if got is None:
                 raise ApiError(409, "conflict", f"job {job['id']}: its image is not in this coordinator's data "
                                "directory (share LIGHTNET_DATA_DIR between coordinators)")
             image, aovs = got
         else:
-            image, aovs = IMG.assemble(st.store.tiles(job["id"]), job["width"], job["height"], job["layers"])
+            image, aovs = job_images.assemble(st.store.tiles(job["id"]), job["width"], job["height"], job["layers"])
         return (aovs[layer] if layer else image), ({} if layer else aovs)
 
     IMG_RESP = {**COMMON, **JOB_404, 409: {**ERR, "description": "the job was cancelled or failed (no image)"}}
@@ -435,11 +435,11 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     def image_exr(job_id: str, layer: Annotated[str | None, Query(max_length=200)] = None):
         job = _job(job_id)
         if job["state"] == "done" and layer is None:
-            p = IMG.job_dir(settings.data_dir, job_id) / "image.exr"
+            p = job_images.job_dir(settings.data_dir, job_id) / "image.exr"
             if p.is_file():
                 return FileResponse(p, media_type="image/x-exr")
         img, aovs = _pixels(job, layer)
-        return Response(IMG.exr_bytes(img, aovs), media_type="image/x-exr")
+        return Response(job_images.exr_bytes(img, aovs), media_type="image/x-exr")
 
     @v1.get("/jobs/{job_id}/image.png", tags=["images"], response_class=Response,
             responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
@@ -447,7 +447,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     def image_png(job_id: str, layer: Annotated[str | None, Query(max_length=200)] = None,
                   exposure: Annotated[float, Query(ge=-20, le=20, allow_inf_nan=False)] = 0.0):
         img, _ = _pixels(_job(job_id), layer)
-        return Response(IMG.png_bytes(img, exposure), media_type="image/png",
+        return Response(job_images.png_bytes(img, exposure), media_type="image/png",
                         headers={"Cache-Control": "no-store"})
 
     @v1.get("/jobs/{job_id}/events", tags=["jobs"], response_class=StreamingResponse,

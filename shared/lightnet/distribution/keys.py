@@ -12,6 +12,15 @@ SESSIONS = f"{ROOT}:sessions"        # hash: session id -> network name (workers
 SCENES = f"{ROOT}:scene"             # ln:scene:{sha256} -> the scene files, stored once
 
 
+# HTTP render jobs (services/jobs.py)
+JOBS_QUEUE = f"{ROOT}:jobs:queue"          # zset: job id -> score (priority, then arrival)
+JOBS_INDEX = f"{ROOT}:jobs:index"          # zset: job id -> created (listing, newest first)
+JOBS_RUNNING = f"{ROOT}:jobs:running"      # set: jobs some coordinator drives (or drove, if it died)
+JOBS_SEQ = f"{ROOT}:jobs:seq"              # counter: arrival order
+SESSION_JOBS = f"{ROOT}:jobs:sessions"     # hash: cluster session id -> job id
+JOB_PREFIX = f"{ROOT}:job:"                # + job id: a job's record (the claim script adds ":lease")
+
+
 def scene(digest: str) -> str:
     return f"{SCENES}:{digest}"
 
@@ -84,3 +93,14 @@ class SessionKeys:
 
     def setup_results(self, node: str) -> str:
         return self._k("setup", node, "results")
+
+
+class JobKeys:
+    """Key names of one HTTP render job."""
+
+    def __init__(self, job_id: str):
+        self.id = job_id
+        self.record = JOB_PREFIX + job_id    # hash: the job's spec and state
+        self.tiles = self.record + ":tiles"     # hash: tile index -> stored tile (tile_wire)
+        self.events = self.record + ":events"   # stream: SSE events
+        self.lease = self.record + ":lease"     # string, TTL: the coordinator driving it

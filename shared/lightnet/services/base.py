@@ -15,11 +15,11 @@ import threading
 import time
 import uuid
 
-from ..distribution import keys as K
+from ..distribution.keys import SESSIONS, worker_alive
 from ..distribution.link import Backoff, ConnectionErrors, connect, redact
 from ..errors import ClusterError
 from ..scene import load_scene
-from . import session as S
+from . import session
 from .scenestore import fetch_scene
 
 log = logging.getLogger("lightnet.service")
@@ -31,7 +31,7 @@ ORPHAN_GRACE_S = 10.0
 class Joined:
     """This worker's part in one session; subclasses add what they serve."""
 
-    def __init__(self, worker: "ServiceWorker", rec: S.SessionRecord):
+    def __init__(self, worker: "ServiceWorker", rec: session.SessionRecord):
         self.worker = worker
         self.rec = rec
         self.keys = rec.keys()
@@ -93,12 +93,12 @@ class ServiceWorker:
         self._orphaned: dict[str, float] = {}  # listed sessions without a record, since when
         self.stopped = threading.Event()
 
-    def join(self, rec: S.SessionRecord) -> Joined:
+    def join(self, rec: session.SessionRecord) -> Joined:
         raise NotImplementedError
 
     def alive(self, worker_id: str) -> bool:
         try:
-            return bool(self.r.exists(K.worker_alive("lightop", worker_id)) or self.r.exists(K.worker_alive("mux", worker_id)))
+            return bool(self.r.exists(worker_alive("lightop", worker_id)) or self.r.exists(worker_alive("mux", worker_id)))
         except ConnectionErrors:
             return True
 
@@ -126,7 +126,7 @@ class ServiceWorker:
             self._leave(sid)
         if self.announce:
             try:  # gone now, not in 3 s: coordinators must not wait for a renderer that left
-                self.r.delete(K.worker_alive(self.kind, self.id))
+                self.r.delete(worker_alive(self.kind, self.id))
             except (ConnectionErrors + (OSError,)):
                 pass
 
@@ -135,8 +135,8 @@ class ServiceWorker:
         joined = list(self.sessions)
         p = self.r.pipeline(transaction=False)
         if self.announce:
-            p.set(K.worker_alive(self.kind, self.id), "1", px=3000)
-        p.hgetall(K.SESSIONS)
+            p.set(worker_alive(self.kind, self.id), "1", px=3000)
+        p.hgetall(SESSIONS)
         for sid in joined:
             p.exists(self.sessions[sid].keys.record)
         got = p.execute()[1 if self.announce else 0:]
@@ -155,7 +155,7 @@ class ServiceWorker:
                 if sid in self._ignored:
                     continue
                 try:
-                    rec = S.read(self.r, sid)
+                    rec = session.read(self.r, sid)
                 except ClusterError as exc:
                     log.warning("%s %s: ignoring session: %s", self.kind, self.id, exc)
                     self._ignored.add(sid)
@@ -168,7 +168,7 @@ class ServiceWorker:
                     if time.monotonic() - first > ORPHAN_GRACE_S:
                         log.warning("%s %s: session %s lost its coordinator; removing its keys",
                                     self.kind, self.id, sid)
-                        S.end(self.r, sid)
+                        session.end(self.r, sid)
                         self._orphaned.pop(sid, None)
                     continue
                 self._orphaned.pop(sid, None)

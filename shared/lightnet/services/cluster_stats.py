@@ -11,12 +11,10 @@ import time
 
 import redis
 
-from ..distribution import keys as K
-from ..distribution.keys import GROUP, SessionKeys
+from ..distribution.keys import GROUP, SESSION_JOBS, SESSIONS, SessionKeys, worker_alive
 from ..distribution.placement import work_streams
 from ..errors import ClusterError
-from . import session as S
-from .jobs import SESSION_JOBS
+from . import session
 
 WORKER_KINDS = ("lightop", "mux", "renderer", "coordinator")
 STAT_FIELDS = ("requests", "bundles", "in_flight")
@@ -65,7 +63,7 @@ class ClusterSampler:
     def workers(self) -> dict[str, list[str]]:
         out = {}
         for kind in WORKER_KINDS:
-            prefix = K.worker_alive(kind, "")
+            prefix = worker_alive(kind, "")
             out[kind] = sorted(k.decode()[len(prefix):] for k in self.r.scan_iter(match=prefix + "*", count=1000))
         return out
 
@@ -89,9 +87,9 @@ class ClusterSampler:
         sessions = []
         jobs = {k.decode(): v.decode() for k, v in r.hgetall(SESSION_JOBS).items()}
         seen = set()
-        for sid in sorted(k.decode() for k in r.hkeys(K.SESSIONS)):
+        for sid in sorted(k.decode() for k in r.hkeys(SESSIONS)):
             try:
-                rec = S.read(r, sid)
+                rec = session.read(r, sid)
             except ClusterError:
                 continue
             if rec is None:

@@ -25,17 +25,17 @@ from typing import Callable
 import numpy as np
 import redis
 
-from ..distribution import keys as K
+from ..distribution.keys import SessionKeys, worker_alive
 from ..distribution.link import ConnectionErrors, connect, redact
 from ..distribution.options import ClusterOptions
 from ..errors import ClusterError
 from ..network.manifest import Manifest
-from ..render import Renderer, RenderResult, RenderSettings
+from ..render import Renderer, RenderResult, RenderSettings, make_tiles
 from ..render.renderer import TileResult
-from . import session as S
-from .renderer_worker import RendererWorker, encode_tile
+from . import session
+from .renderer_worker import RendererWorker
 from .scenestore import store_scene
-from .tile_results import BadTileResult, read_tile_result
+from .tile_wire import BadTileResult, decode_tile_result, tile_request
 
 log = logging.getLogger("lightnet.coordinator")
 PHASES = ("session setup", "scene parsing", "lighting setup", "renderer setup", "render frame")
@@ -137,18 +137,18 @@ class ClusterSession:
             self.r.ping()
         except ConnectionErrors as exc:
             raise ClusterError(f"cannot reach Redis at {redact(coord.url)}: {exc}") from None
-        self.sid = S.new_session_id(manifest.name)
+        self.sid = session.new_session_id(manifest.name)
         coord.last_session = self.sid
-        self.keys = S.SessionKeys(self.sid)
+        self.keys = SessionKeys(self.sid)
         digest = store_scene(self.r, scene_path)
-        rec = S.make_record(self.sid, manifest, digest, settings, self.options)
-        S.publish(self.r, rec, manifest, coord.session_ttl_ms)
+        rec = session.make_record(self.sid, manifest, digest, settings, self.options)
+        session.publish(self.r, rec, manifest, coord.session_ttl_ms)
         self.beat = _Heartbeat(self.r, self.keys.record, coord.session_ttl_ms)
         self.local: RendererWorker | None = None
         self.frames = 0
         self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
         self.report: dict = {"session": self.sid, "notices": [], "bad tile results": 0, "tiles redone": 0}
-        self._node_slots = S.node_slot_keys(manifest, self.options, self.keys)
+        self._node_slots = session.node_slot_keys(manifest, self.options, self.keys)
         self._unserved_since: dict[str, float] = {}
         self._noticed: dict[str, float] = {}
         self._status_at = 0.0
@@ -159,7 +159,7 @@ class ClusterSession:
     def wait_ready(self) -> dict[str, float]:
         """Sync point 1 (every replica set up), then sync point 2 (a renderer ready)."""
         t1 = time.perf_counter()
-        reports = self._wait_ready(S.cluster_slots(self.manifest, self.options), "lighting")
+        reports = self._wait_slots(session.cluster_slots(self.manifest, self.options))
         self.phases["scene parsing"] = max([v.get("scene_seconds", 0.0) for v in reports.values()] or [0.0])
         self.r.hset(self.keys.state, "lighting", "ready")
         self.phases["lighting setup"] = time.perf_counter() - t1
@@ -167,18 +167,18 @@ class ClusterSession:
         use_local = self.coord.local_renderer
         auto = use_local is None
         if auto:
-            use_local = not any(True for _ in self.r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000))
+            use_local = not self._renderer_services_alive()
         if use_local:
             self._start_local_renderer()
-            rreports = self._wait_ready(None, "renderer")
+            rreports = self._wait_renderers()
         else:
             # Renderer services were seen alive: wait for one as long as one stays alive (a large
             # scene's renderer setup outlasts any fixed grace, and rendering here too would set up
             # the network twice); if they all die first, render here.
-            rreports = self._wait_ready(None, "renderer", while_renderers_alive=auto)
+            rreports = self._wait_renderers(while_services_alive=auto)
             if rreports is None:
                 self._start_local_renderer()
-                rreports = self._wait_ready(None, "renderer")
+                rreports = self._wait_renderers()
         self.phases["renderer setup"] = time.perf_counter() - t2
         self.report.update(lighting=reports, renderers=rreports)
         return self.phases
@@ -192,7 +192,7 @@ class ClusterSession:
         if self.local is not None:
             self.local.stop()
         try:
-            S.end(self.r, self.sid)
+            session.end(self.r, self.sid)
         except redis.RedisError:
             pass
 
@@ -202,56 +202,65 @@ class ClusterSession:
                                     poll=0.02, announce=False)
         threading.Thread(target=self.local.run, name="local-renderer", daemon=True).start()
 
-    def _wait_ready(self, slots: list[str] | None, what: str, timeout: float | None = None,
-                    while_renderers_alive: bool = False) -> dict | None:
-        """The setup reports of ``slots`` (or of a renderer, for None) once all are in; with
-        ``while_renderers_alive``, None as soon as no renderer service is alive."""
-        keys = self.keys
-        timeout = self.options.ready_timeout if timeout is None else timeout
-        start = time.monotonic()
-        deadline = start + timeout
-        next_worker_check = start
-        while True:
-            self.beat.check()
-            if while_renderers_alive and time.monotonic() >= next_worker_check:
-                next_worker_check = time.monotonic() + 0.5
-                if not any(True for _ in self.r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000)):
-                    return None
-            if slots and time.monotonic() >= next_worker_check:
+    def _wait_slots(self, slots: list[str]) -> dict:
+        """Sync point 1: the setup reports of every cluster slot in ``slots``, once all are in."""
+        start = next_worker_check = time.monotonic()
+        for ready in self._setup_reports("lighting", lambda k: k in slots):
+            missing = [s for s in slots if s not in ready]
+            if not missing:
+                return {s: ready[s] for s in slots}
+            if time.monotonic() >= next_worker_check:
                 # With no lightop worker connected at all, waiting the full setup timeout helps nobody.
                 next_worker_check = time.monotonic() + 0.5
                 if self._lightop_workers() == 0 and time.monotonic() - start > self.options.no_worker_timeout:
                     raise ClusterError(f"no lightop worker is connected to {redact(self.coord.url)} (waited "
                                        f"{self.options.no_worker_timeout:.0f}s); start `lightnet serve lightop` "
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
-            if slots:
-                self._watch_workers()
+            self._watch_workers()
+            self._check_ready_deadline(start, "lighting", missing)
+
+    def _wait_renderers(self, while_services_alive: bool = False) -> dict | None:
+        """Sync point 2: the setup reports of the renderers ready, once there is one; with
+        ``while_services_alive``, None as soon as no renderer service is alive."""
+        start = next_alive_check = time.monotonic()
+        for ready in self._setup_reports("renderer", lambda k: k.startswith("renderer:")):
+            if ready:
+                return ready
+            if while_services_alive and time.monotonic() >= next_alive_check:
+                next_alive_check = time.monotonic() + 0.5
+                if not self._renderer_services_alive():
+                    return None
+            self._check_ready_deadline(start, "renderer", ["a renderer (start `lightnet serve renderer`)"])
+
+    def _setup_reports(self, what: str, wanted: Callable[[str], bool]):
+        """Every 10 ms, the setup reports in the ready hash whose field ``wanted`` accepts; raises
+        ClusterError when the session is lost or one of them says its setup failed."""
+        while True:
+            self.beat.check()
             try:
-                ready = {k.decode(): S.read_ready(k.decode(), v) for k, v in self.r.hgetall(keys.ready).items()}
-                for k, why in ready.items():
-                    if isinstance(why, str) and k not in self._bad_reports:
-                        self._bad_reports.add(k)
-                        log.warning("ignoring setup report %s: %s", k, why)
-                ready = {k: v for k, v in ready.items() if isinstance(v, dict)}
+                raw = self.r.hgetall(self.keys.ready)
+                ready = {k.decode(): session.read_ready(k.decode(), v) for k, v in raw.items()}
             except ConnectionErrors:
                 ready = {}
-            errors = {k: v["error"] for k, v in ready.items() if "error" in v
-                      and (slots is None and k.startswith("renderer:") or slots is not None and k in slots)}
+            for k, why in ready.items():
+                if isinstance(why, str) and k not in self._bad_reports:
+                    self._bad_reports.add(k)
+                    log.warning("ignoring setup report %s: %s", k, why)
+            ready = {k: v for k, v in ready.items() if isinstance(v, dict) and wanted(k)}
+            errors = {k: v["error"] for k, v in ready.items() if "error" in v}
             if errors:
                 raise ClusterError(f"{what} setup failed: " + "; ".join(f"{k}: {e}" for k, e in errors.items()))
-            if slots is None:
-                got = {k: v for k, v in ready.items() if k.startswith("renderer:")}
-                if got:
-                    return got
-                missing = ["a renderer (start `lightnet serve renderer`)"]
-            else:
-                missing = [s for s in slots if s not in ready]
-                if not missing:
-                    return {s: ready[s] for s in slots}
-            if time.monotonic() > deadline:
-                raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: "
-                                   f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
+            yield ready
             time.sleep(0.01)
+
+    def _check_ready_deadline(self, start: float, what: str, missing: list[str]) -> None:
+        timeout = self.options.ready_timeout
+        if time.monotonic() > start + timeout:
+            raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: "
+                               f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
+
+    def _renderer_services_alive(self) -> bool:
+        return any(True for _ in self.r.scan_iter(match=worker_alive("renderer", "*"), count=1000))
 
     def _say(self, msg: str) -> None:
         self.report["notices"].append(msg)
@@ -270,8 +279,7 @@ class ClusterSession:
         self._next_watch = now + 0.5
         try:
             unserved = [n for n, ks in self._node_slots.items() if not self.r.exists(*ks)]
-            if self._watch_renderers and self.local is None and not any(
-                    True for _ in self.r.scan_iter(match=K.worker_alive("renderer", "*"), count=1000)):
+            if self._watch_renderers and self.local is None and not self._renderer_services_alive():
                 unserved.append(RENDERERS)
         except ConnectionErrors:
             return  # the heartbeat reports Redis trouble
@@ -314,7 +322,7 @@ class ClusterSession:
 
     def _lightop_workers(self) -> int:
         try:
-            return sum(1 for _ in self.r.scan_iter(match=K.worker_alive("lightop", "*"), count=1000))
+            return sum(1 for _ in self.r.scan_iter(match=worker_alive("lightop", "*"), count=1000))
         except ConnectionErrors:
             return 1  # Redis trouble is reported by the heartbeat, not as "no workers"
 
@@ -326,10 +334,10 @@ class ClusterSession:
         self.frames += 1
         r, o, keys, scene, settings = self.r, self.options, self.keys, self.scene, self.settings
         cam = scene.camera
-        tiles = [t for t in Renderer(scene, None, settings).tiles() if only is None or t.index in only]
+        tiles = [t for t in make_tiles(cam.width, cam.height, settings.tile_size) if only is None or t.index in only]
         p = r.pipeline(transaction=False)
         for t in tiles:
-            p.xadd(keys.tiles, {b"t": encode_tile(frame, t)})
+            p.xadd(keys.tiles, tile_request(frame, t))
         p.execute()
         image = np.zeros((cam.height, cam.width, 3))
         aovs: dict[str, np.ndarray] = {}
@@ -353,8 +361,8 @@ class ClusterSession:
                 for eid, fields in entries:
                     last = eid
                     try:
-                        res = read_tile_result(fields.get(b"b"), frame, by_index, self.manifest.name, aov_names,
-                                               o.max_bytes)
+                        res = decode_tile_result(fields.get(b"b"), frame, by_index, self.manifest.name, aov_names,
+                                                 o.max_bytes)
                     except BadTileResult as exc:
                         self._bad_tile_result(eid, fields, exc, frame, done, redone, by_index)
                         continue
@@ -406,7 +414,7 @@ class ClusterSession:
             p = self.r.pipeline(transaction=False)
             p.xadd(keys.dead, entry, maxlen=1000, approximate=True)
             if again:
-                p.xadd(keys.tiles, {b"t": encode_tile(frame, tiles[i])})
+                p.xadd(keys.tiles, tile_request(frame, tiles[i]))
             p.execute()
         except redis.RedisError as err:
             log.warning("cannot dead-letter tile result %s: %s", eid, err)

@@ -1,7 +1,7 @@
 """A job's image: finished tiles kept in Redis while it renders, an EXR in the data directory after.
 
-Tiles are stored in the wire format (``codec``), so a tile read back is size- and dtype-checked like
-any message. The partial image is the stored tiles placed on black.
+Tiles are stored in the wire format (``tile_wire``), so a tile read back is size- and dtype-checked
+like any message. The partial image is the stored tiles placed on black.
 """
 
 from __future__ import annotations
@@ -13,23 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..distribution.codec import Header, decode, encode
-from ..errors import CodecError
 from ..io import read_exr, write_exr
 from ..io.png import to_srgb8
-from ..render.renderer import TileResult
-
-MAX_TILE_BYTES = 64 << 20
-
-
-def encode_tile(res: TileResult, network: str) -> bytes:
-    t = res.tile
-    # float32, as the EXR they end in: half the Redis memory of a job's finished tiles
-    arrays = {"rgb": np.asarray(res.rgb, dtype=np.float32),
-              **{f"aov:{k}": np.asarray(v, dtype=np.float32) for k, v in res.aovs.items()}}
-    meta = {"index": t.index, "x0": t.x0, "y0": t.y0, "x1": t.x1, "y1": t.y1, "camera_rays": res.camera_rays,
-            "requests": res.requests}
-    return encode(Header("data", network, "renderer", f"tile:{t.index}"), arrays, meta)
+from .tile_wire import AOV, decode_stored_tile
 
 
 def assemble(blobs: dict[int, bytes], width: int, height: int, layers: list[str]) -> tuple[np.ndarray, dict]:
@@ -37,19 +23,15 @@ def assemble(blobs: dict[int, bytes], width: int, height: int, layers: list[str]
     image = np.zeros((height, width, 3))
     aovs = {n: np.zeros((height, width, 3)) for n in layers}
     for blob in blobs.values():
-        try:
-            msg = decode(blob, MAX_TILE_BYTES)
-            m = msg.meta
-            x0, y0, x1, y1 = (int(m[k]) for k in ("x0", "y0", "x1", "y1"))
-            if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
-                continue
-            image[y0:y1, x0:x1] = msg.arrays["rgb"]
-            for n in layers:
-                a = msg.arrays.get(f"aov:{n}")
-                if a is not None:
-                    aovs[n][y0:y1, x0:x1] = a
-        except (CodecError, KeyError, ValueError, TypeError):
+        stored = decode_stored_tile(blob, width, height)
+        if stored is None:
             continue  # only this coordinator writes tiles; a damaged one stays black
+        t, arrays = stored
+        image[t.y0:t.y1, t.x0:t.x1] = arrays["rgb"]
+        for n in layers:
+            a = arrays.get(AOV + n)
+            if a is not None:
+                aovs[n][t.y0:t.y1, t.x0:t.x1] = a
     return image, aovs
 
 

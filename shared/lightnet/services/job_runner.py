@@ -21,16 +21,17 @@ from pathlib import Path
 
 import redis
 
-from ..distribution import keys as K
+from ..distribution import keys
 from ..distribution.link import ConnectionErrors, connect, password_from_env, without_password
 from ..distribution.options import ClusterOptions
 from ..errors import ClusterError, LightnetError
-from ..render import Renderer, RenderSettings
+from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
-from . import job_images as IMG
 from .coordinator import Coordinator
-from .jobs import SESSION_JOBS, JobKeys, JobStore, end_session
+from .job_images import assemble, write_final
+from .jobs import JobStore, end_session
 from .scenestore import fetch_scene
+from .tile_wire import encode_stored_tile
 
 log = logging.getLogger("lightnet.jobs")
 GC_PERIOD_S = 600.0  # how often finished jobs' images are looked at for removal
@@ -94,7 +95,7 @@ class JobRunner:
         for t in self._threads:
             t.join(timeout=timeout)
         try:
-            self.r.delete(K.worker_alive("coordinator", self.id))
+            self.r.delete(keys.worker_alive("coordinator", self.id))
         except (ConnectionErrors + (redis.RedisError,)):
             pass
 
@@ -105,13 +106,13 @@ class JobRunner:
         next_recover, next_gc = 0.0, time.monotonic() + 60
         while not self._stop.wait(period):
             try:
-                self.r.set(K.worker_alive("coordinator", self.id), "1", px=3000)
+                self.r.set(keys.worker_alive("coordinator", self.id), "1", px=3000)
                 with self._lock:
                     active = list(self.active.values())
                 for a in active:
                     if not self.store.renew(a.job, self.id, self.lease_ms):
                         self._abort(a, lost=True, reason="lost the job's lease")
-                    elif self.r.hget(JobKeys(a.job).record, "state") in (b"cancelled", None):
+                    elif self.r.hget(keys.JobKeys(a.job).record, "state") in (b"cancelled", None):
                         self._abort(a, cancelled=True, reason="cancelled")
                 if time.monotonic() >= next_recover:
                     next_recover = time.monotonic() + self.lease_ms / 2000
@@ -130,7 +131,7 @@ class JobRunner:
         folder younger than ``min_age_s`` stays (another coordinator may be writing or reading it)."""
         gone = self._collect(self.data_dir / "jobs", min_age_s, lambda name: self.store.exists(name))
         gone += self._collect(self.data_dir / "scenes", min_age_s,
-                              lambda name: bool(self.r.exists(K.scene(name))))
+                              lambda name: bool(self.r.exists(keys.scene(name))))
         return gone
 
     @staticmethod
@@ -210,7 +211,7 @@ class JobRunner:
         manifest = spec.parsed_manifest()
         settings = RenderSettings(spp=spec.spp, seed=spec.seed, tile_size=spec.tile_size,
                                   threads=self.render_threads, aovs=spec.aovs)
-        tiles = Renderer(scene, None, settings).tiles()
+        tiles = make_tiles(scene.camera.width, scene.camera.height, settings.tile_size)
         done = st.tile_indices(jid)
         todo = {t.index for t in tiles} - done
         attempts = json.loads(h.get("attempts") or "[]")
@@ -229,7 +230,7 @@ class JobRunner:
                 a.session = s
                 if a.cancelled or a.lost:
                     s.abort("cancelled" if a.cancelled else "lost the job's lease")
-            self.r.hset(SESSION_JOBS, s.sid, jid)
+            self.r.hset(keys.SESSION_JOBS, s.sid, jid)
             st.update(jid, session=s.sid)
             self._phase(jid, phases, "session setup", s.phases["session setup"])
             s.wait_ready()
@@ -242,7 +243,7 @@ class JobRunner:
 
             def stored(res, n, total):
                 t = res.tile
-                got = st.store_tile(jid, me, t.index, IMG.encode_tile(res, network),
+                got = st.store_tile(jid, me, t.index, encode_stored_tile(res, network),
                                     {"index": t.index, "x0": t.x0, "y0": t.y0, "x1": t.x1, "y1": t.y1,
                                      "total": len(tiles), "seconds": round(res.seconds, 6), "coordinator": me})
                 if got < 0:
@@ -260,15 +261,15 @@ class JobRunner:
             return
         finally:
             s.close()
-            self.r.hdel(SESSION_JOBS, s.sid)
+            self.r.hdel(keys.SESSION_JOBS, s.sid)
         layers = [n["name"] for n in spec.nodes] if spec.aovs else []
         blobs = st.tiles(jid)
         missing = sorted({t.index for t in tiles} - set(blobs))
         if missing:  # never a finished image with black holes
             self._fail(a, f"tiles {missing[:10]} missing from the stored tiles after the frame")
             return
-        image, aovs = IMG.assemble(blobs, scene.camera.width, scene.camera.height, layers)
-        IMG.write_final(self.data_dir, jid, image, aovs)
+        image, aovs = assemble(blobs, scene.camera.width, scene.camera.height, layers)
+        write_final(self.data_dir, jid, image, aovs)
         if st.set_state(jid, "done", owner=me, finished=repr(time.time()), phases=phases, requests=requests) == 1:
             st.finished(jid)
             if self.on_done:
@@ -297,7 +298,7 @@ class JobRunner:
         t_end, deadline = time.time(), time.monotonic() + 0.5
         while True:
             try:
-                raw = self.r.hgetall(K.SessionKeys(sid).stats)
+                raw = self.r.hgetall(keys.SessionKeys(sid).stats)
             except (ConnectionErrors + (redis.RedisError,)):
                 return out
             fresh = {k.decode() for k, v in raw.items() if _at(v) >= t_end}

@@ -21,17 +21,12 @@ from dataclasses import asdict, dataclass, field
 
 import redis
 
-from ..distribution.keys import ROOT
+from ..distribution import keys
+from ..distribution.keys import JobKeys
 from ..errors import LightnetError
 from ..network.manifest import Manifest, parse_manifest
-from . import session as S
+from . import session
 from .limits import LimitError, Limits
-
-QUEUE = f"{ROOT}:jobs:queue"          # zset: job id -> score (priority, then arrival)
-INDEX = f"{ROOT}:jobs:index"          # zset: job id -> created (listing, newest first)
-RUNNING = f"{ROOT}:jobs:running"      # set: jobs some coordinator drives (or drove, if it died)
-SEQ = f"{ROOT}:jobs:seq"              # counter: arrival order
-SESSION_JOBS = f"{ROOT}:jobs:sessions"  # hash: cluster session id -> job id
 
 STATES = ("queued", "setup", "rendering", "done", "failed", "cancelled")
 ACTIVE = ("queued", "setup", "rendering")
@@ -40,15 +35,6 @@ KEEP_S = 7 * 24 * 3600        # finished jobs stay listed this long
 KEEP_CANCELLED_S = 24 * 3600
 MAX_EVENTS = 50000
 PRIORITY_RANGE = (-100, 100)
-
-
-class JobKeys:
-    def __init__(self, job_id: str):
-        self.id = job_id
-        self.record = f"{ROOT}:job:{job_id}"
-        self.tiles = self.record + ":tiles"
-        self.events = self.record + ":events"
-        self.lease = self.record + ":lease"
 
 
 @dataclass
@@ -177,13 +163,13 @@ class JobStore:
         lo, hi = PRIORITY_RANGE
         if not lo <= spec.priority <= hi:
             raise LightnetError(f"priority: must be between {lo} and {hi}, got {spec.priority}")
-        queued = self.r.zcard(QUEUE)
+        queued = self.r.zcard(keys.JOBS_QUEUE)
         if queued >= limits.max_queued_jobs:
             raise LimitError("max_queued_jobs", "queue",
                              f"queue: {queued} jobs are queued, the limit max_queued_jobs = {limits.max_queued_jobs}")
         jid = new_job_id()
         k = JobKeys(jid)
-        seq = self.r.incr(SEQ)
+        seq = self.r.incr(keys.JOBS_SEQ)
         score = -spec.priority * 2.0 ** 40 + seq  # exact in a double: |priority| <= 100, seq < 2^40
         now = time.time()
         p = self.r.pipeline(transaction=True)
@@ -192,8 +178,8 @@ class JobStore:
                                   "phases": "{}", "requests": "{}", "attempts": "[]", "session": ""})
         p.xadd(k.events, {"e": "state", "d": json.dumps({"state": "queued", "tiles_done": 0, "tiles_total": 0,
                                                          "at": now})}, maxlen=MAX_EVENTS, approximate=True)
-        p.zadd(INDEX, {jid: now})
-        p.zadd(QUEUE, {jid: score})
+        p.zadd(keys.JOBS_INDEX, {jid: now})
+        p.zadd(keys.JOBS_QUEUE, {jid: score})
         p.execute()
         return jid
 
@@ -240,7 +226,7 @@ class JobStore:
         """Newest first; jobs whose record expired drop out of the index here."""
         out, gone, start = [], [], 0
         while len(out) < limit:
-            ids = [i.decode() for i in self.r.zrevrange(INDEX, start, start + 199)]
+            ids = [i.decode() for i in self.r.zrevrange(keys.JOBS_INDEX, start, start + 199)]
             if not ids:
                 break
             start += len(ids)
@@ -253,13 +239,13 @@ class JobStore:
                     if len(out) >= limit:
                         break
         if gone:
-            self.r.zrem(INDEX, *gone)
+            self.r.zrem(keys.JOBS_INDEX, *gone)
         return out
 
     def counts(self) -> dict[str, int]:
         """Jobs by state (over the listed jobs)."""
         c = {s: 0 for s in STATES}
-        ids = [i.decode() for i in self.r.zrange(INDEX, 0, -1)]
+        ids = [i.decode() for i in self.r.zrange(keys.JOBS_INDEX, 0, -1)]
         p = self.r.pipeline(transaction=False)
         for jid in ids:
             p.hget(JobKeys(jid).record, "state")
@@ -272,7 +258,7 @@ class JobStore:
 
     def claim(self, owner: str, lease_ms: int) -> str | None:
         """Take the first queued job (highest priority, then oldest) and its lease."""
-        jid = self._claim(keys=[QUEUE, RUNNING], args=[owner, lease_ms, f"{ROOT}:job:"])
+        jid = self._claim(keys=[keys.JOBS_QUEUE, keys.JOBS_RUNNING], args=[owner, lease_ms, keys.JOB_PREFIX])
         return jid.decode() if jid else None
 
     def renew(self, jid: str, owner: str, lease_ms: int) -> bool:
@@ -282,7 +268,7 @@ class JobStore:
         """Let go of a job ``owner`` no longer drives: its lease if still ``owner``'s, its place in
         the running set only if it has ended (an active one is queued again by ``recover``)."""
         k = JobKeys(jid)
-        self._release(keys=[k.lease, RUNNING, k.record], args=[owner, jid])
+        self._release(keys=[k.lease, keys.JOBS_RUNNING, k.record], args=[owner, jid])
 
     def hand_back(self, jid: str, owner: str) -> bool:
         """Shutting down: put a job ``owner`` drives back in the queue at its old place, so another
@@ -291,7 +277,7 @@ class JobStore:
         k = JobKeys(jid)
         if self.r.get(k.lease) == owner.encode():
             self.r.delete(k.lease)
-        if self._recover(keys=[RUNNING, QUEUE, k.lease, k.record], args=[jid]):
+        if self._recover(keys=[keys.JOBS_RUNNING, keys.JOBS_QUEUE, k.lease, k.record], args=[jid]):
             self.event(jid, "state", {"state": "queued", "reason": "its coordinator shut down; queued again",
                                       "at": time.time()})
             return True
@@ -300,10 +286,10 @@ class JobStore:
     def recover(self) -> list[str]:
         """Re-queue running jobs whose lease expired (their coordinator died)."""
         back = []
-        for raw_id in self.r.smembers(RUNNING):
+        for raw_id in self.r.smembers(keys.JOBS_RUNNING):
             jid = raw_id.decode()
             k = JobKeys(jid)
-            if self._recover(keys=[RUNNING, QUEUE, k.lease, k.record], args=[jid]):
+            if self._recover(keys=[keys.JOBS_RUNNING, keys.JOBS_QUEUE, k.lease, k.record], args=[jid]):
                 back.append(jid)
                 self.event(jid, "state", {"state": "queued", "reason": "its coordinator stopped renewing the "
                                           "lease; queued again", "at": time.time()})
@@ -339,7 +325,7 @@ class JobStore:
         k = JobKeys(jid)
         p = self.r.pipeline(transaction=False)
         p.delete(k.tiles, k.lease)
-        p.srem(RUNNING, jid)
+        p.srem(keys.JOBS_RUNNING, jid)
         p.expire(k.record, keep_s)
         p.expire(k.events, keep_s)
         p.execute()
@@ -374,7 +360,7 @@ class JobStore:
         k = JobKeys(jid)
         if self.set_state(jid, "cancelled", reason=reason, finished=repr(time.time())) != 1:
             return False
-        self.r.zrem(QUEUE, jid)
+        self.r.zrem(keys.JOBS_QUEUE, jid)
         sid = self.r.hget(k.record, "session")
         if sid:
             end_session(self.r, sid.decode())
@@ -384,5 +370,5 @@ class JobStore:
 
 def end_session(r: redis.Redis, sid: str) -> None:
     """End a job's cluster session (idempotent): workers leave it, its keys go."""
-    r.hdel(SESSION_JOBS, sid)
-    S.end(r, sid)
+    r.hdel(keys.SESSION_JOBS, sid)
+    session.end(r, sid)

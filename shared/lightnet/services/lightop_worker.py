@@ -12,6 +12,7 @@ import json
 import logging
 import threading
 import time
+from typing import Callable, NamedTuple
 
 from ..distribution import slots
 from ..distribution.fanout import run_setup
@@ -20,8 +21,9 @@ from ..distribution.host import OpHost
 from ..distribution.placement import ClusterPlacement
 from ..distribution.slots import SlotWatch
 from ..errors import ClusterError
-from . import session as S
+from ..lighting.facade import LightOp
 from .base import Joined, ServiceWorker
+from .session import ready_report
 
 log = logging.getLogger("lightnet.lightop")
 
@@ -33,6 +35,16 @@ class _Slot:
         self.network = None
         self.thread: threading.Thread | None = None
         self.lost = False
+
+
+class _Served(NamedTuple):
+    """What a slot's OpHost serves: the op, the streams it reads and reclaims, its pool, setup counts."""
+
+    op: LightOp
+    streams: Callable[[], list[str]]
+    reclaim: Callable[[], list[str]]
+    threads: int
+    setup: dict
 
 
 class LightOpSession(Joined):
@@ -107,63 +119,65 @@ class LightOpSession(Joined):
             log.exception("slot %s: setup failed", s.key)
             try:
                 live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, f"{s.node}:{s.index}",
-                          S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
+                          ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
             except Exception:
                 pass
 
     def _start(self, s: _Slot) -> None:
         t0 = time.perf_counter()
-        r, k, o = self.worker.r, self.keys, self.options
-        spec = self.manifest.nodes[s.node]
-        scene = self.scene()
         mux = s.index == "mux"
-        placement = ClusterPlacement(scene, self.manifest, k, self.channel(), o,
+        placement = ClusterPlacement(self.scene(), self.manifest, self.keys, self.channel(), self.options,
                                      hosted=set() if mux else {s.node}, roots=[s.node], embedded_mux=mux)
         t1 = time.perf_counter()
-        setup = {"tasks": 0, "ran": 0}
-        if mux:
-            op = placement.proxy(spec)
-            streams = [k.mux_in(s.node)]
-            own = lambda: streams  # noqa: E731
-            threads = o.window * spec.replicas
-            reclaim = own
-        else:
-            net = s.network = placement.build(seed=self.settings.seed)
-            for name in self.manifest.order():
-                if name != s.node and not self.stop.is_set():
-                    net.nodes[name].setup()
-            op = net.nodes[s.node]
-            setup = run_setup(op, r, k, self.rec.network, s.node, self.worker.id, self.worker.alive,
-                              o.setup_max_bytes, stop=self.stop)
-            watch = SlotWatch(r, [k.slot(s.node, i) for i in range(spec.replicas)])
-            mine, shared = k.replica(s.node, s.index), k.shared(s.node)
-            siblings = [k.replica(s.node, i) for i in range(spec.replicas)]
-
-            adopted: set[str] = set()
-
-            def own(watch=watch, mine=mine, shared=shared, siblings=siblings, me=s.index):
-                # A sibling whose holder is gone leaves undelivered bundles: adopt its stream.
-                held = watch.held()
-                orphans = [st for i, st in enumerate(siblings) if i != me and not held[i]]
-                if set(orphans) - adopted:
-                    log.info("adopting orphaned streams %s", sorted(set(orphans) - adopted))
-                adopted.clear()
-                adopted.update(orphans)
-                return [mine, shared] + orphans
-            reclaim = lambda: siblings + [shared]  # noqa: E731
-            threads = spec.threads
+        served = self._mux_slot(s, placement) if mux else self._replica_slot(s, placement)
         if self.stop.is_set() or s.lost:
             return
-        s.host = OpHost(r, k, self.rec.network, s.node, op, self.worker.id, own, reclaim, threads=threads,
-                        idle_ms=o.idle_ms, max_deliveries=o.max_deliveries, max_bytes=o.max_bytes,
-                        preferred=o.preferred).start()
+        r, k, options = self.worker.r, self.keys, self.options
+        s.host = OpHost(r, k, self.rec.network, s.node, served.op, self.worker.id, served.streams, served.reclaim,
+                        threads=served.threads, idle_ms=options.idle_ms, max_deliveries=options.max_deliveries,
+                        max_bytes=options.max_bytes, preferred=options.preferred).start()
         if self.stop.is_set():  # the session ended while we set up: leave() may have missed this host
             s.host.stop()
             return
         report = {"worker": self.worker.id, "scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
-                  "setup_seconds": time.perf_counter() - t1, **setup}
-        live_call(r, k.record, "hset", k.ready, f"{s.node}:{s.index}", S.ready_report(report))
+                  "setup_seconds": time.perf_counter() - t1, **served.setup}
+        live_call(r, k.record, "hset", k.ready, f"{s.node}:{s.index}", ready_report(report))
         log.info("serving %s (%s)", s.key, report)
+
+    def _mux_slot(self, s: _Slot, placement: ClusterPlacement) -> _Served:
+        """A mux service: the node's Mux, fed by the node's mux stream."""
+        spec = self.manifest.nodes[s.node]
+        streams = [self.keys.mux_in(s.node)]
+        return _Served(placement.proxy(spec), lambda: streams, lambda: streams, self.options.window * spec.replicas,
+                       {"tasks": 0, "ran": 0})
+
+    def _replica_slot(self, s: _Slot, placement: ClusterPlacement) -> _Served:
+        """A replica: the real op, set up with its siblings, fed by its own stream, the node's shared
+        stream and the streams of siblings whose holder is gone."""
+        r, k = self.worker.r, self.keys
+        spec = self.manifest.nodes[s.node]
+        net = s.network = placement.build(seed=self.settings.seed)
+        for name in self.manifest.order():
+            if name != s.node and not self.stop.is_set():
+                net.nodes[name].setup()
+        op = net.nodes[s.node]
+        setup = run_setup(op, r, k, self.rec.network, s.node, self.worker.id, self.worker.alive,
+                          self.options.setup_max_bytes, stop=self.stop)
+        watch = SlotWatch(r, [k.slot(s.node, i) for i in range(spec.replicas)])
+        mine, shared = k.replica(s.node, s.index), k.shared(s.node)
+        siblings = [k.replica(s.node, i) for i in range(spec.replicas)]
+        adopted: set[str] = set()
+
+        def streams() -> list[str]:
+            # A sibling whose holder is gone leaves undelivered bundles: adopt its stream.
+            held = watch.held()
+            orphans = [st for i, st in enumerate(siblings) if i != s.index and not held[i]]
+            if set(orphans) - adopted:
+                log.info("adopting orphaned streams %s", sorted(set(orphans) - adopted))
+            adopted.clear()
+            adopted.update(orphans)
+            return [mine, shared] + orphans
+        return _Served(op, streams, lambda: siblings + [shared], spec.threads, setup)
 
     def leave(self) -> None:
         self.stop.set()
@@ -192,9 +206,6 @@ class LightOpWorker(ServiceWorker):
 
     def join(self, rec) -> LightOpSession:
         return LightOpSession(self, rec)
-
-    def hosts(self) -> list[OpHost]:
-        return [s.host for j in self.sessions.values() for s in j.slots.values() if s.host]
 
 
 class MuxWorker(LightOpWorker):

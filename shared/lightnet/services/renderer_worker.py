@@ -10,47 +10,19 @@ import logging
 import threading
 import time
 
-import msgpack
-import numpy as np
-
-from ..distribution.codec import Header, encode
-from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.guard import live_call
 from ..distribution.overlap import Gate
 from ..distribution.placement import ClusterPlacement
-from ..distribution.worker import Delivery, PermanentError, StreamWorker
+from ..distribution.worker import Delivery, StreamWorker
 from ..errors import ClusterError
-from ..render import Renderer, Tile
-from . import session as S
+from ..render import Renderer
 from .base import Joined, ServiceWorker
+from .session import ready_report
+from .tile_wire import decode_tile_request, encode_tile_result
 
 log = logging.getLogger("lightnet.renderer")
 
 OVERLAP = 2   # tiles in progress per renderer thread when the network has remote nodes
-
-
-def encode_tile(frame: int, tile: Tile) -> bytes:
-    return sign(msgpack.packb([frame, tile.index, tile.x0, tile.y0, tile.x1, tile.y1]))
-
-
-def decode_tile(raw, width: int, height: int) -> tuple[int, Tile]:
-    """A (frame, tile) from the stream, checked against the camera."""
-    if not isinstance(raw, bytes) or len(raw) > 320:
-        raise PermanentError("tile: expected a short msgpack array")
-    try:
-        raw = bytes(verify(raw, "tile"))
-    except IntegrityError as exc:
-        raise PermanentError(str(exc)) from None
-    try:
-        v = msgpack.unpackb(raw, max_array_len=8, max_map_len=0, max_str_len=0, max_bin_len=0)
-    except Exception as exc:
-        raise PermanentError(f"tile: not msgpack ({exc})") from None
-    if not (isinstance(v, list) and len(v) == 6 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
-        raise PermanentError("tile: expected [frame, index, x0, y0, x1, y1] integers")
-    frame, i, x0, y0, x1, y1 = v
-    if not (frame >= 0 and i >= 0 and 0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
-        raise PermanentError(f"tile: {v} outside the {width}x{height} image")
-    return frame, Tile(i, x0, y0, x1, y1)
 
 
 class RendererSession(Joined):
@@ -90,26 +62,22 @@ class RendererSession(Joined):
                 idle_ms=self.options.idle_ms, max_deliveries=self.options.max_deliveries, name="renderer",
                 session_key=k.record).start()
             live_call(r, k.record, "hset", k.ready, f"renderer:{self.worker.id}",
-                   S.ready_report({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
+                   ready_report({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
                                "setup_seconds": time.perf_counter() - t0, "threads": threads}))
         except Exception as exc:
             log.exception("renderer setup failed")
             try:
                 live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, f"renderer:{self.worker.id}",
-                                   S.ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
+                                   ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
             except Exception:
                 pass
 
     def _tile(self, d: Delivery):
         cam = self.renderer.scene.camera
-        frame, tile = decode_tile(d.fields.get(b"t"), cam.width, cam.height)
+        frame, tile = decode_tile_request(d.fields, cam.width, cam.height)
         with self.gate.hold():
             res = self.renderer.render_tile(tile)
-        arrays = {"rgb": res.rgb, **{f"aov:{name}": np.asarray(v) for name, v in res.aovs.items()}}
-        meta = {"frame": frame, "index": tile.index, "camera_rays": res.camera_rays, "requests": res.requests,
-                "seconds": res.seconds, "worker": self.worker.id}
-        return self.keys.tile_results, encode(Header("data", self.rec.network, "renderer", f"tile:{tile.index}"),
-                                               arrays, meta)
+        return self.keys.tile_results, encode_tile_result(res, frame, self.rec.network, self.worker.id)
 
     def leave(self) -> None:
         self.stop.set()

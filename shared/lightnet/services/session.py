@@ -13,8 +13,7 @@ from dataclasses import asdict, dataclass
 
 import redis
 
-from ..distribution import keys as K
-from ..distribution.keys import GROUP, SessionKeys
+from ..distribution.keys import GROUP, SESSIONS, SessionKeys
 from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.link import ensure_group
 from ..distribution.options import ClusterOptions
@@ -94,7 +93,7 @@ def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int)
     ensure_group(r, keys.tiles, GROUP)
     ensure_group(r, keys.tile_results, "coordinator")  # exists before renderers reply (NOMKSTREAM)
     r.set(keys.record, sign(json.dumps(asdict(rec)).encode()), px=ttl_ms)
-    r.hset(K.SESSIONS, rec.session, rec.network)
+    r.hset(SESSIONS, rec.session, rec.network)
 
 
 def read(r: redis.Redis, session: str) -> SessionRecord | None:
@@ -151,7 +150,7 @@ def make_record(session: str, manifest: Manifest, scene_digest: str, settings: R
 def end(r: redis.Redis, session: str, keep_dead_s: int = 24 * 3600) -> None:
     """Remove a session's keys; its dead-letter stream stays a day for inspection."""
     keys = SessionKeys(session)
-    r.hdel(K.SESSIONS, session)
+    r.hdel(SESSIONS, session)
     batch = []
     for k in r.scan_iter(match=keys.prefix + "*", count=500):
         if k.decode() == keys.dead:
