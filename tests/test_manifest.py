@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-from conftest import NETWORKS
+from conftest import EXAMPLES, NETWORKS
 from lightnet.errors import ValidationError
 from lightnet.lighting.bundle import RequestBundle
+from lightnet.lighting.facade import NodeContext
+from lightnet.lighting.registry import get_op
 from lightnet.network import build_network, load_manifest, parse_manifest
 
 
@@ -35,7 +40,38 @@ def test_bad_param_type_and_range():
     p = problems({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": "four"}}}})
     assert p == ["nodes.a.params.samples: expected int, got str 'four'"]
     p = problems({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": 0}}}})
-    assert p == ["nodes.a.params.samples: must be between 1 and 4096"]
+    assert p == ["nodes.a.params.samples: must be >= 1 and <= 4096, got 0"]
+
+
+def test_defaults_filled_once_and_null_means_default(cornell_scene):
+    m = parse_manifest({"output": "a", "nodes": {"a": {"op": "photonmap", "params": {"k": 50, "cone_k": 2}}}})
+    p = m.nodes["a"].params
+    assert p["k"] == 50 and p["map"] == "global" and p["photons"] == 200_000
+    assert isinstance(p["cone_k"], float)      # an int written for a float param is a float
+    m = parse_manifest({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": None}}}})
+    assert m.nodes["a"].params == {"samples": 1}
+    # An op built directly, without a manifest, gets the same defaults and the same checks.
+    ctx = NodeContext("a")
+    assert get_op("pathtrace")(cornell_scene, {"rr_depth": 3}, [], ctx).params == {
+        "max_depth": -1, "rr_depth": 3, "max_diffuse_bounces": -1, "light_samples": 1}
+    with pytest.raises(ValueError, match=r"^k: must be >= 1 and <= 10000, got 0; filter: must be one of box, "):
+        get_op("photonmap")(cornell_scene, {"k": 0, "filter": "gauss"}, [], ctx)
+    with pytest.raises(ValueError, match=r"^sampels: unknown param for op 'direct' \(known: samples\)"):
+        get_op("direct")(cornell_scene, {"sampels": 2}, [], ctx)
+
+
+def test_an_op_module_that_fails_to_import_is_named_not_unknown(tmp_path):
+    # photonmap needs kdtree_estimate: make that import fail the way a missing dependency would.
+    code = ("import sys; sys.modules['lightnet.lighting.kdtree_estimate'] = None\n"
+            "from lightnet.cli import main\n"
+            f"sys.exit(main(['render', {str(EXAMPLES / 'cornell-box' / 'scene.yaml')!r}, '--network', 'direct', "
+            f"'--spp', '1', '-o', {str(tmp_path / 'x.png')!r}]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert ("lightnet: error: the op module lightnet.lighting.photonmap failed to import: ModuleNotFoundError: "
+            "import of lightnet.lighting.kdtree_estimate halted") in r.stderr
+    assert "unknown op" not in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_missing_input_and_arity():

@@ -7,11 +7,11 @@ import math
 import numpy as np
 
 from .bundle import RequestBundle
-from .facade import LightOp, Param
+from .facade import Check, LightOp, Param
 from .registry import register
 
 
-def _check_weights(v):
+def _weights_problem(v):
     if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         return "must be a list of numbers"
     if not all(math.isfinite(x) and abs(x) <= 1e6 for x in v):
@@ -23,12 +23,13 @@ def _check_weights(v):
 class Combine(LightOp):
     """Sum of the inputs' radiance, each scaled by its weight (default 1)."""
 
-    PARAMS = {"weights": Param(list, None, "one weight per input", _check_weights)}
+    PARAMS = {"weights": Param(list, None, "one weight per input; without it every weight is 1",
+                               Check("of finite numbers, |w| <= 1e6", _weights_problem))}
     INPUTS = (1, None)
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
-        w = params.get("weights")
+        w = self.params["weights"]
         self.weights = [1.0] * len(inputs) if w is None else [float(x) for x in w]
         if len(self.weights) != len(inputs):
             raise ValueError(f"weights: {len(self.weights)} weights for {len(inputs)} inputs")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bundle import RequestBundle
-from .facade import LightOp, Param
+from .facade import LightOp, Param, in_range
 from .light_sampling import direct_irradiance
 from .registry import register
 
@@ -14,10 +14,7 @@ from .registry import register
 class Direct(LightOp):
     """Direct illumination: area lights sampled by area (``samples`` shadow rays per request), point lights exactly."""
 
-    PARAMS = {
-        "samples": Param(int, 1, "shadow rays per request for area lights",
-                         lambda v: None if 1 <= v <= 4096 else "must be between 1 and 4096"),
-    }
+    PARAMS = {"samples": Param(int, 1, "shadow rays per request for area lights", in_range(1, 4096))}
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,

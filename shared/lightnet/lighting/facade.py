@@ -2,24 +2,74 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
+from ..documents import cut, shown
 from ..sampling.rng import stream_key
 from .bundle import RequestBundle
 
 
 @dataclass(frozen=True)
+class Check:
+    """A param's range or choice: ``check(v)`` says what is wrong with ``v`` (or None); ``text``
+    states the rule in the operator reference (docs/manifest-format.md is generated from it)."""
+
+    text: str
+    test: Callable[[Any], str | None]
+
+    def __call__(self, v: Any) -> str | None:
+        return self.test(v)
+
+
+def _bound(x: float) -> str:
+    """A range's end as the reference writes it: 2^k for large powers of two."""
+    return f"2^{x.bit_length() - 1}" if isinstance(x, int) and x >= 1 << 16 and not x & (x - 1) else f"{x:g}"
+
+
+positive = Check("> 0", lambda v: None if v > 0 else f"must be > 0, got {v!r}")
+
+
+def at_least(lo: float) -> Check:
+    """Values from ``lo`` up."""
+    return Check(f">= {_bound(lo)}", lambda v: None if v >= lo else f"must be >= {lo}, got {v!r}")
+
+
+def in_range(lo: float, hi: float) -> Check:
+    """Values from ``lo`` to ``hi``, both included."""
+    return Check(f"{_bound(lo)}..{_bound(hi)}",
+                 lambda v: None if lo <= v <= hi else f"must be >= {lo} and <= {hi}, got {v!r}")
+
+
+def one_of(options: tuple[str, ...]) -> Check:
+    """One of the given strings."""
+    return Check(" | ".join(f"`{o}`" for o in options),
+                 lambda v: None if v in options else f"must be one of {', '.join(options)}, got {v!r}")
+
+
+@dataclass(frozen=True)
 class Param:
-    """One declared parameter of an operator: its type, default and an optional check."""
+    """One declared parameter of an operator: its type, default, a one-line description and a check."""
 
     type: type | tuple[type, ...]
     default: Any
     doc: str = ""
-    check: Any = None  # callable(value) -> error message or None
+    check: Callable[[Any], str | None] | None = None  # a Check, or any callable(value) -> message or None
+
+    def problem(self, v: Any) -> str | None:
+        """Why ``v`` is no value of this param (type, not finite, the check), or None; an int
+        passes as a float, a bool only as a bool."""
+        types = self.type if isinstance(self.type, tuple) else (self.type,)
+        if isinstance(v, bool) and bool not in types or not isinstance(v, types + ((int,) if float in types else ())):
+            return f"expected {' or '.join(t.__name__ for t in types)}, got {type(v).__name__} {shown(v)}"
+        if float in types and not isinstance(v, bool) and (not math.isfinite(v) if isinstance(v, float) else
+                                                            isinstance(v, int) and abs(v) > 1e300):
+            return f"must be a finite number, got {shown(v)}"
+        return None if self.check is None else cut(self.check(v) or "", 200) or None
 
 
 @dataclass
@@ -37,19 +87,41 @@ class LightOp(ABC):
     ``compute`` returns an (n, 3) float64 array: for each request, the radiance this operator's
     light sends from the request's position toward its ``wo``. It must be a pure function of the
     requests (randomness keyed by ``sample_id``), so any bundling or placement gives the same image.
-    ``setup`` runs once before the first request (photon shooting, cache pre-passes).
+    ``setup`` runs once before the first request (photon shooting, cache pre-passes). ``PARAMS``
+    declares the op's params; the constructor fills in defaults and runs their checks, so
+    ``self.params`` holds every one, valid.
     """
 
     PARAMS: ClassVar[dict[str, Param]] = {}
     INPUTS: ClassVar[tuple[int, int | None]] = (0, 0)  # (min, max) number of inputs
 
     def __init__(self, scene, params: dict, inputs: list["LightOp"], ctx: NodeContext):
+        self.params, problems = self.resolve_params(params)
+        if problems:
+            raise ValueError("; ".join(f"{name}: {problem}" for name, problem in problems))
         self.scene = scene
-        self.params = params
         self.inputs = inputs
         self.ctx = ctx
         self.name = ctx.name
         self.key = stream_key(ctx.seed, ctx.name)
+
+    @classmethod
+    def resolve_params(cls, given: dict) -> tuple[dict[str, Any], list[tuple[Any, str]]]:
+        """Every declared param, given or (when absent or None) its default, int made float where
+        the type is float; and (name, problem) for each given name that is unknown or whose value
+        fails its param's check."""
+        full = {name: decl.default for name, decl in cls.PARAMS.items()}
+        problems = []
+        for name, v in given.items():
+            decl = cls.PARAMS.get(name) if isinstance(name, str) else None
+            err = (f"unknown param for op {getattr(cls, 'OP_NAME', cls.__name__)!r} "
+                   f"(known: {', '.join(sorted(cls.PARAMS)) or 'none'})" if decl is None else
+                   None if v is None else decl.problem(v))
+            if err:
+                problems.append((name, err))
+            elif v is not None:
+                full[name] = float(v) if decl.type is float else v
+        return full, problems
 
     # Setup protocol. An operator whose preparation splits into independent work items (photon
     # chunks) declares them, so a cluster can fan them out over replicas and merge the results:

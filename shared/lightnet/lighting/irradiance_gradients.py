@@ -24,7 +24,7 @@ from ..sampling.warp import dot
 from ..scene.bsdf import scatter_specular
 from ..scene.materials import DIFFUSE
 from .bundle import RequestBundle
-from .facade import LightOp, Param
+from .facade import LightOp, Param, in_range, positive
 from .irradiance_records import RecordIndex, Records, record_estimates, stratified_directions
 from .lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
 from .registry import register
@@ -39,10 +39,6 @@ DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray
 DIM_SPECULAR = 2        # + depth: Fresnel choice along a specular chain
 _MAX_SPECULAR = 16      # hemisphere rays follow mirror/glass chains at most this deep
 RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
-
-
-def _positive(v):
-    return None if v > 0 else "must be > 0"
 
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -65,45 +61,40 @@ class IrradianceGradients(LightOp):
     """
 
     PARAMS = {
-        "a": Param(float, 0.15, "error threshold: records count where w > 1/a", _positive),
-        "M": Param(int, 12, "theta strata of a record's hemisphere", lambda v: None if 1 <= v <= 256 else "1..256"),
-        "N": Param(int, 36, "phi strata (Ward & Heckbert: about pi * M)", lambda v: None if 3 <= v <= 1024 else "3..1024"),
-        "min_spacing": Param(LENGTH_TYPES, scene_length(0.005), "lower clamp of R: {scene: f} (fraction of the "
-                             "scene's diagonal), {world: x} or a bare number (world units)", length_check(allow_none=True)),
-        "max_spacing": Param(LENGTH_TYPES, scene_length(0.15), "upper clamp of R: {scene: f}, {world: x} or a "
-                             "bare number (world units)", length_check(allow_none=True)),
-        "prepass_spp": Param(int, 1, "seeded camera first hits per pixel that place the records",
-                             lambda v: None if 1 <= v <= 64 else "1..64"),
-        "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle",
-                            lambda v: None if 1024 <= v <= 1 << 24 else "1024..16777216"),
-        "gradient_limit": Param(bool, False, "limit each record's R by its translational gradient, R <= E / |grad E| "
-                                "(irradiance may change by at most its own value over R)"),
-        "neighbour_clamp": Param(bool, False, "clamp each new record's R by its neighbours', R_i <= R_j + |P_i - P_j| "
-                                 "(Krivanek et al. 2006)"),
-        "setup_threads": Param(int, 0, "threads for record batches in setup (0: all cores)",
-                               lambda v: None if 0 <= v <= 256 else "0..256"),
+        "a": Param(float, 0.15, "error threshold: record i counts at P where "
+                   "w_i = 1 / (|P - P_i| / R_i + sqrt(1 - N . N_i)) > 1/a", positive),
+        "M": Param(int, 12, "theta strata of a record's hemisphere (cosine distributed)", in_range(1, 256)),
+        "N": Param(int, 36, "phi strata (Ward & Heckbert: about pi * M); a record costs M x N rays", in_range(3, 1024)),
+        "min_spacing": Param(LENGTH_TYPES, scene_length(0.005), "lower clamp of R_i: `{scene: f}` (fraction of the "
+                             "scene's diagonal), `{world: x}` or a bare number (world units)", length_check()),
+        "max_spacing": Param(LENGTH_TYPES, scene_length(0.15), "upper clamp of R_i (a length, as `min_spacing`)",
+                             length_check()),
+        "prepass_spp": Param(int, 1, "seeded camera first hits per pixel that place the records", in_range(1, 64)),
+        "batch_rays": Param(int, 1 << 18, "hemisphere rays per input bundle", in_range(1024, 1 << 24)),
+        "gradient_limit": Param(bool, False, "bound each record's R by its gradient, R <= E / |grad E| "
+                                "(irradiance may change by at most its own value over R; gi.yaml: on)"),
+        "neighbour_clamp": Param(bool, False, "clamp each new record's R by earlier records, "
+                                 "R_i <= R_j + |P_i - P_j| (Krivanek et al. 2006)"),
+        "setup_threads": Param(int, 0, "threads computing record batches in setup (0: all cores)", in_range(0, 256)),
     }
     INPUTS = (1, 1)
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
-        p = {k: d.default for k, d in self.PARAMS.items()}
-        p.update(params)
-        self.a = float(p["a"])
-        self.M, self.N = int(p["M"]), int(p["N"])
-        # None (what older callers pass for "default") is the default's fraction of the scene.
-        spacing = {k: self.PARAMS[k].default if p[k] is None else p[k] for k in ("min_spacing", "max_spacing")}
-        self.min_spacing = resolve_length(spacing["min_spacing"], scene)
+        p = self.params
+        self.a = p["a"]
+        self.M, self.N = p["M"], p["N"]
+        self.min_spacing = resolve_length(p["min_spacing"], scene)
         # Records with a very large R dominate Ward's weights far into darker corners (a +2-3 %
         # bias of the Cornell box's indirect light at 25 %); 15 % halves it.
-        self.max_spacing = resolve_length(spacing["max_spacing"], scene)
+        self.max_spacing = resolve_length(p["max_spacing"], scene)
         if self.min_spacing > self.max_spacing:
             raise ValueError(f"min_spacing {self.min_spacing} > max_spacing {self.max_spacing}")
-        self.prepass_spp = int(p["prepass_spp"])
-        self.gradient_limit = bool(p.get("gradient_limit", False))
-        self.neighbour_clamp = bool(p.get("neighbour_clamp", False))
-        self.batch_rays = int(p["batch_rays"])
-        self.setup_threads = int(p["setup_threads"]) or (os.cpu_count() or 1)
+        self.prepass_spp = p["prepass_spp"]
+        self.gradient_limit = p["gradient_limit"]
+        self.neighbour_clamp = p["neighbour_clamp"]
+        self.batch_rays = p["batch_rays"]
+        self.setup_threads = p["setup_threads"] or (os.cpu_count() or 1)
         self.cache = RecordIndex(self.a)
         self.stats: dict[str, float] = {}
         self._ready = False

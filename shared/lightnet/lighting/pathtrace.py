@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bundle import RequestBundle
-from .facade import LightOp, Param
+from .facade import LightOp, Param, in_range
 from ..scene.materials import DIFFUSE
 from .light_sampling import add_point_lights
 from .nee_kernels import accumulate_visible
@@ -21,21 +21,19 @@ from .registry import register
 _HARD_MAX_DEPTH = 256  # guarantees termination whatever the roulette draws
 
 
-def _int_at_least(lo, hi):
-    return lambda v: None if lo <= v <= hi else f"must be from {lo} to {hi}, got {v}"
-
-
 @register("pathtrace")
 class PathTrace(LightOp):
     """Path-traced reflected radiance (no emission at the request point itself; the renderer adds that)."""
 
     PARAMS = {
-        "max_depth": Param(int, -1, "bounces after the request point; -1 = unbounded (roulette, at most "
-                           f"{_HARD_MAX_DEPTH})", _int_at_least(-1, _HARD_MAX_DEPTH)),
-        "rr_depth": Param(int, 5, "bounce from which Russian roulette starts", _int_at_least(0, _HARD_MAX_DEPTH)),
-        "max_diffuse_bounces": Param(int, -1, "diffuse vertices with NEE; 1 = emitted + direct + caustics",
-                                     _int_at_least(-1, _HARD_MAX_DEPTH)),
-        "light_samples": Param(int, 1, "shadow rays per diffuse vertex", _int_at_least(1, 1024)),
+        "max_depth": Param(int, -1, "bounces after the request point (-1: unbounded, roulette ends paths; a hard "
+                           f"cap of {_HARD_MAX_DEPTH} guarantees termination)", in_range(-1, _HARD_MAX_DEPTH)),
+        "rr_depth": Param(int, 5, "bounce from which roulette starts (survival probability = max throughput, "
+                          "at most 0.95)", in_range(0, _HARD_MAX_DEPTH)),
+        "max_diffuse_bounces": Param(int, -1, "diffuse vertices with NEE; with 1 the op computes exactly direct + "
+                                     "caustic paths (L D, L S+ D), the reference for the caustic photon map",
+                                     in_range(-1, _HARD_MAX_DEPTH)),
+        "light_samples": Param(int, 1, "shadow rays per diffuse vertex", in_range(1, 1024)),
     }
 
     def compute(self, requests: RequestBundle) -> np.ndarray:

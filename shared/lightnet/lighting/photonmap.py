@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .bundle import RequestBundle
-from .facade import LightOp, Param
+from .facade import LightOp, Param, at_least, in_range, one_of
 from .diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
 from .lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
@@ -35,62 +35,50 @@ SPARSE_FRACTION = 0.5   # warn when more than this share of lookups holds fewer 
 WIDE_FRACTION = 0.1     # warn when max_radius exceeds this share of the scene's diagonal
 
 
-def _one_of(options):
-    return lambda v: None if v in options else f"must be one of {', '.join(options)}, got {v!r}"
-
-
-def _in_range(lo, hi=None, lo_open=False):
-    def check(v):
-        if (v <= lo if lo_open else v < lo) or (hi is not None and v > hi):
-            lo_s = f"> {lo}" if lo_open else f">= {lo}"
-            return f"must be {lo_s}" + (f" and <= {hi}" if hi is not None else "") + f", got {v!r}"
-        return None
-    return check
-
-
 @register("photonmap")
 class PhotonMapOp(LightOp):
     """Reflected radiance from a photon map: the caustic map (L S+ D) or the global map (every
     diffuse hit, or only indirect ones with ``exclude_direct``), estimated from the k nearest photons."""
 
     PARAMS = {
-        "map": Param(str, GLOBAL, "caustic: L S+ D photons; global: photons at every diffuse hit", _one_of(MAPS)),
-        "photons": Param(int, 200_000, "photons shot from the lights (not the number stored)",
-                         _in_range(1, 1 << 32)),
-        "exclude_direct": Param(bool, False, "global map only: drop each path's first diffuse hit, so the map "
-                                "holds light that bounced diffusely at least once (sum with direct + caustic)"),
-        "k": Param(int, 100, "nearest photons per estimate", _in_range(1, 10_000)),
-        "max_radius": Param(LENGTH_TYPES, scene_length(0.03), "search radius bound: {scene: f} (fraction of the "
-                            "scene's diagonal), {photons: c} (c times the median radius holding k photons), "
-                            "{world: x} or a bare number (world units)", length_check(allow_photons=True)),
-        "filter": Param(str, "cone", "density kernel: box, cone or epanechnikov", _one_of(FILTERS)),
-        "cone_k": Param(float, 1.1, "cone filter constant k >= 1 (Jensen: 1.1)", _in_range(1.0)),
+        "map": Param(str, GLOBAL, "`caustic`: photons at the first diffuse hit after one or more specular bounces "
+                     "(L S+ D); `global`: at every diffuse hit", one_of(MAPS)),
+        "exclude_direct": Param(bool, False, "global map only: skip each photon's first diffuse hit (L S* D), so the "
+                                "map holds paths with two or more diffuse vertices and sums with `direct` + a "
+                                "caustic map without double counting"),
+        "photons": Param(int, 200_000, "photons shot (not stored)", in_range(1, 1 << 32)),
+        "k": Param(int, 100, "nearest photons per estimate", in_range(1, 10_000)),
+        "max_radius": Param(LENGTH_TYPES, scene_length(0.03), "search radius bound: `{scene: f}` (fraction of the "
+                            "scene's bounding-box diagonal), `{photons: c}` (c times the median radius holding k "
+                            "photons around the stored photons), `{world: x}` or a bare number (world units); with "
+                            "fewer than k photons inside, r = max_radius", length_check(allow_photons=True)),
+        "filter": Param(str, "cone", "density kernel, each normalized over the disc", one_of(FILTERS)),
+        "cone_k": Param(float, 1.1, "cone filter constant (Jensen's k)", at_least(1.0)),
         "chunk_size": Param(int, 65_536, "photons per setup task; the map does not depend on it",
-                            _in_range(1, 1 << 22)),
-        "max_bounces": Param(int, 64, "hard cap on a photon's surface hits", _in_range(1, 4096)),
-        "setup_threads": Param(int, 0, "threads shooting chunks in setup() and precomputing irradiance in "
-                               "finish_setup(); 0 = all cores", _in_range(0, 256)),
-        "precompute": Param(bool, False, "precompute the estimate at a subset of the stored photons "
-                            "(Christensen 1999); compute() then reads the nearest one whose normal agrees"),
-        "projection": Param(bool, True, "caustic map: shoot only toward mirror and glass objects, power x the "
-                            "covered fraction (Jensen's projection maps); the global map shoots everywhere"),
-        "precompute_stride": Param(int, 4, "with precompute: estimate at every n-th stored photon, "
-                                   "from the others (so >= 2)", _in_range(2, 1 << 20)),
+                            in_range(1, 1 << 22)),
+        "max_bounces": Param(int, 64, "hard cap on surface hits per photon (roulette ends paths long before)",
+                             in_range(1, 4096)),
+        "setup_threads": Param(int, 0, "threads shooting chunks in `setup()` and precomputing irradiance in "
+                               "`finish_setup()` (0: all cores)", in_range(0, 256)),
+        "precompute": Param(bool, False, "precompute irradiance at a subset of the stored photons; lookups read "
+                            "the nearest agreeing site (Christensen 1999)"),
+        "precompute_stride": Param(int, 4, "with `precompute`: every n-th stored photon is a site (estimated "
+                                   "from the others)", in_range(2, 1 << 20)),
+        "projection": Param(bool, True, "caustic map: shoot only toward mirror and glass objects (Jensen's "
+                            "projection maps; power scaled so the map stays unbiased); ignored by the global map"),
     }
-    INPUTS = (0, 0)
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
-        if params.get("exclude_direct") and params.get("map") == CAUSTIC:
+        if self.params["exclude_direct"] and self.params["map"] == CAUSTIC:
             raise ValueError("exclude_direct applies to the global map only (a caustic map has no direct photons)")
         # Lengths in world units, resolved once against this scene; {photons: c} once the map exists.
-        radius = params.get("max_radius", self.PARAMS["max_radius"].default)
+        radius = self.params["max_radius"]
         self.radius_factor = density_factor(radius)
         self.max_radius = (WIDE_FRACTION * scene.extent if self.radius_factor is not None
                            else resolve_length(radius, scene))
         # Caustic photons aimed at the specular objects' bounding spheres (photon_projection.py).
-        self.toward = (specular_bounds(scene) if params.get("map") == CAUSTIC and params.get("projection", True)
-                       else None)
+        self.toward = specular_bounds(scene) if self.params["map"] == CAUSTIC and self.params["projection"] else None
         self.map: PhotonMap | None = None
         self.precomputed: PrecomputedIrradiance | None = None
         self.warnings = OpWarnings("photonmap", self.name)

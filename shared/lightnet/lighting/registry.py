@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
+
+from ..errors import LightnetError
 from .facade import LightOp
 
 _OPS: dict[str, type[LightOp]] = {}
@@ -16,6 +19,7 @@ def register(name: str):
 
 
 def get_op(name: str) -> type[LightOp] | None:
+    """The class registered as ``name``, None for a name nothing registered."""
     _load_builtin()
     return _OPS.get(name)
 
@@ -25,14 +29,15 @@ def op_names() -> list[str]:
     return sorted(_OPS)
 
 
+BUILTIN_MODULES = ("combine", "direct", "pathtrace", "photonmap", "irradiance_gradients")
+
+
 def _load_builtin() -> None:
-    # Imported here, not at module top, so that the registry has no import cycle with the ops.
-    from . import combine, direct, pathtrace  # noqa: F401
-    try:
-        from . import photonmap  # noqa: F401
-    except ImportError:
-        pass
-    try:
-        from . import irradiance_gradients  # noqa: F401
-    except ImportError:
-        pass
+    # Imported here, not at module top, so that the registry has no import cycle with the ops. A
+    # module that fails to import is a broken installation, never an "unknown op": say which and why.
+    for module in BUILTIN_MODULES:
+        try:
+            importlib.import_module(f"{__package__}.{module}")
+        except ImportError as exc:
+            raise LightnetError(f"the op module {__package__}.{module} failed to import: "
+                                f"{type(exc).__name__}: {exc}") from exc

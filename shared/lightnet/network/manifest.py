@@ -6,7 +6,6 @@ cycles and unused nodes, each naming the node and field.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,20 +156,8 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
     if not isinstance(params, dict):
         probs.append(f"{path}.params: expected a mapping")
         params = {}
-    full = {}
-    for pname, pval in params.items():
-        decl = cls.PARAMS.get(pname) if isinstance(pname, str) else None
-        if decl is None:
-            known = ", ".join(sorted(cls.PARAMS)) or "none"
-            probs.append(f"{path}.params.{_key(pname)}: unknown param for op {op!r} (known: {known})")
-            continue
-        err = _check_param(pval, decl)
-        if err:
-            probs.append(f"{path}.params.{pname}: {err}")
-        else:
-            full[pname] = float(pval) if decl.type is float else pval
-    for pname, decl in cls.PARAMS.items():
-        full.setdefault(pname, decl.default)
+    full, bad = cls.resolve_params(params)
+    probs.extend(f"{path}.params.{_key(pname)}: {err}" for pname, err in bad)
     inputs = nd.get("inputs", []) or []
     if isinstance(inputs, str):
         inputs = [inputs]
@@ -194,24 +181,6 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
         probs.append(f"{path}.threads: must be an integer from 1 to 256, got {shown(threads)}")
         threads = 1
     return NodeSpec(name, op, full, list(inputs), str(placement), replicas, threads)
-
-
-def _check_param(v: Any, decl) -> str | None:
-    types = decl.type if isinstance(decl.type, tuple) else (decl.type,)
-    ok = any(isinstance(v, t) and not (isinstance(v, bool) and t is not bool) for t in types)
-    if not ok and float in types and isinstance(v, int) and not isinstance(v, bool):
-        ok = True
-    if not ok:
-        names = " or ".join(t.__name__ for t in types)
-        return f"expected {names}, got {type(v).__name__} {shown(v)}"
-    if isinstance(v, float) and not math.isfinite(v):
-        return f"must be a finite number, got {v}"
-    if isinstance(v, int) and not isinstance(v, bool) and float in types and abs(v) > 1e300:
-        return f"must be a finite number, got {shown(v)}"
-    if decl.check is not None:
-        err = decl.check(v)
-        return None if err is None else cut(str(err), 200)
-    return None
 
 
 def _find_cycle(nodes: dict[str, NodeSpec]) -> list[str] | None:
