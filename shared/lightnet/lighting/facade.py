@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, ClassVar
 
 import numpy as np
@@ -78,7 +78,6 @@ class NodeContext:
 
     name: str
     seed: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class LightOp(ABC):
