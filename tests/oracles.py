@@ -14,7 +14,7 @@ from lightnet.lighting.facade import LightOp
 from lightnet.lighting.photon_tracing import CAUSTIC, DIM_BOUNCE0, DIMS_PER_BOUNCE, emit, empty_result
 from lightnet.render.pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
 from lightnet.sampling.rng import uniforms
-from lightnet.sampling.warp import cosine_hemisphere, dot, to_world
+from lightnet.sampling.warp import dot, to_world
 from lightnet.scene.materials import DIELECTRIC, DIFFUSE
 
 # --- the counter-based stream (production: sampling.jit, run over arrays by sampling.rng) -------
@@ -55,7 +55,22 @@ def frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, s
 
 
-# --- pixel samples (production: render.camera_kernels.camera_rays) --------------------------------
+def cosine_hemisphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+    """Local directions with pdf cos(theta)/pi (production: sampling.jit.cosine_local)."""
+    r = np.sqrt(u1)
+    phi = 2 * np.pi * u2
+    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1 - u1))], axis=1)
+
+
+# --- camera rays (production: scene.camera.film_direction, drawn by render.camera_kernels) --------
+
+def film_directions(cam, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """Unit directions through film positions (pixels, continuous; x right, y down from the top-left)."""
+    x = (1.0 - 2.0 * px / cam.width) * cam.tan_x
+    y = (1.0 - 2.0 * py / cam.height) * cam.tan_y
+    d = np.stack([x, y, np.ones_like(x)], axis=-1) @ cam.to_world[:3, :3].T
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
 
 def pixel_offsets(key: np.uint64, pixel: np.ndarray, spp: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Film offsets in [0,1)^2 for every (pixel, sample), shape (len(pixel) * spp,), and sample ids:

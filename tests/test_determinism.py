@@ -54,7 +54,7 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
     import math
 
     from lightnet.render.camera_kernels import camera_rays
-    from oracles import pixel_offsets
+    from oracles import film_directions, pixel_offsets
 
     cam = cornell_scene.camera
     key = stream_key(3, "renderer")
@@ -62,7 +62,8 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
         x0, y0, w, h = 40, 70, 6, 3
         ys, xs = np.mgrid[y0:y0 + h, x0:x0 + w]
         ox, oy, sid = pixel_offsets(key, (ys * cam.width + xs).ravel(), spp)
-        o_ref, d_ref = cam.generate_rays(np.repeat(xs.ravel(), spp) + ox, np.repeat(ys.ravel(), spp) + oy)
+        px, py = np.repeat(xs.ravel(), spp) + ox, np.repeat(ys.ravel(), spp) + oy
+        d_ref = film_directions(cam, px, py)
         m = w * h * spp
         o, d, sid2 = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.uint64)
         gx = math.ceil(math.sqrt(spp))
@@ -71,7 +72,10 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
                     np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, o, d, sid2)
         np.testing.assert_array_equal(sid2, sid)
         np.testing.assert_allclose(d, d_ref, atol=1e-12)
-        np.testing.assert_allclose(o, o_ref)
+        np.testing.assert_array_equal(o, np.broadcast_to(cam.origin, o.shape))
+        o2, d2 = cam.generate_rays(px, py)
+        np.testing.assert_allclose(d2, d_ref, atol=1e-15)
+        np.testing.assert_array_equal(o2, o)
     # Each sample of a 2x2-stratified pixel falls in its own quarter.
     ox, oy, _ = pixel_offsets(key, np.arange(50, dtype=np.uint64), 4)
     q = (ox >= 0.5).astype(int) + 2 * (oy >= 0.5)

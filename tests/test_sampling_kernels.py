@@ -7,7 +7,7 @@ import numpy as np
 
 import oracles
 from lightnet.sampling.rng import mix64, stream_key, uniform, uniforms
-from lightnet.sampling.warp import frame, to_world
+from lightnet.sampling.warp import cosine_hemisphere, frame, to_world
 
 
 def test_streams_equal_the_numpy_reference_bit_for_bit():
@@ -42,3 +42,12 @@ def test_frames_equal_the_numpy_reference_bit_for_bit():
     local = g.normal(size=n.shape)
     world = t_ref * local[:, :1] + s_ref * local[:, 1:2] + n * local[:, 2:3]
     np.testing.assert_array_equal(to_world(local, n), world)
+
+
+def test_cosine_directions_equal_the_numpy_reference_bit_for_bit():
+    u = np.random.default_rng(2).random((20000, 2))
+    u[:3] = [[0.0, 0.0], [1.0 - 2**-53, 0.5], [0.25, 1.0 - 2**-53]]
+    d = cosine_hemisphere(u[:, 0], u[:, 1])
+    np.testing.assert_array_equal(d, oracles.cosine_hemisphere(u[:, 0], u[:, 1]))
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, rtol=1e-15)
+    assert (d[:, 2] >= 0).all()

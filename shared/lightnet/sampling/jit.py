@@ -66,7 +66,14 @@ def frame_to_world(lx, ly, lz, nx, ny, nz):
 
 
 @jit_inline
-def cosine_dir(u1, u2, nx, ny, nz):
+def cosine_local(u1, u2):
+    """A local direction (x, y, z) with pdf cos(theta)/pi, z along the normal."""
     r = math.sqrt(u1)
     phi = 2.0 * math.pi * u2
-    return frame_to_world(r * math.cos(phi), r * math.sin(phi), math.sqrt(max(0.0, 1.0 - u1)), nx, ny, nz)
+    return r * math.cos(phi), r * math.sin(phi), math.sqrt(max(0.0, 1.0 - u1))
+
+
+@jit_inline
+def cosine_dir(u1, u2, nx, ny, nz):
+    lx, ly, lz = cosine_local(u1, u2)
+    return frame_to_world(lx, ly, lz, nx, ny, nz)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import frame_to_world, jit, tangents
+from .jit import cosine_local, frame_to_world, jit, tangents
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -21,6 +21,12 @@ def _frames(n, t, s):
 def _to_world(local, n, out):
     for i in range(n.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = frame_to_world(local[i, 0], local[i, 1], local[i, 2], n[i, 0], n[i, 1], n[i, 2])
+
+
+@jit
+def _cosine_local(u1, u2, out):
+    for i in range(u1.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = cosine_local(u1[i], u2[i])
 
 
 def frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,10 +46,11 @@ def to_world(local: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 
 def cosine_hemisphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
-    """Local directions with pdf cos(theta)/pi."""
-    r = np.sqrt(u1)
-    phi = 2 * np.pi * u2
-    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1 - u1))], axis=1)
+    """Local directions (m, 3) with pdf cos(theta)/pi (``jit.cosine_local``)."""
+    u1 = np.ascontiguousarray(u1, dtype=np.float64)
+    out = np.empty((len(u1), 3))
+    _cosine_local(u1, np.ascontiguousarray(u2, dtype=np.float64), out)
+    return out
 
 
 def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
