@@ -21,7 +21,9 @@ import urllib.request
 
 import redis
 
-from lightnet.distribution.link import ClusterError, connect
+from lightnet.distribution.keys import worker_alive
+from lightnet.distribution.link import connect
+from lightnet.errors import ClusterError
 
 
 def coordinator_ready() -> int:
@@ -43,7 +45,7 @@ def main(argv: list[str]) -> int:
         return 2
     kind, down_ok = argv[0], "--redis-down-ok" in argv[1:]
     url = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
-    pattern = f"ln:worker:{kind}:{kind}-{socket.gethostname()}-*"
+    pattern = worker_alive(kind, f"{kind}-{socket.gethostname()}-*")
     try:  # the services' own connect: password from the URL, LIGHTNET_REDIS_PASSWORD(_FILE); TLS
         r = connect(url, socket_timeout=3)
         found = next(iter(r.scan_iter(match=pattern, count=1000)), None)

@@ -39,7 +39,7 @@ from lightnet.services.limits import LimitError
 from lightnet.scene import Scene, load_scene
 from lightnet.services.scenestore import fetch_scene, scene_files
 
-from . import models as M
+from . import models
 from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler,
                      lightnet_error_handler, not_found, redis_error_handler, request_validation_handler)
 from .limits_middleware import BodyLimit, BodyTooLarge
@@ -50,7 +50,7 @@ log = logging.getLogger("lightnet.coordinator.api")
 STATIC = Path(__file__).resolve().parent / "static"
 YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yaml")
 EVENT_ID = re.compile(r"^\d{1,20}-\d{1,20}$")
-ERR = {"model": M.ErrorBody}
+ERR = {"model": models.ErrorBody}
 COMMON = {401: {**ERR, "description": "missing or wrong bearer token (when LIGHTNET_API_TOKEN is set)"},
           422: {**ERR, "description": "invalid request: every problem with its path, or a limit"},
           503: {**ERR, "description": "Redis is unavailable"}}
@@ -65,7 +65,7 @@ SCENE_BODY = {"requestBody": {"required": True, "description": "the scene docume
                               "multipart: part `scene` with the scene file, parts `files` with its meshes "
                               "(filename = the path the scene uses)",
                               "content": {
-    "application/json": {"schema": {"type": "object", "additionalProperties": True}, "example": M.EXAMPLE_SCENE},
+    "application/json": {"schema": {"type": "object", "additionalProperties": True}, "example": models.EXAMPLE_SCENE},
     "application/yaml": {"schema": {"type": "string"}},
     "multipart/form-data": {"schema": {"type": "object", "required": ["scene"], "properties": {
         "scene": {"type": "string", "format": "binary"},
@@ -197,7 +197,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     # -- scenes ------------------------------------------------------------------------------------
 
-    @v1.post("/scenes", status_code=201, response_model=M.SceneInfo, tags=["scenes"], openapi_extra=SCENE_BODY,
+    @v1.post("/scenes", status_code=201, response_model=models.SceneInfo, tags=["scenes"], openapi_extra=SCENE_BODY,
              responses={201: {"description": "stored", "headers": LOCATION, "links": {"GetScene": {
                  "operationId": "get_scene", "parameters": {"scene_id": "$response.body#/id"}}}},
                         **COMMON, 413: {**ERR, "description": "upload or scene too large"},
@@ -263,7 +263,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         except LimitError as exc:
             raise from_limit(exc) from None
 
-    @v1.get("/scenes/{scene_id}", response_model=M.SceneInfo, tags=["scenes"],
+    @v1.get("/scenes/{scene_id}", response_model=models.SceneInfo, tags=["scenes"],
             responses={**COMMON, 404: {**ERR, "description": "no stored scene with this id"}})
     def get_scene(scene_id: str):
         info = st.scene_info(scene_id)
@@ -271,14 +271,14 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             raise not_found("scene", scene_id)
         return info
 
-    @v1.get("/examples", response_model=M.ExampleList, tags=["scenes"], responses=COMMON,
+    @v1.get("/examples", response_model=models.ExampleList, tags=["scenes"], responses=COMMON,
             summary="The example scenes this coordinator ships, already stored")
     def get_examples():
         return {"examples": st.examples()}
 
     # -- networks ----------------------------------------------------------------------------------
 
-    @v1.get("/networks", response_model=M.NetworkList, tags=["networks"], responses=COMMON)
+    @v1.get("/networks", response_model=models.NetworkList, tags=["networks"], responses=COMMON)
     def get_networks():
         out = []
         for name in preset_names():
@@ -290,7 +290,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             out.append({"name": name, "output": m.output, "seed": m.seed, "nodes": graph(m)})
         return {"networks": out}
 
-    @v1.post("/networks/validate", response_model=M.Network, tags=["networks"], openapi_extra=MANIFEST_BODY,
+    @v1.post("/networks/validate", response_model=models.Network, tags=["networks"], openapi_extra=MANIFEST_BODY,
              responses={**COMMON, 415: {**ERR, "description": "unsupported content type"}})
     async def validate_network(request: Request):
         ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
@@ -312,7 +312,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             raise not_found("job", job_id)
         return j
 
-    def _create(req: M.JobRequest) -> str:
+    def _create(req: models.JobRequest) -> str:
         lim = settings.limits
         try:
             lim.check_value("max_spp", "spp", req.spp)
@@ -384,25 +384,25 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             path = f"network.{where.group(1)}" if where else "network"
             raise ApiError(422, "validation", f"network: {msg}", [{"path": path, "message": msg}]) from None
 
-    @v1.post("/jobs", status_code=202, response_model=M.Job, tags=["jobs"],
+    @v1.post("/jobs", status_code=202, response_model=models.Job, tags=["jobs"],
              responses={202: {"description": "queued", "headers": LOCATION, "links": JOB_LINKS},
                         **COMMON, 413: {**ERR, "description": "request too large"}},
              summary="Queue a render job")
-    def post_job(req: M.JobRequest, response: Response):
+    def post_job(req: models.JobRequest, response: Response):
         jid = _create(req)
         response.headers["Location"] = f"/v1/jobs/{jid}"
         return _job(jid)
 
-    @v1.get("/jobs", response_model=M.JobList, tags=["jobs"], responses=COMMON, summary="Jobs, newest first")
-    def list_jobs(state: Annotated[M.JobState | None, Query()] = None,
+    @v1.get("/jobs", response_model=models.JobList, tags=["jobs"], responses=COMMON, summary="Jobs, newest first")
+    def list_jobs(state: Annotated[models.JobState | None, Query()] = None,
                   limit: Annotated[int, Query(ge=1, le=1000)] = 50):
         return {"jobs": st.store.list(state, limit)}
 
-    @v1.get("/jobs/{job_id}", response_model=M.Job, tags=["jobs"], responses={**COMMON, **JOB_404})
+    @v1.get("/jobs/{job_id}", response_model=models.Job, tags=["jobs"], responses={**COMMON, **JOB_404})
     def get_job(job_id: str):
         return _job(job_id)
 
-    @v1.delete("/jobs/{job_id}", response_model=M.Job, tags=["jobs"], responses={**COMMON, **JOB_404},
+    @v1.delete("/jobs/{job_id}", response_model=models.Job, tags=["jobs"], responses={**COMMON, **JOB_404},
                summary="Cancel a job (its cluster session ends, workers drop its bundles)")
     def cancel_job(job_id: str):
         _job(job_id)
@@ -494,7 +494,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     # -- cluster -----------------------------------------------------------------------------------
 
-    @v1.get("/cluster", response_model=M.Cluster, tags=["cluster"], responses=COMMON,
+    @v1.get("/cluster", response_model=models.Cluster, tags=["cluster"], responses=COMMON,
             summary="Live workers, and per session each cluster node's queues and rates")
     def cluster():
         return st.sampler.snapshot()
@@ -503,12 +503,12 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     # -- health, metrics, the web viewer ---------------------------------------------------------
 
-    @app.get("/healthz", response_model=M.Health, tags=["health"])
+    @app.get("/healthz", response_model=models.Health, tags=["health"])
     def healthz():
         return {"status": "ok"}
 
-    @app.get("/readyz", response_model=M.Ready, tags=["health"],
-             responses={503: {"model": M.Ready, "description": "Redis unreachable"}})
+    @app.get("/readyz", response_model=models.Ready, tags=["health"],
+             responses={503: {"model": models.Ready, "description": "Redis unreachable"}})
     def readyz():
         try:
             st.r.ping()

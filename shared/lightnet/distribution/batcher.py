@@ -12,7 +12,7 @@ import threading
 import time
 from collections import deque
 from concurrent.futures import Future
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -41,6 +41,23 @@ class _Call:
                 self.event.set()
 
 
+class _Piece(NamedTuple):
+    """Rows ``lo:hi`` of one caller's requests, waiting for a bundle since ``queued_at``."""
+
+    requests: RequestBundle
+    lo: int
+    hi: int
+    call: _Call
+    queued_at: float
+
+    @property
+    def rows(self) -> int:
+        return self.hi - self.lo
+
+    def bundle(self) -> RequestBundle:
+        return self.requests.subset(slice(self.lo, self.hi))
+
+
 class Batcher:
     """Packs ``compute`` calls into bundles handed to ``dispatch`` (which returns a future)."""
 
@@ -53,7 +70,7 @@ class Batcher:
         self.max_wait = max_wait
         self.window = window
         self.max_queued = max_queued or max(64 * max_requests, 1 << 16)
-        self._queue: deque = deque()   # (bundle, lo, hi, call, t_enqueued)
+        self._queue: deque[_Piece] = deque()
         self._queued = 0
         self.waiting_for_room = 0      # callers blocked by backpressure right now (tests, stats)
         self._cv = threading.Condition()
@@ -79,7 +96,7 @@ class Batcher:
             if self._closed:
                 raise ClusterError("remote node closed")
             for lo, hi in zip(bounds[:-1], bounds[1:]):
-                self._queue.append((requests, lo, hi, call, now))
+                self._queue.append(_Piece(requests, lo, hi, call, now))
             self._queued += n
             self._cv.notify_all()
         while not call.event.wait(0.5):
@@ -96,26 +113,26 @@ class Batcher:
             self._queue.clear()
             self._cv.notify_all()
         self._slots.release()  # wake the sender if it waits for a slot
-        for *_, call, _t in pending:
-            call.piece_done(ClusterError("remote node closed"))
+        for piece in pending:
+            piece.call.piece_done(ClusterError("remote node closed"))
 
-    def _take(self) -> list | None:
+    def _take(self) -> list[_Piece] | None:
         with self._cv:
             while not self._queue and not self._closed:
                 self._cv.wait()
             if self._closed:
                 return None
-            deadline = self._queue[0][4] + self.max_wait
+            deadline = self._queue[0].queued_at + self.max_wait
             while self._queued < self.max_requests and not self._closed:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
                 self._cv.wait(left)
             take, rows = [], 0
-            while self._queue and rows + (self._queue[0][2] - self._queue[0][1]) <= self.max_requests:
-                item = self._queue.popleft()
-                take.append(item)
-                rows += item[2] - item[1]
+            while self._queue and rows + self._queue[0].rows <= self.max_requests:
+                piece = self._queue.popleft()
+                take.append(piece)
+                rows += piece.rows
             self._queued -= rows
             self._cv.notify_all()
             return take
@@ -128,30 +145,30 @@ class Batcher:
             if take is None:
                 return
             if len(take) == 1:   # one piece: a view of the caller's rows (no copy; blobs.py knows it again)
-                b, lo, hi = take[0][:3]
-                bundle = b if lo == 0 and hi == len(b) else b.subset(slice(lo, hi))
+                piece = take[0]
+                bundle = piece.requests if piece.rows == len(piece.requests) else piece.bundle()
             else:
-                bundle = RequestBundle.concat([b.subset(slice(lo, hi)) for b, lo, hi, _, _ in take])
+                bundle = RequestBundle.concat([piece.bundle() for piece in take])
             try:
                 fut = self.dispatch(bundle)
             except Exception as exc:  # a dispatch that cannot even start fails only these calls
                 self._slots.release()
-                for *_, call, _t in take:
-                    call.piece_done(exc)
+                for piece in take:
+                    piece.call.piece_done(exc)
                 continue
             fut.add_done_callback(lambda f, take=take: self._done(take, f))
 
-    def _done(self, take: list, fut: Future) -> None:
+    def _done(self, take: list[_Piece], fut: Future) -> None:
         self._slots.release()
         exc = fut.exception()
         if exc is None:
             res = fut.result()
-            rows = sum(hi - lo for _, lo, hi, _, _ in take)
+            rows = sum(piece.rows for piece in take)
             if getattr(res, "shape", None) != (rows, 3):
                 exc = ClusterError(f"reply has shape {getattr(res, 'shape', None)}, expected ({rows}, 3)")
         off = 0
-        for _, lo, hi, call, _ in take:
+        for piece in take:
             if exc is None:
-                call.out[lo:hi] = res[off:off + hi - lo]
-                off += hi - lo
-            call.piece_done(exc)
+                piece.call.out[piece.lo:piece.hi] = res[off:off + piece.rows]
+                off += piece.rows
+            piece.call.piece_done(exc)

@@ -9,8 +9,6 @@ a ``CodecError`` naming the field. Nothing is ever unpickled.
 from __future__ import annotations
 
 import math
-
-import secrets
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,10 +50,6 @@ class Message:
     header: Header
     arrays: dict[str, np.ndarray]
     meta: dict[str, Any]
-
-
-def new_id() -> str:
-    return secrets.token_hex(16)
 
 
 def encode(header: Header, arrays: dict[str, np.ndarray] | None = None, meta: dict | None = None) -> bytes:

@@ -18,7 +18,6 @@ class Gate:
     def __init__(self, tokens: int):
         if tokens < 1:
             raise ValueError("a gate needs at least one token")
-        self.tokens = tokens
         self._sem = threading.Semaphore(tokens)
         self._held = threading.local()
 

@@ -96,23 +96,23 @@ class ClusterPlacement:
         return make_local_node(self.scene, spec, inputs, ctx)
 
     def proxy(self, spec: NodeSpec) -> LightOp:
-        o, k, name = self.options, self.keys, spec.name
-        share = name in self.shared_inputs
-        kw = dict(max_requests=o.max_requests, max_wait=o.max_wait)
+        options, keys, name = self.options, self.keys, spec.name
+        window = options.window
+        pool_window = window * spec.replicas   # one stream for all replicas: room for each of them
+        batching = dict(max_requests=options.max_requests, max_wait=options.max_wait)
+
+        def target(stream: str, window: int, **kw) -> StreamTarget:
+            return StreamTarget(self.channel, stream, name, window, options.preferred,
+                                share=name in self.shared_inputs, **kw)
         if spec.replicas == 1:
-            t = StreamTarget(self.channel, k.replica(name, 0), name, o.window, o.preferred, share=share)
-            return RemoteOp(name, t, window=o.window, **kw)
-        if o.mux == "service" and not self.embedded_mux:
-            t = StreamTarget(self.channel, k.mux_in(name), name, o.window * spec.replicas, o.preferred, share=share)
-            return RemoteOp(name, t, window=o.window * spec.replicas, **kw)
-        if o.strategy == "shared":
-            t = StreamTarget(self.channel, k.shared(name), name, o.window * spec.replicas, o.preferred, share=share)
-            return Mux(name, [t], "shared", window=o.window, **kw)
-        watch = SlotWatch(self.channel.r, [k.slot(name, i) for i in range(spec.replicas)])
-        targets = [StreamTarget(self.channel, k.replica(name, i), name, o.window, o.preferred, alive=watch.alive(i),
-                                share=share)
-                   for i in range(spec.replicas)]
-        return Mux(name, targets, o.strategy, window=o.window, **kw)
+            return RemoteOp(name, target(keys.replica(name, 0), window), window=window, **batching)
+        if options.mux == "service" and not self.embedded_mux:
+            return RemoteOp(name, target(keys.mux_in(name), pool_window), window=pool_window, **batching)
+        if options.strategy == "shared":
+            return Mux(name, [target(keys.shared(name), pool_window)], "shared", window=window, **batching)
+        watch = SlotWatch(self.channel.r, [keys.slot(name, i) for i in range(spec.replicas)])
+        targets = [target(keys.replica(name, i), window, alive=watch.alive(i)) for i in range(spec.replicas)]
+        return Mux(name, targets, options.strategy, window=window, **batching)
 
     def build(self, memo: bool = False, seed: int | None = None) -> Network:
         return build_network(self.manifest, self.scene, memo=memo, make_node=self.make_node, seed=seed)

@@ -28,7 +28,7 @@ log = logging.getLogger("lightnet.service")
 ORPHAN_GRACE_S = 10.0
 
 
-class Joined:
+class WorkerSession:
     """This worker's part in one session; subclasses add what they serve."""
 
     def __init__(self, worker: "ServiceWorker", rec: session.SessionRecord):
@@ -88,12 +88,12 @@ class ServiceWorker:
         self.preloaded_scene = scene
         self.poll = poll
         self.announce = announce  # an in-process renderer is no service other coordinators may count on
-        self.sessions: dict[str, Joined] = {}
+        self.sessions: dict[str, WorkerSession] = {}
         self._ignored: set[str] = set()     # sessions whose record this worker cannot serve
         self._orphaned: dict[str, float] = {}  # listed sessions without a record, since when
         self.stopped = threading.Event()
 
-    def join(self, rec: session.SessionRecord) -> Joined:
+    def join(self, rec: session.SessionRecord) -> WorkerSession:
         raise NotImplementedError
 
     def alive(self, worker_id: str) -> bool:

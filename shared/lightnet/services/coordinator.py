@@ -332,7 +332,7 @@ class ClusterSession:
         coordinator died), assemble the results (each tile once), return the frame."""
         frame = self.frames
         self.frames += 1
-        r, o, keys, scene, settings = self.r, self.options, self.keys, self.scene, self.settings
+        r, options, keys, scene, settings = self.r, self.options, self.keys, self.scene, self.settings
         cam = scene.camera
         tiles = [t for t in make_tiles(cam.width, cam.height, settings.tile_size) if only is None or t.index in only]
         p = r.pipeline(transaction=False)
@@ -362,7 +362,7 @@ class ClusterSession:
                     last = eid
                     try:
                         res = decode_tile_result(fields.get(b"b"), frame, by_index, self.manifest.name, aov_names,
-                                                 o.max_bytes)
+                                                 options.max_bytes)
                     except BadTileResult as exc:
                         self._bad_tile_result(eid, fields, exc, frame, done, redone, by_index)
                         continue
@@ -384,8 +384,8 @@ class ClusterSession:
                 except redis.RedisError:
                     pass
             dead_last = self._check_dead(dead_last)
-            if time.monotonic() - last_progress > o.reply_timeout:
-                raise ClusterError(f"no tile finished for {o.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
+            if time.monotonic() - last_progress > options.reply_timeout:
+                raise ClusterError(f"no tile finished for {options.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
         if self._noticed:
             # A returning worker can finish the frame between two throttled checks; the report
             # should still say that the node it left unserved came back. The frame is whole, so a

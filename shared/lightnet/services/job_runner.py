@@ -29,7 +29,7 @@ from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
 from .coordinator import Coordinator
 from .job_images import assemble, write_final
-from .jobs import JobStore, end_session
+from .jobs import ACTIVE, JobStore, end_session
 from .scenestore import fetch_scene
 from .tile_wire import encode_stored_tile
 
@@ -199,7 +199,7 @@ class JobRunner:
         st, jid, me = self.store, a.job, self.id
         spec = st.spec(jid)
         h = st.raw(jid)
-        if spec is None or h is None or h["state"] not in ("queued", "setup", "rendering"):
+        if spec is None or h is None or h["state"] not in ACTIVE:
             st.release(jid, me)
             return
         old = h.get("session")

@@ -22,7 +22,7 @@ from ..distribution.placement import ClusterPlacement
 from ..distribution.slots import SlotWatch
 from ..errors import ClusterError
 from ..lighting.facade import LightOp
-from .base import Joined, ServiceWorker
+from .base import WorkerSession, ServiceWorker
 from .session import ready_report
 
 log = logging.getLogger("lightnet.lightop")
@@ -47,7 +47,7 @@ class _Served(NamedTuple):
     setup: dict
 
 
-class LightOpSession(Joined):
+class LightOpSession(WorkerSession):
     """The replicas (or muxes) this worker serves in one session."""
 
     def __init__(self, worker: "LightOpWorker", rec):

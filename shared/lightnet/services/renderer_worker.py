@@ -16,7 +16,7 @@ from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, StreamWorker
 from ..errors import ClusterError
 from ..render import Renderer
-from .base import Joined, ServiceWorker
+from .base import WorkerSession, ServiceWorker
 from .session import ready_report
 from .tile_wire import decode_tile_request, encode_tile_result
 
@@ -25,7 +25,7 @@ log = logging.getLogger("lightnet.renderer")
 OVERLAP = 2   # tiles in progress per renderer thread when the network has remote nodes
 
 
-class RendererSession(Joined):
+class RendererSession(WorkerSession):
     """Renders the tiles of one session once its lighting is ready."""
 
     def __init__(self, worker: "RendererWorker", rec):
