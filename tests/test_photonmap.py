@@ -567,9 +567,10 @@ def test_precomputed_identical_for_any_threads_or_task_order(cornell_global_maps
                                                      (CORNELL, "global", True)])
 def test_tracing_kernel_matches_numpy_reference(scene_path, kind, exclude):
     """The jitted bounce step draws the same random numbers for the same decisions as the numpy
-    version it replaced (kept as trace_photons_numpy): the same photons stored, the same arrays
+    version it replaced (kept as oracles.trace_photons_numpy): the same photons stored, the same arrays
     (bit for bit, as measured here; glass and mirrors exercised in the caustics scene)."""
-    from lightnet.lighting.photon_tracing import trace_photons, trace_photons_numpy
+    from lightnet.lighting.photon_tracing import trace_photons
+    from oracles import trace_photons_numpy
     sc = small_scene(scene_path, 8)
     key = np.uint64(4242)
     a = trace_photons(sc, key, 1000, 6000, 20_000, kind, exclude, max_bounces=12, with_normal=True)

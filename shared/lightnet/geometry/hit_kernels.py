@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-
 from ..sampling.jit import jit, jit_inline
 
 
@@ -32,50 +31,50 @@ def finish_hits(o, d, prim_in, tmax, tri_p0, tri_shape, tri_normal, sph_c, sph_r
     """Fill the Hits arrays from Embree's primitive ids and an exact test against every sphere.
 
     The distance to a triangle is that to its plane (Embree already decided the ray hits it)."""
-    n = o.shape[0]
-    ns = sph_r.shape[0]
-    for i in range(n):
+    n_spheres = sph_r.shape[0]
+    for i in range(o.shape[0]):
         best = math.inf
-        s = -1
-        pr = prim_in[i]
-        if pr >= 0:
-            den = d[i, 0] * tri_normal[pr, 0] + d[i, 1] * tri_normal[pr, 1] + d[i, 2] * tri_normal[pr, 2]
+        hit_shape = -1
+        tri = prim_in[i]
+        if tri >= 0:
+            den = d[i, 0] * tri_normal[tri, 0] + d[i, 1] * tri_normal[tri, 1] + d[i, 2] * tri_normal[tri, 2]
             if den != 0.0:
-                best = ((tri_p0[pr, 0] - o[i, 0]) * tri_normal[pr, 0] + (tri_p0[pr, 1] - o[i, 1]) * tri_normal[pr, 1]
-                        + (tri_p0[pr, 2] - o[i, 2]) * tri_normal[pr, 2]) / den
-                s = tri_shape[pr]
+                best = ((tri_p0[tri, 0] - o[i, 0]) * tri_normal[tri, 0]
+                        + (tri_p0[tri, 1] - o[i, 1]) * tri_normal[tri, 1]
+                        + (tri_p0[tri, 2] - o[i, 2]) * tri_normal[tri, 2]) / den
+                hit_shape = tri_shape[tri]
             else:
-                pr = -1
-        ksel = -1
-        for k in range(ns):
+                tri = -1
+        sphere = -1
+        for k in range(n_spheres):
             tk = sphere_t(o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2],
                           sph_c[k, 0], sph_c[k, 1], sph_c[k, 2], sph_r[k])
             if tk < best and tk < tmax[i]:
                 best = tk
-                ksel = k
-        if ksel >= 0:
-            s = sph_shape[ksel]
-            pr = -1
-        hit[i] = s >= 0
-        shape[i] = s
-        prim[i] = pr
-        if s < 0:
+                sphere = k
+        if sphere >= 0:
+            hit_shape = sph_shape[sphere]
+            tri = -1
+        hit[i] = hit_shape >= 0
+        shape[i] = hit_shape
+        prim[i] = tri
+        if hit_shape < 0:
             t[i] = math.inf
             material[i] = -1
             position[i, 0], position[i, 1], position[i, 2] = o[i, 0], o[i, 1], o[i, 2]
             ng[i, 0], ng[i, 1], ng[i, 2] = 0.0, 0.0, 0.0
             continue
         t[i] = best
-        material[i] = shape_material[s]
+        material[i] = shape_material[hit_shape]
         px, py, pz = o[i, 0] + d[i, 0] * best, o[i, 1] + d[i, 1] * best, o[i, 2] + d[i, 2] * best
         position[i, 0], position[i, 1], position[i, 2] = px, py, pz
-        if ksel >= 0:
-            r = sph_r[ksel]
-            ng[i, 0] = (px - sph_c[ksel, 0]) / r
-            ng[i, 1] = (py - sph_c[ksel, 1]) / r
-            ng[i, 2] = (pz - sph_c[ksel, 2]) / r
+        if sphere >= 0:
+            r = sph_r[sphere]
+            ng[i, 0] = (px - sph_c[sphere, 0]) / r
+            ng[i, 1] = (py - sph_c[sphere, 1]) / r
+            ng[i, 2] = (pz - sph_c[sphere, 2]) / r
         else:
-            ng[i, 0], ng[i, 1], ng[i, 2] = tri_normal[pr, 0], tri_normal[pr, 1], tri_normal[pr, 2]
+            ng[i, 0], ng[i, 1], ng[i, 2] = tri_normal[tri, 0], tri_normal[tri, 1], tri_normal[tri, 2]
 
 
 @jit

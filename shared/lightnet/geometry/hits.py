@@ -15,7 +15,6 @@ class Hits:
     t: np.ndarray          # (n,) float64, inf on a miss
     position: np.ndarray   # (n,3)
     ng: np.ndarray         # (n,3) unit geometric normal (the shape's front side)
-    ns: np.ndarray         # (n,3) unit shading normal (front side)
     shape: np.ndarray      # (n,) int32 shape index, -1 on a miss
     prim: np.ndarray       # (n,) int32 triangle index within the scene, -1 for spheres and misses
     material: np.ndarray   # (n,) int32 material index, -1 on a miss

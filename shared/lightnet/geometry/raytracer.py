@@ -53,7 +53,7 @@ class RayTracer:
         finish_hits(origin, direction, prim_in, tm, self.tri_p0, self.tri_shape, self.tri_normal, self.sphere_center,
                     self.sphere_radius, self.sphere_shape, self.shape_material,
                     hit, t, position, ng, shape, prim, material)
-        return Hits(hit, t, position, ng, ng, shape, prim, material)
+        return Hits(hit, t, position, ng, shape, prim, material)
 
     def occluded(self, origin: np.ndarray, direction: np.ndarray, tmax: np.ndarray) -> np.ndarray:
         """True where something lies between origin and origin + tmax * direction."""

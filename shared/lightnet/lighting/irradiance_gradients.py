@@ -20,10 +20,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..sampling.rng import mix64, uniform, uniforms
-from ..sampling.warp import dot
-from ..scene.bsdf import scatter_specular
-from ..scene.materials import DIFFUSE
 from .bundle import RequestBundle
+from .chains import follow_specular
 from .facade import LightOp, Param, in_range, positive
 from .irradiance_records import RecordIndex, Records, record_estimates, stratified_directions
 from .lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
@@ -35,9 +33,8 @@ RECORD_BIT = np.uint64(1 << 62)
 FALLBACK_BIT = np.uint64(1 << 61)
 _FALLBACK_MASK = np.uint64((1 << 40) - 1)
 
-DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray
-DIM_SPECULAR = 2        # + depth: Fresnel choice along a specular chain
-_MAX_SPECULAR = 16      # hemisphere rays follow mirror/glass chains at most this deep
+DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray, pixel jitter of a pre-pass ray
+DIM_FRESNEL = 2         # + specular depth: Fresnel choice along a chain (lighting/chains.py)
 RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
 
 
@@ -149,90 +146,28 @@ class IrradianceGradients(LightOp):
         Emission reached by the rays is left out on purpose: the camera sees emitters and the
         input's direct light covers them at every diffuse hit; counting them again would double it.
         """
-        sc = self.scene
-        mats = sc.materials
-        m = len(p)
-        L = np.zeros((m, 3))
-        o = sc.offset(p, n, d)
-        h = sc.tracer.intersect(o, d)
-        dist = np.where(h.hit, h.t, np.inf)
-        row = np.arange(m)
-        beta = np.ones((m, 3))
-        parts = []
-        env = getattr(sc, "environment", None)
-        env = env if callable(env) else None
-        for depth in range(_MAX_SPECULAR + 1):
-            wo = -d
-            if env is not None and (~h.hit).any():
-                miss = np.nonzero(~h.hit)[0]
-                L[row[miss]] += beta[miss] * env(d[miss])
-            hm = np.maximum(h.material, 0)
-            kind = np.where(h.hit, mats.kind[hm], -1)
-            front = dot(h.ng, wo) > 0
-            diffuse = (kind == DIFFUSE) & (front | mats.twosided[hm])
-            if diffuse.any():
-                i = np.nonzero(diffuse)[0]
-                nrm = np.where(front[i, None], h.ng[i], -h.ng[i])
-                parts.append((row[i], beta[i], h.position[i], nrm, wo[i], h.material[i], ray_id[i]))
-            spec = h.hit & (kind != DIFFUSE) & (kind >= 0)
-            if not spec.any() or depth == _MAX_SPECULAR:
-                break
-            i = np.nonzero(spec)[0]
-            uf = uniform(self.key, ray_id[i], DIM_SPECULAR + depth)
-            new_d, w = scatter_specular(kind[i], mats.albedo[hm[i]], mats.ior[hm[i]], d[i], h.ng[i], uf)
-            row, beta, ray_id = row[i], beta[i] * w, ray_id[i]
-            o = sc.offset(h.position[i], h.ng[i], new_d)
-            d = new_d
-            h = sc.tracer.intersect(o, d)
-        if parts:
-            rows = np.concatenate([q[0] for q in parts])
-            wts = np.concatenate([q[1] for q in parts])
-            bundle = RequestBundle(*(np.concatenate([q[k] for q in parts]) for k in range(2, 7)))
+        hits = follow_specular(self.scene, self.key, self.scene.offset(p, n, d), d, ray_id, DIM_FRESNEL)
+        L = np.zeros((len(p), 3))
+        if len(hits):
             # One call for the whole batch: the input may be remote, so never per ray.
-            np.add.at(L, rows, wts * self.inputs[0].compute(bundle))
-        return L, dist
+            np.add.at(L, hits.ray, hits.weight * self.inputs[0].compute(hits.bundle()))
+        return L, hits.first_t
 
     # --- setup: the deterministic pre-pass ----------------------------------------------------
 
     def prepass_points(self) -> tuple[np.ndarray, np.ndarray]:
         """Diffuse camera hits of ``prepass_spp`` seeded jittered rays per pixel, in pixel order,
         through mirror/glass chains as the renderer follows them."""
-        sc = self.scene
-        cam = sc.camera
-        mats = sc.materials
+        cam = self.scene.camera
         W, H, S = cam.width, cam.height, self.prepass_spp
         sid = np.arange(W * H * S, dtype=np.uint64)
         pix = sid // np.uint64(S)
-        jx = uniform(self.key, sid, 0)
-        jy = uniform(self.key, sid, 1)
-        px = (pix % np.uint64(W)).astype(np.float64) + jx
-        py = (pix // np.uint64(W)).astype(np.float64) + jy
-        o, d = cam.generate_rays(px, py)
-        order = np.arange(len(sid))
-        pts, nrms, ords = [], [], []
-        for depth in range(16):
-            h = sc.tracer.intersect(o, d)
-            wo = -d
-            hm = np.maximum(h.material, 0)
-            kind = np.where(h.hit, mats.kind[hm], -1)
-            front = dot(h.ng, wo) > 0
-            diffuse = (kind == DIFFUSE) & (front | mats.twosided[hm])
-            i = np.nonzero(diffuse)[0]
-            pts.append(h.position[i])
-            nrms.append(np.where(front[i, None], h.ng[i], -h.ng[i]))
-            ords.append(order[i])
-            spec = h.hit & (kind != DIFFUSE) & (kind >= 0)
-            if not spec.any():
-                break
-            i = np.nonzero(spec)[0]
-            uf = uniform(self.key, sid[i], 2 + depth)
-            new_d, _ = scatter_specular(kind[i], mats.albedo[hm[i]], mats.ior[hm[i]], d[i], h.ng[i], uf)
-            order, sid = order[i], sid[i]
-            o = sc.offset(h.position[i], h.ng[i], new_d)
-            d = new_d
-        ordr = np.concatenate(ords)
-        k = np.argsort(ordr, kind="stable")
-        return np.concatenate(pts)[k], np.concatenate(nrms)[k]
+        px = (pix % np.uint64(W)).astype(np.float64) + uniform(self.key, sid, DIM_JITTER)
+        py = (pix // np.uint64(W)).astype(np.float64) + uniform(self.key, sid, DIM_JITTER + 1)
+        origin, direction = cam.generate_rays(px, py)
+        hits = follow_specular(self.scene, self.key, origin, direction, sid, DIM_FRESNEL)
+        in_pixel_order = np.argsort(hits.ray, kind="stable")
+        return hits.position[in_pixel_order], hits.normal[in_pixel_order]
 
     def fill(self, p: np.ndarray, n: np.ndarray, max_iterations: int = 64) -> None:
         """Insert records until every point (p, n) is covered, in batches.

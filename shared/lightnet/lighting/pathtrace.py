@@ -37,8 +37,8 @@ class PathTrace(LightOp):
     }
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
-        sc = self.scene
-        mats = sc.materials
+        scene = self.scene
+        mats = scene.materials
         max_depth = self.params["max_depth"]
         max_depth = _HARD_MAX_DEPTH if max_depth < 0 else min(max_depth, _HARD_MAX_DEPTH)
         rr_depth = self.params["rr_depth"]
@@ -55,7 +55,7 @@ class PathTrace(LightOp):
         sid = np.ascontiguousarray(requests.sample_id, dtype=np.uint64)
         beta = np.ones((n, 3))
         diffuse_done = np.zeros(n, dtype=np.int32)
-        al = sc.area_lights
+        al = scene.area_lights
         lights = al.kernel_args() + (al.radiance,)
         for bounce in range(max_depth + 1):
             m = len(row)
@@ -66,18 +66,18 @@ class PathTrace(LightOp):
             spec = np.empty(m, dtype=np.bool_)
             ro, rd = np.empty((m, 3)), np.empty((m, 3))
             # Shadow rays are written in float32, the precision Embree traces them in: no conversions.
-            so, sd = np.empty((m * ls, 3), np.float32), np.empty((m * ls, 3), np.float32)
-            stmax, scon = np.empty(m * ls, np.float32), np.empty((m * ls, 3))
-            if sc.point_lights.count:
+            shadow_o, shadow_d = np.empty((m * ls, 3), np.float32), np.empty((m * ls, 3), np.float32)
+            shadow_tmax, shadow_rgb = np.empty(m * ls, np.float32), np.empty((m * ls, 3))
+            if scene.point_lights.count:
                 # Point lights are few and exact: numpy is fine; before scatter, which updates beta.
                 i = np.nonzero(mats.kind[mat] == DIFFUSE)[0]
                 i = i if max_diff < 0 else i[diffuse_done[i] < max_diff]
-                add_point_lights(sc, p[i], nrm[i], beta[i] * mats.albedo[mat[i]] / np.pi, row[i], out)
+                add_point_lights(scene, p[i], nrm[i], beta[i] * mats.albedo[mat[i]] / np.pi, row[i], out)
             scatter(mats.kind, mats.albedo, mats.ior, p, nrm, wo, mat, sid, beta, diffuse_done, self.key,
-                    dim, ls, max_diff, bounce >= rr_depth, sc.eps, lights, so, sd, stmax, scon,
-                    ro, rd, alive, spec)
+                    dim, ls, max_diff, bounce >= rr_depth, scene.eps, lights,
+                    shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec)
             if lights[0].size:
-                accumulate_visible(scon, ~sc.tracer.occluded(so, sd, stmax), ls, row, out)
+                accumulate_visible(shadow_rgb, ~scene.tracer.occluded(shadow_o, shadow_d, shadow_tmax), ls, row, out)
             if bounce == max_depth:
                 break
             n_alive = int(np.count_nonzero(alive))
@@ -90,11 +90,11 @@ class PathTrace(LightOp):
                 ro, rd, spec, alive = ro[keep], rd[keep], spec[keep], alive[keep]
                 m = n_alive
             # Any remaining ended paths go to Embree as zero-length rays, cheaper than compacting.
-            h = sc.tracer.intersect(ro, rd, None if n_alive == m else np.where(alive, np.inf, 0.0))
+            h = scene.tracer.intersect(ro, rd, None if n_alive == m else np.where(alive, np.inf, 0.0))
             cont = np.empty(m, dtype=np.bool_)
             nrm, wo = np.empty((m, 3)), np.empty((m, 3))
             classify_hits(h.hit & alive, h.shape, h.ng, np.maximum(h.material, 0), rd, spec, beta, row,
-                          sc.shape_radiance, mats.kind, mats.twosided, out, cont, nrm, wo)
+                          scene.shape_radiance, mats.kind, mats.twosided, out, cont, nrm, wo)
             row, beta, sid, diffuse_done, p, nrm, wo, mat = compact(cont, row, beta, sid, diffuse_done,
                                                                     h.position, nrm, wo, h.material)
         return out

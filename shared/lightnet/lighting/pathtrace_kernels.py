@@ -7,19 +7,19 @@ import math
 import numpy as np
 
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import specular_direction
+from ..scene.bsdf_kernels import ABSORBS, DIFFUSE_HIT, arrives_front, specular_direction, surface_response
 from ..scene.materials import DIELECTRIC, DIFFUSE
 from .nee_kernels import nee_one
 
 
-
 @jit
 def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_done, key, dim, ls,
-            max_diff, roulette, eps, lights, so, sd, stmax, sc, ro, rd, alive, spec):
+            max_diff, roulette, eps, lights, shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec):
     """One bounce for every path, fused into one pass instead of dozens of numpy operations.
 
-    Diffuse vertices within the diffuse budget emit ``ls`` shadow rays (so, sd, stmax) with their
-    unshadowed contributions sc = beta * albedo/pi * Le G / pdf / ls (random dims dim .. dim+3ls-1).
+    Diffuse vertices within the diffuse budget emit ``ls`` shadow rays (shadow_o, shadow_d, shadow_tmax)
+    with their unshadowed contributions shadow_rgb = beta * albedo/pi * Le G / pdf / ls (random dims
+    dim .. dim+3ls-1).
     Then the next direction (dims from dim+3ls): diffuse cosine-weighted, beta *= albedo; mirror:
     reflect, beta *= reflectance; glass: reflect with probability F else refract (weight 1).
     Russian roulette if ``roulette``.
@@ -45,17 +45,17 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
                 kl, ox, oy, oz, rx, ry, rz, tm, g = nee_one(p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, base, dim + 3 * j,
                                                             inv_ls, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n,
                                                             s_c, s_r, eps)
-                so[r, 0], so[r, 1], so[r, 2] = ox, oy, oz
-                sd[r, 0], sd[r, 1], sd[r, 2] = rx, ry, rz
-                stmax[r] = tm
-                sc[r, 0] = w0 * radiance[kl, 0] * g
-                sc[r, 1] = w1 * radiance[kl, 1] * g
-                sc[r, 2] = w2 * radiance[kl, 2] * g
+                shadow_o[r, 0], shadow_o[r, 1], shadow_o[r, 2] = ox, oy, oz
+                shadow_d[r, 0], shadow_d[r, 1], shadow_d[r, 2] = rx, ry, rz
+                shadow_tmax[r] = tm
+                shadow_rgb[r, 0] = w0 * radiance[kl, 0] * g
+                shadow_rgb[r, 1] = w1 * radiance[kl, 1] * g
+                shadow_rgb[r, 2] = w2 * radiance[kl, 2] * g
             else:
-                stmax[r] = 0.0
-                sc[r, 0], sc[r, 1], sc[r, 2] = 0.0, 0.0, 0.0
-                so[r, 0], so[r, 1], so[r, 2] = 0.0, 0.0, 0.0
-                sd[r, 0], sd[r, 1], sd[r, 2] = 0.0, 0.0, 1.0
+                shadow_tmax[r] = 0.0
+                shadow_rgb[r, 0], shadow_rgb[r, 1], shadow_rgb[r, 2] = 0.0, 0.0, 0.0
+                shadow_o[r, 0], shadow_o[r, 1], shadow_o[r, 2] = 0.0, 0.0, 0.0
+                shadow_d[r, 0], shadow_d[r, 1], shadow_d[r, 2] = 0.0, 0.0, 1.0
         alive[i] = (not is_diff) or within
         if is_diff:
             diffuse_done[i] += 1
@@ -101,16 +101,15 @@ def classify_hits(hit, shape, ng, material, rd, spec, beta, rows, shape_radiance
     """Add emitters reached after specular bounces; decide which paths continue and their normals.
 
     Diffuse hits keep the normal on the arriving side; specular hits keep the shape's front normal.
-    One-sided diffuse surfaces seen from behind end the path (black, as in Mitsuba).
+    Paths end where ``surface_response`` absorbs.
     """
     for i in range(hit.shape[0]):
-        wx, wy, wz = -rd[i, 0], -rd[i, 1], -rd[i, 2]
-        wo[i, 0], wo[i, 1], wo[i, 2] = wx, wy, wz
+        wo[i, 0], wo[i, 1], wo[i, 2] = -rd[i, 0], -rd[i, 1], -rd[i, 2]
         keep[i] = False
         if not hit[i]:
             continue
         gx, gy, gz = ng[i, 0], ng[i, 1], ng[i, 2]
-        front = gx * wx + gy * wy + gz * wz > 0.0
+        front = arrives_front(gx, gy, gz, rd[i, 0], rd[i, 1], rd[i, 2])
         s = shape[i]
         if spec[i] and front:
             r = rows[i]
@@ -118,11 +117,11 @@ def classify_hits(hit, shape, ng, material, rd, spec, beta, rows, shape_radiance
             out[r, 1] += beta[i, 1] * shape_radiance[s, 1]
             out[r, 2] += beta[i, 2] * shape_radiance[s, 2]
         m = material[i]
-        k = kind_tab[m]
-        if k == DIFFUSE and not front and not twosided_tab[m]:
+        response = surface_response(kind_tab[m], twosided_tab[m], front)
+        if response == ABSORBS:
             continue
         keep[i] = True
-        if k == DIFFUSE and not front:
+        if response == DIFFUSE_HIT and not front:
             gx, gy, gz = -gx, -gy, -gz
         nrm[i, 0], nrm[i, 1], nrm[i, 2] = gx, gy, gz
 

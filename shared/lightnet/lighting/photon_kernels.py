@@ -8,9 +8,8 @@ row, drawing the same random numbers (``uniform(key, photon index, dim)``) for t
 from __future__ import annotations
 
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import specular_direction
-from ..scene.materials import DIELECTRIC, DIFFUSE
-
+from ..scene.bsdf_kernels import ABSORBS, DIFFUSE_HIT, arrives_front, specular_direction, surface_response
+from ..scene.materials import DIELECTRIC
 
 
 @jit
@@ -25,7 +24,7 @@ def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffus
     reflects (power x reflectance), glass reflects or refracts by Fresnel roulette (dim). The
     photons still alive are compacted in order into the first rows of ``idx``, ``power``,
     ``specular``, ``n_diffuse`` (in place) and of the next rays ``new_o``, ``new_d``. Misses
-    leave; one-sided diffuse surfaces hit from behind absorb.
+    leave; where ``surface_response`` absorbs, the photon ends.
     """
     count = 0
     out = 0
@@ -36,11 +35,11 @@ def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffus
         k = kind_tab[m]
         gx, gy, gz = ng[i, 0], ng[i, 1], ng[i, 2]
         ix, iy, iz = d[i, 0], d[i, 1], d[i, 2]
-        c = gx * ix + gy * iy + gz * iz
-        front = c < 0.0
-        is_diff = k == DIFFUSE
-        if is_diff and not front and not twosided_tab[m]:
+        front = arrives_front(gx, gy, gz, ix, iy, iz)
+        response = surface_response(k, twosided_tab[m], front)
+        if response == ABSORBS:
             continue
+        is_diff = response == DIFFUSE_HIT
         if is_diff:
             if caustic:
                 store = specular[i]

@@ -11,8 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sampling.rng import uniforms
-from ..sampling.warp import cosine_hemisphere, dot, to_world
-from ..scene.bsdf import scatter_specular
+from ..sampling.warp import cosine_hemisphere, to_world
 from ..scene.materials import DIFFUSE
 from .photon_kernels import photon_bounce
 from .photon_projection import aim_fast as aim
@@ -87,10 +86,23 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
 def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
                   exclude_direct: bool = False, max_bounces: int = 64,
                   with_normal: bool = False, toward=None) -> dict[str, np.ndarray]:
-    """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored:
-    the rules of ``trace_photons_numpy`` (its docstring has them), each bounce's work after
-    ``intersect`` done by the jitted ``photon_kernels.photon_bounce``: the same random numbers for
-    the same decisions, and bit-identical maps on the test scenes (tests/test_photonmap.py)."""
+    """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored.
+
+    kind ``caustic`` stores at the first diffuse hit of paths with at least one specular bounce
+    before it (L S+ D) and ends the photon there. kind ``global`` stores at every diffuse hit
+    (``exclude_direct``: not at a path's first diffuse hit, which direct light and a caustic map
+    cover) and continues by Russian roulette on the albedo. Mirrors and glass scatter as
+    ``bsdf_kernels.specular_direction`` (glass: reflect or refract by Fresnel roulette). Each
+    bounce's work after ``intersect`` is the jitted ``photon_kernels.photon_bounce``; a numpy
+    version of the same rules (tests/oracles.py) gives bit-identical maps on the test scenes.
+
+    Returns ``position`` (m,3) float32, ``direction`` (m,3) float32 (the photon's travel direction,
+    pointing into the surface) and ``power`` (m,3) float32, ordered by (photon index, bounce), so
+    chunks concatenated in index order give the same map however the range was split. With
+    ``with_normal`` also ``normal`` (m,3) float32: the surface's geometric normal on the side the
+    photon arrived from (for precomputed irradiance). ``toward``: bounding spheres to aim the
+    photons at (a caustic map's projection, photon_projection.py); None shoots as the lights emit.
+    """
     mats = scene.materials
     kind_tab = np.ascontiguousarray(mats.kind)
     albedo_tab = np.ascontiguousarray(mats.albedo, dtype=np.float64)
@@ -111,118 +123,24 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
         s_idx = np.empty(n, dtype=np.uint64)
         s_pos, s_dir, s_pow, s_nrm = (np.empty((n, 3)) for _ in range(4))
         new_o, new_d = np.empty((n, 3)), np.empty((n, 3))
-        c, alive = photon_bounce(h.hit, h.position, h.ng, h.material, d, idx, power, specular, n_diffuse,
-                          kind_tab, albedo_tab, ior_tab, twosided_tab, np.uint64(key),
-                          DIM_BOUNCE0 + DIMS_PER_BOUNCE * bounce, kind == CAUSTIC, bool(exclude_direct),
-                          bounce == max_bounces - 1, float(scene.eps),
-                          s_idx, s_pos, s_dir, s_pow, s_nrm, new_o, new_d)
-        if c:
-            parts.append((s_idx[:c], np.full(c, bounce, dtype=np.int32), s_pos[:c], s_dir[:c], s_pow[:c], s_nrm[:c]))
+        stored, alive = photon_bounce(h.hit, h.position, h.ng, h.material, d, idx, power, specular, n_diffuse,
+                                      kind_tab, albedo_tab, ior_tab, twosided_tab, np.uint64(key),
+                                      DIM_BOUNCE0 + DIMS_PER_BOUNCE * bounce, kind == CAUSTIC, bool(exclude_direct),
+                                      bounce == max_bounces - 1, float(scene.eps),
+                                      s_idx, s_pos, s_dir, s_pow, s_nrm, new_o, new_d)
+        if stored:
+            parts.append((s_idx[:stored], np.full(stored, bounce, dtype=np.int32), s_pos[:stored], s_dir[:stored],
+                          s_pow[:stored], s_nrm[:stored]))
         # The kernel compacted the survivors into the first ``alive`` rows.
         idx, power, specular, n_diffuse = idx[:alive], power[:alive], specular[:alive], n_diffuse[:alive]
         o, d = new_o[:alive], new_d[:alive]
     if not parts:
         return empty_result(with_normal)
-    oi, ob = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
-    order = np.lexsort((ob, oi))
+    photon, bounce_of = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
+    order = np.lexsort((bounce_of, photon))
     names = ("position", "direction", "power") + (("normal",) if with_normal else ())
     return {name: np.concatenate([q[2 + j] for q in parts])[order].astype(np.float32)
             for j, name in enumerate(names)}
-
-
-def trace_photons_numpy(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
-                        exclude_direct: bool = False, max_bounces: int = 64,
-                        with_normal: bool = False, toward=None) -> dict[str, np.ndarray]:
-    """Shoot photons ``first .. first+count-1`` of a ``total``-photon map and return those stored.
-
-    kind ``caustic`` stores at the first diffuse hit of paths with at least one specular bounce
-    before it (L S+ D) and ends the photon there. kind ``global`` stores at every diffuse hit
-    (``exclude_direct``: not at a path's first diffuse hit, which direct light and a caustic map
-    cover) and continues by Russian roulette on the albedo. Mirrors and glass scatter through
-    ``scatter_specular`` (glass: reflect or refract by Fresnel roulette).
-
-    Returns ``position`` (m,3) float32, ``direction`` (m,3) float32 (the photon's travel direction,
-    pointing into the surface) and ``power`` (m,3) float32, ordered by (photon index, bounce), so
-    chunks concatenated in index order give the same map however the range was split. With
-    ``with_normal`` also ``normal`` (m,3) float32: the surface's geometric normal on the side the
-    photon arrived from (for precomputed irradiance). ``toward``: bounding spheres to aim the
-    photons at (a caustic map's projection, photon_projection.py); None shoots as the lights emit.
-    """
-    mats = scene.materials
-    idx = np.arange(first, first + count, dtype=np.uint64)
-    o, d, power = emit(scene, key, idx, total, toward)
-    live = np.nonzero(power.max(axis=1) > 0)[0]
-    idx, o, d, power = idx[live], o[live], d[live], power[live]
-    specular = np.zeros(len(idx), dtype=bool)     # a specular bounce since leaving the light
-    n_diffuse = np.zeros(len(idx), dtype=np.int32)
-    out_idx, out_bounce, out_pos, out_dir, out_pow, out_nrm = [], [], [], [], [], []
-    for bounce in range(max_bounces):
-        if not len(idx):
-            break
-        h = scene.tracer.intersect(o, d)
-        hm = np.maximum(h.material, 0)
-        kind_h = mats.kind[hm]
-        front = dot(h.ng, d) < 0
-        is_diff = kind_h == DIFFUSE
-        # Misses leave the scene; one-sided diffuse surfaces hit from behind absorb.
-        ok = h.hit & (~is_diff | front | mats.twosided[hm])
-        sel = np.nonzero(ok)[0]
-        idx, d, power, specular, n_diffuse = idx[sel], d[sel], power[sel], specular[sel], n_diffuse[sel]
-        pos, ng, hm, is_diff, front = h.position[sel], h.ng[sel], hm[sel], is_diff[sel], front[sel]
-        if kind == CAUSTIC:
-            store = is_diff & specular
-        else:
-            store = is_diff & ((n_diffuse >= 1) if exclude_direct else True)
-        if store.any():
-            s = np.nonzero(store)[0]
-            out_idx.append(idx[s])
-            out_bounce.append(np.full(len(s), bounce, dtype=np.int32))
-            out_pos.append(pos[s])
-            out_dir.append(d[s])
-            out_pow.append(power[s])
-            if with_normal:
-                out_nrm.append(np.where(front[s, None], ng[s], -ng[s]))
-        if bounce == max_bounces - 1:
-            break
-        u = uniforms(key, idx, DIM_BOUNCE0 + DIMS_PER_BOUNCE * bounce, DIMS_PER_BOUNCE)
-        alb = mats.albedo[hm]
-        new_d = np.empty_like(d)
-        alive = np.ones(len(idx), dtype=bool)
-        if kind == CAUSTIC:
-            # After its first diffuse hit a photon can only add to L S+ D S+ D paths, which the
-            # global map (not this one) carries.
-            alive &= ~is_diff
-        elif is_diff.any():
-            i = np.nonzero(is_diff)[0]
-            # Roulette by the largest albedo channel; the survivors' power is scaled by albedo / q
-            # so the expected power per channel is unchanged (unbiased).
-            q = np.minimum(alb[i].max(axis=1), 1.0)
-            survive = u[i, 2] < q
-            nrm = np.where(front[i, None], ng[i], -ng[i])
-            new_d[i] = to_world(cosine_hemisphere(u[i, 0], u[i, 1]), nrm)
-            power[i] *= alb[i] / np.where(q > 0, q, 1.0)[:, None]
-            alive[i] &= survive
-        spec = ~is_diff
-        if spec.any():
-            i = np.nonzero(spec)[0]
-            new_d[i], w = scatter_specular(mats.kind[hm[i]], alb[i], mats.ior[hm[i]], d[i], ng[i], u[i, 0])
-            power[i] *= w
-            specular[i] = True
-        n_diffuse = n_diffuse + is_diff
-        alive &= power.max(axis=1) > 0
-        sel = np.nonzero(alive)[0]
-        idx, power, specular, n_diffuse = idx[sel], power[sel], specular[sel], n_diffuse[sel]
-        d = new_d[sel]
-        o = scene.offset(pos[sel], ng[sel], d)
-    if out_idx:
-        oi, ob = np.concatenate(out_idx), np.concatenate(out_bounce)
-        order = np.lexsort((ob, oi))
-        cat = lambda parts: np.concatenate(parts)[order].astype(np.float32)  # noqa: E731
-        res = {"position": cat(out_pos), "direction": cat(out_dir), "power": cat(out_pow)}
-        if with_normal:
-            res["normal"] = cat(out_nrm)
-        return res
-    return empty_result(with_normal)
 
 
 def empty_result(with_normal: bool = False) -> dict[str, np.ndarray]:

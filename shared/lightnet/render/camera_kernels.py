@@ -1,7 +1,8 @@
-"""Jitted camera work of a tile: primary rays with stratified pixel samples, and sorting camera hits.
+"""Jitted primary rays of a tile, with stratified pixel samples (the dimensions of pixel_samples;
+tests/oracles.py ``pixel_offsets`` is the numpy reference).
 
-The renderer's numpy glue was about 28 % of a gi.yaml render (measured); these kernels fuse it.
-Random numbers are the same as pixel_samples.pixel_offsets draws (same keys and dimensions).
+The renderer's numpy glue was about 28 % of a gi.yaml render (measured); this kernel and the
+segment kernel of lighting/chains.py fuse it.
 """
 
 from __future__ import annotations
@@ -11,9 +12,7 @@ import math
 import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
-from ..scene.materials import DIFFUSE
 from .pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
-
 
 
 @jit
@@ -47,31 +46,3 @@ def camera_rays(key, x0, y0, w, h, width, height, spp, s0, s1, gx, gy, shift, ta
                 o[r, 0], o[r, 1], o[r, 2] = origin[0], origin[1], origin[2]
                 sid[r] = idx
                 r += 1
-
-
-@jit
-def sort_camera_hits(hit, shape, ng, material, d, beta, row, shape_radiance, kind_tab, twosided_tab,
-                     radiance, is_request, normal, is_specular):
-    """Add emission seen along the rays; flag diffuse hits (requests, normal toward the camera side)
-    and specular hits (continue). One-sided diffuse surfaces seen from behind are black."""
-    for i in range(hit.shape[0]):
-        is_request[i] = False
-        is_specular[i] = False
-        if not hit[i]:
-            continue
-        gx, gy, gz = ng[i, 0], ng[i, 1], ng[i, 2]
-        front = -(gx * d[i, 0] + gy * d[i, 1] + gz * d[i, 2]) > 0.0
-        s = shape[i]
-        r = row[i]
-        if front:
-            radiance[r, 0] += beta[i, 0] * shape_radiance[s, 0]
-            radiance[r, 1] += beta[i, 1] * shape_radiance[s, 1]
-            radiance[r, 2] += beta[i, 2] * shape_radiance[s, 2]
-        mt = material[i]
-        if kind_tab[mt] == DIFFUSE:
-            if front or twosided_tab[mt]:
-                is_request[i] = True
-                sgn = 1.0 if front else -1.0
-                normal[i, 0], normal[i, 1], normal[i, 2] = sgn * gx, sgn * gy, sgn * gz
-        else:
-            is_specular[i] = True

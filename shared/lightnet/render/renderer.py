@@ -15,14 +15,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..lighting.bundle import RequestBundle
+from ..lighting.chains import MAX_SEGMENTS, follow_specular
 from ..lighting.diagnostics import network_warnings
-from ..sampling.rng import stream_key, uniform
-from ..scene.bsdf import scatter_specular
-from .camera_kernels import camera_rays, sort_camera_hits
+from ..sampling.rng import stream_key
+from .camera_kernels import camera_rays
 from .tiles import Tile, make_tiles
 
-DIM_FRESNEL = 8  # + depth
+DIM_FRESNEL = 8  # + specular depth (lighting/chains.py), past the pixel sample's dimensions
 # Camera samples per pass of a tile: bounds memory (~100 bytes per sample per array) at any spp.
 MAX_PASS_SAMPLES = 65536
 
@@ -32,7 +31,7 @@ class RenderSettings:
     spp: int = 16
     seed: int = 0
     tile_size: int = 32
-    max_depth: int = 16          # camera path segments through specular chains
+    max_depth: int = MAX_SEGMENTS   # camera path segments through specular chains
     threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     aovs: bool = False
 
@@ -95,62 +94,33 @@ class Renderer:
 
     def _render_pass(self, tile: Tile, s0: int, s1: int):
         """Samples s0 <= s < s1 of every pixel of the tile: per-pixel sums of radiance and AOVs."""
-        sc, st = self.scene, self.settings
-        cam = sc.camera
-        mats = sc.materials
-        n_s = s1 - s0
-        m = tile.width * tile.height * n_s
-        o, d = np.empty((m, 3)), np.empty((m, 3))
-        sid = np.empty(m, dtype=np.uint64)
-        gx = math.ceil(math.sqrt(st.spp))
-        gy = math.ceil(st.spp / gx)
-        camera_rays(self.key, tile.x0, tile.y0, tile.width, tile.height, cam.width, cam.height, st.spp, s0, s1,
-                    gx, gy, gx * gy != st.spp, cam.tan_x, cam.tan_y, np.ascontiguousarray(cam.to_world[:3, :3]),
-                    cam.origin, o, d, sid)
+        scene, settings = self.scene, self.settings
+        cam = scene.camera
+        n_samples = s1 - s0
+        m = tile.width * tile.height * n_samples
+        origin, direction = np.empty((m, 3)), np.empty((m, 3))
+        sample_id = np.empty(m, dtype=np.uint64)
+        gx = math.ceil(math.sqrt(settings.spp))
+        gy = math.ceil(settings.spp / gx)
+        camera_rays(self.key, tile.x0, tile.y0, tile.width, tile.height, cam.width, cam.height, settings.spp, s0, s1,
+                    gx, gy, gx * gy != settings.spp, cam.tan_x, cam.tan_y,
+                    np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, origin, direction, sample_id)
         radiance = np.zeros((m, 3))
-        row = np.arange(m)
-        beta = np.ones((m, 3))
-        req_parts = []
-        rays = 0
-        for depth in range(st.max_depth):
-            if not len(row):
-                break
-            h = sc.tracer.intersect(o, d)
-            rays += len(row)
-            n = len(row)
-            is_req, is_spec = np.empty(n, np.bool_), np.empty(n, np.bool_)
-            nrm = np.empty((n, 3))
-            sort_camera_hits(h.hit, h.shape, h.ng, np.maximum(h.material, 0), d, beta, row, sc.shape_radiance,
-                             mats.kind, mats.twosided, radiance, is_req, nrm, is_spec)
-            i = np.nonzero(is_req)[0]
-            if len(i):
-                req_parts.append((row[i], beta[i], h.position[i], nrm[i], -d[i], h.material[i], sid[i]))
-            if depth == st.max_depth - 1 or not is_spec.any():
-                break
-            i = np.nonzero(is_spec)[0]
-            hm = h.material[i]
-            u = uniform(self.key, sid[i], DIM_FRESNEL + depth)
-            new_d, w = scatter_specular(mats.kind[hm], mats.albedo[hm], mats.ior[hm], d[i], h.ng[i], u)
-            row, beta, sid = row[i], beta[i] * w, sid[i]
-            o = sc.offset(h.position[i], h.ng[i], new_d)
-            d = new_d
+        hits = follow_specular(scene, self.key, origin, direction, sample_id, DIM_FRESNEL, settings.max_depth,
+                               emitted=radiance)
         aovs: dict[str, np.ndarray] = {}
-        n_req = 0
-        if req_parts:
-            rows = np.concatenate([p[0] for p in req_parts])
-            weights = np.concatenate([p[1] for p in req_parts])
-            bundle = RequestBundle(*(np.concatenate([p[k] for p in req_parts]) for k in range(2, 7)))
-            n_req = len(bundle)
-            radiance[rows] += weights * self.network.output.compute(bundle)
-            if st.aovs:
+        if len(hits):
+            bundle = hits.bundle()
+            radiance[hits.ray] += hits.weight * self.network.output.compute(bundle)
+            if settings.aovs:
                 for name, op in self.network.nodes.items():
                     layer = np.zeros((m, 3))
-                    layer[rows] = weights * op.compute(bundle)
+                    layer[hits.ray] = hits.weight * op.compute(bundle)
                     aovs[name] = layer
                 self.network.forget()
-        shape = (tile.height, tile.width, n_s, 3)
+        shape = (tile.height, tile.width, n_samples, 3)
         return (radiance.reshape(shape).sum(axis=2), {k: v.reshape(shape).sum(axis=2) for k, v in aovs.items()},
-                rays, n_req)
+                hits.segments, len(hits))
 
     def render(self, progress: Callable[[TileResult, int, int], None] | None = None,
                tiles: list[Tile] | None = None) -> RenderResult:

@@ -1,10 +1,33 @@
-"""Scalar specular scattering for numba kernels (the same physics as bsdf.scatter_specular)."""
+"""Scalar surface kernels for numba: what a surface does to a ray that hits it, and mirror and glass
+scattering. The one source of both for camera chains, path tracing and photon tracing."""
 
 from __future__ import annotations
 
 import math
 
 from ..sampling.jit import jit_inline
+from .materials import DIFFUSE
+
+# What a surface does to a ray that hits it (``surface_response``).
+ABSORBS, DIFFUSE_HIT, SPECULAR_HIT = 0, 1, 2
+
+
+@jit_inline
+def arrives_front(gx, gy, gz, dx, dy, dz):
+    """True where a ray travelling along (dx, dy, dz) meets the front side of normal (gx, gy, gz)."""
+    return gx * dx + gy * dy + gz * dz < 0.0
+
+
+@jit_inline
+def surface_response(kind, twosided, front):
+    """SPECULAR_HIT at mirror and glass; DIFFUSE_HIT at a diffuse surface met from its front (either
+    side when two-sided); ABSORBS where a one-sided diffuse surface is met from behind (black, as
+    in Mitsuba)."""
+    if kind != DIFFUSE:
+        return SPECULAR_HIT
+    if front or twosided:
+        return DIFFUSE_HIT
+    return ABSORBS
 
 
 @jit_inline
@@ -13,8 +36,8 @@ def specular_direction(ix, iy, iz, gx, gy, gz, dielectric, ior, u):
 
     (ix, iy, iz): unit incoming direction, pointing at the surface; (gx, gy, gz): the shape's front
     normal. A mirror reflects. Glass reflects with probability F (Fresnel, unpolarized) and
-    otherwise refracts, choosing by ``u``; total internal reflection always reflects. Returns
-    (dx, dy, dz, refracted).
+    otherwise refracts, choosing by ``u``, so a path stays one path with weight 1 instead of a
+    tree; total internal reflection always reflects. Returns (dx, dy, dz, refracted).
     """
     c = ix * gx + iy * gy + iz * gz
     entering = c < 0.0
@@ -34,5 +57,5 @@ def specular_direction(ix, iy, iz, gx, gy, gz, dielectric, ior, u):
         return dx, dy, dz, False
     a = cos_i / eta - cos_t
     tx, ty, tz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
-    ln = math.sqrt(tx * tx + ty * ty + tz * tz)  # divided, not multiplied: matches bsdf.py bit for bit
+    ln = math.sqrt(tx * tx + ty * ty + tz * tz)  # divided, not multiplied: matches tests/oracles.py bit for bit
     return tx / ln, ty / ln, tz / ln, True
