@@ -52,17 +52,3 @@ def cosine_hemisphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
     _cosine_local(u1, np.ascontiguousarray(u2, dtype=np.float64), out)
     return out
 
-
-def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
-    return d - 2 * dot(d, n)[:, None] * n
-
-
-def fresnel_dielectric(cos_i: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unpolarized Fresnel reflectance and cos of the refracted angle; cos_i > 0, eta = n_t / n_i."""
-    sin2_t = (1 - cos_i ** 2) / eta ** 2
-    tir = sin2_t >= 1
-    cos_t = np.sqrt(np.maximum(0.0, 1 - sin2_t))
-    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    f = np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp))
-    return f, cos_t
