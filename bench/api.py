@@ -38,12 +38,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "shared"))
 sys.path.insert(0, str(REPO / "tests"))
 
-from distribution.helpers import RedisServer, Workers  # noqa: E402
+from distribution.helpers import left_behind  # noqa: E402
 from api.apihelpers import Coordinator, sse  # noqa: E402
 from lightnet.network import load_manifest, parse_manifest  # noqa: E402
 from lightnet.render import RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
 from lightnet.services.coordinator import render_on_cluster  # noqa: E402
+from lightnet.services.local import RedisServer, Workers  # noqa: E402
 
 CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 
@@ -156,7 +157,7 @@ def main() -> int:
         t = time.perf_counter()
         http.delete(f"/v1/jobs/{j['id']}")
         t_del = time.perf_counter() - t
-        while [k for k in r.scan_iter(match=f"ln:{sess}:*") if not k.endswith(b":dead")]:
+        while left_behind(r, sess):
             time.sleep(0.005)
         gone = time.perf_counter() - t
         log = Path(workers.procs[0].log)

@@ -49,6 +49,7 @@ def main() -> int:
     from lightnet.scene import load_scene
     from lightnet.services.coordinator import Coordinator
     from lightnet.services.local import LocalCluster
+    from cluster_common import cpu_seconds
     from cluster_cpu import on_cluster, scene_copy
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -95,7 +96,7 @@ def main() -> int:
                         op.compute(b)
                         count[0] += 1
                 cpu0 = _redis_cpu(r)
-                procs0 = _proc_cpus(c)
+                procs0 = cpu_seconds(c)
                 t0 = time.perf_counter()
                 ts = [threading.Thread(target=drive) for _ in range(a.threads)]
                 for t in ts:
@@ -104,7 +105,7 @@ def main() -> int:
                     t.join()
                 wall = time.perf_counter() - t0
                 cpu = (_redis_cpu(r) - cpu0) / wall
-                procs1 = _proc_cpus(c)
+                procs1 = cpu_seconds(c)
                 per = {p: (procs1[p] - procs0[p]) / max(count[0], 1) * 1e3 for p in procs0}
                 rows.append((k, count[0] / wall, count[0] * n / wall, ch.stats.bytes_out / wall / 1e6, cpu, per))
                 net.close()
@@ -142,19 +143,6 @@ def main() -> int:
     print("\n(workers one Redis feeds = worker CPU / Redis CPU for the same frame: Redis's work grows with the "
           "bytes and bundles moved,\n the workers' with the requests; target >= 100)")
     return 0
-
-
-def _proc_cpus(c) -> dict[str, float]:
-    """CPU seconds so far of this process (client), the workers and redis-server, from /proc."""
-    tick = os.sysconf("SC_CLK_TCK")
-
-    def cpu(pid: int) -> float:
-        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(f[11]) + int(f[12])) / tick
-    out = {"client": cpu(os.getpid()), "redis": cpu(c.procs[0].pid)}
-    for i, p in enumerate(c.procs[1:]):
-        out[f"worker{i}"] = cpu(p.pid)
-    return out
 
 
 def _redis_cpu(r) -> float:

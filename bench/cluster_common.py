@@ -1,5 +1,6 @@
-"""What the cluster benchmarks (cluster_cpu.py, scaling.py) share: the nodes each network places on
-the cluster (the issue's table), a process's CPU time from /proc, and a resized Cornell box."""
+"""What the cluster benchmarks (cluster_cpu.py, scaling.py, broker.py) share: the nodes each network
+places on the cluster (the issue's table), CPU time of the cluster's processes from /proc, and a
+resized Cornell box."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 import yaml
 
 from lightnet.network import load_manifest, parse_manifest
+from lightnet.services.local import LocalCluster
 
 REPO = Path(__file__).resolve().parents[1]
 # Which nodes of each network the cluster variants place on the cluster.
@@ -22,6 +24,14 @@ def proc_cpu(pid: int) -> float:
     """utime + stime of a process (all its threads), in seconds."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def cpu_seconds(c: LocalCluster) -> dict[str, float]:
+    """CPU seconds so far of this process ("client"), the cluster's redis-server ("redis") and each
+    of its workers ("worker0", "worker1", ...)."""
+    pids = {"client": os.getpid(), "redis": c.redis.proc.pid,
+            **{f"worker{i}": p.pid for i, p in enumerate(c.workers.procs)}}
+    return {k: proc_cpu(pid) for k, pid in pids.items()}
 
 
 def scene_copy(size: int) -> Path:

@@ -34,7 +34,7 @@ from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
 from lightnet.services.coordinator import Coordinator  # noqa: E402
 from lightnet.services.local import LocalCluster  # noqa: E402
-from cluster_common import placed, proc_cpu, scene_copy  # noqa: E402
+from cluster_common import cpu_seconds, placed, proc_cpu, scene_copy  # noqa: E402
 
 def cluster_variant(name: str):
     """The network with the nodes of cluster_common.PLACED on the cluster, one replica each."""
@@ -71,26 +71,25 @@ def commandstats(r) -> dict[str, tuple[int, int]]:
 
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: ClusterOptions) -> dict:
-    pids = {"client": os.getpid(), "redis": c.procs[0].pid, **{f"w{i}": p.pid for i, p in enumerate(c.procs[1:])}}
     r = connect(c.url)
     coord = Coordinator(c.url, opts, local_renderer=True)
     s = coord.open(load_scene(sp), cluster_variant(name), st, sp)
     try:
         s.wait_ready()
-        before = {k: proc_cpu(p) for k, p in pids.items()}
+        before = cpu_seconds(c)
         cs0 = commandstats(r)
         net0 = r.info("stats")
         t0 = time.perf_counter()
         res = s.render_frame()
         wall = time.perf_counter() - t0
-        after = {k: proc_cpu(p) for k, p in pids.items()}
+        after = cpu_seconds(c)
         cs1 = commandstats(r)
         net1 = r.info("stats")
     finally:
         s.close()
     cmds = {k: (v[0] - cs0.get(k, (0, 0))[0], v[1] - cs0.get(k, (0, 0))[1]) for k, v in cs1.items()}
     moved = sum(net1[k] - net0[k] for k in ("total_net_input_bytes", "total_net_output_bytes"))
-    cpu = {k: after[k] - before[k] for k in pids}
+    cpu = {k: after[k] - before[k] for k in before}
     cpu = {"client": cpu["client"], "worker": sum(v for k, v in cpu.items() if k.startswith("w")),
            "redis": cpu["redis"]}   # "worker": every worker process (spares poll too)
     return {"cpu": cpu, "wall": wall, "image": res.image,

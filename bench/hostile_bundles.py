@@ -123,7 +123,7 @@ def main() -> None:
     ref = Renderer(scene, net, st).render().image
     print(f"load average {os.getloadavg()[0]:.1f}")
     with LocalCluster(workers=2) as c:
-        workers = [p for p in c.procs if "lightnet.cli" in p.args]
+        workers = c.workers.procs
         opts = ClusterOptions(idle_ms=1000, slot_ttl_ms=1500)
         s = Coordinator(c.url, opts, local_renderer=True, notice=None).open(scene, m, st, sp)
         try:

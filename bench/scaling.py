@@ -38,7 +38,7 @@ from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
 from lightnet.services.coordinator import Coordinator  # noqa: E402
 from lightnet.services.local import LocalCluster  # noqa: E402
-from cluster_common import placed, proc_cpu, scene_copy  # noqa: E402
+from cluster_common import cpu_seconds, placed, proc_cpu, scene_copy  # noqa: E402
 
 PHASES = ["session setup", "scene parsing", "lighting setup", "renderer setup", "render frame"]
 
@@ -65,16 +65,15 @@ def embedded(sp: Path, name: str, st: RenderSettings) -> dict:
 
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, n: int, st: RenderSettings, opts: ClusterOptions) -> dict:
-    pids = {"client": os.getpid(), "redis": c.procs[0].pid, **{f"w{i}": p.pid for i, p in enumerate(c.procs[1:])}}
     s = Coordinator(c.url, opts, local_renderer=True).open(load_scene(sp), placed_on(name, n), st, sp)
     try:
         row = dict(s.wait_ready())
-        c0 = {k: proc_cpu(p) for k, p in pids.items()}
+        c0 = cpu_seconds(c)
         f = s.render_frame()
-        c1 = {k: proc_cpu(p) for k, p in pids.items()}
+        c1 = cpu_seconds(c)
     finally:
         s.close()
-    cpu = {k: c1[k] - c0[k] for k in pids}
+    cpu = {k: c1[k] - c0[k] for k in c0}
     row.update({"render frame": f.seconds, "requests": f.requests,
                 "cpu": {"client": cpu["client"], "redis": cpu["redis"],
                         "workers": sum(v for k, v in cpu.items() if k.startswith("w"))}})

@@ -5,9 +5,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -16,63 +13,51 @@ import httpx
 import numpy as np
 import yaml
 
+from lightnet.services.local import Workers, free_port, stop, tail, wait_until
+
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests"))
-from distribution.helpers import REDIS_SERVER, RedisServer, Workers, free_port, max_rel_diff  # noqa: E402,F401
+from distribution.helpers import left_behind, max_rel_diff, plugin_workers  # noqa: E402,F401
 
 CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 CAUSTICS = REPO / "examples" / "caustics" / "scene.yaml"
 
 
 class Coordinator:
-    """``python -m lightnet.cli serve coordinator`` in its own process (killable with kill -9)."""
+    """``lightnet serve coordinator`` in its own process (killable with kill -9) on a free port."""
 
     def __init__(self, redis_url: str, workdir: Path, env: dict | None = None, data_dir: Path | None = None,
                  concurrency: int = 2, name: str | None = None, threads: int | None = None):
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        n = len(list(workdir.glob("coordinator*.log")))
-        self.log = workdir / f"coordinator{n}.log"
         self.data_dir = data_dir or workdir / "data"
-        full_env = dict(os.environ, LIGHTNET_CACHE=str(workdir / "cache"), **(env or {}))
-        cmd = [sys.executable, "-m", "lightnet.cli", "serve", "coordinator", "--port", str(self.port),
-               "--redis", redis_url, "--data-dir", str(self.data_dir), "--concurrency", str(concurrency),
-               "--log-level", "INFO"]
-        if name:
-            cmd += ["--name", name]
-        if threads:
-            cmd += ["--threads", str(threads)]
-        self.proc = subprocess.Popen(cmd, stdout=open(self.log, "wb"), stderr=subprocess.STDOUT, env=full_env)
+        args = ["--port", str(self.port), "--data-dir", str(self.data_dir), "--concurrency", str(concurrency),
+                "--log-level", "INFO", *(["--threads", str(threads)] if threads else [])]
+        service = Workers(redis_url, workdir, env={"LIGHTNET_CACHE": str(workdir / "cache"), **(env or {})})
+        self.proc = service.start("coordinator", *args, name=name)
+        self.log = self.proc.log
 
     def wait_ready(self, timeout: float = 90) -> "Coordinator":
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        def ready() -> bool:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"coordinator exited: {self.log.read_text()[-3000:]}")
+                raise RuntimeError(f"coordinator exited: {tail(self.log)}")
             try:
-                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
-                    return self
+                return httpx.get(self.url + "/readyz", timeout=2).status_code == 200
             except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise TimeoutError(f"coordinator not ready: {self.log.read_text()[-3000:]}")
+                return False
+        wait_until(ready, timeout, f"coordinator {self.url} ready", poll=0.1, logs=[self.log])
+        return self
 
     def client(self, token: str | None = None) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         return httpx.Client(base_url=self.url, headers=headers, timeout=60)
 
     def kill9(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
+        self.proc.kill()
         self.proc.wait(timeout=10)
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+        stop([self.proc], grace=15)
 
 
 def sse(client: httpx.Client, job_id: str, last_event_id: str | None = None, stop=None,
@@ -114,16 +99,6 @@ def wait_job(client: httpx.Client, job_id: str, timeout: float = 300, states=("d
             return j
         time.sleep(0.1)
     raise TimeoutError(f"job {job_id} still {j['state']} after {timeout}s")
-
-
-def wait_until(ok, timeout: float, what: str, poll: float = 0.05):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = ok()
-        if v:
-            return v
-        time.sleep(poll)
-    raise TimeoutError(what)
 
 
 def scene_at(tmp: Path, src: Path, width: int, height: int, name: str = "scene.yaml") -> Path:

@@ -2,26 +2,23 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-from .apihelpers import REDIS_SERVER, RedisServer, Workers
+from lightnet.services.local import RedisServer
+
+from .apihelpers import plugin_workers
 
 
 @pytest.fixture(scope="module")
 def redis_srv(tmp_path_factory):
-    if not Path(REDIS_SERVER).exists():
-        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
-    srv = RedisServer(tmp_path_factory.mktemp("redis")).start()
-    yield srv
-    srv.kill()
+    with RedisServer(tmp_path_factory.mktemp("redis")) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="module")
 def lightop(redis_srv, tmp_path_factory):
     """One ``lightnet serve lightop`` worker for the module's cluster-placed jobs."""
-    w = Workers(redis_srv.url, tmp_path_factory.mktemp("workers"))
+    w = plugin_workers(redis_srv.url, tmp_path_factory.mktemp("workers"))
     name = w.start("lightop").name
     w.wait_alive(redis_srv.client(), "lightop", [name])
     yield w

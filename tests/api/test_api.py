@@ -9,8 +9,11 @@ import json
 import pytest
 import yaml
 
-from .apihelpers import (CORNELL, Coordinator, embedded, exr_from, max_rel_diff, preset, scene_at, sse,
-                         wait_job, wait_until)
+from lightnet.distribution.keys import SESSION_JOBS, SESSIONS, JobKeys
+from lightnet.services.local import wait_until
+
+from .apihelpers import (CORNELL, Coordinator, embedded, exr_from, left_behind, max_rel_diff, preset, scene_at,
+                         sse, wait_job)
 
 LIMITS = {"max_spp": 64, "max_width": 128, "max_height": 128, "max_upload_bytes": 200_000, "max_meshes": 2,
           "max_queued_jobs": 50}
@@ -251,11 +254,9 @@ def test_partial_image_cluster_view_and_cancel(http, coord, cornell_id, redis_sr
     assert 'lightnet_jobs{state="setup"} 1.0' in metrics
     d = http.delete(f"/v1/jobs/{j['id']}")
     assert d.status_code == 200 and d.json()["state"] == "cancelled" and d.json()["reason"]
-    prefix = f"ln:{sess['session']}:"
-    wait_until(lambda: not [k for k in r.scan_iter(match=prefix + "*") if not k.decode().endswith(":dead")],
-               10, "the session's keys removed")
-    assert not r.exists(f"ln:job:{j['id']}:tiles") and not r.exists(f"ln:job:{j['id']}:lease")
-    assert not r.hexists("ln:sessions", sess["session"])
+    wait_until(lambda: not left_behind(r, sess["session"]), 10, "the session's keys removed")
+    assert not r.exists(JobKeys(j["id"]).tiles) and not r.exists(JobKeys(j["id"]).lease)
+    assert not r.hexists(SESSIONS, sess["session"])
     assert http.get(f"/v1/jobs/{j['id']}/image.png").status_code == 409
     states = [d["state"] for _, k, d in sse(http, j["id"]) if k == "state"]
     assert states[-1] == "cancelled"
@@ -330,12 +331,11 @@ def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, 
             if k == "tile"]
     partial, _ = exr_from(http.get(f"/v1/jobs/{j['id']}/image.exr").content, tmp_path)
     assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
-    wait_until(lambda: not [k for k in r.scan_iter(match=f"ln:{sid}:*") if not k.endswith(b":dead")], 10,
-               "the session's keys removed")
+    wait_until(lambda: not left_behind(r, sid), 10, "the session's keys removed")
     log = lightop.procs[0].log
     wait_until(lambda: f"leaving session {sid}" in log.read_text(), 10, "the worker leaves the session")
-    wait_until(lambda: not r.hexists("ln:jobs:sessions", sid), 30, "the driving coordinator let go of it")
-    assert not r.exists(f"ln:job:{j['id']}:tiles"), "no late tile brought the job back"
+    wait_until(lambda: not r.hexists(SESSION_JOBS, sid), 30, "the driving coordinator let go of it")
+    assert not r.exists(JobKeys(j["id"]).tiles), "no late tile brought the job back"
     done = http.get(f"/v1/jobs/{j['id']}").json()
     assert done["state"] == "cancelled" and done["tiles"]["done"] == 0
     want, _ = embedded(scene_at(tmp_path, CORNELL, 128, 128), preset("pathtrace"), 64, 0, tile=16)

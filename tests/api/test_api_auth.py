@@ -6,13 +6,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import pytest
 import redis
 
-from .apihelpers import CORNELL, REDIS_SERVER, Coordinator, Workers, free_port, sse, wait_job
+from lightnet.services.local import RedisServer
+
+from .apihelpers import CORNELL, Coordinator, plugin_workers, sse, wait_job
 
 TOKEN = "t0ken-with-some-length"
 PASSWORD = "s3cret-redis-pw"
@@ -20,27 +20,13 @@ PASSWORD = "s3cret-redis-pw"
 
 @pytest.fixture(scope="module")
 def secured(tmp_path_factory):
-    if not Path(REDIS_SERVER).exists():
-        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
     work = tmp_path_factory.mktemp("auth")
-    port = free_port()
-    srv = subprocess.Popen([REDIS_SERVER, "--port", str(port), "--bind", "127.0.0.1", "--save", "",
-                            "--appendonly", "no", "--dir", str(work), "--requirepass", PASSWORD],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"redis://:{PASSWORD}@127.0.0.1:{port}/0"
-    r = redis.Redis.from_url(url, socket_timeout=2)
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            r.ping()
-            break
-        except redis.ConnectionError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.05)
+    srv = RedisServer(work, password=PASSWORD).start()
+    url = f"redis://:{PASSWORD}@127.0.0.1:{srv.port}/0"
+    r = srv.client()
     with pytest.raises(redis.AuthenticationError):
-        redis.Redis(port=port, socket_timeout=2).ping()  # the password is really required
-    workers = Workers(url, work)
+        redis.Redis(port=srv.port, socket_timeout=2).ping()  # the password is really required
+    workers = plugin_workers(url, work)
     coord = None
     try:
         name = workers.start("lightop").name
@@ -52,7 +38,6 @@ def secured(tmp_path_factory):
             coord.stop()
         workers.stop_all()
         srv.kill()
-        srv.wait(timeout=10)
 
 
 def test_token_required_everywhere_under_v1_and_health_open(secured):

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import pytest
 
+from lightnet.distribution.keys import JOBS_RUNNING, JobKeys
 from lightnet.services.jobs import JobSpec, JobStore
 from lightnet.services.limits import LimitError, Limits
+from lightnet.services.local import RedisServer, wait_until
 from lightnet_coordinator.models import EXAMPLE_SCENE as EXAMPLE
 
-from .apihelpers import (CAUSTICS, CORNELL, Coordinator, RedisServer, embedded, exr_from, max_rel_diff, preset,
-                         scene_at, sse, wait_job, wait_until)
+from .apihelpers import (CAUSTICS, CORNELL, Coordinator, embedded, exr_from, max_rel_diff, preset, scene_at, sse,
+                         wait_job)
 
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
 
@@ -67,14 +69,15 @@ def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successo
     jid = store.create(JobSpec(scene="0" * 64, network="direct", manifest=preset("direct")), Limits())
     assert store.claim("coord-a", 60000) == jid
     assert store.set_state(jid, "rendering", owner="coord-a") == 1
-    r.delete(f"ln:job:{jid}:lease")                     # A's lease expired while it stalled
+    lease = JobKeys(jid).lease
+    r.delete(lease)                                      # A's lease expired while it stalled
     assert store.recover() == [jid]                      # queued again
     assert store.claim("coord-b", 60000) == jid
     assert store.set_state(jid, "rendering", owner="coord-b") == 1
     assert store.set_state(jid, "failed", owner="coord-a", reason="late") == -2   # A: lease lost
     store.release(jid, "coord-a")                        # A lets go (its failure path)
-    assert r.get(f"ln:job:{jid}:lease") == b"coord-b" and r.sismember("ln:jobs:running", jid)
-    r.delete(f"ln:job:{jid}:lease")                      # B dies
+    assert r.get(lease) == b"coord-b" and r.sismember(JOBS_RUNNING, jid)
+    r.delete(lease)                                      # B dies
     assert store.recover() == [jid] and store.get(jid)["state"] == "queued"
     store.cancel(jid)
 
@@ -91,7 +94,7 @@ def test_queue_order_priority_then_first_come(redis_srv):
     assert order == [ids[n] for n in ("high", "mid1", "mid2", "low1", "low2")]
     assert store.claim("tester", 5000) is None
     for jid in order:
-        assert r.get(f"ln:job:{jid}:lease") == b"tester"
+        assert r.get(JobKeys(jid).lease) == b"tester"
         store.cancel(jid)
     with pytest.raises(LimitError) as e:
         full = Limits(max_queued_jobs=1)

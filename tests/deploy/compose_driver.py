@@ -102,7 +102,8 @@ class Cluster:
         return sh("docker", "exec", self.containers("redis")[0], "redis-cli", *args)
 
     def slot_holders(self, session: str) -> list[str]:
-        keys = self.redis_cli("--scan", "--pattern", f"ln:{session}:slot:*").split()
+        from lightnet.distribution.keys import SessionKeys
+        keys = self.redis_cli("--scan", "--pattern", SessionKeys(session).slot("*", "*")).split()
         return [self.redis_cli("get", k).strip() for k in keys]
 
     def container_of_worker(self, worker_id: str, service: str) -> str:

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from lightnet.distribution.blobs import BlobCache, BlobMissing, SentBlobs
+from lightnet.distribution.keys import SessionKeys
 from lightnet.lighting.bundle import RequestBundle
 
 from lightnet.distribution.options import ClusterOptions
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 
-from .helpers import FAST, embedded, manifest, scene_file, settings
+from .helpers import FAST, embedded, left_behind, manifest, scene_file, settings
 
 C = {"placement": "cluster"}
 
@@ -26,7 +27,7 @@ def _bundle(n: int = 64, seed: int = 0) -> RequestBundle:
 
 
 def test_the_same_rows_are_stored_once_and_rows_changed_in_place_anew():
-    sent = SentBlobs("ln:s:blob:c:", "net")
+    sent = SentBlobs(SessionKeys("s").blobs("c"), "net")
     b = _bundle()
     k1, p1, _ = sent.use(b.arrays())
     k2, p2, _ = sent.use(b.subset(slice(0, len(b))).arrays())     # a view of the same rows
@@ -37,7 +38,7 @@ def test_the_same_rows_are_stored_once_and_rows_changed_in_place_anew():
 
 
 def test_a_blob_is_deleted_only_once_evicted_and_answered():
-    sent = SentBlobs("ln:s:blob:c:", "net", capacity=1)
+    sent = SentBlobs(SessionKeys("s").blobs("c"), "net", capacity=1)
     k1, _, _ = sent.use(_bundle(seed=1).arrays())
     k2, _, gone = sent.use(_bundle(seed=2).arrays())               # evicts k1, still awaited
     assert gone == [] and sent.pending_deletes() == []
@@ -50,7 +51,7 @@ def test_a_blob_is_deleted_only_once_evicted_and_answered():
 def test_a_worker_fetches_a_blob_once_and_refuses_a_missing_one(redis_server):
     r = redis_server.client()
     b = _bundle(seed=3)
-    sent = SentBlobs("ln:blobtest:blob:c:", "net")
+    sent = SentBlobs(SessionKeys("blobtest").blobs("c"), "net")
     key, payload, _ = sent.use(b.arrays())
     r.set(key, payload, px=60000)
     cache = BlobCache()
@@ -75,19 +76,18 @@ def test_a_combine_of_two_remote_nodes_sends_its_bundles_once(pool, redis_server
     blobs: set = set()
 
     def progress(res, done, total):   # while the frame runs: the bundles stored once, as blobs
-        blobs.update(r.scan_iter(match=f"ln:{coord.last_session}:blob:*"))
+        blobs.update(r.scan_iter(match=SessionKeys(coord.last_session).blobs("*") + "*"))
     res = coord.render(load_scene(sp), m, st, sp, progress)
     assert np.array_equal(res.image, ref) and res.image.mean() > 0
     assert blobs
-    left = [k.decode() for k in r.scan_iter(match=f"ln:{coord.last_session}:*")]
-    assert left in ([], [f"ln:{coord.last_session}:dead"])         # no blob outlives the session
+    assert left_behind(r, coord.last_session) == []         # no blob outlives the session
 
 
 def test_a_blob_fetched_again_is_checked_again(redis_server):
     # the host's "already checked" mark belongs to the fetched entry: once the entry has left the
     # cache, whatever Redis holds under the key now is new input and must pass the checks again
     r = redis_server.client()
-    sent = SentBlobs("ln:blobtest:blob:d:", "net")
+    sent = SentBlobs(SessionKeys("blobtest").blobs("d"), "net")
     key, payload, _ = sent.use(_bundle(seed=4).arrays())
     r.set(key, payload, px=60000)
     cache = BlobCache(capacity=1)

@@ -13,9 +13,8 @@ from lightnet.distribution.batcher import Batcher
 from lightnet.distribution.proxy import Mux
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
+from lightnet.services.local import wait_until
 from oracles import LocalTarget
-
-from .helpers import wait_until
 
 
 def bundle(n: int, start: int = 0) -> RequestBundle:

@@ -10,10 +10,11 @@ import threading
 
 import numpy as np
 import pytest
+from lightnet.distribution.keys import SessionKeys
 from lightnet.io.exr import read_exr
 
 from . import plugin_ops  # noqa: F401  (registers test_chunks here too)
-from .helpers import REPO, cluster, embedded, manifest, max_rel_diff, scene_file, settings
+from .helpers import REPO, cluster, embedded, left_behind, manifest, max_rel_diff, scene_file, settings
 
 C = {"placement": "cluster"}
 
@@ -48,8 +49,7 @@ def test_cluster_image_equals_embedded(case, pool, redis_server, tmp_path):
     assert len(slots) == sum(s.get("replicas", 1) for s in nodes.values() if s.get("placement") == "cluster")
     if case == "photonmap":
         assert sum(v["ran"] for v in slots.values()) == 5      # each chunk shot once, merged everywhere
-    left = [k.decode() for k in redis_server.client().scan_iter(match=f"ln:{coord.last_session}:*")]
-    assert left in ([], [f"ln:{coord.last_session}:dead"])     # a session leaves nothing behind
+    assert left_behind(redis_server.client(), coord.last_session) == []     # a session leaves nothing behind
 
 
 def test_irradiance_gradients_on_the_cluster(pool, redis_server, tmp_path):
@@ -111,7 +111,7 @@ def test_two_networks_in_one_redis_run_side_by_side(pool, redis_server, tmp_path
     for tag in "ab":
         res, coord = out[tag]
         assert max_rel_diff(res.image, refs[tag]) <= 1e-5
-        dead = redis_server.client().xrange(f"ln:{coord.last_session}:dead")
+        dead = redis_server.client().xrange(SessionKeys(coord.last_session).dead)
         assert dead == []          # no bundle of one network reached the other's hosts
 
 

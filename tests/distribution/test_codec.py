@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from lightnet.distribution.codec import Header, decode, encode, request_arrays
+from lightnet.distribution.keys import SessionKeys
 from lightnet.errors import CodecError
 from lightnet.lighting.bundle import RequestBundle
 
@@ -20,7 +21,7 @@ def bundle(n=5, seed=0) -> RequestBundle:
 
 
 def header(**kw) -> Header:
-    d = dict(kind="request", network="net", node="direct", bundle_id="c:1", reply_to="ln:s:reply:c",
+    d = dict(kind="request", network="net", node="direct", bundle_id="c:1", reply_to=SessionKeys("s").reply("c"),
              attempt=0, trace_id="t1")
     d.update(kw)
     return Header(**d)

@@ -13,6 +13,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from lightnet.distribution import integrity  # noqa: E402
 from lightnet.distribution.codec import Header, decode, encode, request_arrays  # noqa: E402
+from lightnet.distribution.keys import SessionKeys  # noqa: E402
 from lightnet.errors import CodecError
 from lightnet.lighting.bundle import RequestBundle  # noqa: E402
 
@@ -34,7 +35,7 @@ def _check(raw) -> None:
 
 
 def _valid(n: int = 4) -> bytes:
-    h = Header("request", "net", "node", "b:1", reply_to="ln:s:reply:x", trace_id="t")
+    h = Header("request", "net", "node", "b:1", reply_to=SessionKeys("s").reply("x"), trace_id="t")
     return encode(h, {"position": np.zeros((n, 3)), "normal": np.tile([0, 0, 1.0], (n, 1)),
                       "wo": np.tile([0, 0, 1.0], (n, 1)), "material": np.zeros(n, np.int32),
                       "sample_id": np.arange(n, dtype=np.uint64)})

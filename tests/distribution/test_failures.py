@@ -11,7 +11,7 @@ import pytest
 from lightnet.distribution import slots
 from lightnet.distribution.channel import Channel
 from lightnet.distribution.codec import Header, encode
-from lightnet.distribution.keys import GROUP
+from lightnet.distribution.keys import GROUP, SESSIONS, SessionKeys
 from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import ClusterError
@@ -19,10 +19,10 @@ from lightnet.lighting.bundle import RequestBundle
 from lightnet.network import build_network
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
+from lightnet.services.local import RedisServer, wait_until
 
 from . import plugin_ops
-from .helpers import (FAST, RedisServer, cluster, embedded, manifest, max_rel_diff, scene_file, settings,
-                      wait_until)
+from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, scene_file, settings
 
 C = {"placement": "cluster"}
 
@@ -140,8 +140,8 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
     st = settings()
     scene = load_scene(sp)
     admin = redis_server.client()
-    admin.hset("ln:sessions", "bogus-1", "poison")          # a malformed session must not hurt either
-    admin.set("ln:bogus-1:session", b"{not json", px=60000)
+    admin.hset(SESSIONS, "bogus-1", "poison")          # a malformed session must not hurt either
+    admin.set(SessionKeys("bogus-1").record, b"{not json", px=60000)
     coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
     s = coord.open(scene, m, st, sp)
     try:
@@ -180,7 +180,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
         ch.close()
     finally:
         s.close()
-        admin.hdel("ln:sessions", "bogus-1")
+        admin.hdel(SESSIONS, "bogus-1")
 
 
 def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_factory, tmp_path):
@@ -228,8 +228,9 @@ def test_a_session_whose_coordinator_died_is_cleaned_up_by_the_workers(redis_ser
     p = w.start("lightop")
     w.wait_alive(r, "lightop", [p.name])
     # What a crashed coordinator leaves: listed, its record expired, its streams still there.
-    r.hset("ln:sessions", "ghost-0001", "ghost")
-    r.xadd("ln:ghost-0001:work:x:0", {b"b": b"left behind"})
-    wait_until(lambda: not r.hexists("ln:sessions", "ghost-0001") and not r.exists("ln:ghost-0001:work:x:0"),
+    stream = SessionKeys("ghost-0001").replica("x", 0)
+    r.hset(SESSIONS, "ghost-0001", "ghost")
+    r.xadd(stream, {b"b": b"left behind"})
+    wait_until(lambda: not r.hexists(SESSIONS, "ghost-0001") and not r.exists(stream),
                40, "the workers to end the ghost session", poll=0.2)
     assert p.poll() is None

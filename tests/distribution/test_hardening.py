@@ -22,8 +22,9 @@ from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
+from lightnet.services.local import RedisServer
 
-from .helpers import FAST, REPO, RedisServer, embedded, manifest, max_rel_diff, scene_file, settings
+from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, scene_file, settings
 
 C = {"placement": "cluster"}
 

@@ -11,6 +11,7 @@ import pytest
 
 from lightnet.distribution import integrity
 from lightnet.distribution.codec import Header, decode, encode
+from lightnet.distribution.keys import SESSIONS
 from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import CodecError
@@ -76,7 +77,7 @@ def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_fac
         rec = S.make_record(sid, m, "0" * 64, st, ClusterOptions(**FAST))
         body = json.dumps(rec.__dict__).encode()
         r.set(S.SessionKeys(sid).record, body if key is None else integrity.sign(body, key), px=60000)
-        r.hset("ln:sessions", sid, "signed")
+        r.hset(SESSIONS, sid, "signed")
         forged[sid] = key
     coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
     s = coord.open(load_scene(sp), m, st, sp)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -14,8 +13,9 @@ import redis
 from lightnet.distribution.link import connect, redact, without_password
 from lightnet.errors import ClusterError
 from lightnet.services.coordinator import Coordinator
+from lightnet.services.local import RedisServer
 
-from .helpers import REDIS_SERVER, Workers, cluster, embedded, free_port, manifest, max_rel_diff, scene_file, settings
+from .helpers import cluster, embedded, manifest, max_rel_diff, scene_file, settings
 
 PW = "s3cret-Pa55word-do-not-print"
 
@@ -36,71 +36,42 @@ def test_redact_and_strip():
     assert without_password("redis://:p%40ss@h/0") == ("redis://h/0", "p@ss")   # URL-encoded
 
 
-def _start_redis(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, int]:
-    port = free_port()
-    p = subprocess.Popen([REDIS_SERVER, "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
-                          "--dir", str(tmp_path), *[a.replace("{port}", str(port)) for a in args]],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return p, port
-
-
-def _wait(client: redis.Redis, proc: subprocess.Popen) -> None:
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        try:
-            client.ping()
-            return
-        except redis.ConnectionError:
-            if proc.poll() is not None:
-                raise RuntimeError("redis-server exited")
-            time.sleep(0.05)
-    raise RuntimeError("redis-server did not start")
-
-
 @pytest.fixture
 def secured(tmp_path):
-    if not Path(REDIS_SERVER).exists():
-        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
-    proc, port = _start_redis(tmp_path, "--port", "{port}", "--requirepass", PW)
-    _wait(redis.Redis(port=port, password=PW), proc)
-    yield port
-    proc.kill()
-    proc.wait(10)
+    with RedisServer(tmp_path, password=PW) as srv:
+        yield srv.port
 
 
 def _cmdline(pid: int) -> str:
     return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
 
 
-def test_password_in_the_url_never_shows(secured, tmp_path, monkeypatch):
+def test_password_in_the_url_never_shows(secured, workers_factory, tmp_path, monkeypatch):
     monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD", raising=False)
     url = f"redis://:{PW}@127.0.0.1:{secured}/0"
-    w = Workers(url, tmp_path)
-    try:
-        p = w.start("lightop", "--network", "pw-url")
-        w.wait_alive(redis.Redis(port=secured, password=PW), "lightop", [p.name])
-        # `ps`: the worker re-executed itself with the password moved to its environment
-        cmd = _cmdline(p.pid)
-        assert PW not in cmd and f"127.0.0.1:{secured}" in cmd, cmd
-        m = manifest("pw-url", {"d": {"op": "direct", "placement": "cluster"}}, "d")
-        sp, st = scene_file(tmp_path, 16), settings()
-        res, _ = cluster(url, sp, m, st)
-        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
-        log = p.log.read_text()
-        assert "serving" in log and PW not in log
-        # Errors name the server, never the password
-        bad = f"redis://:wrong-{PW}@127.0.0.1:{secured}/0"
-        with pytest.raises(ClusterError) as e:
-            Coordinator(bad, local_renderer=True, notice=None).open(None, m, st, sp)
-        assert "***" in str(e.value) and PW not in str(e.value)
-        with pytest.raises(ClusterError) as e:
-            connect(f"http://:{PW}@h/0")
-        assert PW not in str(e.value)
-    finally:
-        w.stop_all()
+    w = workers_factory(url)
+    p = w.start("lightop", "--network", "pw-url")
+    w.wait_alive(redis.Redis(port=secured, password=PW), "lightop", [p.name])
+    # `ps`: the worker re-executed itself with the password moved to its environment
+    cmd = _cmdline(p.pid)
+    assert PW not in cmd and f"127.0.0.1:{secured}" in cmd, cmd
+    m = manifest("pw-url", {"d": {"op": "direct", "placement": "cluster"}}, "d")
+    sp, st = scene_file(tmp_path, 16), settings()
+    res, _ = cluster(url, sp, m, st)
+    assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
+    log = p.log.read_text()
+    assert "serving" in log and PW not in log
+    # Errors name the server, never the password
+    bad = f"redis://:wrong-{PW}@127.0.0.1:{secured}/0"
+    with pytest.raises(ClusterError) as e:
+        Coordinator(bad, local_renderer=True, notice=None).open(None, m, st, sp)
+    assert "***" in str(e.value) and PW not in str(e.value)
+    with pytest.raises(ClusterError) as e:
+        connect(f"http://:{PW}@h/0")
+    assert PW not in str(e.value)
 
 
-def test_password_from_the_environment_or_a_file(secured, tmp_path, monkeypatch):
+def test_password_from_the_environment_or_a_file(secured, workers_factory, tmp_path, monkeypatch):
     url = f"redis://127.0.0.1:{secured}/0"
     m = manifest("pw-env", {"d": {"op": "direct", "placement": "cluster"}}, "d")
     sp, st = scene_file(tmp_path, 16), settings()
@@ -108,26 +79,23 @@ def test_password_from_the_environment_or_a_file(secured, tmp_path, monkeypatch)
     pwfile = tmp_path / "redis-password"
     pwfile.write_text(PW + "\n")
     pwfile.chmod(0o600)
-    w = Workers(url, tmp_path)
-    try:
-        monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD", raising=False)
-        p1 = w.start("lightop", "--network", "pw-env", "--redis-password-file", str(pwfile))
-        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", PW)
-        p2 = w.start("lightop", "--network", "pw-env")
-        w.wait_alive(redis.Redis(port=secured, password=PW), "lightop", [p1.name, p2.name])
-        res, _ = cluster(url, sp, m, st)    # this process: the password from the environment
-        assert max_rel_diff(res.image, ref) <= 1e-5
-        monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD")
-        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD_FILE", str(pwfile))
-        res, _ = cluster(url, sp, m, st)    # and from the file
-        assert max_rel_diff(res.image, ref) <= 1e-5
-        monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD_FILE")
-        with pytest.raises(ClusterError, match="cannot reach Redis"):    # no password at all: a clear error
-            cluster(url, sp, m, st)
-        for p in (p1, p2):
-            assert PW not in _cmdline(p.pid) and PW not in p.log.read_text()
-    finally:
-        w.stop_all()
+    w = workers_factory(url)
+    monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD", raising=False)
+    p1 = w.start("lightop", "--network", "pw-env", "--redis-password-file", str(pwfile))
+    monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", PW)
+    p2 = w.start("lightop", "--network", "pw-env")
+    w.wait_alive(redis.Redis(port=secured, password=PW), "lightop", [p1.name, p2.name])
+    res, _ = cluster(url, sp, m, st)    # this process: the password from the environment
+    assert max_rel_diff(res.image, ref) <= 1e-5
+    monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD")
+    monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD_FILE", str(pwfile))
+    res, _ = cluster(url, sp, m, st)    # and from the file
+    assert max_rel_diff(res.image, ref) <= 1e-5
+    monkeypatch.delenv("LIGHTNET_REDIS_PASSWORD_FILE")
+    with pytest.raises(ClusterError, match="cannot reach Redis"):    # no password at all: a clear error
+        cluster(url, sp, m, st)
+    for p in (p1, p2):
+        assert PW not in _cmdline(p.pid) and PW not in p.log.read_text()
 
 
 def _certificates(d: Path) -> tuple[Path, Path, Path]:
@@ -144,81 +112,71 @@ def _certificates(d: Path) -> tuple[Path, Path, Path]:
     return d / "ca.crt", d / "server.crt", d / "server.key"
 
 
-def test_tls_rediss_with_a_self_signed_certificate(tmp_path, monkeypatch):
-    if not Path(REDIS_SERVER).exists() or shutil.which("openssl") is None:
-        pytest.fail("needs redis-server and openssl (scripts/test.sh installs redis-server)")
-    ca, crt, key = _certificates(tmp_path)
-    proc, port = _start_redis(tmp_path, "--port", "0", "--tls-port", "{port}", "--tls-cert-file", str(crt),
-                              "--tls-key-file", str(key), "--tls-ca-cert-file", str(ca),
-                              "--tls-auth-clients", "no", "--requirepass", PW)
-    url = f"rediss://127.0.0.1:{port}/0?ssl_ca_certs={ca}"
+@pytest.fixture
+def tls_redis(tmp_path):
+    if shutil.which("openssl") is None:
+        pytest.fail("needs openssl (scripts/test.sh installs it)")
+    with RedisServer(tmp_path, password=PW, tls=_certificates(tmp_path)) as srv:
+        yield srv
+
+
+def test_tls_rediss_with_a_self_signed_certificate(tls_redis, workers_factory, tmp_path, monkeypatch):
+    port, url = tls_redis.port, tls_redis.url
     monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", PW)
-    w = Workers(url, tmp_path)
-    try:
-        _wait(connect(url), proc)
-        # The same port without TLS, and TLS without trusting the CA, are refused.
-        with pytest.raises((redis.ConnectionError, redis.TimeoutError)):
-            redis.Redis(port=port, password=PW, socket_timeout=2, socket_connect_timeout=2).ping()
-        with pytest.raises(redis.ConnectionError):
-            connect(f"rediss://127.0.0.1:{port}/0").ping()
-        p = w.start("lightop", "--network", "tls")
-        w.wait_alive(connect(url), "lightop", [p.name])
-        m = manifest("tls", {"d": {"op": "direct", "placement": "cluster"}}, "d")
-        sp, st = scene_file(tmp_path, 16), settings()
-        res, _ = cluster(url, sp, m, st)
-        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
-    finally:
-        w.stop_all()
-        proc.kill()
-        proc.wait(10)
+    # The same port without TLS, and TLS without trusting the CA, are refused.
+    with pytest.raises((redis.ConnectionError, redis.TimeoutError)):
+        redis.Redis(port=port, password=PW, socket_timeout=2, socket_connect_timeout=2).ping()
+    with pytest.raises(redis.ConnectionError):
+        connect(f"rediss://127.0.0.1:{port}/0").ping()
+    w = workers_factory(url)
+    p = w.start("lightop", "--network", "tls")
+    w.wait_alive(connect(url), "lightop", [p.name])
+    m = manifest("tls", {"d": {"op": "direct", "placement": "cluster"}}, "d")
+    sp, st = scene_file(tmp_path, 16), settings()
+    res, _ = cluster(url, sp, m, st)
+    assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
 
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "security.md"
 
 
-def test_the_acl_users_of_docs_security_render_a_frame(tmp_path, monkeypatch):
-    if not Path(REDIS_SERVER).exists():
-        pytest.fail("redis-server not installed (scripts/test.sh installs it)")
+@pytest.fixture
+def own_redis(tmp_path):
+    with RedisServer(tmp_path) as srv:
+        yield srv
+
+
+def test_the_acl_users_of_docs_security_render_a_frame(own_redis, workers_factory, tmp_path, monkeypatch):
     rules = [line.split() for line in DOCS.read_text().splitlines() if line.startswith("ACL SETUSER ")]
     roles = [r[2] for r in rules if r[2] != "default"]
     assert roles == ["lightop", "mux", "renderer", "coordinator"]
-    proc, port = _start_redis(tmp_path, "--port", "{port}")
-    try:
-        admin = redis.Redis(port=port)
-        _wait(admin, proc)
-        for rule in rules:   # the default user goes off last
-            admin.execute_command(*[w.replace("CHANGE-ME-", "test-pw-") for w in rule])
-        with pytest.raises(redis.AuthenticationError):
-            redis.Redis(port=port).ping()
-        url = {role: f"redis://{role}@127.0.0.1:{port}/0" for role in roles}
-        pools = []
+    admin = own_redis.client()
+    for rule in rules:   # the default user goes off last
+        admin.execute_command(*[w.replace("CHANGE-ME-", "test-pw-") for w in rule])
+    with pytest.raises(redis.AuthenticationError):
+        own_redis.client().ping()
+    url = {role: f"redis://{role}@127.0.0.1:{own_redis.port}/0" for role in roles}
 
-        def start(role, kind, *args):
-            monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", f"test-pw-{role}")
-            w = Workers(url[role], tmp_path)
-            pools.append(w)
-            return w.start(kind, *args)
-        procs = [start("lightop", "lightop") for _ in range(2)] + [start("renderer", "renderer"), start("mux", "mux")]
-        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", "test-pw-coordinator")
-        watch = connect(url["coordinator"])
-        pools[0].wait_alive(watch, "lightop", [p.name for p in procs[:2]])
-        pools[0].wait_alive(watch, "renderer", [procs[2].name])
-        pools[0].wait_alive(watch, "mux", [procs[3].name])
-        m = manifest("acl", {"pm": {"op": "photonmap", "placement": "cluster", "replicas": 2,
-                                    "params": {"map": "global", "photons": 20000, "chunk_size": 4000, "k": 20}}},
-                     "pm")
-        sp, st = scene_file(tmp_path, 16), settings()
-        res, coord = cluster(url["coordinator"], sp, m, st, local_renderer=False, mux="service")
-        assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
-        assert coord.last_report["renderers"]            # the renderer service rendered it
-        assert "pm:mux" in coord.last_report["lighting"]  # through the mux service
-        assert sum(v.get("ran", 0) for v in coord.last_report["lighting"].values()) == 5   # chunks fanned out
-        for p in procs:
-            assert p.poll() is None
-            log = p.log.read_text()
-            assert "NOPERM" not in log and "no permissions" not in log, log[-3000:]
-    finally:
-        for w in pools:
-            w.stop_all()
-        proc.kill()
-        proc.wait(10)
+    def start(role, kind, *args):
+        monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", f"test-pw-{role}")
+        return workers_factory(url[role]).start(kind, *args)
+    procs = [start("lightop", "lightop") for _ in range(2)] + [start("renderer", "renderer"), start("mux", "mux")]
+    monkeypatch.setenv("LIGHTNET_REDIS_PASSWORD", "test-pw-coordinator")
+    watch = connect(url["coordinator"])
+    waiter = workers_factory(url["coordinator"])
+    waiter.wait_alive(watch, "lightop", [p.name for p in procs[:2]])
+    waiter.wait_alive(watch, "renderer", [procs[2].name])
+    waiter.wait_alive(watch, "mux", [procs[3].name])
+    m = manifest("acl", {"pm": {"op": "photonmap", "placement": "cluster", "replicas": 2,
+                                "params": {"map": "global", "photons": 20000, "chunk_size": 4000, "k": 20}}},
+                 "pm")
+    sp, st = scene_file(tmp_path, 16), settings()
+    res, coord = cluster(url["coordinator"], sp, m, st, local_renderer=False, mux="service")
+    assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
+    assert coord.last_report["renderers"]            # the renderer service rendered it
+    assert "pm:mux" in coord.last_report["lighting"]  # through the mux service
+    assert sum(v.get("ran", 0) for v in coord.last_report["lighting"].values()) == 5   # chunks fanned out
+    for p in procs:
+        assert p.poll() is None
+        log = p.log.read_text()
+        assert "NOPERM" not in log and "no permissions" not in log, log[-3000:]

@@ -23,10 +23,11 @@ from lightnet.scene import load_scene
 from lightnet.services import session as S
 from lightnet.services.coordinator import Coordinator
 from lightnet.services.lightop_worker import LightOpSession, LightOpWorker, _Slot
+from lightnet.services.local import wait_until
 from lightnet.distribution.options import ClusterOptions
 
 from . import leftover_ops
-from .helpers import FAST, cluster, embedded, manifest, scene_file, settings, wait_until
+from .helpers import FAST, cluster, embedded, left_behind, manifest, scene_file, settings
 
 C = {"placement": "cluster"}
 
@@ -44,10 +45,6 @@ class _Tasks:
         self.parts = parts
 
 
-def _session_keys(r: redis.Redis, name: str) -> list[str]:
-    return sorted(k.decode() for k in r.scan_iter(match=f"ln:{name}:*"))
-
-
 def test_setup_results_are_not_written_once_the_session_ended(redis_server):
     r = redis_server.client()
     keys = SessionKeys("leftover-setup")
@@ -59,7 +56,7 @@ def test_setup_results_are_not_written_once_the_session_ended(redis_server):
     op = _Tasks()
     with pytest.raises(ClusterError):
         run_setup(op, r, keys, "net", "n", "w1", alive=lambda w: True)
-    assert _session_keys(r, "leftover-setup") == []    # no counter, claim or result came back
+    assert left_behind(r, "leftover-setup") == []    # no counter, claim or result came back
     # While the session lives, the fan-out works as before.
     r.set(keys.record, "{}")
     assert run_setup(op, r, keys, "net", "n", "w1", alive=lambda w: True) == {"tasks": 3, "ran": 3}
@@ -188,7 +185,7 @@ def test_a_worker_killed_during_the_photon_fan_out_recovers(redis_server, worker
     t.start()
 
     def chunk0_holder():
-        for k in r.scan_iter(match=f"ln:{name}-*:setup:pm:claims"):
+        for k in r.scan_iter(match=SessionKeys(f"{name}-*").setup_claims("pm")):
             v = r.hget(k, "0")
             if v:
                 return k, v.decode().partition("|")[0]

@@ -11,7 +11,7 @@ import pytest
 
 from lightnet.distribution.channel import Channel
 from lightnet.distribution.codec import Header, decode, encode
-from lightnet.distribution.keys import GROUP, SessionKeys
+from lightnet.distribution.keys import GROUP, SessionKeys, scene
 from lightnet.distribution.link import connect, ensure_group, xautoclaim
 from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
@@ -92,6 +92,6 @@ def test_scene_is_stored_once_by_content_hash(redis_server, tmp_path):
         scenestore.fetch_scene(r, "0" * 64, tmp_path / "cache")
     bad = {"main": "scene.yaml", "files": {"scene.yaml": b"x", "../evil": b"y"}}
     digest = scenestore.digest(bad["files"], "scene.yaml")
-    r.set(f"ln:scene:{digest}", msgpack.packb(bad, use_bin_type=True))
+    r.set(scene(digest), msgpack.packb(bad, use_bin_type=True))
     with pytest.raises(ClusterError, match="escapes"):
         scenestore.fetch_scene(r, digest, tmp_path / "cache2")
