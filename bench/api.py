@@ -69,7 +69,7 @@ def main() -> int:
 
     work = Path(tempfile.mkdtemp(prefix="lightnet-bench-api-"))
     srv = RedisServer(work).start()
-    workers = Workers(srv.url, work)
+    workers = Workers(srv.url, work, args=["--log-level", "INFO"])   # the bench reads "leaving session" in its log
     name = workers.start("lightop").name
     workers.wait_alive(srv.client(), "lightop", [name])
     coord = Coordinator(srv.url, work, concurrency=a.concurrency).wait_ready()
