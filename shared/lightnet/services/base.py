@@ -15,6 +15,7 @@ import threading
 import time
 import uuid
 
+from ..distribution.guard import live_call
 from ..distribution.keys import SESSIONS, worker_alive
 from ..distribution.link import Backoff, ConnectionErrors, connect, redact
 from ..errors import ClusterError
@@ -64,6 +65,19 @@ class WorkerSession:
                                         reply_timeout=self.options.reply_timeout, max_bytes=self.options.max_bytes)
             return self._channel
 
+    def report_ready(self, field: str, report: dict) -> None:
+        """This worker's setup report under ``field`` of the session's ready hash (a sync point);
+        written only while the session lives."""
+        live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, field,
+                  session.ready_report({"worker": self.worker.id, **report}))
+
+    def report_failed(self, field: str, exc: Exception) -> None:
+        """Say why setup failed, so the coordinator stops waiting (best effort: the session may be gone)."""
+        try:
+            self.report_ready(field, {"error": f"{type(exc).__name__}: {exc}"})
+        except Exception:  # noqa: BLE001
+            pass
+
     def tick(self) -> None:
         """Called every poll while the session lives: claim, renew, start serving."""
 
@@ -98,7 +112,7 @@ class ServiceWorker:
 
     def alive(self, worker_id: str) -> bool:
         try:
-            return bool(self.r.exists(worker_alive("lightop", worker_id)) or self.r.exists(worker_alive("mux", worker_id)))
+            return bool(self.r.exists(worker_alive("lightop", worker_id), worker_alive("mux", worker_id)))
         except ConnectionErrors:
             return True
 

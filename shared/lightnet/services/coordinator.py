@@ -148,7 +148,7 @@ class ClusterSession:
         self.frames = 0
         self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
         self.report: dict = {"session": self.sid, "notices": [], "bad tile results": 0, "tiles redone": 0}
-        self._node_slots = session.node_slot_keys(manifest, self.options, self.keys)
+        self._node_slots = session.cluster_slots(manifest, self.options)
         self._unserved_since: dict[str, float] = {}
         self._noticed: dict[str, float] = {}
         self._status_at = 0.0
@@ -159,7 +159,7 @@ class ClusterSession:
     def wait_ready(self) -> dict[str, float]:
         """Sync point 1 (every replica set up), then sync point 2 (a renderer ready)."""
         t1 = time.perf_counter()
-        reports = self._wait_slots(session.cluster_slots(self.manifest, self.options))
+        reports = self._wait_slots([f"{n}:{i}" for slots in self._node_slots.values() for n, i in slots])
         self.phases["scene parsing"] = max([v.get("scene_seconds", 0.0) for v in reports.values()] or [0.0])
         self.r.hset(self.keys.state, "lighting", "ready")
         self.phases["lighting setup"] = time.perf_counter() - t1
@@ -278,7 +278,8 @@ class ClusterSession:
             return
         self._next_watch = now + 0.5
         try:
-            unserved = [n for n, ks in self._node_slots.items() if not self.r.exists(*ks)]
+            unserved = [n for n, slots in self._node_slots.items()
+                        if not self.r.exists(*(self.keys.slot(node, i) for node, i in slots))]
             if self._watch_renderers and self.local is None and not self._renderer_services_alive():
                 unserved.append(RENDERERS)
         except ConnectionErrors:

@@ -16,14 +16,13 @@ from typing import Callable, NamedTuple
 
 from ..distribution import slots
 from ..distribution.fanout import run_setup
-from ..distribution.guard import SessionEnded, live_call
+from ..distribution.guard import SessionEnded
 from ..distribution.host import OpHost
 from ..distribution.placement import ClusterPlacement
 from ..distribution.slots import SlotWatch
 from ..errors import ClusterError
 from ..lighting.facade import LightOp
 from .base import WorkerSession, ServiceWorker
-from .session import ready_report
 
 log = logging.getLogger("lightnet.lightop")
 
@@ -117,11 +116,7 @@ class LightOpSession(WorkerSession):
                 log.info("slot %s: session ended during setup", s.key)
                 return
             log.exception("slot %s: setup failed", s.key)
-            try:
-                live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, f"{s.node}:{s.index}",
-                          ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
-            except Exception:
-                pass
+            self.report_failed(f"{s.node}:{s.index}", exc)
 
     def _start(self, s: _Slot) -> None:
         t0 = time.perf_counter()
@@ -139,9 +134,9 @@ class LightOpSession(WorkerSession):
         if self.stop.is_set():  # the session ended while we set up: leave() may have missed this host
             s.host.stop()
             return
-        report = {"worker": self.worker.id, "scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
+        report = {"scene_seconds": self.scene_seconds, "build_seconds": t1 - t0,
                   "setup_seconds": time.perf_counter() - t1, **served.setup}
-        live_call(r, k.record, "hset", k.ready, f"{s.node}:{s.index}", ready_report(report))
+        self.report_ready(f"{s.node}:{s.index}", report)
         log.info("serving %s (%s)", s.key, report)
 
     def _mux_slot(self, s: _Slot, placement: ClusterPlacement) -> _Served:

@@ -10,14 +10,12 @@ import logging
 import threading
 import time
 
-from ..distribution.guard import live_call
 from ..distribution.overlap import Gate
 from ..distribution.placement import ClusterPlacement
 from ..distribution.worker import Delivery, StreamWorker
 from ..errors import ClusterError
 from ..render import Renderer
 from .base import WorkerSession, ServiceWorker
-from .session import ready_report
 from .tile_wire import decode_tile_request, encode_tile_result
 
 log = logging.getLogger("lightnet.renderer")
@@ -61,16 +59,12 @@ class RendererSession(WorkerSession):
                 r, self.worker.id, lambda: [k.tiles], self._tile, k.dead, threads=tiles_at_once, prefetch=0,
                 idle_ms=self.options.idle_ms, max_deliveries=self.options.max_deliveries, name="renderer",
                 session_key=k.record).start()
-            live_call(r, k.record, "hset", k.ready, f"renderer:{self.worker.id}",
-                   ready_report({"worker": self.worker.id, "scene_seconds": self.scene_seconds,
-                               "setup_seconds": time.perf_counter() - t0, "threads": threads}))
+            self.report_ready(f"renderer:{self.worker.id}", {"scene_seconds": self.scene_seconds,
+                                                             "setup_seconds": time.perf_counter() - t0,
+                                                             "threads": threads})
         except Exception as exc:
             log.exception("renderer setup failed")
-            try:
-                live_call(self.worker.r, self.keys.record, "hset", self.keys.ready, f"renderer:{self.worker.id}",
-                                   ready_report({"worker": self.worker.id, "error": f"{type(exc).__name__}: {exc}"}))
-            except Exception:
-                pass
+            self.report_failed(f"renderer:{self.worker.id}", exc)
 
     def _tile(self, d: Delivery):
         cam = self.renderer.scene.camera

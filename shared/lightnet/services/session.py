@@ -55,30 +55,18 @@ def new_session_id(network: str) -> str:
     return f"{network}-{secrets.token_hex(5)}"
 
 
-def cluster_slots(manifest: Manifest, options: ClusterOptions) -> list[str]:
-    """Every "node:replica" (and "node:mux") that must report ready before tiles go out."""
-    out = []
-    for name in manifest.order():
-        spec = manifest.nodes[name]
-        if spec.placement != "cluster":
-            continue
-        out += [f"{name}:{i}" for i in range(spec.replicas)]
-        if spec.replicas > 1 and options.mux == "service":
-            out.append(f"{name}:mux")
-    return out
-
-
-def node_slot_keys(manifest: Manifest, options: ClusterOptions, keys: SessionKeys) -> dict[str, list[str]]:
-    """For each cluster node (and mux service), the slot keys of which at least one must be held
-    by a live worker for its requests to be served."""
+def cluster_slots(manifest: Manifest, options: ClusterOptions) -> dict[str, list[tuple[str, int | str]]]:
+    """For each cluster node (and "node (mux service)"), its slots as (node, replica or "mux"):
+    every slot reports ready before tiles go out, and a live worker must hold one of a node's
+    slots for its requests to be served."""
     out = {}
     for name in manifest.order():
         spec = manifest.nodes[name]
         if spec.placement != "cluster":
             continue
-        out[name] = [keys.slot(name, i) for i in range(spec.replicas)]
+        out[name] = [(name, i) for i in range(spec.replicas)]
         if spec.replicas > 1 and options.mux == "service":
-            out[f"{name} (mux service)"] = [keys.slot(name, "mux")]
+            out[f"{name} (mux service)"] = [(name, "mux")]
     return out
 
 

@@ -1,16 +1,12 @@
 """Tiles on the wire, both ends in one place: tile requests, rendered tile results, a job's stored tiles.
 
-* A **tile request** (coordinator -> renderer, the session's tile stream) is a signed msgpack array
-  ``[frame, index, x0, y0, x1, y1]`` under the entry field ``t``.
-* A **tile result** (renderer -> coordinator, the tile-result stream) is a ``codec`` message with
-  the layers as float64 arrays (``rgb``, ``aov:{node}``) and frame, index and counters in its meta.
-* A **stored tile** (a job's finished tiles in Redis) is the same kind of message in float32, as
-  the EXR it ends in, with the tile's rectangle in its meta instead of the frame.
-
-Anyone who can write to the Redis can write to these streams, and a renderer can fail half-way
-through writing a result: a result is taken only if it decodes, names a tile of this frame, and
-carries finite arrays of the tile's shape. A bad one raises ``BadTileResult`` with the tile it
-claims (if any), so the coordinator can dead-letter it and hand that tile out again.
+A request (coordinator -> renderer) is a signed msgpack ``[frame, index, x0, y0, x1, y1]``; a result
+(renderer -> coordinator) a ``codec`` message of float64 layers (``rgb``, ``aov:{node}``) with the
+frame in its meta; a stored tile (a job's finished tiles in Redis) the same in float32, as the EXR
+it ends in, with its rectangle instead. Anyone who can write to the Redis can write a result, and
+a renderer can fail half-way through one: a result is taken only if it decodes, names a tile of
+this frame and carries finite arrays of the tile's shape; a bad one raises ``BadTileResult`` with
+the tile it claims (if any), so the coordinator can dead-letter it and hand that tile out again.
 """
 
 from __future__ import annotations
@@ -68,16 +64,12 @@ def _layers(res: TileResult, dtype=None) -> dict[str, np.ndarray]:
     return {"rgb": np.asarray(res.rgb, dtype=dtype), **aovs}
 
 
-def _header(network: str, tile: Tile) -> Header:
-    return Header("data", network, "renderer", f"tile:{tile.index}")
-
-
 def encode_tile_result(res: TileResult, frame: int, network: str, worker: str) -> bytes:
     """A rendered tile for the tile-result stream (float64, bit for bit what the renderer computed)."""
     t = res.tile
     meta = {"frame": frame, "index": t.index, "camera_rays": res.camera_rays, "requests": res.requests,
             "seconds": res.seconds, "worker": worker}
-    return encode(_header(network, t), _layers(res), meta)
+    return encode(Header("data", network, "renderer", f"tile:{t.index}"), _layers(res), meta)
 
 
 def _int(meta: dict, key: str, default: int | None = None) -> int:
@@ -135,7 +127,7 @@ def encode_stored_tile(res: TileResult, network: str) -> bytes:
     # float32, as the EXR they end in: half the Redis memory of a job's finished tiles
     meta = {"index": t.index, "x0": t.x0, "y0": t.y0, "x1": t.x1, "y1": t.y1, "camera_rays": res.camera_rays,
             "requests": res.requests}
-    return encode(_header(network, t), _layers(res, np.float32), meta)
+    return encode(Header("data", network, "renderer", f"tile:{t.index}"), _layers(res, np.float32), meta)
 
 
 def decode_stored_tile(raw, width: int, height: int) -> tuple[Tile, dict[str, np.ndarray]] | None:
