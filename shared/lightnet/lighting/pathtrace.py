@@ -55,8 +55,7 @@ class PathTrace(LightOp):
         sid = np.ascontiguousarray(requests.sample_id, dtype=np.uint64)
         beta = np.ones((n, 3))
         diffuse_done = np.zeros(n, dtype=np.int32)
-        al = scene.area_lights
-        lights = al.kernel_args() + (al.radiance,)
+        lights = scene.area_lights.kernel_args() + (scene.area_lights.radiance,)
         for bounce in range(max_depth + 1):
             m = len(row)
             if not m:

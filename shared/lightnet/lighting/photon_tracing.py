@@ -38,9 +38,9 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
     o = np.zeros((m, 3))
     d = np.zeros((m, 3))
     power = np.zeros((m, 3))
-    al, pl = scene.area_lights, scene.point_lights
-    p_area = al.total_power if al.count else 0.0
-    p_point = pl.total_power if pl.count else 0.0
+    area_lights, point_lights = scene.area_lights, scene.point_lights
+    p_area = area_lights.total_power if area_lights.count else 0.0
+    p_point = point_lights.total_power if point_lights.count else 0.0
     p_all = p_area + p_point
     if m == 0 or p_all <= 0:
         return o, d, power
@@ -51,7 +51,7 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
         i = np.nonzero(is_area)[0]
         # Rescaling the selector keeps one random number for the whole light choice.
         u_sel = np.minimum(u[i, 0] / frac_area, np.nextafter(1.0, 0.0))
-        pos, nrm, rad, pdf_area = al.sample(u_sel, u[i, 1], u[i, 2])
+        pos, nrm, rad, pdf_area = area_lights.sample(u_sel, u[i, 1], u[i, 2])
         di = to_world(cosine_hemisphere(u[i, 3], u[i, 4]), nrm)
         f = 1.0
         if toward is not None:
@@ -63,23 +63,23 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
         power[i] = rad * (f * np.pi / (pdf_area * frac_area * total))[:, None]
     if (~is_area).any():
         i = np.nonzero(~is_area)[0]
-        w = pl.intensity.mean(axis=1)
+        w = point_lights.intensity.mean(axis=1)
         pmf = w / w.sum()
         cdf = np.cumsum(pmf)
         cdf[-1] = 1.0
         u_sel = (u[i, 0] - frac_area) / (1.0 - frac_area)
-        k = np.minimum(np.searchsorted(cdf, u_sel, side="right"), pl.count - 1)
+        k = np.minimum(np.searchsorted(cdf, u_sel, side="right"), point_lights.count - 1)
         z = 1 - 2 * u[i, 3]
         r = np.sqrt(np.maximum(0.0, 1 - z * z))
         phi = 2 * np.pi * u[i, 4]
         di = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
         f = 1.0
         if toward is not None:
-            da, f, aimed = aim(pl.position[k], None, u[i, 3], u[i, 4], toward)
+            da, f, aimed = aim(point_lights.position[k], None, u[i, 3], u[i, 4], toward)
             di[aimed] = da[aimed]
         d[i] = di
-        o[i] = pl.position[k]
-        power[i] = pl.intensity[k] * (f * 4 * np.pi / ((1.0 - frac_area) * pmf[k] * total))[:, None]
+        o[i] = point_lights.position[k]
+        power[i] = point_lights.intensity[k] * (f * 4 * np.pi / ((1.0 - frac_area) * pmf[k] * total))[:, None]
     return o, d, power
 
 
