@@ -3,6 +3,8 @@ worker keeps serving, a Redis restart mid-frame fails the frame clearly and the 
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 
 import numpy as np
@@ -41,11 +43,19 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
     st = settings(spp=6, threads=2, tile=8)
     ref = embedded(sp, m, st)
     killed = []
+    r = redis_server.client()
 
     def progress(res, done, total):
-        if done == total // 4 and not killed:
-            procs[0].kill()          # SIGKILL: no cleanup, its bundles stay pending
-            killed.append(done)
+        # Kill it only while it holds work: frozen first, so it cannot ack what it holds between the
+        # look and the kill. A worker killed with nothing pending loses nothing by construction, and
+        # the frame could end before anyone needs to take its stream over.
+        if done >= total // 4 and not killed:
+            os.kill(procs[0].pid, signal.SIGSTOP)
+            if _pending_of(r, procs[0].name):
+                procs[0].kill()      # SIGKILL: no cleanup, its bundles stay pending
+                killed.append(done)
+            else:
+                os.kill(procs[0].pid, signal.SIGCONT)
     res, coord = cluster(redis_server.url, sp, m, st, progress=progress)
     assert killed and procs[0].wait(5) == -9
     differ = int((res.image != ref).any(axis=2).sum())
@@ -54,6 +64,15 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
     # each path is pinned down on its own by the two tests below.
     log = procs[1].log.read_text()
     assert "reclaimed" in log or "adopting orphaned" in log     # the survivor took over the dead one's work
+
+
+def _pending_of(r, consumer: str) -> int:
+    """Entries delivered to ``consumer`` (any stream, any group) and not acked yet."""
+    n = 0
+    for key in r.scan_iter(_type="STREAM"):
+        for g in r.xinfo_groups(key):
+            n += sum(c["pending"] for c in r.xinfo_consumers(key, g["name"]) if consumer in c["name"].decode())
+    return n
 
 
 def _floor_requests(n: int, start: int = 0) -> RequestBundle:
