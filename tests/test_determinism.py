@@ -73,8 +73,8 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
         np.testing.assert_array_equal(sid2, sid)
         np.testing.assert_allclose(d, d_ref, atol=1e-12)
         np.testing.assert_array_equal(o, np.broadcast_to(cam.origin, o.shape))
-        o2, d2 = cam.generate_rays(px, py)
-        np.testing.assert_allclose(d2, d_ref, atol=1e-15)
+        o2, d2 = cam.generate_rays(px, py)   # the same film_direction: bit for bit
+        np.testing.assert_array_equal(d2, d)
         np.testing.assert_array_equal(o2, o)
     # Each sample of a 2x2-stratified pixel falls in its own quarter.
     ox, oy, _ = pixel_offsets(key, np.arange(50, dtype=np.uint64), 4)

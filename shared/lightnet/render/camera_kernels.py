@@ -7,11 +7,10 @@ segment kernel of lighting/chains.py fuse it.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
+from ..scene.camera import film_direction
 from .pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
 
 
@@ -36,13 +35,7 @@ def camera_rays(key, x0, y0, w, h, width, height, spp, s0, s1, gx, gy, shift, ta
                 if shift:
                     ox = (ox + sx) % 1.0
                     oy = (oy + sy) % 1.0
-                lx = (1.0 - 2.0 * (x + ox) / width) * tan_x
-                ly = (1.0 - 2.0 * (y + oy) / height) * tan_y
-                dx = m[0, 0] * lx + m[0, 1] * ly + m[0, 2]
-                dy = m[1, 0] * lx + m[1, 1] * ly + m[1, 2]
-                dz = m[2, 0] * lx + m[2, 1] * ly + m[2, 2]
-                inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-                d[r, 0], d[r, 1], d[r, 2] = dx * inv, dy * inv, dz * inv
+                d[r, 0], d[r, 1], d[r, 2] = film_direction(x + ox, y + oy, width, height, tan_x, tan_y, m)
                 o[r, 0], o[r, 1], o[r, 2] = origin[0], origin[1], origin[2]
                 sid[r] = idx
                 r += 1

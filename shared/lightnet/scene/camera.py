@@ -6,7 +6,27 @@ import math
 
 import numpy as np
 
+from ..sampling.jit import jit, jit_inline
 from .description import CameraDesc
+
+
+@jit_inline
+def film_direction(px, py, width, height, tan_x, tan_y, m):
+    """The unit ray direction through film position (px, py) (pixels, continuous; x right, y down
+    from the top-left); m is the camera's to_world rotation (3x3). Every camera ray is made here."""
+    lx = (1.0 - 2.0 * px / width) * tan_x
+    ly = (1.0 - 2.0 * py / height) * tan_y
+    dx = m[0, 0] * lx + m[0, 1] * ly + m[0, 2]
+    dy = m[1, 0] * lx + m[1, 1] * ly + m[1, 2]
+    dz = m[2, 0] * lx + m[2, 1] * ly + m[2, 2]
+    inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+    return dx * inv, dy * inv, dz * inv
+
+
+@jit
+def _film_directions(px, py, width, height, tan_x, tan_y, m, d):
+    for i in range(px.shape[0]):
+        d[i, 0], d[i, 1], d[i, 2] = film_direction(px[i], py[i], width, height, tan_x, tan_y, m)
 
 
 class Camera:
@@ -24,10 +44,9 @@ class Camera:
         self.origin = desc.to_world[:3, 3].copy()
 
     def generate_rays(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rays through film positions (pixels, continuous; x right, y down from the top-left)."""
-        x = (1.0 - 2.0 * px / self.width) * self.tan_x
-        y = (1.0 - 2.0 * py / self.height) * self.tan_y
-        local = np.stack([x, y, np.ones_like(x)], axis=-1)
-        d = local @ self.to_world[:3, :3].T
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        """Rays (origins, unit directions) through film positions px, py (``film_direction``)."""
+        px = np.ascontiguousarray(px, dtype=np.float64)
+        d = np.empty((len(px), 3))
+        _film_directions(px, np.ascontiguousarray(py, dtype=np.float64), self.width, self.height, self.tan_x,
+                         self.tan_y, np.ascontiguousarray(self.to_world[:3, :3], dtype=np.float64), d)
         return np.broadcast_to(self.origin, d.shape).copy(), d
