@@ -165,12 +165,12 @@ def test_a_malformed_worker_stats_entry_does_not_break_the_cluster_view(http, re
     from lightnet.distribution.options import ClusterOptions
     from lightnet.network.manifest import parse_manifest
     from lightnet.render import RenderSettings
-    from lightnet.services import session as S
+    from lightnet.services import session
     r = redis_srv.client()
     m = parse_manifest({"network": "n", "output": "d",
                         "nodes": {"d": {"op": "direct", "placement": "cluster", "replicas": 2}}}, "test")
-    sid = S.new_session_id("n")
-    S.publish(r, S.make_record(sid, m, "0" * 64, RenderSettings(spp=1), ClusterOptions()), m, 60_000)
+    sid = session.new_session_id("n")
+    session.publish(r, session.make_record(sid, m, "0" * 64, RenderSettings(spp=1), ClusterOptions()), m, 60_000)
     keys = SessionKeys(sid)
     r.hset(keys.stats, mapping={"d:0": json.dumps({"requests": 7, "bundles": 2, "in_flight": 0}),
                                 "d:1": b"not json", "d:2": json.dumps({"requests": "many"})})
@@ -180,7 +180,7 @@ def test_a_malformed_worker_stats_entry_does_not_break_the_cluster_view(http, re
         sess = next(s for s in got.json()["sessions"] if s["session"] == sid)
         assert sess["nodes"][0]["requests"] == 7  # the good entry counted, the bad ones skipped
     finally:
-        S.end(r, sid)
+        session.end(r, sid)
 
 
 def test_no_cdn_docs_pages_but_the_schema_stays(http):

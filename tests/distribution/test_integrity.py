@@ -11,12 +11,12 @@ import pytest
 
 from lightnet.distribution import integrity
 from lightnet.distribution.codec import Header, decode, encode
-from lightnet.distribution.keys import SESSIONS
+from lightnet.distribution.keys import SESSIONS, SessionKeys
 from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import CodecError
 from lightnet.scene import load_scene
-from lightnet.services import session as S
+from lightnet.services import session
 from lightnet.services.coordinator import Coordinator
 
 from .helpers import FAST, embedded, manifest, max_rel_diff, scene_file, settings
@@ -74,9 +74,9 @@ def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_fac
     # Forged sessions: one unsigned, one signed with another key, both otherwise valid.
     forged = {}
     for sid, key in (("signed-forged1", None), ("signed-forged2", OTHER)):
-        rec = S.make_record(sid, m, "0" * 64, st, ClusterOptions(**FAST))
+        rec = session.make_record(sid, m, "0" * 64, st, ClusterOptions(**FAST))
         body = json.dumps(rec.__dict__).encode()
-        r.set(S.SessionKeys(sid).record, body if key is None else integrity.sign(body, key), px=60000)
+        r.set(SessionKeys(sid).record, body if key is None else integrity.sign(body, key), px=60000)
         r.hset(SESSIONS, sid, "signed")
         forged[sid] = key
     coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
@@ -93,7 +93,7 @@ def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_fac
         assert "ignoring session: session signed-forged1: unsigned" in log, log[-2000:]
         assert "ignoring session: session signed-forged2: bad signature" in log, log[-2000:]
         for sid in forged:
-            assert not r.exists(S.SessionKeys(sid).slot("d", 0))     # nobody serves a forged session
+            assert not r.exists(SessionKeys(sid).slot("d", 0))     # nobody serves a forged session
         # A forged tile result that would pass every other check (right shape, finite), claiming tile 0,
         # and an unsigned one: both dead-lettered; tile 0 comes from the real renderer.
         tile = encode(Header("data", "signed", "renderer", "tile:0"), {"rgb": np.full((8, 8, 3), 7.0)},
@@ -121,4 +121,4 @@ def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_fac
     finally:
         s.close()
         for sid in forged:
-            S.end(r, sid)
+            session.end(r, sid)

@@ -20,7 +20,7 @@ from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp
 from lightnet.scene import load_scene
-from lightnet.services import session as S
+from lightnet.services import session
 from lightnet.services.coordinator import Coordinator
 from lightnet.services.lightop_worker import LightOpSession, LightOpWorker, _Slot
 from lightnet.services.local import wait_until
@@ -105,7 +105,7 @@ def test_a_lost_slots_host_is_stopped_off_the_main_tick(redis_server, tmp_path):
     w = LightOpWorker(redis_server.url, name="lostslot-worker")
     op = _Stuck()
     try:
-        j = LightOpSession(w, S.read(w.r, s.sid))
+        j = LightOpSession(w, session.read(w.r, s.sid))
         j.candidates = []                                  # only the two slots below, no new claims
         lost, kept = _Slot("a", 0, s.keys.slot("a", 0)), _Slot("b", 0, s.keys.slot("b", 0))
         stream = s.keys.replica("a", 0)
