@@ -42,9 +42,7 @@ def rss_bytes() -> int:
 
 
 def make_op(scene, **params) -> PhotonMapOp:
-    full = {k: p.default for k, p in PhotonMapOp.PARAMS.items()}
-    full.update(params)
-    return PhotonMapOp(scene, full, [], NodeContext(name="bench", seed=0))
+    return PhotonMapOp(scene, params, [], NodeContext(name="bench", seed=0))
 
 
 def camera_requests(scene, n: int) -> RequestBundle:

@@ -18,9 +18,7 @@ from lightnet.scene import load_scene
 
 
 def caustic_op(scene, seed=0, **params) -> PhotonMapOp:
-    full = {k: p.default for k, p in PhotonMapOp.PARAMS.items()}
-    full.update(map="caustic", **params)
-    op = PhotonMapOp(scene, full, [], NodeContext(name="caustic", seed=seed))
+    op = PhotonMapOp(scene, {"map": "caustic", **params}, [], NodeContext(name="caustic", seed=seed))
     op.setup()
     return op
 

@@ -23,9 +23,7 @@ from lightnet.scene import load_scene
 
 
 def photon_op(scene, **params) -> PhotonMapOp:
-    full = {k: p.default for k, p in PhotonMapOp.PARAMS.items()}
-    full.update(params)
-    op = PhotonMapOp(scene, full, [], NodeContext(name="pm", seed=0))
+    op = PhotonMapOp(scene, params, [], NodeContext(name="pm", seed=0))
     op.setup()
     return op
 

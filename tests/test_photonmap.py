@@ -38,9 +38,7 @@ CAUSTIC_RADIUS = 0.2
 # Helpers -------------------------------------------------------------------------------------
 
 def make_op(scene, seed: int = 0, name: str = "pm", **params) -> PhotonMapOp:
-    full = {k: p.default for k, p in PhotonMapOp.PARAMS.items()}
-    full.update(params)
-    return PhotonMapOp(scene, full, [], NodeContext(name=name, seed=seed))
+    return PhotonMapOp(scene, params, [], NodeContext(name=name, seed=seed))
 
 
 def small_scene(path: Path, size: int) -> Scene:
@@ -335,8 +333,7 @@ def test_caustic_region_matches_pathtrace(caustic_images):
     rep = RequestBundle(np.repeat(pts, spp, 0), np.repeat(b.normal, spp, 0), np.repeat(wo, spp, 0),
                         np.repeat(b.material, spp), np.arange(n * spp, dtype=np.uint64))
     cls = get_op("pathtrace")
-    params = {k: p.default for k, p in cls.PARAMS.items()} | {"max_diffuse_bounces": 1}
-    pt = cls(sc, params, [], NodeContext(name="pathtrace", seed=0))
+    pt = cls(sc, {"max_diffuse_bounces": 1}, [], NodeContext(name="pathtrace", seed=0))
     ref = pt.compute(rep).mean(axis=0)
     # The region really is a caustic: most of its light comes through the glass sphere.
     assert np.all(caustic > 0.8 * photon)

@@ -105,10 +105,8 @@ def test_irradiance_cache_spacings_take_both_forms(scenes):
     from lightnet.lighting.irradiance_gradients import IrradianceGradients
 
     sc = scenes[1e2]
-    full = {k: p.default for k, p in IrradianceGradients.PARAMS.items()}
-
     def op(**kw):
-        return IrradianceGradients(sc, {**full, **kw}, [None], NodeContext(name="ig"))
+        return IrradianceGradients(sc, kw, [None], NodeContext(name="ig"))
 
     d = op()
     assert d.min_spacing == pytest.approx(0.005 * sc.extent) and d.max_spacing == pytest.approx(0.15 * sc.extent)

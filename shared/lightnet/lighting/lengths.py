@@ -24,11 +24,9 @@ def scene_length(fraction: float) -> dict[str, float]:
     return {SCENE: float(fraction)}
 
 
-def length_error(v: Any, allow_none: bool = False, allow_photons: bool = False) -> str | None:
+def length_error(v: Any, allow_photons: bool = False) -> str | None:
     """Why ``v`` is not a positive length (bare number, {scene: f}, {world: x}, and with
     ``allow_photons`` {photons: c}), or None."""
-    if v is None and allow_none:
-        return None
     if isinstance(v, dict):
         units = UNITS + ((PHOTONS,) if allow_photons else ())
         if len(v) != 1 or next(iter(v)) not in units:
@@ -51,9 +49,9 @@ def length_error(v: Any, allow_none: bool = False, allow_photons: bool = False) 
     return None
 
 
-def length_check(allow_none: bool = False, allow_photons: bool = False):
+def length_check(allow_photons: bool = False):
     """A Param check for a positive length."""
-    return lambda v: length_error(v, allow_none, allow_photons)
+    return lambda v: length_error(v, allow_photons)
 
 
 def density_factor(v: Any) -> float | None:
