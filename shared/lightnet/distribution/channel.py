@@ -24,7 +24,7 @@ from ..errors import ClusterError, CodecError
 from .blobs import SentBlobs
 from .codec import Header, decode, encode
 from .keys import SessionKeys
-from .link import Backoff, ConnectionErrors, ensure_group
+from .link import Backoff, ensure_group
 
 log = logging.getLogger(__name__)
 
@@ -149,10 +149,7 @@ class Channel:
                 # Long blocks: an idle caller wakes once a second (idle polling is CPU every frame pays).
                 resp = self.r.xread({self.reply_stream: last}, count=256, block=1000)
                 backoff.reset()
-            except ConnectionErrors:
-                backoff.sleep(self._stop)
-                continue
-            except redis.RedisError:
+            except redis.RedisError:   # connection errors too: ride them out
                 backoff.sleep(self._stop)
                 continue
             for _, entries in resp or ():

@@ -30,7 +30,7 @@ class OpHost:
     def __init__(self, r: redis.Redis, keys: SessionKeys, network: str, node: str, op: LightOp, consumer: str,
                  streams: Callable[[], list[str]], reclaim_streams: Callable[[], list[str]] | None = None,
                  threads: int = 1, idle_ms: int = 5000, max_deliveries: int = 3, max_bytes: int = 64 << 20,
-                 preferred: int = 8192, on_lost=None):
+                 preferred: int = 8192):
         self.keys = keys
         self.network = network
         self.node = node
@@ -45,7 +45,7 @@ class OpHost:
         self.r = r
         self.worker = StreamWorker(r, consumer, streams, self._handle, keys.dead, threads=threads,
                                    idle_ms=idle_ms, max_deliveries=max_deliveries,
-                                   reclaim_streams=reclaim_streams, on_dead=self._on_dead, on_lost=on_lost,
+                                   reclaim_streams=reclaim_streams, on_dead=self._on_dead,
                                    name=f"host-{node}", session_key=keys.record)
 
     def start(self) -> "OpHost":

@@ -86,8 +86,7 @@ class StreamWorker:
                  handle: Callable[[Delivery], Reply], dead_stream: str, threads: int = 1,
                  prefetch: int | None = None, idle_ms: int = 5000, max_deliveries: int = 3,
                  reclaim_streams: Callable[[], list[str]] | None = None,
-                 on_dead: Callable[[Delivery, str], Reply] | None = None,
-                 on_lost: Callable[[Exception], None] | None = None, reply_maxlen: int = 10000,
+                 on_dead: Callable[[Delivery, str], Reply] | None = None, reply_maxlen: int = 10000,
                  name: str = "worker", session_key: str | None = None, orphan_ttl_s: int = 24 * 3600):
         self.r = r
         self.consumer = consumer
@@ -95,7 +94,6 @@ class StreamWorker:
         self.reclaim_streams = reclaim_streams or streams
         self.handle = handle
         self.on_dead = on_dead
-        self.on_lost = on_lost
         self.dead_stream = dead_stream
         self.threads = threads
         self.capacity = threads + (threads if prefetch is None else prefetch)
@@ -157,25 +155,13 @@ class StreamWorker:
                 resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams},
                                          count=max(1, free // len(streams)), block=IDLE_BLOCK_MS)
                 backoff.reset()
-            except ConnectionErrors as exc:
-                self._lost(exc)
-                backoff.sleep(self._stop)
-                continue
-            except redis.ResponseError as exc:  # NOGROUP: the streams are gone (Redis restarted)
-                self._lost(exc)
+            except ConnectionErrors + (redis.ResponseError,):  # NOGROUP: the streams are gone (Redis restarted)
                 backoff.sleep(self._stop)
                 continue
             for stream, entries in resp or ():
                 stream = stream.decode() if isinstance(stream, bytes) else stream
                 for eid, fields in entries:
                     self._submit(Delivery(stream, eid, fields or {}, 1))
-
-    def _lost(self, exc: Exception) -> None:
-        if self.on_lost is not None:
-            try:
-                self.on_lost(exc)
-            except Exception:  # the callback decides; a failing callback must not kill the loop
-                log.exception("on_lost callback failed")
 
     def _submit(self, d: Delivery) -> None:
         with self._lock:
