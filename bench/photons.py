@@ -24,7 +24,7 @@ import numpy as np
 
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
-from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.network import build_network, load_manifest
 from lightnet.network.manifest import Manifest
 from lightnet.render import Renderer, RenderSettings
@@ -60,7 +60,7 @@ def camera_requests(scene, n: int) -> RequestBundle:
 
 
 def bench_tracing(scene, photons: int, threads: int) -> None:
-    from lightnet.lighting.photon_tracing import trace_photons
+    from lightnet.lighting.photons.tracing import trace_photons
     sys.path.insert(0, str(REPO / "tests"))
     from oracles import trace_photons_numpy  # the numpy reference lives with the tests
     print(f"photon tracing ({photons} photons shot, chunk 65536):")

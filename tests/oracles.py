@@ -11,7 +11,7 @@ import numpy as np
 
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp
-from lightnet.lighting.photon_tracing import CAUSTIC, DIM_BOUNCE0, DIMS_PER_BOUNCE, emit, empty_result
+from lightnet.lighting.photons.tracing import CAUSTIC, DIM_BOUNCE0, DIMS_PER_BOUNCE, emit, empty_result
 from lightnet.render.pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
 from lightnet.sampling.rng import uniforms
 from lightnet.sampling.warp import dot, to_world
@@ -155,7 +155,7 @@ def scatter_specular(kind: np.ndarray, albedo: np.ndarray, ior: np.ndarray, d: n
     return out, weight
 
 
-# --- photon tracing (production: lighting.photon_tracing.trace_photons, jitted per bounce) --------
+# --- photon tracing (production: lighting.photons.tracing.trace_photons, jitted per bounce) --------
 
 def trace_photons_numpy(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
                         exclude_direct: bool = False, max_bounces: int = 64,

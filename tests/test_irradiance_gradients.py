@@ -11,8 +11,8 @@ import yaml
 
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
-from lightnet.lighting.irradiance_gradients import RECORD_BIT, IrradianceGradients, select_sites
-from lightnet.lighting.irradiance_records import RecordIndex, Records
+from lightnet.lighting.irradiance.gradients import RECORD_BIT, IrradianceGradients, select_sites
+from lightnet.lighting.irradiance.records import RecordIndex, Records
 from lightnet.lighting.registry import get_op
 from lightnet.network import build_network, load_manifest, parse_manifest
 from lightnet.render import Renderer, RenderSettings

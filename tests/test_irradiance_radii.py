@@ -7,8 +7,8 @@ import numpy as np
 
 from conftest import small_cornell
 from lightnet.lighting.facade import NodeContext
-from lightnet.lighting.irradiance_gradients import IrradianceGradients, neighbour_clamped
-from lightnet.lighting.irradiance_records import Records
+from lightnet.lighting.irradiance.gradients import IrradianceGradients, neighbour_clamped
+from lightnet.lighting.irradiance.records import Records
 from lightnet.network import build_network, parse_manifest
 from lightnet.scene import load_scene
 
@@ -68,7 +68,7 @@ def test_record_luminance_does_not_depend_on_the_rows_around_it():
     # Private records are made per bundle at render time, so a row's radius must not depend on which
     # other rows share its batch. A BLAS product (E @ LUM) rounds a row differently by its position
     # and the batch size (seen on this machine: 4 of 59,465 rows); the element-wise form cannot.
-    from lightnet.lighting.irradiance_gradients import luminance
+    from lightnet.lighting.irradiance.gradients import luminance
     E = np.random.default_rng(1).random((5000, 3)) * np.array([1e-3, 7, 0.3])
     full = luminance(E)
     for n in list(range(1, 70)) + [100, 127, 128, 129, 500, 1000, 4096]:

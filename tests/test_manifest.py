@@ -62,14 +62,14 @@ def test_defaults_filled_once_and_null_means_default(cornell_scene):
 
 def test_an_op_module_that_fails_to_import_is_named_not_unknown(tmp_path):
     # photonmap needs kdtree_estimate: make that import fail the way a missing dependency would.
-    code = ("import sys; sys.modules['lightnet.lighting.kdtree_estimate'] = None\n"
+    code = ("import sys; sys.modules['lightnet.lighting.photons.kdtree_estimate'] = None\n"
             "from lightnet.cli import main\n"
             f"sys.exit(main(['render', {str(EXAMPLES / 'cornell-box' / 'scene.yaml')!r}, '--network', 'direct', "
             f"'--spp', '1', '-o', {str(tmp_path / 'x.png')!r}]))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
-    assert ("lightnet: error: the op module lightnet.lighting.photonmap failed to import: ModuleNotFoundError: "
-            "import of lightnet.lighting.kdtree_estimate halted") in r.stderr
+    assert ("lightnet: error: the op module lightnet.lighting.photons.photonmap failed to import: ModuleNotFoundError: "
+            "import of lightnet.lighting.photons.kdtree_estimate halted") in r.stderr
     assert "unknown op" not in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.png").exists()
 

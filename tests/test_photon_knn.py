@@ -1,4 +1,4 @@
-"""The jitted kd-tree of the photon maps (lighting/photon_knn.py) against scipy's cKDTree and the
+"""The jitted kd-tree of the photon maps (lighting/photons/knn.py) against scipy's cKDTree and the
 numpy estimate it replaced (issue 13, item 5): the same neighbours, the same estimates."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from lightnet.lighting.kdtree_estimate import PhotonMap
-from lightnet.lighting.photon_knn import PhotonTree
+from lightnet.lighting.photons.kdtree_estimate import PhotonMap
+from lightnet.lighting.photons.knn import PhotonTree
 
 
 def reference_estimate(pos, dir_pow, p, n, k, max_radius, filt, cone_k=1.1):

@@ -11,8 +11,8 @@ import yaml
 
 from conftest import EXAMPLES, write_scene
 from lightnet.lighting.facade import NodeContext
-from lightnet.lighting.photon_projection import aim, aim_fast, specular_bounds
-from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.lighting.photons.projection import aim, aim_fast, specular_bounds
+from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.sampling.warp import cosine_hemisphere, to_world
 from lightnet.scene import load_scene
 

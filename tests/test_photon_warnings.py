@@ -16,7 +16,7 @@ import yaml
 from conftest import EXAMPLES, REPO, cornell_doc, small_cornell, write_scene
 from lightnet.lighting.diagnostics import network_warnings
 from lightnet.lighting.facade import NodeContext
-from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.network import build_network, parse_manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene

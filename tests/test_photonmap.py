@@ -14,9 +14,9 @@ import yaml
 from lightnet.errors import ValidationError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
-from lightnet.lighting.kdtree_estimate import PhotonMap
-from lightnet.lighting.photon_tracing import emit
-from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.lighting.photons.kdtree_estimate import PhotonMap
+from lightnet.lighting.photons.tracing import emit
+from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.lighting.registry import get_op
 from lightnet.network import build_network, load_manifest, parse_manifest
 from lightnet.render import Renderer, RenderSettings
@@ -151,7 +151,7 @@ def test_exclude_direct_rejected_on_caustic_map():
 
 
 def test_lighting_layer_imports_no_service_modules():
-    code = ("import sys, lightnet.lighting.photonmap, lightnet.lighting.registry as r; r.op_names(); "
+    code = ("import sys, lightnet.lighting.photons.photonmap, lightnet.lighting.registry as r; r.op_names(); "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('redis', 'msgpack', 'fastapi', 'asyncio') "
             "or m.startswith(('lightnet.distribution', 'lightnet.services'))]; print(bad); sys.exit(bool(bad))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -431,7 +431,7 @@ def test_global_map_alone_gives_full_illumination():
 def test_caustic_map_without_specular_materials_shoots_nothing():
     """The Cornell box has no mirror or glass: no photon can follow L S+ D, so the caustic map
     declares no setup tasks and is empty, exactly what tracing every photon gives."""
-    from lightnet.lighting.photon_tracing import trace_photons
+    from lightnet.lighting.photons.tracing import trace_photons
     sc = small_scene(CORNELL, 8)
     op = make_op(sc, map="caustic", photons=100_000)
     assert op.setup_tasks() == 0
@@ -467,7 +467,7 @@ def test_precomputed_estimate_of_uniform_photons_is_unbiased():
     mean, sd = sample sd / sqrt(1600) (0.39 %: bound 2 %; measured difference -0.1 %). Counting
     each site's own photon puts the mean +4.4 % high, leaving out only the site's own photon (not
     the other sites) -4.4 % low (measured): either fails."""
-    from lightnet.lighting.kdtree_estimate import PrecomputedIrradiance
+    from lightnet.lighting.photons.kdtree_estimate import PrecomputedIrradiance
     rng = np.random.default_rng(7)
     m, k = 200_000, 30
     xz = rng.uniform(-1, 1, (m, 2))
@@ -566,7 +566,7 @@ def test_tracing_kernel_matches_numpy_reference(scene_path, kind, exclude):
     """The jitted bounce step draws the same random numbers for the same decisions as the numpy
     version it replaced (kept as oracles.trace_photons_numpy): the same photons stored, the same arrays
     (bit for bit, as measured here; glass and mirrors exercised in the caustics scene)."""
-    from lightnet.lighting.photon_tracing import trace_photons
+    from lightnet.lighting.photons.tracing import trace_photons
     from oracles import trace_photons_numpy
     sc = small_scene(scene_path, 8)
     key = np.uint64(4242)

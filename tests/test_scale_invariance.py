@@ -102,7 +102,7 @@ def test_bad_lengths_are_named(value, message):
 
 def test_irradiance_cache_spacings_take_both_forms(scenes):
     from lightnet.lighting.facade import NodeContext
-    from lightnet.lighting.irradiance_gradients import IrradianceGradients
+    from lightnet.lighting.irradiance.gradients import IrradianceGradients
 
     sc = scenes[1e2]
     def op(**kw):

@@ -8,7 +8,7 @@ import time
 import redis
 
 from lightnet.lighting.facade import LightOp
-from lightnet.lighting.photonmap import PhotonMapOp
+from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.lighting.registry import register
 
 GATE_ENV = "LIGHTNET_TEST_PHOTON_GATE"   # "redis-url key": chunk 0 waits while that key exists

@@ -29,7 +29,7 @@ def op_names() -> list[str]:
     return sorted(_OPS)
 
 
-BUILTIN_MODULES = ("combine", "direct", "pathtrace", "photonmap", "irradiance_gradients")
+BUILTIN_MODULES = ("combine", "direct", "pathtrace", "photons.photonmap", "irradiance.gradients")
 
 
 def _load_builtin() -> None:

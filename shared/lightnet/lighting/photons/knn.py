@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import jit, jit_inline
+from ...sampling.jit import jit, jit_inline
 
 LEAF = 8
 BOX, CONE, EPANECHNIKOV = 0, 1, 2

@@ -9,7 +9,7 @@ finish_setup() also estimates irradiance at every n-th stored photon (Christense
 compute() reads the nearest such site instead of gathering k photons. A caustic map in a scene
 with no mirror or glass is empty whatever is traced, so it declares no setup tasks at all; in
 other scenes its photons are aimed at the mirrors and glass (projection maps,
-photon_projection.py). Radii are lengths relative to the scene (lengths.py); an empty map or a
+projection.py). Radii are lengths relative to the scene (lengths.py); an empty map or a
 radius unfit for the photon density or the scene is reported once per setup (diagnostics.py).
 """
 
@@ -20,14 +20,14 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .bundle import RequestBundle
-from .facade import LightOp, Param, at_least, in_range, one_of
-from .diagnostics import OpWarnings
+from ..bundle import RequestBundle
+from ..facade import LightOp, Param, at_least, in_range, one_of
+from ..diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
-from .lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
-from .photon_projection import specular_bounds
-from .photon_tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
-from .registry import register
+from ..lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
+from .projection import specular_bounds
+from .tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
+from ..registry import register
 
 MAPS = (CAUSTIC, GLOBAL)
 RESULT_KEYS = ("position", "direction", "power")
@@ -77,7 +77,7 @@ class PhotonMapOp(LightOp):
         self.radius_factor = density_factor(radius)
         self.max_radius = (WIDE_FRACTION * scene.extent if self.radius_factor is not None
                            else resolve_length(radius, scene))
-        # Caustic photons aimed at the specular objects' bounding spheres (photon_projection.py).
+        # Caustic photons aimed at the specular objects' bounding spheres (projection.py).
         self.toward = specular_bounds(scene) if self.params["map"] == CAUSTIC and self.params["projection"] else None
         self.map: PhotonMap | None = None
         self.precomputed: PrecomputedIrradiance | None = None

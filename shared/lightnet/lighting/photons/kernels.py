@@ -7,9 +7,9 @@ row, drawing the same random numbers (``uniform(key, photon index, dim)``) for t
 
 from __future__ import annotations
 
-from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import ABSORBS, DIFFUSE_HIT, arrives_front, specular_direction, surface_response
-from ..scene.materials import DIELECTRIC
+from ...sampling.jit import cosine_dir, jit, stream_base, uniform_at
+from ...scene.bsdf_kernels import ABSORBS, DIFFUSE_HIT, arrives_front, specular_direction, surface_response
+from ...scene.materials import DIELECTRIC
 
 
 @jit

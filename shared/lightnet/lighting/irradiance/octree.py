@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import jit, jit_inline
+from ...sampling.jit import jit, jit_inline
 
 _BITS = 21
 _SPAN = 1 << _BITS

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sampling.rng import uniforms
-from ..sampling.warp import cosine_hemisphere, to_world
-from ..scene.materials import DIFFUSE
-from .photon_kernels import photon_bounce
-from .photon_projection import aim_fast as aim
+from ...sampling.rng import uniforms
+from ...sampling.warp import cosine_hemisphere, to_world
+from ...scene.materials import DIFFUSE
+from .kernels import photon_bounce
+from .projection import aim_fast as aim
 
 # Dimensions of a photon's random stream: emission first, then a fixed block per bounce.
 DIM_SELECT, DIM_POS1, DIM_POS2, DIM_DIR1, DIM_DIR2 = 0, 1, 2, 3, 4
@@ -32,7 +32,7 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
     expectation and the photon count per light follows power without any fixed split.
     Area lights: position by area, direction cosine-weighted about the emitter normal.
     Point lights: direction uniform over the sphere. With ``toward`` (bounding spheres, see
-    photon_projection.py) directions are aimed at those spheres instead, power x p/q.
+    projection.py) directions are aimed at those spheres instead, power x p/q.
     """
     m = len(index)
     o = np.zeros((m, 3))
@@ -101,7 +101,7 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
     chunks concatenated in index order give the same map however the range was split. With
     ``with_normal`` also ``normal`` (m,3) float32: the surface's geometric normal on the side the
     photon arrived from (for precomputed irradiance). ``toward``: bounding spheres to aim the
-    photons at (a caustic map's projection, photon_projection.py); None shoots as the lights emit.
+    photons at (a caustic map's projection, projection.py); None shoots as the lights emit.
     """
     mats = scene.materials
     kind_tab = np.ascontiguousarray(mats.kind)

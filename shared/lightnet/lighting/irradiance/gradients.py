@@ -19,13 +19,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ..sampling.rng import mix64, uniform, uniforms
-from .bundle import RequestBundle
-from .chains import follow_specular
-from .facade import LightOp, Param, in_range, positive
-from .irradiance_records import RecordIndex, Records, record_estimates, stratified_directions
-from .lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
-from .registry import register
+from ...sampling.rng import mix64, uniform, uniforms
+from ..bundle import RequestBundle
+from ..chains import follow_specular
+from ..facade import LightOp, Param, in_range, positive
+from .records import RecordIndex, Records, record_estimates, stratified_directions
+from ..lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
+from ..registry import register
 
 # Hemisphere rays are named by ids that never collide with camera sample ids (small integers):
 # bit 62 marks a cache record's ray, bit 61 in addition a fallback record's.

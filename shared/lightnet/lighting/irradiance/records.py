@@ -1,5 +1,5 @@
 """Irradiance records (Ward & Heckbert 1992) as a struct of arrays, the hemisphere estimator that
-makes them, and the index that interpolates from them (a linear octree, irradiance_octree.py).
+makes them, and the index that interpolates from them (a linear octree, octree.py).
 """
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sampling.warp import frame
-from .irradiance_octree import RecordOctree
+from ...sampling.warp import frame
+from .octree import RecordOctree
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """A stored photon map and its density estimate (the k nearest photons, by the jitted kd-tree of
-photon_knn.py), and irradiance precomputed at a subset of its photons (Christensen 1999)."""
+knn.py), and irradiance precomputed at a subset of its photons (Christensen 1999)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import threading
 
 import numpy as np
 
-from .photon_knn import BOX, CONE, EPANECHNIKOV, PhotonTree
+from .knn import BOX, CONE, EPANECHNIKOV, PhotonTree
 
 FILTERS = ("box", "cone", "epanechnikov")
 _FILTER_CODES = {"box": BOX, "cone": CONE, "epanechnikov": EPANECHNIKOV}

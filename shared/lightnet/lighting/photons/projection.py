@@ -21,9 +21,9 @@ import math
 
 import numpy as np
 
-from ..sampling.jit import frame_to_world, jit
-from ..sampling.warp import to_world
-from ..scene.materials import DIFFUSE
+from ...sampling.jit import frame_to_world, jit
+from ...sampling.warp import to_world
+from ...scene.materials import DIFFUSE
 
 
 def specular_bounds(scene) -> tuple[np.ndarray, np.ndarray]:
