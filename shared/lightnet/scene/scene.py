@@ -16,7 +16,7 @@ from .description import SceneDesc, load_scene_file
 from .lights import AreaLights, PointLights
 from .materials import MaterialTable
 from .meshes import load_mesh, mtl_material_desc
-from .shapes import cube_triangles, disk_triangles, rectangle_triangles, transform_triangles, triangle_normals
+from .shapes import TEMPLATES, transform_triangles, triangle_normals
 from .transform import apply_point
 
 log = logging.getLogger("lightnet.scene")
@@ -39,16 +39,11 @@ class Scene:
         self.shape_material = np.array([self.materials.index(s.material) for s in desc.shapes], dtype=np.int32)
         self.shape_radiance = np.zeros((n_shapes, 3))
         tris, tri_shape, sph_c, sph_r, sph_s = [], [], [], [], []
-        problems = []
         for i, s in enumerate(desc.shapes):
             if s.radiance is not None:
                 self.shape_radiance[i] = s.radiance
-            if s.type == "rectangle":
-                t = rectangle_triangles(s.to_world)
-            elif s.type == "cube":
-                t = cube_triangles(s.to_world)
-            elif s.type == "disk":
-                t = disk_triangles(s.to_world)
+            if s.type in TEMPLATES:
+                t = transform_triangles(TEMPLATES[s.type], s.to_world)
             elif s.type == "mesh":
                 t = transform_triangles(meshes.pop(i), s.to_world)  # each object-space copy freed as used
             else:
@@ -59,8 +54,6 @@ class Scene:
                 continue
             tris.append(t)
             tri_shape.append(np.full(len(t), i, dtype=np.int32))
-        if problems:
-            raise ValidationError(problems, source)
         self.triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
         self.tri_shape = np.concatenate(tri_shape) if tri_shape else np.zeros(0, dtype=np.int32)
         self.tri_normal, self.tri_area = triangle_normals(self.triangles)

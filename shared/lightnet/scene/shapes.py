@@ -6,8 +6,6 @@ analytic because tessellated glass would bend caustics; mesh: triangles of an OB
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from .transform import apply_point
@@ -43,36 +41,17 @@ _ring = np.stack([np.cos(_phi), np.sin(_phi), np.zeros_like(_phi)], axis=1)
 _DISK = np.stack([np.zeros((_DISK_SEGMENTS, 3)), _ring[:-1], _ring[1:]], axis=1)
 
 
-def rectangle_triangles(to_world: np.ndarray) -> np.ndarray:
-    return _transform_tris(_RECT, to_world)
-
-
-def cube_triangles(to_world: np.ndarray) -> np.ndarray:
-    return _transform_tris(_CUBE, to_world)
-
-
-def disk_triangles(to_world: np.ndarray) -> np.ndarray:
-    return _transform_tris(_DISK, to_world)
-
-
-def _transform_tris(tris: np.ndarray, m: np.ndarray) -> np.ndarray:
-    out = apply_point(m, tris.reshape(-1, 3)).reshape(-1, 3, 3)
-    if np.linalg.det(m[:3, :3]) < 0:
-        # A mirroring transform reverses the winding; swap to keep normals = inverse-transpose normals.
-        out = out[:, [0, 2, 1]]
-    return out
-
-
-def mesh_triangles(path: Path, to_world: np.ndarray) -> np.ndarray:
-    """Load an OBJ/PLY file as a (T,3,3) triangle array; raises ValueError with a readable reason."""
-    from .meshes import load_mesh  # meshes reads materials (description); shapes stays below it
-
-    return transform_triangles(load_mesh(path).triangles, to_world)
+# Object-space triangles of the built-in shape types (a mesh brings its own).
+TEMPLATES = {"rectangle": _RECT, "cube": _CUBE, "disk": _DISK}
 
 
 def transform_triangles(tris: np.ndarray, to_world: np.ndarray) -> np.ndarray:
     """(T,3,3) object-space triangles to world space, winding kept consistent with the normals."""
-    return _transform_tris(tris, to_world)
+    out = apply_point(to_world, tris.reshape(-1, 3)).reshape(-1, 3, 3)
+    if np.linalg.det(to_world[:3, :3]) < 0:
+        # A mirroring transform reverses the winding; swap to keep normals = inverse-transpose normals.
+        out = out[:, [0, 2, 1]]
+    return out
 
 
 def triangle_normals(tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -155,38 +155,37 @@ def _select(pos, perm, a, b, kth, ax):
 def _heap_push(hd, hi_, count, k, d2, idx):
     """Max-heap of the k smallest d2 seen (hd: distances, hi_: indices); returns the new count."""
     if count < k:
+        # Append, then sift the new element up.
         c = count
         count += 1
+        while c > 0 and hd[(c - 1) // 2] < d2:
+            parent = (c - 1) // 2
+            hd[c] = hd[parent]
+            hi_[c] = hi_[parent]
+            c = parent
     elif d2 < hd[0]:
-        # Replace the root, then sift down.
+        # Replace the root, then sift it down.
         c = 0
-        while True:
-            l = 2 * c + 1
-            if l >= k:
-                break
-            r = l + 1
-            big = r if r < k and hd[r] > hd[l] else l
+        while 2 * c + 1 < k:
+            big = 2 * c + 1
+            if big + 1 < k and hd[big + 1] > hd[big]:
+                big += 1
             if hd[big] <= d2:
                 break
             hd[c] = hd[big]
             hi_[c] = hi_[big]
             c = big
-        hd[c] = d2
-        hi_[c] = idx
-        return count
     else:
         return count
-    # Sift up the new element.
-    while c > 0:
-        parent = (c - 1) // 2
-        if hd[parent] >= d2:
-            break
-        hd[c] = hd[parent]
-        hi_[c] = hi_[parent]
-        c = parent
     hd[c] = d2
     hi_[c] = idx
     return count
+
+
+@jit_inline
+def _scratch(k):
+    """A query's heap (distances, indices) and traversal stack (nodes, squared distances)."""
+    return (np.empty(k), np.empty(k, dtype=np.int64), np.empty(_STACK, dtype=np.int64), np.empty(_STACK))
 
 
 # Inlined, like the project's other per-ray helpers: a call passing arrays costs ~90 ns, and a
@@ -234,10 +233,7 @@ def _search(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, st_node, st_d2):
 
 @jit
 def _estimate(pos, dir_pow, lo, hi, dim, split, p, n, k, max_radius, filt, cone_k, out, found):
-    hd = np.empty(k)
-    hidx = np.empty(k, dtype=np.int64)
-    st_node = np.empty(_STACK, dtype=np.int64)
-    st_d2 = np.empty(_STACK)
+    hd, hidx, st_node, st_d2 = _scratch(k)
     r2max = max_radius * max_radius
     norm_cone = 1.0 / (1.0 - 2.0 / (3.0 * cone_k))
     for row in range(p.shape[0]):
@@ -276,10 +272,7 @@ def _estimate(pos, dir_pow, lo, hi, dim, split, p, n, k, max_radius, filt, cone_
 
 @jit
 def _knn_dist(pos, lo, hi, dim, split, p, k, d):
-    hd = np.empty(k)
-    hidx = np.empty(k, dtype=np.int64)
-    st_node = np.empty(_STACK, dtype=np.int64)
-    st_d2 = np.empty(_STACK)
+    hd, hidx, st_node, st_d2 = _scratch(k)
     for row in range(p.shape[0]):
         c = _search(pos, lo, hi, dim, split, p[row, 0], p[row, 1], p[row, 2], k, np.inf, hd, hidx,
                     st_node, st_d2)
@@ -290,10 +283,7 @@ def _knn_dist(pos, lo, hi, dim, split, p, k, d):
 
 @jit
 def _nearest_agreeing(pos, normal, value, lo, hi, dim, split, p, n, k, max_radius, min_dot, out, ok):
-    hd = np.empty(k)
-    hidx = np.empty(k, dtype=np.int64)
-    st_node = np.empty(_STACK, dtype=np.int64)
-    st_d2 = np.empty(_STACK)
+    hd, hidx, st_node, st_d2 = _scratch(k)
     r2 = max_radius * max_radius
     for row in range(p.shape[0]):
         c = _search(pos, lo, hi, dim, split, p[row, 0], p[row, 1], p[row, 2], k, r2, hd, hidx, st_node, st_d2)
