@@ -6,15 +6,16 @@ from __future__ import annotations
 
 import copy
 import os
+import sys
 import tempfile
 from pathlib import Path
-
-import yaml
 
 from lightnet.network import load_manifest, parse_manifest
 from lightnet.services.local import LocalCluster
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from scene_docs import scene_file  # noqa: E402
 # Which nodes of each network the cluster variants place on the cluster.
 PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
 TICK = os.sysconf("SC_CLK_TCK")
@@ -35,11 +36,8 @@ def cpu_seconds(c: LocalCluster) -> dict[str, float]:
 
 
 def scene_copy(size: int) -> Path:
-    doc = copy.deepcopy(yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text()))
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    p = Path(tempfile.mkdtemp()) / "scene.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
+    """The Cornell box at ``size`` x ``size`` in a folder of its own (left for the OS to clean)."""
+    return scene_file(Path(tempfile.mkdtemp()), size)
 
 
 def placed(name: str, replicas: int, network: str):

@@ -15,18 +15,20 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import tempfile
-import yaml
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "shared"))
+sys.path.insert(0, str(ROOT / "tests"))
 
 from lightnet.network import build_network, load_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
+from scene_docs import CAUSTICS, CORNELL, scene_file  # noqa: E402
 
-SCENES = {"cornell-box": ROOT / "examples/cornell-box/scene.yaml", "caustics": ROOT / "examples/caustics/scene.yaml"}
+SCENES = {"cornell-box": CORNELL, "caustics": CAUSTICS}
 PRESETS = ("direct", "pathtrace", "caustics", "gi", "photon-gi")
 SIZE = 48
 
@@ -34,11 +36,7 @@ SIZE = 48
 def renders():
     tmp = Path(tempfile.mkdtemp(prefix="digests-"))
     for sname, path in SCENES.items():
-        doc = yaml.safe_load(path.read_text())
-        doc["camera"]["width"] = doc["camera"]["height"] = SIZE
-        small = tmp / f"{sname}.yaml"
-        small.write_text(yaml.safe_dump(doc))
-        scene = load_scene(small)
+        scene = load_scene(scene_file(tmp, SIZE, f"{sname}.yaml", src=path))
         for preset in PRESETS:
             net = build_network(load_manifest(preset), scene)
             net.setup()

@@ -1,16 +1,14 @@
-"""Shared fixtures: the example scenes, the references beside the checkout, tiny scene builders;
+"""Shared fixtures: the example scenes, the references beside the checkout (scene builders: scene_docs.py);
 and the skip policy (docs/testing.md): a test may skip only for an optional tool, with a reason
 that starts with ``optional:``. Any other skip fails the run, so a missing reference, a missing
 redis-server or a deleted feature of the project shows up as a failure, not as a quiet "s"."""
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -23,22 +21,6 @@ MITSUBA_RMSE = {
     "direct": {4: 0.0666, 16: 0.0430, 64: 0.0194, 256: 0.0101, 1024: 0.0059},
     "full": {4: 0.0827, 16: 0.0498, 64: 0.0229, 256: 0.0118, 1024: 0.0068},
 }
-
-
-def cornell_doc() -> dict:
-    return yaml.safe_load((EXAMPLES / "cornell-box" / "scene.yaml").read_text())
-
-
-def write_scene(tmp_path: Path, doc: dict, name: str = "scene.yaml") -> Path:
-    p = tmp_path / name
-    p.write_text(yaml.safe_dump(doc))
-    return p
-
-
-def small_cornell(tmp_path: Path, size: int = 32) -> Path:
-    doc = copy.deepcopy(cornell_doc())
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    return write_scene(tmp_path, doc)
 
 
 def reference(name: str) -> np.ndarray:

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import yaml
 
+from scene_docs import scene_doc
+
 REPO = Path(__file__).resolve().parents[1]
-CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 
 
 @dataclass
@@ -23,12 +24,6 @@ class Case:
     args: list[str]                  # after `lightnet render`
     expect: str                      # the error message must contain this
     env: dict[str, str] = field(default_factory=dict)
-
-
-def _cornell(size: int = 8) -> dict:
-    doc = yaml.safe_load(CORNELL.read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    return doc
 
 
 def _slug(name: str) -> str:
@@ -46,7 +41,7 @@ def make_cases(tmp: Path) -> list[Case]:
     """Write every case's files under ``tmp`` and return the cases."""
     tmp.mkdir(parents=True, exist_ok=True)
     good_scene = tmp / "good.yaml"
-    good_scene.write_text(yaml.safe_dump(_cornell()))
+    good_scene.write_text(yaml.safe_dump(scene_doc(width=8)))
     out = str(tmp / "out.exr")
     cases: list[Case] = []
 
@@ -55,8 +50,8 @@ def make_cases(tmp: Path) -> list[Case]:
         p.write_bytes(text if isinstance(text, bytes) else text.encode())
         cases.append(Case(f"scene: {name}", [str(p), "-o", out], expect, env))
 
-    def scene_doc(name: str, edit, expect: str, **env) -> None:
-        doc = _cornell()
+    def doc_case(name: str, edit, expect: str, **env) -> None:
+        doc = scene_doc(width=8)
         edit(doc)
         scene_text(name, yaml.safe_dump(doc), expect, **env)
 
@@ -75,7 +70,7 @@ def make_cases(tmp: Path) -> list[Case]:
     def args(name: str, extra: list[str], expect: str, **env) -> None:
         cases.append(Case(f"args: {name}", [str(good_scene)] + extra, expect, env))
 
-    valid = yaml.safe_dump(_cornell())
+    valid = yaml.safe_dump(scene_doc(width=8))
     # --- files (issue 8: alias bomb, size, encodings, nesting, integers, types) ---
     scene_text("alias bomb", _bomb() + "\n" + valid, "aliases are expanded")
     scene_text("recursive alias", "camera: &c [1, *c]\nshapes: []\n", "recursive")
@@ -92,7 +87,7 @@ def make_cases(tmp: Path) -> list[Case]:
     scene_text("deep nesting (block)", "camera:\n" + "".join(" " * i + "- \n" for i in range(1, 2000)), "nested")
     scene_text("deep nesting (JSON)", "[" * 100_000 + "]" * 100_000, "nested", suffix=".json")
     scene_text("5000-digit integer", valid.replace("width: 8", "width: " + "9" * 5000), "5000 digits")
-    scene_text("5000-digit integer (JSON)", json.dumps(_cornell()).replace('"width": 8', '"width": ' + "9" * 5000),
+    scene_text("5000-digit integer (JSON)", json.dumps(scene_doc(width=8)).replace('"width": 8', '"width": ' + "9" * 5000),
                "5000 digits", suffix=".json")
     scene_text("duplicate key", valid + "camera: {fov: 10}\n", "duplicate key 'camera'")
     scene_text("duplicate key (JSON)", '{"camera": {}, "camera": {}}', "duplicate key 'camera'", suffix=".json")
@@ -100,24 +95,24 @@ def make_cases(tmp: Path) -> list[Case]:
     scene_text("invalid YAML", "camera: {fov: 40\nshapes: [\n", "not valid YAML")
     scene_text("empty file", "", "must be a mapping")
     scene_text("NUL character", valid + "\x00", "NUL")
-    scene_doc("fov_axis: [x]", lambda d: d["camera"].update(fov_axis=["x"]), "camera.fov_axis")
-    scene_doc("material type: [x]", lambda d: d["materials"]["white"].update(type=["x"]), "materials.white.type")
-    scene_doc("shape type: {a: b}", lambda d: d["shapes"][1].update(type={"a": "b"}), "shapes[1].type")
-    scene_doc("huge string value", lambda d: d["camera"].update(fov_axis="x" * 1_000_000), "camera.fov_axis")
-    scene_doc("1000 unknown keys", lambda d: d["camera"].update({f"k{i}": i for i in range(1000)}), "more problems")
-    scene_doc("width 100000", lambda d: d["camera"].update(width=100_000), "camera.width")
-    scene_doc("coordinate 1e300", lambda d: d["shapes"][1]["to_world"][0].__setitem__(3, 1e300), "magnitude")
-    scene_doc("shape name a list", lambda d: d["shapes"][1].update(name=[1, 2]), "shapes[1].name")
-    scene_doc("mesh path with NUL", lambda d: d["shapes"].append({"type": "mesh", "file": "a\0.ply"}), "NUL")
-    scene_doc("zero-area emitter (sphere)", lambda d: d["shapes"].__setitem__(0, {
+    doc_case("fov_axis: [x]", lambda d: d["camera"].update(fov_axis=["x"]), "camera.fov_axis")
+    doc_case("material type: [x]", lambda d: d["materials"]["white"].update(type=["x"]), "materials.white.type")
+    doc_case("shape type: {a: b}", lambda d: d["shapes"][1].update(type={"a": "b"}), "shapes[1].type")
+    doc_case("huge string value", lambda d: d["camera"].update(fov_axis="x" * 1_000_000), "camera.fov_axis")
+    doc_case("1000 unknown keys", lambda d: d["camera"].update({f"k{i}": i for i in range(1000)}), "more problems")
+    doc_case("width 100000", lambda d: d["camera"].update(width=100_000), "camera.width")
+    doc_case("coordinate 1e300", lambda d: d["shapes"][1]["to_world"][0].__setitem__(3, 1e300), "magnitude")
+    doc_case("shape name a list", lambda d: d["shapes"][1].update(name=[1, 2]), "shapes[1].name")
+    doc_case("mesh path with NUL", lambda d: d["shapes"].append({"type": "mesh", "file": "a\0.ply"}), "NUL")
+    doc_case("zero-area emitter (sphere)", lambda d: d["shapes"].__setitem__(0, {
         "type": "sphere", "radius": 1e-200, "emitter": {"type": "area", "radiance": 10}}), "shapes[0].emitter")
-    scene_doc("zero-area emitter (flattened rectangle)", lambda d: d["shapes"][0].update(to_world=[
+    doc_case("zero-area emitter (flattened rectangle)", lambda d: d["shapes"][0].update(to_world=[
         [1e-7, 0, 0, 0], [0, 1e-7, 0, 0.5], [0, 0, 1e12, 0], [0, 0, 0, 1]]), "shapes[0].emitter")
     mesh_dir = tmp / "mesh"
     mesh_dir.mkdir(exist_ok=True)
     (mesh_dir / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n" * 10)
     (mesh_dir / "line.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")  # one degenerate triangle
-    mesh_doc = _cornell()
+    mesh_doc = scene_doc(width=8)
     mesh_doc["shapes"].append({"type": "mesh", "file": "tri.obj"})
     (mesh_dir / "scene.yaml").write_text(yaml.safe_dump(mesh_doc))
     mesh_doc["shapes"][-1] = {"type": "mesh", "file": "line.obj", "emitter": {"type": "area", "radiance": 5}}
@@ -185,7 +180,7 @@ def make_cases(tmp: Path) -> list[Case]:
     args("output folder not writable", ["-o", "/proc/lightnet-out.exr"], "not writable")
     (tmp / "a-file").write_text("x")
     args("output folder is a file", ["-o", str(tmp / "a-file" / "x.exr")], "cannot create the output folder")
-    huge = _cornell(16384)  # the largest image the format allows: 6 GiB of float64 RGB alone
+    huge = scene_doc(width=16384)  # the largest image the format allows: 6 GiB of float64 RGB alone
     (tmp / "huge-image.yaml").write_text(yaml.safe_dump(huge))
     cases.append(Case("args: 16384x16384 image (memory)", [str(tmp / "huge-image.yaml"), "-o", out],
                       "camera.width x height (the image)", {"LIGHTNET_MAX_MEMORY": "2G"}))

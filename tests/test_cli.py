@@ -8,7 +8,7 @@ import sys
 import numpy as np
 from PIL import Image
 
-from conftest import cornell_doc, small_cornell, write_scene
+from scene_docs import scene_doc, scene_file, write_scene
 from lightnet.io import read_exr
 
 
@@ -18,7 +18,7 @@ def lightnet(*args, cwd=None):
 
 
 def test_render_exr_with_aovs_and_png(tmp_path):
-    scene = small_cornell(tmp_path, 32)
+    scene = scene_file(tmp_path, 32)
     out = tmp_path / "o" / "img.exr"
     r = lightnet("render", scene, "--network", "direct", "--spp", 2, "-o", out, "--aovs", "--png", "--threads", 2)
     assert r.returncode == 0, r.stderr
@@ -34,7 +34,7 @@ def test_render_exr_with_aovs_and_png(tmp_path):
 
 
 def test_bad_scene_reports_path_without_traceback(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"][1]["to_world"] = [[0, 0, 0, 0]] * 3 + [[0, 0, 0, 1]]
     scene = write_scene(tmp_path, doc)
     r = lightnet("render", scene, "-o", tmp_path / "x.exr")
@@ -43,7 +43,7 @@ def test_bad_scene_reports_path_without_traceback(tmp_path):
 
 
 def test_bad_network_and_arguments(tmp_path):
-    scene = small_cornell(tmp_path, 8)
+    scene = scene_file(tmp_path, 8)
     r = lightnet("render", scene, "--network", "nonexistent-preset", "-o", tmp_path / "x.exr")
     assert r.returncode == 2 and "cannot read manifest" in r.stderr and "Traceback" not in r.stderr
     r = lightnet("render", scene, "--spp", 0)
@@ -52,7 +52,7 @@ def test_bad_network_and_arguments(tmp_path):
 
 def test_submit_checks_its_output_before_any_upload(tmp_path):
     # no server listens on port 9: the output must be refused before the client ever connects
-    scene = small_cornell(tmp_path, 8)
+    scene = scene_file(tmp_path, 8)
     (tmp_path / "a-dir.exr").mkdir()
     for out, said in ((tmp_path / "x.jpg", "unknown image format '.jpg'"),
                       (tmp_path / "a-dir.exr", "is a directory")):

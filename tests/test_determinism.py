@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import small_cornell
+from scene_docs import scene_doc, scene_file, write_scene
 from lightnet.network import build_network, load_manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.sampling.rng import stream_key, uniform, uniforms
@@ -18,7 +18,7 @@ def render(scene, network, **kw):
 
 
 def test_threads_and_tiles_do_not_change_the_image(tmp_path):
-    sc = load_scene(small_cornell(tmp_path, 48))
+    sc = load_scene(scene_file(tmp_path, 48))
     for network in ("direct", "pathtrace"):
         a = render(sc, network, spp=4, threads=1, tile_size=32)
         b = render(sc, network, spp=4, threads=2, tile_size=8)
@@ -28,7 +28,7 @@ def test_threads_and_tiles_do_not_change_the_image(tmp_path):
 
 
 def test_seed_changes_the_noise_not_the_mean(tmp_path):
-    sc = load_scene(small_cornell(tmp_path, 32))
+    sc = load_scene(scene_file(tmp_path, 32))
     a = render(sc, "direct", spp=16, seed=1)
     b = render(sc, "direct", spp=16, seed=2)
     assert not np.array_equal(a, b)
@@ -85,7 +85,7 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
 def test_sample_passes_bound_memory_without_changing_the_image(tmp_path, monkeypatch):
     import lightnet.render.renderer as renderer_module
 
-    sc = load_scene(small_cornell(tmp_path, 32))
+    sc = load_scene(scene_file(tmp_path, 32))
     whole = render(sc, "pathtrace", spp=5, tile_size=16)
     monkeypatch.setattr(renderer_module, "MAX_PASS_SAMPLES", 2 * 16 * 16)  # 2 samples per pass
     passes = render(sc, "pathtrace", spp=5, tile_size=16)
@@ -98,10 +98,7 @@ def test_the_image_does_not_depend_on_the_scene_unit(tmp_path):
     """Scaling the whole Cornell box by 10^4 changes no radiance; ray offsets must scale with it."""
     import copy
 
-    from conftest import cornell_doc, write_scene
-
-    doc = cornell_doc()
-    doc["camera"]["width"] = doc["camera"]["height"] = 32
+    doc = scene_doc(width=32)
     big = copy.deepcopy(doc)
     s = np.diag([1e4, 1e4, 1e4, 1.0])
     for sh in big["shapes"]:

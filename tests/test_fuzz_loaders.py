@@ -13,7 +13,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import EXAMPLES, cornell_doc
+from conftest import EXAMPLES
+from scene_docs import scene_doc
 from lightnet.documents import decode, parse_json, parse_yaml
 from lightnet.errors import LightnetError
 from lightnet.network import build_network, load_manifest, parse_manifest
@@ -111,7 +112,7 @@ def test_yaml_syntax_soup_loads_or_fails_cleanly(text):
 
 
 @FUZZ
-@given(mutated(cornell_doc()))
+@given(mutated(scene_doc()))
 def test_mutated_scenes_load_or_fail_cleanly(doc):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "scene.yaml"

@@ -76,8 +76,8 @@ def test_output_checked_before_the_render(tmp_path, capsys):
 
 
 def test_limits_are_configurable(tmp_path, monkeypatch, capsys):
-    from conftest import small_cornell
-    scene = small_cornell(tmp_path, 8)
+    from scene_docs import scene_file
+    scene = scene_file(tmp_path, 8)
     monkeypatch.setenv("LIGHTNET_MAX_DOCUMENT_BYTES", "1K")
     assert main(["render", "-q", str(scene), "-o", str(tmp_path / "a.exr")]) == 2
     assert "above the 1.0 KiB limit" in capsys.readouterr().err
@@ -94,9 +94,9 @@ def test_merge_keys_and_aliases_still_work(tmp_path):
     """Legitimate YAML keeps working: anchors, aliases and << merges (overriding a merged key is
     not a duplicate key)."""
     import yaml
-    from conftest import cornell_doc
+    from scene_docs import scene_doc
     from lightnet.scene import load_scene_file
-    text = yaml.safe_dump(cornell_doc()).replace(
+    text = yaml.safe_dump(scene_doc()).replace(
         "materials:\n", "materials:\n  base: &base {type: diffuse, reflectance: 0.5}\n"
         "  grey: {<<: *base, reflectance: 0.25}\n  same: *base\n", 1)
     p = tmp_path / "s.yaml"

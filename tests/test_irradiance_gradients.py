@@ -3,12 +3,11 @@ and the Cornell box against the reference."""
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from scene_docs import CAUSTICS, scene_doc, scene_file
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
 from lightnet.lighting.irradiance.gradients import RECORD_BIT, IrradianceGradients, select_sites
@@ -20,7 +19,6 @@ from lightnet.scene.description import parse_scene
 from lightnet.scene.scene import Scene
 
 REPO = Path(__file__).resolve().parents[1]
-CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 FULL = REPO.parent / "shared" / "reference" / "cornell-box" / "full.exr"
 
 
@@ -270,13 +268,6 @@ def test_select_sites_spacing():
 
 # --- cache filling, fallbacks and determinism -----------------------------------------------------
 
-def small_cornell(size=32) -> Scene:
-    doc = yaml.safe_load(CORNELL.read_text())
-    doc = copy.deepcopy(doc)
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    return make_scene(doc)
-
-
 def ig_network(scene, **params):
     doc = {"network": "t", "output": "sum", "nodes": {
         "direct": {"op": "direct"},
@@ -288,7 +279,7 @@ def ig_network(scene, **params):
 
 
 def test_setup_covers_every_prepass_point_and_is_repeatable():
-    sc = small_cornell(24)
+    sc = make_scene(scene_doc(width=24))
     net = ig_network(sc, M=4, N=12)
     op = net.nodes["indirect"]
     p, n = op.prepass_points()
@@ -300,7 +291,7 @@ def test_setup_covers_every_prepass_point_and_is_repeatable():
 
 
 def test_compute_is_a_pure_function_of_each_request():
-    sc = small_cornell(24)
+    sc = make_scene(scene_doc(width=24))
     op = ig_network(sc, M=4, N=12).nodes["indirect"]
     rng = np.random.default_rng(0)
     # Requests on the floor, many far outside what the camera saw (so fallbacks run too).
@@ -397,7 +388,7 @@ def test_relaxed_lookup_is_wards_interpolation_at_twice_the_threshold():
 
 
 def test_image_identical_for_one_thread_or_several():
-    sc = small_cornell(32)
+    sc = make_scene(scene_doc(width=32))
     net = ig_network(sc, M=4, N=12)
     img1 = Renderer(sc, net, RenderSettings(spp=2, threads=1, tile_size=8, seed=1)).render().image
     img3 = Renderer(sc, net, RenderSettings(spp=2, threads=3, tile_size=16, seed=1)).render().image
@@ -425,7 +416,7 @@ def _read(path):
 
 def test_cornell_mean_matches_full_reference():
     ref = _read(FULL)
-    sc = make_scene(yaml.safe_load(CORNELL.read_text()))
+    sc = make_scene(scene_doc())
     # Multi-bounce light through the network: path-traced radiance at the hemisphere hits (the
     # photon-map input of gi.yaml is another engineer's op; this checks the cache itself).
     doc = {"network": "t", "output": "sum", "nodes": {
@@ -442,7 +433,7 @@ def test_cornell_mean_matches_full_reference():
 
 def test_gi_preset_mean_matches_full_reference():
     ref = _read(FULL)
-    sc = make_scene(yaml.safe_load(CORNELL.read_text()))
+    sc = make_scene(scene_doc())
     net = build_network(load_manifest("gi"), sc)
     net.setup()
     img = Renderer(sc, net, RenderSettings(spp=2, threads=2)).render().image
@@ -459,10 +450,7 @@ def test_gi_counts_every_path_once_with_glass_and_mirror(tmp_path):
     nor double-count light; double-counted caustics or direct light would be off by far more."""
     from lightnet.scene import load_scene
 
-    doc = yaml.safe_load((REPO / "examples" / "caustics" / "scene.yaml").read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = 48
-    (tmp_path / "scene.yaml").write_text(yaml.safe_dump(doc))
-    sc = load_scene(tmp_path / "scene.yaml")
+    sc = load_scene(scene_file(tmp_path, 48, src=CAUSTICS))
 
     def render(network, spp):
         net = build_network(load_manifest(network), sc)

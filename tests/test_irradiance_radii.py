@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import small_cornell
+from scene_docs import scene_file
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.irradiance.gradients import IrradianceGradients, neighbour_clamped
 from lightnet.lighting.irradiance.records import Records
@@ -25,7 +25,7 @@ def cache(scene, **params):
 
 
 def test_gradient_limit_bounds_every_radius(tmp_path):
-    sc = load_scene(small_cornell(tmp_path, 24))
+    sc = load_scene(scene_file(tmp_path, 24))
     plain, limited = cache(sc), cache(sc, gradient_limit=True)
     r = limited.cache.records
     g = np.linalg.norm(np.einsum("c,bcx->bx", LUM, r.grad_t), axis=1)
@@ -46,7 +46,7 @@ def test_neighbour_clamp_keeps_radii_from_jumping():
 
 
 def test_neighbour_clamp_in_a_fill(tmp_path):
-    sc = load_scene(small_cornell(tmp_path, 24))
+    sc = load_scene(scene_file(tmp_path, 24))
     ig = cache(sc, neighbour_clamp=True)
     r = ig.cache.records
     # R_i <= R_j + |P_i - P_j| for every record j inserted before i.

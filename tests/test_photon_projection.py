@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import EXAMPLES, write_scene
+from conftest import EXAMPLES
+from scene_docs import write_scene
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.photons.projection import aim, aim_fast, specular_bounds
 from lightnet.lighting.photons.photonmap import PhotonMapOp

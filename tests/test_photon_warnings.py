@@ -4,7 +4,6 @@ a tenth of the scene. One line each on stderr and in the render's stats."""
 
 from __future__ import annotations
 
-import copy
 import logging
 import subprocess
 import sys
@@ -13,7 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import EXAMPLES, REPO, cornell_doc, small_cornell, write_scene
+from conftest import REPO
+from scene_docs import CAUSTICS, scene_doc, scene_file, write_scene
 from lightnet.lighting.diagnostics import network_warnings
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.photons.photonmap import PhotonMapOp
@@ -34,13 +34,11 @@ def codes(op) -> set[str]:
 
 @pytest.fixture(scope="module")
 def caustics_scene(tmp_path_factory):
-    doc = yaml.safe_load((EXAMPLES / "caustics" / "scene.yaml").read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = 16
-    return load_scene(write_scene(tmp_path_factory.mktemp("c"), doc))
+    return load_scene(scene_file(tmp_path_factory.mktemp("c"), 16, src=CAUSTICS))
 
 
 def test_empty_caustic_map_says_so_once_and_in_the_render_stats(tmp_path, caplog):
-    sc = load_scene(small_cornell(tmp_path, 16))
+    sc = load_scene(scene_file(tmp_path, 16))
     manifest = parse_manifest({"output": "total", "nodes": {
         "direct": {"op": "direct"},
         "caustic": {"op": "photonmap", "params": {"map": "caustic", "photons": 1000}},
@@ -62,7 +60,7 @@ def test_empty_caustic_map_says_so_once_and_in_the_render_stats(tmp_path, caplog
 
 
 def test_cli_prints_the_warning_once_on_stderr(tmp_path):
-    scene = small_cornell(tmp_path, 16)
+    scene = scene_file(tmp_path, 16)
     out = tmp_path / "o.exr"
     p = subprocess.run([sys.executable, "-m", "lightnet.cli", "render", str(scene), "--network", "caustics",
                         "--spp", "1", "-q", "-o", str(out)], capture_output=True, text=True, cwd=REPO, timeout=300)
@@ -75,8 +73,7 @@ def test_cli_prints_the_warning_once_on_stderr(tmp_path):
 def test_a_map_that_stores_nothing_although_specular_materials_exist(tmp_path):
     # A mirror material no shape uses: the map is shot (materials count conservatively) but every
     # photon stays diffuse-only, so nothing is stored.
-    doc = copy.deepcopy(cornell_doc())
-    doc["camera"]["width"] = doc["camera"]["height"] = 8
+    doc = scene_doc(width=8)
     doc["materials"]["unused-mirror"] = {"type": "mirror", "reflectance": [0.9, 0.9, 0.9]}
     op = photon_op(load_scene(write_scene(tmp_path, doc)), map="caustic", photons=2000)
     assert op.stats["photons_shot"] == 2000 and op.stats["photons_stored"] == 0

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
+from scene_docs import CAUSTICS, CORNELL, scene_file
 from lightnet.errors import ValidationError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
@@ -25,8 +26,6 @@ from lightnet.scene.description import load_scene_file
 from lightnet.scene.scene import Scene
 
 REPO = Path(__file__).resolve().parents[1]
-CAUSTICS = REPO / "examples" / "caustics" / "scene.yaml"
-CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 FULL_REF = REPO.parent / "shared" / "reference" / "cornell-box" / "full.exr"
 
 # Where the line from the light's centre (0, 0.99, 0) through the glass sphere's centre
@@ -393,10 +392,7 @@ def test_photon_gi_matches_full_reference():
 def test_cli_aovs_write_the_caustic_layer(tmp_path):
     from lightnet.cli import main
     from lightnet.io import read_exr
-    doc = yaml.safe_load(CAUSTICS.read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = 24
-    scene = tmp_path / "scene.yaml"
-    scene.write_text(yaml.safe_dump(doc))
+    scene = scene_file(tmp_path, 24, src=CAUSTICS)
     out = tmp_path / "c.exr"
     assert main(["render", str(scene), "--network", "caustics", "--spp", "2", "--aovs", "-o", str(out),
                  "-q", "--threads", "1"]) == 0

@@ -10,7 +10,8 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import SCENES, cornell_doc, write_scene
+from conftest import SCENES
+from scene_docs import scene_doc, write_scene
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.registry import get_op
@@ -24,8 +25,7 @@ BUNNY = SCENES / "bunny" / "bunny.ply"
 def test_bunny_in_the_cornell_box(tmp_path):
     # Mesh paths must stay inside the scene's folder, so the test scene sits beside a copy.
     shutil.copy(BUNNY, tmp_path / "bunny.ply")
-    doc = cornell_doc()
-    doc["camera"]["width"] = doc["camera"]["height"] = 64
+    doc = scene_doc(width=64)
     s = 4.0  # the bunny is ~0.16 m tall; scale it to ~0.6 and stand it on the floor (y = -1)
     doc["shapes"] = [sh for sh in doc["shapes"] if sh["type"] != "cube"] + [
         {"type": "mesh", "file": "bunny.ply", "material": "white",

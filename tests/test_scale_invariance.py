@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import EXAMPLES, NETWORKS, write_scene
+from conftest import NETWORKS
+from scene_docs import CAUSTICS, scene_doc, write_scene
 from lightnet.errors import ValidationError
 from lightnet.lighting.lengths import resolve_length
 from lightnet.network import build_network, parse_manifest
@@ -28,9 +29,7 @@ PRESETS = ("direct", "pathtrace", "caustics", "photon-gi", "gi")
 
 
 def caustics_doc(scale: float) -> dict:
-    doc = yaml.safe_load((EXAMPLES / "caustics" / "scene.yaml").read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = SIZE
-    return scale_scene_doc(doc, scale)
+    return scale_scene_doc(scene_doc(CAUSTICS, SIZE), scale)
 
 
 def preset(name: str, photon_fraction: float = 0.1) -> dict:

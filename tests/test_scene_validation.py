@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import copy
 import json
 
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES, REFERENCE, cornell_doc, write_scene
+from conftest import EXAMPLES, REFERENCE
+from scene_docs import scene_doc, write_scene
 from lightnet.errors import ValidationError
 from lightnet.scene import load_scene, load_scene_file
 
@@ -45,7 +45,7 @@ def test_example_is_reference_scene_one_to_one():
 
 
 def test_unknown_keys_and_wrong_types_are_each_reported(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"][3]["colour"] = "red"
     doc["shapes"][2]["to_world"] = "identity"
     doc["camera"]["fov"] = "wide"
@@ -60,13 +60,13 @@ def test_unknown_keys_and_wrong_types_are_each_reported(tmp_path):
 
 
 def test_non_invertible_matrix(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"][3]["to_world"] = [[1, 0, 0, 0], [0, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
     assert problems_of(tmp_path, doc) == ["shapes[3].to_world: not invertible"]
 
 
 def test_negative_radiance_and_nan(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"][0]["emitter"]["radiance"] = [1.0, -2.0, 1.0]
     doc["shapes"][1]["to_world"][0][0] = float("nan")
     probs = problems_of(tmp_path, doc)
@@ -75,16 +75,16 @@ def test_negative_radiance_and_nan(tmp_path):
 
 
 def test_empty_scene_and_no_emitter(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"] = []
     assert any("empty scene" in p for p in problems_of(tmp_path, doc))
-    doc = cornell_doc()
+    doc = scene_doc()
     del doc["shapes"][0]["emitter"]
     assert any(p.startswith("emitters: no emitter") for p in problems_of(tmp_path, doc))
 
 
 def test_mesh_files_missing_escaping_unreadable(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     (tmp_path / "bad.obj").write_text("this is not an obj file\n")
     outside = tmp_path.parent / "outside.obj"
     outside.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
@@ -97,14 +97,14 @@ def test_mesh_files_missing_escaping_unreadable(tmp_path):
     assert "shapes[8].file: 'missing.ply': no such file" in probs
     assert "shapes[9].file: '../outside.obj' escapes the scene's folder" in probs
     assert any(p.startswith("shapes[10].file:") for p in probs)
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"].append({"type": "mesh", "file": "bad.obj", "material": "white"})
     probs = problems_of(tmp_path, doc)
     assert len(probs) == 1 and probs[0].startswith("shapes[8].file:")
 
 
 def test_unknown_material_reference(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"][2]["material"] = "gold"
     probs = problems_of(tmp_path, doc)
     assert probs == ["shapes[2].material: unknown material 'gold' (defined: ['green', 'red', 'white'])"]
@@ -120,7 +120,7 @@ def test_unreadable_and_invalid_files(tmp_path):
 
 
 def test_look_at_camera_and_inline_materials(tmp_path):
-    doc = copy.deepcopy(cornell_doc())
+    doc = scene_doc()
     doc["camera"].pop("to_world")
     doc["camera"]["look_at"] = {"origin": [0, 0, 3.9], "target": [0, 0, 0], "up": [0, 1, 0]}
     doc["shapes"][2]["material"] = {"type": "diffuse", "reflectance": 0.25}
@@ -132,7 +132,7 @@ def test_look_at_camera_and_inline_materials(tmp_path):
 
 
 def test_inline_materials_of_shapes_with_one_name_stay_apart(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["shapes"][1]["name"] = doc["shapes"][2]["name"] = "panel"
     doc["shapes"][1]["material"] = {"type": "diffuse", "reflectance": [0.9, 0.1, 0.1]}
     doc["shapes"][2]["material"] = {"type": "diffuse", "reflectance": [0.1, 0.9, 0.1]}
@@ -142,6 +142,6 @@ def test_inline_materials_of_shapes_with_one_name_stay_apart(tmp_path):
 
 
 def test_point_light_without_intensity(tmp_path):
-    doc = cornell_doc()
+    doc = scene_doc()
     doc["emitters"] = [{"type": "point", "position": [0, 0.5, 0], "intensity": [0, 0, 0]}]
     assert "emitters[0].intensity: a point light must emit in some channel" in problems_of(tmp_path, doc)

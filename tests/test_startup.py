@@ -11,7 +11,8 @@ import textwrap
 
 import numpy as np
 
-from conftest import REPO, small_cornell
+from conftest import REPO
+from scene_docs import scene_file
 
 RENDER = textwrap.dedent("""
     import sys
@@ -40,7 +41,7 @@ def run_py(code: str, *args, env=None) -> subprocess.CompletedProcess:
 
 
 def test_fast_kernel_loads_give_the_same_image(tmp_path):
-    scene = small_cornell(tmp_path, 24)
+    scene = scene_file(tmp_path, 24)
     env = dict(os.environ)
     env.pop("LIGHTNET_NUMBA_FULL_REFRESH", None)
     slow = run_py(RENDER, "slow", scene, tmp_path / "slow.npy", env=env)
@@ -73,7 +74,7 @@ def test_a_kernel_not_in_the_cache_still_compiles_after_fast_loads(tmp_path):
 
 
 def test_verbose_prints_the_breakdown(tmp_path):
-    scene = small_cornell(tmp_path, 16)
+    scene = scene_file(tmp_path, 16)
     p = subprocess.run([sys.executable, "-m", "lightnet.cli", "render", str(scene), "--spp", "1", "-q", "-v",
                         "-o", str(tmp_path / "o.exr")], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert p.returncode == 0, p.stderr

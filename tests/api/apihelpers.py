@@ -3,7 +3,6 @@ SSE reading, embedded renders to compare against."""
 
 from __future__ import annotations
 
-import copy
 import json
 import sys
 import time
@@ -19,8 +18,6 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests"))
 from distribution.helpers import left_behind, max_rel_diff, plugin_workers  # noqa: E402,F401
 
-CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
-CAUSTICS = REPO / "examples" / "caustics" / "scene.yaml"
 
 
 class Coordinator:
@@ -100,13 +97,6 @@ def wait_job(client: httpx.Client, job_id: str, timeout: float = 300, states=("d
         time.sleep(0.1)
     raise TimeoutError(f"job {job_id} still {j['state']} after {timeout}s")
 
-
-def scene_at(tmp: Path, src: Path, width: int, height: int, name: str = "scene.yaml") -> Path:
-    doc = copy.deepcopy(yaml.safe_load(src.read_text()))
-    doc["camera"]["width"], doc["camera"]["height"] = width, height
-    p = tmp / name
-    p.write_text(yaml.safe_dump(doc))
-    return p
 
 
 def embedded(scene_path: Path, manifest_doc: dict, spp: int, seed: int, tile: int = 32, aovs: bool = False):

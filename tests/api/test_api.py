@@ -12,8 +12,9 @@ import yaml
 from lightnet.distribution.keys import SESSION_JOBS, SESSIONS, JobKeys
 from lightnet.services.local import wait_until
 
-from .apihelpers import (CORNELL, Coordinator, embedded, exr_from, left_behind, max_rel_diff, preset, scene_at,
-                         sse, wait_job)
+from scene_docs import CORNELL, scene_doc, scene_file
+
+from .apihelpers import Coordinator, embedded, exr_from, left_behind, max_rel_diff, preset, sse, wait_job
 
 LIMITS = {"max_spp": 64, "max_width": 128, "max_height": 128, "max_upload_bytes": 200_000, "max_meshes": 2,
           "max_queued_jobs": 50}
@@ -55,7 +56,7 @@ def test_health_ready_and_openapi(http):
 
 
 def test_scene_upload_forms_and_lookup(http, cornell_id):
-    doc = yaml.safe_load(CORNELL.read_text())
+    doc = scene_doc()
     r = http.post("/v1/scenes", json=doc)
     assert r.status_code == 201
     info = r.json()
@@ -69,8 +70,7 @@ def test_scene_upload_forms_and_lookup(http, cornell_id):
 
 def test_multipart_scene_with_a_mesh_renders_like_embedded(http, tmp_path):
     obj = "v -0.3 -1 -0.3\nv 0.3 -1 -0.3\nv 0 -0.4 0\nf 1 2 3\n"
-    doc = yaml.safe_load(CORNELL.read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = 32
+    doc = scene_doc(width=32)
     doc["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "white"})
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "tri.obj").write_text(obj)
@@ -87,7 +87,7 @@ def test_multipart_scene_with_a_mesh_renders_like_embedded(http, tmp_path):
 
 
 def test_mesh_paths_must_name_uploaded_files(http):
-    doc = yaml.safe_load(CORNELL.read_text())
+    doc = scene_doc()
     doc["shapes"].append({"type": "mesh", "file": "/etc/hostname", "material": "white"})
     doc["shapes"].append({"type": "mesh", "file": "../outside.obj", "material": "white"})
     r = http.post("/v1/scenes", json=doc)
@@ -101,7 +101,7 @@ def test_mesh_paths_must_name_uploaded_files(http):
 
 
 def test_invalid_scene_lists_every_problem_with_its_path(http):
-    doc = yaml.safe_load(CORNELL.read_text())
+    doc = scene_doc()
     doc["camera"]["width"] = -3
     doc["shapes"][0]["material"] = "gold"
     doc["colour"] = 1
@@ -122,7 +122,7 @@ def test_hostile_documents_over_http_are_422_naming_the_problem(http):
     lines = ['l0: &l0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
     lines += [f"l{i}: &l{i} [" + ",".join([f"*l{i - 1}"] * 9) + "]" for i in range(1, 9)]
     bomb = "\n".join(lines).encode()
-    dup = yaml.safe_dump(yaml.safe_load(CORNELL.read_text())).encode() + b"camera: {}\n"
+    dup = yaml.safe_dump(scene_doc()).encode() + b"camera: {}\n"
     for url, body, what in (("/v1/scenes", bomb, "aliases are expanded"),
                             ("/v1/networks/validate", bomb + b"\noutput: n\n", "aliases are expanded"),
                             ("/v1/scenes", dup, "duplicate key")):
@@ -213,7 +213,7 @@ def test_job_renders_like_embedded_with_layers_events_and_resume(http, cornell_i
     assert done["tiles"] == {"done": 9, "total": 9} and done["layers"] == ["direct"]
     assert set(done["phases"]) >= {"session setup", "lighting setup", "renderer setup", "render frame"}
     assert done["nodes"][0]["requests"] > 0, "the cluster node's requests are counted"
-    doc = scene_at(tmp_path, CORNELL, 48, 40)
+    doc = scene_file(tmp_path, 48, height=40)
     want, want_aovs = embedded(doc, preset("direct"), 4, 7, tile=16, aovs=True)
     got, layers = exr_from(http.get(f"/v1/jobs/{job['id']}/image.exr").content, tmp_path)
     assert max_rel_diff(got, want) <= 1e-5
@@ -270,7 +270,7 @@ def test_partial_image_cluster_view_and_cancel(http, coord, cornell_id, redis_sr
 def test_cli_submit_jobs_cancel(coord, tmp_path):
     import subprocess
     import sys
-    small = scene_at(tmp_path, CORNELL, 32, 32)
+    small = scene_file(tmp_path, 32)
     doc = yaml.safe_load(small.read_text())  # with a mesh in a subfolder: uploaded with the scene
     doc["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "white"})
     (tmp_path / "meshes").mkdir()
@@ -338,7 +338,7 @@ def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, 
     assert not r.exists(JobKeys(j["id"]).tiles), "no late tile brought the job back"
     done = http.get(f"/v1/jobs/{j['id']}").json()
     assert done["state"] == "cancelled" and done["tiles"]["done"] == 0
-    want, _ = embedded(scene_at(tmp_path, CORNELL, 128, 128), preset("pathtrace"), 64, 0, tile=16)
+    want, _ = embedded(scene_file(tmp_path, 128), preset("pathtrace"), 64, 0, tile=16)
     for t in seen:
         region = (slice(t["y0"], t["y1"]), slice(t["x0"], t["x1"]))
         assert partial[region].any() and max_rel_diff(partial[region], want[region]) <= 1e-5, t

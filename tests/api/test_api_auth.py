@@ -12,7 +12,9 @@ import redis
 
 from lightnet.services.local import RedisServer
 
-from .apihelpers import CORNELL, Coordinator, plugin_workers, sse, wait_job
+from scene_docs import CORNELL, scene_file
+
+from .apihelpers import Coordinator, plugin_workers, sse, wait_job
 
 TOKEN = "t0ken-with-some-length"
 PASSWORD = "s3cret-redis-pw"
@@ -77,8 +79,7 @@ def test_a_cluster_job_over_a_password_protected_redis(secured, tmp_path):
         assert PASSWORD not in log.read_text(errors="replace"), log
     # the CLI client with --token
     out = tmp_path / "o.png"
-    small = tmp_path / "s.yaml"
-    small.write_text(CORNELL.read_text().replace("width: 256", "width: 16").replace("height: 256", "height: 16"))
+    small = scene_file(tmp_path, 16, "s.yaml")
     p = subprocess.run([sys.executable, "-m", "lightnet.cli", "submit", str(small), "--spp", "1", "-q",
                         "--server", coord.url, "--token", TOKEN, "-o", str(out)],
                        capture_output=True, text=True, timeout=300, env=dict(os.environ))

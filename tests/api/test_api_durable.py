@@ -12,8 +12,9 @@ from lightnet.services.limits import LimitError, Limits
 from lightnet.services.local import RedisServer, wait_until
 from lightnet_coordinator.models import EXAMPLE_SCENE as EXAMPLE
 
-from .apihelpers import (CAUSTICS, CORNELL, Coordinator, embedded, exr_from, max_rel_diff, preset, scene_at, sse,
-                         wait_job)
+from scene_docs import CAUSTICS, CORNELL, scene_file
+
+from .apihelpers import Coordinator, embedded, exr_from, max_rel_diff, preset, sse, wait_job
 
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
 
@@ -51,7 +52,7 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             states = [d["state"] for _, k, d in events if k == "state"]
             assert states.count("queued") == 2 and states[-1] == "done"  # queued again (lease expired or handed back)
             got, _ = exr_from(http.get(f"/v1/jobs/{job['id']}/image.exr").content, tmp_path)
-        want, _ = embedded(scene_at(tmp_path, CORNELL, 64, 64), preset("pathtrace"), 64, 11, tile=16)
+        want, _ = embedded(scene_file(tmp_path, 64), preset("pathtrace"), 64, 11, tile=16)
         assert max_rel_diff(got, want) <= 1e-5
     finally:
         a.stop()
@@ -137,8 +138,8 @@ def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
             assert any(s2 < f1 for (_, f1), (s2, _) in zip(spans, spans[1:])), spans
             for (scene, path, _, doc, kw), d in zip(jobs, done):
                 got, _ = exr_from(http.get(f"/v1/jobs/{d['id']}/image.exr").content, tmp_path)
-                want, _ = embedded(scene_at(tmp_path, path, kw["width"], kw["height"]), doc, kw["spp"], d["seed"],
-                                   aovs=kw.get("aovs", False))
+                want, _ = embedded(scene_file(tmp_path, kw["width"], height=kw["height"], src=path), doc, kw["spp"],
+                                   d["seed"], aovs=kw.get("aovs", False))
                 assert got.shape == want.shape and max_rel_diff(got, want) <= 1e-5, d["id"]
     finally:
         c.stop()

@@ -11,7 +11,9 @@ import msgpack
 import pytest
 import yaml
 
-from .apihelpers import CORNELL, Coordinator
+from scene_docs import scene_doc
+
+from .apihelpers import Coordinator
 
 DOC_BYTES = 64 << 10
 LIMITS = {"max_upload_bytes": 200_000, "max_meshes": 4, "max_width": 128, "max_height": 128}
@@ -35,8 +37,7 @@ def http(coord):
 
 
 def _scene(*meshes: str, width: int = 32) -> bytes:
-    doc = yaml.safe_load(CORNELL.read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = width
+    doc = scene_doc(width=width)
     doc["shapes"] += [{"type": "mesh", "file": m, "material": "white"} for m in meshes]
     return yaml.safe_dump(doc).encode()
 

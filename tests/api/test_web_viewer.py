@@ -25,7 +25,9 @@ import pytest
 import yaml
 from PIL import Image
 
-from .apihelpers import CORNELL, Coordinator
+from scene_docs import scene_doc
+
+from .apihelpers import Coordinator
 
 TOKEN = "viewer-test-token"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -237,8 +239,7 @@ def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(browser, se
 
 def test_upload_a_scene_folder_with_a_mesh_and_see_validation_problems(browser, server, tmp_path):
     open_page(browser, server)
-    doc = yaml.safe_load(CORNELL.read_text())
-    doc["camera"]["width"], doc["camera"]["height"] = 32, 24
+    doc = scene_doc(width=32, height=24)
     doc["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "white"})
     folder = tmp_path / "upload"
     (folder / "meshes").mkdir(parents=True)

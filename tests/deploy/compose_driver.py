@@ -19,7 +19,6 @@ Usage: python tests/deploy/compose_driver.py --project NAME --port PORT [--token
 from __future__ import annotations
 
 import argparse
-import copy
 import subprocess
 import sys
 import tempfile
@@ -28,10 +27,10 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-import yaml
 
 REPO = Path(__file__).resolve().parents[2]
-CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
+sys.path.insert(0, str(REPO / "tests"))
+from scene_docs import CORNELL, scene_file  # noqa: E402
 TOLERANCE = 1e-5          # tests/distribution: max_rel_diff(cluster, embedded) <= 1e-5
 JOB_TIMEOUT = 180.0
 
@@ -179,12 +178,8 @@ def embedded(scene: Path, network, spp: int, width: int, height: int, seed: int,
     from lightnet.render import Renderer, RenderSettings
     from lightnet.scene import load_scene
 
-    doc = copy.deepcopy(yaml.safe_load(scene.read_text()))
-    doc["camera"]["width"], doc["camera"]["height"] = width, height
     with tempfile.TemporaryDirectory() as tmp:
-        p = Path(tmp) / "scene.yaml"
-        p.write_text(yaml.safe_dump(doc))
-        sc = load_scene(p)
+        sc = load_scene(scene_file(Path(tmp), width, height=height, src=scene))
         m = load_manifest(network) if isinstance(network, str) else parse_manifest(network, source="job")
         st = RenderSettings(spp=spp, seed=seed, tile_size=tile_size)
         net = build_network(m, sc, seed=st.seed)

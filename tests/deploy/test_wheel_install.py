@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import yaml
+from scene_docs import scene_file
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -62,10 +62,7 @@ def test_wheel_in_a_fresh_venv_renders_a_preset(tmp_path):
     assert info["presets"] == shipped and info["loaded"] == shipped
     assert info["viewer"], "the coordinator's web viewer is not in the wheel"
 
-    doc = yaml.safe_load((REPO / "examples" / "cornell-box" / "scene.yaml").read_text())
-    doc["camera"]["width"] = doc["camera"]["height"] = 16
-    scene = tmp_path / "scene.yaml"
-    scene.write_text(yaml.safe_dump(doc))
+    scene = scene_file(tmp_path, 16)
     out = tmp_path / "out.exr"
     run([venv / "bin" / "lightnet", "render", scene, "--network", "direct", "--spp", "2", "-q", "-o", out],
         cwd=tmp_path, env={**env, "NUMBA_CACHE_DIR": str(tmp_path / "numba")})

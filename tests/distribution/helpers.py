@@ -3,13 +3,11 @@ redis-server and worker harness itself is the library's, lightnet.services.local
 
 from __future__ import annotations
 
-import copy
 import os
 from pathlib import Path
 
 import numpy as np
 import redis
-import yaml
 
 from lightnet.distribution.keys import SessionKeys
 from lightnet.distribution.options import ClusterOptions
@@ -21,7 +19,6 @@ from lightnet.services.local import Workers
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 FAST = dict(idle_ms=1000, slot_ttl_ms=1500, ready_timeout=90, reply_timeout=90)
 
 
@@ -61,14 +58,6 @@ def left_behind(r: redis.Redis, session: str) -> list[str]:
     k = SessionKeys(session)
     return sorted(key for key in (b.decode() for b in r.scan_iter(match=k.prefix + "*")) if key != k.dead)
 
-
-def scene_file(tmp_path: Path, size: int = 32, name: str = "scene.yaml") -> Path:
-    doc = yaml.safe_load(CORNELL.read_text())
-    doc = copy.deepcopy(doc)
-    doc["camera"]["width"] = doc["camera"]["height"] = size
-    p = tmp_path / name
-    p.write_text(yaml.safe_dump(doc))
-    return p
 
 
 def max_rel_diff(a: np.ndarray, b: np.ndarray) -> float:

@@ -13,7 +13,9 @@ from lightnet.distribution.options import ClusterOptions
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 
-from .helpers import FAST, embedded, left_behind, manifest, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import FAST, embedded, left_behind, manifest, settings
 
 C = {"placement": "cluster"}
 

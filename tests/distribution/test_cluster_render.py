@@ -14,7 +14,9 @@ from lightnet.distribution.keys import SessionKeys
 from lightnet.io.exr import read_exr
 
 from . import plugin_ops  # noqa: F401  (registers test_chunks here too)
-from .helpers import REPO, cluster, embedded, left_behind, manifest, max_rel_diff, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import REPO, cluster, embedded, left_behind, manifest, max_rel_diff, settings
 
 C = {"placement": "cluster"}
 

@@ -24,7 +24,9 @@ from lightnet.services.coordinator import Coordinator
 from lightnet.services.local import RedisServer, wait_until
 
 from . import plugin_ops
-from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, settings
 
 C = {"placement": "cluster"}
 

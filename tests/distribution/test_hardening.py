@@ -24,7 +24,9 @@ from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 from lightnet.services.local import RedisServer
 
-from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, settings
 
 C = {"placement": "cluster"}
 

@@ -19,7 +19,9 @@ from lightnet.scene import load_scene
 from lightnet.services import session
 from lightnet.services.coordinator import Coordinator
 
-from .helpers import FAST, embedded, manifest, max_rel_diff, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import FAST, embedded, manifest, max_rel_diff, settings
 
 KEY = "k" * 16 + "0123456789abcdef"
 OTHER = b"another-key-of-32-bytes-0123456789"

@@ -9,7 +9,9 @@ from lightnet.services.limits import Limits
 from lightnet.services.scene_intake import intake, stored_files
 from lightnet.services.scenestore import scene_files
 
-from .helpers import cluster, embedded, manifest, max_rel_diff, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import cluster, embedded, manifest, max_rel_diff, settings
 
 OBJ = "mtllib tri.mtl\nv -0.5 0.2 -0.3\nv 0.5 0.2 -0.3\nv 0 0.9 -0.3\nusemtl red\nf 1 2 3\n"
 MTL = "newmtl red\nKd 0.9 0.05 0.05\n"

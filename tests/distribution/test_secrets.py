@@ -15,7 +15,9 @@ from lightnet.errors import ClusterError
 from lightnet.services.coordinator import Coordinator
 from lightnet.services.local import RedisServer
 
-from .helpers import cluster, embedded, manifest, max_rel_diff, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import cluster, embedded, manifest, max_rel_diff, settings
 
 PW = "s3cret-Pa55word-do-not-print"
 

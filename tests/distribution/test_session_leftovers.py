@@ -27,7 +27,9 @@ from lightnet.services.local import wait_until
 from lightnet.distribution.options import ClusterOptions
 
 from . import leftover_ops
-from .helpers import FAST, cluster, embedded, left_behind, manifest, scene_file, settings
+from scene_docs import scene_file
+
+from .helpers import FAST, cluster, embedded, left_behind, manifest, settings
 
 C = {"placement": "cluster"}
 
