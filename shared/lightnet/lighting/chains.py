@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import DIFFUSE_HIT, SPECULAR_HIT, arrives_front, specular_direction, surface_response
+from ..scene.bsdf_kernels import (DIFFUSE_HIT, SPECULAR_HIT, arrives_front, leave_surface, specular_direction,
+                                  surface_response)
 from ..scene.materials import DIELECTRIC
 from .bundle import RequestBundle
 
@@ -137,10 +138,7 @@ def _segment(hit, shape, position, ng, material, d, ray, weight, sample_id,
             for c in range(3):
                 next_weight[j, c] = weight[i, c] if dielectric else weight[i, c] * albedo_tab[mt, c]
             next_direction[j, 0], next_direction[j, 1], next_direction[j, 2] = dx, dy, dz
-            # Off the surface to the side the new ray leaves to (as Scene.offset).
-            e = eps * (1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0)
-            next_origin[j, 0], next_origin[j, 1], next_origin[j, 2] = (position[i, 0] + gx * e,
-                                                                       position[i, 1] + gy * e,
-                                                                       position[i, 2] + gz * e)
+            next_origin[j, 0], next_origin[j, 1], next_origin[j, 2] = leave_surface(
+                position[i, 0], position[i, 1], position[i, 2], gx, gy, gz, dx, dy, dz, eps)
             n_next += 1
     return n_hits, n_next

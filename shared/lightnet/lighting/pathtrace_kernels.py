@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import ABSORBS, DIFFUSE_HIT, arrives_front, specular_direction, surface_response
+from ..scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_surface, specular_direction,
+                                  surface_response)
 from ..scene.materials import DIELECTRIC, DIFFUSE
 from .nee_kernels import nee_one
 
@@ -88,11 +89,7 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
         if max(beta[i, 0], beta[i, 1], beta[i, 2]) <= 0.0:
             alive[i] = False
         rd[i, 0], rd[i, 1], rd[i, 2] = dx, dy, dz
-        # Offset to the side the new ray leaves to (the normal's side for reflection).
-        gx, gy, gz = nrm[i, 0], nrm[i, 1], nrm[i, 2]
-        side = 1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0
-        e = eps * side
-        ro[i, 0], ro[i, 1], ro[i, 2] = p[i, 0] + gx * e, p[i, 1] + gy * e, p[i, 2] + gz * e
+        ro[i, 0], ro[i, 1], ro[i, 2] = leave_surface(p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, dx, dy, dz, eps)
 
 
 @jit

@@ -19,6 +19,14 @@ def arrives_front(gx, gy, gz, dx, dy, dz):
 
 
 @jit_inline
+def leave_surface(px, py, pz, gx, gy, gz, dx, dy, dz, eps):
+    """A new ray's origin: p pushed ``eps`` along the normal g to the side the direction d leaves
+    to (as Scene.offset)."""
+    e = eps if gx * dx + gy * dy + gz * dz >= 0.0 else -eps
+    return px + gx * e, py + gy * e, pz + gz * e
+
+
+@jit_inline
 def surface_response(kind, twosided, front):
     """SPECULAR_HIT at mirror and glass; DIFFUSE_HIT at a diffuse surface met from its front (either
     side when two-sided); ABSORBS where a one-sided diffuse surface is met from behind (black, as

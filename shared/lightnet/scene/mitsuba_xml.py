@@ -177,7 +177,6 @@ class _Converter:
             if el.tag != "include":
                 out.append(el)
                 continue
-            name = el.attrs.get("filename", "")
             self._substitute(el)
             name = el.attrs.get("filename", "")
             p = (el.file.parent / name).resolve()
@@ -218,9 +217,6 @@ class _Converter:
             self.note(("approx", kind), el, f"{kind} ({{where}}) drawn as its nested bsdf: the {kind} is ignored")
         for c in el.children:
             self._register(c)
-
-    def _props(self, el: Element) -> "_Props":
-        return _Props(self, el)
 
     # --- values -----------------------------------------------------------------------------
 
@@ -348,7 +344,7 @@ class _Converter:
     # --- objects ----------------------------------------------------------------------------
 
     def _sensor(self, el: Element) -> dict:
-        p = self._props(el)
+        p = _Props(self, el)
         kind = el.attrs.get("type", "")
         if kind == "thinlens":
             self.note(("thinlens",), el, "thinlens sensor ({where}) drawn as perspective: no depth of field")
@@ -362,7 +358,7 @@ class _Converter:
         width, height = 768, 576
         film = p.object("film")
         if film is not None:
-            fp = self._props(film)
+            fp = _Props(self, film)
             width = int(fp.number("width", 768))
             height = int(fp.number("height", 576))
             fp.ignore("gamma", "banner", "pixel_format", "file_format", "component_format", "high_quality_edges",
@@ -392,7 +388,7 @@ class _Converter:
 
     def _shape(self, el: Element) -> dict | None:
         kind = el.attrs.get("type", "")
-        p = self._props(el)
+        p = _Props(self, el)
         name = el.attrs.get("id") or f"{kind}@line{el.line}"
         s: dict[str, Any] = {"name": name}
         if kind in ("obj", "ply", "serialized"):
@@ -448,7 +444,7 @@ class _Converter:
             self.note(("unsupported", "emitter", kind), el,
                       f"<emitter type=\"{kind}\"> inside a shape ({{where}}) is not supported: skipped")
             return None
-        p = self._props(el)
+        p = _Props(self, el)
         rad = p.color("radiance", None)
         p.ignore("sampling_weight")
         p.done()
@@ -459,7 +455,7 @@ class _Converter:
 
     def _emitter(self, el: Element) -> dict | None:
         kind = el.attrs.get("type", "")
-        p = self._props(el)
+        p = _Props(self, el)
         if kind == "point":
             pos = p.point("position", None)
             m = p.transform("to_world")
@@ -492,7 +488,7 @@ class _Converter:
 
     def _bsdf(self, el: Element, twosided: bool = False) -> dict | None:
         kind = el.attrs.get("type", "")
-        p = self._props(el)
+        p = _Props(self, el)
         if kind == "twosided":
             inner = p.object("bsdf")
             p.done()
@@ -510,7 +506,7 @@ class _Converter:
                 self.note(("approx", kind), el, "mask ({where}) drawn as its nested bsdf: the opacity is ignored")
             return self._bsdf(inner, twosided) if inner is not None else {"type": "diffuse"}
         if kind == "diffuse":
-            r = p.reflectance("reflectance", 0.5)
+            r = p.color("reflectance", 0.5)
             p.done()
             return {"type": "diffuse", "reflectance": r}
         if kind in ("dielectric", "thindielectric", "roughdielectric"):
@@ -528,7 +524,7 @@ class _Converter:
             p.done()
             return {"type": "dielectric", "ior": float(min(max(ior, 1.0), 4.0))}
         if kind in ("conductor", "roughconductor"):
-            spec = p.reflectance("specular_reflectance", 1.0)
+            spec = p.color("specular_reflectance", 1.0)
             f0 = self._conductor_f0(p, el)
             if kind == "roughconductor":
                 p.all_used()
@@ -543,7 +539,7 @@ class _Converter:
             return {"type": "mirror", "reflectance": [float(a * b) for a, b in zip(_rgb3(spec), f0)]}
         if kind in ("plastic", "roughplastic", "phong", "ward", "principled", "roughdiffuse"):
             key = {"principled": "base_color"}.get(kind, "diffuse_reflectance" if kind != "roughdiffuse" else "reflectance")
-            r = p.reflectance(key, 0.5)
+            r = p.color(key, 0.5)
             p.all_used()
             self.note(("approx", kind), el, f"{kind} ({{where}}) drawn as diffuse with its {key}: "
                       "the glossy part is dropped")
@@ -569,7 +565,7 @@ class _Converter:
     def texture_colour(self, el: Element) -> float | list[float]:
         """A texture's mean colour: the nearest single reflectance (textures are not drawn yet)."""
         kind = el.attrs.get("type", "")
-        p = self._props(el)
+        p = _Props(self, el)
         if kind == "bitmap":
             fname = p.string("filename", "")
             raw = p.boolean("raw", False)  # Mitsuba 3: the stored values are linear already
@@ -679,10 +675,6 @@ class _Props:
             return _rgb3(self.conv.texture_colour(el))
         c = self.conv.color(el)
         return c if c is not None else default
-
-    def reflectance(self, name: str, default):
-        c = self.color(name, None)
-        return default if c is None else c
 
     def ior(self, name: str, default: float) -> float:
         el = self._get(name)

@@ -8,7 +8,8 @@ row, drawing the same random numbers (``uniform(key, photon index, dim)``) for t
 from __future__ import annotations
 
 from ...sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ...scene.bsdf_kernels import ABSORBS, DIFFUSE_HIT, arrives_front, specular_direction, surface_response
+from ...scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_surface, specular_direction,
+                                   surface_response)
 from ...scene.materials import DIELECTRIC
 
 
@@ -86,11 +87,8 @@ def photon_bounce(hit, position, ng, material, d, idx, power, specular, n_diffus
         specular[j] = specular[i]
         n_diffuse[j] = n_diffuse[i]
         new_d[j, 0], new_d[j, 1], new_d[j, 2] = dx, dy, dz
-        side = 1.0 if gx * dx + gy * dy + gz * dz >= 0.0 else -1.0
-        e = eps * side
-        new_o[j, 0] = position[i, 0] + gx * e
-        new_o[j, 1] = position[i, 1] + gy * e
-        new_o[j, 2] = position[i, 2] + gz * e
+        new_o[j, 0], new_o[j, 1], new_o[j, 2] = leave_surface(position[i, 0], position[i, 1], position[i, 2],
+                                                              gx, gy, gz, dx, dy, dz, eps)
     return count, out
 
 
