@@ -50,11 +50,7 @@ class ApiClient:
         except httpx.HTTPError as exc:
             raise LightnetError(f"cannot reach {self.server}: {exc}") from None
         if resp.status_code >= 400:
-            try:
-                body = resp.json()
-            except ValueError:
-                body = None
-            raise ApiError(resp.status_code, body if isinstance(body, dict) else None, resp.text[:300])
+            self._raise(resp)
         return resp
 
     def upload_scene(self, path: str | Path) -> dict:
@@ -118,7 +114,9 @@ class ApiClient:
                 raise LightnetError(f"event stream of {job_id}: {problem}")
             time.sleep(min(2.0, 0.2 * 2 ** failures))
 
-    def _raise(self, resp: httpx.Response) -> None:
+    @staticmethod
+    def _raise(resp: httpx.Response) -> None:
+        """The server's error answer as an ApiError (its JSON body, else the start of its text)."""
         try:
             body = resp.json()
         except ValueError:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from pathlib import Path
+from contextlib import closing
 
 
 def add_commands(sub) -> None:
@@ -56,8 +56,7 @@ def cmd_submit(a) -> int:
     from .client import ApiClient, network_arg
     from .errors import LightnetError
 
-    cl = ApiClient(a.server, a.token)
-    try:
+    with closing(ApiClient(a.server, a.token)) as cl:
         from .io.outputs import check_output
         out = check_output(a.output)  # before the upload: a bad path must not cost a render
         fmt = "png" if out.suffix.lower() == ".png" else "exr"
@@ -92,17 +91,12 @@ def cmd_submit(a) -> int:
         took = (job["finished"] or 0) - job["created"]
         print(f"{out}: {job['width']}x{job['height']} {job['spp']} spp, job {jid} done in {took:.2f}s  [{phases}]")
         return 0
-    finally:
-        cl.close()
 
 
 def cmd_jobs(a) -> int:
     from .client import ApiClient
-    cl = ApiClient(a.server, a.token)
-    try:
+    with closing(ApiClient(a.server, a.token)) as cl:
         jobs = cl.jobs(a.state, a.limit)
-    finally:
-        cl.close()
     print(f"{'id':20} {'state':10} {'network':12} {'size':>9} {'spp':>5} {'tiles':>9} {'prio':>4}  created")
     for j in jobs:
         created = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(j["created"]))
@@ -114,10 +108,7 @@ def cmd_jobs(a) -> int:
 
 def cmd_cancel(a) -> int:
     from .client import ApiClient
-    cl = ApiClient(a.server, a.token)
-    try:
+    with closing(ApiClient(a.server, a.token)) as cl:
         j = cl.cancel(a.job)
-    finally:
-        cl.close()
     print(f"{j['id']}: {j['state']}" + (f" ({j['reason']})" if j.get("reason") else ""))
     return 0

@@ -25,7 +25,7 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from lightnet import documents
 from lightnet.distribution.keys import JobKeys, scene as scene_key
-from lightnet.distribution.link import ConnectionErrors, connect, password_from_env
+from lightnet.distribution.link import connect, password_from_env
 from lightnet.errors import LightnetError, ValidationError
 from lightnet.network.manifest import Manifest, load_manifest, parse_manifest
 from lightnet.network.memory import check_memory
@@ -40,8 +40,9 @@ from lightnet.scene import Scene, load_scene
 from lightnet.services.scenestore import fetch_scene, scene_files
 
 from . import models
-from .errors import (ApiError, api_error_handler, from_limit, from_validation, http_exception_handler,
-                     lightnet_error_handler, not_found, redis_error_handler, request_validation_handler)
+from .errors import (ApiError, api_error_handler, from_validation, http_exception_handler, invalid,
+                     lightnet_error_handler, not_found, redis_error_handler, request_validation_handler,
+                     validation_under)
 from .limits_middleware import BodyLimit, BodyTooLarge
 from .metrics import Metrics
 from .settings import AppSettings
@@ -214,32 +215,29 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
                 raise
             except Exception as exc:  # noqa: BLE001 - the multipart parser's errors: malformed input
                 if "too many" in str(exc).lower():
-                    raise from_limit(LimitError("max_meshes", "files", f"files: more than the limit max_meshes = "
-                                                f"{lim.max_meshes} mesh files")) from None
-                raise ApiError(422, "validation", f"multipart: {exc}", [{"path": "", "message": str(exc)}]) from None
+                    raise LimitError("max_meshes", "files", f"files: more than the limit max_meshes = "
+                                     f"{lim.max_meshes} mesh files") from None
+                raise invalid("", str(exc), f"multipart: {exc}") from None
             files, main, twice = {}, None, []
             for key, value in form.multi_items():
                 data = await value.read() if hasattr(value, "read") else str(value).encode()
                 name = getattr(value, "filename", None)
                 if key == "scene":
                     if main is not None:
-                        raise ApiError(422, "validation", "scene: more than one scene part",
-                                       [{"path": "scene", "message": "more than one scene part"}])
+                        raise invalid("scene", "more than one scene part")
                     main = Path(name).name if name else "scene.yaml"
                     name = main
                 elif key == "files":
                     if not name:
-                        raise ApiError(422, "validation", "files: every mesh part needs a filename (its path in "
-                                       "the scene)", [{"path": "files", "message": "a part without a filename"}])
+                        raise invalid("files", "a part without a filename",
+                                      "files: every mesh part needs a filename (its path in the scene)")
                 else:
-                    raise ApiError(422, "validation", f"{key}: unknown part (expected scene and files)",
-                                   [{"path": key, "message": "unknown part"}])
+                    raise invalid(key, "unknown part", f"{key}: unknown part (expected scene and files)")
                 if name in files:  # a second part of the same name would silently replace the first
                     twice.append(name)
                 files[name] = data
             if main is None:
-                raise ApiError(422, "validation", "scene: missing (the part with the scene file)",
-                               [{"path": "scene", "message": "missing"}])
+                raise invalid("scene", "missing", "scene: missing (the part with the scene file)")
             if twice:
                 raise from_validation(ValidationError(
                     [f"files[{n!r}]: " + ("has the scene's name" if n == main else "is uploaded twice")
@@ -256,12 +254,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         return info
 
     def _intake(files, main, width=None, height=None) -> dict:
-        try:
+        with validation_under("scene"):
             return scene_intake.intake(st.r, files, main, settings.limits, width, height)
-        except ValidationError as exc:
-            raise from_validation(exc, "scene") from None
-        except LimitError as exc:
-            raise from_limit(exc) from None
 
     @v1.get("/scenes/{scene_id}", response_model=models.SceneInfo, tags=["scenes"],
             responses={**COMMON, 404: {**ERR, "description": "no stored scene with this id"}})
@@ -298,10 +292,9 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         if ctype not in ("application/json", *YAML_TYPES):
             raise ApiError(415, "unsupported", f"content type {ctype or '(none)'!r}: send application/json or "
                            "application/yaml")
-        try:  # the one document reader: UTF-8, bounded alias expansion and depth, no duplicate keys
+        # the one document reader: UTF-8, bounded alias expansion and depth, no duplicate keys
+        with validation_under(""):
             m = await run_in_threadpool(_manifest_from_body, body, ctype == "application/json")
-        except ValidationError as exc:
-            raise from_validation(exc, "") from None
         return {"name": m.name, "output": m.output, "seed": m.seed, "nodes": graph(m)}
 
     # -- jobs --------------------------------------------------------------------------------------
@@ -313,46 +306,33 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         return j
 
     def _create(req: models.JobRequest) -> str:
-        lim = settings.limits
-        try:
-            lim.check_value("max_spp", "spp", req.spp)
-            for f in ("width", "height"):
-                v = getattr(req, f)
-                if v is not None:
-                    lim.check_value(f"max_{f}", f, v)
-        except LimitError as exc:
-            raise from_limit(exc) from None
+        lim = settings.limits  # a LimitError is answered by lightnet_error_handler
+        lim.check_value("max_spp", "spp", req.spp)
+        for f in ("width", "height"):
+            v = getattr(req, f)
+            if v is not None:
+                lim.check_value(f"max_{f}", f, v)
         if isinstance(req.network, str):
             path = preset_path(req.network)
             if path is None:
                 names = ", ".join(preset_names())
-                raise ApiError(422, "validation", f"network: unknown preset {req.network!r} (presets: {names})",
-                               [{"path": "network", "message": f"unknown preset {req.network!r} (presets: {names})"}])
+                raise invalid("network", f"unknown preset {req.network!r} (presets: {names})")
             manifest = load_manifest(path)
         else:
-            try:
+            with validation_under("network"):
                 manifest = parse_manifest(req.network, source="network")
-            except ValidationError as exc:
-                raise from_validation(exc, "network") from None
         if isinstance(req.scene, str):
             info = st.scene_info(req.scene)
             if info is None:
-                raise ApiError(422, "validation", f"scene: no stored scene with id {req.scene!r} (POST /v1/scenes first)",
-                               [{"path": "scene", "message": "unknown scene id"}])
+                raise invalid("scene", "unknown scene id",
+                              f"scene: no stored scene with id {req.scene!r} (POST /v1/scenes first)")
             cam = info["camera"]
             if (req.width or cam["width"]) != cam["width"] or (req.height or cam["height"]) != cam["height"]:
-                try:
+                with validation_under("scene"):
                     info = st.derive(req.scene, req.width, req.height)
-                except ValidationError as exc:
-                    raise from_validation(exc, "scene") from None
-                except LimitError as exc:
-                    raise from_limit(exc) from None
         else:
             info = _intake({"scene.json": json.dumps(req.scene).encode()}, "scene.json", req.width, req.height)
-        try:
-            lim.check_resolution(info["camera"]["width"], info["camera"]["height"])
-        except LimitError as exc:
-            raise from_limit(exc) from None
+        lim.check_resolution(info["camera"]["width"], info["camera"]["height"])
         _check_memory(manifest, info["id"], req.aovs)
         nodes = [{**n, "output": n["name"] == manifest.output} for n in graph(manifest)]
         spec = JobSpec(scene=info["id"], network=manifest.name, manifest=manifest.raw, spp=req.spp,
@@ -361,13 +341,9 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
                        placement=req.placement, priority=req.priority, nodes=nodes)
         if req.placement == "cluster":
             spec.nodes = [{**n, "placement": "cluster"} for n in nodes]
-        try:
+        with validation_under("network"):
             spec.parsed_manifest()
             jid = st.store.create(spec, lim)
-        except ValidationError as exc:
-            raise from_validation(exc, "network") from None
-        except LimitError as exc:
-            raise from_limit(exc) from None
         if st.runner is not None:
             st.runner.wake()
         return jid
@@ -382,7 +358,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             msg = exc.problems[0] if exc.problems else str(exc)
             where = MEMORY_PATH.search(msg)
             path = f"network.{where.group(1)}" if where else "network"
-            raise ApiError(422, "validation", f"network: {msg}", [{"path": path, "message": msg}]) from None
+            raise invalid(path, msg, f"network: {msg}") from None
 
     @v1.post("/jobs", status_code=202, response_model=models.Job, tags=["jobs"],
              responses={202: {"description": "queued", "headers": LOCATION, "links": JOB_LINKS},
@@ -435,7 +411,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     def image_exr(job_id: str, layer: Annotated[str | None, Query(max_length=200)] = None):
         job = _job(job_id)
         if job["state"] == "done" and layer is None:
-            p = job_images.job_dir(settings.data_dir, job_id) / "image.exr"
+            p = job_images.final_path(settings.data_dir, job_id)
             if p.is_file():
                 return FileResponse(p, media_type="image/x-exr")
         img, aovs = _pixels(job, layer)
@@ -512,7 +488,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     def readyz():
         try:
             st.r.ping()
-        except (ConnectionErrors + (redis.RedisError, OSError)) as exc:
+        except (redis.RedisError, OSError) as exc:
             return JSONResponse({"status": "unavailable", "reason": f"Redis: {type(exc).__name__}"}, status_code=503)
         return {"status": "ready", "reason": None}
 

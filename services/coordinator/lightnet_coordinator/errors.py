@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import re
+from contextlib import contextmanager
+from typing import Iterator
 
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
@@ -22,6 +24,12 @@ class ApiError(Exception):
                  limit: str | None = None, field: str | None = None, headers: dict | None = None):
         self.status, self.headers = status, headers
         self.body = ErrorBody(error=error, message=message, problems=problems or [], limit=limit, field=field)
+
+
+def invalid(path: str, problem: str, message: str | None = None) -> ApiError:
+    """A 422 for one ``problem`` at ``path``; its message is ``message``, by default ``path: problem``."""
+    return ApiError(422, "validation", f"{path}: {problem}" if message is None else message,
+                    [{"path": path, "message": problem}])
 
 
 def not_found(what: str, ident: str) -> ApiError:
@@ -50,6 +58,16 @@ def from_validation(exc: ValidationError, prefix: str = "") -> ApiError:
 def from_limit(exc: LimitError) -> ApiError:
     return ApiError(413 if exc.too_large else 422, "limit", str(exc), [{"path": exc.field, "message": str(exc)}],
                     limit=exc.limit, field=exc.field)
+
+
+@contextmanager
+def validation_under(prefix: str) -> Iterator[None]:
+    """A ValidationError raised inside answered with every problem's path under ``prefix``; other
+    lightnet errors (a LimitError too) reach ``lightnet_error_handler``."""
+    try:
+        yield
+    except ValidationError as exc:
+        raise from_validation(exc, prefix) from None
 
 
 async def api_error_handler(request: Request, exc: ApiError) -> JSONResponse:
@@ -94,7 +112,7 @@ async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONRe
     elif isinstance(exc, LimitError):
         e = from_limit(exc)
     else:
-        e = ApiError(422, "validation", str(exc), [{"path": "", "message": str(exc)}])
+        e = invalid("", str(exc), str(exc))
     return await api_error_handler(request, e)
 
 

@@ -14,23 +14,22 @@ log = logging.getLogger("lightnet.coordinator.metrics")
 PHASE_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800)
 
 
+# Per session and cluster node: (the /v1/cluster field, its family, metric name, help)
+_NODE_METRICS = (
+    ("stream_length", GaugeMetricFamily, "lightnet_node_stream_length", "bundles in a node's streams not yet answered"),
+    ("pending", GaugeMetricFamily, "lightnet_node_pending", "bundles delivered to a worker, not acknowledged"),
+    ("in_flight", GaugeMetricFamily, "lightnet_node_in_flight", "bundles a node's live workers have taken, unfinished"),
+    ("requests", CounterMetricFamily, "lightnet_node_requests", "requests served by a node's cluster replicas"),
+    ("requests_per_s", GaugeMetricFamily, "lightnet_node_requests_per_second", "requests/s served by a node"),
+    ("bundles_per_s", GaugeMetricFamily, "lightnet_node_bundles_per_second", "bundles/s served by a node"))
+
+
 class _ClusterCollector:
     def __init__(self, sampler: ClusterSampler, store: JobStore):
         self.sampler, self.store = sampler, store
 
     def collect(self):
-        lag = GaugeMetricFamily("lightnet_node_stream_length", "bundles in a node's streams not yet answered",
-                                labels=["session", "node"])
-        pend = GaugeMetricFamily("lightnet_node_pending", "bundles delivered to a worker, not acknowledged",
-                                 labels=["session", "node"])
-        infl = GaugeMetricFamily("lightnet_node_in_flight", "bundles a node's live workers have taken, unfinished",
-                                 labels=["session", "node"])
-        req = CounterMetricFamily("lightnet_node_requests", "requests served by a node's cluster replicas",
-                                  labels=["session", "node"])
-        rps = GaugeMetricFamily("lightnet_node_requests_per_second", "requests/s served by a node",
-                                labels=["session", "node"])
-        bps = GaugeMetricFamily("lightnet_node_bundles_per_second", "bundles/s served by a node",
-                                labels=["session", "node"])
+        nodes = [(field, family(name, doc, labels=["session", "node"])) for field, family, name, doc in _NODE_METRICS]
         jobs = GaugeMetricFamily("lightnet_jobs", "jobs by state", labels=["state"])
         workers = GaugeMetricFamily("lightnet_workers", "live workers by kind", labels=["kind"])
         try:
@@ -41,18 +40,14 @@ class _ClusterCollector:
             return
         for s in snap["sessions"]:
             for n in s["nodes"]:
-                lab = [s["session"], n["name"]]
-                lag.add_metric(lab, n["stream_length"])
-                pend.add_metric(lab, n["pending"])
-                infl.add_metric(lab, n["in_flight"])
-                req.add_metric(lab, n["requests"])
-                rps.add_metric(lab, n["requests_per_s"])
-                bps.add_metric(lab, n["bundles_per_s"])
+                for field, family in nodes:
+                    family.add_metric([s["session"], n["name"]], n[field])
         for st, c in counts.items():
             jobs.add_metric([st], c)
         for kind, ids in snap["workers"].items():
             workers.add_metric([kind], len(ids))
-        yield from (lag, pend, infl, req, rps, bps, jobs, workers)
+        yield from (family for _, family in nodes)
+        yield from (jobs, workers)
 
 
 class Metrics:

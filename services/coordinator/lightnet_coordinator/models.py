@@ -6,6 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from lightnet.services.jobs import STATES
+
 SCENE_ID = "5f2c0d6a0e8b4bb1e8c1a7c3f0a2e1d9c4b7a6f5e4d3c2b1a0f9e8d7c6b5a4f3"
 JOB_ID = "j-8c1f0e2a9b3d4c5e"
 # A tiny valid scene (the Cornell box's light over its floor, 16x16): the schema's examples submit it.
@@ -19,7 +21,7 @@ EXAMPLE_SCENE = {
          "to_world": [[0.23, 0.0, 0.0, 0.0], [0.0, 0.0, -0.19, 0.99], [0.0, 0.19, 0.0, 0.01], [0.0, 0.0, 0.0, 1.0]]},
         {"name": "floor", "type": "rectangle", "material": "white",
          "to_world": [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]}]}
-JobState = Literal["queued", "setup", "rendering", "done", "failed", "cancelled"]
+JobState = Literal[STATES]   # a tuple subscript: Literal["queued", "setup", ...]
 
 
 class Problem(BaseModel):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,11 +52,7 @@ class AppSettings:
                 except ValueError:
                     raise LightnetError(f"{key}: expected an integer, got {env[key]!r}") from None
         kw["limits"] = Limits.from_env()
-        if env.get("LIGHTNET_CLUSTER_OPTIONS"):
-            try:
-                kw["options"] = ClusterOptions.from_dict(json.loads(env["LIGHTNET_CLUSTER_OPTIONS"]))
-            except ValueError as exc:
-                raise LightnetError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
+        kw["options"] = ClusterOptions.from_env()
         kw.update({k: v for k, v in over.items() if v is not None})
         s = cls(**kw)
         if s.concurrency < 0:

@@ -56,7 +56,7 @@ class SentBlobs:
         self._by_key: dict[str, _Sent] = {}
         self._deletes: list[str] = []
         self._lock = threading.Lock()
-        self.stored = self.reused = 0
+        self.stored = 0
 
     def use(self, arrays: dict[str, np.ndarray]) -> tuple[str, bytes | None, list[str]]:
         """(blob key, payload to store or None when already stored, blob keys to delete now)."""
@@ -66,7 +66,6 @@ class SentBlobs:
             if e is not None and _same(arrays, e.snapshot):
                 e.refs += 1
                 self._lru.move_to_end(ident)
-                self.reused += 1
                 return e.key, None, self._take_deletes()
             if e is not None:           # same buffers, other contents: changed in place
                 self._drop(ident)

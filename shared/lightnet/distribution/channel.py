@@ -16,6 +16,7 @@ import threading
 import time
 import uuid
 from concurrent.futures import Future
+from dataclasses import dataclass
 
 import numpy as np
 import redis
@@ -40,15 +41,14 @@ def current_trace() -> str | None:
     return getattr(_trace, "id", None)
 
 
+@dataclass
 class ChannelStats:
-    """Counters for benchmarks: what one caller moved."""
+    """Counters for benchmarks and tests: what one caller moved."""
 
-    def __init__(self):
-        self.bundles = 0
-        self.requests = 0
-        self.bytes_out = 0
-        self.bytes_in = 0
-        self.duplicates = 0
+    bundles: int = 0
+    requests: int = 0
+    bytes_out: int = 0
+    duplicates: int = 0   # replies to bundles no longer pending (a redone bundle's second reply)
 
 
 class Channel:
@@ -181,7 +181,6 @@ class Channel:
             if item is None:
                 self.stats.duplicates += 1
                 return
-            self.stats.bytes_in += len(raw)
         fut = item[0]
         fut.meta = msg.meta
         if msg.header.kind == "result" and "radiance" in msg.arrays:

@@ -21,11 +21,15 @@ from .codec import Header, decode, encode
 from .keys import SessionKeys
 from .guard import live_call
 
+SETUP_TIMEOUT_S = 3600.0   # every task of a node's setup done within this, or the setup fails
+
 
 def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node: str, worker: str,
-              alive: Callable[[str], bool], max_bytes: int = 512 << 20, timeout: float = 3600.0,
+              alive: Callable[[str], bool], max_bytes: int = 512 << 20,
               stop: threading.Event | None = None) -> dict:
-    """Set ``op`` up, sharing its setup tasks with the other replicas; returns what this one did."""
+    """Set ``op`` up, sharing its setup tasks with the other replicas; returns what this one did.
+    ``stop`` set (the session ended) interrupts it with ClusterError."""
+    stop = stop or threading.Event()
     n = op.setup_tasks()
     if n == 0:
         op.setup()
@@ -43,21 +47,21 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
         ran += 1
 
     while True:
-        if stop is not None and stop.is_set():
+        if stop.is_set():
             # The session ended (or was given up) mid-setup: a deleted counter would restart at 0.
             raise ClusterError(f"node {node}: setup interrupted")
         i = int(live_call(r, keys.record, "incr", nxt)) - 1
         if i >= n:
             break
         run(i)
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + SETUP_TIMEOUT_S
     while True:
         have = {int(k) for k in r.hkeys(results)}
         missing = [i for i in range(n) if i not in have]
         if not missing:
             break
         if time.monotonic() > deadline:
-            raise ClusterError(f"node {node}: setup tasks {missing[:5]} not done within {timeout:.0f}s")
+            raise ClusterError(f"node {node}: setup tasks {missing[:5]} not done within {SETUP_TIMEOUT_S:.0f}s")
         held = r.hgetall(claims)
         for i in missing:
             v = held.get(str(i).encode())
@@ -65,10 +69,8 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
             # Unclaimed (a worker died between counter and claim) or claimed by a dead worker.
             if (not who and time.time() - float(t or 0) > 2.0) or (who and who != worker and not alive(who)):
                 run(i)
-        if stop is not None and stop.wait(0.05):
+        if stop.wait(0.05):
             raise ClusterError(f"node {node}: setup interrupted")
-        elif stop is None:
-            time.sleep(0.05)
     parts = []
     for i in range(n):
         raw = r.hget(results, str(i))

@@ -35,37 +35,16 @@ class SessionKeys:
     def __init__(self, session: str):
         self.session = session
         self.prefix = f"{ROOT}:{session}:"
+        self.record = self._k("session")      # the published network (manifest, placement, options)
+        self.dead = self._k("dead")           # dead-letter stream
+        self.tiles = self._k("tiles")
+        self.tile_results = self._k("tile-results")
+        self.ready = self._k("ready")         # hash: "node:replica" | "renderer:id" -> json report
+        self.state = self._k("state")         # hash: phase flags set by the coordinator
+        self.stats = self._k("stats")         # hash: "node:replica" -> json counters a serving worker publishes
 
     def _k(self, *parts: str) -> str:
         return self.prefix + ":".join(parts)
-
-    @property
-    def record(self) -> str:          # the published network (manifest, placement, options)
-        return self._k("session")
-
-    @property
-    def dead(self) -> str:            # dead-letter stream
-        return self._k("dead")
-
-    @property
-    def tiles(self) -> str:
-        return self._k("tiles")
-
-    @property
-    def tile_results(self) -> str:
-        return self._k("tile-results")
-
-    @property
-    def ready(self) -> str:           # hash: "node:replica" | "renderer:id" -> json report
-        return self._k("ready")
-
-    @property
-    def state(self) -> str:           # hash: phase flags set by the coordinator
-        return self._k("state")
-
-    @property
-    def stats(self) -> str:           # hash: "node:replica" -> json counters a serving worker publishes
-        return self._k("stats")
 
     def replica(self, node: str, r: int) -> str:
         return self._k("n", node, f"r{r}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import asdict, dataclass, fields
 
 from ..errors import ClusterError
@@ -43,6 +45,17 @@ class ClusterOptions:
         opts = cls(**d)
         opts.check()
         return opts
+
+    @classmethod
+    def from_env(cls) -> "ClusterOptions":
+        """The options in ``LIGHTNET_CLUSTER_OPTIONS`` (JSON), the defaults where it is not set."""
+        raw = os.environ.get("LIGHTNET_CLUSTER_OPTIONS")
+        if not raw:
+            return cls()
+        try:
+            return cls.from_dict(json.loads(raw))
+        except ValueError as exc:
+            raise ClusterError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
 
     def check(self) -> None:
         if self.strategy not in STRATEGIES:

@@ -118,6 +118,11 @@ class ClusterPlacement:
         return build_network(self.manifest, self.scene, memo=memo, make_node=self.make_node, seed=seed)
 
 
+def cluster_nodes(manifest: Manifest) -> list[NodeSpec]:
+    """The nodes the manifest places on the cluster, in dependency order."""
+    return [s for s in (manifest.nodes[n] for n in manifest.order()) if s.placement == "cluster"]
+
+
 def work_streams(keys: SessionKeys, spec: NodeSpec) -> list[str]:
     """Every stream a node's bundles may wait in (created up front by the coordinator)."""
     s = [keys.replica(spec.name, i) for i in range(spec.replicas)] + [keys.shared(spec.name)]

@@ -28,12 +28,9 @@ def claim(r: redis.Redis, key: str, owner: str, ttl_ms: int, record: str | None 
         return False
 
 
-def renew(r: redis.Redis, key: str, owner: str, ttl_ms: int) -> bool:
-    return bool(r.eval(_RENEW, 1, key, owner, ttl_ms))
-
-
 def renew_all(r: redis.Redis, keys: list[str], owner: str, ttl_ms: int) -> list[bool]:
-    """``renew`` for several slots in one round trip (a worker renews its slots five times a second)."""
+    """Extend the slots ``owner`` still holds, in one round trip (a worker renews its slots five
+    times a second); for each, whether it was still ``owner``'s."""
     if not keys:
         return []
     p = r.pipeline(transaction=False)

@@ -63,6 +63,19 @@ Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, 
 
 # An idle reader wakes this often (to see new streams, or stop); every wake costs CPU on both ends.
 IDLE_BLOCK_MS = 1000
+REPLY_MAXLEN = 10000
+# A dead letter written once its session's record is gone expires after the day a session's dead
+# letters are kept after it ends, instead of living forever.
+ORPHAN_TTL_S = 24 * 3600
+
+
+def dead_letter(stream: str, entry_id: bytes, reason: str, delivered: int, consumer: str, payload) -> dict:
+    """The dead-letter stream entry for ``entry_id`` of ``stream`` (the payload if it is bytes of at most 1 MiB)."""
+    entry = {"stream": stream, "id": entry_id, "reason": reason[:2000], "delivered": delivered,
+             "consumer": consumer, "time": repr(time.time())}
+    if isinstance(payload, bytes) and len(payload) <= 1 << 20:
+        entry["payload"] = payload
+    return entry
 
 
 class PermanentError(Exception):
@@ -86,8 +99,8 @@ class StreamWorker:
                  handle: Callable[[Delivery], Reply], dead_stream: str, threads: int = 1,
                  prefetch: int | None = None, idle_ms: int = 5000, max_deliveries: int = 3,
                  reclaim_streams: Callable[[], list[str]] | None = None,
-                 on_dead: Callable[[Delivery, str], Reply] | None = None, reply_maxlen: int = 10000,
-                 name: str = "worker", session_key: str | None = None, orphan_ttl_s: int = 24 * 3600):
+                 on_dead: Callable[[Delivery, str], Reply] | None = None, name: str = "worker",
+                 session_key: str | None = None):
         self.r = r
         self.consumer = consumer
         self.streams = streams
@@ -99,17 +112,12 @@ class StreamWorker:
         self.capacity = threads + (threads if prefetch is None else prefetch)
         self.idle_ms = idle_ms
         self.max_deliveries = max_deliveries
-        self.reply_maxlen = reply_maxlen
-        # The session's record: a dead letter written once it is gone gets orphan_ttl_s (the day a
-        # session's dead letters are kept after it ends) instead of living forever.
-        self.session_key = session_key
-        self.orphan_ttl_s = orphan_ttl_s
+        self.session_key = session_key   # the session's record (ORPHAN_TTL_S)
         self._add_then_ack = r.register_script(_ADD_THEN_ACK)
         self.name = name
         self.backlog = 0          # XLEN of the first stream, refreshed by the maintenance loop
         self.done = 0
         self.dead = 0
-        self.reclaimed = 0
         self._inflight = 0
         self._working: dict[str, set[bytes]] = {}
         self._lock = threading.Condition()
@@ -185,15 +193,13 @@ class StreamWorker:
         try:
             try:
                 reply = self.handle(d)
-            except PermanentError as exc:
-                self._forget(d)
-                forgotten = True
-                self._dead_letter(d, str(exc))
-                return
             except Exception as exc:
                 self._forget(d)
                 forgotten = True
-                self._failed(d, f"{type(exc).__name__}: {exc}")
+                if isinstance(exc, PermanentError):
+                    self._dead_letter(d, str(exc))
+                else:
+                    self._failed(d, f"{type(exc).__name__}: {exc}")
                 return
             self._commit(d, reply)
             self.done += 1
@@ -208,7 +214,7 @@ class StreamWorker:
     def _ack_with(self, d: Delivery, adds: list[tuple[str, int, bool, dict]]) -> None:
         """Append ``adds`` [(stream, maxlen, only_if_it_exists, fields)], then ack and delete ``d``:
         all or nothing."""
-        args: list = [GROUP, d.entry_id, self.orphan_ttl_s if self.session_key else 0]
+        args: list = [GROUP, d.entry_id, ORPHAN_TTL_S if self.session_key else 0]
         for _, maxlen, existing, fields in adds:
             args += [maxlen, "1" if existing else "0", len(fields)]
             for k, v in fields.items():
@@ -228,7 +234,7 @@ class StreamWorker:
             try:
                 if not written:
                     # NOMKSTREAM: a reply stream deleted with its caller (or session) is not recreated.
-                    self.r.xadd(reply[0], {b"b": reply[1]}, maxlen=self.reply_maxlen, approximate=True,
+                    self.r.xadd(reply[0], {b"b": reply[1]}, maxlen=REPLY_MAXLEN, approximate=True,
                                 nomkstream=True)
                     written = True
                 p = self.r.pipeline(transaction=False)
@@ -257,11 +263,7 @@ class StreamWorker:
     def _dead_letter(self, d: Delivery, reason: str) -> None:
         self.dead += 1
         log.warning("worker %s: dead-letter %s %s: %s", self.name, d.stream, d.entry_id, reason)
-        payload = d.fields.get(b"b", b"")
-        entry = {"stream": d.stream, "id": d.entry_id, "reason": reason[:2000], "delivered": d.delivered,
-                 "consumer": self.consumer, "time": repr(time.time())}
-        if isinstance(payload, bytes) and len(payload) <= 1 << 20:
-            entry["payload"] = payload
+        entry = dead_letter(d.stream, d.entry_id, reason, d.delivered, self.consumer, d.fields.get(b"b", b""))
         reply = None
         if self.on_dead is not None:
             try:
@@ -270,7 +272,7 @@ class StreamWorker:
                 reply = None
         adds = [(self.dead_stream, 1000, False, entry)]
         if reply is not None:
-            adds.append((reply[0], self.reply_maxlen, True, {b"b": reply[1]}))
+            adds.append((reply[0], REPLY_MAXLEN, True, {b"b": reply[1]}))
         try:
             self._ack_with(d, adds)
         except redis.RedisError as exc:
@@ -322,7 +324,6 @@ class StreamWorker:
                 if not info:
                     continue  # its owner, slow but alive, completed it meanwhile
                 delivered = int(info[0]["times_delivered"])
-                self.reclaimed += 1
                 d = Delivery(stream, eid, fields or {}, delivered)
                 if delivered > self.max_deliveries:
                     self._dead_letter(d, f"delivered {delivered - 1} times without completing (worker crashed?)")

@@ -106,20 +106,15 @@ def _coordinator(a) -> int:
         raise LightnetError(f"the coordinator service needs the lightnet_coordinator package and uvicorn ({exc})") from None
     from pathlib import Path
 
+    from ..distribution.link import redact
     settings = AppSettings.from_env(redis_url=a.redis, data_dir=Path(a.data_dir) if a.data_dir else None,
                                     concurrency=a.concurrency, render_threads=a.threads, name=a.name)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     app = create_app(settings)
-    print(f"lightnet serve coordinator: http://{a.host}:{a.port} on {_redact(settings.redis_url)}, data in "
+    print(f"lightnet serve coordinator: http://{a.host}:{a.port} on {redact(settings.redis_url)}, data in "
           f"{settings.data_dir}{', token required' if settings.token else ''}", file=sys.stderr, flush=True)
     # Event streams stay open while their job runs: on SIGTERM give them 5 s, then close them, so the
     # jobs go back to the queue (another coordinator resumes them) instead of the stop hanging.
     uvicorn.run(app, host=a.host, port=a.port, log_level=a.log_level.lower(), access_log=False,
                 timeout_graceful_shutdown=5)
     return 0
-
-
-def _redact(url: str) -> str:
-    """The URL without its password (logs must not carry it)."""
-    from ..distribution.link import redact
-    return redact(url)

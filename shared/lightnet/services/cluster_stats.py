@@ -12,7 +12,7 @@ import time
 import redis
 
 from ..distribution.keys import GROUP, SESSION_JOBS, SESSIONS, SessionKeys, worker_alive
-from ..distribution.placement import work_streams
+from ..distribution.placement import cluster_nodes, work_streams
 from ..errors import ClusterError
 from . import session
 
@@ -98,10 +98,8 @@ class ClusterSampler:
             m = rec.parsed_manifest()
             stats = self._stats(sid, r.hgetall(keys.stats))
             nodes = []
-            for name in m.order():
-                spec = m.nodes[name]
-                if spec.placement != "cluster":
-                    continue
+            for spec in cluster_nodes(m):
+                name = spec.name
                 streams = work_streams(keys, spec)
                 p = r.pipeline(transaction=False)
                 for st in streams:

@@ -13,7 +13,6 @@ ClusterError; workers survive it and serve the next session.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import sys
@@ -28,6 +27,7 @@ import redis
 from ..distribution.keys import SessionKeys, worker_alive
 from ..distribution.link import ConnectionErrors, connect, redact
 from ..distribution.options import ClusterOptions
+from ..distribution.worker import dead_letter
 from ..errors import ClusterError
 from ..network.manifest import Manifest
 from ..render import Renderer, RenderResult, RenderSettings, make_tiles
@@ -38,7 +38,6 @@ from .scenestore import store_scene
 from .tile_wire import BadTileResult, decode_tile_result, tile_request
 
 log = logging.getLogger("lightnet.coordinator")
-PHASES = ("session setup", "scene parsing", "lighting setup", "renderer setup", "render frame")
 NOTICE_AFTER_S = 3.0   # a node without a live worker this long is worth a word on stderr
 RENDERERS = "renderer"   # watched like a node while renderer services render the frame
 
@@ -404,11 +403,7 @@ class ClusterSession:
         keys, reason = self.keys, str(exc)
         self.report["bad tile results"] += 1
         log.warning("tile result %s dead-lettered: %s", eid, reason)
-        raw = fields.get(b"b", b"")
-        entry = {"stream": keys.tile_results, "id": eid, "reason": reason[:2000], "delivered": 1,
-                 "consumer": "coordinator", "time": repr(time.time())}
-        if isinstance(raw, bytes) and len(raw) <= 1 << 20:
-            entry["payload"] = raw
+        entry = dead_letter(keys.tile_results, eid, reason, 1, "coordinator", fields.get(b"b", b""))
         i = exc.index
         again = i is not None and i not in done and redone.get(i, 0) < self.options.max_deliveries
         try:
@@ -448,10 +443,6 @@ def render_on_cluster(url: str, scene, manifest: Manifest, settings: RenderSetti
 
     Options default from the environment variable LIGHTNET_CLUSTER_OPTIONS (JSON), if set.
     """
-    if options is None and os.environ.get("LIGHTNET_CLUSTER_OPTIONS"):
-        try:
-            options = ClusterOptions.from_dict(json.loads(os.environ["LIGHTNET_CLUSTER_OPTIONS"]))
-        except ValueError as exc:
-            raise ClusterError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
-    coord = Coordinator(url, options, local_renderer, status=stderr_status if progress else None)
+    coord = Coordinator(url, options or ClusterOptions.from_env(), local_renderer,
+                        status=stderr_status if progress else None)
     return coord.render(scene, manifest, settings, scene_path, progress)

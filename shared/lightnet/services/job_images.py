@@ -35,27 +35,25 @@ def assemble(blobs: dict[int, bytes], width: int, height: int, layers: list[str]
     return image, aovs
 
 
-def job_dir(data_dir: Path, job_id: str) -> Path:
-    return Path(data_dir) / "jobs" / job_id
+def final_path(data_dir: Path, job_id: str) -> Path:
+    """Where a finished job's EXR lives: ``jobs/{id}/image.exr`` in the data directory."""
+    return Path(data_dir) / "jobs" / job_id / "image.exr"
 
 
 def write_final(data_dir: Path, job_id: str, image: np.ndarray, aovs: dict) -> Path:
-    """Write ``jobs/{id}/image.exr`` atomically (a reader never sees half a file)."""
-    d = job_dir(data_dir, job_id)
-    d.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".image-", suffix=".exr", dir=d)
+    """Write the job's ``final_path`` atomically (a reader never sees half a file)."""
+    out = final_path(data_dir, job_id)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".image-", suffix=".exr", dir=out.parent)
     os.close(fd)
     write_exr(tmp, image, aovs or None)
-    out = d / "image.exr"
     os.replace(tmp, out)
     return out
 
 
 def read_final(data_dir: Path, job_id: str) -> tuple[np.ndarray, dict] | None:
-    p = job_dir(data_dir, job_id) / "image.exr"
-    if not p.is_file():
-        return None
-    return read_exr(p)
+    p = final_path(data_dir, job_id)
+    return read_exr(p) if p.is_file() else None
 
 
 def exr_bytes(image: np.ndarray, aovs: dict | None = None) -> bytes:

@@ -22,14 +22,15 @@ from pathlib import Path
 import redis
 
 from ..distribution import keys
-from ..distribution.link import ConnectionErrors, connect, password_from_env, without_password
+from ..distribution.link import connect, password_from_env, without_password
 from ..distribution.options import ClusterOptions
+from ..distribution.placement import cluster_nodes
 from ..errors import ClusterError, LightnetError
 from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
 from .coordinator import Coordinator
 from .job_images import assemble, write_final
-from .jobs import ACTIVE, JobStore, end_session
+from .jobs import ACTIVE, JobSpec, JobStore, end_session
 from .scenestore import fetch_scene
 from .tile_wire import encode_stored_tile
 
@@ -96,7 +97,7 @@ class JobRunner:
             t.join(timeout=timeout)
         try:
             self.r.delete(keys.worker_alive("coordinator", self.id))
-        except (ConnectionErrors + (redis.RedisError,)):
+        except redis.RedisError:
             pass
 
     # -- threads ---------------------------------------------------------------------------------
@@ -122,7 +123,7 @@ class JobRunner:
                 if time.monotonic() >= next_gc:
                     next_gc = time.monotonic() + GC_PERIOD_S
                     self.collect_images()
-            except (ConnectionErrors + (redis.RedisError,)) as exc:
+            except redis.RedisError as exc:
                 log.warning("job maintenance: %s", exc)
 
     def collect_images(self, min_age_s: float = 3600) -> list[str]:
@@ -160,7 +161,7 @@ class JobRunner:
         while not self._stop.is_set():
             try:
                 jid = self.store.claim(self.id, self.lease_ms)
-            except (ConnectionErrors + (redis.RedisError,)) as exc:
+            except redis.RedisError as exc:
                 log.warning("claiming a job: %s", exc)
                 jid = None
             if jid is None:
@@ -192,16 +193,16 @@ class JobRunner:
                 self.store.finished(a.job)
             else:
                 self.store.release(a.job, self.id)
-        except (ConnectionErrors + (redis.RedisError,)):
+        except redis.RedisError:
             pass
 
     def _drive(self, a: _Active) -> None:
         st, jid, me = self.store, a.job, self.id
-        spec = st.spec(jid)
         h = st.raw(jid)
-        if spec is None or h is None or h["state"] not in ACTIVE:
+        if h is None or h["state"] not in ACTIVE:
             st.release(jid, me)
             return
+        spec = JobSpec(**json.loads(h["spec"]))
         old = h.get("session")
         if old:  # the session of a coordinator that died with this job: workers may leave it now
             end_session(self.r, old)
@@ -291,15 +292,14 @@ class JobRunner:
         Workers publish their counters every poll (0.2 s): wait for the first report made after
         the frame ended (at most 0.5 s, and only if the network has cluster nodes)."""
         out = dict(prev)
-        slots = {f"{n}:{i}" for n, spec in manifest.nodes.items() if spec.placement == "cluster"
-                 for i in range(spec.replicas)}
+        slots = {f"{spec.name}:{i}" for spec in cluster_nodes(manifest) for i in range(spec.replicas)}
         if not slots:
             return out
         t_end, deadline = time.time(), time.monotonic() + 0.5
         while True:
             try:
                 raw = self.r.hgetall(keys.SessionKeys(sid).stats)
-            except (ConnectionErrors + (redis.RedisError,)):
+            except redis.RedisError:
                 return out
             fresh = {k.decode() for k, v in raw.items() if _at(v) >= t_end}
             if slots <= fresh or time.monotonic() > deadline:

@@ -194,10 +194,6 @@ class JobStore:
             return None
         return {k.decode(): v.decode() for k, v in h.items()}
 
-    def spec(self, jid: str) -> JobSpec | None:
-        h = self.raw(jid)
-        return None if h is None else JobSpec(**json.loads(h["spec"]))
-
     def get(self, jid: str) -> dict | None:
         """The job as the API shows it (see docs/http-api.md), or None if unknown."""
         h = self.raw(jid)
@@ -334,22 +330,6 @@ class JobStore:
 
     def event(self, jid: str, kind: str, data: dict) -> None:
         self.r.xadd(JobKeys(jid).events, {"e": kind, "d": json.dumps(data)}, maxlen=MAX_EVENTS, approximate=True)
-
-    def events(self, jid: str, after: str = "0-0", block_ms: int | None = None,
-               count: int = 500) -> list[tuple[str, str, dict]]:
-        """(id, kind, data) of the events after ``after``; waits up to ``block_ms`` for one."""
-        if block_ms is None:
-            entries = self.r.xrange(JobKeys(jid).events, min=f"({after}" if after != "0-0" else "-", count=count)
-        else:
-            resp = self.r.xread({JobKeys(jid).events: after}, count=count, block=block_ms)
-            entries = resp[0][1] if resp else []
-        out = []
-        for eid, f in entries:
-            try:
-                out.append((eid.decode(), f[b"e"].decode(), json.loads(f[b"d"])))
-            except (KeyError, ValueError):
-                continue
-        return out
 
     # -- cancelling ------------------------------------------------------------------------------
 

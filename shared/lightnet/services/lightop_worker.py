@@ -18,7 +18,7 @@ from ..distribution import slots
 from ..distribution.fanout import run_setup
 from ..distribution.guard import SessionEnded
 from ..distribution.host import OpHost
-from ..distribution.placement import ClusterPlacement
+from ..distribution.placement import ClusterPlacement, cluster_nodes
 from ..distribution.slots import SlotWatch
 from ..errors import ClusterError
 from ..lighting.facade import LightOp
@@ -54,10 +54,9 @@ class LightOpSession(WorkerSession):
         self.slots: dict[str, _Slot] = {}
         self.failed: set[str] = set()   # nodes whose setup failed here: not claimed again this session
         mux = worker.kind == "mux"
-        self.candidates = [n for n in self.manifest.order()
-                           if self.manifest.nodes[n].placement == "cluster"
-                           and (worker.nodes is None or n in worker.nodes)
-                           and (not mux or (self.manifest.nodes[n].replicas > 1 and self.options.mux == "service"))]
+        self.candidates = [spec.name for spec in cluster_nodes(self.manifest)
+                           if (worker.nodes is None or spec.name in worker.nodes)
+                           and (not mux or (spec.replicas > 1 and self.options.mux == "service"))]
 
     def tick(self) -> None:
         r, ttl = self.worker.r, self.options.slot_ttl_ms

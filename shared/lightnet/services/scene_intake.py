@@ -12,17 +12,15 @@ import json
 import tempfile
 from pathlib import Path
 
-import msgpack
 import redis
 
 from .. import documents
 from .. import limits as document_limits
-from ..distribution import keys
-from ..errors import ValidationError
+from ..errors import ClusterError, ValidationError
 from ..scene import load_scene, load_scene_file
 from ..scene.dependencies import scene_files_used
 from .limits import LimitError, Limits
-from .scenestore import MAX_SCENE_BYTES, TTL_S, digest, name_conflicts, safe_relative_name
+from .scenestore import is_hash, name_conflicts, put_files, safe_relative_name, stored_files
 
 SCENE_SUFFIXES = (".yaml", ".yml", ".json")
 
@@ -134,11 +132,7 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
         except Exception as exc:  # noqa: BLE001 - a mesh the mesh loader cannot read
             why = documents.cut(_private(f"{type(exc).__name__}: {exc}", root), 80)
             raise ValidationError([f"files: a mesh could not be loaded ({why})"], "scene") from None
-    d = digest(files, main)
-    key = keys.scene(d)
-    if not r.expire(key, TTL_S):
-        r.set(key, msgpack.packb({"main": main, "files": files}, use_bin_type=True), ex=TTL_S)
-    return _info(d, main, files, doc)
+    return _info(put_files(r, files, main), main, files, doc)
 
 
 def _info(d: str, main: str, files: dict[str, bytes], doc) -> dict:
@@ -150,26 +144,18 @@ def _info(d: str, main: str, files: dict[str, bytes], doc) -> dict:
             "shapes": len(shapes) if isinstance(shapes, list) else 0, "meshes": len(files) - 1}
 
 
-def stored_files(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]] | None:
-    """The main file name and the files of stored scene ``d``, or None if it is not stored."""
-    if not (len(d) == 64 and all(c in "0123456789abcdef" for c in d)):
-        return None
-    raw = r.get(keys.scene(d))
-    if raw is None or len(raw) > MAX_SCENE_BYTES:
-        return None
+def _stored(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]] | None:
+    """``scenestore.stored_files``, with None for a scene that is not stored (a malformed record
+    is as good as none)."""
     try:
-        doc = msgpack.unpackb(raw, raw=False, max_bin_len=MAX_SCENE_BYTES, max_map_len=10000)
-        main, files = doc["main"], doc["files"]
-        if not (isinstance(main, str) and isinstance(files, dict) and main in files):
-            return None
-    except Exception:  # noqa: BLE001 - a malformed record is as good as none
+        return stored_files(r, d) if is_hash(d) else None
+    except ClusterError:
         return None
-    return main, files
 
 
 def scene_info(r: redis.Redis, d: str) -> dict | None:
     """What ``intake`` answered for stored scene ``d`` (None if unknown)."""
-    got = stored_files(r, d)
+    got = _stored(r, d)
     if got is None:
         return None
     main, files = got
@@ -182,7 +168,7 @@ def scene_info(r: redis.Redis, d: str) -> dict | None:
 
 def derive(r: redis.Redis, d: str, limits: Limits, width: int | None, height: int | None) -> dict:
     """Stored scene ``d`` at another resolution (stored as its own scene)."""
-    got = stored_files(r, d)
+    got = _stored(r, d)
     if got is None:
         raise KeyError(d)
     main, files = got

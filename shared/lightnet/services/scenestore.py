@@ -87,27 +87,28 @@ def digest(files: dict[str, bytes], main: str) -> str:
     return h.hexdigest()
 
 
-def store_scene(r: redis.Redis, scene_path: Path) -> str:
-    """Upload the scene unless a copy with the same hash is already there; returns the hash."""
-    files = scene_files(scene_path)
-    main = Path(scene_path).name
+def put_files(r: redis.Redis, files: dict[str, bytes], main: str) -> str:
+    """Store a scene's files unless a copy with the same hash is already there (its expiry is
+    renewed); returns the hash."""
     d = digest(files, main)
     key = keys.scene(d)
-    if r.exists(key):
-        r.expire(key, TTL_S)
-    else:
+    if not r.expire(key, TTL_S):
         r.set(key, msgpack.packb({"main": main, "files": files}, use_bin_type=True), ex=TTL_S)
     return d
 
 
-def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
-    """The local path of scene ``d``'s main file, downloading it into the cache if needed."""
-    if not (len(d) == 64 and all(c in "0123456789abcdef" for c in d)):
-        raise ClusterError(f"scene hash: expected 64 hex digits, got {d!r}")
-    root = Path(cache or os.environ.get("LIGHTNET_CACHE") or Path(tempfile.gettempdir()) / "lightnet-scenes") / d
-    done = root / ".complete"
-    if done.exists():
-        return root / done.read_text()
+def store_scene(r: redis.Redis, scene_path: Path) -> str:
+    """Upload the scene file and every file it reads (``put_files``); returns the hash."""
+    return put_files(r, scene_files(scene_path), Path(scene_path).name)
+
+
+def is_hash(d: object) -> bool:
+    return isinstance(d, str) and len(d) == 64 and all(c in "0123456789abcdef" for c in d)
+
+
+def stored_files(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]]:
+    """The main file name and the files of stored scene ``d``; ClusterError if it is not stored
+    or its record is malformed."""
     raw = r.get(keys.scene(d))
     if raw is None:
         raise ClusterError(f"scene {d[:12]}: not in Redis (expired, or Redis restarted)")
@@ -119,6 +120,18 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
         assert isinstance(main, str) and isinstance(files, dict) and main in files
     except Exception:
         raise ClusterError(f"scene {d[:12]}: stored record is malformed") from None
+    return main, files
+
+
+def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
+    """The local path of scene ``d``'s main file, downloading it into the cache if needed."""
+    if not is_hash(d):
+        raise ClusterError(f"scene hash: expected 64 hex digits, got {d!r}")
+    root = Path(cache or os.environ.get("LIGHTNET_CACHE") or Path(tempfile.gettempdir()) / "lightnet-scenes") / d
+    done = root / _DONE
+    if done.exists():
+        return root / done.read_text()
+    main, files = stored_files(r, d)
     if digest(files, main) != d:
         raise ClusterError(f"scene {d[:12]}: content does not match its hash")
     root.parent.mkdir(parents=True, exist_ok=True)
@@ -137,9 +150,9 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
         out = tmp / PurePosixPath(name)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_bytes(data)
-    (tmp / ".complete").write_text(main)
+    (tmp / _DONE).write_text(main)
     try:
         tmp.rename(root)
     except OSError:  # another worker on this machine won the race; use its copy
         pass
-    return root / (root / ".complete").read_text()
+    return root / (root / _DONE).read_text()

@@ -17,7 +17,7 @@ from ..distribution.keys import GROUP, SESSIONS, SessionKeys
 from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.link import ensure_group
 from ..distribution.options import ClusterOptions
-from ..distribution.placement import work_streams
+from ..distribution.placement import cluster_nodes, work_streams
 from ..errors import ClusterError, LightnetError
 from ..network.manifest import Manifest, parse_manifest
 from ..render import RenderSettings
@@ -60,24 +60,19 @@ def cluster_slots(manifest: Manifest, options: ClusterOptions) -> dict[str, list
     every slot reports ready before tiles go out, and a live worker must hold one of a node's
     slots for its requests to be served."""
     out = {}
-    for name in manifest.order():
-        spec = manifest.nodes[name]
-        if spec.placement != "cluster":
-            continue
-        out[name] = [(name, i) for i in range(spec.replicas)]
+    for spec in cluster_nodes(manifest):
+        out[spec.name] = [(spec.name, i) for i in range(spec.replicas)]
         if spec.replicas > 1 and options.mux == "service":
-            out[f"{name} (mux service)"] = [(name, "mux")]
+            out[f"{spec.name} (mux service)"] = [(spec.name, "mux")]
     return out
 
 
 def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int) -> None:
     """Create every work stream and its group, then make the session visible to workers."""
     keys = rec.keys()
-    for name in manifest.order():
-        spec = manifest.nodes[name]
-        if spec.placement == "cluster":
-            for s in work_streams(keys, spec):
-                ensure_group(r, s, GROUP)
+    for spec in cluster_nodes(manifest):
+        for s in work_streams(keys, spec):
+            ensure_group(r, s, GROUP)
     ensure_group(r, keys.tiles, GROUP)
     ensure_group(r, keys.tile_results, "coordinator")  # exists before renderers reply (NOMKSTREAM)
     r.set(keys.record, sign(json.dumps(asdict(rec)).encode()), px=ttl_ms)
