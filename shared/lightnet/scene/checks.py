@@ -90,6 +90,14 @@ def read_number(d: dict, key: str, path: str, probs: Problems, default: float | 
     return v
 
 
+def read_choice(v: Any, choices: set[str], path: str, probs: Problems) -> str | None:
+    """``v`` when it is one of the strings ``choices``, else None (the problem recorded)."""
+    if isinstance(v, str) and v in choices:
+        return v
+    probs.add(path, f"must be one of {sorted(choices)}, got {shown(v)}")
+    return None
+
+
 def read_vector(v: Any, n: int, path: str, probs: Problems, nonnegative: bool = False) -> np.ndarray | None:
     if not isinstance(v, (list, tuple)) or len(v) != n:
         probs.add(path, f"expected a list of {n} numbers, got {shown(v)}")

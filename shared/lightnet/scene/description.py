@@ -14,7 +14,7 @@ import numpy as np
 from .. import limits
 from ..documents import read_document, shown
 from ..errors import ValidationError
-from .checks import Problems, check_keys, join, read_matrix, read_number, read_rgb, read_vector
+from .checks import Problems, check_keys, join, read_choice, read_matrix, read_number, read_rgb, read_vector
 from .transform import look_at
 
 MATERIAL_TYPES = {"diffuse", "mirror", "dielectric"}
@@ -136,10 +136,7 @@ def _camera(c: Any, probs: Problems) -> CameraDesc:
     else:
         probs.add("camera", "missing to_world or look_at")
     fov = read_number(c, "fov", "camera", probs, default=40.0, minimum=0, exclusive_min=True, maximum=179.0)
-    axis = c.get("fov_axis", "smaller")
-    if not isinstance(axis, str) or axis not in FOV_AXES:
-        probs.add("camera.fov_axis", f"must be one of {sorted(FOV_AXES)}, got {shown(axis)}")
-        axis = "smaller"
+    axis = read_choice(c.get("fov_axis", "smaller"), FOV_AXES, "camera.fov_axis", probs) or "smaller"
     w = read_number(c, "width", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
     h = read_number(c, "height", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
     return CameraDesc(m if m is not None else np.eye(4), float(fov), str(axis), int(w), int(h))
@@ -149,9 +146,8 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
     if not isinstance(d, dict):
         probs.add(path, "expected a mapping with a type")
         return MaterialDesc(name, "diffuse")
-    t = d.get("type")
-    if not isinstance(t, str) or t not in MATERIAL_TYPES:
-        probs.add(join(path, "type"), f"must be one of {sorted(MATERIAL_TYPES)}, got {shown(t)}")
+    t = read_choice(d.get("type"), MATERIAL_TYPES, join(path, "type"), probs)
+    if t is None:
         return MaterialDesc(name, "diffuse")
     allowed = {"type", "reflectance", "twosided"} if t != "dielectric" else {"type", "ior"}
     check_keys(d, allowed, path, probs)
@@ -183,19 +179,24 @@ def _materials(ms: Any, probs: Problems) -> dict[str, MaterialDesc]:
     return {str(k): _material(str(k), v, join("materials", str(k)), probs) for k, v in ms.items()}
 
 
+def _mappings(v: Any, key: str, items: str, probs: Problems, not_mapping: str):
+    """(index, path, entry) for each mapping in the list ``v`` at the top-level ``key``; every
+    other entry, or a ``v`` that is no list, recorded as a problem."""
+    if not isinstance(v, list):
+        probs.add(key, f"expected a list of {items}")
+        return
+    for i, e in enumerate(v):
+        if isinstance(e, dict):
+            yield i, join(key, i), e
+        else:
+            probs.add(join(key, i), not_mapping)
+
+
 def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: Problems) -> list[ShapeDesc]:
-    if not isinstance(ss, list):
-        probs.add("shapes", "expected a list of shapes")
-        return []
     out = []
-    for i, s in enumerate(ss):
-        path = join("shapes", i)
-        if not isinstance(s, dict):
-            probs.add(path, "expected a mapping with a type")
-            continue
-        t = s.get("type")
-        if not isinstance(t, str) or t not in SHAPE_TYPES:
-            probs.add(join(path, "type"), f"must be one of {sorted(SHAPE_TYPES)}, got {shown(t)}")
+    for i, path, s in _mappings(ss, "shapes", "shapes", probs, "expected a mapping with a type"):
+        t = read_choice(s.get("type"), SHAPE_TYPES, join(path, "type"), probs)
+        if t is None:
             continue
         allowed = {"type", "name", "to_world", "material", "emitter"}
         allowed |= {"file", "shape_index"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
@@ -289,15 +290,8 @@ def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | Non
 
 
 def _emitters(es: Any, probs: Problems) -> list[PointLightDesc]:
-    if not isinstance(es, list):
-        probs.add("emitters", "expected a list of point lights")
-        return []
     out = []
-    for i, e in enumerate(es):
-        path = join("emitters", i)
-        if not isinstance(e, dict):
-            probs.add(path, "expected a mapping")
-            continue
+    for _, path, e in _mappings(es, "emitters", "point lights", probs, "expected a mapping"):
         if e.get("type") != "point":
             probs.add(join(path, "type"), f"stand-alone emitters must be 'point' (area emitters go on shapes), got {shown(e.get('type'))}")
             continue

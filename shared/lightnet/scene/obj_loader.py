@@ -145,12 +145,7 @@ def _numbers(lines: list[bytes], idx: np.ndarray, width: int, name: str) -> np.n
     bad = ~np.isin(counts, _ALLOWED[name])
     if bad.any():
         _bad_line(lines, idx[int(np.argmax(bad))], name)
-    with pywarnings.catch_warnings():
-        pywarnings.simplefilter("ignore")  # a short read (a bad number) is detected below
-        try:
-            flat = np.fromstring(text, sep=" ")  # C float parsing; the separator matches newlines too
-        except ValueError:  # what the short read is when warnings are errors
-            flat = np.zeros(0)
+    flat = _c_numbers(text, np.float64)
     if len(flat) != counts.sum():  # a word numpy's C reader cannot read: name it, or read it as Python does
         vals = []
         for i, b in zip(idx, bodies):
@@ -170,12 +165,28 @@ def _numbers(lines: list[bytes], idx: np.ndarray, width: int, name: str) -> np.n
     return out
 
 
+def _c_numbers(text: bytes, dtype) -> np.ndarray:
+    """Numbers parsed by numpy's C reader (the separator matches newlines too). It stops at a word it
+    cannot read: the callers detect the short result by counting."""
+    with pywarnings.catch_warnings():
+        pywarnings.simplefilter("ignore")
+        try:
+            return np.fromstring(text, dtype=dtype, sep=" ")
+        except ValueError:  # what the short read is when warnings are errors
+            return np.zeros(0, dtype=dtype)
+
+
+def _words(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per character of newline-ended text (as uint8): is it white space, does a word start there,
+    and the number of its line."""
+    newline = c == 10
+    space = (c == 32) | newline
+    return space, ~space & np.concatenate([[True], space[:-1]]), np.cumsum(newline) - newline
+
+
 def _tokens_per_line(text: bytes, n_lines: int) -> np.ndarray:
     """Whitespace-separated words on each newline-ended line of ``text``."""
-    c = np.frombuffer(text, dtype=np.uint8)
-    space = (c == 32) | (c == 10)
-    start = ~space & np.concatenate([[True], space[:-1]])
-    line = np.cumsum(c == 10) - (c == 10)
+    _, start, line = _words(np.frombuffer(text, dtype=np.uint8))
     return np.bincount(line[start], minlength=n_lines)
 
 
@@ -195,16 +206,13 @@ def _face_refs(lines: list[bytes], face_lines: np.ndarray):
     fast = _uniform_face_refs(text, c)
     if fast is not None:
         return fast[0], fast[1], None
-    newline = c == 10
-    space = (c == 32) | newline
+    space, start, face_id = _words(c)   # face_id: the face line of each character
     slash = c == 47
     minus = c == 45
     digit = (c >= 48) & (c <= 57)
-    face_id = np.cumsum(newline) - newline  # face line of each character
     ok = space | slash | minus | digit
     if not ok.all():
         return None, None, int(face_lines[face_id[np.argmax(~ok)]])
-    start = ~space & np.concatenate([[True], space[:-1]])
     ref_id = np.cumsum(start) - 1
     n_refs = int(start.sum())
     slash_cum = np.cumsum(slash)
@@ -249,8 +257,7 @@ def _uniform_face_refs(text: bytes, c: np.ndarray):
     unusual; the general parser then reads it (and names the bad line, if any)."""
     if text.translate(None, b"0123456789-/ \n"):
         return None
-    space = (c == 32) | (c == 10)
-    start = ~space & np.concatenate([[True], space[:-1]])
+    _, start, line = _words(c)
     n_refs = int(np.count_nonzero(start))
     # The form must be the same for EVERY reference, not only on average over the file: totals
     # alone pass ``1/1/1 2/2/2 3/3/3`` + ``4 5 6`` as ``a/b`` and pair up the wrong numbers.
@@ -272,12 +279,7 @@ def _uniform_face_refs(text: bytes, c: np.ndarray):
         fields, present, flat = 3, (1, 1, 1), text.replace(b"/", b" ")
     else:
         return None
-    with pywarnings.catch_warnings():
-        pywarnings.simplefilter("ignore")  # a short read is detected by the count below
-        try:
-            vals = np.fromstring(flat, dtype=np.int64, sep=" ")
-        except ValueError:  # what the short read is when warnings are errors
-            return None
+    vals = _c_numbers(flat, np.int64)
     if len(vals) != fields * n_refs:
         return None
     vals = vals.reshape(n_refs, fields)
@@ -285,8 +287,7 @@ def _uniform_face_refs(text: bytes, c: np.ndarray):
     cols = [k for k in range(3) if present[k]]
     refs[:, cols] = vals
     refs[:, [3 + k for k in cols]] = 1
-    face_of_ref = (np.cumsum(c == 10, dtype=np.int64) - (c == 10))[start]
-    return refs, face_of_ref
+    return refs, line[start]
 
 
 def _face_materials(lines, kind, face_lines, tri_face):
