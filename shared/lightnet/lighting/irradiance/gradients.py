@@ -36,6 +36,7 @@ _FALLBACK_MASK = np.uint64((1 << 40) - 1)
 DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray, pixel jitter of a pre-pass ray
 DIM_FRESNEL = 2         # + specular depth: Fresnel choice along a chain (lighting/chains.py)
 RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
+MAX_FILL_ITERATIONS = 64
 
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -87,10 +88,6 @@ class IrradianceGradients(LightOp):
         self.max_spacing = resolve_length(p["max_spacing"], scene)
         if self.min_spacing > self.max_spacing:
             raise ValueError(f"min_spacing {self.min_spacing} > max_spacing {self.max_spacing}")
-        self.prepass_spp = p["prepass_spp"]
-        self.gradient_limit = p["gradient_limit"]
-        self.neighbour_clamp = p["neighbour_clamp"]
-        self.batch_rays = p["batch_rays"]
         self.setup_threads = p["setup_threads"] or (os.cpu_count() or 1)
         self.cache = RecordIndex(self.a)
         self.stats: dict[str, float] = {}
@@ -109,7 +106,7 @@ class IrradianceGradients(LightOp):
         if B == 0:
             return Records.empty()
         # At least one piece per setup thread, so a small batch still keeps every core busy.
-        pieces = max(-(-B * self.M * self.N // self.batch_rays), min(self.setup_threads, -(-B // 64)))
+        pieces = max(-(-B * self.M * self.N // self.params["batch_rays"]), min(self.setup_threads, -(-B // 64)))
         per = -(-B // pieces)
         chunks = [slice(i, min(i + per, B)) for i in range(0, B, per)]
         if len(chunks) > 1 and self.setup_threads > 1:
@@ -129,7 +126,7 @@ class IrradianceGradients(LightOp):
                                 d.reshape(-1, 3), ray_id.ravel())
         E, R, gr, gt = record_estimates(normal, d, cos_t, sin_t, L.reshape(B, M, N, 3), dist.reshape(B, M, N))
         R = np.clip(R, self.min_spacing, self.max_spacing)
-        if self.gradient_limit:
+        if self.params["gradient_limit"]:
             # Where irradiance changes fast the record's R must be small whatever the geometry says:
             # the harmonic mean distance alone left record-sized blotches (issue 13, item 6).
             g = np.linalg.norm(np.einsum("c,bcx->bx", LUMINANCE, gt), axis=1)
@@ -159,7 +156,7 @@ class IrradianceGradients(LightOp):
         """Diffuse camera hits of ``prepass_spp`` seeded jittered rays per pixel, in pixel order,
         through mirror/glass chains as the renderer follows them."""
         cam = self.scene.camera
-        W, H, S = cam.width, cam.height, self.prepass_spp
+        W, H, S = cam.width, cam.height, self.params["prepass_spp"]
         sid = np.arange(W * H * S, dtype=np.uint64)
         pix = sid // np.uint64(S)
         px = (pix % np.uint64(W)).astype(np.float64) + uniform(self.key, sid, DIM_JITTER)
@@ -169,7 +166,7 @@ class IrradianceGradients(LightOp):
         in_pixel_order = np.argsort(hits.ray, kind="stable")
         return hits.position[in_pixel_order], hits.normal[in_pixel_order]
 
-    def fill(self, p: np.ndarray, n: np.ndarray, max_iterations: int = 64) -> None:
+    def fill(self, p: np.ndarray, n: np.ndarray) -> None:
         """Insert records until every point (p, n) is covered, in batches.
 
         Each iteration picks, among the uncovered points in their given order, sites at least
@@ -182,7 +179,7 @@ class IrradianceGradients(LightOp):
         spacing = self.a * self.max_spacing
         floor = self.a * self.min_spacing
         it = 0
-        while len(pending) and it < max_iterations:
+        while len(pending) and it < MAX_FILL_ITERATIONS:
             pending = pending[~self.cache.covered(p[pending], n[pending])]
             if not len(pending):
                 break
@@ -190,7 +187,7 @@ class IrradianceGradients(LightOp):
             base = len(self.cache)
             rid = np.arange(base, base + len(sites), dtype=np.uint64)
             recs = self.make_records(p[sites], n[sites], RECORD_BIT | (rid * np.uint64(self.M * self.N)))
-            if self.neighbour_clamp:
+            if self.params["neighbour_clamp"]:
                 recs.R = neighbour_clamped(self.cache.records, recs)
             self.cache.insert(recs)
             spacing = max(floor, 0.5 * spacing)

@@ -37,9 +37,6 @@ class Records:
     def concat(cls, parts: list["Records"]) -> "Records":
         return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in cls.FIELDS))
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {f: getattr(self, f) for f in self.FIELDS}
-
 
 # --- hemisphere estimator -------------------------------------------------------------------------
 
@@ -126,9 +123,10 @@ class RecordIndex:
     records, so concurrent first uses build identical tables.
     """
 
-    def __init__(self, a: float, behind_tolerance: float = 0.05):
+    BEHIND_TOLERANCE = 0.05   # a record in front of P by more than this times a R does not count
+
+    def __init__(self, a: float):
         self.a = float(a)
-        self.behind_tolerance = behind_tolerance
         self.records = Records.empty()
         self._trees: dict[float, RecordOctree] = {}
 
@@ -147,17 +145,16 @@ class RecordIndex:
             self._trees = {**self._trees, a: t}
         return t
 
-    def covered(self, p: np.ndarray, n: np.ndarray, a: float | None = None) -> np.ndarray:
+    def covered(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
         """True where at least one record counts (w > 1/a and not behind)."""
-        a = self.a if a is None else float(a)
         if not len(self.records):
             return np.zeros(len(p), dtype=bool)
-        return self.tree(a).query(p, n, self.records, a, self.behind_tolerance, want_value=False)[1]
+        return self.tree(self.a).query(p, n, self.records, self.a, self.BEHIND_TOLERANCE, want_value=False)[1]
 
     def interpolate(self, p: np.ndarray, n: np.ndarray, a: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Gradient-corrected weighted average E(P) (n,3) and a covered mask (n,)."""
         a = self.a if a is None else float(a)
         if not len(self.records):
             return np.zeros((len(p), 3)), np.zeros(len(p), dtype=bool)
-        E, cov, _ = self.tree(a).query(p, n, self.records, a, self.behind_tolerance)
+        E, cov, _ = self.tree(a).query(p, n, self.records, a, self.BEHIND_TOLERANCE)
         return E, cov
