@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
+import oracles
 from conftest import EXAMPLES
 from scene_docs import write_scene
 from lightnet.lighting.facade import NodeContext
-from lightnet.lighting.photons.projection import aim, aim_fast, specular_bounds
+from lightnet.lighting.photons.projection import aim, specular_bounds
 from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.sampling.warp import cosine_hemisphere, to_world
 from lightnet.scene import load_scene
@@ -56,8 +57,8 @@ def test_jitted_aim_matches_the_numpy_reference(caustics_scene):
     n /= np.linalg.norm(n, axis=1)[:, None]
     u1, u2 = rng.uniform(size=m), rng.uniform(size=m)
     for nn in (n, None):
-        d0, f0, p0 = aim(x, nn, u1, u2, b)
-        d1, f1, p1 = aim_fast(x, nn, u1, u2, b)
+        d0, f0, p0 = oracles.aim(x, nn, u1, u2, b)
+        d1, f1, p1 = aim(x, nn, u1, u2, b)
         np.testing.assert_array_equal(p0, p1)
         np.testing.assert_allclose(f1, f0, rtol=1e-9, atol=1e-12)
         live = p0 & (f0 > 0)
@@ -79,7 +80,7 @@ def test_aimed_power_equals_the_power_that_reaches_the_bounds(overlap, point_lig
     rng = np.random.default_rng(11)
     u = rng.uniform(size=(m, 2))
     xs, ns = np.repeat(x, m, axis=0), np.repeat(n, m, axis=0)
-    d, f, projected = aim_fast(xs, None if point_light else ns, u[:, 0], u[:, 1], (centres, radii))
+    d, f, projected = aim(xs, None if point_light else ns, u[:, 0], u[:, 1], (centres, radii))
     assert projected.all()
     # Every aimed photon that carries power does hit a sphere (the cones are tangent to them).
     assert hits_any(xs[f > 0], d[f > 0], centres, radii).all()

@@ -22,7 +22,6 @@ import math
 import numpy as np
 
 from ...sampling.jit import frame_to_world, jit
-from ...sampling.warp import to_world
 from ...scene.materials import DIFFUSE
 
 
@@ -59,56 +58,10 @@ def aim(x: np.ndarray, n: np.ndarray | None, u_choice: np.ndarray, u_phi: np.nda
     Returns (d (m,3), factor (m,), projected (m,) bool): rows where x lies inside a bound are not
     projected (d is undefined there, factor 1): the caller emits them as without projection.
     Rows where no cone reaches above the emitter's horizon get factor 0.
+
+    One jitted pass over the rows: the same in numpy (tests/oracles.py, the tests' reference) took
+    half of a caustic map's setup time.
     """
-    centres, radii = bounds
-    m, J = len(x), len(radii)
-    if m == 0 or J == 0:
-        return np.zeros((m, 3)), np.zeros(m), np.ones(m, dtype=bool)
-    v = centres[None, :, :] - x[:, None, :]                      # (m,J,3)
-    dist = np.linalg.norm(v, axis=2)
-    projected = ~(dist <= radii[None, :]).any(axis=1)
-    dist = np.where(dist > radii[None, :], dist, 1.0)            # rows not projected: any value
-    axis = v / dist[..., None]
-    s = np.minimum(radii[None, :] / dist, 1.0)                   # sin(alpha)
-    cos_a = np.sqrt(1.0 - s * s)
-    omc = s * s / (1.0 + cos_a)                                  # 1 - cos(alpha), no cancellation
-    omega = 2 * np.pi * omc
-    if n is None:
-        w = omega
-    else:
-        # The largest emission cosine inside the cone: cos(max(theta_c - alpha, 0)), 0 when the
-        # whole cone lies below the horizon (no photon could leave toward it).
-        theta_c = np.arccos(np.clip(np.einsum("mjk,mk->mj", axis, n), -1.0, 1.0))
-        gap = np.maximum(theta_c - np.arcsin(s), 0.0)
-        w = omega * np.where(gap < np.pi / 2, np.cos(gap), 0.0)
-    W = w.sum(axis=1)
-    alive = projected & (W > 0)
-    cdf = np.cumsum(w, axis=1) / np.where(W > 0, W, 1.0)[:, None]
-    cdf[:, -1] = 1.0
-    j = np.minimum((u_choice[:, None] >= cdf).sum(axis=1), J - 1)
-    rows = np.arange(m)
-    lo = np.where(j > 0, cdf[rows, np.maximum(j - 1, 0)], 0.0)
-    share = cdf[rows, j] - lo
-    u1 = np.clip((u_choice - lo) / np.where(share > 0, share, 1.0), 0.0, 1.0)
-    cos_t = 1.0 - u1 * omc[rows, j]
-    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
-    phi = 2 * np.pi * u_phi
-    local = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)
-    d = to_world(local, axis[rows, j])
-    # q(d): the mixture over every cone that contains d (the chosen one always does).
-    inside = np.einsum("mjk,mk->mj", axis, d) >= cos_a - 1e-12
-    inside[rows, j] = True
-    q = (np.where(inside, w / np.where(omega > 0, omega, 1.0), 0.0)).sum(axis=1) / np.where(W > 0, W, 1.0)
-    p = np.maximum(np.einsum("ij,ij->i", d, n), 0.0) / np.pi if n is not None else np.full(m, 1 / (4 * np.pi))
-    factor = np.where(alive, p / np.where(q > 0, q, 1.0), 0.0)
-    factor[~projected] = 1.0
-    return d, factor, projected
-
-
-def aim_fast(x: np.ndarray, n: np.ndarray | None, u_choice: np.ndarray, u_phi: np.ndarray,
-             bounds: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``aim`` as one jitted pass over the rows (the numpy version was half of a caustic map's
-    setup time); the same results to rounding (tests/test_photon_projection.py)."""
     centres, radii = bounds
     m = len(x)
     d = np.zeros((m, 3))

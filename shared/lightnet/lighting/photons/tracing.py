@@ -14,7 +14,7 @@ from ...sampling.rng import uniforms
 from ...sampling.warp import cosine_hemisphere, to_world
 from ...scene.materials import DIFFUSE
 from .kernels import photon_bounce
-from .projection import aim_fast as aim
+from .projection import aim
 
 # Dimensions of a photon's random stream: emission first, then a fixed block per bounce.
 DIM_SELECT, DIM_POS1, DIM_POS2, DIM_DIR1, DIM_DIR2 = 0, 1, 2, 3, 4
