@@ -23,3 +23,10 @@ def lightop(redis_srv, tmp_path_factory):
     w.wait_alive(redis_srv.client(), "lightop", [name])
     yield w
     w.stop_all()
+
+
+@pytest.fixture(scope="module")
+def http(coord):
+    """A client of the module's own ``coord`` fixture (its Coordinator, with the limits it tests)."""
+    with coord.client() as c:
+        yield c

@@ -30,12 +30,6 @@ def coord(redis_srv, lightop, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def http(coord):
-    with coord.client() as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def cornell_id(http):
     r = http.post("/v1/scenes", content=CORNELL.read_bytes(), headers={"Content-Type": "application/yaml"})
     assert r.status_code == 201, r.text

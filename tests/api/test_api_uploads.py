@@ -30,12 +30,6 @@ def coord(redis_srv, tmp_path_factory):
         c.stop()
 
 
-@pytest.fixture(scope="module")
-def http(coord):
-    with coord.client() as c:
-        yield c
-
-
 def _scene(*meshes: str, width: int = 32) -> bytes:
     doc = scene_doc(width=width)
     doc["shapes"] += [{"type": "mesh", "file": m, "material": "white"} for m in meshes]

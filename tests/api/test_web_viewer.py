@@ -148,6 +148,18 @@ def open_page(browser, server) -> None:
          and d.find_elements(By.CSS_SELECTOR, "#scene-example option"), 30, "the choices to load")
 
 
+def fill_job_form(browser, server, network: str, placement: str, fields: dict[str, str]) -> None:
+    """The Cornell box example, ``network`` and ``placement`` chosen, ``fields`` typed into the form."""
+    cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
+    Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
+    Select(browser.find_element(By.ID, "network")).select_by_value(network)
+    Select(browser.find_element(By.ID, "placement")).select_by_value(placement)
+    for field, value in fields.items():
+        el = browser.find_element(By.ID, field)
+        el.clear()
+        el.send_keys(value)
+
+
 def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(browser, server):
     browser.get(server.url + "/")
     browser.execute_script("localStorage.clear();")
@@ -176,14 +188,7 @@ def test_token_gates_the_page_then_it_offers_the_apis_examples_and_networks(brow
 
 def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(browser, server):
     open_page(browser, server)
-    cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
-    Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
-    Select(browser.find_element(By.ID, "network")).select_by_value("caustics")
-    Select(browser.find_element(By.ID, "placement")).select_by_value("cluster")
-    for field, value in (("spp", "2"), ("width", "48"), ("height", "40"), ("seed", "7")):
-        el = browser.find_element(By.ID, field)
-        el.clear()
-        el.send_keys(value)
+    fill_job_form(browser, server, "caustics", "cluster", {"spp": "2", "width": "48", "height": "40", "seed": "7"})
     browser.find_element(By.ID, "submit").click()
 
     wait(browser, lambda d: d.find_element(By.ID, "job-title").text.startswith("j"), 30, "the job to be submitted")
@@ -278,15 +283,8 @@ def test_upload_a_scene_folder_with_a_mesh_and_see_validation_problems(browser, 
 
 def test_cancel_from_the_page(browser, server):
     open_page(browser, server)
-    cornell = next(e for e in api(server, "/v1/examples").json()["examples"] if e["name"] == "cornell-box")
-    Select(browser.find_element(By.ID, "scene-example")).select_by_value(cornell["scene"])
-    Select(browser.find_element(By.ID, "network")).select_by_value("pathtrace")
-    Select(browser.find_element(By.ID, "placement")).select_by_value("cluster")
     # Minutes of work on any machine, so the click lands while it renders.
-    for field, value in (("spp", "2048"), ("width", "128"), ("height", "128")):
-        el = browser.find_element(By.ID, field)
-        el.clear()
-        el.send_keys(value)
+    fill_job_form(browser, server, "pathtrace", "cluster", {"spp": "2048", "width": "128", "height": "128"})
     before = browser.find_element(By.ID, "job-title").text
     browser.find_element(By.ID, "submit").click()
     wait(browser, lambda d: d.find_element(By.ID, "job-title").text not in (before, ""), 30, "the job")

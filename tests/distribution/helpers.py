@@ -53,6 +53,16 @@ def plugin_workers(url: str, logdir: Path) -> Workers:
                         "LIGHTNET_CACHE": str(logdir / "cache")})
 
 
+def serving(workers_factory, redis_server, network: str, kinds: tuple[str, ...] = ("lightop",)):
+    """A Workers group (from the ``workers_factory`` fixture) and one process per entry of ``kinds``
+    (``lightnet serve KIND --network NETWORK``), returned once each has announced itself."""
+    w = workers_factory(redis_server.url)
+    procs = [w.start(kind, "--network", network) for kind in kinds]
+    for kind, p in zip(kinds, procs):
+        w.wait_alive(redis_server.client(), kind, [p.name])
+    return w, procs
+
+
 def left_behind(r: redis.Redis, session: str) -> list[str]:
     """The keys of ``session`` still in Redis, but its dead-letter stream (kept for inspection)."""
     k = SessionKeys(session)

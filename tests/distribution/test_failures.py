@@ -23,10 +23,10 @@ from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 from lightnet.services.local import RedisServer, wait_until
 
-from . import plugin_ops
 from scene_docs import scene_file
 
-from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, settings
+from . import plugin_ops
+from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, serving, settings
 
 C = {"placement": "cluster"}
 
@@ -37,9 +37,7 @@ def _pt(name, replicas=2):
 
 
 def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factory, tmp_path):
-    w = workers_factory(redis_server.url)
-    procs = [w.start("lightop", "--network", "killnet") for _ in range(2)]
-    w.wait_alive(redis_server.client(), "lightop", [p.name for p in procs])
+    _, procs = serving(workers_factory, redis_server, "killnet", ("lightop", "lightop"))
     m = _pt("killnet")
     sp = scene_file(tmp_path, 48)
     st = settings(spp=6, threads=2, tile=8)
@@ -153,9 +151,7 @@ def test_a_free_replicas_undelivered_bundles_are_adopted(redis_server, workers_f
 
 def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_serving(redis_server, workers_factory,
                                                                                    tmp_path):
-    w = workers_factory(redis_server.url)
-    proc = w.start("lightop", "--network", "poison")
-    w.wait_alive(redis_server.client(), "lightop", [proc.name])
+    _, (proc,) = serving(workers_factory, redis_server, "poison")
     m = manifest("poison", {"d": {"op": "test_poisonable", **C}}, "d")
     sp = scene_file(tmp_path, 24)
     st = settings()

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ from lightnet.services.local import RedisServer
 
 from scene_docs import scene_file
 
-from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, settings
+from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, serving, settings
 
 C = {"placement": "cluster"}
 
@@ -51,10 +52,32 @@ def _dead(r, key, stream=None):
     return [f for _, f in r.xrange(key) if stream is None or f[b"stream"].decode() == stream]
 
 
+@contextmanager
+def _direct_session(redis_server, workers_factory, tmp_path, network: str, size: int, st):
+    """A lightop serving only ``network`` (direct, on the cluster) and a ready session of it at
+    ``size`` x ``size``: yields (worker, manifest, scene path, session); the session is closed after."""
+    _, (proc,) = serving(workers_factory, redis_server, network)
+    m = manifest(network, {"d": {"op": "direct", **C}}, "d")
+    sp = scene_file(tmp_path, size)
+    s = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None).open(
+        load_scene(sp), m, st, sp)
+    try:
+        s.wait_ready()
+        yield proc, m, sp, s
+    finally:
+        s.close()
+
+
+def _kill_at_tile_2(proc):
+    """A progress callback that kills ``proc`` (SIGKILL) once two tiles are done."""
+    def progress(res, done, total):
+        if done == 2 and proc.poll() is None:
+            proc.kill()
+    return progress
+
+
 def test_bad_ids_and_directions_mid_frame_are_dead_lettered_at_once(redis_server, workers_factory, tmp_path):
-    w = workers_factory(redis_server.url)
-    procs = [w.start("lightop", "--network", "hostile") for _ in range(2)]
-    w.wait_alive(redis_server.client(), "lightop", [p.name for p in procs])
+    _, procs = serving(workers_factory, redis_server, "hostile", ("lightop", "lightop"))
     m = _pt("hostile")
     sp = scene_file(tmp_path, 32)
     st = settings(spp=4, tile=8)
@@ -106,16 +129,8 @@ def test_bad_ids_and_directions_mid_frame_are_dead_lettered_at_once(redis_server
 
 
 def test_garbage_tile_results_are_dead_lettered_and_their_tiles_redone(redis_server, workers_factory, tmp_path):
-    w = workers_factory(redis_server.url)
-    proc = w.start("lightop", "--network", "tilejunk")
-    w.wait_alive(redis_server.client(), "lightop", [proc.name])
-    m = manifest("tilejunk", {"d": {"op": "direct", **C}}, "d")
-    sp = scene_file(tmp_path, 24)
     st = settings(spp=2, tile=8)
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
-    s = coord.open(load_scene(sp), m, st, sp)
-    try:
-        s.wait_ready()
+    with _direct_session(redis_server, workers_factory, tmp_path, "tilejunk", 24, st) as (proc, m, sp, s):
         r = connect(redis_server.url)
         h = Header("data", "tilejunk", "renderer", "tile:0")
         junk = [
@@ -138,8 +153,6 @@ def test_garbage_tile_results_are_dead_lettered_and_their_tiles_redone(redis_ser
         assert s.report["tiles redone"] == 3      # tiles 0, 1 and 3 named themselves; handed out again
         assert max_rel_diff(res.image, embedded(sp, m, st)) <= 1e-5
         assert proc.poll() is None
-    finally:
-        s.close()
 
 
 def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
@@ -157,9 +170,7 @@ def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
 
 
 def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, workers_factory, tmp_path):
-    w = workers_factory(redis_server.url)
-    first = w.start("lightop", "--network", "phoenix")
-    w.wait_alive(redis_server.client(), "lightop", [first.name])
+    w, (first,) = serving(workers_factory, redis_server, "phoenix")
     m = _pt("phoenix", replicas=1)
     sp = scene_file(tmp_path, 40)
     st = settings(spp=4, tile=8)
@@ -215,15 +226,8 @@ def test_the_cli_says_so_when_the_cluster_is_empty(tmp_path):
 
 
 def test_a_tile_that_only_ever_comes_back_unusable_fails_the_frame(redis_server, workers_factory, tmp_path):
-    w = workers_factory(redis_server.url)
-    proc = w.start("lightop", "--network", "tilebad")
-    w.wait_alive(redis_server.client(), "lightop", [proc.name])
-    m = manifest("tilebad", {"d": {"op": "direct", **C}}, "d")
-    sp = scene_file(tmp_path, 16)
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
-    s = coord.open(load_scene(sp), m, settings(spp=1, tile=8), sp)
-    try:
-        s.wait_ready()
+    st = settings(spp=1, tile=8)
+    with _direct_session(redis_server, workers_factory, tmp_path, "tilebad", 16, st) as (_, _, _, s):
         r = connect(redis_server.url)
         bad = encode(Header("data", "tilebad", "renderer", "tile:0"), {"rgb": np.full((8, 8, 3), np.nan)},
                      {"frame": 0, "index": 0})
@@ -232,50 +236,32 @@ def test_a_tile_that_only_ever_comes_back_unusable_fails_the_frame(redis_server,
         with pytest.raises(ClusterError, match=r"tile 0: 4 unusable results \(last: a.rgb: non-finite values\)"):
             s.render_frame()
         assert s.report["tiles redone"] == 3
-    finally:
-        s.close()
 
 
 def test_the_only_renderer_service_dies_mid_frame_the_coordinator_says_so(redis_server, workers_factory,
                                                                           tmp_path):
-    w = workers_factory(redis_server.url)
-    lightop = w.start("lightop", "--network", "norender")
-    renderer = w.start("renderer", "--network", "norender")
-    w.wait_alive(redis_server.client(), "lightop", [lightop.name])
-    w.wait_alive(redis_server.client(), "renderer", [renderer.name])
+    _, (lightop, renderer) = serving(workers_factory, redis_server, "norender", ("lightop", "renderer"))
     m = _pt("norender", replicas=1)
     sp = scene_file(tmp_path, 40)
     said = []
-
-    def progress(res, done, total):
-        if done == 2 and renderer.poll() is None:
-            renderer.kill()
     coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 4.0}),
                         local_renderer=False, notice=said.append)
     with pytest.raises(ClusterError, match=r"no live worker has served the tiles .*start `lightnet serve renderer`"):
-        coord.render(load_scene(sp), m, settings(spp=4, tile=8), sp, progress)
+        coord.render(load_scene(sp), m, settings(spp=4, tile=8), sp, _kill_at_tile_2(renderer))
     assert renderer.wait(5) == -9 and lightop.poll() is None
     assert any("no live worker serves the tiles" in x for x in said), said
 
 
 def test_renderer_services_gone_mid_frame_the_coordinator_renders_the_rest(redis_server, workers_factory, tmp_path):
-    w = workers_factory(redis_server.url)
-    lightop = w.start("lightop", "--network", "takeover")
-    renderer = w.start("renderer", "--network", "takeover")
-    w.wait_alive(redis_server.client(), "lightop", [lightop.name])
-    w.wait_alive(redis_server.client(), "renderer", [renderer.name])
+    _, (lightop, renderer) = serving(workers_factory, redis_server, "takeover", ("lightop", "renderer"))
     m = _pt("takeover", replicas=1)
     sp = scene_file(tmp_path, 40)
     st = settings(spp=4, tile=8)
     ref = embedded(sp, m, st)
     said = []
-
-    def progress(res, done, total):
-        if done == 2 and renderer.poll() is None:
-            renderer.kill()
     coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 60.0}),
                         local_renderer=None, notice=said.append)   # auto: services if any are alive
-    res = coord.render(load_scene(sp), m, st, sp, progress)
+    res = coord.render(load_scene(sp), m, st, sp, _kill_at_tile_2(renderer))
     assert renderer.wait(5) == -9
     assert any("rendering the remaining tiles in this process" in x for x in said), said
     differ = int((res.image != ref).any(axis=2).sum())

@@ -21,7 +21,7 @@ from lightnet.services.coordinator import Coordinator
 
 from scene_docs import scene_file
 
-from .helpers import FAST, embedded, manifest, max_rel_diff, settings
+from .helpers import FAST, embedded, manifest, max_rel_diff, serving, settings
 
 KEY = "k" * 16 + "0123456789abcdef"
 OTHER = b"another-key-of-32-bytes-0123456789"
@@ -66,9 +66,7 @@ def test_key_from_a_file(monkeypatch, tmp_path):
 def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_factory, tmp_path, monkeypatch):
     monkeypatch.setenv(integrity.ENV_KEY, KEY)          # this process (coordinator) and its workers
     monkeypatch.delenv(integrity.ENV_KEY_FILE, raising=False)
-    w = workers_factory(redis_server.url)
-    proc = w.start("lightop", "--network", "signed")
-    w.wait_alive(redis_server.client(), "lightop", [proc.name])
+    _, (proc,) = serving(workers_factory, redis_server, "signed")
     m = manifest("signed", {"d": {"op": "direct", "placement": "cluster"}}, "d")
     sp = scene_file(tmp_path, 24)
     st = settings(spp=2, tile=8)

@@ -26,9 +26,9 @@ from lightnet.services.lightop_worker import LightOpSession, LightOpWorker, _Slo
 from lightnet.services.local import wait_until
 from lightnet.distribution.options import ClusterOptions
 
-from . import leftover_ops
 from scene_docs import scene_file
 
+from . import leftover_ops
 from .helpers import FAST, cluster, embedded, left_behind, manifest, settings
 
 C = {"placement": "cluster"}
