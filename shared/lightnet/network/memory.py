@@ -57,14 +57,10 @@ def _photonmap(p: dict, scene, rows: int, threads: int) -> list[tuple[str, float
             ("k", min(rows, _QUERY_BATCH) * p["k"] * _NEIGHBOUR * threads, f"k = {p['k']} neighbours per row")]
 
 
-def _direct(p: dict, scene, rows: int, threads: int):
-    return [("samples", rows * threads * (_REQUEST + _SHADOW_RAY * p["samples"]),
-             f"{p['samples']} shadow rays per request")]
-
-
-def _pathtrace(p: dict, scene, rows: int, threads: int):
-    return [("light_samples", rows * threads * (_REQUEST + _SHADOW_RAY * p["light_samples"]),
-             f"{p['light_samples']} shadow rays per vertex")]
+def _shadow_rays(param: str, per: str) -> Callable:
+    """The estimate of an op whose rows each cast ``param`` shadow rays (direct, pathtrace)."""
+    return lambda p, scene, rows, threads: [(param, rows * threads * (_REQUEST + _SHADOW_RAY * p[param]),
+                                             f"{p[param]} shadow rays per {per}")]
 
 
 def _irradiance_gradients(p: dict, scene, rows: int, threads: int):
@@ -83,8 +79,8 @@ def _combine(p: dict, scene, rows: int, threads: int):
 
 ESTIMATORS: dict[str, Callable] = {
     "photonmap": _photonmap,
-    "direct": _direct,
-    "pathtrace": _pathtrace,
+    "direct": _shadow_rays("samples", "request"),
+    "pathtrace": _shadow_rays("light_samples", "vertex"),
     "irradiance_gradients": _irradiance_gradients,
     "combine": _combine,
 }

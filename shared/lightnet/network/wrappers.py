@@ -60,15 +60,16 @@ class Memo(Wrapper):
 class ThreadSplit(Wrapper):
     """Runs the wrapped op on N slices of each bundle in parallel threads (placement ``threads: N``)."""
 
-    def __init__(self, inner: LightOp, threads: int, min_slice: int = 256):
+    MIN_SLICE = 256   # rows per slice at the least
+
+    def __init__(self, inner: LightOp, threads: int):
         super().__init__(inner)
         self.threads = threads
-        self.min_slice = min_slice
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix=f"op-{inner.name}")
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         n = len(requests)
-        parts = min(self.threads, max(1, n // self.min_slice))
+        parts = min(self.threads, max(1, n // self.MIN_SLICE))
         if parts <= 1:
             return self.inner.compute(requests)
         bounds = np.linspace(0, n, parts + 1).astype(int)
