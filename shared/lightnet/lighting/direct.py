@@ -18,5 +18,5 @@ class Direct(LightOp):
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,
-                              0, self.params["samples"])
+                              self.params["samples"])
         return self.scene.materials.albedo[requests.material] / np.pi * e

@@ -8,31 +8,33 @@ from ..sampling.warp import dot
 from .nee_kernels import accumulate_visible, nee_rays
 
 
-def add_direct(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index: np.ndarray, first_dim: int,
-               samples: int, weight: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
-    """out[rows] += weight * E, with E the shadowed irradiance at points p (normal n) from all emitters.
+def direct_irradiance(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index: np.ndarray,
+                      samples: int) -> np.ndarray:
+    """Shadowed irradiance E (len(p), 3) at points p with normals n from all emitters.
 
     Area lights: ``samples`` shadow rays per point, emitter chosen by power and point by area
     (area sampling; the pdf becomes solid angle through dist^2 / cos_light). Point lights: one
-    exact shadow ray each, I cos / r^2. Random dimensions used: first_dim .. first_dim + 3*samples - 1.
-    ``rows`` must not repeat.
+    exact shadow ray each, I cos / r^2. Random dimensions used: 0 .. 3*samples - 1.
     """
     m = len(p)
+    e = np.zeros((m, 3))
     if m == 0:
-        return
+        return e
+    weight, rows = np.ones((m, 3)), np.arange(m)
     al = scene.area_lights
-    if al.count and samples > 0:
+    if al.count:
         k = m * samples
         o, d = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)  # Embree's precision
         tmax, c = np.empty(k, np.float32), np.empty((k, 3))
         cdf, pmf, area, n_tri, p0, e1, e2, tn, sc, sr = al.kernel_args()
         nee_rays(np.ascontiguousarray(p), np.ascontiguousarray(n), np.uint64(key),
-                 np.ascontiguousarray(index, dtype=np.uint64), first_dim, samples,
-                 np.ascontiguousarray(weight), cdf, pmf, area, al.radiance, n_tri, p0, e1, e2, tn, sc, sr,
+                 np.ascontiguousarray(index, dtype=np.uint64), 0, samples,
+                 weight, cdf, pmf, area, al.radiance, n_tri, p0, e1, e2, tn, sc, sr,
                  scene.eps, o, d, tmax, c)
         visible = ~scene.tracer.occluded(o, d, tmax)
-        accumulate_visible(c, visible, samples, rows, out)
-    add_point_lights(scene, p, n, weight, rows, out)
+        accumulate_visible(c, visible, samples, rows, e)
+    add_point_lights(scene, p, n, weight, rows, e)
+    return e
 
 
 def add_point_lights(scene, p: np.ndarray, n: np.ndarray, weight: np.ndarray, rows: np.ndarray,
@@ -53,11 +55,3 @@ def add_point_lights(scene, p: np.ndarray, n: np.ndarray, weight: np.ndarray, ro
         vis = ~scene.tracer.occluded(o, w[idx], tmax)
         out[rows[idx]] += weight[idx] * pl.intensity[j] * (cos_s[idx] * vis / dist2[idx])[:, None]
 
-
-def direct_irradiance(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index: np.ndarray,
-                      first_dim: int, samples: int) -> np.ndarray:
-    """Shadowed irradiance E (len(p), 3) at points p with normals n; see ``add_direct``."""
-    m = len(p)
-    e = np.zeros((m, 3))
-    add_direct(scene, p, n, key, index, first_dim, samples, np.ones((m, 3)), np.arange(m), e)
-    return e
