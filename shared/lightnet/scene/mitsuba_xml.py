@@ -279,26 +279,18 @@ class _Converter:
         for op in el.children:
             a = op.attrs
             if op.tag == "translate":
-                v = self.numbers(op, a["value"], 3) if "value" in a else \
-                    [float(a.get(k, 0)) for k in "xyz"] if self._floats(op, "xyz") else None
+                v = self.xyz(op)
                 if v is None:
                     return None
                 t = np.eye(4)
                 t[:3, 3] = v
             elif op.tag == "scale":
-                if "value" in a:
-                    v = self.numbers(op, a["value"])
-                    if v is None or len(v) not in (1, 3):
-                        return None
-                    v = v * 3 if len(v) == 1 else v
-                elif self._floats(op, "xyz"):
-                    v = [float(a.get(k, 1)) for k in "xyz"]
-                else:
+                v = self.numbers(op, a["value"]) if "value" in a else self.xyz(op, 1.0)
+                if v is None or len(v) not in (1, 3):
                     return None
-                t = np.diag(v + [1.0])
+                t = np.diag((v * 3 if len(v) == 1 else v) + [1.0])
             elif op.tag == "rotate":
-                axis = self.numbers(op, a["value"] if "value" in a else a["axis"], 3) if ("value" in a or "axis" in a) \
-                    else [float(a.get(k, 0)) for k in "xyz"] if self._floats(op, "xyz") else None
+                axis = self.numbers(op, a["axis"], 3) if "axis" in a and "value" not in a else self.xyz(op)
                 angle = self.numbers(op, a.get("angle", "0"), 1)
                 if axis is None or angle is None or np.linalg.norm(axis) == 0:
                     self.problem(op, "<rotate> needs a non-zero axis and an angle")
@@ -332,14 +324,16 @@ class _Converter:
             m = t @ m  # each operation applies after the ones before it
         return m.tolist()
 
-    def _floats(self, op: Element, keys: str) -> bool:
+    def xyz(self, el: Element, fill: float = 0.0) -> list[float] | None:
+        """A vector written as ``value="x y z"`` or as x, y, z attributes (``fill`` where absent)."""
+        if "value" in el.attrs:
+            return self.numbers(el, el.attrs["value"], 3)
         try:
-            for k in keys:
-                float(op.attrs.get(k, 0))
-            return True
+            return [float(el.attrs.get(k, fill)) for k in "xyz"]
         except ValueError:
-            self.problem(op, f"<{op.tag}>: x, y, z must be numbers")
-            return False
+            name = f" name=\"{el.attrs['name']}\"" if "name" in el.attrs else ""
+            self.problem(el, f"<{el.tag}{name}>: x, y, z must be numbers")
+            return None
 
     # --- objects ----------------------------------------------------------------------------
 
@@ -654,15 +648,7 @@ class _Props:
 
     def point(self, name: str, default):
         el = self._get(name)
-        if el is None:
-            return default
-        if "value" in el.attrs:
-            return self.conv.numbers(el, el.attrs["value"], 3) or default
-        try:
-            return [float(el.attrs.get(k, 0)) for k in "xyz"]
-        except ValueError:
-            self.conv.problem(el, f"<{el.tag} name=\"{name}\">: x, y, z must be numbers")
-            return default
+        return default if el is None else self.conv.xyz(el) or default
 
     def color(self, name: str, default):
         el = self._get(name)
