@@ -55,12 +55,13 @@ def mesh_companions(path: Path) -> list[Path]:
         data = f.read(limits.limit(limits.MESH_BYTES))
     names = [n.decode("utf-8", "replace") for line in re.findall(rb"^[ \t]*mtllib[ \t]+([^\r\n]+)", data, re.M)
              for n in line.split()]
-    out = []
-    for n in names:
-        p = (path.parent / n).resolve()
-        if p.is_relative_to(path.parent.resolve()) and p.is_file():
-            out.append(p)
-    return out
+    return [p for p in (_library(path, n) for n in names) if p is not None]
+
+
+def _library(obj: Path, name: str) -> Path | None:
+    """The material library ``name`` an OBJ names, when it exists in the OBJ's folder (or below)."""
+    p = (obj.parent / name).resolve()
+    return p if p.is_relative_to(obj.parent.resolve()) and p.is_file() else None
 
 
 def _load_obj(path: Path) -> LoadedMesh:
@@ -68,8 +69,8 @@ def _load_obj(path: Path) -> LoadedMesh:
     warnings = [f"{path.name}: {w}" for w in m.warnings]
     library: dict[str, MtlMaterial] = {}
     for lib in m.mtllibs:
-        p = (path.parent / lib).resolve()
-        if not p.is_relative_to(path.parent.resolve()) or not p.is_file():
+        p = _library(path, lib)
+        if p is None:
             warnings.append(f"{path.name}: material library {lib!r} not found next to it; its materials are grey diffuse")
             continue
         library.update(read_mtl(p))
