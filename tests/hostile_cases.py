@@ -87,8 +87,9 @@ def make_cases(tmp: Path) -> list[Case]:
     scene_text("deep nesting (block)", "camera:\n" + "".join(" " * i + "- \n" for i in range(1, 2000)), "nested")
     scene_text("deep nesting (JSON)", "[" * 100_000 + "]" * 100_000, "nested", suffix=".json")
     scene_text("5000-digit integer", valid.replace("width: 8", "width: " + "9" * 5000), "5000 digits")
-    scene_text("5000-digit integer (JSON)", json.dumps(scene_doc(width=8)).replace('"width": 8', '"width": ' + "9" * 5000),
-               "5000 digits", suffix=".json")
+    scene_text("5000-digit integer (JSON)",
+               json.dumps(scene_doc(width=8)).replace('"width": 8', '"width": ' + "9" * 5000), "5000 digits",
+               suffix=".json")
     scene_text("duplicate key", valid + "camera: {fov: 10}\n", "duplicate key 'camera'")
     scene_text("duplicate key (JSON)", '{"camera": {}, "camera": {}}', "duplicate key 'camera'", suffix=".json")
     scene_text("python tag", "camera: !!python/object/apply:os.system [echo hi]\n", "constructor")

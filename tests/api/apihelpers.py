@@ -45,6 +45,17 @@ class Coordinator:
         wait_until(ready, timeout, f"coordinator {self.url} ready", poll=0.1, logs=[self.log])
         return self
 
+    def __enter__(self) -> "Coordinator":
+        """Ready, or stopped and the error raised: ``with Coordinator(...) as c:`` stops it after."""
+        try:
+            return self.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
     def client(self, token: str | None = None) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         return httpx.Client(base_url=self.url, headers=headers, timeout=60)

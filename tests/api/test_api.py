@@ -22,11 +22,8 @@ LIMITS = {"max_spp": 64, "max_width": 128, "max_height": 128, "max_upload_bytes"
 
 @pytest.fixture(scope="module")
 def coord(redis_srv, lightop, tmp_path_factory):
-    c = Coordinator(redis_srv.url, tmp_path_factory.mktemp("coord"), env={"LIGHTNET_LIMITS": json.dumps(LIMITS)})
-    try:
-        yield c.wait_ready()
-    finally:
-        c.stop()
+    with Coordinator(redis_srv.url, tmp_path_factory.mktemp("coord"), env={"LIGHTNET_LIMITS": json.dumps(LIMITS)}) as c:
+        yield c
 
 
 @pytest.fixture(scope="module")

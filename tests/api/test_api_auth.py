@@ -29,15 +29,12 @@ def secured(tmp_path_factory):
     with pytest.raises(redis.AuthenticationError):
         redis.Redis(port=srv.port, socket_timeout=2).ping()  # the password is really required
     workers = plugin_workers(url, work)
-    coord = None
     try:
         name = workers.start("lightop").name
         workers.wait_alive(r, "lightop", [name])
-        coord = Coordinator(url, work, env={"LIGHTNET_API_TOKEN": TOKEN}).wait_ready()
-        yield coord, r, work
+        with Coordinator(url, work, env={"LIGHTNET_API_TOKEN": TOKEN}) as coord:
+            yield coord, r, work
     finally:
-        if coord is not None:
-            coord.stop()
         workers.stop_all()
         srv.kill()
 
@@ -92,11 +89,10 @@ def test_a_cluster_job_over_a_password_protected_redis(secured, tmp_path):
 
 def test_a_failing_job_says_why_and_keeps_the_password_out(secured, tmp_path):
     url = f"redis://:{PASSWORD}@127.0.0.1:{secured[1].connection_pool.connection_kwargs['port']}/0"
-    c = Coordinator(url, tmp_path, env={"LIGHTNET_API_TOKEN": TOKEN,
-                                        "LIGHTNET_CLUSTER_OPTIONS": '{"ready_timeout": 2}'}).wait_ready()
     stuck = {"network": "never-ready", "output": "zzz",
              "nodes": {"zzz": {"op": "direct", "placement": "cluster", "replicas": 2}}}
-    try:
+    with Coordinator(url, tmp_path, env={"LIGHTNET_API_TOKEN": TOKEN,
+                                         "LIGHTNET_CLUSTER_OPTIONS": '{"ready_timeout": 2}'}) as c:
         with c.client(TOKEN) as http:
             sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
                             headers={"Content-Type": "application/yaml"}).json()["id"]
@@ -108,6 +104,4 @@ def test_a_failing_job_says_why_and_keeps_the_password_out(secured, tmp_path):
             for ext in ("png", "exr"):  # a failed job has no image: never an all-black one
                 img = http.get(f"/v1/jobs/{j['id']}/image.{ext}")
                 assert img.status_code == 409 and "failed" in img.json()["message"], img.text[:200]
-    finally:
-        c.stop()
     assert PASSWORD not in c.log.read_text(errors="replace")

@@ -107,13 +107,12 @@ def test_queue_order_priority_then_first_come(redis_srv):
 def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
     """One coordinator renders two at a time, a second one (same data directory) one more; each job
     is driven by exactly one of them."""
-    c = Coordinator(redis_srv.url, tmp_path, concurrency=2, data_dir=tmp_path / "data").wait_ready()
-    c2 = Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data").wait_ready()
     small_caustics = {"network": "small-caustics", "output": "total", "nodes": {
         "direct": {"op": "direct"},
         "caustic": {"op": "photonmap", "params": {"map": "caustic", "photons": 20000, "k": 20, "max_radius": 0.05}},
         "total": {"op": "combine", "inputs": ["direct", "caustic"]}}}
-    try:
+    with Coordinator(redis_srv.url, tmp_path, concurrency=2, data_dir=tmp_path / "data") as c, \
+            Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data"):
         with c.client() as http:
             up = {}
             for name, path in (("cornell", CORNELL), ("caustics", CAUSTICS)):
@@ -141,15 +140,10 @@ def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
                 want, _ = embedded(scene_file(tmp_path, kw["width"], height=kw["height"], src=path), doc, kw["spp"],
                                    d["seed"], aovs=kw.get("aovs", False))
                 assert got.shape == want.shape and max_rel_diff(got, want) <= 1e-5, d["id"]
-    finally:
-        c.stop()
-        c2.stop()
 
 
 def test_redis_down_is_503_and_not_ready_then_recovers(tmp_path):
-    srv = RedisServer(tmp_path).start()
-    c = Coordinator(srv.url, tmp_path).wait_ready()
-    try:
+    with RedisServer(tmp_path) as srv, Coordinator(srv.url, tmp_path) as c:
         with c.client() as http:
             srv.kill()
             assert http.get("/healthz").status_code == 200
@@ -160,19 +154,14 @@ def test_redis_down_is_503_and_not_ready_then_recovers(tmp_path):
             srv.start()
             wait_until(lambda: http.get("/readyz").status_code == 200, 30, "ready again")
             assert http.get("/v1/jobs").json() == {"jobs": []}
-    finally:
-        c.stop()
-        srv.kill()
 
 
 def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_path):
     """One driver busy with a job whose setup waits (replica 1 of `zzz` has no worker), one job queued:
     the next POST goes past max_queued_jobs = 1."""
-    c = Coordinator(redis_srv.url, tmp_path, concurrency=1,
-                    env={"LIGHTNET_LIMITS": '{"max_queued_jobs": 1}'}).wait_ready()
     stuck = {"network": "stuck2", "output": "zzz", "nodes": {"zzz": {"op": "direct", "placement": "cluster",
                                                                      "replicas": 2}}}
-    try:
+    with Coordinator(redis_srv.url, tmp_path, concurrency=1, env={"LIGHTNET_LIMITS": '{"max_queued_jobs": 1}'}) as c:
         with c.client() as http:
             body = {"scene": EXAMPLE, "network": stuck, "spp": 1}
             first = http.post("/v1/jobs", json=body).json()
@@ -184,17 +173,14 @@ def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_pa
             assert (third.json()["limit"], third.json()["field"]) == ("max_queued_jobs", "queue")
             for j in (first, second.json()):
                 assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
-    finally:
-        c.stop()
 
 
 def test_api_only_coordinator_and_image_collection(redis_srv, tmp_path):
     """--concurrency 0 serves the API only: a job posted there is rendered by another coordinator.
     Image folders of jobs whose record is gone are collected; live jobs' stay."""
     from lightnet.services.job_runner import JobRunner
-    api = Coordinator(redis_srv.url, tmp_path, concurrency=0, data_dir=tmp_path / "data").wait_ready()
-    worker = Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", name="renders").wait_ready()
-    try:
+    with Coordinator(redis_srv.url, tmp_path, concurrency=0, data_dir=tmp_path / "data") as api, \
+            Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", name="renders"):
         with api.client() as http:
             j = http.post("/v1/jobs", json={"scene": EXAMPLE, "spp": 1}).json()
             done = wait_job(http, j["id"])
@@ -208,6 +194,3 @@ def test_api_only_coordinator_and_image_collection(redis_srv, tmp_path):
         assert sorted(runner.collect_images(min_age_s=0)) == sorted(["j-long-gone", "f" * 64])
         assert (tmp_path / "data" / "jobs" / j["id"] / "image.exr").is_file()
         assert {d.name for d in (tmp_path / "data" / "scenes").iterdir()} == live_scenes
-    finally:
-        api.stop()
-        worker.stop()

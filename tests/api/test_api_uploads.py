@@ -22,12 +22,9 @@ TRI = b"v -0.3 -1 -0.3\nv 0.3 -1 -0.3\nv 0 -0.4 0\nf 1 2 3\n"
 
 @pytest.fixture(scope="module")
 def coord(redis_srv, tmp_path_factory):
-    c = Coordinator(redis_srv.url, tmp_path_factory.mktemp("coord-up"), concurrency=0,
-                    env={"LIGHTNET_LIMITS": json.dumps(LIMITS), "LIGHTNET_MAX_DOCUMENT_BYTES": str(DOC_BYTES)})
-    try:
-        yield c.wait_ready()
-    finally:
-        c.stop()
+    with Coordinator(redis_srv.url, tmp_path_factory.mktemp("coord-up"), concurrency=0,
+                     env={"LIGHTNET_LIMITS": json.dumps(LIMITS), "LIGHTNET_MAX_DOCUMENT_BYTES": str(DOC_BYTES)}) as c:
+        yield c
 
 
 def _scene(*meshes: str, width: int = 32) -> bytes:

@@ -56,11 +56,8 @@ except ImportError:  # pragma: no cover - depends on the machine
 @pytest.fixture(scope="module")
 def server(redis_srv, lightop, tmp_path_factory):
     """A real coordinator (uvicorn) with an API token, beside a real lightop worker."""
-    coord = Coordinator(redis_srv.url, tmp_path_factory.mktemp("viewer"), env={"LIGHTNET_API_TOKEN": TOKEN})
-    try:
-        yield coord.wait_ready()
-    finally:
-        coord.stop()
+    with Coordinator(redis_srv.url, tmp_path_factory.mktemp("viewer"), env={"LIGHTNET_API_TOKEN": TOKEN}) as coord:
+        yield coord
 
 
 @pytest.fixture(scope="module")
