@@ -9,15 +9,8 @@ import numpy as np
 
 from .knn import BOX, CONE, EPANECHNIKOV, PhotonTree
 
-FILTERS = ("box", "cone", "epanechnikov")
-_FILTER_CODES = {"box": BOX, "cone": CONE, "epanechnikov": EPANECHNIKOV}
-
-
-def filter_code(name: str) -> int:
-    try:
-        return _FILTER_CODES[name]
-    except KeyError:
-        raise ValueError(f"unknown filter {name!r} (known: {', '.join(FILTERS)})") from None
+FILTER_CODES = {"box": BOX, "cone": CONE, "epanechnikov": EPANECHNIKOV}   # the op's param checks the name
+FILTERS = tuple(FILTER_CODES)
 
 
 class PhotonMap:
@@ -79,12 +72,10 @@ class PhotonMap:
         to pi r^2 over the disc: box w = 1; cone w = (1 - d / (cone_k r)) / (1 - 2 / (3 cone_k));
         Epanechnikov w = 2 (1 - d^2 / r^2). With ``counts`` also the photons found per row.
         """
-        code = filter_code(filter)
-        m = len(p)
-        if m == 0 or not len(self):
-            out, found = np.zeros((m, 3)), np.zeros(m, dtype=np.int64)
+        if self.tree is None:
+            out, found = np.zeros((len(p), 3)), np.zeros(len(p), dtype=np.int64)
         else:
-            out, found = self.tree.flux_density(p, n, k, max_radius, code, cone_k)
+            out, found = self.tree.flux_density(p, n, k, max_radius, FILTER_CODES[filter], cone_k)
         return (out, found) if counts else out
 
 
@@ -153,8 +144,7 @@ class PrecomputedIrradiance:
 
     def lookup(self, p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(flux density (len(p), 3), found (len(p),) bool); rows not found hold zeros."""
-        m = len(p)
-        if self.tree is None or m == 0:
-            return np.zeros((m, 3)), np.zeros(m, dtype=bool)
+        if self.tree is None:
+            return np.zeros((len(p), 3)), np.zeros(len(p), dtype=bool)
         return self.tree.nearest_agreeing(p, n, self._flux_tree_order, self.candidates, self.max_radius,
                                           self.min_dot)
