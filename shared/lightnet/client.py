@@ -15,8 +15,7 @@ import httpx
 
 from .documents import read_document
 from .errors import LightnetError
-from .scene import load_scene_file
-from .scene.dependencies import scene_files_used
+from .services.scenestore import scene_files
 
 
 class ApiError(LightnetError):
@@ -54,18 +53,12 @@ class ApiClient:
         return resp
 
     def upload_scene(self, path: str | Path) -> dict:
-        """Upload a scene file with every mesh it references; returns the server's scene info."""
+        """Upload a scene file with every file it reads (meshes, an OBJ's MTL, textures); returns the
+        server's scene info."""
         path = Path(path)
-        desc = load_scene_file(path)  # the same validation as a local render, before any upload
-        base = path.resolve().parent
-        parts = [("scene", (path.name, path.read_bytes(), "application/octet-stream"))]
-        for p in scene_files_used(desc):  # meshes and what they read (an OBJ's MTL, textures)
-            try:
-                rel = p.relative_to(base).as_posix()
-            except ValueError:
-                raise LightnetError(f"{path}: {p} is outside the scene's folder; the server only gets "
-                                    "files beside or below the scene") from None
-            parts.append(("files", (rel, p.read_bytes(), "application/octet-stream")))
+        files = scene_files(path)  # the same validation as a local render, before any upload
+        parts = [("scene", (path.name, files.pop(path.resolve().name), "application/octet-stream"))]
+        parts += [("files", (name, data, "application/octet-stream")) for name, data in files.items()]
         return self._call("POST", "/v1/scenes", files=parts).json()
 
     def submit(self, scene: str | dict, network: str | dict = "direct", **fields) -> dict:

@@ -8,7 +8,7 @@ import hmac
 import json
 import logging
 import re
-from contextlib import asynccontextmanager
+from contextlib import asynccontextmanager, suppress
 from pathlib import Path
 from typing import Annotated
 
@@ -17,7 +17,7 @@ import redis.asyncio as aioredis
 from fastapi import APIRouter, Depends, FastAPI, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -103,26 +103,25 @@ class State:
         return scene
 
     def scene_info(self, scene_id: str) -> dict | None:
-        """``scene_intake.scene_info``, remembered: a scene id names its content, which never changes
-        (only whether Redis still holds it, checked every time)."""
-        info = self._scenes.get(scene_id)
-        if info is not None and self.r.exists(scene_key(scene_id)):
-            return info
-        info = scene_intake.scene_info(self.r, scene_id)
-        if info is not None:
-            if len(self._scenes) > 1000:
-                self._scenes.clear()
-            self._scenes[scene_id] = info
-        return info
+        """``scene_intake.scene_info``, remembered."""
+        return self._remember(scene_id, lambda: scene_intake.scene_info(self.r, scene_id))
 
     def derive(self, scene_id: str, width: int | None, height: int | None) -> dict:
-        """``scene_intake.derive``, remembered like ``scene_info`` (same content in, same scene out)."""
-        key = f"{scene_id}@{width}x{height}"
+        """``scene_intake.derive``, remembered (same content in, same scene out)."""
+        return self._remember(f"{scene_id}@{width}x{height}",
+                              lambda: scene_intake.derive(self.r, scene_id, self.settings.limits, width, height))
+
+    def _remember(self, key: str, make) -> dict | None:
+        """``make()``'s scene info, kept under ``key``: a scene id names its content, which never
+        changes (only whether Redis still holds the scene, checked every time)."""
         info = self._scenes.get(key)
         if info is not None and self.r.exists(scene_key(info["id"])):
             return info
-        info = scene_intake.derive(self.r, scene_id, self.settings.limits, width, height)
-        self._scenes[key] = info
+        info = make()
+        if info is not None:
+            if len(self._scenes) > 1000:
+                self._scenes.clear()
+            self._scenes[key] = info
         return info
 
     def examples(self) -> list[dict]:
@@ -142,6 +141,11 @@ class State:
                 out.append({"name": p.parent.name, "scene": info["id"], **info["camera"]})
             self._examples = out
         return self._examples
+
+
+def _network(name: str, m: Manifest) -> dict:
+    """A manifest as the API shows it (``models.Network``)."""
+    return {"name": name, "output": m.output, "seed": m.seed, "nodes": graph(m)}
 
 
 def _manifest_from_body(body: bytes, is_json: bool):
@@ -186,11 +190,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     bearer = HTTPBearer(auto_error=False)
 
     def auth(creds: HTTPAuthorizationCredentials | None = Depends(bearer)) -> None:  # noqa: B008
-        token = settings.token
-        if not token:
-            return
         given = creds.credentials.encode() if creds is not None else b""
-        if not hmac.compare_digest(given, token.encode()):
+        if not hmac.compare_digest(given, settings.token.encode()):
             raise ApiError(401, "unauthorized", "missing or wrong bearer token (Authorization: Bearer <token>)",
                            headers={"WWW-Authenticate": "Bearer"})
 
@@ -281,7 +282,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             except LightnetError as exc:
                 log.warning("preset %s: %s", name, exc)
                 continue
-            out.append({"name": name, "output": m.output, "seed": m.seed, "nodes": graph(m)})
+            out.append(_network(name, m))
         return {"networks": out}
 
     @v1.post("/networks/validate", response_model=models.Network, tags=["networks"], openapi_extra=MANIFEST_BODY,
@@ -295,7 +296,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         # the one document reader: UTF-8, bounded alias expansion and depth, no duplicate keys
         with validation_under(""):
             m = await run_in_threadpool(_manifest_from_body, body, ctype == "application/json")
-        return {"name": m.name, "output": m.output, "seed": m.seed, "nodes": graph(m)}
+        return _network(m.name, m)
 
     # -- jobs --------------------------------------------------------------------------------------
 
@@ -453,10 +454,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
                 data = f.get(b"d", b"{}").decode()
                 yield f"id: {last}\nevent: {kind}\ndata: {data}\n\n"
                 if kind == "state":
-                    try:
+                    with suppress(ValueError):
                         ended = json.loads(data).get("state") in TERMINAL
-                    except ValueError:
-                        pass
             if ended:
                 return
             if not entries:
@@ -500,12 +499,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     @app.get("/", include_in_schema=False)
     def index():
-        page = STATIC / "index.html"
-        if page.is_file():
-            return FileResponse(page, media_type="text/html")
-        return HTMLResponse("<!doctype html><title>lightnet</title><p>lightnet coordinator: the API is under "
-                            "/v1, described by <a href='/openapi.json'>/openapi.json</a>.</p>")
+        return FileResponse(STATIC / "index.html", media_type="text/html")
 
-    if STATIC.is_dir():
-        app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")  # shipped with the package (pyproject)
     return app

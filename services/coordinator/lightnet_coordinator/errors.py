@@ -71,6 +71,7 @@ def validation_under(prefix: str) -> Iterator[None]:
 
 
 async def api_error_handler(request: Request, exc: ApiError) -> JSONResponse:
+    """Every error answer, whichever handler made the ApiError."""
     return JSONResponse(exc.body.model_dump(), status_code=exc.status, headers=exc.headers)
 
 
@@ -83,8 +84,7 @@ async def request_validation_handler(request: Request, exc: RequestValidationErr
         probs.append({"path": ".".join(loc), "message": e.get("msg", "invalid")})
     n = len(probs)
     msg = f"{probs[0]['path']}: {probs[0]['message']}" if n == 1 else f"request: {n} problems"
-    body = ErrorBody(error="validation", message=msg, problems=probs)
-    return JSONResponse(body.model_dump(), status_code=422)
+    return await api_error_handler(request, ApiError(422, "validation", msg, probs))
 
 
 _KINDS = {401: "unauthorized", 404: "not_found", 409: "conflict", 413: "limit", 415: "unsupported"}
@@ -94,15 +94,12 @@ async def http_exception_handler(request: Request, exc) -> JSONResponse:
     """Starlette's own errors in our shape; a body that does not parse is a validation error (422)."""
     status = exc.status_code
     if status == 400:  # "There was an error parsing the body": malformed JSON
-        body = ErrorBody(error="validation", message=f"body: {exc.detail}",
-                         problems=[{"path": "body", "message": str(exc.detail)}])
-        return JSONResponse(body.model_dump(), status_code=422)
+        return await api_error_handler(request, invalid("body", str(exc.detail), f"body: {exc.detail}"))
     kind = _KINDS.get(status, "not_found" if status < 500 else "conflict")
     limit, field = getattr(exc, "limit", None), getattr(exc, "field", None)  # BodyTooLarge names both
     probs = [{"path": field, "message": str(exc.detail)}] if limit else []
-    body = ErrorBody(error=kind if status != 405 else "unsupported", message=str(exc.detail), problems=probs,
-                     limit=limit, field=field)
-    return JSONResponse(body.model_dump(), status_code=status, headers=getattr(exc, "headers", None))
+    return await api_error_handler(request, ApiError(status, kind if status != 405 else "unsupported", str(exc.detail),
+                                                     probs, limit, field, getattr(exc, "headers", None)))
 
 
 async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONResponse:
@@ -117,5 +114,6 @@ async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONRe
 
 
 async def redis_error_handler(request: Request, exc: Exception) -> JSONResponse:
-    body = ErrorBody(error="unavailable", message=f"Redis is unavailable ({type(exc).__name__}); try again")
-    return JSONResponse(body.model_dump(), status_code=503, headers={"Retry-After": "1"})
+    e = ApiError(503, "unavailable", f"Redis is unavailable ({type(exc).__name__}); try again",
+                 headers={"Retry-After": "1"})
+    return await api_error_handler(request, e)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from contextlib import suppress
 
 from starlette.exceptions import HTTPException
 
@@ -32,11 +33,9 @@ class BodyLimit:
             return await self.app(scope, receive, send)
         for k, v in scope.get("headers", ()):
             if k == b"content-length":
-                try:
+                with suppress(ValueError):
                     if int(v) > self.limit:
                         return await self._refuse(send)
-                except ValueError:
-                    pass
         seen = 0
         started = False
 

@@ -16,6 +16,7 @@ import threading
 import time
 import uuid
 from concurrent.futures import Future
+from contextlib import suppress
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,10 +135,8 @@ class Channel:
         self._stop.set()
         self._thread.join(timeout=3)
         self.fail_all(ClusterError("channel closed"))
-        try:
+        with suppress(redis.RedisError):
             self.r.delete(self.reply_stream, *self.blobs.all_keys())
-        except redis.RedisError:
-            pass
 
     def _listen(self) -> None:
         last = b"0-0"
@@ -163,10 +162,9 @@ class Channel:
             now = time.monotonic()
             if untrimmed and now - last_trim > 0.5:
                 last_trim, untrimmed = now, False
-                try:  # drop replies already read, so the reply stream stays short
+                # drop replies already read, so the reply stream stays short
+                with suppress(redis.RedisError):
                     self.r.xtrim(self.reply_stream, minid=last, approximate=False)
-                except redis.RedisError:
-                    pass
             if now - last_check > 1.0:
                 last_check = now
                 self._expire(now)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 from ..errors import ClusterError
 from .proxy import STRATEGIES
@@ -29,9 +29,6 @@ class ClusterOptions:
     no_worker_timeout: float = 10.0  # ...but gives up after this if no lightop worker is connected at all
     max_bytes: int = 64 << 20        # largest message a decoder accepts
     setup_max_bytes: int = 512 << 20 # largest setup-task result (photon chunks)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "ClusterOptions":

@@ -36,6 +36,11 @@ class Unused(LightOp):
         raise RuntimeError(f"node {self.name} is not built in this process")
 
 
+def _remote(spec: NodeSpec, hosted: set[str]) -> bool:
+    """Served by another process: placed on the cluster and not hosted here."""
+    return spec.placement == "cluster" and spec.name not in hosted
+
+
 def needed(manifest: Manifest, roots: list[str], hosted: set[str]) -> set[str]:
     """Nodes reached from ``roots`` without passing through a cluster node hosted elsewhere."""
     seen: set[str] = set()
@@ -46,7 +51,7 @@ def needed(manifest: Manifest, roots: list[str], hosted: set[str]) -> set[str]:
             continue
         seen.add(n)
         spec = manifest.nodes[n]
-        if spec.placement == "cluster" and n not in hosted:
+        if _remote(spec, hosted):
             continue
         todo.extend(spec.inputs)
     return seen
@@ -55,13 +60,11 @@ def needed(manifest: Manifest, roots: list[str], hosted: set[str]) -> set[str]:
 def shared_remote_inputs(manifest: Manifest, need: set[str], hosted: set[str]) -> set[str]:
     """Remote nodes that a node built here asks together with another remote node: a combine asks
     all its inputs with the same bundle, so those bundles are worth storing once (blobs.py)."""
-    def remote(n: str) -> bool:
-        return manifest.nodes[n].placement == "cluster" and n not in hosted
     out: set[str] = set()
     for n in need:
-        if remote(n):
+        if _remote(manifest.nodes[n], hosted):
             continue
-        ins = [i for i in manifest.nodes[n].inputs if remote(i)]
+        ins = [i for i in manifest.nodes[n].inputs if _remote(manifest.nodes[i], hosted)]
         if len(ins) >= 2:
             out.update(ins)
     return out
@@ -88,7 +91,7 @@ class ClusterPlacement:
     def make_node(self, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
         if spec.name not in self.need:
             return Unused(spec.name)
-        if spec.placement == "cluster" and spec.name not in self.hosted:
+        if _remote(spec, self.hosted):
             op = self.proxy(spec)
             op.gate = self.gate
             self.proxies.append(op)

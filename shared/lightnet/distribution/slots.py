@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 import time
+from contextlib import suppress
 from typing import Callable
 
 import redis
@@ -40,10 +41,8 @@ def renew_all(r: redis.Redis, keys: list[str], owner: str, ttl_ms: int) -> list[
 
 
 def release(r: redis.Redis, key: str, owner: str) -> None:
-    try:
+    with suppress(redis.RedisError):
         r.eval(_RELEASE, 1, key, owner)
-    except redis.RedisError:
-        pass
 
 
 class SlotWatch:

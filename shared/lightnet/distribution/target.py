@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from concurrent.futures import Future
+from contextlib import suppress
 from typing import Callable
 
 import redis
@@ -64,10 +65,8 @@ class StreamTarget:
         now = time.monotonic()
         if now - self._fill_t > FRESH and now - self._xlen_t > 0.2:
             self._xlen_t = now
-            try:
+            with suppress(redis.RedisError):
                 self._fill, self._fill_t = float(self.channel.r.xlen(self.stream)), now
-            except redis.RedisError:
-                pass
         return self._fill
 
     def alive(self) -> bool:

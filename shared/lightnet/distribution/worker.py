@@ -18,6 +18,7 @@ import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import suppress
 from dataclasses import dataclass
 from typing import Callable
 
@@ -64,9 +65,9 @@ Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, 
 # An idle reader wakes this often (to see new streams, or stop); every wake costs CPU on both ends.
 IDLE_BLOCK_MS = 1000
 REPLY_MAXLEN = 10000
-# A dead letter written once its session's record is gone expires after the day a session's dead
-# letters are kept after it ends, instead of living forever.
-ORPHAN_TTL_S = 24 * 3600
+# A session's dead letters stay this long after it ends (for inspection), also one written after
+# its end (which would otherwise live forever).
+DEAD_LETTERS_KEPT_S = 24 * 3600
 
 
 def dead_letter(stream: str, entry_id: bytes, reason: str, delivered: int, consumer: str, payload) -> dict:
@@ -108,16 +109,14 @@ class StreamWorker:
         self.handle = handle
         self.on_dead = on_dead
         self.dead_stream = dead_stream
-        self.threads = threads
         self.capacity = threads + (threads if prefetch is None else prefetch)
         self.idle_ms = idle_ms
         self.max_deliveries = max_deliveries
-        self.session_key = session_key   # the session's record (ORPHAN_TTL_S)
+        self.session_key = session_key   # the session's record (DEAD_LETTERS_KEPT_S)
         self._add_then_ack = r.register_script(_ADD_THEN_ACK)
         self.name = name
         self.backlog = 0          # XLEN of the first stream, refreshed by the maintenance loop
         self.done = 0
-        self.dead = 0
         self._inflight = 0
         self._working: dict[str, set[bytes]] = {}
         self._lock = threading.Condition()
@@ -214,7 +213,7 @@ class StreamWorker:
     def _ack_with(self, d: Delivery, adds: list[tuple[str, int, bool, dict]]) -> None:
         """Append ``adds`` [(stream, maxlen, only_if_it_exists, fields)], then ack and delete ``d``:
         all or nothing."""
-        args: list = [GROUP, d.entry_id, ORPHAN_TTL_S if self.session_key else 0]
+        args: list = [GROUP, d.entry_id, DEAD_LETTERS_KEPT_S if self.session_key else 0]
         for _, maxlen, existing, fields in adds:
             args += [maxlen, "1" if existing else "0", len(fields)]
             for k, v in fields.items():
@@ -255,13 +254,10 @@ class StreamWorker:
         if d.delivered >= self.max_deliveries:
             self._dead_letter(d, f"failed {d.delivered} times; last: {reason}")
             return
-        try:  # make it reclaimable now rather than after idle_ms
+        with suppress(redis.RedisError):  # make it reclaimable now rather than after idle_ms
             self.r.xclaim(d.stream, GROUP, self.consumer, 0, [d.entry_id], idle=self.idle_ms * 10, justid=True)
-        except redis.RedisError:
-            pass
 
     def _dead_letter(self, d: Delivery, reason: str) -> None:
-        self.dead += 1
         log.warning("worker %s: dead-letter %s %s: %s", self.name, d.stream, d.entry_id, reason)
         entry = dead_letter(d.stream, d.entry_id, reason, d.delivered, self.consumer, d.fields.get(b"b", b""))
         reply = None

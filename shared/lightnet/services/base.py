@@ -14,6 +14,7 @@ import socket
 import threading
 import time
 import uuid
+from contextlib import suppress
 
 from ..distribution.guard import live_call
 from ..distribution.keys import SESSIONS, worker_alive
@@ -49,10 +50,8 @@ class WorkerSession:
         with self._scene_lock:
             if self._scene is None:
                 t = time.perf_counter()
-                if self.worker.preloaded_scene is not None:
-                    self._scene = self.worker.preloaded_scene
-                else:
-                    self._scene = load_scene(fetch_scene(self.worker.r, self.rec.scene))
+                pre = self.worker.preloaded_scene
+                self._scene = pre if pre is not None else load_scene(fetch_scene(self.worker.r, self.rec.scene))
                 self.scene_seconds = time.perf_counter() - t
             return self._scene
 
@@ -139,10 +138,9 @@ class ServiceWorker:
         for sid in list(self.sessions):
             self._leave(sid)
         if self.announce:
-            try:  # gone now, not in 3 s: coordinators must not wait for a renderer that left
+            # gone now, not in 3 s: coordinators must not wait for a renderer that left
+            with suppress(*ConnectionErrors, OSError):
                 self.r.delete(worker_alive(self.kind, self.id))
-            except (ConnectionErrors + (OSError,)):
-                pass
 
     def step(self) -> None:
         # One round trip for the poll (it runs five times a second in every worker, frame or not).
@@ -160,9 +158,7 @@ class ServiceWorker:
             if sid not in listed or not alive:
                 self._leave(sid)
         for sid, net in listed.items():
-            if self.only_session and sid != self.only_session:
-                continue
-            if self.network and net != self.network:
+            if (self.only_session and sid != self.only_session) or (self.network and net != self.network):
                 continue
             j = self.sessions.get(sid)
             if j is None:

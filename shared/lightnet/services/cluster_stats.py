@@ -17,7 +17,7 @@ from ..errors import ClusterError
 from . import session
 
 WORKER_KINDS = ("lightop", "mux", "renderer", "coordinator")
-STAT_FIELDS = ("requests", "bundles", "in_flight")
+STAT_FIELDS = ("requests", "bundles", "in_flight")   # the counters a serving worker publishes, in this order
 log = logging.getLogger("lightnet.cluster_stats")
 
 
@@ -114,9 +114,7 @@ class ClusterSampler:
                 pending = sum(int(x.get("pending", 0)) for x in res[n:2 * n] if isinstance(x, dict))
                 alive = sum(1 for x in res[2 * n:] if x == 1)
                 mine = [v for k, v in stats.items() if k.rsplit(":", 1)[0] == name]
-                reqs = sum(v["requests"] for v in mine)
-                bundles = sum(v["bundles"] for v in mine)
-                in_flight = sum(v["in_flight"] for v in mine)
+                reqs, bundles, in_flight = (sum(v[f] for v in mine) for f in STAT_FIELDS)
                 key = (sid, name)
                 seen.add(key)
                 prev = self._prev.get(key)

@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 import time
+from contextlib import suppress
 from pathlib import Path
 from typing import Callable
 
@@ -163,21 +164,15 @@ class ClusterSession:
         self.r.hset(self.keys.state, "lighting", "ready")
         self.phases["lighting setup"] = time.perf_counter() - t1
         t2 = time.perf_counter()
-        use_local = self.coord.local_renderer
-        auto = use_local is None
-        if auto:
-            use_local = not self._renderer_services_alive()
-        if use_local:
+        auto = self.coord.local_renderer is None
+        use_local = not self._renderer_services_alive() if auto else self.coord.local_renderer
+        # Renderer services seen alive: wait for one as long as one stays alive (a large scene's
+        # renderer setup outlasts any fixed grace, and rendering here too would set up the network
+        # twice); if they all die first, render here. Chosen (local_renderer False): wait for one.
+        rreports = None if use_local else self._wait_renderers(while_services_alive=auto)
+        if rreports is None:
             self._start_local_renderer()
             rreports = self._wait_renderers()
-        else:
-            # Renderer services were seen alive: wait for one as long as one stays alive (a large
-            # scene's renderer setup outlasts any fixed grace, and rendering here too would set up
-            # the network twice); if they all die first, render here.
-            rreports = self._wait_renderers(while_services_alive=auto)
-            if rreports is None:
-                self._start_local_renderer()
-                rreports = self._wait_renderers()
         self.phases["renderer setup"] = time.perf_counter() - t2
         self.report.update(lighting=reports, renderers=rreports)
         return self.phases
@@ -190,10 +185,8 @@ class ClusterSession:
         self.beat.stop()
         if self.local is not None:
             self.local.stop()
-        try:
+        with suppress(redis.RedisError):
             session.end(self.r, self.sid)
-        except redis.RedisError:
-            pass
 
     def _start_local_renderer(self) -> None:
         self.local = RendererWorker(self.coord.url, name=f"local-renderer-{os.getpid()}-{self.sid[-4:]}",
@@ -379,10 +372,8 @@ class ClusterSession:
                     if progress:
                         progress(res, len(done), len(tiles))
             if resp:
-                try:
+                with suppress(redis.RedisError):
                     r.xtrim(keys.tile_results, minid=last, approximate=False)
-                except redis.RedisError:
-                    pass
             dead_last = self._check_dead(dead_last)
             if time.monotonic() - last_progress > options.reply_timeout:
                 raise ClusterError(f"no tile finished for {options.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
@@ -390,10 +381,8 @@ class ClusterSession:
             # A returning worker can finish the frame between two throttled checks; the report
             # should still say that the node it left unserved came back. The frame is whole, so a
             # node that is still unserved no longer abandons it.
-            try:
+            with suppress(ClusterError):
                 self._watch_workers(force=True)
-            except ClusterError:
-                pass
         secs = time.monotonic() - t0
         return RenderResult(image, aovs, secs, cam.width * cam.height * settings.spp, rays, requests)
 

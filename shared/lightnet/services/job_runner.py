@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 import socket
 import threading
 import time
 import uuid
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,7 +57,6 @@ class JobRunner:
                  render_threads: int | None = None, on_phase=None, on_done=None):
         if concurrency < 1:
             raise LightnetError(f"concurrency: must be >= 1, got {concurrency}")
-        self.url = url
         self.r = connect(url)
         self.store = JobStore(self.r)
         self.data_dir = Path(data_dir)
@@ -63,9 +64,8 @@ class JobRunner:
         self.render_threads = render_threads or os.cpu_count() or 1
         self._secrets = [p for p in (without_password(url)[1], password_from_env()) if p]
         self.lease_ms = lease_ms
-        self.options = options or ClusterOptions()
         self.id = name or f"coordinator-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
-        self.coord = Coordinator(url, self.options)
+        self.coord = Coordinator(url, options)
         self.active: dict[str, _Active] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -95,10 +95,8 @@ class JobRunner:
                     a.session.abort("the coordinator is shutting down")
         for t in self._threads:
             t.join(timeout=timeout)
-        try:
+        with suppress(redis.RedisError):
             self.r.delete(keys.worker_alive("coordinator", self.id))
-        except redis.RedisError:
-            pass
 
     # -- threads ---------------------------------------------------------------------------------
 
@@ -130,7 +128,7 @@ class JobRunner:
         """Delete the image folders of jobs whose record is gone (expired, or Redis flushed), and the
         local copies of scenes no longer in the scene store, so the data volume does not fill up; a
         folder younger than ``min_age_s`` stays (another coordinator may be writing or reading it)."""
-        gone = self._collect(self.data_dir / "jobs", min_age_s, lambda name: self.store.exists(name))
+        gone = self._collect(self.data_dir / "jobs", min_age_s, lambda name: self.store.raw(name) is not None)
         gone += self._collect(self.data_dir / "scenes", min_age_s,
                               lambda name: bool(self.r.exists(keys.scene(name))))
         return gone
@@ -187,14 +185,12 @@ class JobRunner:
             return
         for pw in self._secrets:  # a reason is shown to API users: no Redis password in it
             reason = reason.replace(pw, "***")
-        try:
+        with suppress(redis.RedisError):
             if self.store.set_state(a.job, "failed", owner=self.id, reason=reason[:2000],
                                     finished=repr(time.time())) == 1:
                 self.store.finished(a.job)
             else:
                 self.store.release(a.job, self.id)
-        except redis.RedisError:
-            pass
 
     def _drive(self, a: _Active) -> None:
         st, jid, me = self.store, a.job, self.id
@@ -301,21 +297,20 @@ class JobRunner:
                 raw = self.r.hgetall(keys.SessionKeys(sid).stats)
             except redis.RedisError:
                 return out
-            fresh = {k.decode() for k, v in raw.items() if _at(v) >= t_end}
+            fresh = {k.decode() for k, v in raw.items() if _stat(v, "at") >= t_end}
             if slots <= fresh or time.monotonic() > deadline:
                 break
             time.sleep(0.02)
         for k, v in raw.items():
             node = k.decode().rsplit(":", 1)[0]
-            try:
-                out[node] = out.get(node, 0) + int(json.loads(v)["requests"])
-            except (ValueError, KeyError, TypeError):
-                continue
+            out[node] = out.get(node, 0) + int(_stat(v, "requests"))
         return out
 
 
-def _at(v: bytes) -> float:
+def _stat(v: bytes, key: str) -> float:
+    """A number in a worker's stats entry; 0 where it is missing or malformed (workers write them)."""
     try:
-        return float(json.loads(v)["at"])
+        x = float(json.loads(v)[key])
     except (ValueError, KeyError, TypeError):
         return 0.0
+    return x if math.isfinite(x) else 0.0

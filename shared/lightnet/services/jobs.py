@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field
 
 import redis
 
-from ..distribution import keys
+from ..distribution import keys, slots
 from ..distribution.keys import JobKeys
 from ..errors import LightnetError
 from ..network.manifest import Manifest, parse_manifest
@@ -67,10 +67,6 @@ def graph(m: Manifest) -> list[dict]:
              "params": s.params} for n, s in ((n, m.nodes[n]) for n in m.order())]
 
 
-def new_job_id() -> str:
-    return "j-" + uuid.uuid4().hex[:16]
-
-
 _SET_STATE = """
 -- KEYS: record, events, lease, tiles; ARGV: owner ('' = anyone), state, reason, maxlen, now, then field/value pairs
 local st = redis.call('HGET', KEYS[1], 'state')
@@ -111,11 +107,6 @@ redis.call('SET', ARGV[3] .. id .. ':lease', ARGV[1], 'PX', ARGV[2])
 return id
 """
 
-_RENEW = """
-if redis.call('GET', KEYS[1]) == ARGV[1] then return redis.call('PEXPIRE', KEYS[1], ARGV[2]) end
-return 0
-"""
-
 _RELEASE = """
 -- KEYS: lease, running, record; ARGV: owner, id
 -- Only the lease holder (or anyone, once no one holds it) may let go, and an active job stays in
@@ -152,7 +143,6 @@ class JobStore:
         self._set_state = r.register_script(_SET_STATE)
         self._store_tile = r.register_script(_STORE_TILE)
         self._claim = r.register_script(_CLAIM)
-        self._renew = r.register_script(_RENEW)
         self._recover = r.register_script(_RECOVER)
         self._release = r.register_script(_RELEASE)
 
@@ -167,7 +157,7 @@ class JobStore:
         if queued >= limits.max_queued_jobs:
             raise LimitError("max_queued_jobs", "queue",
                              f"queue: {queued} jobs are queued, the limit max_queued_jobs = {limits.max_queued_jobs}")
-        jid = new_job_id()
+        jid = "j-" + uuid.uuid4().hex[:16]
         k = JobKeys(jid)
         seq = self.r.incr(keys.JOBS_SEQ)
         score = -spec.priority * 2.0 ** 40 + seq  # exact in a double: |priority| <= 100, seq < 2^40
@@ -182,9 +172,6 @@ class JobStore:
         p.zadd(keys.JOBS_QUEUE, {jid: score})
         p.execute()
         return jid
-
-    def exists(self, jid: str) -> bool:
-        return isinstance(jid, str) and len(jid) < 64 and bool(self.r.exists(JobKeys(jid).record))
 
     def raw(self, jid: str) -> dict[str, str] | None:
         if not isinstance(jid, str) or len(jid) > 64:
@@ -258,7 +245,8 @@ class JobStore:
         return jid.decode() if jid else None
 
     def renew(self, jid: str, owner: str, lease_ms: int) -> bool:
-        return bool(self._renew(keys=[JobKeys(jid).lease], args=[owner, lease_ms]))
+        """Extend the job's lease if ``owner`` still holds it (as a worker renews a replica slot)."""
+        return slots.renew_all(self.r, [JobKeys(jid).lease], owner, lease_ms)[0]
 
     def release(self, jid: str, owner: str) -> None:
         """Let go of a job ``owner`` no longer drives: its lease if still ``owner``'s, its place in
@@ -270,26 +258,24 @@ class JobStore:
         """Shutting down: put a job ``owner`` drives back in the queue at its old place, so another
         coordinator (or this one, restarted) resumes it at once, redoing only its unfinished tiles.
         A plain release would drop it from the running set, where ``recover`` looks for it."""
-        k = JobKeys(jid)
-        if self.r.get(k.lease) == owner.encode():
-            self.r.delete(k.lease)
-        if self._recover(keys=[keys.JOBS_RUNNING, keys.JOBS_QUEUE, k.lease, k.record], args=[jid]):
-            self.event(jid, "state", {"state": "queued", "reason": "its coordinator shut down; queued again",
-                                      "at": time.time()})
-            return True
-        return False
+        lease = JobKeys(jid).lease
+        if self.r.get(lease) == owner.encode():
+            self.r.delete(lease)
+        return self._requeue(jid, "its coordinator shut down; queued again")
 
     def recover(self) -> list[str]:
         """Re-queue running jobs whose lease expired (their coordinator died)."""
-        back = []
-        for raw_id in self.r.smembers(keys.JOBS_RUNNING):
-            jid = raw_id.decode()
-            k = JobKeys(jid)
-            if self._recover(keys=[keys.JOBS_RUNNING, keys.JOBS_QUEUE, k.lease, k.record], args=[jid]):
-                back.append(jid)
-                self.event(jid, "state", {"state": "queued", "reason": "its coordinator stopped renewing the "
-                                          "lease; queued again", "at": time.time()})
-        return back
+        return [jid for jid in (i.decode() for i in self.r.smembers(keys.JOBS_RUNNING))
+                if self._requeue(jid, "its coordinator stopped renewing the lease; queued again")]
+
+    def _requeue(self, jid: str, reason: str) -> bool:
+        """Queue a running job without a lease again at its old place (if it is still active), with
+        a state event saying ``reason``."""
+        k = JobKeys(jid)
+        if not self._recover(keys=[keys.JOBS_RUNNING, keys.JOBS_QUEUE, k.lease, k.record], args=[jid]):
+            return False
+        self.event(jid, "state", {"state": "queued", "reason": reason, "at": time.time()})
+        return True
 
     def set_state(self, jid: str, state: str, owner: str = "", reason: str = "", **fields) -> int:
         """Move an active job to ``state`` (1), or not: unknown (-1), already finished (0), lease lost (-2)."""

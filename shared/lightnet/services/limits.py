@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 from .. import limits as document_limits
 from ..errors import LightnetError
@@ -56,9 +56,6 @@ class Limits:
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise LightnetError(f"LIGHTNET_LIMITS: {k} must be a positive integer, got {v!r}")
         return cls(**doc)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     def check_value(self, limit: str, field: str, value: int) -> None:
         cap = getattr(self, limit)

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import suppress
 from pathlib import Path
 from typing import Callable, Iterable, TypeVar
 
@@ -67,10 +68,8 @@ def stop(procs: Iterable[subprocess.Popen], grace: float = 5.0) -> None:
 
 def _signal_group(p: subprocess.Popen, sig: int) -> None:
     if p.poll() is None:
-        try:
+        with suppress(ProcessLookupError):
             os.killpg(p.pid, sig)
-        except ProcessLookupError:
-            pass
 
 
 def tail(log: Path, n: int = 3000) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from contextlib import suppress
 from pathlib import Path
 
 import redis
@@ -87,10 +88,7 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
     if width is not None or height is not None:
         cam = doc.get("camera") if isinstance(doc, dict) else None
         if isinstance(cam, dict):
-            if width is not None:
-                cam["width"] = width
-            if height is not None:
-                cam["height"] = height
+            cam.update({k: v for k, v in (("width", width), ("height", height)) if v is not None})
             files = {**files, main: json.dumps(doc).encode()}  # JSON is YAML: the name may stay
     with tempfile.TemporaryDirectory(prefix="lightnet-upload-") as tmp:
         root = Path(tmp).resolve()
@@ -117,10 +115,8 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
         if problems:  # before reading any mesh (for its MTL libraries): one may be outside the upload
             raise ValidationError(problems, "scene")
         for p in scene_files_used(desc):  # meshes and what they read (an OBJ's MTL, its textures)
-            try:
+            with suppress(ValueError):
                 used.add(p.relative_to(root).as_posix())
-            except ValueError:
-                pass
         for name in sorted(set(files) - used):
             problems.append(f"files[{name!r}]: uploaded but not used by the scene")
         if problems:

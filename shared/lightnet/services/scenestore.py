@@ -75,8 +75,8 @@ def scene_files(scene_path: Path) -> dict[str, bytes]:
         try:
             files[p.relative_to(base).as_posix()] = p.read_bytes()
         except ValueError:
-            raise ClusterError(f"{scene_path.name}: {p} is outside the scene's folder; workers get only "
-                               "the files beside or below the scene") from None
+            raise ClusterError(f"{scene_path.name}: {p} is outside the scene's folder; only the files "
+                               "beside or below the scene travel with it") from None
     return files
 
 
@@ -155,4 +155,4 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
         tmp.rename(root)
     except OSError:  # another worker on this machine won the race; use its copy
         pass
-    return root / (root / _DONE).read_text()
+    return root / done.read_text()

@@ -18,6 +18,7 @@ from ..distribution.integrity import IntegrityError, sign, verify
 from ..distribution.link import ensure_group
 from ..distribution.options import ClusterOptions
 from ..distribution.placement import cluster_nodes, work_streams
+from ..distribution.worker import DEAD_LETTERS_KEPT_S
 from ..errors import ClusterError, LightnetError
 from ..network.manifest import Manifest, parse_manifest
 from ..render import RenderSettings
@@ -127,17 +128,17 @@ def read_ready(field: str, raw: bytes) -> dict | str:
 def make_record(session: str, manifest: Manifest, scene_digest: str, settings: RenderSettings,
                 options: ClusterOptions) -> SessionRecord:
     return SessionRecord(session, manifest.name, manifest.raw, scene_digest, asdict(settings),
-                         options.to_dict(), time.time())
+                         asdict(options), time.time())
 
 
-def end(r: redis.Redis, session: str, keep_dead_s: int = 24 * 3600) -> None:
-    """Remove a session's keys; its dead-letter stream stays a day for inspection."""
+def end(r: redis.Redis, session: str) -> None:
+    """Remove a session's keys; its dead-letter stream stays DEAD_LETTERS_KEPT_S for inspection."""
     keys = SessionKeys(session)
     r.hdel(SESSIONS, session)
     batch = []
     for k in r.scan_iter(match=keys.prefix + "*", count=500):
         if k.decode() == keys.dead:
-            r.expire(k, keep_dead_s)
+            r.expire(k, DEAD_LETTERS_KEPT_S)
         else:
             batch.append(k)
         if len(batch) >= 500:

@@ -72,10 +72,11 @@ def encode_tile_result(res: TileResult, frame: int, network: str, worker: str) -
     return encode(Header("data", network, "renderer", f"tile:{t.index}"), _layers(res), meta)
 
 
-def _int(meta: dict, key: str, default: int | None = None) -> int:
+def _int(meta: dict, key: str, default: int | None = None, index: int | None = None) -> int:
+    """``meta[key]``, a non-negative integer, or BadTileResult (claiming tile ``index``)."""
     v = meta.get(key, default)
     if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-        raise BadTileResult(f"m.{key}: expected a non-negative integer, got {type(v).__name__}")
+        raise BadTileResult(f"m.{key}: expected a non-negative integer, got {type(v).__name__}", index)
     return v
 
 
@@ -113,10 +114,7 @@ def decode_tile_result(raw, frame: int, tiles: dict[int, Tile], network: str, ao
     seconds = meta.get("seconds", 0.0)
     if not isinstance(seconds, (int, float)) or isinstance(seconds, bool):
         raise BadTileResult("m.seconds: expected a number", idx)
-    try:
-        rays, requests = _int(meta, "camera_rays", 0), _int(meta, "requests", 0)
-    except BadTileResult as exc:
-        raise BadTileResult(str(exc), idx) from None
+    rays, requests = _int(meta, "camera_rays", 0, idx), _int(meta, "requests", 0, idx)
     return TileResult(tile, layers["rgb"], {k[len(AOV):]: v for k, v in layers.items() if k != "rgb"},
                       rays, requests, float(seconds))
 
