@@ -45,6 +45,14 @@ def to_world(local: np.ndarray, n: np.ndarray) -> np.ndarray:
     return out
 
 
+def uniform_sphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+    """Unit directions (m, 3) uniform over the sphere."""
+    z = 1 - 2 * u1
+    r = np.sqrt(np.maximum(0.0, 1 - z * z))
+    phi = 2 * np.pi * u2
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
 def cosine_hemisphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
     """Local directions (m, 3) with pdf cos(theta)/pi (``jit.cosine_local``)."""
     u1 = np.ascontiguousarray(u1, dtype=np.float64)

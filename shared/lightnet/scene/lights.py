@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..sampling.warp import uniform_sphere
+
 
 class AreaLights:
     """All emitting primitives in one table, chosen with probability proportional to power.
@@ -54,10 +56,7 @@ class AreaLights:
             nrm[is_tri] = self.tri_normal[kt]
         if (~is_tri).any():
             ks = k[~is_tri] - self.n_tri
-            z = 1 - 2 * u1[~is_tri]
-            r = np.sqrt(np.maximum(0, 1 - z * z))
-            phi = 2 * np.pi * u2[~is_tri]
-            d = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+            d = uniform_sphere(u1[~is_tri], u2[~is_tri])
             nrm[~is_tri] = d
             pos[~is_tri] = self.sph_center[ks] + d * self.sph_radius[ks][:, None]
         pdf_area = self.pmf[k] / self.area[k]

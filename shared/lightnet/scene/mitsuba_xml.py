@@ -342,10 +342,9 @@ class _Converter:
         kind = el.attrs.get("type", "")
         if kind == "thinlens":
             self.note(("thinlens",), el, "thinlens sensor ({where}) drawn as perspective: no depth of field")
+            p.ignore("aperture_radius", "focus_distance")
         elif kind != "perspective":
             self.note(("sensor", kind), el, f"<sensor type=\"{kind}\"> ({{where}}) drawn as perspective")
-        if kind == "thinlens":
-            p.ignore("aperture_radius", "focus_distance")
         cam: dict[str, Any] = {}
         m = p.transform("to_world")
         cam["to_world"] = m if m is not None else np.eye(4).tolist()

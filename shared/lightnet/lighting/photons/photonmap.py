@@ -26,11 +26,10 @@ from ..diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
 from ..lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
 from .projection import specular_bounds
-from .tracing import CAUSTIC, GLOBAL, can_store, empty_result, trace_photons
+from .tracing import CAUSTIC, GLOBAL, can_store, empty_result, result_keys, trace_photons
 from ..registry import register
 
 MAPS = (CAUSTIC, GLOBAL)
-RESULT_KEYS = ("position", "direction", "power")
 SPARSE_FRACTION = 0.5   # warn when more than this share of lookups holds fewer than k/4 photons
 WIDE_FRACTION = 0.1     # warn when max_radius exceeds this share of the scene's diagonal
 
@@ -113,10 +112,9 @@ class PhotonMapOp(LightOp):
         if len(results) != self.setup_tasks():
             raise ValueError(f"finish_setup: {len(results)} results for {self.setup_tasks()} tasks")
         p = self.params
-        keys = RESULT_KEYS + (("normal",) if p["precompute"] else ())
         parts = results or [empty_result(p["precompute"])]
         cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
-               for k in keys}
+               for k in result_keys(p["precompute"])}
         self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
         if self.radius_factor is not None and len(self.map) > 1:
             # The radius that holds k photons at the median stored photon (deterministic probes).

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...sampling.rng import uniforms
-from ...sampling.warp import cosine_hemisphere, to_world
+from ...sampling.warp import cosine_hemisphere, to_world, uniform_sphere
 from ...scene.materials import DIFFUSE
 from .kernels import photon_bounce
 from .projection import aim
@@ -69,10 +69,7 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
         cdf[-1] = 1.0
         u_sel = (u[i, 0] - frac_area) / (1.0 - frac_area)
         k = np.minimum(np.searchsorted(cdf, u_sel, side="right"), point_lights.count - 1)
-        z = 1 - 2 * u[i, 3]
-        r = np.sqrt(np.maximum(0.0, 1 - z * z))
-        phi = 2 * np.pi * u[i, 4]
-        di = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        di = uniform_sphere(u[i, 3], u[i, 4])
         f = 1.0
         if toward is not None:
             da, f, aimed = aim(point_lights.position[k], None, u[i, 3], u[i, 4], toward)
@@ -138,15 +135,18 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
         return empty_result(with_normal)
     photon, bounce_of = np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
     order = np.lexsort((bounce_of, photon))
-    names = ("position", "direction", "power") + (("normal",) if with_normal else ())
     return {name: np.concatenate([q[2 + j] for q in parts])[order].astype(np.float32)
-            for j, name in enumerate(names)}
+            for j, name in enumerate(result_keys(with_normal))}
+
+
+def result_keys(with_normal: bool) -> tuple[str, ...]:
+    """The (m,3) float32 arrays a chunk returns."""
+    return ("position", "direction", "power") + (("normal",) if with_normal else ())
 
 
 def empty_result(with_normal: bool = False) -> dict[str, np.ndarray]:
     """What a chunk that stores no photon returns."""
-    keys = ("position", "direction", "power") + (("normal",) if with_normal else ())
-    return {k: np.zeros((0, 3), dtype=np.float32) for k in keys}
+    return {k: np.zeros((0, 3), dtype=np.float32) for k in result_keys(with_normal)}
 
 
 def can_store(scene, kind: str) -> bool:
