@@ -119,11 +119,11 @@ def read_vector(v: Any, n: int, path: str, probs: Problems, nonnegative: bool = 
     return a
 
 
-def read_rgb(v: Any, path: str, probs: Problems, nonnegative: bool = True) -> np.ndarray | None:
-    """An RGB triple; a single number means grey."""
+def read_rgb(v: Any, path: str, probs: Problems) -> np.ndarray | None:
+    """A non-negative RGB triple; a single number means grey."""
     if is_number(v):
         v = [v, v, v]
-    return read_vector(v, 3, path, probs, nonnegative=nonnegative)
+    return read_vector(v, 3, path, probs, nonnegative=True)
 
 
 def read_matrix(v: Any, path: str, probs: Problems) -> np.ndarray | None:

@@ -228,19 +228,17 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
 
 
 def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, probs: Problems, index: str) -> str:
-    if mat is None:
-        materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
-        return "__default__"
     if isinstance(mat, dict):
         key = f"__inline__{index}"  # by index: shape names need not be unique
         materials[key] = _material(key, mat, join(path, "material"), probs)
         return key
-    if not isinstance(mat, str) or mat not in materials:
+    if isinstance(mat, str) and mat in materials:
+        return mat
+    if mat is not None:
         probs.add(join(path, "material"), f"unknown material {shown(mat)} (defined: "
                   f"{shown(sorted(k for k in materials if not k.startswith('__')), 120)})")
-        materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
-        return "__default__"
-    return mat
+    materials.setdefault("__default__", MaterialDesc("__default__", "diffuse"))
+    return "__default__"
 
 
 def _area_emitter(e: Any, path: str, probs: Problems) -> np.ndarray | None:
