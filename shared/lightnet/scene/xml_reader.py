@@ -38,10 +38,6 @@ class _Refused(Exception):
 def read_xml(path: Path) -> Element:
     """The root element of an XML file; ValidationError with line and column otherwise."""
     text = read_text(path, "scene")
-    return parse_xml(text, path)
-
-
-def parse_xml(text: str, path: Path) -> Element:
     source = str(path)
     parser = expat.ParserCreate()
     parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)

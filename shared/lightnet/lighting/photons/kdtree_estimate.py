@@ -4,6 +4,7 @@ knn.py), and irradiance precomputed at a subset of its photons (Christensen 1999
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -121,13 +122,8 @@ class PrecomputedIrradiance:
             self.flux[a:b] = rest.flux_density(self.position[a:b], n64[a:b], k, max_radius, filter, cone_k)
 
         starts = range(0, m, _SLICE)
-        if threads > 1 and m > _SLICE:
-            from concurrent.futures import ThreadPoolExecutor
-            with ThreadPoolExecutor(min(threads, len(starts)), thread_name_prefix="photon-irradiance") as pool:
-                list(pool.map(work, starts))
-        else:
-            for a in starts:
-                work(a)
+        with ThreadPoolExecutor(max(1, min(threads, len(starts))), thread_name_prefix="photon-irradiance") as pool:
+            list(pool.map(work, starts))
         # The sites' tree carries their normals as payload and their values in tree order.
         self.tree = PhotonTree(self.position, self.normal) if m else None
         self._flux_tree_order = np.ascontiguousarray(self.flux[self.tree.perm]) if m else None
