@@ -16,7 +16,7 @@ from lightnet.services.local import Workers, free_port, stop, tail, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests"))
-from distribution.helpers import left_behind, max_rel_diff, plugin_workers  # noqa: E402,F401
+from distribution.helpers import embedded_result, left_behind, max_rel_diff, plugin_workers  # noqa: E402,F401
 
 
 
@@ -112,16 +112,10 @@ def wait_job(client: httpx.Client, job_id: str, timeout: float = 300, states=("d
 
 def embedded(scene_path: Path, manifest_doc: dict, spp: int, seed: int, tile: int = 32, aovs: bool = False):
     """The embedded render of the same job (image, aovs) in float32, as the API's EXR holds it."""
-    from lightnet.network import build_network, parse_manifest
-    from lightnet.render import Renderer, RenderSettings
-    from lightnet.scene import load_scene
-    m = parse_manifest(manifest_doc, source="test")
-    st = RenderSettings(spp=spp, seed=seed, tile_size=tile, threads=2, aovs=aovs)
-    scene = load_scene(scene_path)
-    net = build_network(m, scene, memo=aovs, seed=seed)
-    net.setup()
-    res = Renderer(scene, net, st).render()
-    net.close()
+    from lightnet.network import parse_manifest
+    from lightnet.render import RenderSettings
+    res = embedded_result(scene_path, parse_manifest(manifest_doc, source="test"),
+                          RenderSettings(spp=spp, seed=seed, tile_size=tile, threads=2, aovs=aovs))
     return res.image.astype(np.float32), {k: v.astype(np.float32) for k, v in res.aovs.items()}
 
 

@@ -30,6 +30,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests"))
+from distribution.helpers import embedded_result, max_rel_diff  # noqa: E402
 from scene_docs import CORNELL, scene_file  # noqa: E402
 TOLERANCE = 1e-5          # tests/distribution: max_rel_diff(cluster, embedded) <= 1e-5
 JOB_TIMEOUT = 180.0
@@ -45,10 +46,6 @@ def pt_manifest(name: str, replicas: int) -> dict:
     return {"network": name, "output": "pathtrace",
             "nodes": {"pathtrace": {"op": "pathtrace", "params": {"rr_depth": 5},
                                     "placement": "cluster", "replicas": replicas}}}
-
-
-def max_rel_diff(a: np.ndarray, b: np.ndarray) -> float:
-    return float((np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), 1e-6)).max())
 
 
 class Failed(Exception):
@@ -174,18 +171,13 @@ class Cluster:
 def embedded(scene: Path, network, spp: int, width: int, height: int, seed: int, tile_size: int = 32) -> np.ndarray:
     """The same job rendered in this process, through the EXR writer and reader like the API's image."""
     from lightnet.io import read_exr, write_exr
-    from lightnet.network import build_network, load_manifest, parse_manifest
-    from lightnet.render import Renderer, RenderSettings
-    from lightnet.scene import load_scene
+    from lightnet.network import load_manifest, parse_manifest
+    from lightnet.render import RenderSettings
 
     with tempfile.TemporaryDirectory() as tmp:
-        sc = load_scene(scene_file(Path(tmp), width, height=height, src=scene))
         m = load_manifest(network) if isinstance(network, str) else parse_manifest(network, source="job")
-        st = RenderSettings(spp=spp, seed=seed, tile_size=tile_size)
-        net = build_network(m, sc, seed=st.seed)
-        net.setup()
-        img = Renderer(sc, net, st).render().image
-        net.close()
+        img = embedded_result(scene_file(Path(tmp), width, height=height, src=scene), m,
+                              RenderSettings(spp=spp, seed=seed, tile_size=tile_size)).image
         write_exr(Path(tmp) / "ref.exr", img)
         return read_exr(Path(tmp) / "ref.exr")[0]
 

@@ -12,7 +12,7 @@ import redis
 from lightnet.distribution.keys import SessionKeys
 from lightnet.distribution.options import ClusterOptions
 from lightnet.network import build_network, parse_manifest
-from lightnet.render import Renderer, RenderSettings
+from lightnet.render import RenderResult, Renderer, RenderSettings
 from lightnet.scene import load_scene
 from lightnet.services.coordinator import Coordinator
 from lightnet.services.local import Workers
@@ -30,13 +30,24 @@ def settings(spp: int = 2, threads: int = 2, tile: int = 16, aovs: bool = False)
     return RenderSettings(spp=spp, seed=3, tile_size=tile, threads=threads, aovs=aovs)
 
 
-def embedded(scene_path: Path, m, st: RenderSettings) -> np.ndarray:
+def pathtrace_net(name: str, replicas: int = 2):
+    """A network of one cluster-placed pathtrace node (3 diffuse bounces) with ``replicas`` replicas."""
+    return manifest(name, {"pt": {"op": "pathtrace", "params": {"max_diffuse_bounces": 3},
+                                  "placement": "cluster", "replicas": replicas}}, "pt")
+
+
+def embedded_result(scene_path: Path, m, st: RenderSettings) -> RenderResult:
+    """``m`` rendered in this process: the reference every cluster and API render is compared to."""
     scene = load_scene(scene_path)
     net = build_network(m, scene, memo=st.aovs, seed=st.seed)
     net.setup()
-    img = Renderer(scene, net, st).render().image
+    res = Renderer(scene, net, st).render()
     net.close()
-    return img
+    return res
+
+
+def embedded(scene_path: Path, m, st: RenderSettings) -> np.ndarray:
+    return embedded_result(scene_path, m, st).image
 
 
 def cluster(url: str, scene_path: Path, m, st: RenderSettings, progress=None, local_renderer=True, **opts):

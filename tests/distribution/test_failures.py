@@ -26,19 +26,14 @@ from lightnet.services.local import RedisServer, wait_until
 from scene_docs import scene_file
 
 from . import plugin_ops
-from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, serving, settings
+from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
 
 C = {"placement": "cluster"}
 
 
-def _pt(name, replicas=2):
-    return manifest(name, {"pt": {"op": "pathtrace", "params": {"max_diffuse_bounces": 3}, **C,
-                                  "replicas": replicas}}, "pt")
-
-
 def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factory, tmp_path):
     _, procs = serving(workers_factory, redis_server, "killnet", ("lightop", "lightop"))
-    m = _pt("killnet")
+    m = pathtrace_net("killnet")
     sp = scene_file(tmp_path, 48)
     st = settings(spp=6, threads=2, tile=8)
     ref = embedded(sp, m, st)
@@ -206,7 +201,7 @@ def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_facto
         w = workers_factory(srv.url)
         procs = [w.start("lightop") for _ in range(2)]
         w.wait_alive(srv.client(), "lightop", [p.name for p in procs])
-        m = _pt("restart")
+        m = pathtrace_net("restart")
         sp = scene_file(tmp_path, 48)
         st = settings(spp=6, tile=8)
         restarted = threading.Event()
@@ -234,7 +229,7 @@ def test_no_lightop_worker_fails_fast_with_a_clear_error(tmp_path):
     try:
         # The message proves the fast path: the 90 s setup timeout would say "waited 90s for lighting setup".
         with pytest.raises(ClusterError, match="no lightop worker is connected .*waited 1s"):
-            cluster(srv.url, scene_file(tmp_path, 16), _pt("lonely"), settings(spp=1), no_worker_timeout=1.0)
+            cluster(srv.url, scene_file(tmp_path, 16), pathtrace_net("lonely"), settings(spp=1), no_worker_timeout=1.0)
     finally:
         srv.kill()
 

@@ -27,14 +27,9 @@ from lightnet.services.local import RedisServer
 
 from scene_docs import scene_file
 
-from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, serving, settings
+from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
 
 C = {"placement": "cluster"}
-
-
-def _pt(name, replicas=2):
-    return manifest(name, {"pt": {"op": "pathtrace", "params": {"max_diffuse_bounces": 3}, **C,
-                                  "replicas": replicas}}, "pt")
 
 
 def _good(n=16):
@@ -78,7 +73,7 @@ def _kill_at_tile_2(proc):
 
 def test_bad_ids_and_directions_mid_frame_are_dead_lettered_at_once(redis_server, workers_factory, tmp_path):
     _, procs = serving(workers_factory, redis_server, "hostile", ("lightop", "lightop"))
-    m = _pt("hostile")
+    m = pathtrace_net("hostile")
     sp = scene_file(tmp_path, 32)
     st = settings(spp=4, tile=8)
     ref = embedded(sp, m, st)
@@ -163,7 +158,7 @@ def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
                             notice=said.append)
         sp = scene_file(tmp_path, 16)
         with pytest.raises(ClusterError, match="no lightop worker is connected"):
-            coord.render(load_scene(sp), _pt("empty", 1), settings(spp=1), sp)
+            coord.render(load_scene(sp), pathtrace_net("empty", 1), settings(spp=1), sp)
         assert any("no live worker serves node pt" in x for x in said), said
     finally:
         srv.kill()
@@ -171,7 +166,7 @@ def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
 
 def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, workers_factory, tmp_path):
     w, (first,) = serving(workers_factory, redis_server, "phoenix")
-    m = _pt("phoenix", replicas=1)
+    m = pathtrace_net("phoenix", replicas=1)
     sp = scene_file(tmp_path, 40)
     st = settings(spp=4, tile=8)
     ref = embedded(sp, m, st)
@@ -241,7 +236,7 @@ def test_a_tile_that_only_ever_comes_back_unusable_fails_the_frame(redis_server,
 def test_the_only_renderer_service_dies_mid_frame_the_coordinator_says_so(redis_server, workers_factory,
                                                                           tmp_path):
     _, (lightop, renderer) = serving(workers_factory, redis_server, "norender", ("lightop", "renderer"))
-    m = _pt("norender", replicas=1)
+    m = pathtrace_net("norender", replicas=1)
     sp = scene_file(tmp_path, 40)
     said = []
     coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 4.0}),
@@ -254,7 +249,7 @@ def test_the_only_renderer_service_dies_mid_frame_the_coordinator_says_so(redis_
 
 def test_renderer_services_gone_mid_frame_the_coordinator_renders_the_rest(redis_server, workers_factory, tmp_path):
     _, (lightop, renderer) = serving(workers_factory, redis_server, "takeover", ("lightop", "renderer"))
-    m = _pt("takeover", replicas=1)
+    m = pathtrace_net("takeover", replicas=1)
     sp = scene_file(tmp_path, 40)
     st = settings(spp=4, tile=8)
     ref = embedded(sp, m, st)
