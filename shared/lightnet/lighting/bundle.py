@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,9 +22,9 @@ class RequestBundle:
     material: np.ndarray   # (n,) int32
     sample_id: np.ndarray  # (n,) uint64
 
-    FIELDS = ("position", "normal", "wo", "material", "sample_id")
     DTYPES = {"position": np.float64, "normal": np.float64, "wo": np.float64,
               "material": np.int32, "sample_id": np.uint64}
+    FIELDS = tuple(DTYPES)
     # What a bundle from outside the process must satisfy before any kernel sees it. The kernels
     # index scene tables without bounds checks (numba), so an id out of range reads or writes past
     # an array; NaN or non-unit directions give plausible wrong radiance.
@@ -41,7 +41,7 @@ class RequestBundle:
         return RequestBundle(*(getattr(self, f)[index] for f in self.FIELDS))
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {f: getattr(self, f) for f in self.FIELDS}
 
     def problems(self, tables: dict[str, int]) -> list[str]:
         """What is wrong with this bundle for tables of ``tables`` sizes, one line per field.

@@ -65,7 +65,10 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
     ray = np.arange(m)
     weight = np.ones((m, 3))
     sample_id = np.asarray(sample_id, dtype=np.uint64)
-    found = []
+    # Per segment (ray, weight, position, normal, wo, material, sample_id) of its diffuse hits; an
+    # empty first entry gives the columns their dtypes when no ray hits anything.
+    found = [(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
+              np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64))]
     first_t = np.full(m, np.inf)
     segments = 0
     for depth in range(max_segments):
@@ -91,9 +94,6 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
                       hit_wo[:n_hits], hit_material[:n_hits], hit_id[:n_hits]))
         ray, weight, sample_id = next_ray[:n_next], next_weight[:n_next], next_id[:n_next]
         origin, direction = next_origin[:n_next], next_direction[:n_next]
-    if not found:
-        found.append((np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
-                      np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64)))
     columns = [np.concatenate(column) for column in zip(*found)]
     return DiffuseHits(*columns, first_t=first_t, segments=segments)
 

@@ -108,10 +108,9 @@ class _Converter:
         n.lines.append(el.line)
 
     def problem(self, el: Element, text: str) -> None:
-        self.problems.append(f"{self._rel(el.file)}line {el.line}: {text}")
-
-    def _rel(self, f: Path) -> str:
-        return "" if str(f) == self.source or f == Path(self.source) else f"{f.name}: "
+        """A hard error, by line (and by file, in an included one)."""
+        in_file = "" if str(el.file) == self.source or el.file == Path(self.source) else f"{el.file.name}: "
+        self.problems.append(f"{in_file}line {el.line}: {text}")
 
     def warnings(self) -> list[str]:
         return [n.render() for n in self.notes.values()]
@@ -676,9 +675,7 @@ class _Props:
 
     def transform(self, name: str):
         el = self._get(name)
-        if el is None:
-            return None
-        return self.conv.transform(el)
+        return None if el is None else self.conv.transform(el)
 
     def done(self) -> None:
         """Report properties and objects this element carries that nothing read."""
