@@ -65,19 +65,15 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
         u2 = uniform_at(base, dim2 + 1)
         if is_diff:
             dx, dy, dz = cosine_dir(u1, u2, nx, ny, nz)
-            beta[i, 0] *= albedo_tab[m, 0]
-            beta[i, 1] *= albedo_tab[m, 1]
-            beta[i, 2] *= albedo_tab[m, 2]
-            spec[i] = False
         else:
             # The incoming direction points at the surface; nrm is the shape's front normal here.
             dx, dy, dz, _ = specular_direction(-wo[i, 0], -wo[i, 1], -wo[i, 2], nx, ny, nz, k == DIELECTRIC,
                                                ior_tab[m], uniform_at(base, dim2 + 2))
-            if k != DIELECTRIC:
-                beta[i, 0] *= albedo_tab[m, 0]
-                beta[i, 1] *= albedo_tab[m, 1]
-                beta[i, 2] *= albedo_tab[m, 2]
-            spec[i] = True
+        spec[i] = not is_diff
+        if k != DIELECTRIC:   # a diffuse surface's albedo, a mirror's reflectance; glass keeps weight 1
+            beta[i, 0] *= albedo_tab[m, 0]
+            beta[i, 1] *= albedo_tab[m, 1]
+            beta[i, 2] *= albedo_tab[m, 2]
         if roulette:
             q = min(max(beta[i, 0], beta[i, 1], beta[i, 2]), 0.95)
             if uniform_at(base, dim2 + 3) >= q:
