@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-
 from ..sampling.jit import jit, jit_inline, stream_base, uniform_at
 
 

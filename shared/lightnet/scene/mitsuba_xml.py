@@ -591,17 +591,17 @@ class _Props:
             if c.tag not in _PROPERTY_TAGS and c.tag not in _OBJECT_TAGS:
                 conv.note(("unknown-tag", c.tag), c, f"<{c.tag}> ({{where}}) is not a Mitsuba property or object: skipped")
                 continue
+            name = c.attrs.get("name")   # a <ref>'s own name, not its target's
             if c.tag == "ref":
                 target = conv.ids.get(c.attrs.get("id", ""))
                 if target is None:
                     conv.problem(c, f"<ref id=\"{c.attrs.get('id', '')}\">: no object with that id")
                     continue
-                c = _Resolved(target, c.attrs.get("name"))
-            name = c.attrs.get("name") if not isinstance(c, _Resolved) else c.name
+                c = target
             if name:
-                self.named[snake(name)] = c.el if isinstance(c, _Resolved) else c
+                self.named[snake(name)] = c
             else:
-                self.anonymous.append(c.el if isinstance(c, _Resolved) else c)
+                self.anonymous.append(c)
 
     def _get(self, name: str) -> Element | None:
         self.used.add(name)
@@ -686,12 +686,6 @@ class _Props:
         for c in self.anonymous:
             self.conv.note(("ignored-object", self.el.tag, c.tag, c.attrs.get("type")), c,
                            f"<{c.tag}{_type_attr(c)}> inside <{self.el.tag}> ({{where}}) is not supported: ignored")
-
-
-@dataclass
-class _Resolved:
-    el: Element
-    name: str | None
 
 
 def _type_attr(el: Element) -> str:
