@@ -248,9 +248,7 @@ def _area_emitter(e: Any, path: str, probs: Problems) -> np.ndarray | None:
     check_keys(e, {"type", "radiance"}, path, probs, required={"radiance"})
     if e.get("type", "area") != "area":
         probs.add(join(path, "type"), f"shapes carry only 'area' emitters, got {shown(e.get('type'))}")
-    if "radiance" not in e:
-        return None
-    return read_rgb(e["radiance"], join(path, "radiance"), probs)
+    return read_rgb(e["radiance"], join(path, "radiance"), probs) if "radiance" in e else None
 
 
 def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | None:

@@ -171,10 +171,7 @@ class PhotonMapOp(LightOp):
     def setup(self) -> None:
         """Shoot all chunks on a thread pool (Embree and numpy release the GIL), merged in order."""
         n = self.setup_tasks()
-        threads = self._threads(n)
-        if threads == 1:
-            return self.finish_setup([self.run_setup_task(i) for i in range(n)])
-        with ThreadPoolExecutor(threads, thread_name_prefix=f"photons-{self.name}") as pool:
+        with ThreadPoolExecutor(self._threads(n), thread_name_prefix=f"photons-{self.name}") as pool:
             self.finish_setup(list(pool.map(self.run_setup_task, range(n))))
 
     # Serving ----------------------------------------------------------------------------------
