@@ -133,8 +133,7 @@ class State:
             d = self.settings.examples_dir
             for p in sorted(d.glob("*/scene.yaml")) if d and d.is_dir() else []:
                 try:
-                    files = scene_files(p)
-                    info = scene_intake.intake(self.r, files, p.name, self.settings.limits)
+                    info = scene_intake.intake(self.r, scene_files(p), p.name, self.settings.limits)
                 except LightnetError as exc:
                     log.warning("example %s: %s", p, exc)
                     continue

@@ -38,18 +38,14 @@ class AppSettings:
     def from_env(cls, **over) -> "AppSettings":
         env = os.environ
         kw: dict = {}
-        if env.get("LIGHTNET_REDIS"):
-            kw["redis_url"] = env["LIGHTNET_REDIS"]
-        if env.get("LIGHTNET_DATA_DIR"):
-            kw["data_dir"] = Path(env["LIGHTNET_DATA_DIR"])
-        if env.get("LIGHTNET_API_TOKEN"):
-            kw["token"] = env["LIGHTNET_API_TOKEN"]
-        for name, key in (("concurrency", "LIGHTNET_MAX_RUNNING"), ("lease_ms", "LIGHTNET_JOB_LEASE_MS"),
-                          ("render_threads", "LIGHTNET_RENDER_THREADS")):
+        for name, key, kind in (("redis_url", "LIGHTNET_REDIS", str), ("data_dir", "LIGHTNET_DATA_DIR", Path),
+                                ("token", "LIGHTNET_API_TOKEN", str), ("concurrency", "LIGHTNET_MAX_RUNNING", int),
+                                ("lease_ms", "LIGHTNET_JOB_LEASE_MS", int),
+                                ("render_threads", "LIGHTNET_RENDER_THREADS", int)):
             if env.get(key):
                 try:
-                    kw[name] = int(env[key])
-                except ValueError:
+                    kw[name] = kind(env[key])
+                except ValueError:  # only int() refuses a value
                     raise LightnetError(f"{key}: expected an integer, got {env[key]!r}") from None
         kw["limits"] = Limits.from_env()
         kw["options"] = ClusterOptions.from_env()

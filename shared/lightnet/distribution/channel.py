@@ -38,10 +38,6 @@ def set_trace(trace_id: str | None) -> None:
     _trace.id = trace_id
 
 
-def current_trace() -> str | None:
-    return getattr(_trace, "id", None)
-
-
 @dataclass
 class ChannelStats:
     """Counters for benchmarks and tests: what one caller moved."""
@@ -89,7 +85,7 @@ class Channel:
         # Unpredictable: a reply forged in advance for a guessed id would complete the future.
         bid = f"{self.caller}:{next(self._ids)}-{secrets.token_hex(8)}"
         header = Header("request", self.network, node, bid, reply_to=self.reply_stream,
-                        trace_id=current_trace() or bid)
+                        trace_id=getattr(_trace, "id", None) or bid)
         blob = blob_payload = None
         deletes: list[str] = []
         if share:

@@ -123,12 +123,11 @@ class ServiceWorker:
             try:
                 self.step()
                 backoff.reset()
-            except ConnectionErrors as exc:
-                log.warning("%s %s: Redis unreachable (%s); retrying", self.kind, self.id, exc)
-                backoff.sleep(self.stopped)
-                continue
-            except Exception:  # noqa: BLE001 - e.g. an OOM ResponseError: the service must stay up
-                log.exception("%s %s: step failed; retrying", self.kind, self.id)
+            except Exception as exc:  # noqa: BLE001 - e.g. an OOM ResponseError: the service must stay up
+                if isinstance(exc, ConnectionErrors):
+                    log.warning("%s %s: Redis unreachable (%s); retrying", self.kind, self.id, exc)
+                else:
+                    log.exception("%s %s: step failed; retrying", self.kind, self.id)
                 backoff.sleep(self.stopped)
                 continue
             # Jitter: workers take turns claiming. A worker bound to one session polls fast only

@@ -84,16 +84,12 @@ def _serve(a) -> int:
     else:
         nodes = [n for n in (a.nodes or "").split(",") if n] or None
         w = (LightOpWorker if a.service == "lightop" else MuxWorker)(a.redis, nodes=nodes, **kw)
-    _stop_on_signals(w.stop)
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(s, lambda *_: w.stop())
     print(f"lightnet serve {a.service}: {w.id} on {redact(a.redis)}", file=sys.stderr, flush=True)
     w.run()
     return 0
-
-
-def _stop_on_signals(stop) -> None:
-    if threading.current_thread() is threading.main_thread():
-        for s in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(s, lambda *_: stop())
 
 
 def _coordinator(a) -> int:

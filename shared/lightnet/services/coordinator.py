@@ -39,6 +39,7 @@ from .scenestore import store_scene
 from .tile_wire import BadTileResult, decode_tile_result, tile_request
 
 log = logging.getLogger("lightnet.coordinator")
+SESSION_TTL_MS = 10000  # the session record lives this long unless the coordinator's heartbeat renews it
 NOTICE_AFTER_S = 3.0   # a node without a live worker this long is worth a word on stderr
 RENDERERS = "renderer"   # watched like a node while renderer services render the frame
 
@@ -95,8 +96,7 @@ class Coordinator:
     """Publishes networks to a Redis cluster and renders frames on it."""
 
     def __init__(self, url: str, options: ClusterOptions | None = None, local_renderer: bool | None = None,
-                 session_ttl_ms: int = 10000, notice: Callable[[str], None] | None = stderr_notice,
-                 status: Callable[[str], None] | None = None):
+                 notice: Callable[[str], None] | None = stderr_notice, status: Callable[[str], None] | None = None):
         self.url = url
         self.notice = notice or (lambda msg: None)
         self.status = status or (lambda msg: None)   # a progress line, if there is one (the CLI's)
@@ -104,7 +104,6 @@ class Coordinator:
         self.options = options or ClusterOptions()
         self.options.check()
         self.local_renderer = local_renderer
-        self.session_ttl_ms = session_ttl_ms
         self.last_session: str | None = None
         self.last_report: dict = {}
 
@@ -142,8 +141,8 @@ class ClusterSession:
         self.keys = SessionKeys(self.sid)
         digest = store_scene(self.r, scene_path)
         rec = session.make_record(self.sid, manifest, digest, settings, self.options)
-        session.publish(self.r, rec, manifest, coord.session_ttl_ms)
-        self.beat = _Heartbeat(self.r, self.keys.record, coord.session_ttl_ms)
+        session.publish(self.r, rec, manifest, SESSION_TTL_MS)
+        self.beat = _Heartbeat(self.r, self.keys.record, SESSION_TTL_MS)
         self.local: RendererWorker | None = None
         self.frames = 0
         self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
