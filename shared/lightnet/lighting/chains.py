@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import (DIFFUSE_HIT, SPECULAR_HIT, arrives_front, leave_surface, specular_direction,
-                                  surface_response)
+from ..scene.bsdf_kernels import (DIFFUSE_HIT, SPECULAR_HIT, arrives_front, leave_surface, scatter_weight,
+                                  specular_direction, surface_response)
 from ..scene.materials import DIELECTRIC
 from .bundle import RequestBundle
 
-# Ray segments a chain follows at most, its first ray included: the renderer's default depth and
-# the irradiance cache's, so both see the same chains.
+# Ray segments a chain follows at most, its first ray included: one rule for the renderer's camera
+# chains and the irradiance cache's, so both see the same chains.
 MAX_SEGMENTS = 16
 
 
@@ -130,13 +130,13 @@ def _segment(hit, shape, position, ng, material, d, ray, weight, sample_id,
                 hit_wo[n_hits, c] = -d[i, c]
             n_hits += 1
         elif response == SPECULAR_HIT and not last:
-            dielectric = kind_tab[mt] == DIELECTRIC
             u = uniform_at(stream_base(key, sample_id[i]), dim)
-            dx, dy, dz, _ = specular_direction(ix, iy, iz, gx, gy, gz, dielectric, ior_tab[mt], u)
+            dx, dy, dz, _ = specular_direction(ix, iy, iz, gx, gy, gz, kind_tab[mt] == DIELECTRIC, ior_tab[mt], u)
+            f = scatter_weight(kind_tab[mt], albedo_tab, mt)
             j = n_next
             next_ray[j], next_id[j] = r, sample_id[i]
             for c in range(3):
-                next_weight[j, c] = weight[i, c] if dielectric else weight[i, c] * albedo_tab[mt, c]
+                next_weight[j, c] = weight[i, c] * f[c]
             next_direction[j, 0], next_direction[j, 1], next_direction[j, 2] = dx, dy, dz
             next_origin[j, 0], next_origin[j, 1], next_origin[j, 2] = leave_surface(
                 position[i, 0], position[i, 1], position[i, 2], gx, gy, gz, dx, dy, dz, eps)

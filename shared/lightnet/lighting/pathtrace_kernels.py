@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from ..sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_surface, specular_direction,
-                                  surface_response)
+from ..scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_surface, scatter_weight,
+                                  specular_direction, surface_response)
 from ..scene.materials import DIELECTRIC, DIFFUSE
 from .nee_kernels import nee_one
 
@@ -70,10 +70,10 @@ def scatter(kind_tab, albedo_tab, ior_tab, p, nrm, wo, mat, sid, beta, diffuse_d
             dx, dy, dz, _ = specular_direction(-wo[i, 0], -wo[i, 1], -wo[i, 2], nx, ny, nz, k == DIELECTRIC,
                                                ior_tab[m], uniform_at(base, dim2 + 2))
         spec[i] = not is_diff
-        if k != DIELECTRIC:   # a diffuse surface's albedo, a mirror's reflectance; glass keeps weight 1
-            beta[i, 0] *= albedo_tab[m, 0]
-            beta[i, 1] *= albedo_tab[m, 1]
-            beta[i, 2] *= albedo_tab[m, 2]
+        f0, f1, f2 = scatter_weight(k, albedo_tab, m)
+        beta[i, 0] *= f0
+        beta[i, 1] *= f1
+        beta[i, 2] *= f2
         if roulette:
             q = min(max(beta[i, 0], beta[i, 1], beta[i, 2]), 0.95)
             if uniform_at(base, dim2 + 3) >= q:

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..lighting.chains import MAX_SEGMENTS, follow_specular
+from ..lighting.chains import follow_specular
 from ..lighting.diagnostics import network_warnings
 from ..sampling.rng import stream_key
 from .camera_kernels import camera_rays
@@ -31,7 +31,6 @@ class RenderSettings:
     spp: int = 16
     seed: int = 0
     tile_size: int = 32
-    max_depth: int = MAX_SEGMENTS   # camera path segments through specular chains
     threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     aovs: bool = False
 
@@ -106,8 +105,7 @@ class Renderer:
                     gx, gy, gx * gy != settings.spp, cam.tan_x, cam.tan_y,
                     np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, origin, direction, sample_id)
         radiance = np.zeros((m, 3))
-        hits = follow_specular(scene, self.key, origin, direction, sample_id, DIM_FRESNEL, settings.max_depth,
-                               emitted=radiance)
+        hits = follow_specular(scene, self.key, origin, direction, sample_id, DIM_FRESNEL, emitted=radiance)
         aovs: dict[str, np.ndarray] = {}
         if len(hits):
             bundle = hits.bundle()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from ..sampling.jit import jit_inline
-from .materials import DIFFUSE
+from .materials import DIELECTRIC, DIFFUSE
 
 # What a surface does to a ray that hits it (``surface_response``).
 ABSORBS, DIFFUSE_HIT, SPECULAR_HIT = 0, 1, 2
@@ -36,6 +36,16 @@ def surface_response(kind, twosided, front):
     if front or twosided:
         return DIFFUSE_HIT
     return ABSORBS
+
+
+@jit_inline
+def scatter_weight(kind, albedo_tab, m):
+    """What a bounce off material ``m`` multiplies a path's weight by, per channel: a diffuse
+    surface's albedo or a mirror's reflectance; glass 1, since it only chooses between reflection
+    and refraction (``specular_direction``)."""
+    if kind == DIELECTRIC:
+        return 1.0, 1.0, 1.0
+    return albedo_tab[m, 0], albedo_tab[m, 1], albedo_tab[m, 2]
 
 
 @jit_inline

@@ -8,8 +8,8 @@ row, drawing the same random numbers (``uniform(key, photon index, dim)``) for t
 from __future__ import annotations
 
 from ...sampling.jit import cosine_dir, jit, stream_base, uniform_at
-from ...scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_surface, specular_direction,
-                                   surface_response)
+from ...scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_surface, scatter_weight,
+                                   specular_direction, surface_response)
 from ...scene.materials import DIELECTRIC
 
 
@@ -97,8 +97,8 @@ def _specular(k, m, albedo_tab, ior_tab, power, i, ix, iy, iz, gx, gy, gz, u):
     """Mirror or glass at row i (a rarely taken branch, kept out of the diffuse loop body):
     the new direction; power scaled by a mirror's reflectance, unchanged through glass."""
     dx, dy, dz, _ = specular_direction(ix, iy, iz, gx, gy, gz, k == DIELECTRIC, ior_tab[m], u)
-    if k != DIELECTRIC:
-        power[i, 0] *= albedo_tab[m, 0]
-        power[i, 1] *= albedo_tab[m, 1]
-        power[i, 2] *= albedo_tab[m, 2]
+    f0, f1, f2 = scatter_weight(k, albedo_tab, m)
+    power[i, 0] *= f0
+    power[i, 1] *= f1
+    power[i, 2] *= f2
     return dx, dy, dz
