@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO / "shared"))
 
 from lightnet.distribution.channel import Channel  # noqa: E402
 from lightnet.distribution.codec import Header, encode  # noqa: E402
+from lightnet.distribution.keys import SessionKeys  # noqa: E402
 from lightnet.distribution.link import connect  # noqa: E402
 from lightnet.distribution.options import ClusterOptions  # noqa: E402
 from lightnet.lighting.bundle import RequestBundle  # noqa: E402
@@ -83,7 +84,7 @@ def cases(keys, network: str, n_mat: int) -> list[tuple[str, bytes, bool]]:
         ("10^5 arrays", msgpack.packb({"v": 1, "h": hdr, "a": {str(i): 0 for i in range(100000)}, "m": {}}), False),
         ("bundle for another network", req(ok, network="other"), False),
         ("bundle for another node", req(ok, node="other"), False),
-        ("reply to a foreign stream", req(ok, reply_to="ln:other:reply:x"), False),
+        ("reply to a foreign stream", req(ok, reply_to=SessionKeys("other").reply("x")), False),
         ("field missing (material)", req({k: v for k, v in ok.items() if k != "material"}), True),
         ("material as float", req({**ok, "material": ok["material"].astype(np.float64)}), True),
         ("rows differ", req({**ok, "material": ok["material"][:-1]}), True),

@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from lightnet.distribution.codec import Header, decode, encode
+from lightnet.distribution.keys import SessionKeys
 from lightnet.lighting.bundle import RequestBundle
 
 N = 8192
@@ -35,7 +36,7 @@ def main() -> None:
     unit = lambda a: a / np.linalg.norm(a, axis=1)[:, None]  # noqa: E731
     b = RequestBundle(rng.random((N, 3)), unit(rng.random((N, 3)) + 0.1), unit(rng.random((N, 3)) + 0.1),
                       np.zeros(N, np.int32), np.arange(N, dtype=np.uint64))
-    h = Header("request", "net", "node", "b:1", reply_to="ln:s:reply:x")
+    h = Header("request", "net", "node", "b:1", reply_to=SessionKeys("s").reply("x"))
     print(f"load average {os.getloadavg()[0]:.1f}; one bundle of {N} requests")
     rows = []
     for label, key in (("unsigned", None), ("signed", "x" * 32)):

@@ -127,8 +127,7 @@ def bench_redis() -> None:
             print(f"{max_requests:>12} {window:>6} {(peak[0] - idle) / 1e6:>19.1f} MB {res.seconds:>6.1f}s", flush=True)
     shutil.rmtree(tmp, ignore_errors=True)
     # A job's finished tiles wait in Redis until the image is written: float32 RGB per pixel.
-    from lightnet.render.renderer import TileResult  # noqa: F401 - the tile format's home
-    print("finished tiles of a job: see job_images.encode_tile (per pixel: 3 floats, plus 3 per AOV layer)")
+    print("finished tiles of a job: see services/tile_wire.encode_stored_tile (per pixel: 3 floats, plus 3 per AOV layer)")
 
 
 if __name__ == "__main__":

@@ -66,7 +66,7 @@ class OpHost:
             raise PermanentError(f"h.kind: expected request, got {h.kind!r}")
         if h.network != self.network or h.node != self.node:
             raise PermanentError(f"h.network/h.node: bundle for {h.network}/{h.node} reached {self.network}/{self.node}")
-        if not h.reply_to.startswith(self.keys.prefix + "reply:"):
+        if not h.reply_to.startswith(self.keys.replies):
             raise PermanentError(f"h.reply_to: {h.reply_to!r} is not a reply stream of this session")
         return h, msg
 
@@ -76,7 +76,7 @@ class OpHost:
         try:
             if blob is None:
                 arrays = request_arrays(msg)
-            elif not (isinstance(blob, str) and blob.startswith(self.keys.prefix + "blob:") and len(blob) < 512):
+            elif not (isinstance(blob, str) and blob.startswith(self.keys.all_blobs) and len(blob) < 512):
                 raise PermanentError(f"m.blob: {str(blob)[:80]!r} is not a blob of this session")
             else:
                 arrays = blobs.CACHE.arrays(self.r, blob, self.max_bytes)

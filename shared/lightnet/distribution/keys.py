@@ -18,7 +18,8 @@ JOBS_INDEX = f"{ROOT}:jobs:index"          # zset: job id -> created (listing, n
 JOBS_RUNNING = f"{ROOT}:jobs:running"      # set: jobs some coordinator drives (or drove, if it died)
 JOBS_SEQ = f"{ROOT}:jobs:seq"              # counter: arrival order
 SESSION_JOBS = f"{ROOT}:jobs:sessions"     # hash: cluster session id -> job id
-JOB_PREFIX = f"{ROOT}:job:"                # + job id: a job's record (the claim script adds ":lease")
+JOB_PREFIX = f"{ROOT}:job:"                # + job id: a job's record (JobKeys)
+LEASE_SUFFIX = ":lease"                    # + to a job's record: its lease (JobKeys.lease; the claim script)
 
 
 def scene(digest: str) -> str:
@@ -42,6 +43,8 @@ class SessionKeys:
         self.ready = self._k("ready")         # hash: "node:replica" | "renderer:id" -> json report
         self.state = self._k("state")         # hash: phase flags set by the coordinator
         self.stats = self._k("stats")         # hash: "node:replica" -> json counters a serving worker publishes
+        self.replies = self._k("reply", "")   # every reply stream's name starts so (a host checks reply_to)
+        self.all_blobs = self._k("blob", "")  # every shared request bundle's name starts so
 
     def _k(self, *parts: str) -> str:
         return self.prefix + ":".join(parts)
@@ -59,10 +62,10 @@ class SessionKeys:
         return self._k("slot", node, str(r))
 
     def reply(self, caller: str) -> str:
-        return self._k("reply", caller)
+        return self.replies + caller
 
     def blobs(self, caller: str) -> str:   # prefix of a caller's shared request bundles (blobs.py)
-        return self._k("blob", caller) + ":"
+        return self.all_blobs + caller + ":"
 
     def setup_next(self, node: str) -> str:
         return self._k("setup", node, "next")
@@ -82,4 +85,4 @@ class JobKeys:
         self.record = JOB_PREFIX + job_id    # hash: the job's spec and state
         self.tiles = self.record + ":tiles"     # hash: tile index -> stored tile (tile_wire)
         self.events = self.record + ":events"   # stream: SSE events
-        self.lease = self.record + ":lease"     # string, TTL: the coordinator driving it
+        self.lease = self.record + LEASE_SUFFIX  # string, TTL: the coordinator driving it

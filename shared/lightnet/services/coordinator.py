@@ -208,7 +208,7 @@ class ClusterSession:
                                        f"{self.options.no_worker_timeout:.0f}s); start `lightnet serve lightop` "
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
             self._watch_workers()
-            self._check_ready_deadline(start, "lighting", missing)
+            self._check_ready_deadline(start, "lighting", missing, "start more `lightnet serve lightop` workers?")
 
     def _wait_renderers(self, while_services_alive: bool = False) -> dict | None:
         """Sync point 2: the setup reports of the renderers ready, once there is one; with
@@ -221,7 +221,7 @@ class ClusterSession:
                 next_alive_check = time.monotonic() + 0.5
                 if not self._renderer_services_alive():
                     return None
-            self._check_ready_deadline(start, "renderer", ["a renderer (start `lightnet serve renderer`)"])
+            self._check_ready_deadline(start, "renderer", ["a renderer"], "start `lightnet serve renderer`")
 
     def _setup_reports(self, what: str, wanted: Callable[[str], bool]):
         """Every 10 ms, the setup reports in the ready hash whose field ``wanted`` accepts; raises
@@ -244,11 +244,10 @@ class ClusterSession:
             yield ready
             time.sleep(0.01)
 
-    def _check_ready_deadline(self, start: float, what: str, missing: list[str]) -> None:
+    def _check_ready_deadline(self, start: float, what: str, missing: list[str], hint: str) -> None:
         timeout = self.options.ready_timeout
         if time.monotonic() > start + timeout:
-            raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: "
-                               f"{', '.join(missing[:8])} (start more `lightnet serve lightop` workers?)")
+            raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: {', '.join(missing[:8])} ({hint})")
 
     def _renderer_services_alive(self) -> bool:
         return any(True for _ in self.r.scan_iter(match=worker_alive("renderer", "*"), count=1000))

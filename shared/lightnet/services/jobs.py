@@ -97,13 +97,13 @@ return n
 """
 
 _CLAIM = """
--- KEYS: queue, running; ARGV: owner, lease ms, key prefix
+-- KEYS: queue, running; ARGV: owner, lease ms, job key prefix, lease suffix (keys.py)
 local ids = redis.call('ZRANGE', KEYS[1], 0, 0)
 if #ids == 0 then return false end
 local id = ids[1]
 redis.call('ZREM', KEYS[1], id)
 redis.call('SADD', KEYS[2], id)
-redis.call('SET', ARGV[3] .. id .. ':lease', ARGV[1], 'PX', ARGV[2])
+redis.call('SET', ARGV[3] .. id .. ARGV[4], ARGV[1], 'PX', ARGV[2])
 return id
 """
 
@@ -241,7 +241,7 @@ class JobStore:
 
     def claim(self, owner: str, lease_ms: int) -> str | None:
         """Take the first queued job (highest priority, then oldest) and its lease."""
-        jid = self._claim(keys=[keys.JOBS_QUEUE, keys.JOBS_RUNNING], args=[owner, lease_ms, keys.JOB_PREFIX])
+        jid = self._claim(keys=[keys.JOBS_QUEUE, keys.JOBS_RUNNING], args=[owner, lease_ms, keys.JOB_PREFIX, keys.LEASE_SUFFIX])
         return jid.decode() if jid else None
 
     def renew(self, jid: str, owner: str, lease_ms: int) -> bool:
