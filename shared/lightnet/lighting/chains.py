@@ -48,6 +48,12 @@ class DiffuseHits:
         return RequestBundle(self.position, self.normal, self.wo, self.material, self.sample_id)
 
 
+# DiffuseHits' per-hit columns: (shape of one hit's entry, dtype).
+_HIT_COLUMNS = {"ray": ((), np.int64), "weight": ((3,), np.float64), "position": ((3,), np.float64),
+                "normal": ((3,), np.float64), "wo": ((3,), np.float64), "material": ((), np.int32),
+                "sample_id": ((), np.uint64)}
+
+
 def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.ndarray, sample_id: np.ndarray,
                     fresnel_dim: int, max_segments: int = MAX_SEGMENTS,
                     emitted: np.ndarray | None = None) -> DiffuseHits:
@@ -65,10 +71,9 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
     ray = np.arange(m)
     weight = np.ones((m, 3))
     sample_id = np.asarray(sample_id, dtype=np.uint64)
-    # Per segment (ray, weight, position, normal, wo, material, sample_id) of its diffuse hits; an
-    # empty first entry gives the columns their dtypes when no ray hits anything.
-    found = [(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
-              np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64))]
+    # Each DiffuseHits column's parts, one per segment; the empty first part gives the column its
+    # dtype when no ray hits anything.
+    found = {name: [np.zeros((0, *shape), dtype)] for name, (shape, dtype) in _HIT_COLUMNS.items()}
     first_t = np.full(m, np.inf)
     segments = 0
     for depth in range(max_segments):
@@ -79,23 +84,21 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
         segments += n
         if depth == 0:
             first_t = np.where(h.hit, h.t, np.inf)
-        hit_ray, hit_weight, hit_position, hit_normal, hit_wo = (np.empty(n, np.int64), np.empty((n, 3)),
-                                                                 np.empty((n, 3)), np.empty((n, 3)),
-                                                                 np.empty((n, 3)))
-        hit_material, hit_id = np.empty(n, np.int32), np.empty(n, np.uint64)
+        hit = {name: np.empty((n, *shape), dtype) for name, (shape, dtype) in _HIT_COLUMNS.items()}
         next_ray, next_weight, next_id = np.empty(n, np.int64), np.empty((n, 3)), np.empty(n, np.uint64)
         next_origin, next_direction = np.empty((n, 3)), np.empty((n, 3))
         n_hits, n_next = _segment(h.hit, h.shape, h.position, h.ng, h.material, direction, ray, weight, sample_id,
                                   *tables, add_emission, emitted, np.uint64(key), fresnel_dim + depth,
                                   depth == max_segments - 1, float(scene.eps),
-                                  hit_ray, hit_weight, hit_position, hit_normal, hit_wo, hit_material, hit_id,
+                                  hit["ray"], hit["weight"], hit["position"], hit["normal"], hit["wo"],
+                                  hit["material"], hit["sample_id"],
                                   next_ray, next_weight, next_id, next_origin, next_direction)
-        found.append((hit_ray[:n_hits], hit_weight[:n_hits], hit_position[:n_hits], hit_normal[:n_hits],
-                      hit_wo[:n_hits], hit_material[:n_hits], hit_id[:n_hits]))
+        for name, column in hit.items():
+            found[name].append(column[:n_hits])
         ray, weight, sample_id = next_ray[:n_next], next_weight[:n_next], next_id[:n_next]
         origin, direction = next_origin[:n_next], next_direction[:n_next]
-    columns = [np.concatenate(column) for column in zip(*found)]
-    return DiffuseHits(*columns, first_t=first_t, segments=segments)
+    return DiffuseHits(**{name: np.concatenate(parts) for name, parts in found.items()},
+                       first_t=first_t, segments=segments)
 
 
 @jit
