@@ -12,7 +12,7 @@ import numpy as np
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp
 from lightnet.lighting.photons.tracing import CAUSTIC, DIM_BOUNCE0, DIMS_PER_BOUNCE, emit, empty_result
-from lightnet.render.pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
+from lightnet.render.camera_kernels import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
 from lightnet.sampling.rng import uniforms
 from lightnet.sampling.warp import dot, to_world
 from lightnet.scene.materials import DIELECTRIC, DIFFUSE

@@ -1,5 +1,9 @@
-"""Jitted primary rays of a tile, with stratified pixel samples (the dimensions of pixel_samples;
-tests/oracles.py ``pixel_offsets`` is the numpy reference).
+"""Jitted primary rays of a tile, with stratified pixel samples keyed by (seed, pixel, sample).
+
+spp samples fill a gx x gy grid of strata (gx = ceil(sqrt(spp))), jittered inside each stratum;
+when spp is not gx*gy a per-pixel random toroidal shift (Cranley-Patterson) keeps every sample
+uniform over the pixel, so the estimate stays unbiased for any spp. tests/oracles.py
+``pixel_offsets`` is the numpy reference ``camera_rays`` is tested against.
 
 The renderer's numpy glue was about 28 % of a gi.yaml render (measured); this kernel and the
 segment kernel of lighting/chains.py fuse it.
@@ -11,7 +15,10 @@ import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
 from ..scene.camera import film_direction
-from .pixel_samples import DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y
+
+# Dimensions of a camera sample's random stream (the renderer's Fresnel choices start past them);
+# the shift is drawn from the pixel's stream, the jitter from the sample's.
+DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y = 0, 1, 2, 3
 
 
 @jit

@@ -118,7 +118,7 @@ class RecordIndex:
     """All records of a cache plus a spatial index over them (a linear octree per threshold).
 
     ``interpolate`` is Ward's weighted average with both gradient corrections, vectorized over a
-    bundle in one jitted pass (irradiance_octree). Thresholds other than ``a`` (the relaxed
+    bundle in one jitted pass (octree.py). Thresholds other than ``a`` (the relaxed
     fallback) get their own octree, built on first use; building is a pure function of the
     records, so concurrent first uses build identical tables.
     """

@@ -1,6 +1,6 @@
 """Jitted per-bounce step of photon tracing: store, scatter, roulette and offset in one pass.
 
-``photon_tracing.trace_photons`` spent 85 % of its time in the numpy glue between ``intersect``
+``tracing.trace_photons`` spent 85 % of its time in the numpy glue between ``intersect``
 calls (measured on the Cornell box's global map); this kernel does what that glue did, row by
 row, drawing the same random numbers (``uniform(key, photon index, dim)``) for the same decisions.
 """

@@ -290,7 +290,7 @@ def _nearest_agreeing(pos, normal, value, lo, hi, dim, split, p, n, k, max_radiu
         best, best_d = -1, np.inf
         for j in range(c):
             i = hidx[j]
-            # float32 products, as the numpy version's einsum over float32 normals
+            # float32 products, as the numpy reference in tests/test_photon_knn.py computes them
             dot = (np.float32(normal[i, 0]) * np.float32(n[row, 0]) + np.float32(normal[i, 1]) * np.float32(n[row, 1])
                    + np.float32(normal[i, 2]) * np.float32(n[row, 2]))
             # Nearest first; among equal distances the lower tree index, so the answer is unique.

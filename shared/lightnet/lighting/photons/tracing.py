@@ -44,18 +44,19 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
     p_all = p_area + p_point
     if m == 0 or p_all <= 0:
         return o, d, power
-    u = uniforms(key, index, DIM_SELECT, 5)
+    u = uniforms(key, index, 0, DIM_BOUNCE0)   # column k is dimension k
     frac_area = p_area / p_all
-    is_area = u[:, 0] < frac_area
+    is_area = u[:, DIM_SELECT] < frac_area
     if is_area.any():
         i = np.nonzero(is_area)[0]
         # Rescaling the selector keeps one random number for the whole light choice.
-        u_sel = np.minimum(u[i, 0] / frac_area, np.nextafter(1.0, 0.0))
-        pos, nrm, rad, pdf_area = area_lights.sample(u_sel, u[i, 1], u[i, 2])
-        di = to_world(cosine_hemisphere(u[i, 3], u[i, 4]), nrm)
+        u_sel = np.minimum(u[i, DIM_SELECT] / frac_area, np.nextafter(1.0, 0.0))
+        pos, nrm, rad, pdf_area = area_lights.sample(u_sel, u[i, DIM_POS1], u[i, DIM_POS2])
+        u1, u2 = u[i, DIM_DIR1], u[i, DIM_DIR2]
+        di = to_world(cosine_hemisphere(u1, u2), nrm)
         f = 1.0
         if toward is not None:
-            da, f, aimed = aim(pos, nrm, u[i, 3], u[i, 4], toward)
+            da, f, aimed = aim(pos, nrm, u1, u2, toward)
             di[aimed] = da[aimed]
         o[i] = scene.offset(pos, nrm, di)
         d[i] = di
@@ -67,12 +68,13 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
         pmf = w / w.sum()
         cdf = np.cumsum(pmf)
         cdf[-1] = 1.0
-        u_sel = (u[i, 0] - frac_area) / (1.0 - frac_area)
+        u_sel = (u[i, DIM_SELECT] - frac_area) / (1.0 - frac_area)
         k = np.minimum(np.searchsorted(cdf, u_sel, side="right"), point_lights.count - 1)
-        di = uniform_sphere(u[i, 3], u[i, 4])
+        u1, u2 = u[i, DIM_DIR1], u[i, DIM_DIR2]
+        di = uniform_sphere(u1, u2)
         f = 1.0
         if toward is not None:
-            da, f, aimed = aim(point_lights.position[k], None, u[i, 3], u[i, 4], toward)
+            da, f, aimed = aim(point_lights.position[k], None, u1, u2, toward)
             di[aimed] = da[aimed]
         d[i] = di
         o[i] = point_lights.position[k]
@@ -90,7 +92,7 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
     (``exclude_direct``: not at a path's first diffuse hit, which direct light and a caustic map
     cover) and continues by Russian roulette on the albedo. Mirrors and glass scatter as
     ``bsdf_kernels.specular_direction`` (glass: reflect or refract by Fresnel roulette). Each
-    bounce's work after ``intersect`` is the jitted ``photon_kernels.photon_bounce``; a numpy
+    bounce's work after ``intersect`` is the jitted ``kernels.photon_bounce``; a numpy
     version of the same rules (tests/oracles.py) gives bit-identical maps on the test scenes.
 
     Returns ``position`` (m,3) float32, ``direction`` (m,3) float32 (the photon's travel direction,
