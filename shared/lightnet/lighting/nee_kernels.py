@@ -8,15 +8,12 @@ from __future__ import annotations
 
 import math
 
-from ..sampling.jit import jit, jit_inline, stream_base, uniform_at
+from ..sampling.jit import jit, jit_inline, sphere_dir, stream_base, uniform_at
 
 
 @jit_inline
 def _sphere_point(k, u1, u2, s_c, s_r):
-    z = 1.0 - 2.0 * u1
-    r = math.sqrt(max(0.0, 1.0 - z * z))
-    phi = 2.0 * math.pi * u2
-    nx, ny, nz = r * math.cos(phi), r * math.sin(phi), z
+    nx, ny, nz = sphere_dir(u1, u2)
     return s_c[k, 0] + nx * s_r[k], s_c[k, 1] + ny * s_r[k], s_c[k, 2] + nz * s_r[k], nx, ny, nz
 
 

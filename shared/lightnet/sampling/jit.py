@@ -74,6 +74,15 @@ def cosine_local(u1, u2):
 
 
 @jit_inline
+def sphere_dir(u1, u2):
+    """A direction (x, y, z) uniform over the unit sphere."""
+    z = 1.0 - 2.0 * u1
+    r = math.sqrt(max(0.0, 1.0 - z * z))
+    phi = 2.0 * math.pi * u2
+    return r * math.cos(phi), r * math.sin(phi), z
+
+
+@jit_inline
 def cosine_dir(u1, u2, nx, ny, nz):
     lx, ly, lz = cosine_local(u1, u2)
     return frame_to_world(lx, ly, lz, nx, ny, nz)

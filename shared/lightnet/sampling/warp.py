@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import cosine_local, frame_to_world, jit, tangents
+from .jit import cosine_local, frame_to_world, jit, sphere_dir, tangents
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -29,6 +29,12 @@ def _cosine_local(u1, u2, out):
         out[i, 0], out[i, 1], out[i, 2] = cosine_local(u1[i], u2[i])
 
 
+@jit
+def _sphere_dir(u1, u2, out):
+    for i in range(u1.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = sphere_dir(u1[i], u2[i])
+
+
 def frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two tangents completing unit normals n (m, 3) to orthonormal frames (``jit.tangents``)."""
     n = np.ascontiguousarray(n, dtype=np.float64)
@@ -46,11 +52,11 @@ def to_world(local: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 
 def uniform_sphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
-    """Unit directions (m, 3) uniform over the sphere."""
-    z = 1 - 2 * u1
-    r = np.sqrt(np.maximum(0.0, 1 - z * z))
-    phi = 2 * np.pi * u2
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    """Unit directions (m, 3) uniform over the sphere (``jit.sphere_dir``)."""
+    u1 = np.ascontiguousarray(u1, dtype=np.float64)
+    out = np.empty((len(u1), 3))
+    _sphere_dir(u1, np.ascontiguousarray(u2, dtype=np.float64), out)
+    return out
 
 
 def cosine_hemisphere(u1: np.ndarray, u2: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ def arrives_front(gx, gy, gz, dx, dy, dz):
 @jit_inline
 def leave_surface(px, py, pz, gx, gy, gz, dx, dy, dz, eps):
     """A new ray's origin: p pushed ``eps`` along the normal g to the side the direction d leaves
-    to (as Scene.offset)."""
+    to (Scene.offset runs it over arrays)."""
     e = eps if gx * dx + gy * dy + gz * dz >= 0.0 else -eps
     return px + gx * e, py + gy * e, pz + gz * e
 

@@ -11,6 +11,8 @@ import numpy as np
 from ..documents import cut
 from ..errors import ValidationError
 from ..geometry import RayTracer
+from ..sampling.jit import jit
+from .bsdf_kernels import leave_surface
 from .camera import Camera
 from .description import SceneDesc, load_scene_file
 from .lights import AreaLights, PointLights
@@ -84,10 +86,18 @@ class Scene:
                                         np.array([p.intensity for p in pl]).reshape(-1, 3))
 
     def offset(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """Ray origin pushed off the surface to the side the new direction leaves to."""
-        side = np.sign(np.einsum("ij,ij->i", ng, d))
-        side[side == 0] = 1.0
-        return p + ng * (side * self.eps)[:, None]
+        """Ray origins p (m, 3) pushed off the surface to the side the new directions d leave to
+        (``bsdf_kernels.leave_surface``, as the jitted kernels do it)."""
+        out = np.empty((len(p), 3))
+        _leave_surfaces(*(np.ascontiguousarray(a, dtype=np.float64) for a in (p, ng, d)), self.eps, out)
+        return out
+
+
+@jit
+def _leave_surfaces(p, ng, d, eps, out):
+    for i in range(p.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = leave_surface(p[i, 0], p[i, 1], p[i, 2], ng[i, 0], ng[i, 1], ng[i, 2],
+                                                        d[i, 0], d[i, 1], d[i, 2], eps)
 
 
 def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str]) -> tuple[SceneDesc, dict]:
