@@ -8,41 +8,8 @@ from __future__ import annotations
 
 import math
 
-from ..sampling.jit import jit, jit_inline, sphere_dir, stream_base, uniform_at
-
-
-@jit_inline
-def _sphere_point(k, u1, u2, s_c, s_r):
-    nx, ny, nz = sphere_dir(u1, u2)
-    return s_c[k, 0] + nx * s_r[k], s_c[k, 1] + ny * s_r[k], s_c[k, 2] + nz * s_r[k], nx, ny, nz
-
-
-@jit_inline
-def sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r):
-    """One point on the emitters: index, position, unit normal and pdf per unit area (selection included).
-
-    The sphere case lives in its own function: written inline, it made numba's code for the common
-    triangle case 20x slower (measured: 100 ns against 5 ns per call).
-    """
-    # Binary search by hand (numba's np.searchsorted is slow per scalar call).
-    lo, hi = 0, len(cdf) - 1
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if cdf[mid] <= u0:
-            lo = mid + 1
-        else:
-            hi = mid
-    k = lo
-    if k >= n_tri:
-        px, py, pz, nx, ny, nz = _sphere_point(k - n_tri, u1, u2, s_c, s_r)
-        return k, px, py, pz, nx, ny, nz, pmf[k] / area[k]
-    su = math.sqrt(u1)
-    b1 = u2 * su
-    b2 = 1.0 - (1.0 - su) - b1
-    px = t_p0[k, 0] + t_e1[k, 0] * b1 + t_e2[k, 0] * b2
-    py = t_p0[k, 1] + t_e1[k, 1] * b1 + t_e2[k, 1] * b2
-    pz = t_p0[k, 2] + t_e1[k, 2] * b1 + t_e2[k, 2] * b2
-    return k, px, py, pz, t_n[k, 0], t_n[k, 1], t_n[k, 2], pmf[k] / area[k]
+from ..sampling.jit import jit, jit_inline, stream_base, uniform_at
+from ..scene.lights import sample_emitter
 
 
 @jit_inline
