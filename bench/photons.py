@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from lightnet.lighting.bundle import RequestBundle
+from lightnet.lighting.chains import follow_specular
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.photons.photonmap import PhotonMapOp
 from lightnet.network import build_network, load_manifest
 from lightnet.network.manifest import Manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene
-from lightnet.scene.materials import DIFFUSE
 
 REPO = Path(__file__).resolve().parents[1]
 SCENE = REPO / "examples" / "caustics" / "scene.yaml"
@@ -46,17 +46,12 @@ def make_op(scene, **params) -> PhotonMapOp:
 
 
 def camera_requests(scene, n: int) -> RequestBundle:
-    """Diffuse primary hits of n random camera rays: a realistic request bundle."""
+    """Diffuse primary hits of n random camera rays (the renderer's first segment, without the
+    mirrors and glass behind it): a realistic request bundle."""
     cam = scene.camera
     rng = np.random.default_rng(1)
     o, d = cam.generate_rays(rng.uniform(0, cam.width, n), rng.uniform(0, cam.height, n))
-    h = scene.tracer.intersect(o, d)
-    hm = np.maximum(h.material, 0)
-    ok = h.hit & (scene.materials.kind[hm] == DIFFUSE)
-    i = np.nonzero(ok)[0]
-    wo = -d[i]
-    nrm = np.where((np.einsum("ij,ij->i", h.ng[i], wo) > 0)[:, None], h.ng[i], -h.ng[i])
-    return RequestBundle(h.position[i], nrm, wo, h.material[i], i.astype(np.uint64))
+    return follow_specular(scene, np.uint64(0), o, d, np.arange(n, dtype=np.uint64), 0, max_segments=1).bundle()
 
 
 def bench_tracing(scene, photons: int, threads: int) -> None:
