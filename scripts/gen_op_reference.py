@@ -57,12 +57,12 @@ def builtin_ops() -> list[str]:
 def regenerate(text: str) -> tuple[str, list[str]]:
     """``text`` with every table rewritten from the code, and the problems: ops whose table
     differed or is missing, tables naming no registered op."""
-    problems, seen = [], []
+    problems, seen, shipped = [], [], builtin_ops()
 
     def fill(m: re.Match) -> str:
         op = m.group(2)
         seen.append(op)
-        if op not in builtin_ops():
+        if op not in shipped:
             problems.append(f"{op}: a table for an op that is not registered")
             return m.group(0)
         new = table(op)
@@ -70,7 +70,7 @@ def regenerate(text: str) -> tuple[str, list[str]]:
             problems.append(f"{op}: the table differs from {get_op(op).__name__}.PARAMS")
         return m.group(1) + new + m.group(4)
     out = SECTION.sub(fill, text)
-    problems += [f"{op}: no table (add <!-- params: {op} --> <!-- /params -->)" for op in builtin_ops() if op not in seen]
+    problems += [f"{op}: no table (add <!-- params: {op} --> <!-- /params -->)" for op in shipped if op not in seen]
     return out, problems
 
 

@@ -43,13 +43,17 @@ def test_bad_param_type_and_range():
     assert p == ["nodes.a.params.samples: must be >= 1 and <= 4096, got 0"]
 
 
-def test_defaults_filled_once_and_null_means_default(cornell_scene):
+def test_defaults_filled_once_and_null_only_for_optional_params(cornell_scene):
     m = parse_manifest({"output": "a", "nodes": {"a": {"op": "photonmap", "params": {"k": 50, "cone_k": 2}}}})
     p = m.nodes["a"].params
     assert p["k"] == 50 and p["map"] == "global" and p["photons"] == 200_000
     assert isinstance(p["cone_k"], float)      # an int written for a float param is a float
-    m = parse_manifest({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": None}}}})
-    assert m.nodes["a"].params == {"samples": 1}
+    p = problems({"output": "a", "nodes": {"a": {"op": "direct", "params": {"samples": None}}}})
+    assert p == ["nodes.a.params.samples: expected int, got NoneType None"]
+    m = parse_manifest({"output": "c", "nodes": {"a": {"op": "direct"}, "b": {"op": "direct"},
+                                                  "c": {"op": "combine", "inputs": ["a", "b"],
+                                                        "params": {"weights": None}}}})
+    assert m.nodes["c"].params == {"weights": None}     # its default: every weight 1
     # An op built directly, without a manifest, gets the same defaults and the same checks.
     ctx = NodeContext("a")
     assert get_op("pathtrace")(cornell_scene, {"rr_depth": 3}, [], ctx).params == {

@@ -106,16 +106,16 @@ class LightOp(ABC):
 
     @classmethod
     def resolve_params(cls, given: dict) -> tuple[dict[str, Any], list[tuple[Any, str]]]:
-        """Every declared param, given or (when absent or None) its default, int made float where
-        the type is float; and (name, problem) for each given name that is unknown or whose value
-        fails its param's check."""
+        """Every declared param, given or (when absent) its default, int made float where the type
+        is float; and (name, problem) for each given name that is unknown or whose value fails its
+        param's check. None is a value only for a param whose default is None (an optional one)."""
         full = {name: decl.default for name, decl in cls.PARAMS.items()}
         problems = []
         for name, v in given.items():
             decl = cls.PARAMS.get(name) if isinstance(name, str) else None
             err = (f"unknown param for op {getattr(cls, 'OP_NAME', cls.__name__)!r} "
                    f"(known: {', '.join(sorted(cls.PARAMS)) or 'none'})" if decl is None else
-                   None if v is None else decl.problem(v))
+                   None if v is None and decl.default is None else decl.problem(v))
             if err:
                 problems.append((name, err))
             elif v is not None:

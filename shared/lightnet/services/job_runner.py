@@ -128,7 +128,7 @@ class JobRunner:
         """Delete the image folders of jobs whose record is gone (expired, or Redis flushed), and the
         local copies of scenes no longer in the scene store, so the data volume does not fill up; a
         folder younger than ``min_age_s`` stays (another coordinator may be writing or reading it)."""
-        gone = self._collect(self.data_dir / "jobs", min_age_s, lambda name: self.store.raw(name) is not None)
+        gone = self._collect(self.data_dir / "jobs", min_age_s, lambda name: bool(self.r.exists(keys.JobKeys(name).record)))
         gone += self._collect(self.data_dir / "scenes", min_age_s,
                               lambda name: bool(self.r.exists(keys.scene(name))))
         return gone

@@ -117,9 +117,11 @@ def stored_files(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]]:
     try:
         doc = msgpack.unpackb(raw, raw=False, max_bin_len=MAX_SCENE_BYTES, max_map_len=10000)
         main, files = doc["main"], doc["files"]
-        assert isinstance(main, str) and isinstance(files, dict) and main in files
+        well_formed = isinstance(main, str) and isinstance(files, dict) and main in files
     except Exception:
-        raise ClusterError(f"scene {d[:12]}: stored record is malformed") from None
+        well_formed = False
+    if not well_formed:
+        raise ClusterError(f"scene {d[:12]}: stored record is malformed")
     return main, files
 
 
