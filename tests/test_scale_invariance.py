@@ -111,7 +111,10 @@ def test_irradiance_cache_spacings_take_both_forms(scenes):
     assert d.min_spacing == pytest.approx(0.005 * sc.extent) and d.max_spacing == pytest.approx(0.15 * sc.extent)
     w = op(min_spacing={"world": 1.0}, max_spacing=30.0)
     assert (w.min_spacing, w.max_spacing) == (1.0, 30.0)
-    assert op(min_spacing=None).min_spacing == d.min_spacing      # None: the default fraction
+    # One rule for ops built directly and from manifests: leave a param out for its default; None
+    # is a value only where the default is none, so here it is refused, naming the param.
+    with pytest.raises(ValueError, match=r"min_spacing: expected float or dict, got NoneType None"):
+        op(min_spacing=None)
     with pytest.raises(ValueError, match="min_spacing"):
         op(min_spacing={"scene": 0.2}, max_spacing={"scene": 0.1})
 
