@@ -39,19 +39,40 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
     ref = embedded(sp, m, st)
     killed = []
     r = redis_server.client()
+    frame_over = threading.Event()
+
+    def kill_while_holding_work():
+        # The survivor is frozen first, so the victim is the only worker left awake and the frame
+        # cannot go on until it takes work: holding pending entries is then a matter of when, not
+        # whether. The victim is frozen before each look, so it cannot ack what it holds between the
+        # look and the kill; killed with nothing pending it would lose nothing by construction, and
+        # the frame could end before anyone needed to take its stream over.
+        os.kill(procs[1].pid, signal.SIGSTOP)
+        try:
+            while not frame_over.is_set():
+                os.kill(procs[0].pid, signal.SIGSTOP)
+                if _pending_of(r, procs[0].name):
+                    procs[0].kill()      # SIGKILL: no cleanup, its bundles stay pending
+                    killed.append(True)
+                    return
+                os.kill(procs[0].pid, signal.SIGCONT)
+                frame_over.wait(0.002)
+        finally:
+            os.kill(procs[1].pid, signal.SIGCONT)
+
+    killer = threading.Thread(target=kill_while_holding_work, daemon=True)
+    start_once = threading.Lock()
 
     def progress(res, done, total):
-        # Kill it only while it holds work: frozen first, so it cannot ack what it holds between the
-        # look and the kill. A worker killed with nothing pending loses nothing by construction, and
-        # the frame could end before anyone needs to take its stream over.
-        if done >= total // 4 and not killed:
-            os.kill(procs[0].pid, signal.SIGSTOP)
-            if _pending_of(r, procs[0].name):
-                procs[0].kill()      # SIGKILL: no cleanup, its bundles stay pending
-                killed.append(done)
-            else:
-                os.kill(procs[0].pid, signal.SIGCONT)
-    res, coord = cluster(redis_server.url, sp, m, st, progress=progress)
+        with start_once:
+            if done >= total // 4 and killer.ident is None:
+                killer.start()
+    try:
+        res, coord = cluster(redis_server.url, sp, m, st, progress=progress)
+    finally:
+        frame_over.set()
+        if killer.ident is not None:
+            killer.join(10)
     assert killed and procs[0].wait(5) == -9
     differ = int((res.image != ref).any(axis=2).sum())
     assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
