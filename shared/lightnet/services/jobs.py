@@ -257,10 +257,8 @@ class JobStore:
     def hand_back(self, jid: str, owner: str) -> bool:
         """Shutting down: put a job ``owner`` drives back in the queue at its old place, so another
         coordinator (or this one, restarted) resumes it at once, redoing only its unfinished tiles.
-        A plain release would drop it from the running set, where ``recover`` looks for it."""
-        lease = JobKeys(jid).lease
-        if self.r.get(lease) == owner.encode():
-            self.r.delete(lease)
+        Not while another coordinator holds its lease (ours expired and it took the job over)."""
+        self.release(jid, owner)
         return self._requeue(jid, "its coordinator shut down; queued again")
 
     def recover(self) -> list[str]:

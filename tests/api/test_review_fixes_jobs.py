@@ -1,0 +1,64 @@
+"""JobStore.hand_back in its three cases: the shutting-down coordinator still holds the job's lease,
+its lease expired, or another coordinator took the job over (the lease is that one's)."""
+
+from __future__ import annotations
+
+from lightnet.distribution.keys import JOBS_QUEUE, JOBS_RUNNING, JobKeys
+from lightnet.services.jobs import JobSpec, JobStore
+from lightnet.services.limits import Limits
+
+from .apihelpers import preset
+
+
+def _rendering_job(store: JobStore, owner: str) -> str:
+    while store.claim("drain", 1000):  # leave no earlier test's job in the way
+        pass
+    jid = store.create(JobSpec(scene="0" * 64, network="direct", manifest=preset("direct")), Limits())
+    assert store.claim(owner, 60000) == jid
+    assert store.set_state(jid, "rendering", owner=owner) == 1
+    return jid
+
+
+def test_hand_back_while_holding_the_lease_queues_the_job_again(redis_srv):
+    r = redis_srv.client()
+    store = JobStore(r)
+    jid = _rendering_job(store, "coord-a")
+    assert store.hand_back(jid, "coord-a") is True
+    assert r.get(JobKeys(jid).lease) is None and not r.sismember(JOBS_RUNNING, jid)
+    assert r.zscore(JOBS_QUEUE, jid) is not None and store.get(jid)["state"] == "queued"
+    assert store.claim("coord-b", 60000) == jid  # another coordinator resumes it at once
+    store.cancel(jid)
+
+
+def test_hand_back_after_the_lease_expired_queues_the_job_again(redis_srv):
+    r = redis_srv.client()
+    store = JobStore(r)
+    jid = _rendering_job(store, "coord-a")
+    r.delete(JobKeys(jid).lease)  # expired while coord-a shut down
+    assert store.hand_back(jid, "coord-a") is True
+    assert r.zscore(JOBS_QUEUE, jid) is not None and store.get(jid)["state"] == "queued"
+    store.cancel(jid)
+
+
+def test_hand_back_leaves_a_job_another_coordinator_took_over_alone(redis_srv):
+    r = redis_srv.client()
+    store = JobStore(r)
+    jid = _rendering_job(store, "coord-a")
+    r.delete(JobKeys(jid).lease)                       # coord-a stalled past its lease
+    assert store.recover() == [jid]
+    assert store.claim("coord-b", 60000) == jid
+    assert store.set_state(jid, "rendering", owner="coord-b") == 1
+    assert store.hand_back(jid, "coord-a") is False    # coord-a shuts down late
+    assert r.get(JobKeys(jid).lease) == b"coord-b" and r.sismember(JOBS_RUNNING, jid)
+    assert r.zscore(JOBS_QUEUE, jid) is None and store.get(jid)["state"] == "rendering"
+    store.cancel(jid)
+
+
+def test_hand_back_of_a_finished_job_queues_nothing(redis_srv):
+    r = redis_srv.client()
+    store = JobStore(r)
+    jid = _rendering_job(store, "coord-a")
+    assert store.set_state(jid, "failed", owner="coord-a", reason="test") == 1
+    assert store.hand_back(jid, "coord-a") is False
+    assert r.get(JobKeys(jid).lease) is None and not r.sismember(JOBS_RUNNING, jid)
+    assert r.zscore(JOBS_QUEUE, jid) is None and store.get(jid)["state"] == "failed"
