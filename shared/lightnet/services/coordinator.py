@@ -164,7 +164,7 @@ class ClusterSession:
         self.phases["lighting setup"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         auto = self.coord.local_renderer is None
-        use_local = not self._renderer_services_alive() if auto else self.coord.local_renderer
+        use_local = not self._any_worker_alive("renderer") if auto else self.coord.local_renderer
         # Renderer services seen alive: wait for one as long as one stays alive (a large scene's
         # renderer setup outlasts any fixed grace, and rendering here too would set up the network
         # twice); if they all die first, render here. Chosen (local_renderer False): wait for one.
@@ -203,7 +203,7 @@ class ClusterSession:
             if time.monotonic() >= next_worker_check:
                 # With no lightop worker connected at all, waiting the full setup timeout helps nobody.
                 next_worker_check = time.monotonic() + 0.5
-                if self._lightop_workers() == 0 and time.monotonic() - start > self.options.no_worker_timeout:
+                if not self._any_worker_alive("lightop") and time.monotonic() - start > self.options.no_worker_timeout:
                     raise ClusterError(f"no lightop worker is connected to {redact(self.coord.url)} (waited "
                                        f"{self.options.no_worker_timeout:.0f}s); start `lightnet serve lightop` "
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
@@ -219,7 +219,7 @@ class ClusterSession:
                 return ready
             if while_services_alive and time.monotonic() >= next_alive_check:
                 next_alive_check = time.monotonic() + 0.5
-                if not self._renderer_services_alive():
+                if not self._any_worker_alive("renderer"):
                     return None
             self._check_ready_deadline(start, "renderer", ["a renderer"], "start `lightnet serve renderer`")
 
@@ -249,8 +249,13 @@ class ClusterSession:
         if time.monotonic() > start + timeout:
             raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: {', '.join(missing[:8])} ({hint})")
 
-    def _renderer_services_alive(self) -> bool:
-        return any(True for _ in self.r.scan_iter(match=worker_alive("renderer", "*"), count=1000))
+    def _any_worker_alive(self, kind: str) -> bool:
+        """Whether a worker of ``kind`` (lightop, renderer) is alive; yes while Redis is unreachable:
+        Redis trouble is reported by the heartbeat, not as "no workers"."""
+        try:
+            return any(True for _ in self.r.scan_iter(match=worker_alive(kind, "*"), count=1000))
+        except ConnectionErrors:
+            return True
 
     def _say(self, msg: str) -> None:
         self.report["notices"].append(msg)
@@ -270,7 +275,7 @@ class ClusterSession:
         try:
             unserved = [n for n, slots in self._node_slots.items()
                         if not self.r.exists(*(self.keys.slot(node, i) for node, i in slots))]
-            if self._watch_renderers and self.local is None and not self._renderer_services_alive():
+            if self._watch_renderers and self.local is None and not self._any_worker_alive("renderer"):
                 unserved.append(RENDERERS)
         except ConnectionErrors:
             return  # the heartbeat reports Redis trouble
@@ -310,12 +315,6 @@ class ClusterSession:
                                       f"{limit - waited:.0f}s")
                 except Exception:  # noqa: BLE001 - a broken sink must not end the frame
                     log.exception("status callback failed")
-
-    def _lightop_workers(self) -> int:
-        try:
-            return sum(1 for _ in self.r.scan_iter(match=worker_alive("lightop", "*"), count=1000))
-        except ConnectionErrors:
-            return 1  # Redis trouble is reported by the heartbeat, not as "no workers"
 
     def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None,
                      only: set[int] | None = None) -> RenderResult:
