@@ -92,6 +92,28 @@ def test_the_scene_store_applies_the_same_name_rule_to_stored_records(redis_srv,
     r.set(scene_key(d), msgpack.packb({"main": main, "files": files}, use_bin_type=True), ex=60)
     with pytest.raises(ClusterError, match="folder"):
         fetch_scene(r, d, tmp_path / "cache")
+    assert not (tmp_path / "cache").exists() or not list((tmp_path / "cache").iterdir())  # no temporary folder
+
+
+@pytest.mark.parametrize("files, problem", [
+    ({b"m.obj": TRI}, r"file name b'm.obj' escapes the scene folder or is unsafe: it is not a string \(a bytes\)"),
+    ({"m.obj": "v 0 0 0"}, r"file 'm.obj' is not bytes \(a str\)"),
+    ({"m.obj": 7}, r"file 'm.obj' is not bytes \(a int\)")])
+def test_a_stored_record_that_cannot_be_hashed_is_refused_naming_the_problem(redis_srv, tmp_path, files, problem):
+    # names and contents are checked before hashing: such a record was a TypeError from the digest
+    from lightnet.distribution.keys import scene as scene_key
+    from lightnet.errors import ClusterError
+    from lightnet.services.scene_intake import scene_info
+    from lightnet.services.scenestore import fetch_scene
+    r = redis_srv.client()
+    d = "ab" * 32
+    record = {"main": "scene.yaml", "files": {"scene.yaml": _scene("m.obj"), **files}}
+    r.set(scene_key(d), msgpack.packb(record, use_bin_type=True), ex=60)
+    cache = tmp_path / "cache"
+    with pytest.raises(ClusterError, match=problem):
+        fetch_scene(r, d, cache)
+    assert not cache.exists() or not list(cache.iterdir())  # no temporary folder left behind
+    assert scene_info(r, d) is None  # the API applies the same rule: not a stored scene
 
 
 def _chunks(data: bytes, size: int = 16384):

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import tempfile
 from pathlib import Path, PurePosixPath
 
 import msgpack
 import redis
 
+from .. import documents
 from ..distribution import keys
 from ..errors import ClusterError
 from ..scene import load_scene_file
@@ -33,7 +35,9 @@ def safe_relative_name(name: object) -> str:
     not empty, at most 255 characters, no NUL, control characters or backslashes, not absolute, no
     empty, ``.`` or ``..`` parts (``a//b`` and ``./a`` are refused, not normalised: the name is the
     key the scene's paths are matched against)."""
-    if not isinstance(name, str) or not name:
+    if not isinstance(name, str):
+        raise ValueError(f"is not a string (a {type(name).__name__})")
+    if not name:
         raise ValueError("is empty")
     if len(name) > MAX_NAME:
         raise ValueError(f"is longer than {MAX_NAME} characters")
@@ -122,6 +126,18 @@ def stored_files(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]]:
         well_formed = False
     if not well_formed:
         raise ClusterError(f"scene {d[:12]}: stored record is malformed")
+    # the upload's rules, before anything hashes or writes the files (a worker, scene_intake)
+    for name, data in files.items():
+        try:
+            safe_relative_name(name)
+        except ValueError as exc:
+            raise ClusterError(f"scene {d[:12]}: file name {documents.cut(repr(name), 80)} escapes the scene folder or "
+                               f"is unsafe: it {exc}") from None
+        if not isinstance(data, bytes):
+            raise ClusterError(f"scene {d[:12]}: file {name!r} is not bytes (a {type(data).__name__})")
+    bad = name_conflicts(list(files))
+    if bad:
+        raise ClusterError(f"scene {d[:12]}: file name {bad[0][0]!r} {bad[0][1]}")
     return main, files
 
 
@@ -138,23 +154,16 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
         raise ClusterError(f"scene {d[:12]}: content does not match its hash")
     root.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{d[:12]}-", dir=root.parent))
-    bad = name_conflicts(list(files))
-    if bad:
-        raise ClusterError(f"scene {d[:12]}: file name {bad[0][0]!r} {bad[0][1]}")
-    for name, data in files.items():
-        try:
-            safe_relative_name(name)
-        except ValueError as exc:
-            raise ClusterError(f"scene {d[:12]}: file name {name!r} escapes the scene folder or is unsafe: "
-                               f"it {exc}") from None
-        if not isinstance(data, bytes):
-            raise ClusterError(f"scene {d[:12]}: file {name!r} is not bytes")
-        out = tmp / PurePosixPath(name)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_bytes(data)
-    (tmp / _DONE).write_text(main)
     try:
+        for name, data in files.items():
+            out = tmp / PurePosixPath(name)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(data)
+        (tmp / _DONE).write_text(main)
         tmp.rename(root)
-    except OSError:  # another worker on this machine won the race; use its copy
-        pass
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)  # never a stray temporary folder in the cache
+        if not done.exists():
+            raise
+        # else another worker on this machine won the race: use its copy
     return root / done.read_text()
