@@ -57,15 +57,10 @@ def safe_relative_name(name: object) -> str:
 
 def name_conflicts(names: list[str]) -> list[tuple[str, str]]:
     """(name, why) for names that cannot all be files of one folder: a name that is another's folder
-    (``a`` beside ``a/b``) or a name given twice."""
-    out, seen = [], set()
-    for n in names:
-        if n in seen:
-            out.append((n, "is given twice"))
-        seen.add(n)
-    folders = {"/".join(n.split("/")[:i]) for n in seen for i in range(1, n.count("/") + 1)}
-    out += [(n, "is also a folder of another file") for n in sorted(seen & folders)]
-    return out
+    (``a`` beside ``a/b``)."""
+    given = set(names)
+    folders = {"/".join(n.split("/")[:i]) for n in given for i in range(1, n.count("/") + 1)}
+    return [(n, "is also a folder of another file") for n in sorted(given & folders)]
 
 
 def scene_files(scene_path: Path) -> dict[str, bytes]:
