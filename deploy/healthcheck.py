@@ -47,7 +47,9 @@ def main(argv: list[str]) -> int:
     url = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
     pattern = worker_alive(kind, f"{kind}-{socket.gethostname()}-*")
     try:  # the services' own connect: password from the URL, LIGHTNET_REDIS_PASSWORD(_FILE); TLS
-        r = connect(url, socket_timeout=3)
+        # no retries: a Redis that accepts but never answers must fail within the probe's 5 s
+        # timeout (a killed probe counts as a failure, even for --redis-down-ok)
+        r = connect(url, socket_timeout=3, retries=0)
         found = next(iter(r.scan_iter(match=pattern, count=1000)), None)
     except (redis.AuthenticationError, redis.ResponseError, ClusterError) as exc:
         # a wrong or missing password is no outage to ride out (AuthenticationError is a

@@ -71,15 +71,21 @@ def password_from_env() -> str | None:
     return None
 
 
-def connect(url: str, socket_timeout: float = 15.0) -> redis.Redis:
-    """A client for ``redis://host:port/db``; thread-safe (a pool), bytes in and out."""
+def connect(url: str, socket_timeout: float = 15.0, retries: int = 4) -> redis.Redis:
+    """A client for ``redis://host:port/db``; thread-safe (a pool), bytes in and out.
+
+    A command that meets a connection error or timeout is retried ``retries`` times with backoff.
+    redis-py applies the same retries again to the health-check PING inside each attempt, so one
+    command against a Redis that accepts but never answers can take about
+    ``(retries + 1) ** 2 * socket_timeout``: a caller with a deadline of its own (a probe) passes 0.
+    """
     if not url.startswith(("redis://", "rediss://", "unix://")):
         raise ClusterError(f"cluster URL must start with redis://, rediss:// or unix://, got {redact(url)!r}")
     # A password in the URL wins (redis-py lets URL options override keywords).
     return redis.Redis.from_url(
         url, password=password_from_env(), decode_responses=False, socket_timeout=socket_timeout, socket_connect_timeout=3.0,
         socket_read_size=1 << 20,  # bundles are hundreds of kB: fewer, larger reads
-        retry=Retry(ExponentialBackoff(cap=0.5, base=0.02), 4),
+        retry=Retry(ExponentialBackoff(cap=0.5, base=0.02), retries),
         retry_on_error=[redis.ConnectionError, redis.TimeoutError], health_check_interval=30,
         command_packer=_PACKER)
 
