@@ -265,25 +265,17 @@ class ClusterSession:
         except Exception:  # noqa: BLE001 - a broken sink must not end the frame
             log.exception("notice callback failed")
 
-    def _watch_workers(self, force: bool = False) -> None:
+    def _watch_workers(self) -> None:
         """Say so when no live worker holds any replica of a cluster node, and give up after
         ``no_worker_timeout`` unless one returns (a spare, a restarted worker)."""
         now = time.monotonic()
-        if now < self._next_watch and not force:
+        if now < self._next_watch:
             return
         self._next_watch = now + 0.5
-        try:
-            unserved = [n for n, slots in self._node_slots.items()
-                        if not self.r.exists(*(self.keys.slot(node, i) for node, i in slots))]
-            if self._watch_renderers and self.local is None and not self._any_worker_alive("renderer"):
-                unserved.append(RENDERERS)
-        except ConnectionErrors:
+        unserved = self._unserved()
+        if unserved is None:
             return  # the heartbeat reports Redis trouble
-        for n in list(self._unserved_since):
-            if n not in unserved:
-                del self._unserved_since[n]
-                if self._noticed.pop(n, None) is not None:
-                    self._say(f"a worker serves {_what(n)} again; going on")
+        self._served_again(unserved)
         limit = self.options.no_worker_timeout
         for n in unserved:
             since = self._unserved_since.setdefault(n, now)
@@ -315,6 +307,26 @@ class ClusterSession:
                                       f"{limit - waited:.0f}s")
                 except Exception:  # noqa: BLE001 - a broken sink must not end the frame
                     log.exception("status callback failed")
+
+    def _unserved(self) -> list[str] | None:
+        """The cluster nodes no live worker serves now (and RENDERERS, while renderer services
+        render the frame and none is alive); None while Redis is unreachable."""
+        try:
+            unserved = [n for n, slots in self._node_slots.items()
+                        if not self.r.exists(*(self.keys.slot(node, i) for node, i in slots))]
+        except ConnectionErrors:
+            return None
+        if self._watch_renderers and self.local is None and not self._any_worker_alive("renderer"):
+            unserved.append(RENDERERS)
+        return unserved
+
+    def _served_again(self, unserved: list[str]) -> None:
+        """Forget the nodes that were unserved and are not any more; say so for those noticed."""
+        for n in list(self._unserved_since):
+            if n not in unserved:
+                del self._unserved_since[n]
+                if self._noticed.pop(n, None) is not None:
+                    self._say(f"a worker serves {_what(n)} again; going on")
 
     def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None,
                      only: set[int] | None = None) -> RenderResult:
@@ -376,10 +388,11 @@ class ClusterSession:
                 raise ClusterError(f"no tile finished for {options.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
         if self._noticed:
             # A returning worker can finish the frame between two throttled checks; the report
-            # should still say that the node it left unserved came back. The frame is whole, so a
-            # node that is still unserved no longer abandons it.
-            with suppress(ClusterError):
-                self._watch_workers(force=True)
+            # should still say that the node it left unserved came back. The frame is whole:
+            # nothing else of the watch (a deadline, a local renderer) applies to it any more.
+            unserved = self._unserved()
+            if unserved is not None:
+                self._served_again(unserved)
         secs = time.monotonic() - t0
         return RenderResult(image, aovs, secs, cam.width * cam.height * settings.spp, rays, requests)
 
