@@ -128,5 +128,5 @@ class ClusterSampler:
                               "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2)})
             sessions.append({"session": sid, "network": rec.network, "job": jobs.get(sid), "nodes": nodes})
         self._prev = {k: v for k, v in self._prev.items() if k in seen}
-        self._warned &= {sid for sid, _ in seen} | {s["session"] for s in sessions}
+        self._warned &= {s["session"] for s in sessions}
         return {"workers": self.workers(), "sessions": sessions}
