@@ -252,7 +252,10 @@ class JobRunner:
             if self._stop.is_set() and not a.cancelled:
                 st.hand_back(jid, me)  # shutting down: queued again, another coordinator resumes it
                 return
-            if a.cancelled or a.lost or st.raw(jid) is None or st.raw(jid)["state"] == "cancelled":
+            if a.cancelled or a.lost:
+                return
+            now = st.raw(jid)
+            if now is None or now["state"] == "cancelled":
                 return
             self._fail(a, str(exc))
             return
