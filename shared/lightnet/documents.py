@@ -43,14 +43,28 @@ def read_document(path: str | Path, what: str = "scene") -> Any:
     ``what`` names the document in messages ("scene", "manifest"). Raises ValidationError.
     """
     path = Path(path)
-    text = read_text(path, what)
-    if path.suffix.lower() == ".json":
-        return parse_json(text, str(path))
-    return parse_yaml(text, str(path))
+    return parse_document(_read_bytes(path, what), str(path), what, is_json(path.name))
+
+
+def is_json(name: str) -> bool:
+    """Whether a document named ``name`` is read as JSON (a ``.json`` suffix, any case), else YAML."""
+    return Path(name).suffix.lower() == ".json"
+
+
+def parse_document(data: bytes, source: str, what: str = "scene", as_json: bool = False) -> Any:
+    """A document's bytes (a file's, an upload's) as plain Python values: UTF-8 (``decode``), then
+    JSON if ``as_json`` else YAML, within the limits. ``source`` names it in messages."""
+    text = decode(data, source, what)
+    return parse_json(text, source) if as_json else parse_yaml(text, source)
 
 
 def read_text(path: Path, what: str = "scene") -> str:
     """The file as text: a regular file, at most LIGHTNET_MAX_DOCUMENT_BYTES, UTF-8."""
+    return decode(_read_bytes(path, what), str(path), what)
+
+
+def _read_bytes(path: Path, what: str) -> bytes:
+    """The file's bytes: a regular file, at most LIGHTNET_MAX_DOCUMENT_BYTES."""
     source = str(path)
     cap = limits.limit(limits.DOCUMENT_BYTES)
     try:
@@ -65,7 +79,7 @@ def read_text(path: Path, what: str = "scene") -> str:
         size = max(st.st_size, len(data))
         raise ValidationError([f"{what} file is {limits.format_bytes(size)}, above the "
                                f"{limits.format_bytes(cap)} limit (LIGHTNET_MAX_DOCUMENT_BYTES)"], source)
-    return decode(data, source, what)
+    return data
 
 
 def decode(data: bytes, source: str, what: str = "scene") -> str:

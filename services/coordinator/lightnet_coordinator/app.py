@@ -148,9 +148,7 @@ def _network(name: str, m: Manifest) -> dict:
 
 
 def _manifest_from_body(body: bytes, is_json: bool):
-    text = documents.decode(body, "manifest", "manifest")
-    doc = documents.parse_json(text, "manifest") if is_json else documents.parse_yaml(text, "manifest")
-    return parse_manifest(doc, "manifest")
+    return parse_manifest(documents.parse_document(body, "manifest", "manifest", is_json), "manifest")
 
 
 def create_app(settings: AppSettings | None = None) -> FastAPI:

@@ -56,10 +56,9 @@ def _private(text: str, root: Path) -> str:
 
 
 def _parse(main: str, text: bytes):
-    """The uploaded scene document, read with the same limits as a scene file (aliases, depth,
-    duplicate keys, UTF-8): network input never reaches a plain YAML loader."""
-    s = documents.decode(text, "scene", "scene")
-    return documents.parse_json(s, "scene") if main.endswith(".json") else documents.parse_yaml(s, "scene")
+    """The uploaded scene document, read as the scene file is (aliases, depth, duplicate keys,
+    UTF-8; JSON by the same suffix rule): network input never reaches a plain YAML loader."""
+    return documents.parse_document(text, "scene", "scene", documents.is_json(main))
 
 
 def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
