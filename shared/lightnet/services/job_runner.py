@@ -300,20 +300,32 @@ class JobRunner:
                 raw = self.r.hgetall(keys.SessionKeys(sid).stats)
             except redis.RedisError:
                 return out
-            fresh = {k.decode() for k, v in raw.items() if _stat(v, "at") >= t_end}
+            entries = {k.decode(): _stat_entry(v) for k, v in raw.items()}
+            fresh = {k for k, (at, _) in entries.items() if at >= t_end}
             if slots <= fresh or time.monotonic() > deadline:
                 break
             time.sleep(0.02)
-        for k, v in raw.items():
-            node = k.decode().rsplit(":", 1)[0]
-            out[node] = out.get(node, 0) + int(_stat(v, "requests"))
+        for k, (_, served) in entries.items():
+            node = k.rsplit(":", 1)[0]
+            out[node] = out.get(node, 0) + served
         return out
 
 
-def _stat(v: bytes, key: str) -> float:
-    """A number in a worker's stats entry; 0 where it is missing or malformed (workers write them)."""
+def _stat_entry(v: bytes) -> tuple[float, int]:
+    """A worker's stats entry as (when it was written, requests served); 0 for a number that is
+    missing or malformed (workers write them)."""
     try:
-        x = float(json.loads(v)[key])
-    except (ValueError, KeyError, TypeError):
+        doc = json.loads(v)
+    except (ValueError, TypeError):
+        return 0.0, 0
+    if not isinstance(doc, dict):
+        return 0.0, 0
+    return _number(doc.get("at")), int(_number(doc.get("requests")))
+
+
+def _number(x) -> float:
+    try:
+        x = float(x)
+    except (ValueError, TypeError, OverflowError):
         return 0.0
     return x if math.isfinite(x) else 0.0
