@@ -93,14 +93,18 @@ class State:
         self._loaded: dict[str, Scene] = {}
 
     def loaded_scene(self, scene_id: str) -> Scene:
-        """Stored scene ``scene_id`` compiled (for the memory estimate at submit time); the last few are
-        kept, a scene id naming its content."""
+        """Stored scene ``scene_id`` compiled (for the memory estimate at submit time): the one an
+        intake kept, else compiled now and kept."""
         scene = self._loaded.get(scene_id)
         if scene is None:
             scene = load_scene(fetch_scene(self.r, scene_id, self.settings.data_dir / "scenes"))
-            # rebound, not mutated: routes run on several threads
-            self._loaded = {**dict(list(self._loaded.items())[-3:]), scene_id: scene}
+            self.keep_scene(scene_id, scene)
         return scene
+
+    def keep_scene(self, scene_id: str, scene: Scene) -> None:
+        """Keep a compiled scene (the last four), a scene id naming its content."""
+        # rebound, not mutated: routes run on several threads
+        self._loaded = {**dict(list(self._loaded.items())[-3:]), scene_id: scene}
 
     def scene_info(self, scene_id: str) -> dict | None:
         """``scene_intake.scene_info``, remembered."""
@@ -109,7 +113,8 @@ class State:
     def derive(self, scene_id: str, width: int | None, height: int | None) -> dict:
         """``scene_intake.derive``, remembered (same content in, same scene out)."""
         return self._remember(f"{scene_id}@{width}x{height}",
-                              lambda: scene_intake.derive(self.r, scene_id, self.settings.limits, width, height))
+                              lambda: scene_intake.derive(self.r, scene_id, self.settings.limits, width, height,
+                                                          self.keep_scene))
 
     def _remember(self, key: str, make) -> dict | None:
         """``make()``'s scene info, kept under ``key``: a scene id names its content, which never
@@ -253,7 +258,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     def _intake(files, main, width=None, height=None) -> dict:
         with validation_under("scene"):
-            return scene_intake.intake(st.r, files, main, settings.limits, width, height)
+            return scene_intake.intake(st.r, files, main, settings.limits, width, height, st.keep_scene)
 
     @v1.get("/scenes/{scene_id}", response_model=models.SceneInfo, tags=["scenes"],
             responses={**COMMON, 404: {**ERR, "description": "no stored scene with this id"}})

@@ -12,13 +12,14 @@ import json
 import tempfile
 from contextlib import suppress
 from pathlib import Path
+from typing import Callable
 
 import redis
 
 from .. import documents
 from .. import limits as document_limits
 from ..errors import ClusterError, ValidationError
-from ..scene import load_scene, load_scene_file
+from ..scene import Scene, load_scene, load_scene_file
 from ..scene.dependencies import scene_files_used
 from .limits import LimitError, Limits
 from .scenestore import is_hash, name_conflicts, put_files, safe_relative_name, stored_files
@@ -62,10 +63,13 @@ def _parse(main: str, text: bytes):
 
 
 def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
-           width: int | None = None, height: int | None = None) -> dict:
+           width: int | None = None, height: int | None = None,
+           keep: Callable[[str, Scene], object] | None = None) -> dict:
     """Validate ``files`` (``main`` is the scene document), store them; returns the scene's info.
 
     ``width``/``height`` override the camera's resolution (a new scene, with its own hash).
+    ``keep(id, scene)`` is given the Scene compiled to check it, for a caller that needs it next
+    (compiling builds the ray tracer: not something to do twice per request).
     Raises ValidationError (every problem with its path) or LimitError.
     """
     problems: list[str] = []
@@ -121,13 +125,16 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
         if problems:
             raise ValidationError(problems, "scene")
         try:
-            load_scene(root / main)  # meshes parse, the scene compiles
+            scene = load_scene(root / main)  # meshes parse, the scene compiles
         except ValidationError as exc:
             raise ValidationError([_private(p, root) for p in exc.problems], "scene") from None
         except Exception as exc:  # noqa: BLE001 - a mesh the mesh loader cannot read
             why = documents.cut(_private(f"{type(exc).__name__}: {exc}", root), 80)
             raise ValidationError([f"files: a mesh could not be loaded ({why})"], "scene") from None
-    return _info(put_files(r, files, main), main, files, doc)
+    d = put_files(r, files, main)
+    if keep is not None:
+        keep(d, scene)
+    return _info(d, main, files, doc)
 
 
 def _info(d: str, main: str, files: dict[str, bytes], doc) -> dict:
@@ -161,10 +168,11 @@ def scene_info(r: redis.Redis, d: str) -> dict | None:
     return _info(d, main, files, doc)
 
 
-def derive(r: redis.Redis, d: str, limits: Limits, width: int | None, height: int | None) -> dict:
-    """Stored scene ``d`` at another resolution (stored as its own scene)."""
+def derive(r: redis.Redis, d: str, limits: Limits, width: int | None, height: int | None,
+           keep: Callable[[str, Scene], object] | None = None) -> dict:
+    """Stored scene ``d`` at another resolution (stored as its own scene; ``keep`` as in ``intake``)."""
     got = _stored(r, d)
     if got is None:
         raise KeyError(d)
     main, files = got
-    return intake(r, files, main, limits, width, height)
+    return intake(r, files, main, limits, width, height, keep)
