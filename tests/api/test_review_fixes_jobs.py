@@ -62,3 +62,37 @@ def test_hand_back_of_a_finished_job_queues_nothing(redis_srv):
     assert store.hand_back(jid, "coord-a") is False
     assert r.get(JobKeys(jid).lease) is None and not r.sismember(JOBS_RUNNING, jid)
     assert r.zscore(JOBS_QUEUE, jid) is None and store.get(jid)["state"] == "failed"
+
+
+def test_a_mux_services_stats_are_not_counted_again_as_the_nodes_requests(redis_srv, tmp_path):
+    """With ``mux: service`` the mux worker publishes "node:mux" counters for the requests it passes
+    on to the replicas, which count them too: a node's requests are its replicas' only."""
+    import json
+    import time
+
+    from lightnet.distribution.keys import SessionKeys
+    from lightnet.distribution.options import ClusterOptions
+    from lightnet.network.manifest import parse_manifest
+    from lightnet.render import RenderSettings
+    from lightnet.services import session
+    from lightnet.services.cluster_stats import ClusterSampler
+    from lightnet.services.job_runner import JobRunner
+
+    r = redis_srv.client()
+    m = parse_manifest({"network": "muxed", "output": "pt", "nodes": {
+        "pt": {"op": "pathtrace", "placement": "cluster", "replicas": 2}}}, "test")
+    sid = session.new_session_id("muxed")
+    rec = session.make_record(sid, m, "0" * 64, RenderSettings(spp=1), ClusterOptions(mux="service"))
+    session.publish(r, rec, m, 60_000)
+    at = time.time() + 3600  # written "after the frame ended": _node_requests takes them at once
+    r.hset(SessionKeys(sid).stats, mapping={
+        "pt:0": json.dumps({"requests": 30, "bundles": 3, "in_flight": 1, "at": at}),
+        "pt:1": json.dumps({"requests": 12, "bundles": 2, "in_flight": 0, "at": at}),
+        "pt:mux": json.dumps({"requests": 42, "bundles": 5, "in_flight": 1, "at": at})})
+    try:
+        node = next(s for s in ClusterSampler(r).snapshot()["sessions"] if s["session"] == sid)["nodes"][0]
+        assert (node["name"], node["requests"], node["in_flight"]) == ("pt", 42, 1)
+        runner = JobRunner(redis_srv.url, tmp_path)  # not started: no threads, no job taken
+        assert runner._node_requests(sid, {"pt": 8}, m) == {"pt": 50}  # 8 from an earlier attempt
+    finally:
+        session.end(r, sid)

@@ -113,7 +113,8 @@ class ClusterSampler:
                 length = sum(x for x in res[:n] if isinstance(x, int))
                 pending = sum(int(x.get("pending", 0)) for x in res[n:2 * n] if isinstance(x, dict))
                 alive = sum(1 for x in res[2 * n:] if x == 1)
-                mine = [v for k, v in stats.items() if k.rsplit(":", 1)[0] == name]
+                # The node's replicas only: a mux service ("node:mux") counts again what it passes on.
+                mine = [stats[k] for k in (f"{name}:{i}" for i in range(spec.replicas)) if k in stats]
                 reqs, bundles, in_flight = (sum(v[f] for v in mine) for f in STAT_FIELDS)
                 key = (sid, name)
                 seen.add(key)

@@ -286,7 +286,7 @@ class JobRunner:
             self.on_phase(name, seconds)
 
     def _node_requests(self, sid: str, prev: dict, manifest) -> dict:
-        """Requests each cluster node served in session ``sid`` (plus ``prev``, earlier attempts).
+        """Requests each cluster node's replicas served in session ``sid`` (plus ``prev``, earlier attempts).
 
         Workers publish their counters every poll (0.2 s): wait for the first report made after
         the frame ended (at most 0.5 s, and only if the network has cluster nodes)."""
@@ -306,8 +306,9 @@ class JobRunner:
                 break
             time.sleep(0.02)
         for k, (_, served) in entries.items():
-            node = k.rsplit(":", 1)[0]
-            out[node] = out.get(node, 0) + served
+            if k in slots:  # not a mux service's entry ("node:mux"): it counts again what it passes on
+                node = k.rsplit(":", 1)[0]
+                out[node] = out.get(node, 0) + served
         return out
 
 
