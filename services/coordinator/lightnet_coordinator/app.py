@@ -43,7 +43,7 @@ from . import models
 from .errors import (ApiError, api_error_handler, from_validation, http_exception_handler, invalid,
                      lightnet_error_handler, not_found, redis_error_handler, request_validation_handler,
                      validation_under)
-from .limits_middleware import BodyLimit, BodyTooLarge
+from .limits_middleware import BodyLimit, BodyTooLarge, body_too_large_handler
 from .metrics import Metrics
 from .settings import AppSettings
 
@@ -185,6 +185,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     app.add_exception_handler(ApiError, api_error_handler)
     app.add_exception_handler(RequestValidationError, request_validation_handler)
     app.add_exception_handler(StarletteHTTPException, http_exception_handler)
+    app.add_exception_handler(BodyTooLarge, body_too_large_handler)
     app.add_exception_handler(LightnetError, lightnet_error_handler)
     app.add_exception_handler(redis.RedisError, redis_error_handler)
     app.add_middleware(BodyLimit, limit=settings.limits.max_upload_bytes)

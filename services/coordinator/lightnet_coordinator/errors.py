@@ -56,6 +56,7 @@ def from_validation(exc: ValidationError, prefix: str = "") -> ApiError:
 
 
 def from_limit(exc: LimitError) -> ApiError:
+    """The one answer to a request past a limit: 413 for sizes, 422 for values, naming both."""
     return ApiError(413 if exc.too_large else 422, "limit", str(exc), [{"path": exc.field, "message": str(exc)}],
                     limit=exc.limit, field=exc.field)
 
@@ -96,10 +97,8 @@ async def http_exception_handler(request: Request, exc) -> JSONResponse:
     if status == 400:  # "There was an error parsing the body": malformed JSON
         return await api_error_handler(request, invalid("body", str(exc.detail), f"body: {exc.detail}"))
     kind = _KINDS.get(status, "not_found" if status < 500 else "conflict")
-    limit, field = getattr(exc, "limit", None), getattr(exc, "field", None)  # BodyTooLarge names both
-    probs = [{"path": field, "message": str(exc.detail)}] if limit else []
     return await api_error_handler(request, ApiError(status, kind if status != 405 else "unsupported", str(exc.detail),
-                                                     probs, limit, field, getattr(exc, "headers", None)))
+                                                     headers=getattr(exc, "headers", None)))
 
 
 async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONResponse:

@@ -5,20 +5,32 @@ from __future__ import annotations
 import json
 from contextlib import suppress
 
+from fastapi import Request
+from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
+
+from lightnet.services.limits import LimitError
+
+from .errors import ApiError, api_error_handler, from_limit
 
 
 class BodyTooLarge(HTTPException):
     """A chunked body passed the limit while the app was reading it. An HTTPException, so the body
-    parsers (FastAPI's, a route's ``except Exception``) let it through to the handler as a 413."""
+    parsers (FastAPI's, a route's ``except Exception``) let it through to ``body_too_large_handler``."""
 
     def __init__(self, limit: int):
-        self.limit, self.field = "max_upload_bytes", "upload"
-        super().__init__(413, _message(limit))
+        self.max_bytes = limit
+        super().__init__(413, _answer(limit).body.message)
 
 
-def _message(limit: int) -> str:
-    return f"upload: the request body exceeds the limit max_upload_bytes = {limit} bytes"
+def _answer(limit: int) -> ApiError:
+    return from_limit(LimitError("max_upload_bytes", "upload", f"upload: the request body exceeds the limit "
+                                 f"max_upload_bytes = {limit} bytes", too_large=True))
+
+
+async def body_too_large_handler(request: Request, exc: BodyTooLarge) -> JSONResponse:
+    """The 413 of a body that passed the limit while a route read it."""
+    return await api_error_handler(request, _answer(exc.max_bytes))
 
 
 class BodyLimit:
@@ -61,9 +73,7 @@ class BodyLimit:
                 await self._refuse(send)
 
     async def _refuse(self, send):
-        body = json.dumps({"error": "limit", "message": _message(self.limit),
-                           "problems": [{"path": "upload", "message": _message(self.limit)}],
-                           "limit": "max_upload_bytes", "field": "upload"}).encode()
+        body = json.dumps(_answer(self.limit).body.model_dump()).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
