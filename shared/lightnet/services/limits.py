@@ -30,12 +30,16 @@ class Limits:
     max_height: int = 4096
     max_pixels: int = 4096 * 4096
     max_spp: int = 4096
-    # the scene document itself; by default the document reader's cap (LIGHTNET_MAX_DOCUMENT_BYTES),
-    # which also bounds it: one limit, named max_scene_bytes in the API's answers
+    # the scene document itself; the document reader's cap (LIGHTNET_MAX_DOCUMENT_BYTES) by default
+    # and at most (__post_init__): one limit, named max_scene_bytes in the API's answers
     max_scene_bytes: int = field(default_factory=lambda: document_limits.limit(document_limits.DOCUMENT_BYTES))
     max_upload_bytes: int = 256 << 20    # a whole upload: scene plus meshes
     max_meshes: int = 64
     max_queued_jobs: int = 1000
+
+    def __post_init__(self) -> None:
+        # a scene document over the document reader's cap could not be read whatever this says
+        self.max_scene_bytes = min(self.max_scene_bytes, document_limits.limit(document_limits.DOCUMENT_BYTES))
 
     @classmethod
     def from_env(cls, env: dict | None = None) -> "Limits":

@@ -17,11 +17,10 @@ from typing import Callable
 import redis
 
 from .. import documents
-from .. import limits as document_limits
 from ..errors import ClusterError, ValidationError
 from ..scene import Scene, load_scene, load_scene_file
 from ..scene.dependencies import scene_files_used
-from .limits import LimitError, Limits
+from .limits import Limits
 from .scenestore import is_hash, name_conflicts, put_files, safe_relative_name, stored_files
 
 SCENE_SUFFIXES = (".yaml", ".yml", ".json")
@@ -37,18 +36,6 @@ def _check_name(name: str, field: str, problems: list[str]) -> None:
 
 def _field(name: str, main: str) -> str:
     return "scene" if name == main else f"files[{name!r}]"
-
-
-def _check_scene_size(main: str, size: int, limits: Limits) -> None:
-    """One limit on the scene document, ``max_scene_bytes`` (by default the document reader's own cap,
-    which also bounds it: a larger document could not be read)."""
-    doc_cap = document_limits.limit(document_limits.DOCUMENT_BYTES)
-    cap = min(limits.max_scene_bytes, doc_cap)
-    if size > cap:
-        why = (f" (capped by LIGHTNET_MAX_DOCUMENT_BYTES; max_scene_bytes is {limits.max_scene_bytes})"
-               if cap < limits.max_scene_bytes else "")
-        raise LimitError("max_scene_bytes", "scene", f"scene: {size} bytes exceeds the limit max_scene_bytes = "
-                         f"{cap} bytes{why}", too_large=True)
 
 
 def _private(text: str, root: Path) -> str:
@@ -84,7 +71,7 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
                         "file and a folder")
     if problems:
         raise ValidationError(problems, "scene")
-    _check_scene_size(main, len(files[main]), limits)
+    limits.check_size("max_scene_bytes", "scene", len(files[main]))
     limits.check_size("max_upload_bytes", "upload", sum(len(v) for v in files.values()))
     limits.check_value("max_meshes", "files", len(files) - 1)
     doc = _parse(main, files[main])
