@@ -30,7 +30,7 @@ def length_error(v: Any, allow_photons: bool = False) -> str | None:
     if isinstance(v, dict):
         units = UNITS + ((PHOTONS,) if allow_photons else ())
         if len(v) != 1 or next(iter(v)) not in units:
-            return (f"a length is a number (world units), {{scene: f}} (fraction of the scene's diagonal)"
+            return ("a length is a number (world units), {scene: f} (fraction of the scene's diagonal)"
                     + (", {photons: c} (c times the radius holding k photons)" if allow_photons else "")
                     + f" or {{world: x}}; got {v!r}")
         unit, x = next(iter(v.items()))
@@ -72,8 +72,6 @@ def resolve_length(v: Any, scene) -> float:
     return float(v)
 
 
-def describe_length(v: Any, scene) -> str:
-    """``0.052 world units (1.5 % of the scene's diagonal)``, for messages (a float: world units,
-    already resolved)."""
-    w = v if isinstance(v, float) else resolve_length(v, scene)
-    return f"{w:.4g} world units ({100 * w / float(scene.extent):.3g} % of the scene's diagonal)"
+def describe_length(world: float, scene) -> str:
+    """A resolved length for messages: ``0.052 world units (1.5 % of the scene's diagonal)``."""
+    return f"{world:.4g} world units ({100 * world / float(scene.extent):.3g} % of the scene's diagonal)"
