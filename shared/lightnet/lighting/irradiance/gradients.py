@@ -19,7 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ...sampling.rng import mix64, uniform, uniforms
+from ...sampling.rng import mix64, uniforms
 from ..bundle import RequestBundle
 from ..chains import follow_specular
 from ..facade import LightOp, Param, in_range, positive
@@ -44,8 +44,10 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
     """Rec. 709 luminance of each row, element by element: a BLAS product (``rgb @ LUMINANCE``)
-    rounds a row differently depending on where it sits in the matrix and how many rows there are,
-    so private records (made per bundle at render time) would depend on how requests were bundled."""
+    may round a row differently depending on where it sits in the matrix and how many rows there
+    are, and setup computes records in chunks split by ``setup_threads`` (all cores by default), so
+    the gradient limit's R, and with it the cache, would differ between machines with different
+    core counts."""
     return rgb[:, 0] * LUMINANCE[0] + rgb[:, 1] * LUMINANCE[1] + rgb[:, 2] * LUMINANCE[2]
 
 
@@ -159,8 +161,9 @@ class IrradianceGradients(LightOp):
         W, H, S = cam.width, cam.height, self.params["prepass_spp"]
         sid = np.arange(W * H * S, dtype=np.uint64)
         pix = sid // np.uint64(S)
-        px = (pix % np.uint64(W)).astype(np.float64) + uniform(self.key, sid, DIM_JITTER)
-        py = (pix // np.uint64(W)).astype(np.float64) + uniform(self.key, sid, DIM_JITTER + 1)
+        u = uniforms(self.key, sid, DIM_JITTER, 2)
+        px = (pix % np.uint64(W)).astype(np.float64) + u[:, 0]
+        py = (pix // np.uint64(W)).astype(np.float64) + u[:, 1]
         origin, direction = cam.generate_rays(px, py)
         hits = follow_specular(self.scene, self.key, origin, direction, sid, DIM_FRESNEL)
         in_pixel_order = np.argsort(hits.ray, kind="stable")
