@@ -4,8 +4,11 @@ SSE reading, embedded renders to compare against."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sys
 import time
+from contextlib import suppress
 from pathlib import Path
 
 import httpx
@@ -15,6 +18,7 @@ import yaml
 from lightnet.services.local import Workers, free_port, stop, tail, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
+DIST_TESTS = REPO / "tests" / "distribution"   # plugin_ops.py, the test ops
 sys.path.insert(0, str(REPO / "tests"))
 from distribution.helpers import embedded_result, left_behind, max_rel_diff, plugin_workers  # noqa: E402,F401
 
@@ -24,13 +28,19 @@ class Coordinator:
     """``lightnet serve coordinator`` in its own process (killable with kill -9) on a free port."""
 
     def __init__(self, redis_url: str, workdir: Path, env: dict | None = None, data_dir: Path | None = None,
-                 concurrency: int = 2, name: str | None = None, threads: int | None = None):
+                 concurrency: int = 2, name: str | None = None, threads: int | None = None,
+                 plugin_ops: bool = False):
+        """``plugin_ops``: the test ops (tests/distribution/plugin_ops.py) imported, for embedded nodes."""
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.data_dir = data_dir or workdir / "data"
         args = ["--port", str(self.port), "--data-dir", str(self.data_dir), "--concurrency", str(concurrency),
-                "--log-level", "INFO", *(["--threads", str(threads)] if threads else [])]
-        service = Workers(redis_url, workdir, env={"LIGHTNET_CACHE": str(workdir / "cache"), **(env or {})})
+                "--log-level", "INFO", *(["--threads", str(threads)] if threads else []),
+                *(["--import", "plugin_ops"] if plugin_ops else [])]
+        env = {"LIGHTNET_CACHE": str(workdir / "cache"), **(env or {})}
+        if plugin_ops:
+            env["PYTHONPATH"] = os.pathsep.join([str(DIST_TESTS), os.environ.get("PYTHONPATH", "")])
+        service = Workers(redis_url, workdir, env=env)
         self.proc = service.start("coordinator", *args, name=name)
         self.log = self.proc.log
 
@@ -63,6 +73,11 @@ class Coordinator:
     def kill9(self) -> None:
         self.proc.kill()
         self.proc.wait(timeout=10)
+
+    def terminate(self) -> None:
+        """SIGTERM (as ``docker stop`` sends), without waiting for the exit: ``stop()`` waits."""
+        with suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGTERM)
 
     def stop(self) -> None:
         stop([self.proc], grace=15)

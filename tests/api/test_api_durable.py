@@ -19,23 +19,49 @@ from .apihelpers import Coordinator, embedded, exr_from, max_rel_diff, preset, s
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
 
 
+def gated_pathtrace(gate: str, hold_from: int) -> dict:
+    """The pathtrace preset with its node's op gated (plugin_ops.GatedPathTrace): bundles holding a
+    sample id >= ``hold_from`` wait while the Redis key ``gate`` exists; the image is the preset's."""
+    doc = preset("pathtrace")
+    node = doc["nodes"]["pathtrace"]
+    node["op"] = "test_gated_pathtrace"
+    node["params"] = {**node.get("params", {}), "gate": gate, "hold_from": hold_from}
+    return {**doc, "network": "gated-pathtrace"}
+
+
 @pytest.mark.parametrize("stop", ["kill9", "stop"], ids=["kill -9", "SIGTERM"])
 def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_srv, tmp_path, stop):
     data = tmp_path / "data"  # shared by both coordinators, as a volume would be
-    # one tile thread: tiles finish one after another, however many cores the machine has
-    a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a", threads=1).wait_ready()
+    r = redis_srv.client()
+    gate = f"t:{tmp_path.name}:gate"
+    r.set(gate, "1", ex=300)
+    # samples are keyed pixel * spp + s: the first row of tiles (y < 16, tiles 0-3) renders, the rest
+    # waits at the gate, so coord-a cannot finish the frame before it is stopped, however fast it is
+    network = gated_pathtrace(f"{redis_srv.url} {gate}", hold_from=16 * 64 * 64)
+    a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a",
+                    plugin_ops=True).wait_ready()
     b = None
     try:
         with a.client() as http:
             sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
                             headers={"Content-Type": "application/yaml"}).json()["id"]
-            job = http.post("/v1/jobs", json={"scene": sid, "network": "pathtrace", "spp": 64, "width": 64,
+            job = http.post("/v1/jobs", json={"scene": sid, "network": network, "spp": 64, "width": 64,
                                               "height": 64, "tile_size": 16, "seed": 11}).json()
             first = sse(http, job["id"], stop=lambda ev: ev[1] == "tile")
-        # mid-frame: at least one tile stored, the frame far from done. kill -9: the lease expires and
-        # the job is recovered; SIGTERM (docker restart): the coordinator hands the job back itself
-        getattr(a, stop)()
-        b = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-b").wait_ready()
+        # mid-frame: at least one tile stored, the rest held. kill -9: the lease expires and the job
+        # is recovered; SIGTERM (docker restart): the coordinator hands the job back itself. The gate
+        # opens only once coord-a is gone (or has let go of the job), so it adds no tile after.
+        if stop == "kill9":
+            a.kill9()
+        else:
+            a.terminate()
+            store = JobStore(r)
+            wait_until(lambda: store.get(job["id"])["state"] == "queued", 60, "coord-a hands the job back",
+                       logs=[a.log])
+        r.delete(gate)
+        a.stop()
+        b = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-b",
+                        plugin_ops=True).wait_ready()
         with b.client() as http:
             done = wait_job(http, job["id"], timeout=600)
             assert done["state"] == "done", done
@@ -45,6 +71,7 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             by_b = [t["index"] for t in tiles if t["coordinator"] == "coord-b"]
             assert first[-1][2]["index"] in by_a
             assert len(by_a) < 16, "the kill came before the frame was done"
+            assert by_a <= {0, 1, 2, 3}, "coord-a rendered no tile past the gate"
             assert sorted(by_a | set(by_b)) == list(range(16)) and not by_a & set(by_b) and len(by_b) == len(set(by_b))
             att = done["attempts"]
             assert [x["coordinator"] for x in att] == ["coord-a", "coord-b"]

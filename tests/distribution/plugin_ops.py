@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
+import redis
 
 from lightnet.lighting.facade import LightOp, Param
+from lightnet.lighting.pathtrace import PathTrace
 from lightnet.lighting.registry import register
 
 
@@ -42,3 +46,24 @@ class Poisonable(LightOp):
             raise RuntimeError("poisoned request")
         s = (requests.sample_id % np.uint64(1000)).astype(float) / 1000.0
         return np.stack([s, 1 - s, 0.5 + 0 * s], axis=1)
+
+
+@register("test_gated_pathtrace")
+class GatedPathTrace(PathTrace):
+    """The path tracer, except that a bundle holding a sample id >= ``hold_from`` waits while the
+    Redis key named by ``gate`` exists: a test can stop a frame part-way, at a point it chooses, and
+    the image is still the path tracer's (same node, same streams)."""
+
+    PARAMS = {**PathTrace.PARAMS,
+              "gate": Param(str, "", "'redis-url key': hold while that key exists ('': never hold)"),
+              "hold_from": Param(int, 0, "the first sample id (pixel * spp + sample) held")}
+
+    def compute(self, requests):
+        gate = self.params["gate"]
+        if gate and (requests.sample_id >= np.uint64(self.params["hold_from"])).any():
+            url, key = gate.split(" ", 1)
+            r = redis.Redis.from_url(url, socket_timeout=5)
+            deadline = time.monotonic() + 120   # a forgotten gate fails the test, it does not hang it
+            while r.exists(key) and time.monotonic() < deadline:
+                time.sleep(0.02)
+        return super().compute(requests)
