@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from lightnet.distribution.keys import JOBS_RUNNING, JobKeys
+from lightnet.distribution.keys import JOBS_QUEUE, JOBS_RUNNING, JobKeys
 from lightnet.services.jobs import JobSpec, JobStore
 from lightnet.services.limits import LimitError, Limits
 from lightnet.services.local import RedisServer, wait_until
@@ -17,6 +17,14 @@ from scene_docs import CAUSTICS, CORNELL, scene_file
 from .apihelpers import Coordinator, embedded, exr_from, max_rel_diff, preset, sse, wait_job
 
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
+
+
+def drain(store: JobStore) -> None:
+    """Cancel every queued or running job an earlier test left: none is left for a later ``claim`` or
+    ``recover`` to find (a cancelled job holds no lease and is in neither set)."""
+    for jid in [*store.r.zrange(JOBS_QUEUE, 0, -1), *store.r.smembers(JOBS_RUNNING)]:
+        store.cancel(jid.decode())
+    assert not store.r.zcard(JOBS_QUEUE) and not store.r.scard(JOBS_RUNNING)
 
 
 def gated_pathtrace(gate: str, hold_from: int) -> dict:
@@ -92,8 +100,7 @@ def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successo
     and when B dies too it must be queued again (not left 'rendering' outside every set)."""
     r = redis_srv.client()
     store = JobStore(r)
-    while store.claim("drain", 1000):
-        pass
+    drain(store)
     jid = store.create(JobSpec(scene="0" * 64, network="direct", manifest=preset("direct")), Limits())
     assert store.claim("coord-a", 60000) == jid
     assert store.set_state(jid, "rendering", owner="coord-a") == 1
@@ -113,8 +120,7 @@ def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successo
 def test_queue_order_priority_then_first_come(redis_srv):
     r = redis_srv.client()
     store = JobStore(r)
-    while store.claim("drain", 1000):  # leave no earlier test's job in the way
-        pass
+    drain(store)
     spec = dict(scene="0" * 64, network="direct", manifest=preset("direct"))
     ids = {name: store.create(JobSpec(**spec, priority=p), Limits()) for name, p in
            (("low1", -5), ("mid1", 0), ("high", 50), ("mid2", 0), ("low2", -5))}
