@@ -315,6 +315,10 @@ class MtlMaterial:
     map_kd: str | None = None
     approximated: str | None = None  # why this is only close to what the file asks
 
+    def note(self, what: str) -> None:
+        """Add ``what`` to ``approximated`` ("; " between notes)."""
+        self.approximated = f"{self.approximated}; {what}" if self.approximated else what
+
 
 def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
     """MTL materials: Kd (clamped to [0,1]), map_Kd, Ke as emission, illum 3/5 as mirror and 4/6/7
@@ -362,28 +366,27 @@ def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
             raise ValueError(f"{path.name}: material {cur.name!r}: cannot read {raw.strip()[:60]!r}") from None
     for m in out.values():
         il = illum.get(m.name, 2)
-        if il in (3, 5):
-            m.kind = "mirror"
-        elif il in (4, 6, 7):
-            m.kind = "dielectric"
-            m.ior = float(np.clip(m.ior if m.ior > 1 else 1.5, 1.0, 4.0))
-        elif il not in (0, 1, 2):
-            m.approximated = f"illum {il} drawn as diffuse"
         # d is the standard; some exporters write Tr inverted, so where both are given d wins.
         d, said = opacity.get((m.name, "d")) or opacity.get((m.name, "tr")) or (1.0, "")
-        if d < 1.0 and m.kind == "diffuse" and il in (0, 1, 2) and m.name in has_ni:
+        clear_glass = d < 1.0 and il in (0, 1, 2) and m.name in has_ni
+        if il in (3, 5):
+            m.kind = "mirror"
+        elif il in (4, 6, 7) or clear_glass:
             m.kind = "dielectric"
-            m.ior = float(np.clip(m.ior if m.ior > 1 else 1.5, 1.0, 4.0))
-            m.approximated = f"{said} with Ni drawn as clear glass of IOR {m.ior:g}: partial transparency is not drawn"
-        elif d < 1.0 and m.kind != "dielectric":
-            m.approximated = (m.approximated + "; " if m.approximated else "") + f"{said} transparency ignored" + \
-                (" (no Ni to make it glass)" if m.kind == "diffuse" and m.name not in has_ni else "") + ": drawn opaque"
+            m.ior = min(m.ior, 4.0) if m.ior > 1 else 1.5   # no Ni (or Ni <= 1, no refraction): glass
+            if clear_glass:
+                m.note(f"{said} with Ni drawn as clear glass of IOR {m.ior:g}: partial transparency is not drawn")
+        elif il not in (0, 1, 2):
+            m.note(f"illum {il} drawn as diffuse")
+        if d < 1.0 and m.kind != "dielectric":
+            m.note(f"{said} transparency ignored"
+                   + (" (no Ni to make it glass)" if m.kind == "diffuse" and m.name not in has_ni else "")
+                   + ": drawn opaque")
         if m.kind == "diffuse" and (m.kd > 1).any():
-            m.approximated = (m.approximated + "; " if m.approximated else "") + f"Kd {m.kd.tolist()} above 1 clamped"
+            m.note(f"Kd {m.kd.tolist()} above 1 clamped")
             m.kd = np.minimum(m.kd, 1.0)
         if m.kind == "diffuse" and m.map_kd:
-            m.approximated = (m.approximated + "; " if m.approximated else "") + \
-                f"texture {m.map_kd} not drawn (its Kd {m.kd.tolist()} is used)"
+            m.note(f"texture {m.map_kd} not drawn (its Kd {m.kd.tolist()} is used)")
     return out
 
 
