@@ -19,13 +19,13 @@ class AreaLights:
 
     def __init__(self, tri: np.ndarray, tri_radiance: np.ndarray, tri_normal: np.ndarray, tri_area: np.ndarray,
                  sph_center: np.ndarray, sph_radius: np.ndarray, sph_radiance: np.ndarray):
-        self.tri = tri.reshape(-1, 3, 3)
+        tri = tri.reshape(-1, 3, 3)
         self.tri_normal = tri_normal.reshape(-1, 3)
         self.sph_center = sph_center.reshape(-1, 3)
         self.sph_radius = sph_radius.reshape(-1)
         self.area = np.concatenate([tri_area, 4 * np.pi * self.sph_radius ** 2])
         self.radiance = np.concatenate([tri_radiance.reshape(-1, 3), sph_radiance.reshape(-1, 3)])
-        self.n_tri = len(self.tri)
+        self.n_tri = len(tri)
         power = self.area * self.radiance.mean(axis=1)
         self.total_power = float(power.sum()) * np.pi  # flux of one-sided Lambertian emitters
         self.count = len(self.area)
@@ -34,9 +34,9 @@ class AreaLights:
         if self.count:
             self.cdf[-1] = 1.0
         # Edge form of the triangles for the jitted sampler.
-        self.tri_p0 = np.ascontiguousarray(self.tri[:, 0])
-        self.tri_e1 = np.ascontiguousarray(self.tri[:, 1] - self.tri[:, 0])
-        self.tri_e2 = np.ascontiguousarray(self.tri[:, 2] - self.tri[:, 0])
+        self.tri_p0 = np.ascontiguousarray(tri[:, 0])
+        self.tri_e1 = np.ascontiguousarray(tri[:, 1] - tri[:, 0])
+        self.tri_e2 = np.ascontiguousarray(tri[:, 2] - tri[:, 0])
 
     def kernel_args(self) -> tuple:
         """The tables, in the order ``sample_emitter`` takes them after the three uniforms."""
