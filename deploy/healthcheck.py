@@ -4,8 +4,9 @@
 poll (it expires after 3 s), so the key is there exactly while the worker's loop runs and reaches
 Redis. Exit 0 if it is, 1 if not.
 
-``--redis-down-ok`` (liveness probes) also passes when Redis itself is unreachable: workers ride
-out a Redis outage by design, and restarting them all would not bring Redis back.
+``--redis-down-ok`` (liveness probes) also passes when Redis itself is unreachable or does not
+answer (one try, 3 s socket timeout, inside the probes' 5 s): workers ride out a Redis outage by
+design, and restarting them all would not bring Redis back.
 ``coordinator``: ``GET /readyz`` on this container's API answers 200 (the API is up and reaches
 Redis); the port is ``LIGHTNET_PORT`` (default 8000).
 Usage: python healthcheck.py lightop|mux|renderer|coordinator [--redis-down-ok]
