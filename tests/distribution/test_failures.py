@@ -9,6 +9,7 @@ import threading
 
 import numpy as np
 import pytest
+import redis
 
 from lightnet.distribution import slots
 from lightnet.distribution.channel import Channel
@@ -37,7 +38,7 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
     sp = scene_file(tmp_path, 48)
     st = settings(spp=6, threads=2, tile=8)
     ref = embedded(sp, m, st)
-    killed = []
+    killed, errors = [], []
     r = redis_server.client()
     frame_over = threading.Event()
 
@@ -51,13 +52,17 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
         try:
             while not frame_over.is_set():
                 os.kill(procs[0].pid, signal.SIGSTOP)
-                if _pending_of(r, procs[0].name):
+                if _pending_of(r, procs[0].name, "killnet"):
                     procs[0].kill()      # SIGKILL: no cleanup, its bundles stay pending
                     killed.append(True)
                     return
                 os.kill(procs[0].pid, signal.SIGCONT)
                 frame_over.wait(0.002)
+        except BaseException as exc:   # raised again in the test: a daemon thread's error would go unseen
+            errors.append(exc)
         finally:
+            if not killed:               # never leave a worker frozen, whatever went wrong
+                os.kill(procs[0].pid, signal.SIGCONT)
             os.kill(procs[1].pid, signal.SIGCONT)
 
     killer = threading.Thread(target=kill_while_holding_work, daemon=True)
@@ -73,6 +78,8 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
         frame_over.set()
         if killer.ident is not None:
             killer.join(10)
+    if errors:
+        raise errors[0]
     assert killed and procs[0].wait(5) == -9
     differ = int((res.image != ref).any(axis=2).sum())
     assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
@@ -82,12 +89,18 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
     assert "reclaimed" in log or "adopting orphaned" in log     # the survivor took over the dead one's work
 
 
-def _pending_of(r, consumer: str) -> int:
-    """Entries delivered to ``consumer`` (any stream, any group) and not acked yet."""
+def _pending_of(r, consumer: str, network: str) -> int:
+    """Entries delivered to the consumer named ``consumer`` (a worker's id) in the streams of
+    ``network``'s sessions, any group, and not acked yet."""
     n = 0
-    for key in r.scan_iter(_type="STREAM"):
-        for g in r.xinfo_groups(key):
-            n += sum(c["pending"] for c in r.xinfo_consumers(key, g["name"]) if consumer in c["name"].decode())
+    for sid in (s.decode() for s, net in r.hgetall(SESSIONS).items() if net.decode() == network):
+        for key in r.scan_iter(match=SessionKeys(sid).prefix + "*", _type="STREAM"):
+            try:
+                n += sum(c["pending"] for g in r.xinfo_groups(key) for c in r.xinfo_consumers(key, g["name"])
+                         if c["name"].decode() == consumer)
+            except redis.ResponseError:
+                if r.exists(key):        # only a stream deleted between SCAN and XINFO holds nothing
+                    raise
     return n
 
 
