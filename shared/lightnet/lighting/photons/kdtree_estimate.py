@@ -26,12 +26,11 @@ class PhotonMap:
         self.power = self._dir_pow[:, 3:]
         self._tree: PhotonTree | None = None
         self._lock = threading.Lock()
-        self._probes: dict[tuple[int, int], np.ndarray] = {}   # probe_density's distances per (k, probes)
 
     @property
     def tree(self) -> PhotonTree | None:
         """The kd-tree (photons copied into tree order), built on first use: a map whose lookups
-        are all answered from precomputed irradiance needs it only for ``probe_density`` (which
+        are all answered from precomputed irradiance needs it only for ``probe_distances`` (which
         sizes a ``{photons: c}`` radius) and ``nbytes``. Deterministic for the same input order."""
         if self._tree is None and len(self.position):
             with self._lock:
@@ -50,23 +49,24 @@ class PhotonMap:
             n += self.tree.nbytes()
         return n
 
-    def probe_density(self, k: int, max_radius: float, probes: int = 2048) -> tuple[np.ndarray, np.ndarray]:
-        """At up to ``probes`` stored photons (evenly spaced in the canonical order, so the same
-        every time): how many other photons lie within ``max_radius``, and the distance that holds
-        k of them (unbounded; inf when the map has fewer). The photons are where the map's light
-        is, so these are the lookups that matter. Builds the tree. The distances do not depend on
-        ``max_radius`` and the map does not change, so they are kept per (k, probes): sizing a
-        ``{photons: c}`` radius and then counting photons within it search once (probes * k
-        floats kept, 1.6 MB at k = 100)."""
+    def probe_distances(self, k: int, probes: int = 2048) -> np.ndarray:
+        """(n, k): at up to ``probes`` stored photons (evenly spaced in the canonical order, so the
+        same every time), the distances to their k nearest other photons, unbounded (inf where the
+        map has fewer). The photons are where the map's light is, so these are the lookups that
+        matter. Builds the tree."""
         m = len(self)
         if m < 2:
-            return np.zeros(m, dtype=np.int64), np.full(m, np.inf)
-        dist = self._probes.get((k, probes))
-        if dist is None:
-            at = np.unique(np.linspace(0, m - 1, min(probes, m)).astype(np.int64))
-            dist = self._probes[k, probes] = self.tree.kth_distance(self.position[at], k, skip_zero=True)[0]
-        inside = (dist <= max_radius).sum(axis=1)
-        return inside, dist[:, k - 1]
+            return np.full((m, k), np.inf)
+        at = np.unique(np.linspace(0, m - 1, min(probes, m)).astype(np.int64))
+        return self.tree.kth_distance(self.position[at], k, skip_zero=True)[0]
+
+    def probe_density(self, k: int, max_radius: float, probes: int = 2048,
+                      distances: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """At the probes of ``probe_distances`` (or its result, passed as ``distances``, which do
+        not depend on ``max_radius``): how many other photons lie within ``max_radius``, and the
+        distance that holds k of them."""
+        dist = self.probe_distances(k, probes) if distances is None else distances
+        return (dist <= max_radius).sum(axis=1), dist[:, k - 1]
 
     def flux_density(self, p: np.ndarray, n: np.ndarray, k: int, max_radius: float,
                      filter: str = "cone", cone_k: float = 1.1, counts: bool = False):

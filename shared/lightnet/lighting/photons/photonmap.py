@@ -116,9 +116,11 @@ class PhotonMapOp(LightOp):
         cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
                for k in result_keys(p["precompute"])}
         self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
+        probe = None
         if self.radius_factor is not None and len(self.map) > 1:
             # The radius that holds k photons at the median stored photon (deterministic probes).
-            r_k = self.map.probe_density(p["k"], np.inf)[1]
+            probe = self.map.probe_distances(p["k"])
+            r_k = probe[:, p["k"] - 1]
             r_k = r_k[np.isfinite(r_k)]
             if len(r_k):
                 self.max_radius = self.radius_factor * float(np.median(r_k))
@@ -127,12 +129,13 @@ class PhotonMapOp(LightOp):
             self.precomputed = PrecomputedIrradiance(
                 self.map, cat["normal"], p["precompute_stride"], p["k"], self.max_radius, p["filter"],
                 p["cone_k"], threads=self._threads(1 << 30))
-        self._diagnose()
+        self._diagnose(probe if self.precomputed is None else None)
 
-    def _diagnose(self) -> None:
+    def _diagnose(self, probe: np.ndarray | None) -> None:
         """Stats of the map (shot, stored, photons per lookup) and the warnings of the module doc
         of diagnostics.py: an empty map, a radius too small for the photon density, or one wider
-        than a tenth of the scene. Said once per setup."""
+        than a tenth of the scene. Said once per setup. ``probe``: the map's probe distances, when
+        sizing the radius already searched them on the map the lookups search."""
         p, sc = self.params, self.scene
         self.warnings.reset()
         shot = p["photons"] if self.setup_tasks() else 0
@@ -154,7 +157,7 @@ class PhotonMapOp(LightOp):
         if stored:
             # The map the lookups search: with precomputed irradiance, the photons that are not sites.
             m = self.precomputed.rest if self.precomputed is not None else self.map
-            inside, r_k = m.probe_density(p["k"], self.max_radius)
+            inside, r_k = m.probe_density(p["k"], self.max_radius, distances=probe)
             sparse = float(np.mean(inside < p["k"] / 4)) if len(inside) else 1.0
             self.stats.update(probe_sparse_fraction=sparse,
                               probe_median_photons=float(np.median(inside)) if len(inside) else 0.0,
