@@ -23,20 +23,19 @@ PASSWORD = "s3cret-redis-pw"
 @pytest.fixture(scope="module")
 def secured(tmp_path_factory):
     work = tmp_path_factory.mktemp("auth")
-    srv = RedisServer(work, password=PASSWORD).start()
-    url = f"redis://:{PASSWORD}@127.0.0.1:{srv.port}/0"
-    r = srv.client()
-    with pytest.raises(redis.AuthenticationError):
-        redis.Redis(port=srv.port, socket_timeout=2).ping()  # the password is really required
-    workers = plugin_workers(url, work)
-    try:
-        name = workers.start("lightop").name
-        workers.wait_alive(r, "lightop", [name])
-        with Coordinator(url, work, env={"LIGHTNET_API_TOKEN": TOKEN}) as coord:
-            yield coord, r, work
-    finally:
-        workers.stop_all()
-        srv.kill()
+    with RedisServer(work, password=PASSWORD) as srv:
+        url = f"redis://:{PASSWORD}@127.0.0.1:{srv.port}/0"
+        r = srv.client()
+        with pytest.raises(redis.AuthenticationError):
+            redis.Redis(port=srv.port, socket_timeout=2).ping()  # the password is really required
+        workers = plugin_workers(url, work)
+        try:
+            name = workers.start("lightop").name
+            workers.wait_alive(r, "lightop", [name])
+            with Coordinator(url, work, env={"LIGHTNET_API_TOKEN": TOKEN}) as coord:
+                yield coord, r, work
+        finally:
+            workers.stop_all()
 
 
 def test_token_required_everywhere_under_v1_and_health_open(secured):

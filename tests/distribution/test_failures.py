@@ -230,8 +230,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
 
 
 def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_factory, tmp_path):
-    srv = RedisServer(tmp_path).start()
-    try:
+    with RedisServer(tmp_path) as srv:
         w = workers_factory(srv.url)
         procs = [w.start("lightop") for _ in range(2)]
         w.wait_alive(srv.client(), "lightop", [p.name for p in procs])
@@ -254,18 +253,13 @@ def test_redis_restart_mid_frame_fails_clearly_and_workers_survive(workers_facto
         small = settings(spp=2)
         res, _ = cluster(srv.url, scene_file(tmp_path, 24, "small.yaml"), m, small)
         assert max_rel_diff(res.image, embedded(tmp_path / "small.yaml", m, small)) <= 1e-5
-    finally:
-        srv.kill()
 
 
 def test_no_lightop_worker_fails_fast_with_a_clear_error(tmp_path):
-    srv = RedisServer(tmp_path).start()
-    try:
+    with RedisServer(tmp_path) as srv:
         # The message proves the fast path: the 90 s setup timeout would say "waited 90s for lighting setup".
         with pytest.raises(ClusterError, match="no lightop worker is connected .*waited 1s"):
             cluster(srv.url, scene_file(tmp_path, 16), pathtrace_net("lonely"), settings(spp=1), no_worker_timeout=1.0)
-    finally:
-        srv.kill()
 
 
 def test_a_session_whose_coordinator_died_is_cleaned_up_by_the_workers(redis_server, workers_factory):

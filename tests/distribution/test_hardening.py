@@ -151,8 +151,7 @@ def test_garbage_tile_results_are_dead_lettered_and_their_tiles_redone(redis_ser
 
 
 def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
-    srv = RedisServer(tmp_path).start()
-    try:
+    with RedisServer(tmp_path) as srv:
         said = []
         coord = Coordinator(srv.url, ClusterOptions(**{**FAST, "no_worker_timeout": 2.0}), local_renderer=True,
                             notice=said.append)
@@ -160,8 +159,6 @@ def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
         with pytest.raises(ClusterError, match="no lightop worker is connected"):
             coord.render(load_scene(sp), pathtrace_net("empty", 1), settings(spp=1), sp)
         assert any("no live worker serves node pt" in x for x in said), said
-    finally:
-        srv.kill()
 
 
 def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, workers_factory, tmp_path):
@@ -201,8 +198,7 @@ def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, work
 
 
 def test_the_cli_says_so_when_the_cluster_is_empty(tmp_path):
-    srv = RedisServer(tmp_path).start()
-    try:
+    with RedisServer(tmp_path) as srv:
         net = tmp_path / "net.yaml"
         net.write_text("network: cli-empty\noutput: pt\nnodes:\n  pt: {op: pathtrace, placement: cluster}\n")
         env = dict(os.environ, LIGHTNET_CLUSTER_OPTIONS=json.dumps({"no_worker_timeout": 2.0}))
@@ -216,8 +212,6 @@ def test_the_cli_says_so_when_the_cluster_is_empty(tmp_path):
         assert "lightnet: error: no lightop worker is connected" in p.stderr
         assert "Traceback" not in p.stderr
         assert time.monotonic() - t0 < 60
-    finally:
-        srv.kill()
 
 
 def test_a_tile_that_only_ever_comes_back_unusable_fails_the_frame(redis_server, workers_factory, tmp_path):
