@@ -7,7 +7,8 @@ import numpy as np
 from scene_docs import scene_doc, scene_file, write_scene
 from lightnet.network import build_network, load_manifest
 from lightnet.render import Renderer, RenderSettings
-from lightnet.sampling.rng import stream_key, uniform, uniforms
+from lightnet.sampling.rng import uniform, uniforms
+from lightnet.sampling.stream_keys import stream_key
 from lightnet.scene import load_scene
 
 

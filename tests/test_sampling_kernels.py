@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 import oracles
-from lightnet.sampling.rng import mix64, stream_key, uniform, uniforms
+from lightnet.sampling.rng import mix64, uniform, uniforms
+from lightnet.sampling.stream_keys import stream_key
 from lightnet.sampling.warp import cosine_hemisphere, frame, to_world
 
 

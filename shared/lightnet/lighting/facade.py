@@ -10,7 +10,7 @@ from typing import Any, Callable, ClassVar
 import numpy as np
 
 from ..documents import cut, shown
-from ..sampling.rng import stream_key
+from ..sampling.stream_keys import stream_key
 from .bundle import RequestBundle
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..lighting.chains import follow_specular
 from ..lighting.diagnostics import network_warnings
-from ..sampling.rng import stream_key
+from ..sampling.stream_keys import stream_key
 from .camera_kernels import camera_rays
 from .tiles import Tile, make_tiles
 

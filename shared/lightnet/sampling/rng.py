@@ -4,49 +4,36 @@ A key is derived from (seed, node name); the index is a pixel-sample, photon or 
 dimension numbers the draws along one path. No state is carried, so results never depend on how
 requests were bundled, which thread ran them, or which machine. The arithmetic is written once,
 as the scalar kernels of ``sampling.jit``; these functions run them over arrays for numpy code.
+Keys come from ``sampling.stream_keys``.
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
-
 import numpy as np
 
-
-def stream_key(seed: int, name: str) -> np.uint64:
-    """A 64-bit key for one named stream (a node, the renderer) under one seed."""
-    h = hashlib.blake2b(f"{int(seed)}:{name}".encode(), digest_size=8).digest()
-    return np.uint64(int.from_bytes(h, "little"))
+from .jit import jit, stream_base, uniform_at
+from .jit import mix64 as mix64_scalar
 
 
-# The array loops name the scalar kernels through ``_scalar``, the module ``sampling.jit``, bound
-# by ``_loops`` on first use: numba (0.2 s) then loads only when numbers are drawn, not for
-# stream_key alone (manifest checks, a network built to be validated).
+@jit
 def _mix64_each(x, out):
     for i in range(x.shape[0]):
-        out[i] = _scalar.mix64(x[i])
+        out[i] = mix64_scalar(x[i])
 
 
+@jit
 def _uniforms(key, index, first_dim, out):
     for i in range(index.shape[0]):
-        base = _scalar.stream_base(key, index[i])
+        base = stream_base(key, index[i])
         for j in range(out.shape[1]):
-            out[i, j] = _scalar.uniform_at(base, first_dim + j)
-
-
-@functools.cache
-def _loops():
-    global _scalar
-    from . import jit as _scalar
-    return _scalar.jit(_mix64_each), _scalar.jit(_uniforms)
+            out[i, j] = uniform_at(base, first_dim + j)
 
 
 def mix64(x: np.ndarray) -> np.ndarray:
     """SplitMix64's finalizer, a bijective avalanche mix, on every uint64 of x."""
     x = np.ascontiguousarray(x, dtype=np.uint64)
     out = np.empty_like(x)
-    _loops()[0](x.reshape(-1), out.reshape(-1))
+    _mix64_each(x.reshape(-1), out.reshape(-1))
     return out
 
 
@@ -54,7 +41,7 @@ def uniforms(key: np.uint64, index: np.ndarray, first_dim: int, count: int) -> n
     """Uniform floats in [0, 1), shape index.shape + (count,), at dimensions first_dim .. first_dim + count - 1."""
     idx = np.ascontiguousarray(index, dtype=np.uint64)
     out = np.empty(idx.shape + (count,))
-    _loops()[1](np.uint64(key), idx.reshape(-1), int(first_dim), out.reshape(-1, count))
+    _uniforms(np.uint64(key), idx.reshape(-1), int(first_dim), out.reshape(-1, count))
     return out
 
 
