@@ -1,4 +1,7 @@
-"""A worker's commit: reply and ack are all or nothing, and late replies create no keys."""
+"""A worker's commit: the reply is written first (XADD), then the bundle acked and deleted in one
+round trip; a reply that cannot be written leaves the bundle pending (it is redone), and a late
+reply recreates no stream. (A worker dying between the two leaves the reply written and the bundle
+pending: it is redone and the caller keeps the first reply, test_transport's duplicate test.)"""
 
 from __future__ import annotations
 
