@@ -27,14 +27,13 @@ def drain(store: JobStore) -> None:
     assert not store.r.zcard(JOBS_QUEUE) and not store.r.scard(JOBS_RUNNING)
 
 
-def gated_pathtrace(gate: str, hold_from: int) -> dict:
-    """The pathtrace preset with its node's op gated (plugin_ops.GatedPathTrace): bundles holding a
-    sample id >= ``hold_from`` wait while the Redis key ``gate`` exists; the image is the preset's."""
-    doc = preset("pathtrace")
-    node = doc["nodes"]["pathtrace"]
-    node["op"] = "test_gated_pathtrace"
+def gated(doc: dict, gate: str, hold_from: int = 0) -> dict:
+    """A one-node preset ``doc`` with its op gated (plugin_ops: ``test_gated_<op>``): bundles holding
+    a sample id >= ``hold_from`` wait while the Redis key ``gate`` exists; the image is the preset's."""
+    (node,) = doc["nodes"].values()
+    node["op"] = f"test_gated_{node['op']}"
     node["params"] = {**node.get("params", {}), "gate": gate, "hold_from": hold_from}
-    return {**doc, "network": "gated-pathtrace"}
+    return {**doc, "network": f"gated-{doc['network']}"}
 
 
 @pytest.mark.parametrize("stop", ["kill9", "stop"], ids=["kill -9", "SIGTERM"])
@@ -45,7 +44,7 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
     r.set(gate, "1", ex=300)
     # samples are keyed pixel * spp + s: the first row of tiles (y < 16, tiles 0-3) renders, the rest
     # waits at the gate, so coord-a cannot finish the frame before it is stopped, however fast it is
-    network = gated_pathtrace(f"{redis_srv.url} {gate}", hold_from=16 * 64 * 64)
+    network = gated(preset("pathtrace"), f"{redis_srv.url} {gate}", hold_from=16 * 64 * 64)
     a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a",
                     plugin_ops=True).wait_ready()
     b = None
@@ -140,20 +139,25 @@ def test_queue_order_priority_then_first_come(redis_srv):
 def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
     """One coordinator renders two at a time, a second one (same data directory) one more; each job
     is driven by exactly one of them."""
+    admin = redis_srv.client()
+    gate = f"t:{tmp_path.name}:gate"
+    admin.set(gate, "1", ex=300)
+    held = f"{redis_srv.url} {gate}"   # the first two jobs cannot finish before both are rendering
     small_caustics = {"network": "small-caustics", "output": "total", "nodes": {
         "direct": {"op": "direct"},
         "caustic": {"op": "photonmap", "params": {"map": "caustic", "photons": 20000, "k": 20, "max_radius": 0.05}},
         "total": {"op": "combine", "inputs": ["direct", "caustic"]}}}
-    with Coordinator(redis_srv.url, tmp_path, concurrency=2, data_dir=tmp_path / "data") as c, \
-            Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data"):
+    with Coordinator(redis_srv.url, tmp_path, concurrency=2, data_dir=tmp_path / "data", plugin_ops=True) as c, \
+            Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", plugin_ops=True):
         with c.client() as http:
             up = {}
             for name, path in (("cornell", CORNELL), ("caustics", CAUSTICS)):
                 up[name] = http.post("/v1/scenes", content=path.read_bytes(),
                                      headers={"Content-Type": "application/yaml"}).json()["id"]
             jobs = [
-                ("cornell", CORNELL, "direct", preset("direct"), dict(spp=4, width=48, height=48, placement="cluster")),
-                ("cornell", CORNELL, "pathtrace", preset("pathtrace"), dict(spp=8, width=40, height=32)),
+                ("cornell", CORNELL, gated(preset("direct"), held), preset("direct"),
+                 dict(spp=4, width=48, height=48, placement="cluster")),
+                ("cornell", CORNELL, gated(preset("pathtrace"), held), preset("pathtrace"), dict(spp=8, width=40, height=32)),
                 ("caustics", CAUSTICS, small_caustics, small_caustics, dict(spp=4, width=48, height=48)),
                 ("caustics", CAUSTICS, "direct", preset("direct"), dict(spp=2, width=32, height=48, aovs=True)),
             ]
@@ -162,12 +166,17 @@ def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
                 r = http.post("/v1/jobs", json={"scene": up[scene], "network": net, "seed": 20 + i, **kw})
                 assert r.status_code == 202, r.text
                 ids.append(r.json()["id"])
+            # the first two are claimed first, by two drivers (neither can finish while held)
+            for jid in ids[:2]:
+                wait_job(http, jid, timeout=300, states=("rendering", "failed"))
+            admin.delete(gate)
             done = [wait_job(http, jid, timeout=600) for jid in ids]
             assert [d["state"] for d in done] == ["done"] * 4, [(d["state"], d["reason"]) for d in done]
             assert [len(d["attempts"]) for d in done] == [1] * 4
             # two drivers: some two jobs rendered at the same time
             spans = sorted((d["started"], d["finished"]) for d in done)
             assert any(s2 < f1 for (_, f1), (s2, _) in zip(spans, spans[1:])), spans
+            assert done[0]["started"] < done[1]["finished"] and done[1]["started"] < done[0]["finished"], spans
             for (scene, path, _, doc, kw), d in zip(jobs, done):
                 got, _ = exr_from(http.get(f"/v1/jobs/{d['id']}/image.exr").content, tmp_path)
                 want, _ = embedded(scene_file(tmp_path, kw["width"], height=kw["height"], src=path), doc, kw["spp"],

@@ -7,6 +7,7 @@ import time
 import numpy as np
 import redis
 
+from lightnet.lighting.direct import Direct
 from lightnet.lighting.facade import LightOp, Param
 from lightnet.lighting.pathtrace import PathTrace
 from lightnet.lighting.registry import register
@@ -48,22 +49,39 @@ class Poisonable(LightOp):
         return np.stack([s, 1 - s, 0.5 + 0 * s], axis=1)
 
 
+GATE_PARAMS = {"gate": Param(str, "", "'redis-url key': hold while that key exists ('': never hold)"),
+               "hold_from": Param(int, 0, "the first sample id (pixel * spp + sample) held")}
+
+
+def wait_at_gate(params: dict, requests) -> None:
+    """Hold while the gate key exists if the bundle has a sample id >= ``hold_from``."""
+    if params["gate"] and (requests.sample_id >= np.uint64(params["hold_from"])).any():
+        url, key = params["gate"].split(" ", 1)
+        r = redis.Redis.from_url(url, socket_timeout=5)
+        deadline = time.monotonic() + 120   # a forgotten gate fails the test, it does not hang it
+        while r.exists(key) and time.monotonic() < deadline:
+            time.sleep(0.02)
+
+
 @register("test_gated_pathtrace")
 class GatedPathTrace(PathTrace):
     """The path tracer, except that a bundle holding a sample id >= ``hold_from`` waits while the
     Redis key named by ``gate`` exists: a test can stop a frame part-way, at a point it chooses, and
     the image is still the path tracer's (same node, same streams)."""
 
-    PARAMS = {**PathTrace.PARAMS,
-              "gate": Param(str, "", "'redis-url key': hold while that key exists ('': never hold)"),
-              "hold_from": Param(int, 0, "the first sample id (pixel * spp + sample) held")}
+    PARAMS = {**PathTrace.PARAMS, **GATE_PARAMS}
 
     def compute(self, requests):
-        gate = self.params["gate"]
-        if gate and (requests.sample_id >= np.uint64(self.params["hold_from"])).any():
-            url, key = gate.split(" ", 1)
-            r = redis.Redis.from_url(url, socket_timeout=5)
-            deadline = time.monotonic() + 120   # a forgotten gate fails the test, it does not hang it
-            while r.exists(key) and time.monotonic() < deadline:
-                time.sleep(0.02)
+        wait_at_gate(self.params, requests)
+        return super().compute(requests)
+
+
+@register("test_gated_direct")
+class GatedDirect(Direct):
+    """``direct``, gated as ``test_gated_pathtrace`` is."""
+
+    PARAMS = {**Direct.PARAMS, **GATE_PARAMS}
+
+    def compute(self, requests):
+        wait_at_gate(self.params, requests)
         return super().compute(requests)
