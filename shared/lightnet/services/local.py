@@ -117,7 +117,11 @@ class RedisServer:
                 return self.client(socket_timeout=1).ping()
             except (redis.ConnectionError, redis.TimeoutError):
                 return False
-        wait_until(up, timeout, f"redis-server on port {self.port}", logs=[self.log])
+        try:
+            wait_until(up, timeout, f"redis-server on port {self.port}", logs=[self.log])
+        except BaseException:
+            self.kill()      # one that never answered would outlive its caller (its own session)
+            raise
         return self
 
     def client(self, socket_timeout: float = 5) -> redis.Redis:
