@@ -28,9 +28,8 @@ def direct_irradiance(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index
         tmax, c = np.empty(k, np.float32), np.empty((k, 3))
         cdf, pmf, area, n_tri, p0, e1, e2, tn, sc, sr = al.kernel_args()
         nee_rays(np.ascontiguousarray(p), np.ascontiguousarray(n), np.uint64(key),
-                 np.ascontiguousarray(index, dtype=np.uint64), 0, samples,
-                 weight, cdf, pmf, area, al.radiance, n_tri, p0, e1, e2, tn, sc, sr,
-                 scene.eps, o, d, tmax, c)
+                 np.ascontiguousarray(index, dtype=np.uint64), samples, cdf, pmf, area, al.radiance,
+                 n_tri, p0, e1, e2, tn, sc, sr, scene.eps, o, d, tmax, c)
         visible = ~scene.tracer.occluded(o, d, tmax)
         accumulate_visible(c, visible, samples, rows, e)
     add_point_lights(scene, p, n, weight, rows, e)

@@ -48,12 +48,12 @@ def nee_one(px, py, pz, nx, ny, nz, base, dim, scale, cdf, pmf, area, n_tri, t_p
 
 
 @jit
-def nee_rays(p, n, key, index, first_dim, samples, weight, cdf, pmf, area, radiance, n_tri,
+def nee_rays(p, n, key, index, samples, cdf, pmf, area, radiance, n_tri,
              t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out):
     """Fill shadow rays (len(p) * samples) and their unshadowed contributions.
 
-    Row i*samples+j holds sample j of point i: contribution = weight[i] * Le * G / pdf / samples, so
-    summing visible rows per point gives ``weight * E``.
+    Row i*samples+j holds sample j of point i, drawn at dimensions 3j .. 3j+2: contribution =
+    Le * G / pdf / samples, so summing visible rows per point gives E.
     """
     inv_s = 1.0 / samples
     for i in range(p.shape[0]):
@@ -61,14 +61,14 @@ def nee_rays(p, n, key, index, first_dim, samples, weight, cdf, pmf, area, radia
         for j in range(samples):
             r = i * samples + j
             k, ox, oy, oz, rx, ry, rz, tm, g = nee_one(p[i, 0], p[i, 1], p[i, 2], n[i, 0], n[i, 1], n[i, 2], base,
-                                                       first_dim + 3 * j, inv_s, cdf, pmf, area, n_tri,
+                                                       3 * j, inv_s, cdf, pmf, area, n_tri,
                                                        t_p0, t_e1, t_e2, t_n, s_c, s_r, eps)
             o_out[r, 0], o_out[r, 1], o_out[r, 2] = ox, oy, oz
             d_out[r, 0], d_out[r, 1], d_out[r, 2] = rx, ry, rz
             tmax_out[r] = tm
-            c_out[r, 0] = weight[i, 0] * radiance[k, 0] * g
-            c_out[r, 1] = weight[i, 1] * radiance[k, 1] * g
-            c_out[r, 2] = weight[i, 2] * radiance[k, 2] * g
+            c_out[r, 0] = radiance[k, 0] * g
+            c_out[r, 1] = radiance[k, 1] * g
+            c_out[r, 2] = radiance[k, 2] * g
 
 
 @jit
