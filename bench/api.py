@@ -43,8 +43,8 @@ from api.apihelpers import Coordinator, sse  # noqa: E402
 from lightnet.network import load_manifest, parse_manifest  # noqa: E402
 from lightnet.render import RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
-from lightnet.services.coordinator import render_on_cluster  # noqa: E402
-from lightnet.services.local import RedisServer, Workers  # noqa: E402
+from lightnet.cluster.frames import render_on_cluster  # noqa: E402
+from lightnet.cluster.local import RedisServer, Workers  # noqa: E402
 
 CORNELL = REPO / "examples" / "cornell-box" / "scene.yaml"
 

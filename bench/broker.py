@@ -47,8 +47,8 @@ def main() -> int:
     from lightnet.network import parse_manifest
     from lightnet.render import RenderSettings
     from lightnet.scene import load_scene
-    from lightnet.services.coordinator import Coordinator
-    from lightnet.services.local import LocalCluster
+    from lightnet.cluster.frames import FrameDispatcher
+    from lightnet.cluster.local import LocalCluster
     from cluster_common import cpu_seconds
     from cluster_cpu import on_cluster, scene_copy
 
@@ -81,7 +81,7 @@ def main() -> int:
         for k in a.workers:
             m = parse_manifest({"network": f"null{k}", "output": "null",
                                 "nodes": {"null": {"op": "null", "placement": "cluster", "replicas": k}}})
-            s = Coordinator(c.url, opts, local_renderer=True).open(scene, m, RenderSettings(spp=1), sp)
+            s = FrameDispatcher(c.url, opts, local_renderer=True).open(scene, m, RenderSettings(spp=1), sp)
             try:
                 s.wait_ready()
                 ch = Channel(r, s.keys, m.name)

@@ -27,8 +27,8 @@ from lightnet.distribution.options import ClusterOptions  # noqa: E402
 from lightnet.network import load_manifest, parse_manifest  # noqa: E402
 from lightnet.render import RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
-from lightnet.services.coordinator import Coordinator  # noqa: E402
-from lightnet.services.local import LocalCluster  # noqa: E402
+from lightnet.cluster.frames import FrameDispatcher  # noqa: E402
+from lightnet.cluster.local import LocalCluster  # noqa: E402
 
 
 def stats(r) -> dict:
@@ -62,7 +62,7 @@ def main() -> int:
     with LocalCluster(workers=1) as c:
         r = connect(c.url)
         for name, opts in configs.items():
-            s = Coordinator(c.url, opts, local_renderer=True).open(scene, m, st, sp)
+            s = FrameDispatcher(c.url, opts, local_renderer=True).open(scene, m, st, sp)
             try:
                 s.wait_ready()
                 s.render_frame()                       # warm-up: JIT caches, connections

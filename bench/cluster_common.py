@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from lightnet.network import load_manifest, parse_manifest
-from lightnet.services.local import LocalCluster
+from lightnet.cluster.local import LocalCluster
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))

@@ -32,8 +32,8 @@ from lightnet.distribution.options import ClusterOptions  # noqa: E402
 from lightnet.network import build_network, load_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
-from lightnet.services.coordinator import Coordinator  # noqa: E402
-from lightnet.services.local import LocalCluster  # noqa: E402
+from lightnet.cluster.frames import FrameDispatcher  # noqa: E402
+from lightnet.cluster.local import LocalCluster  # noqa: E402
 from cluster_common import cpu_seconds, placed, proc_cpu, scene_copy  # noqa: E402
 
 def cluster_variant(name: str):
@@ -72,7 +72,7 @@ def commandstats(r) -> dict[str, tuple[int, int]]:
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: ClusterOptions) -> dict:
     r = connect(c.url)
-    coord = Coordinator(c.url, opts, local_renderer=True)
+    coord = FrameDispatcher(c.url, opts, local_renderer=True)
     s = coord.open(load_scene(sp), cluster_variant(name), st, sp)
     try:
         s.wait_ready()

@@ -33,8 +33,8 @@ from lightnet.lighting.bundle import RequestBundle  # noqa: E402
 from lightnet.network import build_network, parse_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
-from lightnet.services.coordinator import Coordinator  # noqa: E402
-from lightnet.services.local import LocalCluster  # noqa: E402
+from lightnet.cluster.frames import FrameDispatcher  # noqa: E402
+from lightnet.cluster.local import LocalCluster  # noqa: E402
 
 N = 16
 
@@ -126,7 +126,7 @@ def main() -> None:
     with LocalCluster(workers=2) as c:
         workers = c.workers.procs
         opts = ClusterOptions(idle_ms=1000, slot_ttl_ms=1500)
-        s = Coordinator(c.url, opts, local_renderer=True, notice=None).open(scene, m, st, sp)
+        s = FrameDispatcher(c.url, opts, local_renderer=True, notice=None).open(scene, m, st, sp)
         try:
             s.wait_ready()
             r = connect(c.url)

@@ -36,8 +36,8 @@ from lightnet.distribution.options import ClusterOptions  # noqa: E402
 from lightnet.network import build_network, load_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
-from lightnet.services.coordinator import Coordinator  # noqa: E402
-from lightnet.services.local import LocalCluster  # noqa: E402
+from lightnet.cluster.frames import FrameDispatcher  # noqa: E402
+from lightnet.cluster.local import LocalCluster  # noqa: E402
 from cluster_common import cpu_seconds, placed, proc_cpu, scene_copy  # noqa: E402
 
 PHASES = ["session setup", "scene parsing", "lighting setup", "renderer setup", "render frame"]
@@ -65,7 +65,7 @@ def embedded(sp: Path, name: str, st: RenderSettings) -> dict:
 
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, n: int, st: RenderSettings, opts: ClusterOptions) -> dict:
-    s = Coordinator(c.url, opts, local_renderer=True).open(load_scene(sp), placed_on(name, n), st, sp)
+    s = FrameDispatcher(c.url, opts, local_renderer=True).open(load_scene(sp), placed_on(name, n), st, sp)
     try:
         row = dict(s.wait_ready())
         c0 = cpu_seconds(c)

@@ -93,8 +93,8 @@ def bench_redis() -> None:
     from lightnet.network import parse_manifest
     from lightnet.render import RenderSettings
     from lightnet.scene import load_scene
-    from lightnet.services.coordinator import Coordinator
-    from lightnet.services.local import LocalCluster
+    from lightnet.cluster.frames import FrameDispatcher
+    from lightnet.cluster.local import LocalCluster
 
     tmp = Path(tempfile.mkdtemp())
     scene_path = tmp / "scene.yaml"
@@ -121,7 +121,7 @@ def bench_redis() -> None:
             th = threading.Thread(target=sample, daemon=True)
             th.start()
             opts = ClusterOptions(max_requests=max_requests, preferred=max_requests, window=window)
-            res = Coordinator(c.url, opts, local_renderer=True).render(scene, m, st, scene_path)
+            res = FrameDispatcher(c.url, opts, local_renderer=True).render(scene, m, st, scene_path)
             stop.set()
             th.join()
             print(f"{max_requests:>12} {window:>6} {(peak[0] - idle) / 1e6:>19.1f} MB {res.seconds:>6.1f}s", flush=True)

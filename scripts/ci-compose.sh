@@ -42,7 +42,7 @@ phase_end
 PROJECT=lightnet-ci-$$
 export REDIS_PASSWORD=$(head -c 16 /dev/urandom | od -An -tx1 | tr -d ' \n')
 export LIGHTNET_API_TOKEN=$(head -c 16 /dev/urandom | od -An -tx1 | tr -d ' \n')
-export LIGHTNET_PORT=$(.venv/bin/python -c 'from lightnet.services.local import free_port; print(free_port())')
+export LIGHTNET_PORT=$(.venv/bin/python -c 'from lightnet.cluster.local import free_port; print(free_port())')
 cleanup() {
   rc=$?
   if [ $rc -ne 0 ]; then

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Schemathesis against the live OpenAPI schema of a real coordinator (scripts/ci_schemathesis.py
-# starts the cluster with lightnet.services.local and says what it checks).
+# starts the cluster with lightnet.cluster.local and says what it checks).
 # Usage: bash scripts/ci-schemathesis.sh [max examples per operation, default 40]
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -18,7 +18,7 @@ import httpx
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from api.apihelpers import Coordinator  # noqa: E402
 from lightnet.errors import LightnetError  # noqa: E402
-from lightnet.services.local import LocalCluster  # noqa: E402
+from lightnet.cluster.local import LocalCluster  # noqa: E402
 
 CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,"
           "response_schema_conformance")

@@ -84,7 +84,7 @@ MUTATIONS = [
              "    def _reclaim(self) -> None:\n        return\n",
              [TF + "::test_a_dead_consumers_pending_bundles_are_reclaimed"],
              "XAUTOCLAIM reclaim disabled"),
-    Mutation("adoption-off", "shared/lightnet/services/lightop_worker.py",
+    Mutation("adoption-off", "shared/lightnet/cluster/lightop_worker.py",
              "            return [mine, shared] + orphans",
              "            return [mine, shared]",
              [TF + "::test_a_free_replicas_undelivered_bundles_are_adopted"],

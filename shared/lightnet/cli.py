@@ -49,7 +49,7 @@ def _process_age() -> float | None:
 
 def cmd_render(a) -> int:
     if a.cluster:  # first, before any thread starts: a password in the URL must not stay in `ps`
-        from .services.cli import hide_password_in_argv
+        from .cluster.serve import hide_password_in_argv
         hide_password_in_argv(a.cluster)
     t_start = time.perf_counter()
     age0 = _process_age()
@@ -73,7 +73,7 @@ def cmd_render(a) -> int:
                               threads=a.threads, aovs=a.aovs, tile_size=a.tile_size)
     if a.cluster:
         # The cluster layers load only here: embedded rendering never imports them.
-        from .services.coordinator import render_on_cluster
+        from .cluster.frames import render_on_cluster
         result = render_on_cluster(a.cluster, scene, manifest, settings, Path(a.scene),
                                    progress=None if a.quiet else _progress_printer(sys.stderr))
     else:
@@ -173,7 +173,7 @@ def _add_extra_commands(sub) -> None:
     from .convert import add_commands as add_convert_commands
     add_convert_commands(sub)  # convert: Mitsuba XML to a lightnet scene file
     try:
-        from .services.cli import add_commands
+        from .cluster.serve import add_commands
     except ImportError:
         return
     add_commands(sub)

@@ -15,7 +15,7 @@ import httpx
 
 from .documents import read_document
 from .errors import LightnetError
-from .services.scenestore import scene_files
+from .scene.dependencies import scene_files
 
 
 class ApiError(LightnetError):

@@ -15,7 +15,7 @@ import httpx
 import numpy as np
 import yaml
 
-from lightnet.services.local import Workers, free_port, stop, tail, wait_until
+from lightnet.cluster.local import Workers, free_port, stop, tail, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 DIST_TESTS = REPO / "tests" / "distribution"   # plugin_ops.py, the test ops

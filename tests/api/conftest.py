@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from lightnet.services.local import RedisServer
+from lightnet.cluster.local import RedisServer
 
 from .apihelpers import plugin_workers
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from lightnet.distribution.keys import SESSION_JOBS, SESSIONS, JobKeys
-from lightnet.services.local import wait_until
+from lightnet.cluster.local import wait_until
 
 from scene_docs import CORNELL, scene_doc, scene_file
 

@@ -10,7 +10,7 @@ import sys
 import pytest
 import redis
 
-from lightnet.services.local import RedisServer
+from lightnet.cluster.local import RedisServer
 
 from scene_docs import CORNELL, scene_file
 

@@ -7,9 +7,9 @@ from __future__ import annotations
 import pytest
 
 from lightnet.distribution.keys import JOBS_QUEUE, JOBS_RUNNING, JobKeys
-from lightnet.services.jobs import JobSpec, JobStore
-from lightnet.services.limits import LimitError, Limits
-from lightnet.services.local import RedisServer, wait_until
+from lightnet.jobs.store import JobSpec, JobStore
+from lightnet.jobs.limits import LimitError, Limits
+from lightnet.cluster.local import RedisServer, wait_until
 from lightnet_coordinator.models import EXAMPLE_SCENE as EXAMPLE
 
 from scene_docs import CAUSTICS, CORNELL, scene_file
@@ -220,7 +220,7 @@ def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_pa
 def test_api_only_coordinator_and_image_collection(redis_srv, tmp_path):
     """--concurrency 0 serves the API only: a job posted there is rendered by another coordinator.
     Image folders of jobs whose record is gone are collected; live jobs' stay."""
-    from lightnet.services.job_runner import JobRunner
+    from lightnet.jobs.runner import JobRunner
     with Coordinator(redis_srv.url, tmp_path, concurrency=0, data_dir=tmp_path / "data") as api, \
             Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", name="renders"):
         with api.client() as http:

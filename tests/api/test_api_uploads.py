@@ -78,7 +78,7 @@ def test_a_part_twice_or_with_the_scenes_name_is_422_not_a_silent_replacement(ht
 def test_the_scene_store_applies_the_same_name_rule_to_stored_records(redis_srv, tmp_path):
     from lightnet.distribution.keys import scene as scene_key
     from lightnet.errors import ClusterError
-    from lightnet.services.scenestore import digest, fetch_scene
+    from lightnet.cluster.scenestore import digest, fetch_scene
     r = redis_srv.client()
     main = "scene.yaml"
     for name in ("m\\t.obj", ".", "a/./b.obj"):
@@ -103,8 +103,8 @@ def test_a_stored_record_that_cannot_be_hashed_is_refused_naming_the_problem(red
     # names and contents are checked before hashing: such a record was a TypeError from the digest
     from lightnet.distribution.keys import scene as scene_key
     from lightnet.errors import ClusterError
-    from lightnet.services.scene_intake import scene_info
-    from lightnet.services.scenestore import fetch_scene
+    from lightnet.jobs.intake import scene_info
+    from lightnet.cluster.scenestore import fetch_scene
     r = redis_srv.client()
     d = "ab" * 32
     record = {"main": "scene.yaml", "files": {"scene.yaml": _scene("m.obj"), **files}}
@@ -154,7 +154,7 @@ def test_a_mesh_that_crashes_the_loader_is_a_short_422_without_private_paths(htt
 
 
 def test_load_failure_message_is_cut_and_hides_the_upload_folder(tmp_path):
-    from lightnet.services.scene_intake import _private
+    from lightnet.jobs.intake import _private
     from lightnet import documents
     root = tmp_path / "lightnet-upload-abc"
     text = _private(f"OSError: cannot open {root}/meshes/a.obj: " + "x" * 200, root)
@@ -179,7 +179,7 @@ def test_a_malformed_worker_stats_entry_does_not_break_the_cluster_view(http, re
     from lightnet.distribution.options import ClusterOptions
     from lightnet.network.manifest import parse_manifest
     from lightnet.render import RenderSettings
-    from lightnet.services import session
+    from lightnet.cluster import session
     r = redis_srv.client()
     m = parse_manifest({"network": "n", "output": "d",
                         "nodes": {"d": {"op": "direct", "placement": "cluster", "replicas": 2}}}, "test")

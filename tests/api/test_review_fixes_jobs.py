@@ -4,8 +4,8 @@ its lease expired, or another coordinator took the job over (the lease is that o
 from __future__ import annotations
 
 from lightnet.distribution.keys import JOBS_QUEUE, JOBS_RUNNING, JobKeys
-from lightnet.services.jobs import JobSpec, JobStore
-from lightnet.services.limits import Limits
+from lightnet.jobs.store import JobSpec, JobStore
+from lightnet.jobs.limits import Limits
 
 from .apihelpers import preset
 
@@ -74,9 +74,9 @@ def test_a_mux_services_stats_are_not_counted_again_as_the_nodes_requests(redis_
     from lightnet.distribution.options import ClusterOptions
     from lightnet.network.manifest import parse_manifest
     from lightnet.render import RenderSettings
-    from lightnet.services import session
-    from lightnet.services.cluster_stats import ClusterSampler
-    from lightnet.services.job_runner import JobRunner
+    from lightnet.cluster import session
+    from lightnet.cluster.stats import ClusterSampler
+    from lightnet.jobs.runner import JobRunner
 
     r = redis_srv.client()
     m = parse_manifest({"network": "muxed", "output": "pt", "nodes": {

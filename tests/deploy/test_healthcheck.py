@@ -13,7 +13,7 @@ import threading
 from pathlib import Path
 
 from lightnet.distribution.keys import worker_alive
-from lightnet.services.local import RedisServer
+from lightnet.cluster.local import RedisServer
 
 REPO = Path(__file__).resolve().parents[2]
 PW = "hc-Pa55word"

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from lightnet.services.local import RedisServer, Workers
+from lightnet.cluster.local import RedisServer, Workers
 
 from .helpers import plugin_workers
 

@@ -1,5 +1,5 @@
 """Test utilities: embedded and cluster renders side by side, workers that know the test ops (the
-redis-server and worker harness itself is the library's, lightnet.services.local)."""
+redis-server and worker harness itself is the library's, lightnet.cluster.local)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from lightnet.distribution.options import ClusterOptions
 from lightnet.network import build_network, parse_manifest
 from lightnet.render import RenderResult, Renderer, RenderSettings
 from lightnet.scene import load_scene
-from lightnet.services.coordinator import Coordinator
-from lightnet.services.local import Workers
+from lightnet.cluster.frames import FrameDispatcher
+from lightnet.cluster.local import Workers
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -51,7 +51,7 @@ def embedded(scene_path: Path, m, st: RenderSettings) -> np.ndarray:
 
 
 def cluster(url: str, scene_path: Path, m, st: RenderSettings, progress=None, local_renderer=True, **opts):
-    coord = Coordinator(url, ClusterOptions(**{**FAST, **opts}), local_renderer=local_renderer)
+    coord = FrameDispatcher(url, ClusterOptions(**{**FAST, **opts}), local_renderer=local_renderer)
     res = coord.render(load_scene(scene_path), m, st, scene_path, progress)
     return res, coord
 

@@ -11,7 +11,7 @@ from lightnet.lighting.bundle import RequestBundle
 
 from lightnet.distribution.options import ClusterOptions
 from lightnet.scene import load_scene
-from lightnet.services.coordinator import Coordinator
+from lightnet.cluster.frames import FrameDispatcher
 
 from scene_docs import scene_file
 
@@ -74,7 +74,7 @@ def test_a_combine_of_two_remote_nodes_sends_its_bundles_once(pool, redis_server
     st = settings()
     ref = embedded(sp, m, st)
     r = redis_server.client()
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
     blobs: set = set()
 
     def progress(res, done, total):   # while the frame runs: the bundles stored once, as blobs

@@ -13,7 +13,7 @@ from lightnet.distribution.batcher import Batcher
 from lightnet.distribution.proxy import Mux
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
-from lightnet.services.local import wait_until
+from lightnet.cluster.local import wait_until
 from oracles import LocalTarget
 
 

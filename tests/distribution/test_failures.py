@@ -21,8 +21,8 @@ from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.network import build_network
 from lightnet.scene import load_scene
-from lightnet.services.coordinator import Coordinator
-from lightnet.services.local import RedisServer, wait_until
+from lightnet.cluster.frames import FrameDispatcher
+from lightnet.cluster.local import RedisServer, wait_until
 
 from scene_docs import scene_file
 
@@ -120,7 +120,7 @@ def _one_worker_session(redis_server, workers_factory, tmp_path, network: str, h
     m = manifest(network, {"d": {"op": "direct", **C, "replicas": 2}}, "d")
     sp = scene_file(tmp_path, 16)
     st = settings()
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
     s = coord.open(load_scene(sp), m, st, sp)
     r = connect(redis_server.url)
     k = s.keys
@@ -188,7 +188,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
     admin = redis_server.client()
     admin.hset(SESSIONS, "bogus-1", "poison")          # a malformed session must not hurt either
     admin.set(SessionKeys("bogus-1").record, b"{not json", px=60000)
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
     s = coord.open(scene, m, st, sp)
     try:
         s.wait_ready()

@@ -22,8 +22,8 @@ from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.scene import load_scene
-from lightnet.services.coordinator import Coordinator
-from lightnet.services.local import RedisServer
+from lightnet.cluster.frames import FrameDispatcher
+from lightnet.cluster.local import RedisServer
 
 from scene_docs import scene_file
 
@@ -54,7 +54,7 @@ def _direct_session(redis_server, workers_factory, tmp_path, network: str, size:
     _, (proc,) = serving(workers_factory, redis_server, network)
     m = manifest(network, {"d": {"op": "direct", **C}}, "d")
     sp = scene_file(tmp_path, size)
-    s = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None).open(
+    s = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None).open(
         load_scene(sp), m, st, sp)
     try:
         s.wait_ready()
@@ -91,7 +91,7 @@ def test_bad_ids_and_directions_mid_frame_are_dead_lettered_at_once(redis_server
         (_with(g, "wo", 9, [0, 0, 0.0]), r"wo: vectors must have unit length"),
         (_with(g, "position", 6, [1e300, 0, 0]), r"position: points must lie in the scene's box"),
     ]
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
     s = coord.open(scene, m, st, sp)
     try:
         s.wait_ready()
@@ -153,7 +153,7 @@ def test_garbage_tile_results_are_dead_lettered_and_their_tiles_redone(redis_ser
 def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
     with RedisServer(tmp_path) as srv:
         said = []
-        coord = Coordinator(srv.url, ClusterOptions(**{**FAST, "no_worker_timeout": 2.0}), local_renderer=True,
+        coord = FrameDispatcher(srv.url, ClusterOptions(**{**FAST, "no_worker_timeout": 2.0}), local_renderer=True,
                             notice=said.append)
         sp = scene_file(tmp_path, 16)
         with pytest.raises(ClusterError, match="no lightop worker is connected"):
@@ -185,7 +185,7 @@ def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, work
         if done == total // 4 and first.poll() is None:
             first.kill()
             threading.Thread(target=replace, daemon=True).start()
-    coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 120.0}),
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 120.0}),
                         local_renderer=True, notice=notice, status=status.append)
     t0 = time.monotonic()
     res = coord.render(load_scene(sp), m, st, sp, progress)
@@ -233,7 +233,7 @@ def test_the_only_renderer_service_dies_mid_frame_the_coordinator_says_so(redis_
     m = pathtrace_net("norender", replicas=1)
     sp = scene_file(tmp_path, 40)
     said = []
-    coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 4.0}),
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 4.0}),
                         local_renderer=False, notice=said.append)
     with pytest.raises(ClusterError, match=r"no live worker has served the tiles .*start `lightnet serve renderer`"):
         coord.render(load_scene(sp), m, settings(spp=4, tile=8), sp, _kill_at_tile_2(renderer))
@@ -248,7 +248,7 @@ def test_renderer_services_gone_mid_frame_the_coordinator_renders_the_rest(redis
     st = settings(spp=4, tile=8)
     ref = embedded(sp, m, st)
     said = []
-    coord = Coordinator(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 60.0}),
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 60.0}),
                         local_renderer=None, notice=said.append)   # auto: services if any are alive
     res = coord.render(load_scene(sp), m, st, sp, _kill_at_tile_2(renderer))
     assert renderer.wait(5) == -9

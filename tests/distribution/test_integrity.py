@@ -16,8 +16,8 @@ from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import CodecError
 from lightnet.scene import load_scene
-from lightnet.services import session
-from lightnet.services.coordinator import Coordinator
+from lightnet.cluster import session
+from lightnet.cluster.frames import FrameDispatcher
 
 from scene_docs import scene_file
 
@@ -79,7 +79,7 @@ def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_fac
         r.set(SessionKeys(sid).record, body if key is None else integrity.sign(body, key), px=60000)
         r.hset(SESSIONS, sid, "signed")
         forged[sid] = key
-    coord = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
+    coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
     s = coord.open(load_scene(sp), m, st, sp)
     try:
         s.wait_ready()     # the signed session is served

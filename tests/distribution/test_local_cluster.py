@@ -1,4 +1,4 @@
-"""The cluster harness itself (lightnet.services.local): what it starts is up when it says so,
+"""The cluster harness itself (lightnet.cluster.local): what it starts is up when it says so,
 gone when it is done, and a process that cannot start fails the wait at once, quoting its log."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import pytest
 
 from lightnet.distribution.keys import worker_alive
 from lightnet.errors import ClusterError
-from lightnet.services.local import LocalCluster
+from lightnet.cluster.local import LocalCluster
 
 
 def test_a_local_cluster_is_up_inside_and_gone_after():

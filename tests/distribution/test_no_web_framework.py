@@ -1,5 +1,5 @@
 """FastAPI stays in the HTTP app (services/coordinator): nothing under shared/lightnet imports fastapi,
-starlette or uvicorn, not even the job library the app is built on (``lightnet.services.jobs``).
+starlette or uvicorn, not even the job library the app is built on (``lightnet.jobs.store``).
 The one exception is a lazy import inside the ``serve coordinator`` command function."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import lightnet
 PKG = Path(lightnet.__file__).resolve().parent
 WEB = ("fastapi", "starlette", "uvicorn", "lightnet_coordinator")
 # (file, function) pairs allowed to import the app lazily: the CLI command that starts it
-ALLOWED = {("services/cli.py", "_coordinator")}
+ALLOWED = {("cluster/serve.py", "_coordinator")}
 
 
 def _web_imports(path: Path) -> list[tuple[str, str | None]]:
@@ -51,8 +51,8 @@ def test_no_module_under_shared_lightnet_imports_a_web_framework():
 def test_the_job_library_and_the_client_load_none_of_them():
     code = ("import sys\n"
             "import lightnet.cli, lightnet.client, lightnet.client_cli\n"
-            "import lightnet.services.jobs, lightnet.services.job_runner, lightnet.services.scene_intake\n"
-            "import lightnet.services.cluster_stats, lightnet.services.job_images, lightnet.services.cli\n"
+            "import lightnet.jobs.store, lightnet.jobs.runner, lightnet.jobs.intake\n"
+            "import lightnet.cluster.stats, lightnet.jobs.images, lightnet.cluster.serve\n"
             "lightnet.cli.main.__doc__\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] in %r))" % (WEB,))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

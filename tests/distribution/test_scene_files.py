@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import yaml
 
-from lightnet.services.limits import Limits
-from lightnet.services.scene_intake import intake, stored_files
-from lightnet.services.scenestore import scene_files
+from lightnet.jobs.limits import Limits
+from lightnet.jobs.intake import intake, stored_files
+from lightnet.scene.dependencies import scene_files
 
 from scene_docs import scene_file
 

@@ -12,8 +12,8 @@ import redis
 
 from lightnet.distribution.link import connect, redact, without_password
 from lightnet.errors import ClusterError
-from lightnet.services.coordinator import Coordinator
-from lightnet.services.local import RedisServer
+from lightnet.cluster.frames import FrameDispatcher
+from lightnet.cluster.local import RedisServer
 
 from scene_docs import scene_file
 
@@ -66,7 +66,7 @@ def test_password_in_the_url_never_shows(secured, workers_factory, tmp_path, mon
     # Errors name the server, never the password
     bad = f"redis://:wrong-{PW}@127.0.0.1:{secured}/0"
     with pytest.raises(ClusterError) as e:
-        Coordinator(bad, local_renderer=True, notice=None).open(None, m, st, sp)
+        FrameDispatcher(bad, local_renderer=True, notice=None).open(None, m, st, sp)
     assert "***" in str(e.value) and PW not in str(e.value)
     with pytest.raises(ClusterError) as e:
         connect(f"http://:{PW}@h/0")

@@ -20,10 +20,10 @@ from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp
 from lightnet.scene import load_scene
-from lightnet.services import session
-from lightnet.services.coordinator import Coordinator
-from lightnet.services.lightop_worker import LightOpSession, LightOpWorker, _Slot
-from lightnet.services.local import wait_until
+from lightnet.cluster import session
+from lightnet.cluster.frames import FrameDispatcher
+from lightnet.cluster.lightop_worker import LightOpSession, LightOpWorker, _Slot
+from lightnet.cluster.local import wait_until
 from lightnet.distribution.options import ClusterOptions
 
 from scene_docs import scene_file
@@ -102,7 +102,7 @@ def test_a_lost_slots_host_is_stopped_off_the_main_tick(redis_server, tmp_path):
     sp = scene_file(tmp_path, 16)
     m = manifest("lostslot", {"a": {"op": "direct", **C}, "b": {"op": "direct", **C},
                               "sum": {"op": "combine", "inputs": ["a", "b"]}}, "sum")
-    s = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
+    s = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
         load_scene(sp), m, settings(), sp)
     w = LightOpWorker(redis_server.url, name="lostslot-worker")
     op = _Stuck()
@@ -140,7 +140,7 @@ def test_a_slot_whose_setup_failed_is_given_up(redis_server, tmp_path):
     m = manifest("failsetup", {"bad": {"op": "test_failing_setup", **C}}, "bad")
     w1 = LightOpWorker(redis_server.url, name="failsetup-1", network="failsetup")
     threading.Thread(target=w1.run, daemon=True).start()
-    s = Coordinator(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
+    s = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
         load_scene(sp), m, settings(), sp)
     try:
         with pytest.raises(ClusterError, match="bad:0: RuntimeError: this op cannot be set up"):

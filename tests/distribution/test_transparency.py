@@ -12,7 +12,17 @@ import lightnet
 PKG = Path(lightnet.__file__).resolve().parent
 LOWER = ["scene", "geometry", "sampling", "render", "lighting", "network", "io"]
 FORBIDDEN = {"redis", "msgpack", "fastapi", "asyncio", "uvicorn", "httpx", "lightnet.distribution",
-             "lightnet.services"}
+             "lightnet.cluster", "lightnet.jobs"}
+# The layers, lowest first (docs/architecture.md): a module may import its own layer and those below.
+# Top-level modules: errors, limits, documents and settings serve every layer; the command line and
+# the HTTP client are the front, above everything in the library.
+LAYERS = [["errors", "limits", "documents", "settings"],
+          ["scene", "geometry", "sampling", "io"],
+          ["lighting", "render", "network"],
+          ["distribution"],
+          ["cluster"],
+          ["jobs"],
+          ["cli", "client", "client_cli", "convert"]]
 
 
 def _imports(path: Path) -> set[str]:
@@ -49,7 +59,7 @@ def test_embedded_render_loads_none_of_them():
             "from lightnet.lighting.registry import op_names\n"
             "op_names()\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] in {'redis','msgpack','fastapi','asyncio','uvicorn','httpx'}"
-            " or m.startswith(('lightnet.distribution', 'lightnet.services'))))")
+            " or m.startswith(('lightnet.distribution', 'lightnet.cluster', 'lightnet.jobs'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
@@ -61,3 +71,34 @@ def test_the_checker_would_notice(tmp_path):
     bad = tmp_path / "x.py"
     bad.write_text("import redis\nfrom msgpack import packb\n")
     assert all(_bad(m) for m in _imports(bad))
+
+
+def _layer(mod: str) -> int | None:
+    parts = mod.split(".")
+    if parts[0] != "lightnet" or len(parts) < 2:
+        return None
+    for i, names in enumerate(LAYERS):
+        if parts[1] in names:
+            return i
+    return None
+
+
+def test_every_module_imports_only_its_own_layer_and_lower():
+    offenders = {}
+    files = list(PKG.rglob("*.py"))
+    for f in files:
+        rel = f.relative_to(PKG.parent).with_suffix("").parts
+        if len(rel) < 2 or rel[1] == "__init__":
+            continue
+        mine = _layer(".".join(rel))
+        assert mine is not None, f"{f}: in no layer of LAYERS (add it there and in docs/architecture.md)"
+        up = sorted(m for m in _imports(f) if (_layer(m) or 0) > mine)
+        if up:
+            offenders[str(f.relative_to(PKG))] = up
+    assert offenders == {}
+
+
+def test_the_library_never_imports_the_http_app():
+    bad = {str(f.relative_to(PKG)) for f in PKG.rglob("*.py")
+           if any(m.split(".")[0] == "lightnet_coordinator" for m in _imports(f))}
+    assert bad == set()

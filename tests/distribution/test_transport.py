@@ -15,7 +15,7 @@ from lightnet.distribution.keys import GROUP, SessionKeys, scene
 from lightnet.distribution.link import connect, ensure_group, xautoclaim
 from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
-from lightnet.services import scenestore
+from lightnet.cluster import scenestore
 from lightnet.scene import load_scene
 
 from scene_docs import scene_file

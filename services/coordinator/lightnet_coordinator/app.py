@@ -1,5 +1,5 @@
 """The coordinator's HTTP app: ``create_app(settings)`` -> FastAPI. Routes are thin: the job logic
-is ``lightnet.services.jobs`` / ``job_runner`` (shared with the CLI and tests); scenes arrive as
+is ``lightnet.jobs.store`` / ``job_runner`` (shared with the CLI and tests); scenes arrive as
 content only (``scene_intake``), never as a path on this machine."""
 
 from __future__ import annotations
@@ -30,14 +30,15 @@ from lightnet.errors import LightnetError, ValidationError
 from lightnet.network.manifest import Manifest, load_manifest, parse_manifest
 from lightnet.network.memory import check_memory
 from lightnet.network.presets import preset_names, preset_path
-from lightnet.services import job_images
-from lightnet.services import scene_intake
-from lightnet.services.cluster_stats import ClusterSampler
-from lightnet.services.job_runner import JobRunner
-from lightnet.services.jobs import TERMINAL, JobSpec, JobStore, graph
-from lightnet.services.limits import LimitError
+from lightnet.jobs import images as job_images
+from lightnet.jobs import intake as scene_intake
+from lightnet.cluster.stats import ClusterSampler
+from lightnet.jobs.runner import JobRunner
+from lightnet.jobs.store import TERMINAL, JobSpec, JobStore, graph
+from lightnet.jobs.limits import LimitError
 from lightnet.scene import Scene, load_scene
-from lightnet.services.scenestore import fetch_scene, scene_files
+from lightnet.cluster.scenestore import fetch_scene
+from lightnet.scene.dependencies import scene_files
 
 from . import models
 from .errors import (ApiError, api_error_handler, from_validation, http_exception_handler, invalid,

@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from lightnet.errors import LightnetError, ValidationError
-from lightnet.services.limits import LimitError
+from lightnet.jobs.limits import LimitError
 
 from .models import ErrorBody
 

@@ -9,7 +9,7 @@ from fastapi import Request
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
-from lightnet.services.limits import LimitError
+from lightnet.jobs.limits import LimitError
 
 from .errors import ApiError, api_error_handler, from_limit
 

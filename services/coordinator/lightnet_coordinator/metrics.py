@@ -7,8 +7,8 @@ import logging
 from prometheus_client import CollectorRegistry, Histogram
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
-from lightnet.services.cluster_stats import ClusterSampler
-from lightnet.services.jobs import JobStore
+from lightnet.cluster.stats import ClusterSampler
+from lightnet.jobs.store import JobStore
 
 log = logging.getLogger("lightnet.coordinator.metrics")
 PHASE_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800)

@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from lightnet.services.jobs import STATES
+from lightnet.jobs.store import STATES
 
 SCENE_ID = "5f2c0d6a0e8b4bb1e8c1a7c3f0a2e1d9c4b7a6f5e4d3c2b1a0f9e8d7c6b5a4f3"
 JOB_ID = "j-8c1f0e2a9b3d4c5e"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import LightnetError
-from lightnet.services.limits import Limits
+from lightnet.jobs.limits import Limits
 
 
 def _examples_dir() -> Path | None:

@@ -12,7 +12,7 @@ SESSIONS = f"{ROOT}:sessions"        # hash: session id -> network name (workers
 SCENES = f"{ROOT}:scene"             # ln:scene:{sha256} -> the scene files, stored once
 
 
-# HTTP render jobs (services/jobs.py)
+# HTTP render jobs (jobs/store.py)
 JOBS_QUEUE = f"{ROOT}:jobs:queue"          # zset: job id -> score (priority, then arrival)
 JOBS_INDEX = f"{ROOT}:jobs:index"          # zset: job id -> created (listing, newest first)
 JOBS_RUNNING = f"{ROOT}:jobs:running"      # set: jobs some coordinator drives (or drove, if it died)

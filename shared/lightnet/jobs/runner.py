@@ -30,11 +30,11 @@ from ..distribution.placement import cluster_nodes
 from ..errors import ClusterError, LightnetError
 from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
-from .coordinator import Coordinator
-from .job_images import assemble, write_final
-from .jobs import ACTIVE, JobSpec, JobStore, end_session
-from .scenestore import fetch_scene
-from .tile_wire import encode_stored_tile
+from ..cluster.frames import FrameDispatcher
+from .images import assemble, write_final
+from .store import ACTIVE, JobSpec, JobStore, end_session
+from ..cluster.scenestore import fetch_scene
+from ..cluster.tile_wire import encode_stored_tile
 
 log = logging.getLogger("lightnet.jobs")
 GC_PERIOD_S = 600.0  # how often finished jobs' images are looked at for removal
@@ -65,7 +65,7 @@ class JobRunner:
         self._secrets = [p for p in (without_password(url)[1], password_from_env()) if p]
         self.lease_ms = lease_ms
         self.id = name or f"coordinator-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
-        self.coord = Coordinator(url, options)
+        self.coord = FrameDispatcher(url, options)
         self.active: dict[str, _Active] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()

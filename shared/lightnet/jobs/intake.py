@@ -21,7 +21,7 @@ from ..errors import ClusterError, ValidationError
 from ..scene import Scene, load_scene, load_scene_file
 from ..scene.dependencies import scene_files_used
 from .limits import Limits
-from .scenestore import is_hash, name_conflicts, put_files, safe_relative_name, stored_files
+from ..cluster.scenestore import is_hash, name_conflicts, put_files, safe_relative_name, stored_files
 
 SCENE_SUFFIXES = (".yaml", ".yml", ".json")
 

@@ -7,7 +7,6 @@ may not escape its cache folder.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import tempfile
@@ -19,8 +18,7 @@ import redis
 from .. import documents
 from ..distribution import keys
 from ..errors import ClusterError
-from ..scene import load_scene_file
-from ..scene.dependencies import scene_files_used
+from ..scene.dependencies import digest, scene_files
 
 MAX_SCENE_BYTES = 256 << 20
 TTL_S = 7 * 24 * 3600
@@ -61,29 +59,6 @@ def name_conflicts(names: list[str]) -> list[tuple[str, str]]:
     given = set(names)
     folders = {"/".join(n.split("/")[:i]) for n in given for i in range(1, n.count("/") + 1)}
     return [(n, "is also a folder of another file") for n in sorted(given & folders)]
-
-
-def scene_files(scene_path: Path) -> dict[str, bytes]:
-    """The scene file and every file it reads (meshes, an OBJ's MTL, textures, XML includes), by
-    path relative to the scene's folder: a worker missing one would draw a different picture."""
-    scene_path = Path(scene_path).resolve()
-    desc = load_scene_file(scene_path)
-    base = scene_path.parent
-    files = {scene_path.name: scene_path.read_bytes()}
-    for p in scene_files_used(desc):
-        try:
-            files[p.relative_to(base).as_posix()] = p.read_bytes()
-        except ValueError:
-            raise ClusterError(f"{scene_path.name}: {p} is outside the scene's folder; only the files "
-                               "beside or below the scene travel with it") from None
-    return files
-
-
-def digest(files: dict[str, bytes], main: str) -> str:
-    h = hashlib.sha256(main.encode() + b"\0")
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
-    return h.hexdigest()
 
 
 def put_files(r: redis.Redis, files: dict[str, bytes], main: str) -> str:

@@ -1,4 +1,4 @@
-"""The coordinator core: one frame of one manifest on the cluster.
+"""The frame protocol: one frame of one manifest on the cluster.
 
   session setup   connect, store the scene once by content hash, publish the network
   sync point 1    every cluster replica has parsed the scene and finished setup (photons shot,
@@ -92,7 +92,7 @@ class _Heartbeat:
         self._t.join(timeout=2)
 
 
-class Coordinator:
+class FrameDispatcher:
     """Publishes networks to a Redis cluster and renders frames on it."""
 
     def __init__(self, url: str, options: ClusterOptions | None = None, local_renderer: bool | None = None,
@@ -128,7 +128,7 @@ class Coordinator:
 class ClusterSession:
     """One published network: synchronization points, frames, teardown."""
 
-    def __init__(self, coord: Coordinator, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path):
+    def __init__(self, coord: FrameDispatcher, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path):
         t0 = time.perf_counter()
         self.coord, self.r, self.options = coord, coord.r, coord.options
         self.scene, self.manifest, self.settings = scene, manifest, settings
@@ -442,6 +442,6 @@ def render_on_cluster(url: str, scene, manifest: Manifest, settings: RenderSetti
 
     Options default from the environment variable LIGHTNET_CLUSTER_OPTIONS (JSON), if set.
     """
-    coord = Coordinator(url, options or ClusterOptions.from_env(), local_renderer,
+    coord = FrameDispatcher(url, options or ClusterOptions.from_env(), local_renderer,
                         status=stderr_status if progress else None)
     return coord.render(scene, manifest, settings, scene_path, progress)

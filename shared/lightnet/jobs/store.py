@@ -25,7 +25,7 @@ from ..distribution import keys, slots
 from ..distribution.keys import JobKeys
 from ..errors import LightnetError
 from ..network.manifest import Manifest, parse_manifest
-from . import session
+from ..cluster import session
 from .limits import LimitError, Limits
 
 STATES = ("queued", "setup", "rendering", "done", "failed", "cancelled")

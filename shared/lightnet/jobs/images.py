@@ -15,7 +15,7 @@ import numpy as np
 
 from ..io import read_exr, write_exr
 from ..io.png import to_srgb8
-from .tile_wire import AOV, decode_stored_tile
+from ..cluster.tile_wire import AOV, decode_stored_tile
 
 
 def assemble(blobs: dict[int, bytes], width: int, height: int, layers: list[str]) -> tuple[np.ndarray, dict]:

@@ -1,0 +1,50 @@
+"""``lightnet serve coordinator``: the HTTP API under uvicorn, driving jobs.
+
+Registered with the ``lightnet`` command through the ``lightnet.serve`` entry-point group
+(pyproject.toml), so the library below never imports this package.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+
+def register(kinds, add_common_arguments) -> None:
+    """Add ``coordinator`` to ``lightnet serve``'s subcommands."""
+    p = kinds.add_parser("coordinator", help="the HTTP API: render jobs, images, events, cluster state "
+                         "(docs/http-api.md)")
+    add_common_arguments(p)
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0 in a container)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--data-dir", default=os.environ.get("LIGHTNET_DATA_DIR"),
+                   help="finished images and the scene cache (env LIGHTNET_DATA_DIR; default ./lightnet-data)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="tile threads of the in-process renderer per job (env LIGHTNET_RENDER_THREADS; "
+                        "default: all cores)")
+    p.add_argument("--concurrency", type=int, default=None,
+                   help="jobs this coordinator renders at once (env LIGHTNET_MAX_RUNNING; default 2; "
+                        "0: serve the API only, other coordinators render)")
+    p.set_defaults(func=serve)
+
+
+def serve(a) -> int:
+    """Run the coordinator until SIGTERM/SIGINT."""
+    from lightnet.cluster.serve import prepare
+    prepare(a)
+    import uvicorn
+    from lightnet.distribution.link import redact
+
+    from . import AppSettings, create_app
+    settings = AppSettings.from_env(redis_url=a.redis, data_dir=Path(a.data_dir) if a.data_dir else None,
+                                    concurrency=a.concurrency, render_threads=a.threads, name=a.name)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    app = create_app(settings)
+    print(f"lightnet serve coordinator: http://{a.host}:{a.port} on {redact(settings.redis_url)}, data in "
+          f"{settings.data_dir}{', token required' if settings.token else ''}", file=sys.stderr, flush=True)
+    # Event streams stay open while their job runs: on SIGTERM give them 5 s, then close them, so the
+    # jobs go back to the queue (another coordinator resumes them) instead of the stop hanging.
+    uvicorn.run(app, host=a.host, port=a.port, log_level=a.log_level.lower(), access_log=False,
+                timeout_graceful_shutdown=5)
+    return 0

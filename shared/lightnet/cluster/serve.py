@@ -1,0 +1,105 @@
+"""``lightnet serve lightop | mux | renderer``: the cluster's worker processes.
+
+Other packages add services of their own through the ``lightnet.serve`` entry-point group: each
+entry is a function ``register(kinds, common)`` that adds a subparser to ``kinds`` (the coordinator,
+an HTTP app in ``lightnet_coordinator``, registers ``serve coordinator`` that way), so this library
+never imports the layer above it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import signal
+import sys
+import threading
+from importlib.metadata import entry_points
+from typing import Callable
+
+DEFAULT_URL = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
+ENTRY_POINTS = "lightnet.serve"   # entry-point group of services other packages register
+
+
+def add_common_arguments(p) -> None:
+    """The options every ``lightnet serve`` service takes: Redis, its password, name, network, plugins, logs."""
+    p.add_argument("--redis", default=DEFAULT_URL, help="redis://host:port/db (env LIGHTNET_REDIS); "
+                   "rediss:// for TLS. Password: env LIGHTNET_REDIS_PASSWORD or --redis-password-file")
+    p.add_argument("--redis-password-file", default=None, metavar="PATH",
+                   help="read the Redis password from this file (env LIGHTNET_REDIS_PASSWORD_FILE)")
+    p.add_argument("--name", default=None, help="worker id (default: kind-host-pid-random)")
+    p.add_argument("--network", default=None, help="serve only sessions of this network name")
+    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                   help="import a module first (one that registers extra LightOps)")
+    p.add_argument("--log-level", default="WARNING")
+
+
+def prepare(a) -> None:
+    """What every service does first: hide a password given on the command line, read the password
+    file, set up logging, import the plugin modules."""
+    hide_password_in_argv(a.redis)
+    if a.redis_password_file:
+        os.environ["LIGHTNET_REDIS_PASSWORD_FILE"] = a.redis_password_file
+    logging.basicConfig(level=a.log_level.upper(), stream=sys.stderr,
+                        format=f"%(asctime)s {a.service} %(levelname)s %(message)s")
+    for m in a.imports:
+        importlib.import_module(m)
+
+
+def add_commands(sub) -> None:
+    """Register ``serve`` with the main CLI's subparsers: the workers here, and every service an
+    installed package registers under the ``lightnet.serve`` entry points."""
+    serve = sub.add_parser("serve", help="run a cluster service (lightop, mux, renderer, coordinator)")
+    kinds = serve.add_subparsers(dest="service", required=True)
+    for kind, help_ in (("lightop", "host the LightOps sessions place on the cluster"),
+                        ("mux", "multiplex replicated nodes (sessions with mux: service)"),
+                        ("renderer", "render tiles of sessions")):
+        p = kinds.add_parser(kind, help=help_)
+        add_common_arguments(p)
+        if kind in ("lightop", "mux"):
+            p.add_argument("--nodes", default=None, help="comma-separated node names to serve (default: all)")
+        if kind == "renderer":
+            p.add_argument("--threads", type=int, default=None, help="tile threads (default: the session's)")
+        p.set_defaults(func=_serve_worker)
+    for ep in entry_points(group=ENTRY_POINTS):
+        try:
+            register: Callable = ep.load()
+        except ImportError:   # a service whose own dependencies are not installed is not offered
+            continue
+        register(kinds, add_common_arguments)
+
+
+def hide_password_in_argv(url: str) -> None:
+    """A password in ``url`` on the command line would show in ``ps`` for the life of the process:
+    re-execute this process (same pid) with the URL stripped of it and the password moved to the
+    environment (``LIGHTNET_REDIS_PASSWORD``), which only the process's owner can read. Call it
+    first thing, before threads start. A URL that came from the environment needs nothing."""
+    from ..distribution.link import ENV_PASSWORD, without_password
+    stripped, pw = without_password(url)
+    argv = getattr(sys, "orig_argv", None)
+    if pw is None or not argv:
+        return
+    new = [x.replace(url, stripped) for x in argv]
+    if new == argv:
+        return
+    sys.stderr.flush()
+    os.execve(sys.executable, new, {**os.environ, ENV_PASSWORD: pw})
+
+
+def _serve_worker(a) -> int:
+    prepare(a)
+    from ..distribution.link import redact
+    from .lightop_worker import LightOpWorker, MuxWorker
+    from .renderer_worker import RendererWorker
+    kw = dict(name=a.name, network=a.network)
+    if a.service == "renderer":
+        w = RendererWorker(a.redis, threads=a.threads, **kw)
+    else:
+        nodes = [n for n in (a.nodes or "").split(",") if n] or None
+        w = (LightOpWorker if a.service == "lightop" else MuxWorker)(a.redis, nodes=nodes, **kw)
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(s, lambda *_: w.stop())
+    print(f"lightnet serve {a.service}: {w.id} on {redact(a.redis)}", file=sys.stderr, flush=True)
+    w.run()
+    return 0
