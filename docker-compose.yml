@@ -10,7 +10,8 @@
 # Redis URL), LIGHTNET_API_TOKEN (optional: then the API needs `Authorization: Bearer <token>`),
 # LIGHTNET_MAX_RUNNING (jobs the coordinator drives at once, default 2), LIGHTNET_PORT (host port, default 8000), LIGHTNET_BIND (host address, default 127.0.0.1), REDIS_IMAGE, LIGHTNET_TAG, REDIS_MAXMEMORY.
 #
-# The command and environment of each lightnet service are the ones the Helm chart runs
+# Each lightnet service runs its image's CMD and HEALTHCHECK (services/<role>/Dockerfile): compose
+# does not repeat them. Command, environment and health check are the ones the Helm chart runs
 # (tests/deploy/test_chart_compose_parity.py checks it).
 
 x-lightnet: &lightnet
@@ -29,6 +30,7 @@ services:
   redis:
     image: "${REDIS_IMAGE:-redis:7-bookworm}"
     restart: unless-stopped
+    # The redis image's own CMD has none of these options and it has no HEALTHCHECK: both stay here.
     # Append-only file on: jobs, their finished tiles and the work streams outlive a Redis restart.
     # noeviction: a full Redis refuses writes (services retry) rather than drop a stream.
     command: ["redis-server", "--dir", "/data", "--appendonly", "yes", "--appendfsync", "everysec",
@@ -47,7 +49,6 @@ services:
   coordinator:
     <<: *lightnet
     image: "lightnet-coordinator:${LIGHTNET_TAG:-0.1.0}"
-    command: ["lightnet", "serve", "coordinator", "--host", "0.0.0.0", "--port", "8000", "--log-level", "INFO"]
     environment:
       <<: *lightnet-env
       LIGHTNET_DATA_DIR: /data
@@ -58,41 +59,18 @@ services:
     volumes:
       - ./networks:/etc/lightnet/presets:ro
       - coordinator-data:/data
-    healthcheck:
-      test: ["CMD", "python", "/opt/lightnet/bin/healthcheck.py", "coordinator"]
-      interval: 3s
-      timeout: 5s
-      retries: 20
 
   renderer:
     <<: *lightnet
     image: "lightnet-renderer:${LIGHTNET_TAG:-0.1.0}"
-    command: ["lightnet", "serve", "renderer", "--log-level", "INFO"]
-    healthcheck:
-      test: ["CMD", "python", "/opt/lightnet/bin/healthcheck.py", "renderer"]
-      interval: 3s
-      timeout: 5s
-      retries: 20
 
   lightop:
     <<: *lightnet
     image: "lightnet-lightop:${LIGHTNET_TAG:-0.1.0}"
-    command: ["lightnet", "serve", "lightop", "--log-level", "INFO"]
-    healthcheck:
-      test: ["CMD", "python", "/opt/lightnet/bin/healthcheck.py", "lightop"]
-      interval: 3s
-      timeout: 5s
-      retries: 20
 
   mux:
     <<: *lightnet
     image: "lightnet-mux:${LIGHTNET_TAG:-0.1.0}"
-    command: ["lightnet", "serve", "mux", "--log-level", "INFO"]
-    healthcheck:
-      test: ["CMD", "python", "/opt/lightnet/bin/healthcheck.py", "mux"]
-      interval: 3s
-      timeout: 5s
-      retries: 20
 
 volumes:
   redis-data:

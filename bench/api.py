@@ -36,10 +36,10 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "shared"))
-sys.path.insert(0, str(REPO / "tests"))
+import tests_on_path  # noqa: E402,F401  (tests/ on sys.path: the test helpers)
 
-from distribution.helpers import left_behind  # noqa: E402
-from api.apihelpers import Coordinator, sse  # noqa: E402
+from helpers.cluster import left_behind  # noqa: E402
+from helpers.coordinator import Coordinator, sse  # noqa: E402
 from lightnet.network import load_manifest, parse_manifest  # noqa: E402
 from lightnet.render import RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402

@@ -81,7 +81,8 @@ def main() -> int:
         for k in a.workers:
             m = parse_manifest({"network": f"null{k}", "output": "null",
                                 "nodes": {"null": {"op": "null", "placement": "cluster", "replicas": k}}})
-            s = FrameDispatcher(c.url, opts, local_renderer=True).open(scene, m, RenderSettings(spp=1), sp)
+            coord = FrameDispatcher(c.url, opts, local_renderer=True)
+            s = coord.open(coord.store(sp, scene), m, RenderSettings(spp=1))
             try:
                 s.wait_ready()
                 ch = Channel(r, s.keys, m.name)

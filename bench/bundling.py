@@ -62,7 +62,8 @@ def main() -> int:
     with LocalCluster(workers=1) as c:
         r = connect(c.url)
         for name, opts in configs.items():
-            s = FrameDispatcher(c.url, opts, local_renderer=True).open(scene, m, st, sp)
+            coord = FrameDispatcher(c.url, opts, local_renderer=True)
+            s = coord.open(coord.store(sp, scene), m, st)
             try:
                 s.wait_ready()
                 s.render_frame()                       # warm-up: JIT caches, connections

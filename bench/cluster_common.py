@@ -6,16 +6,16 @@ from __future__ import annotations
 
 import copy
 import os
-import sys
 import tempfile
 from pathlib import Path
 
 from lightnet.network import load_manifest, parse_manifest
 from lightnet.cluster.local import LocalCluster
 
+import tests_on_path  # noqa: F401  (tests/ on sys.path: the test helpers)
+from helpers.scene_docs import scene_file
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "tests"))
-from scene_docs import scene_file  # noqa: E402
 # Which nodes of each network the cluster variants place on the cluster.
 PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
 TICK = os.sysconf("SC_CLK_TCK")

@@ -73,7 +73,7 @@ def commandstats(r) -> dict[str, tuple[int, int]]:
 def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: ClusterOptions) -> dict:
     r = connect(c.url)
     coord = FrameDispatcher(c.url, opts, local_renderer=True)
-    s = coord.open(load_scene(sp), cluster_variant(name), st, sp)
+    s = coord.open(sp, cluster_variant(name), st)
     try:
         s.wait_ready()
         before = cpu_seconds(c)

@@ -126,7 +126,8 @@ def main() -> None:
     with LocalCluster(workers=2) as c:
         workers = c.workers.procs
         opts = ClusterOptions(idle_ms=1000, slot_ttl_ms=1500)
-        s = FrameDispatcher(c.url, opts, local_renderer=True, notice=None).open(scene, m, st, sp)
+        coord = FrameDispatcher(c.url, opts, local_renderer=True)
+        s = coord.open(coord.store(sp, scene), m, st)
         try:
             s.wait_ready()
             r = connect(c.url)

@@ -1,4 +1,4 @@
-"""Every bad-input case of tests/hostile_cases.py as a real `lightnet render` process: exit status,
+"""Every bad-input case of tests/helpers/hostile_cases.py as a real `lightnet render` process: exit status,
 traceback or not, wall time and peak memory (max RSS of the child, from wait4).
 
     .venv/bin/python bench/hostile_inputs.py            # all cases
@@ -18,8 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from hostile_cases import make_cases  # noqa: E402
+import tests_on_path  # noqa: F401  (tests/ on sys.path: the test helpers)
+from helpers.hostile_cases import make_cases
 
 
 def run(argv: list[str], env: dict[str, str]) -> tuple[int, str, float, float, float]:

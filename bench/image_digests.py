@@ -21,12 +21,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "shared"))
-sys.path.insert(0, str(ROOT / "tests"))
+import tests_on_path  # noqa: E402,F401  (tests/ on sys.path: the test helpers)
 
 from lightnet.network import build_network, load_manifest  # noqa: E402
 from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
-from scene_docs import CAUSTICS, CORNELL, scene_file  # noqa: E402
+from helpers.scene_docs import CAUSTICS, CORNELL, scene_file  # noqa: E402
 
 SCENES = {"cornell-box": CORNELL, "caustics": CAUSTICS}
 PRESETS = ("direct", "pathtrace", "caustics", "gi", "photon-gi")

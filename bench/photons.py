@@ -56,8 +56,8 @@ def camera_requests(scene, n: int) -> RequestBundle:
 
 def bench_tracing(scene, photons: int, threads: int) -> None:
     from lightnet.lighting.photons.tracing import trace_photons
-    sys.path.insert(0, str(REPO / "tests"))
-    from oracles import trace_photons_numpy  # the numpy reference lives with the tests
+    import tests_on_path  # noqa: F401  (tests/ on sys.path: the test helpers)
+    from helpers.oracles import trace_photons_numpy  # the numpy reference lives with the tests
     print(f"photon tracing ({photons} photons shot, chunk 65536):")
     make_op(scene, map="global", photons=20_000, setup_threads=1).setup()  # warm caches and imports
     for kind in ("caustic", "global"):

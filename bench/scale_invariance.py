@@ -22,8 +22,8 @@ from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-from scaled_scenes import scale_scene_doc  # noqa: E402  (one scaling for the test and this bench)
+import tests_on_path  # noqa: E402,F401  (tests/ on sys.path: the test helpers)
+from helpers.scaled_scenes import scale_scene_doc  # noqa: E402  (one scaling for the test and this bench)
 
 
 def scaled_scene(doc: dict, s: float, size: int, folder: Path):

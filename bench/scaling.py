@@ -65,7 +65,7 @@ def embedded(sp: Path, name: str, st: RenderSettings) -> dict:
 
 
 def on_cluster(c: LocalCluster, sp: Path, name: str, n: int, st: RenderSettings, opts: ClusterOptions) -> dict:
-    s = FrameDispatcher(c.url, opts, local_renderer=True).open(load_scene(sp), placed_on(name, n), st, sp)
+    s = FrameDispatcher(c.url, opts, local_renderer=True).open(sp, placed_on(name, n), st)
     try:
         row = dict(s.wait_ready())
         c0 = cpu_seconds(c)

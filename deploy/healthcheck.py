@@ -14,7 +14,6 @@ Usage: python healthcheck.py lightop|mux|renderer|coordinator [--redis-down-ok]
 
 from __future__ import annotations
 
-import os
 import socket
 import sys
 import urllib.error
@@ -22,13 +21,14 @@ import urllib.request
 
 import redis
 
+from lightnet import settings
 from lightnet.distribution.keys import worker_alive
 from lightnet.distribution.link import connect
 from lightnet.errors import ClusterError
 
 
 def coordinator_ready() -> int:
-    url = f"http://127.0.0.1:{os.environ.get('LIGHTNET_PORT', '8000')}/readyz"
+    url = f"http://127.0.0.1:{settings.PORT.get()}/readyz"
     try:
         with urllib.request.urlopen(url, timeout=4) as resp:
             print(f"{url}: {resp.status}")
@@ -45,7 +45,7 @@ def main(argv: list[str]) -> int:
         print("usage: healthcheck.py lightop|mux|renderer|coordinator [--redis-down-ok]", file=sys.stderr)
         return 2
     kind, down_ok = argv[0], "--redis-down-ok" in argv[1:]
-    url = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
+    url = settings.REDIS.get()
     pattern = worker_alive(kind, f"{kind}-{socket.gethostname()}-*")
     try:  # the services' own connect: password from the URL, LIGHTNET_REDIS_PASSWORD(_FILE); TLS
         # no retries: a Redis that accepts but never answers must fail within the probe's 5 s

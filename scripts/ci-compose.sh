@@ -68,6 +68,6 @@ docker-compose -p "$PROJECT" up -d --scale lightop=2 2>&1 | tail -n 3
 phase_end
 
 phase_start "jobs over HTTP (compose_driver.py)"
-.venv/bin/python tests/deploy/compose_driver.py --project "$PROJECT" --port "$LIGHTNET_PORT" \
+PYTHONPATH=tests .venv/bin/python tests/deploy/compose_driver.py --project "$PROJECT" --port "$LIGHTNET_PORT" \
   --token "$LIGHTNET_API_TOKEN" --scale 4 ${LIGHTNET_COMPOSE_ARGS:-}
 phase_end

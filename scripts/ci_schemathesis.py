@@ -15,8 +15,8 @@ from pathlib import Path
 
 import httpx
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from api.apihelpers import Coordinator  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test helpers, as pytest has them
+from helpers.coordinator import Coordinator  # noqa: E402
 from lightnet.errors import LightnetError  # noqa: E402
 from lightnet.cluster.local import LocalCluster  # noqa: E402
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from lightnet.lighting.facade import Param
 from lightnet.lighting.lengths import LENGTH_TYPES
-from lightnet.lighting.registry import get_op, op_names
+from lightnet.lighting.registry import builtin_modules, get_op, op_names
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "manifest-format.md"
 SECTION = re.compile(r"(<!-- params: (\w+) -->\n)(.*?)(<!-- /params -->)", re.S)
@@ -50,8 +50,10 @@ def table(op: str) -> str:
 
 
 def builtin_ops() -> list[str]:
-    """The ops lightnet ships: plugins a program registers (tests do) document themselves."""
-    return [op for op in op_names() if get_op(op).__module__.startswith("lightnet.lighting.")]
+    """The ops lightnet ships, those of the lighting tree's modules (the registry discovers them):
+    plugins a program registers (tests do) document themselves."""
+    shipped = set(builtin_modules())
+    return [op for op in op_names() if get_op(op).__module__ in shipped]
 
 
 def regenerate(text: str) -> tuple[str, list[str]]:

@@ -1,33 +1,14 @@
-"""Shared fixtures: the example scenes, the references beside the checkout (scene builders: scene_docs.py);
-and the skip policy (docs/testing.md): a test may skip only for an optional tool, with a reason
-that starts with ``optional:``. Any other skip fails the run, so a missing reference, a missing
-redis-server or a deleted feature of the project shows up as a failure, not as a quiet "s"."""
+"""Fixtures every test folder shares: the example scene, the one redis-server fixture; and the skip
+policy (docs/testing.md): a test may skip only for an optional tool, with a reason that starts
+with ``optional:``. Any other skip fails the run, so a missing reference, a missing redis-server
+or a deleted feature of the project shows up as a failure, not as a quiet "s". The helpers tests
+import (paths, scenes, references, clusters, coordinators) are in tests/helpers/, not here."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-EXAMPLES = REPO / "examples"
-NETWORKS = REPO / "networks"
-REFERENCE = REPO.parent / "shared" / "reference" / "cornell-box"
-SCENES = REPO.parent / "shared" / "scenes"
-
-# Mitsuba's own RMSE against the 8192-spp references (../shared/reference/README.md).
-MITSUBA_RMSE = {
-    "direct": {4: 0.0666, 16: 0.0430, 64: 0.0194, 256: 0.0101, 1024: 0.0059},
-    "full": {4: 0.0827, 16: 0.0498, 64: 0.0229, 256: 0.0118, 1024: 0.0068},
-}
-
-
-def reference(name: str) -> np.ndarray:
-    from lightnet.io import read_exr
-    path = REFERENCE / f"{name}.exr"
-    assert path.exists(), f"reference image {path} missing: the tests need ../shared beside the checkout"
-    return read_exr(path)[0]
+from helpers.scene_docs import EXAMPLES
 
 
 # -- skip policy -----------------------------------------------------------------------------------
@@ -66,6 +47,19 @@ def pytest_terminal_summary(terminalreporter):
 def pytest_sessionfinish(session, exitstatus):
     if _bad_skips and exitstatus == 0:
         session.exitstatus = 1
+
+
+# -- fixtures -------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def redis_server(tmp_path_factory):
+    """A real redis-server (lightnet.cluster.local.RedisServer) on a free port, one per test module:
+    the jobs, sessions and workers one module leaves are never in another's way. Not optional:
+    scripts/test.sh installs redis-server, so its absence fails here, not a skip. Tests that need a
+    server of their own (a password, TLS, a restart) start a RedisServer themselves."""
+    from lightnet.cluster.local import RedisServer
+    with RedisServer(tmp_path_factory.mktemp("redis")) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="session")

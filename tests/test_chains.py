@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES
+from helpers.scene_docs import EXAMPLES
 from lightnet.lighting.chains import follow_specular
 from lightnet.scene import load_scene
 from lightnet.scene.materials import DIFFUSE

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 from PIL import Image
 
-from scene_docs import scene_doc, scene_file, write_scene
+from helpers.scene_docs import scene_doc, scene_file, write_scene
 from lightnet.io import read_exr
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene_docs import scene_doc, scene_file, write_scene
+from helpers.scene_docs import scene_doc, scene_file, write_scene
 from lightnet.network import build_network, load_manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.sampling.rng import uniform, uniforms
@@ -55,7 +55,7 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
     import math
 
     from lightnet.render.camera_kernels import camera_rays
-    from oracles import film_directions, pixel_offsets
+    from helpers.oracles import film_directions, pixel_offsets
 
     cam = cornell_scene.camera
     key = stream_key(3, "renderer")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from scene_docs import write_scene
+from helpers.scene_docs import write_scene
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.network import build_network, parse_manifest
 from lightnet.render import Renderer, RenderSettings

@@ -13,8 +13,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import EXAMPLES
-from scene_docs import scene_doc
+from helpers.scene_docs import EXAMPLES, scene_doc
 from lightnet.documents import decode, parse_json, parse_yaml
 from lightnet.errors import LightnetError
 from lightnet.network import build_network, load_manifest, parse_manifest

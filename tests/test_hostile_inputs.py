@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from hostile_cases import make_cases
+from helpers.hostile_cases import make_cases
 from lightnet.cli import main
 
 
@@ -76,7 +76,7 @@ def test_output_checked_before_the_render(tmp_path, capsys):
 
 
 def test_limits_are_configurable(tmp_path, monkeypatch, capsys):
-    from scene_docs import scene_file
+    from helpers.scene_docs import scene_file
     scene = scene_file(tmp_path, 8)
     monkeypatch.setenv("LIGHTNET_MAX_DOCUMENT_BYTES", "1K")
     assert main(["render", "-q", str(scene), "-o", str(tmp_path / "a.exr")]) == 2
@@ -94,7 +94,7 @@ def test_merge_keys_and_aliases_still_work(tmp_path):
     """Legitimate YAML keeps working: anchors, aliases and << merges (overriding a merged key is
     not a duplicate key)."""
     import yaml
-    from scene_docs import scene_doc
+    from helpers.scene_docs import scene_doc
     from lightnet.scene import load_scene_file
     text = yaml.safe_dump(scene_doc()).replace(
         "materials:\n", "materials:\n  base: &base {type: diffuse, reflectance: 0.5}\n"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scene_docs import CAUSTICS, scene_doc, scene_file
+from helpers.scene_docs import CAUSTICS, scene_doc, scene_file
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
 from lightnet.lighting.irradiance.gradients import RECORD_BIT, IrradianceGradients, select_sites

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene_docs import scene_file
-from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.irradiance.gradients import IrradianceGradients, neighbour_clamped
 from lightnet.lighting.irradiance.records import Records
 from lightnet.network import build_network, parse_manifest
 from lightnet.scene import load_scene
+
+from helpers.scene_docs import scene_file
 
 LUM = np.array([0.2126, 0.7152, 0.0722])
 

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES, NETWORKS
+from helpers.scene_docs import EXAMPLES, NETWORKS
 from lightnet.errors import ValidationError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
@@ -72,7 +72,9 @@ def test_an_op_module_that_fails_to_import_is_named_not_unknown(tmp_path):
             f"'--spp', '1', '-o', {str(tmp_path / 'x.png')!r}]))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
-    assert ("lightnet: error: the op module lightnet.lighting.photons.photonmap failed to import: ModuleNotFoundError: "
+    # Discovery imports every module of lightnet.lighting, so the one named is the module that failed.
+    assert ("lightnet: error: the lighting module lightnet.lighting.photons.kdtree_estimate failed to import: "
+            "ModuleNotFoundError: "
             "import of lightnet.lighting.photons.kdtree_estimate halted") in r.stderr
     assert "unknown op" not in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.png").exists()

@@ -62,3 +62,29 @@ def test_operators_may_declare_their_own_estimate(cornell_scene):
     assert [(i.param, i.bytes) for i in hog] == [("cells", 3 * GIB)]
     with pytest.raises(ValidationError, match=r"nodes\.h\.params\.cells"):
         check_memory(m, cornell_scene, limit=GIB)
+
+
+def test_each_builtin_sizes_itself_and_a_subclass_inherits_it(cornell_scene):
+    # The estimate is the op's own class method: what estimate() reports for a node is exactly it.
+    from lightnet.lighting.direct import Direct
+
+    m = parse_manifest({"output": "d", "nodes": {"d": {"op": "direct", "params": {"samples": 8}}}})
+    got = [(i.param, i.bytes, i.what) for i in estimate(m, cornell_scene, threads=2) if i.node == "d"]
+    assert got == [("samples", 65536 * 2 * (600 + 128 * 8), "8 shadow rays per request")]
+    assert Direct.memory_estimate(m.nodes["d"].params, cornell_scene, 65536, 2) == got
+
+    @register("test_direct_subclass")
+    class _Sub(Direct):
+        pass
+
+    m = parse_manifest({"output": "d", "nodes": {"d": {"op": "test_direct_subclass", "params": {"samples": 8}}}})
+    assert [(i.param, i.bytes, i.what) for i in estimate(m, cornell_scene, threads=2) if i.node == "d"] == got
+
+
+def test_an_op_that_makes_its_own_bundles_sizes_its_inputs(cornell_scene):
+    # irradiance_gradients sends its input batches of batch_rays hemisphere rays, not the renderer's 65536.
+    m = parse_manifest({"output": "g", "nodes": {
+        "g": {"op": "irradiance_gradients", "inputs": ["d"], "params": {"batch_rays": 1 << 20}},
+        "d": {"op": "direct"}}})
+    d = next(i for i in estimate(m, cornell_scene, threads=1) if i.node == "d")
+    assert d.bytes == (1 << 20) * (600 + 128)

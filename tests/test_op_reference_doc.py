@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 
-from conftest import REPO
+from helpers.scene_docs import REPO
 
 _spec = importlib.util.spec_from_file_location("gen_op_reference", REPO / "scripts" / "gen_op_reference.py")
 gen = importlib.util.module_from_spec(_spec)

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-import oracles
-from conftest import EXAMPLES
-from scene_docs import write_scene
+from helpers import oracles
+from helpers.scene_docs import EXAMPLES, write_scene
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.photons.projection import aim, specular_bounds
 from lightnet.lighting.photons.photonmap import PhotonMapOp

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO
-from scene_docs import CAUSTICS, scene_doc, scene_file, write_scene
+from helpers.scene_docs import CAUSTICS, REPO, scene_doc, scene_file, write_scene
 from lightnet.lighting.diagnostics import network_warnings
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.photons.photonmap import PhotonMapOp

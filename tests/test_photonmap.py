@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from scene_docs import CAUSTICS, CORNELL, scene_file
+from helpers.scene_docs import CAUSTICS, CORNELL, scene_file
 from lightnet.errors import ValidationError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
@@ -563,7 +563,7 @@ def test_tracing_kernel_matches_numpy_reference(scene_path, kind, exclude):
     version it replaced (kept as oracles.trace_photons_numpy): the same photons stored, the same arrays
     (bit for bit, as measured here; glass and mirrors exercised in the caustics scene)."""
     from lightnet.lighting.photons.tracing import trace_photons
-    from oracles import trace_photons_numpy
+    from helpers.oracles import trace_photons_numpy
     sc = small_scene(scene_path, 8)
     key = np.uint64(4242)
     a = trace_photons(sc, key, 1000, 6000, 20_000, kind, exclude, max_bounces=12, with_normal=True)

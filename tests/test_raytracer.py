@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene_docs import write_scene
+from helpers.scene_docs import write_scene
 from lightnet.scene import load_scene
 
 

@@ -8,10 +8,8 @@ from __future__ import annotations
 import shutil
 
 import numpy as np
-import pytest
 
-from conftest import SCENES
-from scene_docs import scene_doc, write_scene
+from helpers.scene_docs import SCENES, scene_doc, write_scene
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.registry import get_op

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import MITSUBA_RMSE, reference
+from helpers.scene_docs import MITSUBA_RMSE, reference
 from lightnet.network import build_network, load_manifest
 from lightnet.render import Renderer, RenderSettings
 

@@ -1,11 +1,11 @@
 """The array functions of lightnet.sampling run the jitted scalar kernels; they equal the plain
-numpy references (tests/oracles.py) bit for bit, so numpy and jitted code draw the same numbers."""
+numpy references (tests/helpers/oracles.py) bit for bit, so numpy and jitted code draw the same numbers."""
 
 from __future__ import annotations
 
 import numpy as np
 
-import oracles
+from helpers import oracles
 from lightnet.sampling.rng import mix64, uniform, uniforms
 from lightnet.sampling.stream_keys import stream_key
 from lightnet.sampling.warp import cosine_hemisphere, frame, to_world

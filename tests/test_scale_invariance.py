@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import NETWORKS
-from scene_docs import CAUSTICS, scene_doc, write_scene
 from lightnet.errors import ValidationError
 from lightnet.lighting.lengths import resolve_length
 from lightnet.network import build_network, parse_manifest
 from lightnet.render import Renderer, RenderSettings
 from lightnet.scene import load_scene
-from scaled_scenes import scale_scene_doc
+
+from helpers.scaled_scenes import scale_scene_doc
+from helpers.scene_docs import CAUSTICS, NETWORKS, scene_doc, write_scene
 
 SIZE, SPP = 24, 2
 SCALES = (1e-3, 1e2, 1e3, 1e4)

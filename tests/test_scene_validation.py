@@ -7,8 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import EXAMPLES, REFERENCE
-from scene_docs import scene_doc, write_scene
+from helpers.scene_docs import EXAMPLES, REFERENCE, scene_doc, write_scene
 from lightnet.errors import ValidationError
 from lightnet.scene import load_scene, load_scene_file
 

@@ -11,8 +11,7 @@ import textwrap
 
 import numpy as np
 
-from conftest import REPO
-from scene_docs import scene_file
+from helpers.scene_docs import REPO, scene_file
 
 RENDER = textwrap.dedent("""
     import sys

@@ -14,20 +14,8 @@ from typing import Iterator
 import httpx
 
 from .documents import read_document
-from .errors import LightnetError
+from .errors import ApiError, LightnetError  # noqa: F401 - ApiError lives in errors.py; importable here as before
 from .scene.dependencies import scene_files
-
-
-class ApiError(LightnetError):
-    """The server refused a request; the message is the server's, with every problem listed."""
-
-    def __init__(self, status: int, body: dict | None, fallback: str):
-        self.status, self.body = status, body or {}
-        msg = self.body.get("message") or fallback
-        probs = [p for p in self.body.get("problems", []) if isinstance(p, dict)]
-        if len(probs) > 1 or (probs and probs[0].get("message") not in msg):
-            msg += "".join(f"\n  {p.get('path') + ': ' if p.get('path') else ''}{p.get('message')}" for p in probs)
-        super().__init__(f"HTTP {status}: {msg}")
 
 
 class ApiClient:
@@ -91,7 +79,7 @@ class ApiClient:
                     if resp.status_code >= 400:
                         resp.read()
                         self._raise(resp)
-                    for eid, kind, data in _parse_sse(resp.iter_lines()):
+                    for eid, kind, data in parse_sse(resp.iter_lines()):
                         last_event_id = eid or last_event_id
                         failures = 0
                         yield eid, kind, data
@@ -117,7 +105,9 @@ class ApiClient:
         raise ApiError(resp.status_code, body if isinstance(body, dict) else None, resp.text[:300])
 
 
-def _parse_sse(lines: Iterator[str]) -> Iterator[tuple[str, str, dict]]:
+def parse_sse(lines: Iterator[str]) -> Iterator[tuple[str, str, dict]]:
+    """Server-sent events from the lines of a ``text/event-stream`` body: ``(id, event, data)`` per
+    event, data decoded as JSON. The one SSE reader of the project (the tests read events with it too)."""
     eid, kind, data = "", "message", []
     for line in lines:
         if line == "":

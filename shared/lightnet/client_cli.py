@@ -4,18 +4,19 @@ httpx loads only when one of these commands runs (an embedded render never impor
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from contextlib import closing
 
+from . import settings
+
 
 def add_commands(sub) -> None:
     def common(p):
-        p.add_argument("--server", default=os.environ.get("LIGHTNET_SERVER", "http://localhost:8000"),
-                       help="coordinator URL (env LIGHTNET_SERVER)")
-        p.add_argument("--token", default=os.environ.get("LIGHTNET_API_TOKEN"),
-                       help="API token (env LIGHTNET_API_TOKEN)")
+        p.add_argument("--server", default=settings.SERVER.get(),
+                       help=f"coordinator URL (env {settings.SERVER.name})")
+        p.add_argument("--token", default=settings.API_TOKEN.get(),
+                       help=f"API token (env {settings.API_TOKEN.name})")
 
     s = sub.add_parser("submit", help="render a scene on a coordinator (HTTP API): upload, watch, save")
     s.add_argument("scene", help="scene file (its meshes are uploaded with it)")

@@ -22,17 +22,21 @@ def add_commands(sub) -> None:
 
 
 def cmd_convert(a) -> int:
+    from .documents import is_json
     from .scene.description import parse_scene
-    from .scene.mitsuba_xml import read_mitsuba
+    from .scene.readers import NATIVE_SUFFIXES, SCENE_READERS, scene_reader
 
     src, out = Path(a.scene), Path(a.output)
-    if src.suffix.lower() != ".xml":
-        raise LightnetError(f"{src}: convert reads Mitsuba .xml scenes")
-    if out.suffix.lower() not in (".yaml", ".yml", ".json"):
-        raise LightnetError(f"{out}: the output must be a .yaml (or .json) file")
+    reader = scene_reader(src)   # the table of scene readers: an unknown suffix names the known ones
+    if reader.native:
+        foreign = ", ".join(s for s, r in SCENE_READERS.items() if not r.native)
+        raise LightnetError(f"{src}: already a lightnet scene; convert reads the other formats ({foreign})")
+    if out.suffix.lower() not in NATIVE_SUFFIXES:
+        raise LightnetError(f"{out}: the output must be a lightnet scene file ({', '.join(NATIVE_SUFFIXES)}), "
+                            f"got {out.suffix or 'no suffix'!r}")
     if out.resolve() == src.resolve():
         raise LightnetError(f"{out}: would overwrite the scene being converted")
-    ms = read_mitsuba(src)
+    ms = reader.read(src)   # the lightnet document it translates to, and what it approximated
     out_dir = out.resolve().parent
     if not ms.base_dir.is_relative_to(out_dir):
         raise LightnetError(f"{out}: write it into {ms.base_dir} or a folder above it: a scene's mesh files "
@@ -44,7 +48,7 @@ def cmd_convert(a) -> int:
     parse_scene(ms.doc, out_dir, source=str(src))  # what is written must load
     head = [f"# lightnet scene converted from {src.name} by 'lightnet convert'"]
     head += [f"# approximated or skipped: {w}" for w in ms.warnings]
-    if out.suffix.lower() == ".json":
+    if is_json(out.name):
         import json
         text = json.dumps(ms.doc, indent=1)
     else:

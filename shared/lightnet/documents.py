@@ -260,6 +260,8 @@ def parse_json(text: str, source: str = "<string>") -> Any:
     return doc
 
 
+# Not in errors.py: a private signal out of json.loads' hooks, caught in parse_json alone and turned
+# into a ValidationError there; nothing outside this module ever sees it.
 class _JSONProblem(ValueError):
     pass
 

@@ -12,17 +12,18 @@ import yaml
 from lightnet.distribution.keys import SESSION_JOBS, SESSIONS, JobKeys
 from lightnet.cluster.local import wait_until
 
-from scene_docs import CORNELL, scene_doc, scene_file
-
-from .apihelpers import Coordinator, embedded, exr_from, left_behind, max_rel_diff, preset, sse, wait_job
+from helpers.cluster import left_behind, max_rel_diff
+from helpers.coordinator import Coordinator, embedded, exr_from, preset, sse
+from helpers.jobs import wait_job
+from helpers.scene_docs import CORNELL, scene_doc, scene_file
 
 LIMITS = {"max_spp": 64, "max_width": 128, "max_height": 128, "max_upload_bytes": 200_000, "max_meshes": 2,
           "max_queued_jobs": 50}
 
 
 @pytest.fixture(scope="module")
-def coord(redis_srv, lightop, tmp_path_factory):
-    with Coordinator(redis_srv.url, tmp_path_factory.mktemp("coord"), env={"LIGHTNET_LIMITS": json.dumps(LIMITS)}) as c:
+def coord(redis_server, lightop, tmp_path_factory):
+    with Coordinator(redis_server.url, tmp_path_factory.mktemp("coord"), env={"LIGHTNET_LIMITS": json.dumps(LIMITS)}) as c:
         yield c
 
 
@@ -218,10 +219,10 @@ def test_job_renders_like_embedded_with_layers_events_and_resume(http, cornell_i
     assert job["id"] in [j["id"] for j in listed]
 
 
-def test_partial_image_cluster_view_and_cancel(http, coord, cornell_id, redis_srv):
+def test_partial_image_cluster_view_and_cancel(http, coord, cornell_id, redis_server):
     """A cluster job that cannot start (no worker serves node `zzz`): the cluster view shows its session,
     the partial image is black, DELETE ends the session and removes its keys."""
-    r = redis_srv.client()
+    r = redis_server.client()
     manifest = {"network": "stuck", "output": "zzz",
                 "nodes": {"zzz": {"op": "direct", "placement": "cluster", "replicas": 2}}}
     # the one lightop worker takes replica 0; replica 1 has no worker, so setup waits
@@ -305,9 +306,9 @@ def test_resolution_override_is_a_new_scene(http, cornell_id):
     assert wait_job(http, j["id"])["state"] == "done"
 
 
-def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, lightop, cornell_id, redis_srv,
+def test_cancel_while_rendering_ends_the_session_and_the_worker_leaves_it(http, lightop, cornell_id, redis_server,
                                                                           tmp_path):
-    r = redis_srv.client()
+    r = redis_server.client()
     j = http.post("/v1/jobs", json={"scene": cornell_id, "network": "pathtrace", "spp": 64, "width": 128,
                                     "height": 128, "tile_size": 16, "placement": "cluster"}).json()
     sse(http, j["id"], stop=lambda ev: ev[1] == "tile")  # rendering, bundles on the way to the worker

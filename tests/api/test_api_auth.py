@@ -12,9 +12,10 @@ import redis
 
 from lightnet.cluster.local import RedisServer
 
-from scene_docs import CORNELL, scene_file
-
-from .apihelpers import Coordinator, plugin_workers, sse, wait_job
+from helpers.cluster import plugin_workers
+from helpers.coordinator import Coordinator, sse
+from helpers.jobs import wait_job
+from helpers.scene_docs import CORNELL, scene_file
 
 TOKEN = "t0ken-with-some-length"
 PASSWORD = "s3cret-redis-pw"

@@ -6,25 +6,18 @@ from __future__ import annotations
 
 import pytest
 
-from lightnet.distribution.keys import JOBS_QUEUE, JOBS_RUNNING, JobKeys
+from lightnet.distribution.keys import JOBS_RUNNING, JobKeys
 from lightnet.jobs.store import JobSpec, JobStore
 from lightnet.jobs.limits import LimitError, Limits
 from lightnet.cluster.local import RedisServer, wait_until
 from lightnet_coordinator.models import EXAMPLE_SCENE as EXAMPLE
 
-from scene_docs import CAUSTICS, CORNELL, scene_file
-
-from .apihelpers import Coordinator, embedded, exr_from, max_rel_diff, preset, sse, wait_job
+from helpers.cluster import max_rel_diff
+from helpers.coordinator import Coordinator, embedded, exr_from, preset, sse
+from helpers.jobs import drain, wait_job
+from helpers.scene_docs import CAUSTICS, CORNELL, scene_file
 
 FAST_LEASE = {"LIGHTNET_JOB_LEASE_MS": "1000"}
-
-
-def drain(store: JobStore) -> None:
-    """Cancel every queued or running job an earlier test left: none is left for a later ``claim`` or
-    ``recover`` to find (a cancelled job holds no lease and is in neither set)."""
-    for jid in [*store.r.zrange(JOBS_QUEUE, 0, -1), *store.r.smembers(JOBS_RUNNING)]:
-        store.cancel(jid.decode())
-    assert not store.r.zcard(JOBS_QUEUE) and not store.r.scard(JOBS_RUNNING)
 
 
 def gated(doc: dict, gate: str, hold_from: int = 0) -> dict:
@@ -37,15 +30,15 @@ def gated(doc: dict, gate: str, hold_from: int = 0) -> dict:
 
 
 @pytest.mark.parametrize("stop", ["kill9", "stop"], ids=["kill -9", "SIGTERM"])
-def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_srv, tmp_path, stop):
+def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_tiles(redis_server, tmp_path, stop):
     data = tmp_path / "data"  # shared by both coordinators, as a volume would be
-    r = redis_srv.client()
+    r = redis_server.client()
     gate = f"t:{tmp_path.name}:gate"
     r.set(gate, "1", ex=300)
     # samples are keyed pixel * spp + s: the first row of tiles (y < 16, tiles 0-3) renders, the rest
     # waits at the gate, so coord-a cannot finish the frame before it is stopped, however fast it is
-    network = gated(preset("pathtrace"), f"{redis_srv.url} {gate}", hold_from=16 * 64 * 64)
-    a = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a",
+    network = gated(preset("pathtrace"), f"{redis_server.url} {gate}", hold_from=16 * 64 * 64)
+    a = Coordinator(redis_server.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-a",
                     plugin_ops=True).wait_ready()
     b = None
     try:
@@ -67,7 +60,7 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
                        logs=[a.log])
         r.delete(gate)
         a.stop()
-        b = Coordinator(redis_srv.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-b",
+        b = Coordinator(redis_server.url, tmp_path, env=FAST_LEASE, data_dir=data, name="coord-b",
                         plugin_ops=True).wait_ready()
         with b.client() as http:
             done = wait_job(http, job["id"], timeout=600)
@@ -94,10 +87,10 @@ def test_a_killed_coordinators_job_is_finished_by_the_next_redoing_only_missing_
             b.stop()
 
 
-def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successor(redis_srv):
+def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successor(redis_server):
     """A stalls past its lease, B takes the job over, A then lets go of it: the job must stay B's,
     and when B dies too it must be queued again (not left 'rendering' outside every set)."""
-    r = redis_srv.client()
+    r = redis_server.client()
     store = JobStore(r)
     drain(store)
     jid = store.create(JobSpec(scene="0" * 64, network="direct", manifest=preset("direct")), Limits())
@@ -116,8 +109,8 @@ def test_a_coordinator_that_lost_its_lease_cannot_take_the_job_from_its_successo
     store.cancel(jid)
 
 
-def test_queue_order_priority_then_first_come(redis_srv):
-    r = redis_srv.client()
+def test_queue_order_priority_then_first_come(redis_server):
+    r = redis_server.client()
     store = JobStore(r)
     drain(store)
     spec = dict(scene="0" * 64, network="direct", manifest=preset("direct"))
@@ -136,19 +129,19 @@ def test_queue_order_priority_then_first_come(redis_srv):
     assert e.value.limit == "max_queued_jobs"
 
 
-def test_four_different_jobs_at_once(redis_srv, lightop, tmp_path):
+def test_four_different_jobs_at_once(redis_server, lightop, tmp_path):
     """One coordinator renders two at a time, a second one (same data directory) one more; each job
     is driven by exactly one of them."""
-    admin = redis_srv.client()
+    admin = redis_server.client()
     gate = f"t:{tmp_path.name}:gate"
     admin.set(gate, "1", ex=300)
-    held = f"{redis_srv.url} {gate}"   # the first two jobs cannot finish before both are rendering
+    held = f"{redis_server.url} {gate}"   # the first two jobs cannot finish before both are rendering
     small_caustics = {"network": "small-caustics", "output": "total", "nodes": {
         "direct": {"op": "direct"},
         "caustic": {"op": "photonmap", "params": {"map": "caustic", "photons": 20000, "k": 20, "max_radius": 0.05}},
         "total": {"op": "combine", "inputs": ["direct", "caustic"]}}}
-    with Coordinator(redis_srv.url, tmp_path, concurrency=2, data_dir=tmp_path / "data", plugin_ops=True) as c, \
-            Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", plugin_ops=True):
+    with Coordinator(redis_server.url, tmp_path, concurrency=2, data_dir=tmp_path / "data", plugin_ops=True) as c, \
+            Coordinator(redis_server.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", plugin_ops=True):
         with c.client() as http:
             up = {}
             for name, path in (("cornell", CORNELL), ("caustics", CAUSTICS)):
@@ -198,12 +191,12 @@ def test_redis_down_is_503_and_not_ready_then_recovers(tmp_path):
             assert http.get("/v1/jobs").json() == {"jobs": []}
 
 
-def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_path):
+def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_server, lightop, tmp_path):
     """One driver busy with a job whose setup waits (replica 1 of `zzz` has no worker), one job queued:
     the next POST goes past max_queued_jobs = 1."""
     stuck = {"network": "stuck2", "output": "zzz", "nodes": {"zzz": {"op": "direct", "placement": "cluster",
                                                                      "replicas": 2}}}
-    with Coordinator(redis_srv.url, tmp_path, concurrency=1, env={"LIGHTNET_LIMITS": '{"max_queued_jobs": 1}'}) as c:
+    with Coordinator(redis_server.url, tmp_path, concurrency=1, env={"LIGHTNET_LIMITS": '{"max_queued_jobs": 1}'}) as c:
         with c.client() as http:
             body = {"scene": EXAMPLE, "network": stuck, "spp": 1}
             first = http.post("/v1/jobs", json=body).json()
@@ -217,18 +210,18 @@ def test_a_full_queue_is_a_422_naming_max_queued_jobs(redis_srv, lightop, tmp_pa
                 assert http.delete(f"/v1/jobs/{j['id']}").json()["state"] == "cancelled"
 
 
-def test_api_only_coordinator_and_image_collection(redis_srv, tmp_path):
+def test_api_only_coordinator_and_image_collection(redis_server, tmp_path):
     """--concurrency 0 serves the API only: a job posted there is rendered by another coordinator.
     Image folders of jobs whose record is gone are collected; live jobs' stay."""
     from lightnet.jobs.runner import JobRunner
-    with Coordinator(redis_srv.url, tmp_path, concurrency=0, data_dir=tmp_path / "data") as api, \
-            Coordinator(redis_srv.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", name="renders"):
+    with Coordinator(redis_server.url, tmp_path, concurrency=0, data_dir=tmp_path / "data") as api, \
+            Coordinator(redis_server.url, tmp_path, concurrency=1, data_dir=tmp_path / "data", name="renders"):
         with api.client() as http:
             j = http.post("/v1/jobs", json={"scene": EXAMPLE, "spp": 1}).json()
             done = wait_job(http, j["id"])
             assert done["state"] == "done" and done["attempts"][0]["coordinator"] == "renders"
             assert http.get(f"/v1/jobs/{j['id']}/image.png").status_code == 200
-        runner = JobRunner(redis_srv.url, tmp_path / "data", concurrency=1)
+        runner = JobRunner(redis_server.url, tmp_path / "data", concurrency=1)
         (tmp_path / "data" / "jobs" / "j-long-gone").mkdir(parents=True)
         (tmp_path / "data" / "scenes" / ("f" * 64)).mkdir(parents=True)  # a scene the store no longer has
         live_scenes = {d.name for d in (tmp_path / "data" / "scenes").iterdir()} - {"f" * 64}

@@ -11,9 +11,8 @@ import msgpack
 import pytest
 import yaml
 
-from scene_docs import scene_doc
-
-from .apihelpers import Coordinator
+from helpers.coordinator import Coordinator
+from helpers.scene_docs import scene_doc
 
 DOC_BYTES = 64 << 10
 LIMITS = {"max_upload_bytes": 200_000, "max_meshes": 4, "max_width": 128, "max_height": 128}
@@ -21,8 +20,8 @@ TRI = b"v -0.3 -1 -0.3\nv 0.3 -1 -0.3\nv 0 -0.4 0\nf 1 2 3\n"
 
 
 @pytest.fixture(scope="module")
-def coord(redis_srv, tmp_path_factory):
-    with Coordinator(redis_srv.url, tmp_path_factory.mktemp("coord-up"), concurrency=0,
+def coord(redis_server, tmp_path_factory):
+    with Coordinator(redis_server.url, tmp_path_factory.mktemp("coord-up"), concurrency=0,
                      env={"LIGHTNET_LIMITS": json.dumps(LIMITS), "LIGHTNET_MAX_DOCUMENT_BYTES": str(DOC_BYTES)}) as c:
         yield c
 
@@ -75,11 +74,11 @@ def test_a_part_twice_or_with_the_scenes_name_is_422_not_a_silent_replacement(ht
     assert ok.status_code == 201, ok.text[:400]
 
 
-def test_the_scene_store_applies_the_same_name_rule_to_stored_records(redis_srv, tmp_path):
+def test_the_scene_store_applies_the_same_name_rule_to_stored_records(redis_server, tmp_path):
     from lightnet.distribution.keys import scene as scene_key
     from lightnet.errors import ClusterError
     from lightnet.cluster.scenestore import digest, fetch_scene
-    r = redis_srv.client()
+    r = redis_server.client()
     main = "scene.yaml"
     for name in ("m\\t.obj", ".", "a/./b.obj"):
         files = {main: _scene(), name: TRI}
@@ -99,13 +98,13 @@ def test_the_scene_store_applies_the_same_name_rule_to_stored_records(redis_srv,
     ({b"m.obj": TRI}, r"file name b'm.obj' escapes the scene folder or is unsafe: it is not a string \(a bytes\)"),
     ({"m.obj": "v 0 0 0"}, r"file 'm.obj' is not bytes \(a str\)"),
     ({"m.obj": 7}, r"file 'm.obj' is not bytes \(a int\)")])
-def test_a_stored_record_that_cannot_be_hashed_is_refused_naming_the_problem(redis_srv, tmp_path, files, problem):
+def test_a_stored_record_that_cannot_be_hashed_is_refused_naming_the_problem(redis_server, tmp_path, files, problem):
     # names and contents are checked before hashing: such a record was a TypeError from the digest
     from lightnet.distribution.keys import scene as scene_key
     from lightnet.errors import ClusterError
     from lightnet.jobs.intake import scene_info
     from lightnet.cluster.scenestore import fetch_scene
-    r = redis_srv.client()
+    r = redis_server.client()
     d = "ab" * 32
     record = {"main": "scene.yaml", "files": {"scene.yaml": _scene("m.obj"), **files}}
     r.set(scene_key(d), msgpack.packb(record, use_bin_type=True), ex=60)
@@ -174,13 +173,13 @@ def test_a_network_over_the_memory_limit_is_422_at_submit_naming_the_node(http):
     assert http.post("/v1/jobs", json={"scene": sid, "network": small, "spp": 1}).status_code == 202
 
 
-def test_a_malformed_worker_stats_entry_does_not_break_the_cluster_view(http, redis_srv):
+def test_a_malformed_worker_stats_entry_does_not_break_the_cluster_view(http, redis_server):
     from lightnet.distribution.keys import SessionKeys
     from lightnet.distribution.options import ClusterOptions
     from lightnet.network.manifest import parse_manifest
     from lightnet.render import RenderSettings
     from lightnet.cluster import session
-    r = redis_srv.client()
+    r = redis_server.client()
     m = parse_manifest({"network": "n", "output": "d",
                         "nodes": {"d": {"op": "direct", "placement": "cluster", "replicas": 2}}}, "test")
     sid = session.new_session_id("n")

@@ -7,20 +7,20 @@ from lightnet.distribution.keys import JOBS_QUEUE, JOBS_RUNNING, JobKeys
 from lightnet.jobs.store import JobSpec, JobStore
 from lightnet.jobs.limits import Limits
 
-from .apihelpers import preset
+from helpers.coordinator import preset
+from helpers.jobs import drain
 
 
 def _rendering_job(store: JobStore, owner: str) -> str:
-    while store.claim("drain", 1000):  # leave no earlier test's job in the way
-        pass
+    drain(store)  # leave no earlier test's job in the way
     jid = store.create(JobSpec(scene="0" * 64, network="direct", manifest=preset("direct")), Limits())
     assert store.claim(owner, 60000) == jid
     assert store.set_state(jid, "rendering", owner=owner) == 1
     return jid
 
 
-def test_hand_back_while_holding_the_lease_queues_the_job_again(redis_srv):
-    r = redis_srv.client()
+def test_hand_back_while_holding_the_lease_queues_the_job_again(redis_server):
+    r = redis_server.client()
     store = JobStore(r)
     jid = _rendering_job(store, "coord-a")
     assert store.hand_back(jid, "coord-a") is True
@@ -30,8 +30,8 @@ def test_hand_back_while_holding_the_lease_queues_the_job_again(redis_srv):
     store.cancel(jid)
 
 
-def test_hand_back_after_the_lease_expired_queues_the_job_again(redis_srv):
-    r = redis_srv.client()
+def test_hand_back_after_the_lease_expired_queues_the_job_again(redis_server):
+    r = redis_server.client()
     store = JobStore(r)
     jid = _rendering_job(store, "coord-a")
     r.delete(JobKeys(jid).lease)  # expired while coord-a shut down
@@ -40,8 +40,8 @@ def test_hand_back_after_the_lease_expired_queues_the_job_again(redis_srv):
     store.cancel(jid)
 
 
-def test_hand_back_leaves_a_job_another_coordinator_took_over_alone(redis_srv):
-    r = redis_srv.client()
+def test_hand_back_leaves_a_job_another_coordinator_took_over_alone(redis_server):
+    r = redis_server.client()
     store = JobStore(r)
     jid = _rendering_job(store, "coord-a")
     r.delete(JobKeys(jid).lease)                       # coord-a stalled past its lease
@@ -54,8 +54,8 @@ def test_hand_back_leaves_a_job_another_coordinator_took_over_alone(redis_srv):
     store.cancel(jid)
 
 
-def test_hand_back_of_a_finished_job_queues_nothing(redis_srv):
-    r = redis_srv.client()
+def test_hand_back_of_a_finished_job_queues_nothing(redis_server):
+    r = redis_server.client()
     store = JobStore(r)
     jid = _rendering_job(store, "coord-a")
     assert store.set_state(jid, "failed", owner="coord-a", reason="test") == 1
@@ -64,7 +64,7 @@ def test_hand_back_of_a_finished_job_queues_nothing(redis_srv):
     assert r.zscore(JOBS_QUEUE, jid) is None and store.get(jid)["state"] == "failed"
 
 
-def test_a_mux_services_stats_are_not_counted_again_as_the_nodes_requests(redis_srv, tmp_path):
+def test_a_mux_services_stats_are_not_counted_again_as_the_nodes_requests(redis_server, tmp_path):
     """With ``mux: service`` the mux worker publishes "node:mux" counters for the requests it passes
     on to the replicas, which count them too: a node's requests are its replicas' only."""
     import json
@@ -78,7 +78,7 @@ def test_a_mux_services_stats_are_not_counted_again_as_the_nodes_requests(redis_
     from lightnet.cluster.stats import ClusterSampler
     from lightnet.jobs.runner import JobRunner
 
-    r = redis_srv.client()
+    r = redis_server.client()
     m = parse_manifest({"network": "muxed", "output": "pt", "nodes": {
         "pt": {"op": "pathtrace", "placement": "cluster", "replicas": 2}}}, "test")
     sid = session.new_session_id("muxed")
@@ -92,7 +92,7 @@ def test_a_mux_services_stats_are_not_counted_again_as_the_nodes_requests(redis_
     try:
         node = next(s for s in ClusterSampler(r).snapshot()["sessions"] if s["session"] == sid)["nodes"][0]
         assert (node["name"], node["requests"], node["in_flight"]) == ("pt", 42, 1)
-        runner = JobRunner(redis_srv.url, tmp_path)  # not started: no threads, no job taken
+        runner = JobRunner(redis_server.url, tmp_path)  # not started: no threads, no job taken
         assert runner._node_requests(sid, {"pt": 8}, m) == {"pt": 50}  # 8 from an earlier attempt
     finally:
         session.end(r, sid)

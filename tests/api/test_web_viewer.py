@@ -25,9 +25,8 @@ import pytest
 import yaml
 from PIL import Image
 
-from scene_docs import scene_doc
-
-from .apihelpers import Coordinator
+from helpers.coordinator import Coordinator
+from helpers.scene_docs import scene_doc
 
 TOKEN = "viewer-test-token"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -54,9 +53,9 @@ except ImportError:  # pragma: no cover - depends on the machine
 
 
 @pytest.fixture(scope="module")
-def server(redis_srv, lightop, tmp_path_factory):
+def server(redis_server, lightop, tmp_path_factory):
     """A real coordinator (uvicorn) with an API token, beside a real lightop worker."""
-    with Coordinator(redis_srv.url, tmp_path_factory.mktemp("viewer"), env={"LIGHTNET_API_TOKEN": TOKEN}) as coord:
+    with Coordinator(redis_server.url, tmp_path_factory.mktemp("viewer"), env={"LIGHTNET_API_TOKEN": TOKEN}) as coord:
         yield coord
 
 

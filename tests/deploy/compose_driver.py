@@ -13,7 +13,8 @@ Against a running `docker-compose up` (images built, every container healthy), o
 
 Images agree with the embedded render within the distribution tests' tolerance (max relative
 difference 1e-5). Each phase prints its time. Exit 0 when every check passes, 1 otherwise.
-Usage: python tests/deploy/compose_driver.py --project NAME --port PORT [--token TOKEN]
+Usage: PYTHONPATH=tests python tests/deploy/compose_driver.py --project NAME --port PORT [--token TOKEN]
+(tests/ on the path: the test helpers, tests/helpers/)
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tests"))
-from distribution.helpers import embedded_result, max_rel_diff  # noqa: E402
-from scene_docs import CORNELL, scene_file  # noqa: E402
+from helpers.cluster import embedded_result, max_rel_diff
+from helpers.jobs import TERMINAL
+from helpers.scene_docs import CORNELL, scene_file
+
 TOLERANCE = 1e-5          # tests/distribution: max_rel_diff(cluster, embedded) <= 1e-5
 JOB_TIMEOUT = 180.0
 
@@ -147,7 +148,7 @@ class Cluster:
         deadline = time.monotonic() + timeout
         while True:
             j = self.job(jid)
-            if j["state"] in ("failed", "cancelled"):
+            if j["state"] in TERMINAL and j["state"] != "done":
                 raise Failed(f"job {jid} {j['state']}: {j.get('reason')}")
             if until(j):
                 return j
@@ -241,7 +242,7 @@ def run(c: Cluster, scale_to: int, coordinator_stop: str = "restart") -> None:
         jid = c.submit({"scene": scene_id, "network": pt_manifest("pt-scaled", scale_to), **PT_JOB})
         alive, deadline = 0, time.monotonic() + JOB_TIMEOUT
         while (j := c.job(jid))["state"] != "done" and time.monotonic() < deadline:
-            if j["state"] in ("failed", "cancelled"):
+            if j["state"] in TERMINAL and j["state"] != "done":
                 raise Failed(f"job {jid} {j['state']}: {j.get('reason')}")
             for s in c.get("/v1/cluster").json()["sessions"]:  # the live view: every replica alive
                 if s.get("job") == jid:

@@ -56,10 +56,11 @@ def chart_env(docs, role: str) -> dict[str, str]:
 
 @pytest.mark.parametrize("role", ROLES)
 def test_same_command_in_compose_chart_and_image(docs, services, role):
-    cmd = services[role]["command"]
+    """Compose runs the image's CMD (it does not repeat it), and the chart runs the same command."""
+    assert "command" not in services[role], f"{role}: compose repeats (or overrides) the image's CMD"
+    cmd = dockerfile_instruction(role, "CMD")
     assert cmd[:3] == ["lightnet", "serve", role]
     assert container(docs, role)["command"] == cmd
-    assert dockerfile_instruction(role, "CMD") == cmd
 
 
 @pytest.mark.parametrize("role", ROLES)
@@ -82,9 +83,11 @@ def test_same_environment(docs, services, role):
 
 @pytest.mark.parametrize("role", ROLES)
 def test_same_health_check(docs, services, role):
-    """Compose's health check is the image's, and the chart's readiness probe checks the same."""
-    test = services[role]["healthcheck"]["test"]
-    assert test[0] == "CMD" and dockerfile_instruction(role, "HEALTHCHECK") == test[1:]
+    """Compose uses the image's health check (it does not repeat it), and the chart's readiness
+    probe checks the same."""
+    assert "healthcheck" not in services[role], f"{role}: compose repeats (or overrides) the image's HEALTHCHECK"
+    test = ["CMD", *dockerfile_instruction(role, "HEALTHCHECK")]
+    assert test[1:3] == ["python", "/opt/lightnet/bin/healthcheck.py"]
     probe = container(docs, role)["readinessProbe"]
     if role == "coordinator":
         assert test[1:] == ["python", "/opt/lightnet/bin/healthcheck.py", "coordinator"]  # GET /readyz
@@ -121,5 +124,5 @@ def test_compose_services_wait_for_redis_health(services):
     assert services["redis"]["healthcheck"]["test"]
     for role in ROLES:
         assert services[role]["depends_on"] == {"redis": {"condition": "service_healthy"}}
-        assert services[role]["healthcheck"]["test"]
+        assert dockerfile_instruction(role, "HEALTHCHECK")   # compose_driver waits for "healthy"
     assert services["coordinator"]["ports"] == ["127.0.0.1:8000:8000"]

@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from scene_docs import scene_file
+from helpers.scene_docs import scene_file
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -1,4 +1,5 @@
-"""Fixtures for the distribution tests: a real redis-server on a free port, real worker processes.
+"""Fixtures for the distribution tests: real worker processes on the module's redis-server
+(``redis_server``, tests/conftest.py).
 
 Everything started here is killed in teardown, and every wait has a timeout, so a broken build
 fails these tests instead of hanging them.
@@ -8,16 +9,9 @@ from __future__ import annotations
 
 import pytest
 
-from lightnet.cluster.local import RedisServer, Workers
+from lightnet.cluster.local import Workers
 
-from .helpers import plugin_workers
-
-
-@pytest.fixture(scope="session")
-def redis_server(tmp_path_factory):
-    # Not optional: scripts/test.sh installs redis-server, so its absence fails here, not a skip.
-    with RedisServer(tmp_path_factory.mktemp("redis")) as srv:
-        yield srv
+from helpers.cluster import plugin_workers
 
 
 @pytest.fixture

@@ -10,12 +10,10 @@ from lightnet.distribution.keys import SessionKeys
 from lightnet.lighting.bundle import RequestBundle
 
 from lightnet.distribution.options import ClusterOptions
-from lightnet.scene import load_scene
 from lightnet.cluster.frames import FrameDispatcher
 
-from scene_docs import scene_file
-
-from .helpers import FAST, embedded, left_behind, manifest, settings
+from helpers.cluster import FAST, embedded, left_behind, manifest, settings
+from helpers.scene_docs import scene_file
 
 C = {"placement": "cluster"}
 
@@ -79,7 +77,7 @@ def test_a_combine_of_two_remote_nodes_sends_its_bundles_once(pool, redis_server
 
     def progress(res, done, total):   # while the frame runs: the bundles stored once, as blobs
         blobs.update(r.scan_iter(match=SessionKeys(coord.last_session).blobs("*") + "*"))
-    res = coord.render(load_scene(sp), m, st, sp, progress)
+    res = coord.render(sp, m, st, progress)
     assert np.array_equal(res.image, ref) and res.image.mean() > 0
     assert blobs
     assert left_behind(r, coord.last_session) == []         # no blob outlives the session

@@ -14,7 +14,7 @@ from lightnet.distribution.proxy import Mux
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp, NodeContext
 from lightnet.cluster.local import wait_until
-from oracles import LocalTarget
+from helpers.oracles import LocalTarget
 
 
 def bundle(n: int, start: int = 0) -> RequestBundle:

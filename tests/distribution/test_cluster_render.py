@@ -13,10 +13,9 @@ import pytest
 from lightnet.distribution.keys import SessionKeys
 from lightnet.io.exr import read_exr
 
-from scene_docs import scene_file
-
-from . import plugin_ops  # noqa: F401  (registers test_chunks here too)
-from .helpers import REPO, cluster, embedded, left_behind, manifest, max_rel_diff, settings
+from helpers import plugin_ops  # noqa: F401  (registers test_chunks here too)
+from helpers.cluster import REPO, cluster, embedded, left_behind, manifest, max_rel_diff, settings
+from helpers.scene_docs import scene_file
 
 C = {"placement": "cluster"}
 

@@ -24,10 +24,9 @@ from lightnet.scene import load_scene
 from lightnet.cluster.frames import FrameDispatcher
 from lightnet.cluster.local import RedisServer, wait_until
 
-from scene_docs import scene_file
-
-from . import plugin_ops
-from .helpers import FAST, cluster, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
+from helpers import plugin_ops
+from helpers.cluster import FAST, cluster, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
+from helpers.scene_docs import scene_file
 
 C = {"placement": "cluster"}
 
@@ -121,7 +120,7 @@ def _one_worker_session(redis_server, workers_factory, tmp_path, network: str, h
     sp = scene_file(tmp_path, 16)
     st = settings()
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
-    s = coord.open(load_scene(sp), m, st, sp)
+    s = coord.open(sp, m, st)
     r = connect(redis_server.url)
     k = s.keys
     other = None
@@ -189,7 +188,7 @@ def test_poison_bundles_go_to_the_dead_letter_stream_and_the_worker_keeps_servin
     admin.hset(SESSIONS, "bogus-1", "poison")          # a malformed session must not hurt either
     admin.set(SessionKeys("bogus-1").record, b"{not json", px=60000)
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
-    s = coord.open(scene, m, st, sp)
+    s = coord.open(coord.store(sp, scene), m, st)
     try:
         s.wait_ready()
         r = connect(redis_server.url)

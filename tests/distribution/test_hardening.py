@@ -25,9 +25,8 @@ from lightnet.scene import load_scene
 from lightnet.cluster.frames import FrameDispatcher
 from lightnet.cluster.local import RedisServer
 
-from scene_docs import scene_file
-
-from .helpers import FAST, REPO, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
+from helpers.cluster import FAST, REPO, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
+from helpers.scene_docs import scene_file
 
 C = {"placement": "cluster"}
 
@@ -55,7 +54,7 @@ def _direct_session(redis_server, workers_factory, tmp_path, network: str, size:
     m = manifest(network, {"d": {"op": "direct", **C}}, "d")
     sp = scene_file(tmp_path, size)
     s = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None).open(
-        load_scene(sp), m, st, sp)
+        sp, m, st)
     try:
         s.wait_ready()
         yield proc, m, sp, s
@@ -92,7 +91,7 @@ def test_bad_ids_and_directions_mid_frame_are_dead_lettered_at_once(redis_server
         (_with(g, "position", 6, [1e300, 0, 0]), r"position: points must lie in the scene's box"),
     ]
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
-    s = coord.open(scene, m, st, sp)
+    s = coord.open(coord.store(sp, scene), m, st)
     try:
         s.wait_ready()
         r = connect(redis_server.url)
@@ -157,7 +156,7 @@ def test_an_empty_cluster_says_so_and_fails_after_no_worker_timeout(tmp_path):
                             notice=said.append)
         sp = scene_file(tmp_path, 16)
         with pytest.raises(ClusterError, match="no lightop worker is connected"):
-            coord.render(load_scene(sp), pathtrace_net("empty", 1), settings(spp=1), sp)
+            coord.render(sp, pathtrace_net("empty", 1), settings(spp=1))
         assert any("no live worker serves node pt" in x for x in said), said
 
 
@@ -188,7 +187,7 @@ def test_the_only_worker_dies_mid_frame_a_new_one_finishes_it(redis_server, work
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 120.0}),
                         local_renderer=True, notice=notice, status=status.append)
     t0 = time.monotonic()
-    res = coord.render(load_scene(sp), m, st, sp, progress)
+    res = coord.render(sp, m, st, progress)
     assert first.wait(5) == -9 and started and started[0].poll() is None
     assert any("serves node pt again" in x for x in said), said
     assert any(x.startswith("no live worker serves node pt: ") for x in status), status   # the progress line
@@ -236,7 +235,7 @@ def test_the_only_renderer_service_dies_mid_frame_the_coordinator_says_so(redis_
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 4.0}),
                         local_renderer=False, notice=said.append)
     with pytest.raises(ClusterError, match=r"no live worker has served the tiles .*start `lightnet serve renderer`"):
-        coord.render(load_scene(sp), m, settings(spp=4, tile=8), sp, _kill_at_tile_2(renderer))
+        coord.render(sp, m, settings(spp=4, tile=8), _kill_at_tile_2(renderer))
     assert renderer.wait(5) == -9 and lightop.poll() is None
     assert any("no live worker serves the tiles" in x for x in said), said
 
@@ -250,7 +249,7 @@ def test_renderer_services_gone_mid_frame_the_coordinator_renders_the_rest(redis
     said = []
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**{**FAST, "no_worker_timeout": 60.0}),
                         local_renderer=None, notice=said.append)   # auto: services if any are alive
-    res = coord.render(load_scene(sp), m, st, sp, _kill_at_tile_2(renderer))
+    res = coord.render(sp, m, st, _kill_at_tile_2(renderer))
     assert renderer.wait(5) == -9
     assert any("rendering the remaining tiles in this process" in x for x in said), said
     differ = int((res.image != ref).any(axis=2).sum())

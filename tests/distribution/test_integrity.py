@@ -15,13 +15,11 @@ from lightnet.distribution.keys import SESSIONS, SessionKeys
 from lightnet.distribution.link import connect
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import CodecError
-from lightnet.scene import load_scene
 from lightnet.cluster import session
 from lightnet.cluster.frames import FrameDispatcher
 
-from scene_docs import scene_file
-
-from .helpers import FAST, embedded, manifest, max_rel_diff, serving, settings
+from helpers.cluster import FAST, embedded, manifest, max_rel_diff, serving, settings
+from helpers.scene_docs import scene_file
 
 KEY = "k" * 16 + "0123456789abcdef"
 OTHER = b"another-key-of-32-bytes-0123456789"
@@ -80,7 +78,7 @@ def test_forged_sessions_tiles_and_bundles_are_refused(redis_server, workers_fac
         r.hset(SESSIONS, sid, "signed")
         forged[sid] = key
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True, notice=None)
-    s = coord.open(load_scene(sp), m, st, sp)
+    s = coord.open(sp, m, st)
     try:
         s.wait_ready()     # the signed session is served
         deadline = time.monotonic() + 30

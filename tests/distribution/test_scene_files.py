@@ -9,9 +9,8 @@ from lightnet.jobs.limits import Limits
 from lightnet.jobs.intake import intake, stored_files
 from lightnet.scene.dependencies import scene_files
 
-from scene_docs import scene_file
-
-from .helpers import cluster, embedded, manifest, max_rel_diff, settings
+from helpers.cluster import cluster, embedded, manifest, max_rel_diff, settings
+from helpers.scene_docs import scene_file
 
 OBJ = "mtllib tri.mtl\nv -0.5 0.2 -0.3\nv 0.5 0.2 -0.3\nv 0 0.9 -0.3\nusemtl red\nf 1 2 3\n"
 MTL = "newmtl red\nKd 0.9 0.05 0.05\n"

@@ -15,9 +15,8 @@ from lightnet.errors import ClusterError
 from lightnet.cluster.frames import FrameDispatcher
 from lightnet.cluster.local import RedisServer
 
-from scene_docs import scene_file
-
-from .helpers import cluster, embedded, manifest, max_rel_diff, settings
+from helpers.cluster import cluster, embedded, manifest, max_rel_diff, settings
+from helpers.scene_docs import scene_file
 
 PW = "s3cret-Pa55word-do-not-print"
 
@@ -66,7 +65,7 @@ def test_password_in_the_url_never_shows(secured, workers_factory, tmp_path, mon
     # Errors name the server, never the password
     bad = f"redis://:wrong-{PW}@127.0.0.1:{secured}/0"
     with pytest.raises(ClusterError) as e:
-        FrameDispatcher(bad, local_renderer=True, notice=None).open(None, m, st, sp)
+        FrameDispatcher(bad, local_renderer=True, notice=None).open(sp, m, st)
     assert "***" in str(e.value) and PW not in str(e.value)
     with pytest.raises(ClusterError) as e:
         connect(f"http://:{PW}@h/0")

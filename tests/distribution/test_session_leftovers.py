@@ -19,17 +19,15 @@ from lightnet.distribution.worker import Delivery, StreamWorker
 from lightnet.errors import ClusterError
 from lightnet.lighting.bundle import RequestBundle
 from lightnet.lighting.facade import LightOp
-from lightnet.scene import load_scene
 from lightnet.cluster import session
 from lightnet.cluster.frames import FrameDispatcher
 from lightnet.cluster.lightop_worker import LightOpSession, LightOpWorker, _Slot
 from lightnet.cluster.local import wait_until
 from lightnet.distribution.options import ClusterOptions
 
-from scene_docs import scene_file
-
-from . import leftover_ops
-from .helpers import FAST, cluster, embedded, left_behind, manifest, settings
+from helpers import leftover_ops
+from helpers.cluster import FAST, cluster, embedded, left_behind, manifest, settings
+from helpers.scene_docs import scene_file
 
 C = {"placement": "cluster"}
 
@@ -103,7 +101,7 @@ def test_a_lost_slots_host_is_stopped_off_the_main_tick(redis_server, tmp_path):
     m = manifest("lostslot", {"a": {"op": "direct", **C}, "b": {"op": "direct", **C},
                               "sum": {"op": "combine", "inputs": ["a", "b"]}}, "sum")
     s = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
-        load_scene(sp), m, settings(), sp)
+        sp, m, settings())
     w = LightOpWorker(redis_server.url, name="lostslot-worker")
     op = _Stuck()
     try:
@@ -141,7 +139,7 @@ def test_a_slot_whose_setup_failed_is_given_up(redis_server, tmp_path):
     w1 = LightOpWorker(redis_server.url, name="failsetup-1", network="failsetup")
     threading.Thread(target=w1.run, daemon=True).start()
     s = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True).open(
-        load_scene(sp), m, settings(), sp)
+        sp, m, settings())
     try:
         with pytest.raises(ClusterError, match="bad:0: RuntimeError: this op cannot be set up"):
             s.wait_ready()
@@ -173,7 +171,7 @@ def test_a_worker_killed_during_the_photon_fan_out_recovers(redis_server, worker
     r.set(gate, "1", ex=300)
     monkeypatch.setenv(leftover_ops.GATE_ENV, f"{redis_server.url} {gate}")
     w = workers_factory(redis_server.url)
-    procs = {p.name: p for p in (w.start("lightop", "--network", name, "--import", "leftover_ops")
+    procs = {p.name: p for p in (w.start("lightop", "--network", name, "--import", "helpers.leftover_ops")
                                  for _ in range(3))}        # two replicas and a spare
     w.wait_alive(r, "lightop", list(procs))
     out: dict = {}

@@ -102,3 +102,20 @@ def test_the_library_never_imports_the_http_app():
     bad = {str(f.relative_to(PKG)) for f in PKG.rglob("*.py")
            if any(m.split(".")[0] == "lightnet_coordinator" for m in _imports(f))}
     assert bad == set()
+
+
+def test_the_layer_picture_in_the_docs_names_every_layer():
+    """docs/architecture.md's diagram stays true: every folder or module of LAYERS is in a box of it,
+    and its boxes stand in the same order, top (front) to bottom (foundation)."""
+    doc = (PKG.parents[1] / "docs" / "architecture.md").read_text()
+    block = doc.split("```mermaid", 1)[1].split("```", 1)[0]
+    boxes = [line.split("<b>", 1)[1].split("</b>", 1)[0] for line in block.splitlines() if "<b>" in line]
+    where = {}
+    for i, box in enumerate(boxes):
+        for part in box.replace("·", " ").split():
+            where[part.strip("/").removesuffix(".py")] = i
+    for depth, names in enumerate(LAYERS):
+        for n in names:
+            assert n in where, f"{n}: missing from the diagram in docs/architecture.md"
+    order = [max(where[n] for n in names) for names in LAYERS]
+    assert order == sorted(order, reverse=True), "the diagram's boxes are not in layer order"

@@ -18,7 +18,7 @@ from lightnet.lighting.bundle import RequestBundle
 from lightnet.cluster import scenestore
 from lightnet.scene import load_scene
 
-from scene_docs import scene_file
+from helpers.scene_docs import scene_file
 
 
 def test_xautoclaim_reply_has_three_elements_on_redis_7(redis_server):

@@ -12,6 +12,7 @@ from fastapi.responses import JSONResponse
 
 from lightnet.errors import LightnetError, ValidationError
 from lightnet.jobs.limits import LimitError
+from lightnet.jobs.submit import RequestError
 
 from .models import ErrorBody
 
@@ -103,7 +104,11 @@ async def http_exception_handler(request: Request, exc) -> JSONResponse:
 
 async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONResponse:
     """A lightnet error that no route turned into a precise answer: still the user's input, never a 500."""
-    if isinstance(exc, ValidationError):
+    if isinstance(exc, RequestError):  # a job request's field: its problems under the field's name
+        e = from_validation(exc, exc.field)
+        if exc.message is not None:
+            e.body.message = exc.message
+    elif isinstance(exc, ValidationError):
         e = from_validation(exc)
     elif isinstance(exc, LimitError):
         e = from_limit(exc)

@@ -6,7 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from lightnet.jobs.store import STATES
+from lightnet.jobs.store import PRIORITY_RANGE, STATES
+from lightnet.jobs.submit import SEED_RANGE, TILE_SIZE_RANGE
 
 SCENE_ID = "5f2c0d6a0e8b4bb1e8c1a7c3f0a2e1d9c4b7a6f5e4d3c2b1a0f9e8d7c6b5a4f3"
 JOB_ID = "j-8c1f0e2a9b3d4c5e"
@@ -115,9 +116,11 @@ class JobRequest(BaseModel):
     spp: int = Field(16, ge=1, description="samples per pixel (limit max_spp)")
     width: int | None = Field(None, ge=1, description="resolution override (limit max_width)")
     height: int | None = Field(None, ge=1, description="resolution override (limit max_height)")
-    seed: int | None = Field(None, ge=0, le=2**32 - 1, description="default: the manifest's")
-    priority: int = Field(0, ge=-100, le=100, description="higher first; then first come, first served")
-    tile_size: int = Field(32, ge=4, le=512)
+    # the ranges are the library's (jobs.submit checks the same for a caller without this model)
+    seed: int | None = Field(None, ge=SEED_RANGE[0], le=SEED_RANGE[1], description="default: the manifest's")
+    priority: int = Field(0, ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1],
+                          description="higher first; then first come, first served")
+    tile_size: int = Field(32, ge=TILE_SIZE_RANGE[0], le=TILE_SIZE_RANGE[1])
     aovs: bool = Field(False, description="keep one layer per network node (for ?layer=)")
     placement: Literal["manifest", "cluster"] = Field(
         "manifest", description="`cluster`: every node of the network runs on the lightop workers")

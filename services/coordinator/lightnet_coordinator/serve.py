@@ -6,7 +6,6 @@ Registered with the ``lightnet`` command through the ``lightnet.serve`` entry-po
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -18,7 +17,8 @@ def register(kinds, add_common_arguments) -> None:
     add_common_arguments(p)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0 in a container)")
     p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--data-dir", default=os.environ.get("LIGHTNET_DATA_DIR"),
+    # None: AppSettings.from_env reads LIGHTNET_DATA_DIR (lightnet/settings.py), else its default
+    p.add_argument("--data-dir", default=None,
                    help="finished images and the scene cache (env LIGHTNET_DATA_DIR; default ./lightnet-data)")
     p.add_argument("--threads", type=int, default=None,
                    help="tile threads of the in-process renderer per job (env LIGHTNET_RENDER_THREADS; "

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lightnet import settings as env_settings
 from lightnet.distribution.options import ClusterOptions
 from lightnet.errors import LightnetError
 from lightnet.jobs.limits import Limits
 
 
 def _examples_dir() -> Path | None:
-    env = os.environ.get("LIGHTNET_EXAMPLES")
-    if env:
-        return Path(env)
+    env = env_settings.EXAMPLES.get()
+    if env is not None:
+        return env
     import lightnet
     p = Path(lightnet.__file__).resolve().parents[2] / "examples"  # a checkout: shared/lightnet -> repo
     return p if p.is_dir() else None
@@ -22,12 +22,13 @@ def _examples_dir() -> Path | None:
 
 @dataclass
 class AppSettings:
-    redis_url: str = "redis://localhost:6379/0"
-    data_dir: Path = Path("lightnet-data")
+    # the defaults are the variables' (lightnet/settings.py), so one place states them
+    redis_url: str = env_settings.REDIS.default
+    data_dir: Path = env_settings.DATA_DIR.default
     token: str | None = None
-    concurrency: int = 2
+    concurrency: int = env_settings.MAX_RUNNING.default
     render_threads: int | None = None     # tile threads per job (in-process renderer); None: all cores
-    lease_ms: int = 5000
+    lease_ms: int = env_settings.JOB_LEASE_MS.default
     limits: Limits = field(default_factory=Limits)
     options: ClusterOptions = field(default_factory=ClusterOptions)
     run_jobs: bool = True                 # False: an API-only process (jobs driven elsewhere)
@@ -36,17 +37,11 @@ class AppSettings:
 
     @classmethod
     def from_env(cls, **over) -> "AppSettings":
-        env = os.environ
-        kw: dict = {}
-        for name, key, kind in (("redis_url", "LIGHTNET_REDIS", str), ("data_dir", "LIGHTNET_DATA_DIR", Path),
-                                ("token", "LIGHTNET_API_TOKEN", str), ("concurrency", "LIGHTNET_MAX_RUNNING", int),
-                                ("lease_ms", "LIGHTNET_JOB_LEASE_MS", int),
-                                ("render_threads", "LIGHTNET_RENDER_THREADS", int)):
-            if env.get(key):
-                try:
-                    kw[name] = kind(env[key])
-                except ValueError:  # only int() refuses a value
-                    raise LightnetError(f"{key}: expected an integer, got {env[key]!r}") from None
+        # each from its variable (lightnet/settings.py: names, defaults, a LightnetError naming a bad one)
+        kw: dict = {name: s.get() for name, s in (
+            ("redis_url", env_settings.REDIS), ("data_dir", env_settings.DATA_DIR), ("token", env_settings.API_TOKEN),
+            ("concurrency", env_settings.MAX_RUNNING), ("lease_ms", env_settings.JOB_LEASE_MS),
+            ("render_threads", env_settings.RENDER_THREADS))}
         kw["limits"] = Limits.from_env()
         kw["options"] = ClusterOptions.from_env()
         kw.update({k: v for k, v in over.items() if v is not None})

@@ -1,6 +1,7 @@
 """The frame protocol: one frame of one manifest on the cluster.
 
-  session setup   connect, store the scene once by content hash, publish the network
+  session setup   connect, publish the network with the scene's content hash (a job's scene is
+                  stored already; a scene file the CLI gives is stored once, here)
   sync point 1    every cluster replica has parsed the scene and finished setup (photons shot,
                   fanned out over the replicas and merged)
   sync point 2    a renderer has built its network and set up its local nodes
@@ -9,6 +10,9 @@
 If no renderer service is running, the coordinator renders in-process with the same renderer
 worker. Redis losing the session (a restart without persistence) fails the frame with a clear
 ClusterError; workers survive it and serve the next session.
+
+The core writes nothing on stderr by default: notices go to the log (and ``report["notices"]``);
+the CLI (``render_on_cluster``) asks for ``stderr_notice`` and ``stderr_status``.
 """
 
 from __future__ import annotations
@@ -35,13 +39,14 @@ from ..render import Renderer, RenderResult, RenderSettings, make_tiles
 from ..render.renderer import TileResult
 from . import session
 from .renderer_worker import RendererWorker
-from .scenestore import store_scene
+from .scenestore import StoredScene, renew
 from .tile_wire import BadTileResult, decode_tile_result, tile_request
 
 log = logging.getLogger("lightnet.coordinator")
 SESSION_TTL_MS = 10000  # the session record lives this long unless the coordinator's heartbeat renews it
-NOTICE_AFTER_S = 3.0   # a node without a live worker this long is worth a word on stderr
+NOTICE_AFTER_S = 3.0   # a node without a live worker this long is worth a notice
 RENDERERS = "renderer"   # watched like a node while renderer services render the frame
+SceneArg = StoredScene | str | os.PathLike   # what open() and render() take as the scene
 
 
 def _what(n: str) -> str:
@@ -49,7 +54,7 @@ def _what(n: str) -> str:
 
 
 def stderr_notice(msg: str) -> None:
-    """Default notice sink: one line on stderr (after the progress bar's line)."""
+    """The CLI's notice sink: one line on stderr (after the progress bar's line)."""
     sys.stderr.write(f"\nlightnet: warning: {msg}\n")
     sys.stderr.flush()
 
@@ -93,12 +98,18 @@ class _Heartbeat:
 
 
 class FrameDispatcher:
-    """Publishes networks to a Redis cluster and renders frames on it."""
+    """Publishes networks to a Redis cluster and renders frames on it.
+
+    Each notice of a session (a node without a live worker, and so on) goes to ``report["notices"]``
+    and to the log: a warning by default (a service's one record of it); given a ``notice`` sink
+    (the CLI's stderr), to that sink and the log at INFO only, so logging's last-resort handler does
+    not print it on stderr a second time where nothing configured logging."""
 
     def __init__(self, url: str, options: ClusterOptions | None = None, local_renderer: bool | None = None,
-                 notice: Callable[[str], None] | None = stderr_notice, status: Callable[[str], None] | None = None):
+                 notice: Callable[[str], None] | None = None, status: Callable[[str], None] | None = None):
         self.url = url
         self.notice = notice or (lambda msg: None)
+        self._notice_level = logging.INFO if notice else logging.WARNING
         self.status = status or (lambda msg: None)   # a progress line, if there is one (the CLI's)
         self.r = connect(url)
         self.options = options or ClusterOptions()
@@ -107,14 +118,31 @@ class FrameDispatcher:
         self.last_session: str | None = None
         self.last_report: dict = {}
 
-    def open(self, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path) -> "ClusterSession":
-        """Publish a session; frames can then be rendered in it until ``close()``."""
-        return ClusterSession(self, scene, manifest, settings, Path(scene_path))
+    def reach(self) -> None:
+        """ClusterError naming the server (never its password) unless Redis answers."""
+        try:
+            self.r.ping()
+        except ConnectionErrors as exc:
+            raise ClusterError(f"cannot reach Redis at {redact(self.url)}: {exc}") from None
 
-    def render(self, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path,
+    def store(self, scene_path: str | os.PathLike, scene=None) -> StoredScene:
+        """``scene_path`` stored in this cluster's scene store (its files read and hashed once),
+        with ``scene``, that file already loaded (else it is loaded here)."""
+        self.reach()
+        return StoredScene.upload(self.r, Path(scene_path), scene)
+
+    def open(self, scene: SceneArg, manifest: Manifest, settings: RenderSettings) -> "ClusterSession":
+        """Publish a session; frames can then be rendered in it until ``close()``.
+
+        ``scene`` is a ``StoredScene`` (its hash is published as it is: no scene file is read or
+        hashed) or the path of a scene file (stored and loaded once, in the session's setup)."""
+        return ClusterSession(self, scene, manifest, settings)
+
+    def render(self, scene: SceneArg, manifest: Manifest, settings: RenderSettings,
                progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
-        """One frame in a fresh session, with the paper's phase timings in ``result.phases``."""
-        s = self.open(scene, manifest, settings, scene_path)
+        """One frame in a fresh session (``scene`` as for ``open``), with the paper's phase timings
+        in ``result.phases``."""
+        s = self.open(scene, manifest, settings)
         try:
             s.wait_ready()
             result = s.render_frame(progress)
@@ -128,19 +156,20 @@ class FrameDispatcher:
 class ClusterSession:
     """One published network: synchronization points, frames, teardown."""
 
-    def __init__(self, coord: FrameDispatcher, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path):
+    def __init__(self, coord: FrameDispatcher, scene: SceneArg, manifest: Manifest, settings: RenderSettings):
         t0 = time.perf_counter()
         self.coord, self.r, self.options = coord, coord.r, coord.options
-        self.scene, self.manifest, self.settings = scene, manifest, settings
-        try:
-            self.r.ping()
-        except ConnectionErrors as exc:
-            raise ClusterError(f"cannot reach Redis at {redact(coord.url)}: {exc}") from None
+        coord.reach()
+        if isinstance(scene, StoredScene):
+            renew(self.r, scene.digest)  # the workers fetch it by this hash: it must outlive the session
+            self.stored = scene
+        else:
+            self.stored = StoredScene.upload(self.r, Path(scene))
+        self.scene, self.manifest, self.settings = self.stored.scene, manifest, settings
         self.sid = session.new_session_id(manifest.name)
         coord.last_session = self.sid
         self.keys = SessionKeys(self.sid)
-        digest = store_scene(self.r, scene_path)
-        rec = session.make_record(self.sid, manifest, digest, settings, self.options)
+        rec = session.make_record(self.sid, manifest, self.stored.digest, settings, self.options)
         session.publish(self.r, rec, manifest, SESSION_TTL_MS)
         self.beat = _Heartbeat(self.r, self.keys.record, SESSION_TTL_MS)
         self.local: RendererWorker | None = None
@@ -259,7 +288,7 @@ class ClusterSession:
 
     def _say(self, msg: str) -> None:
         self.report["notices"].append(msg)
-        log.warning("%s", msg)
+        log.log(self.coord._notice_level, "%s", msg)
         try:
             self.coord.notice(msg)
         except Exception:  # noqa: BLE001 - a broken sink must not end the frame
@@ -329,9 +358,16 @@ class ClusterSession:
                     self._say(f"a worker serves {_what(n)} again; going on")
 
     def render_frame(self, progress: Callable[[TileResult, int, int], None] | None = None,
-                     only: set[int] | None = None) -> RenderResult:
+                     only: set[int] | None = None, assemble: bool = True) -> RenderResult:
         """Dispatch every tile (or the tiles whose index is in ``only``: a job resumed after its
-        coordinator died), assemble the results (each tile once), return the frame."""
+        coordinator died), assemble the results (each tile once), return the frame.
+
+        ``progress(tile_result, done, total)`` is called once per tile. With ``assemble=False`` it is
+        the only sink: no full-frame image or AOV array is kept, and the result has ``image`` None
+        and ``aovs`` empty (its timing, sample, ray and request counts are the frame's); a job
+        stores each tile and builds its image from the stored tiles."""
+        if not assemble and progress is None:
+            raise ValueError("render_frame(assemble=False) needs a progress callback: the tiles would be lost")
         frame = self.frames
         self.frames += 1
         r, options, keys, scene, settings = self.r, self.options, self.keys, self.scene, self.settings
@@ -341,7 +377,7 @@ class ClusterSession:
         for t in tiles:
             p.xadd(keys.tiles, tile_request(frame, t))
         p.execute()
-        image = np.zeros((cam.height, cam.width, 3))
+        image = np.zeros((cam.height, cam.width, 3)) if assemble else None
         aovs: dict[str, np.ndarray] = {}
         done: set[int] = set()
         rays = requests = 0
@@ -374,7 +410,8 @@ class ClusterSession:
                     if idx in done:
                         continue  # a tile redone after its renderer died
                     done.add(idx)
-                    Renderer.place(image, aovs, res)
+                    if image is not None:
+                        Renderer.place(image, aovs, res)
                     rays += res.camera_rays
                     requests += res.requests
                     last_progress = time.monotonic()
@@ -438,10 +475,18 @@ class ClusterSession:
 def render_on_cluster(url: str, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path,
                       progress=None, options: ClusterOptions | None = None,
                       local_renderer: bool | None = None) -> RenderResult:
-    """Render one frame on the cluster at ``url`` (the ``lightnet render --cluster`` entry point).
+    """Render one frame on the cluster at ``url`` (the ``lightnet render --cluster`` entry point):
+    ``scene`` is ``scene_path`` already loaded; the file is stored once, then its hash published.
+    Notices go to stderr (and the stall line too, with ``progress``).
 
     Options default from the environment variable LIGHTNET_CLUSTER_OPTIONS (JSON), if set.
     """
     coord = FrameDispatcher(url, options or ClusterOptions.from_env(), local_renderer,
-                        status=stderr_status if progress else None)
-    return coord.render(scene, manifest, settings, scene_path, progress)
+                            notice=stderr_notice, status=stderr_status if progress else None)
+    t0 = time.perf_counter()
+    stored = coord.store(scene_path, scene)
+    upload = time.perf_counter() - t0
+    result = coord.render(stored, manifest, settings, progress)
+    # storing the scene is part of the session's setup, as when open() is given a path
+    result.phases["session setup"] = result.phases.get("session setup", 0.0) + upload
+    return result

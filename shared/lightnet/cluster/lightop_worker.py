@@ -16,11 +16,10 @@ from typing import Callable, NamedTuple
 
 from ..distribution import slots
 from ..distribution.fanout import run_setup
-from ..distribution.guard import SessionEnded
 from ..distribution.host import OpHost
 from ..distribution.placement import ClusterPlacement, cluster_nodes
 from ..distribution.slots import SlotWatch
-from ..errors import ClusterError
+from ..errors import ClusterError, SessionEnded
 from ..lighting.facade import LightOp
 from .base import WorkerSession, ServiceWorker
 

@@ -7,9 +7,9 @@ may not escape its cache folder.
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 import msgpack
@@ -18,6 +18,7 @@ import redis
 from .. import documents
 from ..distribution import keys
 from ..errors import ClusterError
+from ..scene import Scene, load_scene
 from ..scene.dependencies import digest, scene_files
 
 MAX_SCENE_BYTES = 256 << 20
@@ -76,8 +77,39 @@ def store_scene(r: redis.Redis, scene_path: Path) -> str:
     return put_files(r, scene_files(scene_path), Path(scene_path).name)
 
 
+def renew(r: redis.Redis, d: str) -> None:
+    """Keep stored scene ``d`` another ``TTL_S`` (a session about to publish it, as ``put_files``
+    does for a scene stored again); ClusterError if it is not stored (any more)."""
+    if not r.expire(keys.scene(d), TTL_S):
+        raise ClusterError(f"scene {d[:12]}: not in Redis (expired, or Redis restarted)")
+
+
 def is_hash(d: object) -> bool:
     return isinstance(d, str) and len(d) == 64 and all(c in "0123456789abcdef" for c in d)
+
+
+@dataclass(frozen=True)
+class StoredScene:
+    """A scene as a cluster frame takes it: the hash it is stored under in the scene store (what a
+    session publishes; workers fetch and load the files by it) and the loaded ``Scene`` (the
+    coordinator's camera and tiles, the in-process renderer's geometry).
+
+    A job makes one from the hash it names and the scene loaded from its fetched copy, so nothing
+    reads or hashes the files again; ``upload`` makes one from a scene file (the CLI)."""
+
+    digest: str
+    scene: Scene
+
+    def __post_init__(self) -> None:
+        if not is_hash(self.digest):
+            raise ClusterError(f"scene hash: expected 64 hex digits, got {documents.cut(repr(self.digest), 80)}")
+
+    @classmethod
+    def upload(cls, r: redis.Redis, scene_path: Path, scene: Scene | None = None) -> "StoredScene":
+        """Store ``scene_path`` and every file it reads (``store_scene``: read and hashed once, here);
+        ``scene`` is that file already loaded, else it is loaded here."""
+        d = store_scene(r, scene_path)
+        return cls(d, scene if scene is not None else load_scene(scene_path))
 
 
 def stored_files(r: redis.Redis, d: str) -> tuple[str, dict[str, bytes]]:
@@ -115,7 +147,8 @@ def fetch_scene(r: redis.Redis, d: str, cache: Path | None = None) -> Path:
     """The local path of scene ``d``'s main file, downloading it into the cache if needed."""
     if not is_hash(d):
         raise ClusterError(f"scene hash: expected 64 hex digits, got {d!r}")
-    root = Path(cache or os.environ.get("LIGHTNET_CACHE") or Path(tempfile.gettempdir()) / "lightnet-scenes") / d
+    from ..settings import CACHE  # LIGHTNET_CACHE, default $TMPDIR/lightnet-scenes
+    root = Path(cache or CACHE.get()) / d
     done = root / _DONE
     if done.exists():
         return root / done.read_text()

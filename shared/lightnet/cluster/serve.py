@@ -17,13 +17,14 @@ import threading
 from importlib.metadata import entry_points
 from typing import Callable
 
-DEFAULT_URL = os.environ.get("LIGHTNET_REDIS", "redis://localhost:6379/0")
+from .. import settings
+
 ENTRY_POINTS = "lightnet.serve"   # entry-point group of services other packages register
 
 
 def add_common_arguments(p) -> None:
     """The options every ``lightnet serve`` service takes: Redis, its password, name, network, plugins, logs."""
-    p.add_argument("--redis", default=DEFAULT_URL, help="redis://host:port/db (env LIGHTNET_REDIS); "
+    p.add_argument("--redis", default=settings.REDIS.get(), help="redis://host:port/db (env LIGHTNET_REDIS); "
                    "rediss:// for TLS. Password: env LIGHTNET_REDIS_PASSWORD or --redis-password-file")
     p.add_argument("--redis-password-file", default=None, metavar="PATH",
                    help="read the Redis password from this file (env LIGHTNET_REDIS_PASSWORD_FILE)")
@@ -39,7 +40,8 @@ def prepare(a) -> None:
     file, set up logging, import the plugin modules."""
     hide_password_in_argv(a.redis)
     if a.redis_password_file:
-        os.environ["LIGHTNET_REDIS_PASSWORD_FILE"] = a.redis_password_file
+        # where every connection of this process (and of its children) reads it
+        os.environ[settings.REDIS_PASSWORD_FILE.name] = a.redis_password_file
     logging.basicConfig(level=a.log_level.upper(), stream=sys.stderr,
                         format=f"%(asctime)s {a.service} %(levelname)s %(message)s")
     for m in a.imports:

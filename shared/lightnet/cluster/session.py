@@ -14,12 +14,12 @@ from dataclasses import asdict, dataclass
 import redis
 
 from ..distribution.keys import GROUP, SESSIONS, SessionKeys
-from ..distribution.integrity import IntegrityError, sign, verify
+from ..distribution.integrity import sign, verify
 from ..distribution.link import ensure_group
 from ..distribution.options import ClusterOptions
 from ..distribution.placement import cluster_nodes, work_streams
 from ..distribution.worker import DEAD_LETTERS_KEPT_S
-from ..errors import ClusterError, LightnetError
+from ..errors import ClusterError, IntegrityError, LightnetError
 from ..network.manifest import Manifest, parse_manifest
 from ..render import RenderSettings
 

@@ -15,22 +15,14 @@ import msgpack
 import numpy as np
 
 from ..distribution.codec import Header, decode, encode
-from ..distribution.integrity import IntegrityError, sign, verify
-from ..distribution.worker import PermanentError
-from ..errors import CodecError
+from ..distribution.integrity import sign, verify
+# BadTileResult lives in errors.py; importable from here as before
+from ..errors import BadTileResult, CodecError, IntegrityError, PermanentError
 from ..render.renderer import Tile, TileResult
 
 TILE_FIELD = b"t"          # the tile stream entry's field
 AOV = "aov:"               # prefix of an AOV layer's array name
 MAX_STORED_TILE_BYTES = 64 << 20
-
-
-class BadTileResult(Exception):
-    """A tile result that cannot be used; ``index`` is the tile it claims to be, or None."""
-
-    def __init__(self, reason: str, index: int | None = None):
-        super().__init__(reason)
-        self.index = index
 
 
 def tile_request(frame: int, tile: Tile) -> dict[bytes, bytes]:

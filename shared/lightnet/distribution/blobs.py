@@ -23,7 +23,7 @@ from collections import OrderedDict
 import numpy as np
 import redis
 
-from ..errors import CodecError
+from ..errors import BlobMissing, CodecError  # noqa: F401 - BlobMissing lives in errors.py
 from .codec import Header, decode, encode, request_arrays
 
 
@@ -109,10 +109,6 @@ class SentBlobs:
     def _take_deletes(self) -> list[str]:
         out, self._deletes = self._deletes, []
         return out
-
-
-class BlobMissing(Exception):
-    """A request names a blob that is no longer stored (its caller is gone or answered already)."""
 
 
 class BlobCache:

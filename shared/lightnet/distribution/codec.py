@@ -16,8 +16,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from ..errors import CodecError
-from .integrity import IntegrityError, sign, verify
+from ..errors import CodecError, IntegrityError
+from .integrity import sign, verify
 
 VERSION = 1
 KINDS = ("request", "result", "error", "data")

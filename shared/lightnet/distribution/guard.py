@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import redis
 
-from ..errors import ClusterError
+from ..errors import ClusterError, SessionEnded  # noqa: F401 - SessionEnded lives in errors.py
 
 # KEYS[1] = the session record, KEYS[2] = the key written; ARGV = command, then its arguments.
 # Answers 0 when the session ended, else {the command's answer} (a nil answer, SET NX on a taken
@@ -18,10 +18,6 @@ _IF_LIVE = """
 if redis.call('exists', KEYS[1]) == 0 then return 0 end
 return {redis.call(ARGV[1], KEYS[2], unpack(ARGV, 2))}
 """
-
-
-class SessionEnded(ClusterError):
-    """The session's record is gone: nothing of it may be written any more."""
 
 
 def live_call(r: redis.Redis, record: str, command: str, key: str, *args):

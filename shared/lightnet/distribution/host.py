@@ -14,14 +14,14 @@ from typing import Callable
 import numpy as np
 import redis
 
-from ..errors import CodecError
+from ..errors import BlobMissing, CodecError, PermanentError
 from ..lighting.bundle import RequestBundle, table_sizes
 from ..lighting.facade import LightOp
 from . import blobs
 from .channel import set_trace
 from .codec import Header, decode, encode, request_arrays
 from .keys import SessionKeys
-from .worker import Delivery, PermanentError, Reply, StreamWorker
+from .worker import Delivery, Reply, StreamWorker
 
 
 class OpHost:
@@ -82,7 +82,7 @@ class OpHost:
                 arrays = blobs.CACHE.arrays(self.r, blob, self.max_bytes)
         except CodecError as exc:
             raise PermanentError(f"bad request bundle: {exc}") from None
-        except blobs.BlobMissing as exc:
+        except BlobMissing as exc:
             raise PermanentError(str(exc)) from None
         bundle = RequestBundle.from_arrays(arrays)
         # Before any kernel: numba indexes the scene's tables unchecked, so a bad id would read or

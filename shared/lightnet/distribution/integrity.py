@@ -18,24 +18,20 @@ from __future__ import annotations
 import functools
 import hashlib
 import hmac
-import os
 from pathlib import Path
 
-from ..errors import LightnetError
+from .. import settings
+from ..errors import IntegrityError  # noqa: F401 - it lives in errors.py; importable from here as before
 
 MAGIC = b"LNS1"
 TAG = 32
-ENV_KEY = "LIGHTNET_CLUSTER_KEY"
-ENV_KEY_FILE = "LIGHTNET_CLUSTER_KEY_FILE"
+ENV_KEY = settings.CLUSTER_KEY.name
+ENV_KEY_FILE = settings.CLUSTER_KEY_FILE.name
 MIN_KEY_BYTES = 16
 
 
-class IntegrityError(LightnetError):
-    """An unsigned or forged payload while a cluster key is set (or a key that is unusable)."""
-
-
 @functools.lru_cache(maxsize=8)
-def _key_from_file(path: str) -> bytes:
+def _key_from_file(path: Path) -> bytes:
     try:
         key = Path(path).read_bytes().strip()
     except OSError as exc:
@@ -45,11 +41,8 @@ def _key_from_file(path: str) -> bytes:
 
 def cluster_key() -> bytes | None:
     """The cluster key from the environment, or None when the cluster runs unsigned."""
-    key = os.environ.get(ENV_KEY)
-    if key is not None:
-        key = key.encode()
-    elif os.environ.get(ENV_KEY_FILE):
-        key = _key_from_file(os.environ[ENV_KEY_FILE])
+    text, path = settings.CLUSTER_KEY.get(), settings.CLUSTER_KEY_FILE.get()
+    key = text.encode() if text is not None else _key_from_file(path) if path is not None else None
     if key is None or key == b"":
         return None
     if len(key) < MIN_KEY_BYTES:

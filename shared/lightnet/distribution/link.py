@@ -6,7 +6,6 @@ outage (a worker waiting for Redis to come back) wrap their body in ``Backoff``.
 
 from __future__ import annotations
 
-import os
 import random
 import re
 import threading
@@ -19,12 +18,13 @@ from redis.backoff import ExponentialBackoff
 from redis.connection import Encoder, PythonRespSerializer
 from redis.retry import Retry
 
+from .. import settings
 from ..errors import ClusterError
 
 ConnectionErrors = (redis.ConnectionError, redis.TimeoutError)
 
-ENV_PASSWORD = "LIGHTNET_REDIS_PASSWORD"
-ENV_PASSWORD_FILE = "LIGHTNET_REDIS_PASSWORD_FILE"
+ENV_PASSWORD = settings.REDIS_PASSWORD.name
+ENV_PASSWORD_FILE = settings.REDIS_PASSWORD_FILE.name
 
 
 _USERINFO_PW = re.compile(r"^([a-z]+://[^/@:]*):([^/]*)@", re.I)  # up to the last @ of the authority
@@ -58,11 +58,11 @@ def without_password(url: str) -> tuple[str, str | None]:
 def password_from_env() -> str | None:
     """The Redis password from ``LIGHTNET_REDIS_PASSWORD``, or the file ``LIGHTNET_REDIS_PASSWORD_FILE``
     names (first line), so it need not appear on a command line."""
-    pw = os.environ.get(ENV_PASSWORD)
+    pw = settings.REDIS_PASSWORD.get()
     if pw:
         return pw
-    path = os.environ.get(ENV_PASSWORD_FILE)
-    if path:
+    path = settings.REDIS_PASSWORD_FILE.get()
+    if path is not None:
         try:
             with open(path, encoding="utf-8") as f:
                 return f.readline().rstrip("\r\n") or None

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass, fields
 
+from .. import settings
 from ..errors import ClusterError
 from .proxy import STRATEGIES
 
@@ -46,13 +45,7 @@ class ClusterOptions:
     @classmethod
     def from_env(cls) -> "ClusterOptions":
         """The options in ``LIGHTNET_CLUSTER_OPTIONS`` (JSON), the defaults where it is not set."""
-        raw = os.environ.get("LIGHTNET_CLUSTER_OPTIONS")
-        if not raw:
-            return cls()
-        try:
-            return cls.from_dict(json.loads(raw))
-        except ValueError as exc:
-            raise ClusterError(f"LIGHTNET_CLUSTER_OPTIONS: not valid JSON ({exc})") from None
+        return cls.from_dict(settings.CLUSTER_OPTIONS.get())   # ClusterError naming the variable if not JSON
 
     def check(self) -> None:
         if self.strategy not in STRATEGIES:

@@ -22,7 +22,8 @@ def claim(r: redis.Redis, key: str, owner: str, ttl_ms: int, record: str | None 
     a claim racing with the session's end would bring the deleted slot key back."""
     if record is None:
         return bool(r.set(key, owner, nx=True, px=ttl_ms))
-    from .guard import SessionEnded, live_call
+    from ..errors import SessionEnded
+    from .guard import live_call
     try:
         return bool(live_call(r, record, "set", key, owner, "NX", "PX", ttl_ms))
     except SessionEnded:

@@ -24,6 +24,8 @@ from typing import Callable
 
 import redis
 
+# PermanentError lives in errors.py; importable from here as before
+from ..errors import PermanentError  # noqa: F401
 from .keys import GROUP
 from .link import Backoff, ConnectionErrors, xautoclaim
 
@@ -77,10 +79,6 @@ def dead_letter(stream: str, entry_id: bytes, reason: str, delivered: int, consu
     if isinstance(payload, bytes) and len(payload) <= 1 << 20:
         entry["payload"] = payload
     return entry
-
-
-class PermanentError(Exception):
-    """Input that no retry can fix (garbage, wrong network): dead-letter it at once."""
 
 
 @dataclass

@@ -3,7 +3,8 @@
 Nothing here reads a path on this machine that the sender chose: the scene's mesh paths must name
 files that came with it. The files are validated in a private temporary folder with the same
 loader as ``lightnet render`` (every problem with its path), then stored in the cluster's scene
-store (``ln:scene:{sha256}``), where workers fetch them.
+store (``ln:scene:{sha256}``), where workers fetch them. ``SceneCache`` remembers what one process
+took in or looked up (infos, derived resolutions, compiled scenes) for ``submit`` and the HTTP app.
 """
 
 from __future__ import annotations
@@ -18,12 +19,15 @@ import redis
 
 from .. import documents
 from ..errors import ClusterError, ValidationError
-from ..scene import Scene, load_scene, load_scene_file
+from ..distribution.keys import scene as scene_key
+from ..scene import Scene, load_scene, parse_scene
 from ..scene.dependencies import scene_files_used
+from ..scene.readers import NATIVE_SUFFIXES
 from .limits import Limits
-from ..cluster.scenestore import is_hash, name_conflicts, put_files, safe_relative_name, stored_files
+from ..cluster.scenestore import (fetch_scene, is_hash, name_conflicts, put_files, safe_relative_name,
+                                  stored_files)
 
-SCENE_SUFFIXES = (".yaml", ".yml", ".json")
+SCENE_SUFFIXES = NATIVE_SUFFIXES  # scene/readers.py: an uploaded scene is a lightnet document
 
 
 def _check_name(name: str, field: str, problems: list[str]) -> None:
@@ -74,20 +78,26 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
     limits.check_size("max_scene_bytes", "scene", len(files[main]))
     limits.check_size("max_upload_bytes", "upload", sum(len(v) for v in files.values()))
     limits.check_value("max_meshes", "files", len(files) - 1)
+    # The document is parsed once, here: the checks and the compile below take the parsed value
+    # (parse_scene, Scene) instead of reading the copy written to the temporary folder again.
     doc = _parse(main, files[main])
     if width is not None or height is not None:
         cam = doc.get("camera") if isinstance(doc, dict) else None
         if isinstance(cam, dict):
             cam.update({k: v for k, v in (("width", width), ("height", height)) if v is not None})
             files = {**files, main: json.dumps(doc).encode()}  # JSON is YAML: the name may stay
+            # a new document, parsed as the workers will read it: a value JSON spells differently
+            # from YAML (.inf, a number as a key) must fail here, not on a worker
+            doc = _parse(main, files[main])
     with tempfile.TemporaryDirectory(prefix="lightnet-upload-") as tmp:
         root = Path(tmp).resolve()
         for name, data in files.items():
             out = root / name
             out.parent.mkdir(parents=True, exist_ok=True)
             out.write_bytes(data)
+        source = str(root / main)  # messages name it as load_scene_file would (then _private)
         try:
-            desc = load_scene_file(root / main)
+            desc = parse_scene(doc, (root / main).resolve().parent, source=source)
         except ValidationError as exc:
             raise ValidationError([_private(p, root) for p in exc.problems], "scene") from None
         used = {main}
@@ -112,7 +122,7 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
         if problems:
             raise ValidationError(problems, "scene")
         try:
-            scene = load_scene(root / main)  # meshes parse, the scene compiles
+            scene = Scene(desc, source=source)  # meshes parse, the scene compiles
         except ValidationError as exc:
             raise ValidationError([_private(p, root) for p in exc.problems], "scene") from None
         except Exception as exc:  # noqa: BLE001 - a mesh the mesh loader cannot read
@@ -163,3 +173,57 @@ def derive(r: redis.Redis, d: str, limits: Limits, width: int | None, height: in
         raise KeyError(d)
     main, files = got
     return intake(r, files, main, limits, width, height, keep)
+
+
+class SceneCache:
+    """The scenes one process has seen, so a request reads and compiles a scene once: each stored
+    scene's info, its derived resolutions, and the last few compiled (the memory estimate at
+    submit wants the compiled scene an intake just built). A scene id names its content, which
+    never changes; only whether Redis still holds it is checked on every use.
+
+    Safe to share between threads: its tables are rebound, never mutated in place.
+    """
+
+    def __init__(self, r: redis.Redis, scene_dir: Path, compiled: int = 4, infos: int = 1000):
+        self.r = r
+        self.scene_dir = scene_dir  # where fetch_scene unpacks a stored scene to compile it
+        self._max_compiled, self._max_infos = compiled, infos
+        self._infos: dict[str, dict] = {}
+        self._compiled: dict[str, Scene] = {}
+
+    def intake(self, files: dict[str, bytes], main: str, limits: Limits, width: int | None = None,
+               height: int | None = None) -> dict:
+        """``intake``, keeping the compiled scene."""
+        return intake(self.r, files, main, limits, width, height, self.keep)
+
+    def info(self, scene_id: str) -> dict | None:
+        """``scene_info``, remembered."""
+        return self._remember(scene_id, lambda: scene_info(self.r, scene_id))
+
+    def derive(self, scene_id: str, limits: Limits, width: int | None, height: int | None) -> dict:
+        """``derive``, remembered (same content in, same scene out); KeyError if not stored."""
+        return self._remember(f"{scene_id}@{width}x{height}",
+                              lambda: derive(self.r, scene_id, limits, width, height, self.keep))
+
+    def compiled(self, scene_id: str) -> Scene:
+        """Stored scene ``scene_id`` compiled: the one an intake kept, else compiled now and kept."""
+        scene = self._compiled.get(scene_id)
+        if scene is None:
+            scene = load_scene(fetch_scene(self.r, scene_id, self.scene_dir))
+            self.keep(scene_id, scene)
+        return scene
+
+    def keep(self, scene_id: str, scene: Scene) -> None:
+        """Keep a compiled scene (the last few)."""
+        kept = list(self._compiled.items())[-(self._max_compiled - 1):] if self._max_compiled > 1 else []
+        self._compiled = {**dict(kept), scene_id: scene}
+
+    def _remember(self, key: str, make: Callable[[], dict | None]) -> dict | None:
+        info = self._infos.get(key)
+        if info is not None and self.r.exists(scene_key(info["id"])):
+            return info
+        info = make()
+        if info is not None:
+            # a new table, not one changed in place (another thread may be reading it)
+            self._infos = {key: info} if len(self._infos) >= self._max_infos else {**self._infos, key: info}
+        return info

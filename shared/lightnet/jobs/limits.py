@@ -6,20 +6,11 @@ Going past a limit is a ``LimitError`` naming the limit and the field, so an HTT
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass, field, fields
 
 from .. import limits as document_limits
-from ..errors import LightnetError
-
-
-class LimitError(LightnetError):
-    """A request goes past a configured limit; ``too_large`` marks size limits (HTTP 413)."""
-
-    def __init__(self, limit: str, field: str, message: str, too_large: bool = False):
-        self.limit, self.field, self.too_large = limit, field, too_large
-        super().__init__(message)
+from .. import settings
+from ..errors import LightnetError, LimitError  # noqa: F401 - LimitError lives in errors.py; importable here as before
 
 
 @dataclass
@@ -43,13 +34,8 @@ class Limits:
 
     @classmethod
     def from_env(cls, env: dict | None = None) -> "Limits":
-        raw = (env if env is not None else os.environ).get("LIGHTNET_LIMITS")
-        if not raw:
-            return cls()
-        try:
-            doc = json.loads(raw)
-        except ValueError as exc:
-            raise LightnetError(f"LIGHTNET_LIMITS: not valid JSON ({exc})") from None
+        """The limits in ``LIGHTNET_LIMITS`` (of ``env`` if given), the defaults where it is not set."""
+        doc = settings.LIMITS.get(env)   # LightnetError naming the variable if not JSON
         if not isinstance(doc, dict):
             raise LightnetError("LIGHTNET_LIMITS: expected a JSON object of limit names to integers")
         known = {f.name for f in fields(cls)}

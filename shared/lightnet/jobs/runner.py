@@ -33,7 +33,7 @@ from ..scene import load_scene
 from ..cluster.frames import FrameDispatcher
 from .images import assemble, write_final
 from .store import ACTIVE, JobSpec, JobStore, end_session
-from ..cluster.scenestore import fetch_scene
+from ..cluster.scenestore import StoredScene, fetch_scene
 from ..cluster.tile_wire import encode_stored_tile
 
 log = logging.getLogger("lightnet.jobs")
@@ -203,8 +203,8 @@ class JobRunner:
         if old:  # the session of a coordinator that died with this job: workers may leave it now
             end_session(self.r, old)
         t_start = time.time()
-        scene_path = fetch_scene(self.r, spec.scene, self.data_dir / "scenes")
-        scene = load_scene(scene_path)
+        # The one read of the job's scene here: its session publishes the job's hash as it is.
+        scene = load_scene(fetch_scene(self.r, spec.scene, self.data_dir / "scenes"))
         manifest = spec.parsed_manifest()
         settings = RenderSettings(spp=spec.spp, seed=spec.seed, tile_size=spec.tile_size,
                                   threads=self.render_threads, aovs=spec.aovs)
@@ -221,7 +221,7 @@ class JobRunner:
             return
         st.event(jid, "attempt", {"coordinator": me, "tiles_todo": len(todo), "at": t_start})
         phases = json.loads(h.get("phases") or "{}")
-        s = self.coord.open(scene, manifest, settings, scene_path)
+        s = self.coord.open(StoredScene(spec.scene, scene), manifest, settings)
         try:
             with a.lock:
                 a.session = s
@@ -245,7 +245,8 @@ class JobRunner:
                                      "total": len(tiles), "seconds": round(res.seconds, 6), "coordinator": me})
                 if got < 0:
                     s.abort("the job is no longer this coordinator's (cancelled or taken over)")
-            result = s.render_frame(stored, only=todo)
+            # Each tile is stored as it comes; the image is assembled once, from the stored tiles.
+            result = s.render_frame(stored, only=todo, assemble=False)
             self._phase(jid, phases, "render frame", result.seconds, add=True)
             requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest)
         except ClusterError as exc:

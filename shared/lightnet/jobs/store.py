@@ -23,10 +23,10 @@ import redis
 
 from ..distribution import keys, slots
 from ..distribution.keys import JobKeys
-from ..errors import LightnetError
+from ..errors import LightnetError, LimitError
 from ..network.manifest import Manifest, parse_manifest
 from ..cluster import session
-from .limits import LimitError, Limits
+from .limits import Limits
 
 STATES = ("queued", "setup", "rendering", "done", "failed", "cancelled")
 ACTIVE = ("queued", "setup", "rendering")

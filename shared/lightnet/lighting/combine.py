@@ -19,7 +19,6 @@ def _weights_problem(v):
     return None
 
 
-@register("combine")
 class Combine(LightOp):
     """Sum of the inputs' radiance, each scaled by its weight (default 1)."""
 
@@ -39,3 +38,11 @@ class Combine(LightOp):
         for w, op in zip(self.weights, self.inputs):
             total += w * op.compute(requests)
         return total
+
+    @classmethod
+    def memory_estimate(cls, params, scene, rows, threads):
+        """The running sum and one input's answer, (rows, 3) float64 each, per thread."""
+        return [("weights", rows * threads * 48, "")]
+
+
+register("combine")(Combine)

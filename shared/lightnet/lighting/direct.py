@@ -6,11 +6,10 @@ import numpy as np
 
 from .bundle import RequestBundle
 from .facade import LightOp, Param, in_range
-from .light_sampling import direct_irradiance
+from .light_sampling import direct_irradiance, shadow_ray_memory
 from .registry import register
 
 
-@register("direct")
 class Direct(LightOp):
     """Direct illumination: area lights sampled by area (``samples`` shadow rays per request), point lights exactly."""
 
@@ -20,3 +19,11 @@ class Direct(LightOp):
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,
                               self.params["samples"])
         return self.scene.materials.albedo[requests.material] / np.pi * e
+
+    @classmethod
+    def memory_estimate(cls, params, scene, rows, threads):
+        """Each thread's bundle of ``rows`` requests, ``samples`` shadow rays each."""
+        return shadow_ray_memory("samples", "request", params, rows, threads)
+
+
+register("direct")(Direct)

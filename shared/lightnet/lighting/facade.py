@@ -13,6 +13,10 @@ from ..documents import cut, shown
 from ..sampling.stream_keys import stream_key
 from .bundle import RequestBundle
 
+# Bytes per request row of an op's own temporaries (bundle slices, its radiance, masks): the share
+# of a memory estimate (network/memory.py) that every op that works per request counts.
+REQUEST_BYTES = 600
+
 
 @dataclass(frozen=True)
 class Check:
@@ -88,7 +92,9 @@ class LightOp(ABC):
     requests (randomness keyed by ``sample_id``), so any bundling or placement gives the same image.
     ``setup`` runs once before the first request (photon shooting, cache pre-passes). ``PARAMS``
     declares the op's params; the constructor fills in defaults and runs their checks, so
-    ``self.params`` holds every one, valid.
+    ``self.params`` holds every one, valid. ``memory_estimate`` and ``input_rows`` size the op
+    before it exists (the builder refuses a network that cannot fit). Adding an op:
+    docs/architecture.md, "Adding an op".
     """
 
     PARAMS: ClassVar[dict[str, Param]] = {}
@@ -121,6 +127,39 @@ class LightOp(ABC):
             elif v is not None:
                 full[name] = float(v) if decl.type is float else v
         return full, problems
+
+    def __repr__(self) -> str:
+        """``<photonmap 'caustics' map='caustic' photons=20000>``: the op, the node and the params
+        that differ from their defaults, on one short line."""
+        cls = type(self)
+        params = getattr(self, "params", None) or {}
+        changed = [f"{k}={shown(v, 40)}" for k, v in params.items()
+                   if k not in cls.PARAMS or v != cls.PARAMS[k].default]
+        inputs = [getattr(i, "name", "?") for i in getattr(self, "inputs", None) or []]
+        words = [getattr(cls, "OP_NAME", cls.__name__), repr(getattr(self, "name", "?")), *changed]
+        if inputs:
+            words.append(f"inputs={','.join(inputs)}")
+        return f"<{cut(' '.join(words), 120)}>"
+
+    # Sizing, before any op exists (network/memory.py walks the network with these): class methods
+    # of the resolved params (every one present), so an estimate makes no op and runs no setup.
+
+    @classmethod
+    def memory_estimate(cls, params: dict[str, Any], scene, rows: int,
+                        threads: int) -> list[tuple[str, float, str]] | dict[str, float]:
+        """The large arrays a node of this op would hold or build, as (param, bytes, what) triples:
+        ``param`` the one that sizes it (named in a refusal), ``what`` a few words for the message.
+        ``rows`` is the largest bundle the node is sent, ``threads`` how many may be in flight.
+        An upper bound, not a forecast. A ``{param: bytes}`` dict is accepted too (the older
+        plugin protocol). Default: nothing worth counting."""
+        return []
+
+    @classmethod
+    def input_rows(cls, params: dict[str, Any], bundle_rows: int) -> int:
+        """Rows per bundle a node of this op sends its inputs at most. Default ``bundle_rows``,
+        the renderer's bundle size: an op passes on (or asks about) the requests it is sent; one
+        that makes its own bundles (irradiance_gradients' hemisphere batches) says how large."""
+        return bundle_rows
 
     # Setup protocol. An operator whose preparation splits into independent work items (photon
     # chunks) declares them, so a cluster can fan them out over replicas and merge the results:

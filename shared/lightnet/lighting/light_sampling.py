@@ -5,7 +5,18 @@ from __future__ import annotations
 import numpy as np
 
 from ..sampling.warp import dot
+from .facade import REQUEST_BYTES
 from .nee_kernels import accumulate_visible, nee_rays
+
+SHADOW_RAY_BYTES = 128   # per shadow ray: float32 origin, direction and tmax, its contribution, uniforms
+
+
+def shadow_ray_memory(param: str, per: str, params: dict, rows: int,
+                      threads: int) -> list[tuple[str, float, str]]:
+    """The memory estimate of an op whose every row casts ``params[param]`` shadow rays (``direct``
+    per request, ``pathtrace`` per vertex): each thread's bundle, its rows' temporaries and rays."""
+    return [(param, rows * threads * (REQUEST_BYTES + SHADOW_RAY_BYTES * params[param]),
+             f"{params[param]} shadow rays per {per}")]
 
 
 def direct_irradiance(scene, p: np.ndarray, n: np.ndarray, key: np.uint64, index: np.ndarray,

@@ -13,7 +13,7 @@ import numpy as np
 from .bundle import RequestBundle
 from .facade import LightOp, Param, in_range
 from ..scene.materials import DIFFUSE
-from .light_sampling import add_point_lights
+from .light_sampling import add_point_lights, shadow_ray_memory
 from .nee_kernels import accumulate_visible
 from .pathtrace_kernels import classify_hits, compact, scatter
 from .registry import register
@@ -21,7 +21,6 @@ from .registry import register
 _HARD_MAX_DEPTH = 256  # guarantees termination whatever the roulette draws
 
 
-@register("pathtrace")
 class PathTrace(LightOp):
     """Path-traced reflected radiance (no emission at the request point itself; the renderer adds that)."""
 
@@ -97,3 +96,11 @@ class PathTrace(LightOp):
             row, beta, sid, diffuse_done, p, nrm, wo, mat = compact(cont, row, beta, sid, diffuse_done,
                                                                     h.position, nrm, wo, h.material)
         return out
+
+    @classmethod
+    def memory_estimate(cls, params, scene, rows, threads):
+        """Each thread's live paths (``rows`` at most), ``light_samples`` shadow rays per vertex."""
+        return shadow_ray_memory("light_samples", "vertex", params, rows, threads)
+
+
+register("pathtrace")(PathTrace)

@@ -3,18 +3,16 @@ milliseconds with a message naming the node and the parameter instead of allocat
 
 The figures are upper-bound estimates of the large arrays each operator holds or builds (photon
 maps, setup chunks, per-bundle shadow rays and neighbour lists, irradiance records), calibrated
-on the Cornell box: they say "this cannot fit", not how much a render will use. An operator
-outside this module may declare its own with a ``memory_estimate(params, scene, rows, threads)``
-class method returning ``{param: bytes}``; without one it counts as nothing.
+on the Cornell box: they say "this cannot fit", not how much a render will use. Each op sizes
+itself (``LightOp.memory_estimate`` and ``LightOp.input_rows``, class methods beside its code);
+this module walks the network with them and adds what is not any op's: the image, the scene's
+triangles, the process. An op that declares nothing counts as nothing.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Callable
-
-import numpy as np
 
 from .. import limits
 from ..errors import ValidationError
@@ -23,14 +21,6 @@ from .manifest import Manifest
 
 # Requests per bundle the renderer sends (render.renderer.MAX_PASS_SAMPLES camera samples per pass).
 RENDER_ROWS = 65536
-_QUERY_BATCH = 8192          # kd-tree queries run in batches of this many rows (kdtree_estimate)
-_PHOTON_STORED = 160         # bytes per stored photon: map arrays, kd-tree, the merge's copies
-_PHOTON_TRACED = 512         # bytes per photon in flight in a setup chunk
-_SHADOW_RAY = 128            # bytes per shadow ray (float32 rays, tmax, contribution, uniforms)
-_REQUEST = 600               # bytes per request row of an op's own temporaries
-_NEIGHBOUR = 64              # bytes per (row, neighbour) pair of a kd-tree query batch
-_RECORD = 400                # bytes per irradiance record (and per prepass point)
-_HEMISPHERE_RAY = 400        # bytes per hemisphere ray of a record batch (its bundle and radiance)
 _TRIANGLE = 300              # bytes per scene triangle: its arrays and Embree's BVH
 PROCESS_BASE = 192 << 20     # the interpreter, numpy, numba's compiled kernels, Embree
 
@@ -43,54 +33,18 @@ class Item:
     what: str
 
 
-def _photonmap(p: dict, scene, rows: int, threads: int) -> list[tuple[str, float, str]]:
-    if p.get("map") == "caustic":
-        stored = 1.0  # a caustic path ends at its first diffuse hit
-    else:
-        # Russian roulette by albedo: a photon makes about 1 / (1 - albedo) diffuse hits.
-        albedo = float(np.max(scene.materials.albedo, initial=0.0)) if hasattr(scene, "materials") else 0.9
-        stored = min(float(p["max_bounces"]), 1.0 / (1.0 - min(albedo, 0.95)))
-    chunk = min(p["chunk_size"], p["photons"])
-    t = min(threads if not p["setup_threads"] else p["setup_threads"], -(-p["photons"] // chunk))
-    return [("photons", p["photons"] * stored * _PHOTON_STORED, f"{p['photons']:.3g} photons"),
-            ("chunk_size", chunk * _PHOTON_TRACED * t, f"{t} chunk(s) of {chunk} photons in flight"),
-            ("k", min(rows, _QUERY_BATCH) * p["k"] * _NEIGHBOUR * threads, f"k = {p['k']} neighbours per row")]
-
-
-def _shadow_rays(param: str, per: str) -> Callable:
-    """The estimate of an op whose rows each cast ``param`` shadow rays (direct, pathtrace)."""
-    return lambda p, scene, rows, threads: [(param, rows * threads * (_REQUEST + _SHADOW_RAY * p[param]),
-                                             f"{p[param]} shadow rays per {per}")]
-
-
-def _irradiance_gradients(p: dict, scene, rows: int, threads: int):
-    cam = getattr(scene, "camera", None)
-    pixels = cam.width * cam.height if cam is not None else 1 << 20
-    t = p["setup_threads"] or threads
-    per_record = p["M"] * p["N"]
-    batch = max(p["batch_rays"], per_record)
-    return [("prepass_spp", pixels * p["prepass_spp"] * _RECORD, f"{p['prepass_spp']} prepass points per pixel"),
-            ("batch_rays", batch * _HEMISPHERE_RAY * t, f"{t} batch(es) of {batch} hemisphere rays")]
-
-
-def _combine(p: dict, scene, rows: int, threads: int):
-    return [("weights", rows * threads * 48, "")]
-
-
-ESTIMATORS: dict[str, Callable] = {
-    "photonmap": _photonmap,
-    "direct": _shadow_rays("samples", "request"),
-    "pathtrace": _shadow_rays("light_samples", "vertex"),
-    "irradiance_gradients": _irradiance_gradients,
-    "combine": _combine,
-}
+def op_estimate(op: str, params: dict, scene, rows: int, threads: int) -> list[tuple[str, float, str]]:
+    """Op ``op``'s own (param, bytes, what) parts for a node with ``params`` sent ``rows`` rows:
+    its ``memory_estimate``, a ``{param: bytes}`` answer (the older plugin protocol) read as parts."""
+    custom = getattr(get_op(op), "memory_estimate", None)
+    parts = custom(params, scene, rows, threads) if custom is not None else []
+    return [(k, v, "") for k, v in parts.items()] if isinstance(parts, dict) else list(parts)
 
 
 def input_rows(op: str, params: dict) -> int:
     """Rows per bundle an op sends to its inputs (the renderer's bundle size unless it makes its own)."""
-    if op == "irradiance_gradients":
-        return max(RENDER_ROWS, params["batch_rays"], params["M"] * params["N"])
-    return RENDER_ROWS
+    fn = getattr(get_op(op), "input_rows", None)
+    return RENDER_ROWS if fn is None else fn(params, RENDER_ROWS)
 
 
 def estimate(manifest: Manifest, scene, threads: int | None = None, aovs: bool = False) -> list[Item]:
@@ -105,12 +59,7 @@ def estimate(manifest: Manifest, scene, threads: int | None = None, aovs: bool =
     for name in manifest.order():
         spec = manifest.nodes[name]
         r = rows.get(name, RENDER_ROWS)
-        fn = ESTIMATORS.get(spec.op)
-        if fn is not None:
-            parts = fn(spec.params, scene, r, threads)
-        else:
-            custom = getattr(get_op(spec.op), "memory_estimate", None)
-            parts = [(k, v, "") for k, v in (custom(spec.params, scene, r, threads) if custom else {}).items()]
+        parts = op_estimate(spec.op, spec.params, scene, r, threads)
         items += [Item(name, param, float(b), what) for param, b, what in parts if b > 0]
     cam = getattr(scene, "camera", None)
     if cam is not None:

@@ -8,16 +8,16 @@ overrides presets there without rebuilding an image (the Helm chart mounts a Con
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
+
+from .. import settings
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
 
 def preset_dirs() -> list[Path]:
     """Folders searched for presets, first match wins: ``LIGHTNET_PRESETS``, then the packaged ones."""
-    extra = [Path(p) for p in os.environ.get("LIGHTNET_PRESETS", "").split(os.pathsep) if p]
-    return [*extra, PRESET_DIR]
+    return [*settings.PRESETS.get(), PRESET_DIR]
 
 
 def preset_path(name: str) -> Path | None:

@@ -2,7 +2,7 @@
 
 spp samples fill a gx x gy grid of strata (gx = ceil(sqrt(spp))), jittered inside each stratum;
 when spp is not gx*gy a per-pixel random toroidal shift (Cranley-Patterson) keeps every sample
-uniform over the pixel, so the estimate stays unbiased for any spp. tests/oracles.py
+uniform over the pixel, so the estimate stays unbiased for any spp. tests/helpers/oracles.py
 ``pixel_offsets`` is the numpy reference ``camera_rays`` is tested against.
 
 The renderer's numpy glue was about 28 % of a gi.yaml render (measured); this kernel and the

@@ -12,8 +12,9 @@ to keep numba's own behaviour.
 
 from __future__ import annotations
 
-import os
 import time
+
+from .. import settings
 
 _installed = False
 # Kernels loaded from the cache and the seconds spent, for ``lightnet render --verbose``.
@@ -26,7 +27,7 @@ def install() -> bool:
     global _installed
     if _installed:
         return True
-    if os.environ.get("LIGHTNET_NUMBA_FULL_REFRESH"):
+    if settings.NUMBA_FULL_REFRESH.get():
         return False
     try:
         from numba.core import caching

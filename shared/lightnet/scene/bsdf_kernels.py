@@ -75,5 +75,5 @@ def specular_direction(ix, iy, iz, gx, gy, gz, dielectric, ior, u):
         return dx, dy, dz, False
     a = cos_i / eta - cos_t
     tx, ty, tz = ix / eta + a * nx, iy / eta + a * ny, iz / eta + a * nz
-    ln = math.sqrt(tx * tx + ty * ty + tz * tz)  # divided, not multiplied: matches tests/oracles.py bit for bit
+    ln = math.sqrt(tx * tx + ty * ty + tz * tz)  # divided, not multiplied: matches tests/helpers/oracles.py bit for bit
     return tx / ln, ty / ln, tz / ln, True

@@ -107,16 +107,25 @@ def read_vector(v: Any, n: int, path: str, probs: Problems, nonnegative: bool = 
         probs.add(path, f"expected numbers, element {bad[0]} is {shown(v[bad[0]])}")
         return None
     a = np.asarray(v, dtype=np.float64)
-    if not np.isfinite(a).all():
-        probs.add(path, "contains NaN or infinity")
-        return None
-    if (np.abs(a) > MAX_MAGNITUDE).any():
-        probs.add(path, f"magnitude above {MAX_MAGNITUDE:g}, got {shown(list(v))}")
+    if not _finite_and_bounded(a, path, probs, "contains NaN or infinity",
+                               f"magnitude above {MAX_MAGNITUDE:g}, got {shown(list(v))}"):
         return None
     if nonnegative and (a < 0).any():
         probs.add(path, f"must not be negative, got {shown(list(v))}")
         return None
     return a
+
+
+def _finite_and_bounded(a: np.ndarray, path: str, probs: Problems, not_finite: str, too_large: str) -> bool:
+    """Whether every entry of ``a`` is finite and at most MAX_MAGNITUDE; else the problem is added
+    (the caller words it: a vector and a matrix say it differently)."""
+    if not np.isfinite(a).all():
+        probs.add(path, not_finite)
+        return False
+    if (np.abs(a) > MAX_MAGNITUDE).any():
+        probs.add(path, too_large)
+        return False
+    return True
 
 
 def read_rgb(v: Any, path: str, probs: Problems) -> np.ndarray | None:
@@ -145,11 +154,8 @@ def read_matrix(v: Any, path: str, probs: Problems) -> np.ndarray | None:
         probs.add(path, "matrix entries must be numbers")
         return None
     m = np.asarray(flat, dtype=np.float64).reshape(4, 4)
-    if not np.isfinite(m).all():
-        probs.add(path, "matrix contains NaN or infinity")
-        return None
-    if (np.abs(m) > MAX_MAGNITUDE).any():
-        probs.add(path, f"matrix entry of magnitude above {MAX_MAGNITUDE:g}")
+    if not _finite_and_bounded(m, path, probs, "matrix contains NaN or infinity",
+                               f"matrix entry of magnitude above {MAX_MAGNITUDE:g}"):
         return None
     if not np.allclose(m[3], [0, 0, 0, 1]):
         probs.add(path, f"last row must be [0, 0, 0, 1] (affine transform), got {shown(m[3].tolist())}")

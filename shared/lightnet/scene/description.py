@@ -1,10 +1,11 @@
-"""Reading and validating a scene file (YAML or JSON) into plain, checked descriptions.
+"""Reading and validating a scene file (YAML, JSON, Mitsuba XML: scene/readers.py) into plain, checked descriptions.
 
 The format is documented in docs/scene-format.md. Every problem is reported with its path.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,14 +13,17 @@ from typing import Any
 import numpy as np
 
 from .. import limits
-from ..documents import read_document, shown
+from ..documents import shown
 from ..errors import ValidationError
 from .checks import Problems, check_keys, join, read_choice, read_matrix, read_number, read_rgb, read_vector
+from .readers import MESH_SUFFIXES, read_scene_source
 from .transform import look_at
 
 MATERIAL_TYPES = {"diffuse", "mirror", "dielectric"}
 SHAPE_TYPES = {"rectangle", "cube", "disk", "sphere", "mesh"}
 FOV_AXES = {"x", "y", "smaller", "larger"}
+
+log = logging.getLogger("lightnet.scene")
 
 
 @dataclass
@@ -72,19 +76,16 @@ class SceneDesc:
 
 
 def load_scene_file(path: str | Path) -> SceneDesc:
-    """Parse and validate a scene file; raises ValidationError listing every problem."""
+    """Parse and validate a scene file, read by the reader its suffix names (scene/readers.py:
+    YAML or JSON, Mitsuba XML); raises ValidationError listing every problem."""
     path = Path(path)
-    if path.suffix.lower() == ".xml":
-        from .mitsuba_xml import read_mitsuba, report  # Mitsuba XML: translated to the same document
-
-        ms = read_mitsuba(path)
-        report(ms.warnings)
-        desc = parse_scene(ms.doc, ms.base_dir, source=str(path))
-        desc.extra_files = ms.files
-        desc.warnings = list(ms.warnings)
-        return desc
-    doc = read_document(path, "scene")
-    return parse_scene(doc, path.resolve().parent, source=str(path))
+    src = read_scene_source(path)
+    for w in src.warnings:  # said once, as the scene loads (a Mitsuba translation's approximations)
+        log.warning("lightnet: warning: %s", w)
+    desc = parse_scene(src.doc, src.base_dir, source=str(path))
+    desc.extra_files = src.files
+    desc.warnings = list(src.warnings)
+    return desc
 
 
 def parse_scene(doc: Any, base_dir: Path, source: str | None = None) -> SceneDesc:
@@ -251,6 +252,12 @@ def _area_emitter(e: Any, path: str, probs: Problems) -> np.ndarray | None:
     return read_rgb(e["radiance"], join(path, "radiance"), probs) if "radiance" in e else None
 
 
+def _mesh_kinds() -> str:
+    """``.obj, .ply and Mitsuba .serialized``: the mesh suffixes of scene/readers.py, for messages."""
+    names = [d if s in d else s for s, d in MESH_SUFFIXES.items()]
+    return ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0]
+
+
 def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | None:
     if f is None:
         return None
@@ -265,8 +272,8 @@ def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | Non
         if not p.is_relative_to(base_dir.resolve()):
             probs.add(path, f"{shown(f)} escapes the scene's folder")
             return None
-        if p.suffix.lower() not in (".obj", ".ply", ".serialized"):
-            probs.add(path, f"{shown(f)}: only .obj, .ply and Mitsuba .serialized meshes are supported")
+        if p.suffix.lower() not in MESH_SUFFIXES:
+            probs.add(path, f"{shown(f)}: only {_mesh_kinds()} meshes are supported")
             return None
         if not p.is_file():
             probs.add(path, f"{shown(f)}: no such file")

@@ -31,6 +31,8 @@ class Element:
         return f"line {self.line}"
 
 
+# Not in errors.py: a private signal out of expat's handlers, caught in read_xml alone and turned
+# into a ValidationError there; nothing outside this module ever sees it.
 class _Refused(Exception):
     pass
 

@@ -37,6 +37,9 @@ DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray, pixel jitt
 DIM_FRESNEL = 2         # + specular depth: Fresnel choice along a chain (lighting/chains.py)
 RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
 MAX_FILL_ITERATIONS = 64
+# Memory estimate (network/memory.py), calibrated on the Cornell box with bench/memory_estimate.py.
+RECORD_BYTES = 400          # per irradiance record (and per prepass point)
+HEMISPHERE_RAY_BYTES = 400  # per hemisphere ray of a record batch (its bundle and radiance)
 
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -51,7 +54,6 @@ def luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb[:, 0] * LUMINANCE[0] + rgb[:, 1] * LUMINANCE[1] + rgb[:, 2] * LUMINANCE[2]
 
 
-@register("irradiance_gradients")
 class IrradianceGradients(LightOp):
     """Irradiance cache with gradients; outgoing radiance albedo / pi * E(P) at diffuse requests.
 
@@ -239,6 +241,25 @@ class IrradianceGradients(LightOp):
         E = self.irradiance(requests.position, requests.normal, requests.sample_id)
         return self.scene.materials.albedo[requests.material] / np.pi * E
 
+    # --- sizing ---------------------------------------------------------------------------------
+
+    @classmethod
+    def memory_estimate(cls, params, scene, rows, threads):
+        """The prepass points (records at most as many), and the hemisphere batches in flight."""
+        p = params
+        cam = getattr(scene, "camera", None)
+        pixels = cam.width * cam.height if cam is not None else 1 << 20
+        t = p["setup_threads"] or threads
+        batch = max(p["batch_rays"], p["M"] * p["N"])
+        return [("prepass_spp", pixels * p["prepass_spp"] * RECORD_BYTES,
+                 f"{p['prepass_spp']} prepass points per pixel"),
+                ("batch_rays", batch * HEMISPHERE_RAY_BYTES * t, f"{t} batch(es) of {batch} hemisphere rays")]
+
+    @classmethod
+    def input_rows(cls, params, bundle_rows):
+        """Its own bundles: one per batch of records, ``batch_rays`` rays (a whole record at least)."""
+        return max(bundle_rows, params["batch_rays"], params["M"] * params["N"])
+
 
 def neighbour_clamped(old: Records, new: Records) -> np.ndarray:
     """New records' R clamped by the triangle inequality against every record inserted before
@@ -293,3 +314,6 @@ def select_sites(p: np.ndarray, n: np.ndarray, spacing: float, a: float) -> np.n
         drop[j[similar]] = True
         first = first[~drop]
     return first
+
+
+register("irradiance_gradients")(IrradianceGradients)

@@ -30,11 +30,16 @@ from .tracing import CAUSTIC, GLOBAL, can_store, empty_result, result_keys, trac
 from ..registry import register
 
 MAPS = (CAUSTIC, GLOBAL)
+# Memory estimate (network/memory.py): bytes per photon and per neighbour, calibrated on the
+# Cornell box with bench/memory_estimate.py.
+PHOTON_STORED_BYTES = 160   # per stored photon: map arrays, kd-tree, the merge's copies
+PHOTON_TRACED_BYTES = 512   # per photon in flight in a setup chunk
+NEIGHBOUR_BYTES = 64        # per (row, neighbour) pair of a kd-tree query batch
+QUERY_BATCH = 8192          # kd-tree queries run in batches of this many rows (kdtree_estimate)
 SPARSE_FRACTION = 0.5   # warn when more than this share of lookups holds fewer than k/4 photons
 WIDE_FRACTION = 0.1     # warn when max_radius exceeds this share of the scene's diagonal
 
 
-@register("photonmap")
 class PhotonMapOp(LightOp):
     """Reflected radiance from a photon map: the caustic map (L S+ D) or the global map (every
     diffuse hit, or only indirect ones with ``exclude_direct``), estimated from the k nearest photons."""
@@ -195,3 +200,25 @@ class PhotonMapOp(LightOp):
                 flux[miss] = self.precomputed.rest.flux_density(pos[miss], nrm[miss], p["k"], self.max_radius,
                                                                 p["filter"], p["cone_k"])
         return self.scene.materials.albedo[requests.material] / np.pi * flux
+
+    # Sizing ------------------------------------------------------------------------------------
+
+    @classmethod
+    def memory_estimate(cls, params, scene, rows, threads):
+        """The stored map, the chunks being traced at once, and each thread's neighbour lists."""
+        p = params
+        if p.get("map") == "caustic":
+            stored = 1.0  # a caustic path ends at its first diffuse hit
+        else:
+            # Russian roulette by albedo: a photon makes about 1 / (1 - albedo) diffuse hits.
+            albedo = float(np.max(scene.materials.albedo, initial=0.0)) if hasattr(scene, "materials") else 0.9
+            stored = min(float(p["max_bounces"]), 1.0 / (1.0 - min(albedo, 0.95)))
+        chunk = min(p["chunk_size"], p["photons"])
+        t = min(threads if not p["setup_threads"] else p["setup_threads"], -(-p["photons"] // chunk))
+        return [("photons", p["photons"] * stored * PHOTON_STORED_BYTES, f"{p['photons']:.3g} photons"),
+                ("chunk_size", chunk * PHOTON_TRACED_BYTES * t, f"{t} chunk(s) of {chunk} photons in flight"),
+                ("k", min(rows, QUERY_BATCH) * p["k"] * NEIGHBOUR_BYTES * threads,
+                 f"k = {p['k']} neighbours per row")]
+
+
+register("photonmap")(PhotonMapOp)

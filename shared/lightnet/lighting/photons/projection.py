@@ -59,7 +59,7 @@ def aim(x: np.ndarray, n: np.ndarray | None, u_choice: np.ndarray, u_phi: np.nda
     projected (d is undefined there, factor 1): the caller emits them as without projection.
     Rows where no cone reaches above the emitter's horizon get factor 0.
 
-    One jitted pass over the rows: the same in numpy (tests/oracles.py, the tests' reference) took
+    One jitted pass over the rows: the same in numpy (tests/helpers/oracles.py, the tests' reference) took
     half of a caustic map's setup time.
     """
     centres, radii = bounds

@@ -93,7 +93,7 @@ def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kin
     cover) and continues by Russian roulette on the albedo. Mirrors and glass scatter as
     ``bsdf_kernels.specular_direction`` (glass: reflect or refract by Fresnel roulette). Each
     bounce's work after ``intersect`` is the jitted ``kernels.photon_bounce``; a numpy
-    version of the same rules (tests/oracles.py) gives bit-identical maps on the test scenes.
+    version of the same rules (tests/helpers/oracles.py) gives bit-identical maps on the test scenes.
 
     Returns ``position`` (m,3) float32, ``direction`` (m,3) float32 (the photon's travel direction,
     pointing into the surface) and ``power`` (m,3) float32, ordered by (photon index, bounce), so

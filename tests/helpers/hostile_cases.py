@@ -13,9 +13,7 @@ from pathlib import Path
 
 import yaml
 
-from scene_docs import scene_doc
-
-REPO = Path(__file__).resolve().parents[1]
+from .scene_docs import scene_doc
 
 
 @dataclass

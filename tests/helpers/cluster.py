@@ -18,7 +18,8 @@ from lightnet.cluster.frames import FrameDispatcher
 from lightnet.cluster.local import Workers
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parents[1]
+TESTS = HERE.parent     # on a worker's PYTHONPATH, so ``--import helpers.plugin_ops`` finds the test ops
+REPO = TESTS.parent
 FAST = dict(idle_ms=1000, slot_ttl_ms=1500, ready_timeout=90, reply_timeout=90)
 
 
@@ -52,15 +53,16 @@ def embedded(scene_path: Path, m, st: RenderSettings) -> np.ndarray:
 
 def cluster(url: str, scene_path: Path, m, st: RenderSettings, progress=None, local_renderer=True, **opts):
     coord = FrameDispatcher(url, ClusterOptions(**{**FAST, **opts}), local_renderer=local_renderer)
-    res = coord.render(load_scene(scene_path), m, st, scene_path, progress)
+    res = coord.render(scene_path, m, st, progress)
     return res, coord
 
 
 def plugin_workers(url: str, logdir: Path) -> Workers:
-    """The library's worker harness, with the test ops (plugin_ops.py beside this file) importable and
-    imported, INFO logs and a scene cache of the test's own."""
-    return Workers(url, logdir, args=["--import", "plugin_ops", "--log-level", "INFO"],
-                   env={"PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
+    """The library's worker harness, with the test ops (plugin_ops.py beside this file) imported and
+    every helper module importable (``--import helpers.leftover_ops``), INFO logs and a scene cache of
+    the test's own."""
+    return Workers(url, logdir, args=["--import", "helpers.plugin_ops", "--log-level", "INFO"],
+                   env={"PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
                         "LIGHTNET_CACHE": str(logdir / "cache")})
 
 

@@ -1,4 +1,5 @@
-"""Test-only LightOps for test_session_leftovers.py (workers import them with ``--import leftover_ops``)."""
+"""Test-only LightOps for test_session_leftovers.py (workers import them with
+``--import helpers.leftover_ops``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Test-only LightOps that workers import with ``--import plugin_ops``."""
+"""Test-only LightOps that workers import with ``--import helpers.plugin_ops`` (``PYTHONPATH=<repo>/tests``,
+as helpers.cluster.plugin_workers starts them)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,10 @@
 """Helpers of the API tests: a real ``lightnet serve coordinator`` (uvicorn) process on a free port,
-SSE reading, embedded renders to compare against."""
+its event stream (read with the client's own parser), embedded renders to compare against."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import sys
 import time
 from contextlib import suppress
 from pathlib import Path
@@ -15,13 +13,10 @@ import httpx
 import numpy as np
 import yaml
 
+from lightnet.client import parse_sse  # the one SSE parser: the client's (test_sse_parser.py)
 from lightnet.cluster.local import Workers, free_port, stop, tail, wait_until
 
-REPO = Path(__file__).resolve().parents[2]
-DIST_TESTS = REPO / "tests" / "distribution"   # plugin_ops.py, the test ops
-sys.path.insert(0, str(REPO / "tests"))
-from distribution.helpers import embedded_result, left_behind, max_rel_diff, plugin_workers  # noqa: E402,F401
-
+from .cluster import TESTS, embedded_result
 
 
 class Coordinator:
@@ -30,16 +25,16 @@ class Coordinator:
     def __init__(self, redis_url: str, workdir: Path, env: dict | None = None, data_dir: Path | None = None,
                  concurrency: int = 2, name: str | None = None, threads: int | None = None,
                  plugin_ops: bool = False):
-        """``plugin_ops``: the test ops (tests/distribution/plugin_ops.py) imported, for embedded nodes."""
+        """``plugin_ops``: the test ops (tests/helpers/plugin_ops.py) imported, for embedded nodes."""
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.data_dir = data_dir or workdir / "data"
         args = ["--port", str(self.port), "--data-dir", str(self.data_dir), "--concurrency", str(concurrency),
                 "--log-level", "INFO", *(["--threads", str(threads)] if threads else []),
-                *(["--import", "plugin_ops"] if plugin_ops else [])]
+                *(["--import", "helpers.plugin_ops"] if plugin_ops else [])]
         env = {"LIGHTNET_CACHE": str(workdir / "cache"), **(env or {})}
         if plugin_ops:
-            env["PYTHONPATH"] = os.pathsep.join([str(DIST_TESTS), os.environ.get("PYTHONPATH", "")])
+            env["PYTHONPATH"] = os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])
         service = Workers(redis_url, workdir, env=env)
         self.proc = service.start("coordinator", *args, name=name)
         self.log = self.proc.log
@@ -85,44 +80,19 @@ class Coordinator:
 
 def sse(client: httpx.Client, job_id: str, last_event_id: str | None = None, stop=None,
         timeout: float = 300) -> list[tuple[str, str, dict]]:
-    """Every event of the stream until the server ends it (or ``stop(event)`` says so)."""
+    """Every event (id, event, data) of the stream until the server ends it (or ``stop(event)`` says
+    so), parsed as ``lightnet.client`` parses it; unlike the client, no reconnecting."""
     out = []
     headers = {"Last-Event-ID": last_event_id} if last_event_id else {}
     with client.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
                        timeout=httpx.Timeout(timeout, read=timeout)) as resp:
         assert resp.status_code == 200, resp.read()
         assert resp.headers["content-type"].startswith("text/event-stream")
-        eid, kind, data = None, None, []
-        for line in resp.iter_lines():
-            if line.startswith(":"):
-                continue
-            if line == "":
-                if data:
-                    ev = (eid, kind, json.loads("\n".join(data)))
-                    out.append(ev)
-                    if stop is not None and stop(ev):
-                        return out
-                eid, kind, data = None, None, []
-                continue
-            f, _, v = line.partition(": ")
-            if f == "id":
-                eid = v
-            elif f == "event":
-                kind = v
-            elif f == "data":
-                data.append(v)
+        for ev in parse_sse(resp.iter_lines()):
+            out.append(ev)
+            if stop is not None and stop(ev):
+                break
     return out
-
-
-def wait_job(client: httpx.Client, job_id: str, timeout: float = 300, states=("done", "failed", "cancelled")) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        j = client.get(f"/v1/jobs/{job_id}").json()
-        if j["state"] in states:
-            return j
-        time.sleep(0.1)
-    raise TimeoutError(f"job {job_id} still {j['state']} after {timeout}s")
-
 
 
 def embedded(scene_path: Path, manifest_doc: dict, spp: int, seed: int, tile: int = 32, aovs: bool = False):
