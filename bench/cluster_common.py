@@ -18,6 +18,9 @@ from helpers.scene_docs import scene_file
 REPO = Path(__file__).resolve().parents[1]
 # Which nodes of each network the cluster variants place on the cluster.
 PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
+# The grouped variants (--groups): these nodes on the cluster in one collocation group, so one
+# worker hosts them all and only the entry nodes (asked by the renderer) are reached through Redis.
+GROUPED = {"gi": {"lighting": ["direct", "caustics", "global", "gather", "indirect"]}}
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -40,10 +43,17 @@ def scene_copy(size: int) -> Path:
     return scene_file(Path(tempfile.mkdtemp()), size)
 
 
-def placed(name: str, replicas: int, network: str):
-    """Preset ``name`` with the nodes of PLACED on the cluster, ``replicas`` each, named ``network``."""
+def placed(name: str, replicas: int, network: str, grouped: bool = False):
+    """Preset ``name`` with the nodes of PLACED on the cluster, ``replicas`` each, named ``network``;
+    ``grouped``: the nodes of GROUPED[name] instead, each in its group."""
     doc = copy.deepcopy(load_manifest(name).raw)
     doc["network"] = network
-    for node in PLACED.get(name, list(doc["nodes"])):
+    groups = GROUPED.get(name, {}) if grouped else {}
+    nodes = [n for ns in groups.values() for n in ns] if groups else PLACED.get(name, list(doc["nodes"]))
+    for node in nodes:
         doc["nodes"][node]["placement"], doc["nodes"][node]["replicas"] = "cluster", replicas
-    return parse_manifest(doc, source=f"{name} on {replicas} cluster replica(s) per node")
+    for g, ns in groups.items():
+        for node in ns:
+            doc["nodes"][node]["group"] = g
+    how = " grouped" if groups else ""
+    return parse_manifest(doc, source=f"{name} on {replicas} cluster replica(s) per node{how}")

@@ -1,6 +1,6 @@
 """What distribution costs: CPU seconds per frame of the whole cluster against embedded on one thread.
 
-    .venv/bin/python bench/cluster_cpu.py [--size 256] [--spp 64] [--networks pathtrace gi] [--repeat 1]
+    .venv/bin/python bench/cluster_cpu.py [--size 256] [--spp 64] [--networks pathtrace gi] [--repeat 1] [--groups]
 
 Cornell box, one ``lightnet serve lightop`` worker process, the renderer in this process (the
 coordinator's in-process renderer, ``--renderer-threads`` tile threads, default 1). CPU is read
@@ -10,7 +10,10 @@ coordinator + renderer + client half-wrappers), the worker, and redis-server, ov
 
 Networks: ``pathtrace`` with its node placed on the cluster, and ``gi`` with direct, caustics,
 global and indirect placed on the cluster (gather and total stay with the renderer; the worker's
-indirect calls direct, caustics and global through Redis, nested). The images must be identical.
+indirect calls direct, caustics and global through Redis, nested). With ``--groups`` each network
+of cluster_common.GROUPED also runs grouped (row ``gi+group``: direct, caustics, global, gather and
+indirect in one collocation group on the worker, so only the renderer's calls cross Redis). The
+images must be identical.
 Target: cluster / embedded <= 1.15 for both.
 """
 
@@ -34,11 +37,17 @@ from lightnet.render import Renderer, RenderSettings  # noqa: E402
 from lightnet.scene import load_scene  # noqa: E402
 from lightnet.cluster.frames import FrameDispatcher  # noqa: E402
 from lightnet.cluster.local import LocalCluster  # noqa: E402
-from cluster_common import cpu_seconds, placed, proc_cpu, scene_copy  # noqa: E402
+from cluster_common import GROUPED, cpu_seconds, placed, proc_cpu, scene_copy  # noqa: E402
 
-def cluster_variant(name: str):
-    """The network with the nodes of cluster_common.PLACED on the cluster, one replica each."""
-    return placed(name, 1, f"{name}-cluster")
+GROUPED_SUFFIX = "+group"
+
+
+def cluster_variant(row: str):
+    """The network with the nodes of cluster_common.PLACED on the cluster, one replica each (row
+    ``NAME+group``: those of GROUPED, in their groups)."""
+    name = row.removesuffix(GROUPED_SUFFIX)
+    grouped = row != name
+    return placed(name, 1, f"{name}-cluster{'-grouped' if grouped else ''}", grouped=grouped)
 
 
 def embedded(sp: Path, name: str, st: RenderSettings) -> tuple[float, float, np.ndarray, float]:
@@ -73,10 +82,15 @@ def commandstats(r) -> dict[str, tuple[int, int]]:
 def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: ClusterOptions) -> dict:
     r = connect(c.url)
     coord = FrameDispatcher(c.url, opts, local_renderer=True)
+    # The setup too: gi's irradiance pre-pass asks its gather (and so direct, caustics, global) in
+    # setup, and that is where a collocation group keeps calls off Redis; the frame only reads the cache.
+    setup0, snet0, st0 = cpu_seconds(c), r.info("stats"), time.perf_counter()
     s = coord.open(sp, cluster_variant(name), st)
     try:
         s.wait_ready()
+        setup_wall = time.perf_counter() - st0
         before = cpu_seconds(c)
+        snet1 = r.info("stats")
         cs0 = commandstats(r)
         net0 = r.info("stats")
         t0 = time.perf_counter()
@@ -89,11 +103,15 @@ def on_cluster(c: LocalCluster, sp: Path, name: str, st: RenderSettings, opts: C
         s.close()
     cmds = {k: (v[0] - cs0.get(k, (0, 0))[0], v[1] - cs0.get(k, (0, 0))[1]) for k, v in cs1.items()}
     moved = sum(net1[k] - net0[k] for k in ("total_net_input_bytes", "total_net_output_bytes"))
+    smoved = sum(snet1[k] - snet0[k] for k in ("total_net_input_bytes", "total_net_output_bytes"))
+    scpu = {k: before[k] - setup0[k] for k in before}
     cpu = {k: after[k] - before[k] for k in before}
     cpu = {"client": cpu["client"], "worker": sum(v for k, v in cpu.items() if k.startswith("w")),
            "redis": cpu["redis"]}   # "worker": every worker process (spares poll too)
     return {"cpu": cpu, "wall": wall, "image": res.image,
-            "requests": res.requests, "commands": {k: v for k, v in cmds.items() if v[0] > 0}, "bytes": moved}
+            "requests": res.requests, "commands": {k: v for k, v in cmds.items() if v[0] > 0}, "bytes": moved,
+            "setup": {"wall": setup_wall, "bytes": smoved, "cpu": sum(scpu.values()),
+                      "worker": sum(v for k, v in scpu.items() if k.startswith("w"))}}
 
 
 def main() -> int:
@@ -106,18 +124,22 @@ def main() -> int:
     ap.add_argument("--options", default="{}", help="cluster options as JSON, e.g. '{\"max_requests\": 16384}'")
     ap.add_argument("--commandstats", action="store_true", help="print Redis commands per frame")
     ap.add_argument("--cluster-only", action="store_true", help="skip embedded (for profiling the cluster)")
+    ap.add_argument("--groups", action="store_true",
+                    help="also run each network of cluster_common.GROUPED with its collocation groups")
     a = ap.parse_args()
     import json
     opts = ClusterOptions.from_dict(json.loads(a.options))
     sp = scene_copy(a.size)
-    rows = [{"name": name, "embedded": None, "cluster": None} for name in a.networks]
+    names = [n for name in a.networks for n in [name] + ([name + GROUPED_SUFFIX] if a.groups and name in GROUPED else [])]
+    rows = [{"name": name, "embedded": None, "cluster": None} for name in names]
     # Rounds interleave embedded and cluster frames, so a change in the machine's load (CPU seconds
     # grow on a contended machine too) hits both alike; the least CPU of each configuration counts.
     with LocalCluster(workers=1) as c:
         for _ in range(a.repeat):
             for row in rows:
                 if not a.cluster_only:
-                    e = embedded(sp, row["name"], RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=1))
+                    e = embedded(sp, row["name"].removesuffix(GROUPED_SUFFIX),
+                                 RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=1))
                     row["embedded"] = e if row["embedded"] is None or e[0] < row["embedded"][0] else row["embedded"]
                 st = RenderSettings(spp=a.spp, seed=0, tile_size=32, threads=a.renderer_threads)
                 got = on_cluster(c, sp, row["name"], st, opts)
@@ -144,6 +166,11 @@ def main() -> int:
         print(f"{row['name']:12s}{ecpu:12.2f}{cl['cpu']['client']:9.2f}{cl['cpu']['worker']:9.2f}"
               f"{cl['cpu']['redis']:9.2f}{tot:9.2f}{tot / ecpu:7.2f}{ewall:10.2f}{cl['wall']:10.2f}"
               f"{bundles:9d}{cl['bytes'] / 1e6:8.1f}{diff:14.2e}")
+    print("\nsetup (open to sync point 2; scene upload, photon maps, the irradiance pre-pass; least-CPU round):")
+    print(f"{'network':12s}{'wall s':>9s}{'CPU s':>9s}{'worker':>9s}{'MB':>8s}")
+    for row in rows:
+        su = row["cluster"]["setup"]
+        print(f"{row['name']:12s}{su['wall']:9.2f}{su['cpu']:9.2f}{su['worker']:9.2f}{su['bytes'] / 1e6:8.1f}")
     print("\nwhere the cluster's extra CPU goes (embedded split into renderer and lighting, timed on its thread):")
     for row in rows:
         ecpu, _, _, light = row["embedded"]

@@ -81,7 +81,7 @@ def test_point_light_inverse_square_cosine(tmp_path):
     r2 = (v ** 2).sum(1)
     cos = v[:, 2] / np.sqrt(r2)
     expected = np.array([0.8, 0.5, 0.2]) / np.pi * intensity * (cos / r2)[:, None]
-    np.testing.assert_allclose(got, expected, rtol=1e-9)
+    np.testing.assert_allclose(got, expected, rtol=2e-7)   # float32 in and out of a node: the compact wire
 
 
 def test_point_light_shadowed_by_blocker(tmp_path):

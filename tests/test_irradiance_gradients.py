@@ -142,7 +142,8 @@ def test_constant_radiance_gives_pi_L_and_zero_translation_gradient():
     p = rng.uniform(-0.8, 0.8, (20, 3))
     n = rng.normal(size=(20, 3))
     r = records_at(op, p, n)
-    np.testing.assert_allclose(r.E, np.pi * inp.L[None, :] * np.ones((20, 1)), rtol=1e-12)
+    # rtol: the input's radiance leaves its node as float32 (the compact wire, lighting/facade.py)
+    np.testing.assert_allclose(r.E, np.pi * inp.L[None, :] * np.ones((20, 1)), rtol=1e-7)
     assert np.abs(r.grad_t).max() < 1e-9
     # Harmonic mean distance inside a 2-unit cube: between the nearest wall and the diagonal.
     assert (r.R > 0.0).all() and (r.R < 2 * np.sqrt(3)).all()
@@ -356,7 +357,7 @@ def test_private_fallback_record_is_the_exact_estimate_at_the_request():
     b = RequestBundle(rng.uniform(-0.8, 0.8, (k, 3)), n, n.copy(), np.zeros(k, np.int32),
                       np.arange(k, dtype=np.uint64) + 5)
     albedo = sc.materials.albedo[0]
-    np.testing.assert_allclose(op.compute(b), np.tile(albedo * inp.L, (k, 1)), rtol=1e-12)
+    np.testing.assert_allclose(op.compute(b), np.tile(albedo * inp.L, (k, 1)), rtol=1e-7)   # float32 out
     assert op.stats["fallback_records"] == k and op.stats["relaxed_lookups"] == 0
 
 
@@ -383,7 +384,7 @@ def test_relaxed_lookup_is_wards_interpolation_at_twice_the_threshold():
     w1, w2 = R / (1.2 * aR), R / (1.3 * aR)     # q[2] lies 1.2 a R from record 1, 1.3 a R from record 2
     albedo = sc.materials.albedo[0]
     expected = albedo / np.pi * np.array([E[0], E[0], (w1 * E[1] + w2 * E[2]) / (w1 + w2), np.pi * inp.L])
-    np.testing.assert_allclose(op.compute(_up_requests(q)), expected, rtol=1e-12)
+    np.testing.assert_allclose(op.compute(_up_requests(q)), expected, rtol=2e-7)   # float32 in and out
     assert op.stats["relaxed_lookups"] == 2 and op.stats["fallback_records"] == 1
 
 

@@ -13,7 +13,7 @@ import yaml
 
 from helpers.scene_docs import CAUSTICS, CORNELL, scene_file
 from lightnet.errors import ValidationError
-from lightnet.lighting.bundle import RequestBundle
+from lightnet.lighting.bundle import RequestBundle, wire_result
 from lightnet.lighting.facade import NodeContext
 from lightnet.lighting.photons.kdtree_estimate import PhotonMap
 from lightnet.lighting.photons.tracing import emit
@@ -523,12 +523,13 @@ def test_precomputed_matches_direct_estimate_on_cornell_box(cornell_global_maps)
     b = camera_hit_bundle(sc)
     assert len(b) > 800
     a, c = full.compute(b), pre.compute(b)
-    _, found = pre.precomputed.lookup(b.position, b.normal)
+    w = b.for_op(RequestBundle.FIELDS)   # what a node sees: the compact wire's float32 values
+    _, found = pre.precomputed.lookup(w.position, w.normal)
     assert found.mean() > 0.95
     # Rows without an agreeing site get the sites' own estimator there (the map less the sites).
     alb = sc.materials.albedo[b.material[~found]] / np.pi
-    np.testing.assert_array_equal(c[~found], alb * pre.precomputed.rest.flux_density(
-        b.position[~found], b.normal[~found], 30, 0.2))
+    np.testing.assert_array_equal(c[~found], wire_result(alb * pre.precomputed.rest.flux_density(
+        w.position[~found], w.normal[~found], 30, 0.2)))
     assert pre.map._tree is None   # the whole map's kd-tree was never needed
     for ch in range(3):
         sd = (c[:, ch] - a[:, ch]).std() / np.sqrt(len(b))

@@ -60,7 +60,8 @@ def test_a_worker_fetches_a_blob_once_and_refuses_a_missing_one(redis_server):
     again = cache.arrays(r, key, 1 << 20)                          # from the cache: no second GET
     assert again is got and cache.fetched == 1 and cache.hits == 1
     for f in RequestBundle.FIELDS:
-        assert got[f].tobytes() == getattr(b, f).tobytes()
+        # the blob carries the wire layout (float32 points and directions): the bundle's values rounded so
+        assert got[f].tobytes() == b.for_op(RequestBundle.FIELDS).arrays()[f].tobytes()
     with pytest.raises(BlobMissing):
         cache.arrays(r, key + "x", 1 << 20)
 

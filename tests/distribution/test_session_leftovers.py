@@ -59,7 +59,8 @@ def test_setup_results_are_not_written_once_the_session_ended(redis_server):
     assert left_behind(r, "leftover-setup") == []    # no counter, claim or result came back
     # While the session lives, the fan-out works as before.
     r.set(keys.record, "{}")
-    assert run_setup(op, r, keys, "net", "n", "w1", alive=lambda w: True) == {"tasks": 3, "ran": 3}
+    got = run_setup(op, r, keys, "net", "n", "w1", alive=lambda w: True)
+    assert (got["tasks"], got["ran"], got["rounds"], got["built"]) == (3, 3, 1, 0)
     assert [p["v"][0] for p in op.parts] == [0.0, 1.0, 2.0]
 
 

@@ -32,6 +32,7 @@ import redis
 from ..distribution.keys import SessionKeys, worker_alive
 from ..distribution.link import ConnectionErrors, connect, redact
 from ..distribution.options import ClusterOptions
+from ..distribution.placement import slot_key
 from ..distribution.worker import dead_letter
 from ..errors import ClusterError
 from ..network.manifest import Manifest
@@ -50,7 +51,9 @@ SceneArg = StoredScene | str | os.PathLike   # what open() and render() take as 
 
 
 def _what(n: str) -> str:
-    return "the tiles (no renderer service is alive)" if n == RENDERERS else f"node {n}"
+    if n == RENDERERS:
+        return "the tiles (no renderer service is alive)"
+    return n if n.startswith("group ") else f"node {n}"   # a group's label says "group" itself
 
 
 def stderr_notice(msg: str) -> None:
@@ -341,8 +344,9 @@ class ClusterSession:
         """The cluster nodes no live worker serves now (and RENDERERS, while renderer services
         render the frame and none is alive); None while Redis is unreachable."""
         try:
+            nodes = self.manifest.nodes
             unserved = [n for n, slots in self._node_slots.items()
-                        if not self.r.exists(*(self.keys.slot(node, i) for node, i in slots))]
+                        if not self.r.exists(*{slot_key(self.keys, nodes[node], i) for node, i in slots})]
         except ConnectionErrors:
             return None
         if self._watch_renderers and self.local is None and not self._any_worker_alive("renderer"):

@@ -17,7 +17,7 @@ from ..distribution.keys import GROUP, SESSIONS, SessionKeys
 from ..distribution.integrity import sign, verify
 from ..distribution.link import ensure_group
 from ..distribution.options import ClusterOptions
-from ..distribution.placement import cluster_nodes, work_streams
+from ..distribution.placement import cluster_nodes, streamed_nodes, work_streams
 from ..distribution.worker import DEAD_LETTERS_KEPT_S
 from ..errors import ClusterError, IntegrityError, LightnetError
 from ..network.manifest import Manifest, parse_manifest
@@ -59,19 +59,30 @@ def new_session_id(network: str) -> str:
 def cluster_slots(manifest: Manifest, options: ClusterOptions) -> dict[str, list[tuple[str, int | str]]]:
     """For each cluster node (and "node (mux service)"), its slots as (node, replica or "mux"):
     every slot reports ready before tiles go out, and a live worker must hold one of a node's
-    slots for its requests to be served."""
+    slots for its requests to be served. A collocation group is one entry, "group NAME (its
+    nodes)", with every member's slots: one worker per replica serves them all, so it is watched
+    (and reported unserved) once."""
     out = {}
+    groups = manifest.groups()
+    for g, members in groups.items():
+        out[group_label(g, members)] = [(m, i) for i in range(manifest.nodes[members[0]].replicas) for m in members]
     for spec in cluster_nodes(manifest):
-        out[spec.name] = [(spec.name, i) for i in range(spec.replicas)]
+        if spec.group is None:
+            out[spec.name] = [(spec.name, i) for i in range(spec.replicas)]
         if spec.replicas > 1 and options.mux == "service":
             out[f"{spec.name} (mux service)"] = [(spec.name, "mux")]
     return out
 
 
+def group_label(group: str, members: list[str]) -> str:
+    """How notices name a collocation group (``cluster_slots``'s key for it)."""
+    return f"group {group} ({', '.join(members)})"
+
+
 def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int) -> None:
     """Create every work stream and its group, then make the session visible to workers."""
     keys = rec.keys()
-    for spec in cluster_nodes(manifest):
+    for spec in streamed_nodes(manifest, bool(rec.settings.get("aovs"))):
         for s in work_streams(keys, spec):
             ensure_group(r, s, GROUP)
     ensure_group(r, keys.tiles, GROUP)

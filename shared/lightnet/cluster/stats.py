@@ -12,7 +12,7 @@ import time
 import redis
 
 from ..distribution.keys import GROUP, SESSION_JOBS, SESSIONS, SessionKeys, worker_alive
-from ..distribution.placement import cluster_nodes, work_streams
+from ..distribution.placement import cluster_nodes, slot_key, streamed_nodes, work_streams
 from ..errors import ClusterError
 from . import session
 
@@ -98,16 +98,19 @@ class ClusterSampler:
             m = rec.parsed_manifest()
             stats = self._stats(sid, r.hgetall(keys.stats))
             nodes = []
+            # A group member asked only inside its group has no streams (its requests are counted
+            # by the group's worker all the same).
+            streamed = {s.name for s in streamed_nodes(m, bool(rec.settings.get("aovs")))}
             for spec in cluster_nodes(m):
                 name = spec.name
-                streams = work_streams(keys, spec)
+                streams = work_streams(keys, spec) if name in streamed else []
                 p = r.pipeline(transaction=False)
                 for st in streams:
                     p.xlen(st)
                 for st in streams:
                     p.xpending(st, GROUP)
                 for i in range(spec.replicas):
-                    p.exists(keys.slot(name, i))
+                    p.exists(slot_key(keys, spec, i))
                 res = p.execute(raise_on_error=False)
                 n = len(streams)
                 length = sum(x for x in res[:n] if isinstance(x, int))

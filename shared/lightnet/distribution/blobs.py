@@ -24,6 +24,7 @@ import numpy as np
 import redis
 
 from ..errors import BlobMissing, CodecError  # noqa: F401 - BlobMissing lives in errors.py
+from ..lighting.bundle import RequestBundle
 from .codec import Header, decode, encode, request_arrays
 
 
@@ -70,8 +71,9 @@ class SentBlobs:
             if e is not None:           # same buffers, other contents: changed in place
                 self._drop(ident)
             key = f"{self.prefix}{next(self._ids)}"
-            payload = encode(Header("data", self.network, "blob", key), arrays)
-            e = _Sent(key, arrays, decode(payload, len(payload)).arrays)
+            payload = encode(Header("data", self.network, "blob", key), RequestBundle.wire_arrays(arrays))
+            # The caller's own bytes, not the wire's (float32): what the next use compares with.
+            e = _Sent(key, arrays, {name: np.array(a) for name, a in arrays.items()})
             e.refs = 1
             self._lru[ident] = e
             self._by_key[key] = e
@@ -134,7 +136,8 @@ class BlobCache:
                 self._checked.setdefault(key, set()).add(id(checker))
 
     def arrays(self, r: redis.Redis, key: str, max_bytes: int) -> dict[str, np.ndarray]:
-        """The request arrays stored under ``key`` (checked against the RequestBundle layout)."""
+        """The request arrays stored under ``key`` (checked against the RequestBundle layout; the
+        fields it carries, which its host checks against what its op reads)."""
         while True:
             with self._lock:
                 got = self._lru.get(key)
@@ -154,7 +157,7 @@ class BlobCache:
             msg = decode(raw, max_bytes)
             if msg.header.kind != "data" or msg.header.bundle_id != key:
                 raise CodecError(f"blob {key}: holds {msg.header.kind} {msg.header.bundle_id!r}")
-            arrays = request_arrays(msg)
+            arrays = request_arrays(msg, needs=())
             with self._lock:
                 self._lru[key] = arrays
                 self._checked.pop(key, None)   # a new fetch is unchecked, whatever came before

@@ -23,6 +23,7 @@ import numpy as np
 import redis
 
 from ..errors import ClusterError, CodecError
+from ..lighting.bundle import RequestBundle
 from .blobs import SentBlobs
 from .codec import Header, decode, encode
 from .keys import SessionKeys
@@ -77,7 +78,8 @@ class Channel:
         """Queue one bundle on ``stream``; the future yields the result arrays' ``radiance``.
 
         ``share``: the same bundle is likely asked of other nodes too; it is stored once as a blob
-        and the request names it (blobs.py)."""
+        and the request names it (blobs.py). Request fields travel in their wire dtypes
+        (``RequestBundle.WIRE``: float32 points and directions)."""
         fut: Future = Future()
         if self._error is not None:
             fut.set_exception(self._error)
@@ -92,7 +94,7 @@ class Channel:
             blob, blob_payload, deletes = self.blobs.use(arrays)
             payload = encode(header, None, {"blob": blob})
         else:
-            payload = encode(header, arrays)
+            payload = encode(header, RequestBundle.wire_arrays(arrays))
             deletes = self.blobs.pending_deletes() if self.blobs.stored else []
         with self._lock:
             self._pending[bid] = (fut, time.monotonic(), node)

@@ -153,17 +153,24 @@ def _arrays(a: Any) -> dict[str, np.ndarray]:
     return out
 
 
-def request_arrays(msg: Message) -> dict[str, np.ndarray]:
-    """The arrays of a request bundle, checked against the RequestBundle layout."""
+def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
+    """The arrays of a request bundle, checked against the RequestBundle layout, in its compute
+    dtypes. A bundle carries the fields its node reads (``needs``; default the whole layout, ``()``
+    any that are there, at least one): each in its wire dtype (``RequestBundle.WIRE``) or its
+    compute dtype; fields outside the layout are ignored."""
     from ..lighting.bundle import RequestBundle
+    needs = RequestBundle.FIELDS if needs is None else needs
     n = None
     for f in RequestBundle.FIELDS:
         a = msg.arrays.get(f)
         if a is None:
-            raise CodecError(f"a.{f}: missing from the request bundle")
-        want = np.dtype(RequestBundle.DTYPES[f]).newbyteorder("<").str
-        if a.dtype.str != want and not (a.dtype.itemsize == 1 and a.dtype == np.dtype(RequestBundle.DTYPES[f])):
-            raise CodecError(f"a.{f}: expected dtype {want}, got {a.dtype.str}")
+            if f in needs:
+                raise CodecError(f"a.{f}: missing from the request bundle")
+            continue
+        allowed = [np.dtype(RequestBundle.WIRE[f]).newbyteorder("<").str,
+                   np.dtype(RequestBundle.DTYPES[f]).newbyteorder("<").str]
+        if a.dtype.str not in allowed:
+            raise CodecError(f"a.{f}: expected dtype {' or '.join(dict.fromkeys(allowed))}, got {a.dtype.str}")
         rows = a.shape[0]
         if n is None:
             n = rows
@@ -173,5 +180,7 @@ def request_arrays(msg: Message) -> dict[str, np.ndarray]:
             raise CodecError(f"a.{f}: expected shape ({n}, 3), got {tuple(a.shape)}")
         if f in ("material", "sample_id") and a.ndim != 1:
             raise CodecError(f"a.{f}: expected shape ({n},), got {tuple(a.shape)}")
-    # Copies: the wire buffers are read-only and an op may work in place on its requests.
-    return {f: np.array(msg.arrays[f]) for f in RequestBundle.FIELDS}
+    if n is None:
+        raise CodecError(f"a: no request fields (the layout: {', '.join(RequestBundle.FIELDS)})")
+    # Copies in the compute dtypes: the wire buffers are read-only and an op may work in place.
+    return {f: msg.arrays[f].astype(RequestBundle.DTYPES[f]) for f in RequestBundle.FIELDS if f in msg.arrays}

@@ -4,10 +4,18 @@ Every replica runs this with its own op instance. Tasks are handed out by an ato
 result is stored under its index; once all are in, every replica calls ``finish_setup`` with all
 results in index order, so each ends exactly as ``op.setup()`` would have left it. A task taken
 by a worker that died is redone by whoever notices.
+
+Two optional hooks of the facade extend it. An op whose setup goes in dependent rounds (the
+irradiance cache's fill) says so with ``more_setup()``: the rounds run one after the other, each
+fanned out under its own keys. An op that overrides ``export_state``/``import_state`` (the photon
+map: its kd-tree and precomputed irradiance) has its ``finish_setup`` run once: the first replica
+to claim the round's build runs it and stores the exported arrays, the others fetch and import
+them; a build claimed by a worker that died is claimed again and redone.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Callable
@@ -17,24 +25,64 @@ import redis
 
 from ..errors import ClusterError, CodecError
 from ..lighting.facade import LightOp
+from ..network.wrappers import Wrapper
 from .codec import Header, decode, encode
 from .keys import SessionKeys
 from .guard import live_call
 
+log = logging.getLogger(__name__)
+
 SETUP_TIMEOUT_S = 3600.0   # every task of a node's setup done within this, or the setup fails
+
+
+def _unwrapped(op: LightOp) -> LightOp:
+    # The network may wrap a node (ThreadSplit, Memo, Counted); the optional hooks live on the op.
+    while isinstance(op, Wrapper):
+        op = op.inner
+    return op
 
 
 def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node: str, worker: str,
               alive: Callable[[str], bool], max_bytes: int = 512 << 20,
               stop: threading.Event | None = None) -> dict:
-    """Set ``op`` up, sharing its setup tasks with the other replicas; returns what this one did.
-    ``stop`` set (the session ended) interrupts it with ClusterError."""
+    """Set ``op`` up, sharing its setup tasks with the other replicas; returns what this one did:
+    tasks (in all rounds), ran (by this replica), rounds, built / adopted (rounds whose finished
+    state this replica built and stored, or fetched from the builder). ``stop`` set (the session
+    ended) interrupts it with ClusterError."""
     stop = stop or threading.Event()
+    base = _unwrapped(op)
     n = op.setup_tasks()
     if n == 0:
         op.setup()
-        return {"tasks": 0, "ran": 0}
-    nxt, claims, results = keys.setup_next(node), keys.setup_claims(node), keys.setup_results(node)
+        return {"tasks": 0, "ran": 0, "rounds": 0, "built": 0, "adopted": 0}
+    # An op shares its built state when it overrides the facade's hooks (anything with setup tasks,
+    # a LightOp or not, works without them).
+    shares = getattr(type(base), "export_state", LightOp.export_state) is not LightOp.export_state
+    report = {"tasks": 0, "ran": 0, "rounds": 0, "built": 0, "adopted": 0}
+    rnd = 0
+    while True:
+        parts, ran = _fan_out(op, r, keys, network, node, worker, alive, max_bytes, stop, rnd, n)
+        report["tasks"] += n
+        report["ran"] += ran
+        if shares:
+            report[_finish_once(base, parts, r, keys, network, node, worker, alive, max_bytes, stop, rnd)] += 1
+        else:
+            op.finish_setup(parts)
+        report["rounds"] += 1
+        rnd += 1
+        if not getattr(base, "more_setup", lambda: False)():
+            return report
+        n = op.setup_tasks()
+
+
+def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node: str, worker: str,
+             alive: Callable[[str], bool], max_bytes: int, stop: threading.Event, rnd: int,
+             n: int) -> tuple[list[dict[str, np.ndarray]], int]:
+    """One round: the ``n`` tasks shared out, then every result, in index order; and how many ran here."""
+    if rnd == 0:
+        nxt, claims, results = keys.setup_next(node), keys.setup_claims(node), keys.setup_results(node)
+    else:
+        nxt, claims, results = (keys.setup_round(node, rnd, w) for w in ("next", "claims", "results"))
     ran = 0
 
     def run(i: int) -> None:
@@ -43,7 +91,8 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
         # without an expiry (guard.py).
         live_call(r, keys.record, "hset", claims, str(i), f"{worker}|{time.time()}")
         part = op.run_setup_task(i)
-        live_call(r, keys.record, "hset", results, str(i), encode(Header("data", network, node, f"setup:{i}"), part))
+        live_call(r, keys.record, "hset", results, str(i),
+                  encode(Header("data", network, node, f"setup:{rnd}:{i}"), part))
         ran += 1
 
     while True:
@@ -73,14 +122,68 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
             raise ClusterError(f"node {node}: setup interrupted")
     parts = []
     for i in range(n):
-        raw = r.hget(results, str(i))
-        try:
-            arrays = decode(raw, max_bytes).arrays
-        except CodecError as exc:
-            raise ClusterError(f"node {node}: setup result {i} unusable: {exc}") from None
-        bad = [k for k, a in arrays.items() if a.dtype.kind == "f" and not np.isfinite(a).all()]
-        if bad:  # a kd-tree over NaN photons would give plausible wrong light, not an error
-            raise ClusterError(f"node {node}: setup result {i}: non-finite values in {', '.join(bad)}")
-        parts.append(arrays)
-    op.finish_setup(parts)
-    return {"tasks": n, "ran": ran}
+        parts.append(_decoded(r.hget(results, str(i)), max_bytes, node, f"setup result {i}"))
+    return parts, ran
+
+
+def _decoded(raw, max_bytes: int, node: str, what: str) -> dict[str, np.ndarray]:
+    try:
+        msg = decode(raw, max_bytes)
+    except CodecError as exc:
+        raise ClusterError(f"node {node}: {what} unusable: {exc}") from None
+    return _checked(msg.arrays, node, what)
+
+
+def _checked(arrays: dict[str, np.ndarray], node: str, what: str) -> dict[str, np.ndarray]:
+    bad = [k for k, a in arrays.items() if a.dtype.kind == "f" and not np.isfinite(a).all()]
+    if bad:  # a kd-tree over NaN photons would give plausible wrong light, not an error
+        raise ClusterError(f"node {node}: {what}: non-finite values in {', '.join(bad)}")
+    return arrays
+
+
+def _finish_once(op: LightOp, parts: list[dict[str, np.ndarray]], r: redis.Redis, keys: SessionKeys,
+                 network: str, node: str, worker: str, alive: Callable[[str], bool], max_bytes: int,
+                 stop: threading.Event, rnd: int) -> str:
+    """Finish round ``rnd`` on one replica only: the first to claim the build (HSETNX) runs
+    ``finish_setup`` and stores ``export_state()``; the others wait and ``import_state`` it. A claim
+    held by a dead worker is dropped and the build redone. Returns "built" or "adopted"."""
+    build, state, field = keys.setup_build(node), keys.setup_state(node), str(rnd)
+    deadline = time.monotonic() + SETUP_TIMEOUT_S
+    while True:
+        raw = r.hget(state, field)
+        if raw is not None:
+            what = f"setup state of round {rnd}"
+            try:
+                msg = decode(raw, max_bytes)
+            except CodecError as exc:
+                raise ClusterError(f"node {node}: {what} unusable: {exc}") from None
+            if (msg.meta or {}).get("finish") == "each":
+                op.finish_setup(parts)   # the builder's state was too large to store: finish here
+                return "built"
+            op.import_state(_checked(msg.arrays, node, what))
+            return "adopted"
+        if live_call(r, keys.record, "hsetnx", build, field, f"{worker}|{time.time()}") == 1:
+            try:
+                op.finish_setup(parts)
+                arrays = op.export_state() or {}
+            except BaseException:
+                r.hdel(build, field)   # let another replica try rather than wait on a live worker
+                raise
+            blob = encode(Header("data", network, node, f"setup-state:{rnd}"), arrays)
+            if len(blob) > max_bytes:
+                # The others could not decode it: each finishes itself (as before sharing existed).
+                log.warning("node %s: setup state of %d bytes exceeds setup_max_bytes (%d); every replica "
+                            "builds its own", node, len(blob), max_bytes)
+                blob = encode(Header("data", network, node, f"setup-state:{rnd}"), {}, {"finish": "each"})
+            live_call(r, keys.record, "hset", state, field, blob)
+            return "built"
+        v = r.hget(build, field)
+        who = v.decode().partition("|")[0] if v else ""
+        if who and (who == worker or not alive(who)):
+            # The builder died before storing the state (or it was this worker, in an attempt that
+            # failed): drop its claim; the next pass claims the build anew (HSETNX picks one).
+            r.hdel(build, field)
+        if time.monotonic() > deadline:
+            raise ClusterError(f"node {node}: setup state of round {rnd} not built within {SETUP_TIMEOUT_S:.0f}s")
+        if stop.wait(0.05):
+            raise ClusterError(f"node {node}: setup interrupted")

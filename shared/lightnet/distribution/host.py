@@ -19,6 +19,7 @@ from ..lighting.bundle import RequestBundle, table_sizes
 from ..lighting.facade import LightOp
 from . import blobs
 from .channel import set_trace
+from ..lighting.bundle import reply_radiance
 from .codec import Header, decode, encode, request_arrays
 from .keys import SessionKeys
 from .worker import Delivery, Reply, StreamWorker
@@ -75,7 +76,7 @@ class OpHost:
         blob = msg.meta.get("blob")
         try:
             if blob is None:
-                arrays = request_arrays(msg)
+                arrays = request_arrays(msg, needs=())
             elif not (isinstance(blob, str) and blob.startswith(self.keys.all_blobs) and len(blob) < 512):
                 raise PermanentError(f"m.blob: {str(blob)[:80]!r} is not a blob of this session")
             else:
@@ -85,6 +86,10 @@ class OpHost:
         except BlobMissing as exc:
             raise PermanentError(str(exc)) from None
         bundle = RequestBundle.from_arrays(arrays)
+        try:   # the compact wire carries only what the op reads: a field it needs must be there
+            bundle.require(self.op.reads, f"node {self.node!r}")
+        except CodecError as exc:
+            raise PermanentError(f"bad request bundle: {exc}") from None
         # Before any kernel: numba indexes the scene's tables unchecked, so a bad id would read or
         # write past an array (a segfault kills the worker, and then each sibling that redoes it).
         # A blob asked of several nodes is checked once per host and fetch: the mark lives on the
@@ -111,7 +116,8 @@ class OpHost:
             raise RuntimeError(f"op {self.node} returned shape {res.shape} for {len(bundle)} requests")
         meta = {"fill": self.worker.fill(), "worker": self.consumer, "preferred": self.preferred}
         reply = Header("result", self.network, self.node, h.bundle_id, attempt=d.delivered - 1, trace_id=h.trace_id)
-        return h.reply_to, encode(reply, {"radiance": res}, meta)
+        # float32 where exact: the op's boundary rounded it so (facade.py, LightOp.RESULT)
+        return h.reply_to, encode(reply, {"radiance": reply_radiance(res)}, meta)
 
     def _on_dead(self, d: Delivery, reason: str) -> Reply:
         try:  # a bundle with bad contents but a trustworthy header still gets its error reply

@@ -61,6 +61,10 @@ class SessionKeys:
     def slot(self, node: str, r: int | str) -> str:
         return self._k("slot", node, str(r))
 
+    def group_slot(self, group: str, r: int) -> str:
+        # its own prefix: a group may be named like a node, and its slot must not be that node's
+        return self._k("gslot", group, str(r))
+
     def reply(self, caller: str) -> str:
         return self.replies + caller
 
@@ -75,6 +79,17 @@ class SessionKeys:
 
     def setup_results(self, node: str) -> str:
         return self._k("setup", node, "results")
+
+    def setup_round(self, node: str, rnd: int, what: str) -> str:
+        """Round ``rnd`` > 0 of a setup in rounds (``what``: next, claims, results); round 0 uses
+        the three names above."""
+        return self._k("setup", node, f"r{rnd}", what)
+
+    def setup_build(self, node: str) -> str:   # hash: round -> "worker|time" of the replica building
+        return self._k("setup", node, "build")
+
+    def setup_state(self, node: str) -> str:   # hash: round -> the built state (codec message)
+        return self._k("setup", node, "state")
 
 
 class JobKeys:

@@ -1,19 +1,28 @@
 """The builder's make_node hook for a cluster: proxies for remote nodes, real ops for the rest.
 
 A process builds only what it needs: starting from its roots (the renderer: the output node; a
-worker: the node it hosts), it follows inputs down to the first cluster-placed node, which becomes
-a proxy. Nodes it never reaches become ``Unused`` placeholders, so no process sets up an op it
-does not serve (a renderer never shoots the photons of a remote photon map).
+worker: the node it hosts, or a group's entry nodes), it follows inputs down to the first
+cluster-placed node hosted elsewhere, which becomes a proxy. Nodes it never reaches become
+``Unused`` placeholders, so no process sets up an op it does not serve (a renderer never shoots
+the photons of a remote photon map).
+
+Collocation: the nodes of a ``group`` are hosted by one worker per replica, so a member asking
+another member gets the real op (a plain in-process call, no codec, no Redis), decided here from
+the placement alone; only the group's entry nodes are served on streams.
 """
 
 from __future__ import annotations
+
+import threading
+import time
 
 import numpy as np
 
 from ..lighting.bundle import RequestBundle
 from ..lighting.facade import LightOp, NodeContext
-from ..network.builder import Network, build_network, make_local_node
+from ..network.builder import Network, build_network, make_local_node, node_reads
 from ..network.manifest import Manifest, NodeSpec
+from ..network.wrappers import Wrapper
 from .channel import Channel
 from .keys import SessionKeys
 from .options import ClusterOptions
@@ -70,6 +79,27 @@ def shared_remote_inputs(manifest: Manifest, need: set[str], hosted: set[str]) -
     return out
 
 
+class Counted(Wrapper):
+    """A group member's requests and compute time, counted here because calls between members never
+    pass an OpHost (the stats a worker publishes for each member, as for a served replica)."""
+
+    def __init__(self, inner: LightOp):
+        super().__init__(inner)
+        self.scene = getattr(inner, "scene", None)   # an OpHost checks request ranges against its tables
+        self.requests = 0
+        self.compute_seconds = 0.0
+        self._lock = threading.Lock()
+
+    def compute(self, requests: RequestBundle) -> np.ndarray:
+        t = time.perf_counter()
+        try:
+            return self.inner.compute(requests)
+        finally:
+            with self._lock:
+                self.requests += len(requests)
+                self.compute_seconds += time.perf_counter() - t
+
+
 class ClusterPlacement:
     """Makes nodes for one process of a session (``hosted``: nodes this process serves itself)."""
 
@@ -87,6 +117,7 @@ class ClusterPlacement:
         self.need = needed(manifest, roots or list(manifest.nodes), self.hosted)
         self.shared_inputs = shared_remote_inputs(manifest, self.need, self.hosted)
         self.proxies: list[LightOp] = []
+        self.counted: dict[str, Counted] = {}   # hosted group members, by name
 
     def make_node(self, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
         if spec.name not in self.need:
@@ -96,7 +127,10 @@ class ClusterPlacement:
             op.gate = self.gate
             self.proxies.append(op)
             return op
-        return make_local_node(self.scene, spec, inputs, ctx)
+        op = make_local_node(self.scene, spec, inputs, ctx)
+        if spec.group is not None and spec.name in self.hosted:
+            op = self.counted[spec.name] = Counted(op)
+        return op
 
     def proxy(self, spec: NodeSpec) -> LightOp:
         options, keys, name = self.options, self.keys, spec.name
@@ -104,16 +138,22 @@ class ClusterPlacement:
         pool_window = window * spec.replicas   # one stream for all replicas: room for each of them
         batching = dict(max_requests=options.max_requests, max_wait=options.max_wait)
 
+        # The compact wire: only the fields the node reads; a blob shared with the other remote
+        # inputs of a combine carries the union of what they read, so it is still stored once.
+        share = name in self.shared_inputs
+        reads = node_reads(self.manifest, [name])
+        fields = node_reads(self.manifest, sorted(self.shared_inputs)) if share else reads
+
         def target(stream: str, window: int, **kw) -> StreamTarget:
             return StreamTarget(self.channel, stream, name, window, options.preferred,
-                                share=name in self.shared_inputs, **kw)
+                                share=share, reads=reads, fields=fields, **kw)
         if spec.replicas == 1:
             return RemoteOp(name, target(keys.replica(name, 0), window), window=window, **batching)
         if options.mux == "service" and not self.embedded_mux:
             return RemoteOp(name, target(keys.mux_in(name), pool_window), window=pool_window, **batching)
         if options.strategy == "shared":
             return Mux(name, [target(keys.shared(name), pool_window)], "shared", window=window, **batching)
-        watch = SlotWatch(self.channel.r, [keys.slot(name, i) for i in range(spec.replicas)])
+        watch = SlotWatch(self.channel.r, node_slots(keys, spec))
         targets = [target(keys.replica(name, i), window, alive=watch.alive(i)) for i in range(spec.replicas)]
         return Mux(name, targets, options.strategy, window=window, **batching)
 
@@ -124,6 +164,26 @@ class ClusterPlacement:
 def cluster_nodes(manifest: Manifest) -> list[NodeSpec]:
     """The nodes the manifest places on the cluster, in dependency order."""
     return [s for s in (manifest.nodes[n] for n in manifest.order()) if s.placement == "cluster"]
+
+
+def slot_key(keys: SessionKeys, spec: NodeSpec, r: int | str) -> str:
+    """The slot key whose holder serves replica ``r`` of the node: a grouped node's replica is its
+    group's (one worker holds replica r of every member); a mux service's slot is the node's own."""
+    if spec.group is not None and r != "mux":
+        return keys.group_slot(spec.group, int(r))
+    return keys.slot(spec.name, r)
+
+
+def node_slots(keys: SessionKeys, spec: NodeSpec) -> list[str]:
+    """The slot keys of the node's replicas, in replica order."""
+    return [slot_key(keys, spec, i) for i in range(spec.replicas)]
+
+
+def streamed_nodes(manifest: Manifest, aovs: bool = False) -> list[NodeSpec]:
+    """The cluster nodes reached through Redis: every ungrouped one and each group's entry nodes.
+    A member asked only by members of its own group is never sent a bundle, so it has no streams."""
+    entries = {n for g in manifest.groups() for n in manifest.group_entries(g, aovs)}
+    return [s for s in cluster_nodes(manifest) if s.group is None or s.name in entries]
 
 
 def work_streams(keys: SessionKeys, spec: NodeSpec) -> list[str]:

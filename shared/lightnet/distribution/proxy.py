@@ -22,6 +22,8 @@ STRATEGIES = ("least-depth", "round-robin", "shared")
 class _Remote(LightOp):
     """Common facade plumbing: no scene, no params, setup happens where the node is hosted."""
 
+    BOUNDARY = False   # the hosted op rounds; the wire carries the fields its targets send
+
     def __init__(self, name: str):
         self.name = name
         self.inputs = []
@@ -36,7 +38,18 @@ class _Remote(LightOp):
 
     gate = None   # an overlap.Gate: the calling thread gives its CPU token back while it waits
 
+    def _targets(self) -> list:
+        return []
+
+    @property
+    def reads(self) -> frozenset[str]:
+        """What the remote node reads (its targets know: placement gives them the manifest's view)."""
+        return frozenset().union(*(getattr(t, "reads", RequestBundle.FIELDS) for t in self._targets()))
+
     def compute(self, requests: RequestBundle) -> np.ndarray:
+        # Refused here, in the caller's thread, naming the field, rather than in the sender's.
+        for t in self._targets():
+            requests.require(getattr(t, "reads", ()), f"node {self.name!r}")
         if self.gate is None:
             return self._batcher.compute(requests)
         with self.gate.waiting():
@@ -53,6 +66,9 @@ class RemoteOp(_Remote):
         super().__init__(name)
         self.target = target
         self._batcher = Batcher(target.submit, max_requests, max_wait, window, name=name)
+
+    def _targets(self) -> list:
+        return [self.target]
 
 
 class Mux(_Remote):
@@ -78,6 +94,9 @@ class Mux(_Remote):
         self.splits = 0
         total = sum(getattr(t, "window", window) for t in self.targets)
         self._batcher = Batcher(self._route, max_requests, max_wait, total, name=name)
+
+    def _targets(self) -> list:
+        return self.targets
 
     def _choose(self):
         live = [t for t in self.targets if t.alive()] or self.targets

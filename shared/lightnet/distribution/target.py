@@ -25,7 +25,8 @@ class StreamTarget:
     """One work stream (a replica, a shared group, a mux service) reached through a channel."""
 
     def __init__(self, channel: Channel, stream: str, node: str, window: int = 3, preferred: int = 8192,
-                 alive: Callable[[], bool] | None = None, share: bool = False):
+                 alive: Callable[[], bool] | None = None, share: bool = False,
+                 reads=RequestBundle.FIELDS, fields=None):
         self.channel = channel
         self.stream = stream
         self.node = node
@@ -33,6 +34,11 @@ class StreamTarget:
         self.preferred = preferred
         self._alive = alive
         self.share = share   # bundles also asked of other nodes: send them as blobs (blobs.py)
+        # The compact wire: ``reads`` the fields the node needs (always sent), ``fields`` those
+        # sent when the bundle carries them: a blob shared with other nodes carries the union of
+        # what they read, so each of them names the same arrays and it is stored once.
+        self.reads = frozenset(reads)
+        self.fields = self.reads if fields is None else frozenset(fields) | self.reads
         self._slots = threading.Semaphore(window)
         self.inflight = 0
         self.sent = 0
@@ -46,7 +52,8 @@ class StreamTarget:
         with self._lock:
             self.inflight += 1
             self.sent += 1
-        fut = self.channel.send(self.stream, self.node, bundle.arrays(), len(bundle), share=self.share)
+        arrays = bundle.arrays(self.reads | self.fields.intersection(bundle.present))
+        fut = self.channel.send(self.stream, self.node, arrays, len(bundle), share=self.share)
         fut.add_done_callback(self._done)
         return fut
 

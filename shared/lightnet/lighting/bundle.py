@@ -1,10 +1,12 @@
-"""The request bundle: many illumination requests as one struct of arrays."""
+"""The request bundle: many illumination requests as one struct of arrays, in the wire layout."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..errors import CodecError
 
 
 @dataclass
@@ -14,16 +16,27 @@ class RequestBundle:
     Each row asks: what radiance leaves ``position`` toward ``wo`` because of this LightOp's light?
     ``normal`` is the unit surface normal on the side ``wo`` leaves from; ``sample_id`` names the
     camera sample (or photon, or record ray) and keys every random number drawn for the row.
+
+    A field may be None: not carried. An op reads only the fields it declares (``LightOp.READS``),
+    and a proxy sends only those (``arrays(fields)``), at the wire precision (``WIRE``). The same
+    rounding happens in every process at every node's entry (``for_op``), so a node computes the
+    same numbers whether its requests crossed Redis or not.
     """
 
-    position: np.ndarray   # (n,3) float64
-    normal: np.ndarray     # (n,3) float64
-    wo: np.ndarray         # (n,3) float64
-    material: np.ndarray   # (n,) int32
-    sample_id: np.ndarray  # (n,) uint64
+    position: np.ndarray | None   # (n,3) float64 holding float32 values once at a node
+    normal: np.ndarray | None     # (n,3) float64 holding float32 values once at a node
+    wo: np.ndarray | None         # (n,3) float64 holding float32 values once at a node
+    material: np.ndarray | None   # (n,) int32
+    sample_id: np.ndarray | None  # (n,) uint64
 
+    # What an op computes in: exact float64 arithmetic on the values the wire carries.
     DTYPES = {"position": np.float64, "normal": np.float64, "wo": np.float64,
               "material": np.int32, "sample_id": np.uint64}
+    # What the wire carries (codec.request_arrays accepts DTYPES too). float32 moves a point by at
+    # most 6e-8 of its coordinate, far below scene.eps (1e-5 of the scene's size), and Embree's
+    # hits are float32 already; sample ids keep all 64 bits (they key the random streams).
+    WIRE = {"position": np.float32, "normal": np.float32, "wo": np.float32,
+            "material": np.int32, "sample_id": np.uint64}
     FIELDS = tuple(DTYPES)
     # What a bundle from outside the process must satisfy before any kernel sees it. The kernels
     # index scene tables without bounds checks (numba), so an id out of range reads or writes past
@@ -34,27 +47,72 @@ class RequestBundle:
     UNIT_TOLERANCE = 1e-3                         # | |v| - 1 | allowed (float32 hit normals pass)
     BOXED_FIELDS = ("position",)                  # surface points: inside the scene's box (``table_sizes``)
 
+    _at_wire = False   # set on bundles made by ``for_op``: their values are wire-rounded already
+    _origin = None     # set by ``for_op``: the bundle whose rows these are
+
+    @property
+    def origin(self) -> "RequestBundle":
+        """The bundle these very rows were first made as (``for_op`` keeps it): what a memo keys on."""
+        return self if self._origin is None else self._origin
+
+    @property
+    def present(self) -> tuple[str, ...]:
+        """The fields this bundle carries."""
+        return tuple(f for f in self.FIELDS if getattr(self, f) is not None)
+
     def __len__(self) -> int:
-        return len(self.sample_id)
+        for f in self.FIELDS:
+            a = getattr(self, f)
+            if a is not None:
+                return len(a)
+        return 0
 
     def subset(self, index: np.ndarray | slice) -> "RequestBundle":
-        return RequestBundle(*(getattr(self, f)[index] for f in self.FIELDS))
+        out = RequestBundle(*(None if (a := getattr(self, f)) is None else a[index] for f in self.FIELDS))
+        out._at_wire = self._at_wire
+        return out
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {f: getattr(self, f) for f in self.FIELDS}
+    def arrays(self, fields: tuple[str, ...] | frozenset[str] | None = None) -> dict[str, np.ndarray]:
+        """The carried arrays by name; with ``fields``, only those (each must be carried), no copies."""
+        if fields is None:
+            return {f: a for f in self.FIELDS if (a := getattr(self, f)) is not None}
+        self.require(fields)
+        return {f: getattr(self, f) for f in self.FIELDS if f in fields}
+
+    def require(self, fields, who: str = "this bundle's receiver") -> None:
+        """Raise CodecError naming the first of ``fields`` that this bundle does not carry."""
+        for f in self.FIELDS:
+            if f in fields and getattr(self, f) is None:
+                raise CodecError(f"a.{f}: missing from the request bundle ({who} reads "
+                                 f"{', '.join(x for x in self.FIELDS if x in fields)}; it carries "
+                                 f"{', '.join(self.present) or 'nothing'})")
+
+    def for_op(self, fields, who: str = "the op") -> "RequestBundle":
+        """What a node computes on: only ``fields``, each rounded to its wire precision and held in
+        its compute dtype. Idempotent, so a bundle that came over the wire (rounded once already)
+        and one made in this process give a node the same numbers: embedded == cluster by
+        construction, not by luck."""
+        self.require(fields, who)
+        if self._at_wire and set(self.present) <= set(fields):
+            return self
+        keep = (lambda f, a: a) if self._at_wire else wire_round
+        out = RequestBundle(*(keep(f, getattr(self, f)) if f in fields else None for f in self.FIELDS))
+        out._at_wire, out._origin = True, self.origin
+        return out
 
     def problems(self, tables: dict[str, int]) -> list[str]:
         """What is wrong with this bundle for tables of ``tables`` sizes, one line per field.
 
         ``tables`` maps a table name (``INDEX_FIELDS`` values) to its length, and ``"box"`` to the
         (2, 3) corners that ``BOXED_FIELDS`` must lie within; what ``tables`` lacks is not checked.
-        Empty when the bundle is safe to compute.
+        Empty when the bundle is safe to compute. Fields not carried are not checked (the receiver
+        refuses a bundle that lacks a field its op reads: ``require``).
         """
         out = []
         for f, table in self.INDEX_FIELDS.items():
             a = getattr(self, f)
             size = tables.get(table)
-            if size is None or not len(a):
+            if size is None or a is None or not len(a):
                 continue
             lo, hi = int(a.min()), int(a.max())
             if lo < 0 or hi >= size:
@@ -62,6 +120,8 @@ class RequestBundle:
         finite = {}
         for f in self.FINITE_FIELDS:
             a = getattr(self, f)
+            if a is None:
+                continue
             finite[f] = bool(np.isfinite(a).all())
             if not finite[f]:
                 bad = int(np.count_nonzero(~np.isfinite(a).all(axis=-1) if a.ndim > 1 else ~np.isfinite(a)))
@@ -69,7 +129,7 @@ class RequestBundle:
         box = tables.get("box")
         for f in self.BOXED_FIELDS if box is not None else ():
             a = getattr(self, f)
-            if not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
+            if a is None or not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
                 continue
             lo, hi = a.min(axis=0), a.max(axis=0)
             if (lo < box[0]).any() or (hi > box[1]).any():
@@ -77,7 +137,7 @@ class RequestBundle:
                            f"{np.round([lo, hi], 6).tolist()}")
         for f in self.UNIT_FIELDS:
             a = getattr(self, f)
-            if not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
+            if a is None or not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
                 continue
             # | |v|^2 - 1 | <= 2 tol is | |v| - 1 | <= tol to first order: no square root unless it fails
             sq = np.einsum("ij,ij->i", a, a)
@@ -91,15 +151,66 @@ class RequestBundle:
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "RequestBundle":
-        return cls(**{f: np.ascontiguousarray(arrays[f], dtype=cls.DTYPES[f]) for f in cls.FIELDS})
+        """A bundle of the named arrays in their compute dtypes; a field not named is not carried."""
+        return cls(**{f: None if arrays.get(f) is None else np.ascontiguousarray(arrays[f], dtype=cls.DTYPES[f])
+                      for f in cls.FIELDS})
 
     @classmethod
     def concat(cls, bundles: list["RequestBundle"]) -> "RequestBundle":
-        return cls(*(np.concatenate([getattr(b, f) for b in bundles]) for f in cls.FIELDS))
+        """The rows of ``bundles`` in order; a field carries on only where every bundle carries it."""
+        out = cls(*(None if any(getattr(b, f) is None for b in bundles) else
+                    np.concatenate([getattr(b, f) for b in bundles]) for f in cls.FIELDS))
+        out._at_wire = all(b._at_wire for b in bundles)
+        return out
+
+    @classmethod
+    def wire_arrays(cls, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """``arrays`` as the wire carries them (``WIRE`` dtypes; names outside the layout unchanged)."""
+        return {f: _to_wire(a, cls.WIRE[f]) if f in cls.WIRE else a for f, a in arrays.items()}
 
     @classmethod
     def empty(cls) -> "RequestBundle":
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64))
+
+
+def wire_round(field: str, a: np.ndarray | None) -> np.ndarray | None:
+    """``a`` rounded to the wire precision of ``field``, in its compute dtype (exact both ways)."""
+    if a is None:
+        return None
+    wire, compute = RequestBundle.WIRE[field], RequestBundle.DTYPES[field]
+    if wire == compute:
+        return np.asarray(a, dtype=compute)
+    return _to_wire(a, wire).astype(compute)
+
+
+def _to_wire(a: np.ndarray, dtype) -> np.ndarray:
+    """``a`` in ``dtype``; a finite float past float32's range becomes its largest value, not inf,
+    so the receiver's checks say what is wrong with it (out of the scene's box, not "not finite")."""
+    a = np.asarray(a)
+    if dtype != np.float32 or a.dtype == np.float32:
+        return np.asarray(a, dtype=dtype)
+    with np.errstate(over="ignore"):
+        out = a.astype(np.float32)
+    if not np.isfinite(out).all():
+        big = np.isinf(out) & np.isfinite(a)
+        out[big] = np.copysign(np.finfo(np.float32).max, a[big])
+    return out
+
+
+def wire_result(radiance: np.ndarray, precision=np.float32) -> np.ndarray:
+    """A node's radiance as it leaves the node: rounded to ``precision`` (the op's RESULT), held
+    in float64. Every node's result is rounded so in every process, so a combine sums the same
+    numbers whether its inputs answered over Redis or in-process."""
+    if precision == np.float64:
+        return np.asarray(radiance, dtype=np.float64)
+    return np.asarray(radiance, dtype=precision).astype(np.float64)
+
+
+def reply_radiance(radiance: np.ndarray) -> np.ndarray:
+    """A result as a reply carries it: float32 where that is exact (every op's result but a
+    combine's, rounded at its node's boundary), else float64, so the wire never rounds."""
+    r32 = radiance.astype(np.float32)
+    return r32 if np.array_equal(r32, radiance) else np.asarray(radiance, dtype=np.float64)
 
 
 def table_sizes(scene) -> dict:

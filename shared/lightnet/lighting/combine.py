@@ -25,6 +25,9 @@ class Combine(LightOp):
     PARAMS = {"weights": Param(list, None, "one weight per input; without it every weight is 1",
                                Check("of finite numbers, |w| <= 1e6", _weights_problem))}
     INPUTS = (1, None)
+    READS = ()              # itself nothing: it passes its requests on, so it reads what its inputs read
+    READS_INPUTS = True
+    RESULT = np.float64     # a weighted sum of rounded inputs, kept exact: its inputs' AOVs add up to it
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)

@@ -14,6 +14,7 @@ class Direct(LightOp):
     """Direct illumination: area lights sampled by area (``samples`` shadow rays per request), point lights exactly."""
 
     PARAMS = {"samples": Param(int, 1, "shadow rays per request for area lights", in_range(1, 4096))}
+    READS = ("position", "normal", "material", "sample_id")
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,

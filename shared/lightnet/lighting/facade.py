@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -11,7 +12,7 @@ import numpy as np
 
 from ..documents import cut, shown
 from ..sampling.stream_keys import stream_key
-from .bundle import RequestBundle
+from .bundle import RequestBundle, wire_result
 
 # Bytes per request row of an op's own temporaries (bundle slices, its radiance, masks): the share
 # of a memory estimate (network/memory.py) that every op that works per request counts.
@@ -99,6 +100,34 @@ class LightOp(ABC):
 
     PARAMS: ClassVar[dict[str, Param]] = {}
     INPUTS: ClassVar[tuple[int, int | None]] = (0, 0)  # (min, max) number of inputs
+    # The request fields compute reads: a proxy sends only these (a field an op reads but does not
+    # declare is None and fails at once). Default: the whole layout, so an op of your own works
+    # unchanged. READS_INPUTS: the op passes its requests on to its inputs (combine), so it also
+    # reads whatever they read.
+    READS: ClassVar[tuple[str, ...]] = RequestBundle.FIELDS
+    READS_INPUTS: ClassVar[bool] = False
+    # compute is a node boundary: requests enter rounded to the wire layout with only READS, the
+    # result leaves rounded to the wire's float32, in every process alike. Facades that forward to
+    # another facade (proxies, muxes, network wrappers) set it False: the node they stand for rounds.
+    BOUNDARY: ClassVar[bool] = True
+    # The precision of the result as it leaves the node (and crosses the wire): float32, 7 digits,
+    # far finer than any estimator's noise. An op that only sums rounded inputs may keep float64.
+    RESULT: ClassVar[type] = np.float32
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        fn = cls.__dict__.get("compute")
+        if fn is not None and cls.__dict__.get("BOUNDARY", cls.BOUNDARY) and not getattr(fn, "boundary", False):
+            cls.compute = _node_boundary(fn)
+
+    @property
+    def reads(self) -> frozenset[str]:
+        """The request fields this node needs: READS, plus its inputs' when it passes requests on."""
+        out = frozenset(type(self).READS)
+        if type(self).READS_INPUTS:
+            for op in getattr(self, "inputs", None) or ():
+                out |= op.reads
+        return out
 
     def __init__(self, scene, params: dict, inputs: list["LightOp"], ctx: NodeContext):
         self.params, problems = self.resolve_params(params)
@@ -177,6 +206,26 @@ class LightOp(ABC):
     def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
         """Take the results of every work item, in index order; default: nothing."""
 
+    # Optional, for a cluster (distribution/fanout.py): setup in rounds, and a build done once.
+    #   * more_setup(): after finish_setup, True when another round of tasks follows (setup_tasks()
+    #     then counts that round's tasks); so a pre-pass whose rounds depend on each other (the
+    #     irradiance cache's fill) fans out each round.
+    #   * export_state() / import_state(arrays): an op that overrides them has finish_setup build
+    #     something costly (a kd-tree); one replica builds it and exports it as arrays, the
+    #     others import them instead of finish_setup, and must end exactly as finish_setup leaves it.
+
+    def more_setup(self) -> bool:
+        """After ``finish_setup``: whether another round of setup tasks follows (default: no)."""
+        return False
+
+    def export_state(self) -> dict[str, np.ndarray] | None:
+        """What ``finish_setup`` built, as named arrays for ``import_state`` (default: nothing)."""
+        return None
+
+    def import_state(self, arrays: dict[str, np.ndarray]) -> None:
+        """Adopt another replica's ``export_state()`` in place of ``finish_setup``."""
+        raise NotImplementedError(f"{type(self).__name__} shares no setup state")
+
     def setup(self) -> None:
         """Prepare before serving requests: by default runs every setup task here, in order."""
         n = self.setup_tasks()
@@ -187,5 +236,18 @@ class LightOp(ABC):
     def compute(self, requests: RequestBundle) -> np.ndarray:
         """Radiance (n, 3) toward each request's wo."""
 
+    compute.boundary = True   # abstract: nothing to wrap
+
     def close(self) -> None:
         """Release resources; default: nothing."""
+
+
+def _node_boundary(compute):
+    """``compute`` between the node's two roundings (see ``LightOp.BOUNDARY``)."""
+    @functools.wraps(compute)
+    def at_boundary(self, requests: RequestBundle) -> np.ndarray:
+        inner = requests.for_op(self.reads, f"node {getattr(self, 'name', '?')!r} "
+                                            f"({getattr(type(self), 'OP_NAME', type(self).__name__)})")
+        return wire_result(compute(self, inner), type(self).RESULT)
+    at_boundary.boundary = True
+    return at_boundary

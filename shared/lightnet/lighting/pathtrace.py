@@ -34,6 +34,9 @@ class PathTrace(LightOp):
                                      in_range(-1, _HARD_MAX_DEPTH)),
         "light_samples": Param(int, 1, "shadow rays per diffuse vertex", in_range(1, 1024)),
     }
+    # Not wo: scatter reads it only at mirror and glass vertices, and a request is a diffuse point,
+    # so the first vertex never does (later vertices get wo from their own hits).
+    READS = ("position", "normal", "material", "sample_id")
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         scene = self.scene
@@ -49,7 +52,7 @@ class PathTrace(LightOp):
         row = np.arange(n, dtype=np.int64)
         p = np.ascontiguousarray(requests.position)
         nrm = np.ascontiguousarray(requests.normal)
-        wo = np.ascontiguousarray(requests.wo)
+        wo = np.zeros((n, 3))   # not read at a diffuse vertex (see READS)
         mat = np.ascontiguousarray(requests.material)
         sid = np.ascontiguousarray(requests.sample_id, dtype=np.uint64)
         beta = np.ones((n, 3))

@@ -32,6 +32,24 @@ def make_local_node(scene, spec: NodeSpec, inputs: list[LightOp], ctx: NodeConte
     return op
 
 
+def node_reads(manifest: Manifest, names) -> frozenset[str]:
+    """The request fields the nodes ``names`` read, from the manifest alone (a caller's proxy
+    knows no remote op): each op's READS, and its inputs' where it passes requests on (combine)."""
+    out: set[str] = set()
+    todo, seen = list(names), set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        spec = manifest.nodes[name]
+        cls = get_op(spec.op)
+        out.update(cls.READS)
+        if cls.READS_INPUTS:
+            todo.extend(spec.inputs)
+    return frozenset(out)
+
+
 class Network:
     """The built network: every node by name and the output node, all behind the LightOp facade."""
 

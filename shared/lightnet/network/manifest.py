@@ -16,7 +16,7 @@ from ..lighting.registry import get_op, op_names
 
 PLACEMENTS = {"local", "threads", "cluster"}
 MAX_PROBLEMS = 30  # listed in one error; the rest are counted
-NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads"}
+NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads", "group"}
 
 
 @dataclass
@@ -28,6 +28,7 @@ class NodeSpec:
     placement: str = "local"
     replicas: int = 1
     threads: int = 1
+    group: str | None = None   # collocation group: its nodes share one worker per replica
 
 
 @dataclass
@@ -52,6 +53,25 @@ class Manifest:
         for n in self.nodes:
             visit(n)
         return seen
+
+    def groups(self) -> dict[str, list[str]]:
+        """Collocation groups: group name -> its nodes, in dependency order."""
+        out: dict[str, list[str]] = {}
+        for n in self.order():
+            g = self.nodes[n].group
+            if g is not None:
+                out.setdefault(g, []).append(n)
+        return out
+
+    def group_entries(self, group: str, aovs: bool = False) -> list[str]:
+        """The nodes of ``group`` asked from outside it (by a node of another group or none, or as
+        the output), in dependency order: only these are reached through Redis. With ``aovs`` the
+        renderer asks every node for its layer, so every member is an entry."""
+        members = self.groups().get(group, [])
+        if aovs:
+            return members
+        asked = {i for spec in self.nodes.values() if spec.group != group for i in spec.inputs}
+        return [n for n in members if n in asked or n == self.output]
 
 
 def load_manifest(path: str | Path) -> Manifest:
@@ -111,6 +131,7 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
         cyc = _find_cycle(nodes)
         if cyc:
             probs.append("cycle: " + " -> ".join(cyc))
+    _check_groups(nodes, probs)
     if not probs and output in nodes:
         used = _reachable(nodes, output)
         for n in nodes:
@@ -180,7 +201,29 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
     if not isinstance(threads, int) or isinstance(threads, bool) or not 1 <= threads <= 256:
         probs.append(f"{path}.threads: must be an integer from 1 to 256, got {shown(threads)}")
         threads = 1
-    return NodeSpec(name, op, full, list(inputs), str(placement), replicas, threads)
+    group = nd.get("group")
+    if group is not None and not (isinstance(group, str) and _is_name(group)):
+        probs.append(f"{path}.group: a group name is a string of letters, digits, - and _ (at most 64), "
+                     f"got {type(group).__name__} {shown(group)}")
+        group = None
+    elif group is not None and placement != "cluster":
+        probs.append(f"{path}.group: only nodes placed on the cluster share a worker (placement: cluster), "
+                     f"got placement {placement!r}")
+        group = None
+    return NodeSpec(name, op, full, list(inputs), str(placement), replicas, threads, group)
+
+
+def _check_groups(nodes: dict[str, NodeSpec], probs: list[str]) -> None:
+    """Every node of a group has the group's replicas: one worker serves replica i of all of them."""
+    first: dict[str, NodeSpec] = {}
+    for spec in nodes.values():
+        if spec.group is None:
+            continue
+        f = first.setdefault(spec.group, spec)
+        if spec.replicas != f.replicas:
+            probs.append(f"nodes.{spec.name}.replicas: every node of group {spec.group!r} has the same replicas "
+                         f"(one worker serves replica i of all of them): {f.name} has {f.replicas}, "
+                         f"{spec.name} has {spec.replicas}")
 
 
 def _find_cycle(nodes: dict[str, NodeSpec]) -> list[str] | None:

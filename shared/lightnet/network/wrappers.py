@@ -14,9 +14,15 @@ from ..lighting.facade import LightOp
 class Wrapper(LightOp):
     """A facade around another facade; setup and lifecycle calls go to the wrapped op."""
 
+    BOUNDARY = False   # the wrapped op is the node boundary (facade.py)
+
     def __init__(self, inner: LightOp):
         self.inner = inner
         self.name = inner.name
+
+    @property
+    def reads(self) -> frozenset[str]:
+        return self.inner.reads
 
     def setup(self) -> None:
         self.inner.setup()
@@ -47,10 +53,11 @@ class Memo(Wrapper):
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         cache = getattr(self._local, "cache", None)
-        if cache is not None and cache[0] is requests:
+        rows = requests.origin   # a combine's inputs get its requests as a new object of the same rows
+        if cache is not None and cache[0] is rows:
             return cache[1]
         out = self.inner.compute(requests)
-        self._local.cache = (requests, out)
+        self._local.cache = (rows, out)
         return out
 
     def forget(self) -> None:

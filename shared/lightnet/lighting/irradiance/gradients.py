@@ -37,6 +37,8 @@ DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray, pixel jitt
 DIM_FRESNEL = 2         # + specular depth: Fresnel choice along a chain (lighting/chains.py)
 RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
 MAX_FILL_ITERATIONS = 64
+TASK_RECORDS = 32       # a cluster's fill round is cut into tasks of at least this many records,
+MAX_ROUND_TASKS = 64    # and at most this many tasks (the cut does not change the records)
 # Memory estimate (network/memory.py), calibrated on the Cornell box with bench/memory_estimate.py.
 RECORD_BYTES = 400          # per irradiance record (and per prepass point)
 HEMISPHERE_RAY_BYTES = 400  # per hemisphere ray of a record batch (its bundle and radiance)
@@ -80,6 +82,7 @@ class IrradianceGradients(LightOp):
         "setup_threads": Param(int, 0, "threads computing record batches in setup (0: all cores)", in_range(0, 256)),
     }
     INPUTS = (1, 1)
+    READS = ("position", "normal", "material", "sample_id")   # its inputs get bundles of its own rays
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
@@ -180,37 +183,108 @@ class IrradianceGradients(LightOp):
         halves down to a * min_spacing, so open areas get sparse records first and corners fill in
         later; a site is always covered by its own record, so every iteration makes progress.
         """
-        pending = np.arange(len(p))
-        spacing = self.a * self.max_spacing
-        floor = self.a * self.min_spacing
-        it = 0
-        while len(pending) and it < MAX_FILL_ITERATIONS:
-            pending = pending[~self.cache.covered(p[pending], n[pending])]
-            if not len(pending):
-                break
-            sites = pending[select_sites(p[pending], n[pending], spacing, self.a)]
-            base = len(self.cache)
-            rid = np.arange(base, base + len(sites), dtype=np.uint64)
-            recs = self.make_records(p[sites], n[sites], RECORD_BIT | (rid * np.uint64(self.M * self.N)))
-            if self.params["neighbour_clamp"]:
-                recs.R = neighbour_clamped(self.cache.records, recs)
-            self.cache.insert(recs)
-            spacing = max(floor, 0.5 * spacing)
-            it += 1
-        self.stats["fill_iterations"] = it
+        self._begin_fill(p, n)
+        while len(self._sites):
+            self._end_round(self.make_records(*self._round_args(slice(None))))
 
-    def setup(self) -> None:
-        t0 = time.perf_counter()
-        p, n = self.prepass_points()
-        self.stats["prepass_points"] = len(p)
-        self.fill(p, n)
+    # The fill in rounds: one round is one iteration's batch of sites. A round's sites depend on
+    # the records of the rounds before, but its records do not depend on each other (each is a
+    # pure function of its site and ray ids), so on a cluster a round's batch is cut into setup
+    # tasks that the replicas share (setup_tasks / run_setup_task / finish_setup / more_setup);
+    # every replica then inserts the same records in the same order, as ``fill`` does.
+
+    def _begin_fill(self, p: np.ndarray, n: np.ndarray) -> None:
+        self._fill_p, self._fill_n = p, n
+        self._pending = np.arange(len(p))
+        self._spacing = self.a * self.max_spacing
+        self._it = 0
+        self.stats["fill_iterations"] = 0
+        self._next_round()
+
+    def _next_round(self) -> None:
+        """The next round's sites (indices into the pre-pass points), empty when the fill is done."""
+        p, n, pending = self._fill_p, self._fill_n, self._pending
+        self._sites = np.zeros(0, dtype=np.int64)
+        if len(pending) and self._it < MAX_FILL_ITERATIONS:
+            pending = self._pending = pending[~self.cache.covered(p[pending], n[pending])]
+            if len(pending):
+                self._sites = pending[select_sites(p[pending], n[pending], self._spacing, self.a)]
+
+    def _round_args(self, part: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, normal, ray base) of the round's sites ``part``; record ids continue the cache's."""
+        sites = self._sites
+        rid = np.arange(len(self.cache), len(self.cache) + len(sites), dtype=np.uint64)[part]
+        return (self._fill_p[sites[part]], self._fill_n[sites[part]], RECORD_BIT | (rid * np.uint64(self.M * self.N)))
+
+    def _end_round(self, recs: Records) -> None:
+        if self.params["neighbour_clamp"]:
+            recs.R = neighbour_clamped(self.cache.records, recs)
+        self.cache.insert(recs)
+        self._spacing = max(self.a * self.min_spacing, 0.5 * self._spacing)
+        self._it += 1
+        self.stats["fill_iterations"] = self._it
+        self._next_round()
+
+    def _freeze(self, t0: float) -> None:
         self.stats["records"] = len(self.cache)
         # Build both lookup structures now, so the render phase never builds anything.
         if len(self.cache):
             self.cache.tree(self.a)
             self.cache.tree(RELAXED * self.a)
         self.stats["setup_seconds"] = time.perf_counter() - t0
+        self._fill_p = self._fill_n = self._pending = None
         self._ready = True
+
+    def _task_slices(self) -> list[slice]:
+        # A fixed cut of the round (a function of its size only): enough tasks for many replicas,
+        # each large enough that a record batch still makes full input bundles.
+        m = len(self._sites)
+        per = max(TASK_RECORDS, -(-m // MAX_ROUND_TASKS))
+        return [slice(a, min(a + per, m)) for a in range(0, m, per)]
+
+    def setup_tasks(self) -> int:
+        """Tasks of the current fill round (the first call runs the pre-pass); 0 once it is done."""
+        if self._ready:
+            return 0
+        if getattr(self, "_fill_p", None) is None:
+            self._setup_t0 = time.perf_counter()
+            p, n = self.prepass_points()
+            self.stats["prepass_points"] = len(p)
+            self._begin_fill(p, n)
+            if not len(self._sites):
+                self._freeze(self._setup_t0)
+                return 0
+        return len(self._task_slices())
+
+    def run_setup_task(self, index: int) -> dict[str, np.ndarray]:
+        """Records of task ``index`` of the current round, as arrays (Records.FIELDS)."""
+        cut = self._task_slices()
+        if not 0 <= index < len(cut):
+            raise IndexError(f"setup task {index} out of range 0..{len(cut) - 1}")
+        recs = self.make_records(*self._round_args(cut[index]))
+        return {f: getattr(recs, f) for f in Records.FIELDS}
+
+    def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
+        """Insert the round's records (every task's, in index order) and pick the next round."""
+        if len(results) != len(self._task_slices()):
+            raise ValueError(f"finish_setup: {len(results)} results for {len(self._task_slices())} tasks")
+        self._end_round(Records.concat([Records(*(np.asarray(r[f], dtype=np.float64) for f in Records.FIELDS))
+                                        for r in results]))
+        if not len(self._sites):
+            self._freeze(self._setup_t0)
+
+    def more_setup(self) -> bool:
+        """True while the fill has another round (``setup_tasks()`` counts its tasks)."""
+        return not self._ready
+
+    def setup(self) -> None:
+        if self._ready:   # done already, by the setup tasks' rounds
+            return
+        t0 = time.perf_counter()
+        p, n = self.prepass_points()
+        self.stats["prepass_points"] = len(p)
+        self.fill(p, n)
+        self._freeze(t0)
 
     # --- render phase: read-only ----------------------------------------------------------------
 

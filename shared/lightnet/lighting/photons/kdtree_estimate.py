@@ -41,6 +41,32 @@ class PhotonMap:
     def __len__(self) -> int:
         return len(self.position)
 
+    # Sharing a built map (a cluster builds it on one replica, the others adopt it): the points,
+    # and the tree's permutation and node table if it was built; positions go as float32 when
+    # that is exact (photons are traced in float32), so the copy is bit-identical and half size.
+
+    def export_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """The map as named arrays for ``from_arrays`` (the tree only if already built)."""
+        pos32 = self.position.astype(np.float32)
+        exact = np.array_equal(pos32.astype(np.float64), self.position)
+        out = {f"{prefix}position": pos32 if exact else self.position, f"{prefix}dir_pow": self._dir_pow}
+        if self._tree is not None:
+            out.update({f"{prefix}tree_{k}": v for k, v in self._tree.tables().items()})
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> "PhotonMap":
+        """The map ``export_arrays`` described, its tree (if it was built) adopted, not rebuilt."""
+        dp = np.asarray(arrays[f"{prefix}dir_pow"], dtype=np.float32).reshape(-1, 6)
+        m = cls(arrays[f"{prefix}position"], dp[:, :3], dp[:, 3:])
+        m._adopt_tree(arrays, f"{prefix}tree_")
+        return m
+
+    def _adopt_tree(self, arrays: dict[str, np.ndarray], prefix: str) -> None:
+        if f"{prefix}perm" in arrays:
+            self._tree = PhotonTree.from_tables(self.position, self._dir_pow,
+                                                {k: arrays[prefix + k] for k in PhotonTree.TABLES})
+
     def nbytes(self) -> int:
         """Bytes held per map: points, directions, powers and the tree (its copy of them in tree
         order, the permutation and the node table); builds the tree."""
@@ -111,14 +137,9 @@ class PrecomputedIrradiance:
                  filter: str, cone_k: float, threads: int = 1, candidates: int = 4, min_dot: float = 0.9):
         if stride < 2:
             raise ValueError("precomputed irradiance needs stride >= 2 (sites are left out of the estimates)")
-        site = np.zeros(len(pmap), dtype=bool)
-        site[::stride] = True
-        self.position = np.ascontiguousarray(pmap.position[site], dtype=np.float64)
-        self.normal = np.ascontiguousarray(np.asarray(normal, dtype=np.float32).reshape(-1, 3)[site])
-        self.max_radius, self.candidates, self.min_dot = float(max_radius), int(candidates), float(min_dot)
-        scale = np.float32(stride / (stride - 1))
-        rest = PhotonMap(pmap.position[~site], pmap.direction[~site], pmap.power[~site] * scale)
-        self.rest = rest   # the estimator of the sites, for requests no site answers
+        self._split(pmap, np.asarray(normal, dtype=np.float32).reshape(-1, 3), stride, max_radius, candidates,
+                    min_dot, sites_normal=False)
+        rest = self.rest
         m = len(self.position)
         self.flux = np.zeros((m, 3))
         n64 = self.normal.astype(np.float64)
@@ -133,6 +154,48 @@ class PrecomputedIrradiance:
         # The sites' tree carries their normals as payload and their values in tree order.
         self.tree = PhotonTree(self.position, self.normal) if m else None
         self._flux_tree_order = np.ascontiguousarray(self.flux[self.tree.perm]) if m else None
+
+    def _split(self, pmap: PhotonMap, normal: np.ndarray, stride: int, max_radius: float, candidates: int,
+               min_dot: float, sites_normal: bool) -> None:
+        """Sites and ``rest`` of ``pmap``; ``normal`` is per photon, or per site with ``sites_normal``."""
+        site = np.zeros(len(pmap), dtype=bool)
+        site[::stride] = True
+        self.stride = int(stride)
+        self.position = np.ascontiguousarray(pmap.position[site], dtype=np.float64)
+        self.normal = np.ascontiguousarray(normal if sites_normal else normal[site])
+        self.max_radius, self.candidates, self.min_dot = float(max_radius), int(candidates), float(min_dot)
+        scale = np.float32(stride / (stride - 1))
+        # the estimator of the sites, for requests no site answers
+        self.rest = PhotonMap(pmap.position[~site], pmap.direction[~site], pmap.power[~site] * scale)
+
+    def export_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """What the construction computed (values, the sites' normals, both trees' tables), for
+        ``from_arrays`` beside the same map: the sites and ``rest`` are re-cut from the map."""
+        out = {f"{prefix}scalars": np.array([self.stride, self.max_radius, self.candidates, self.min_dot]),
+               f"{prefix}normal": self.normal, f"{prefix}flux": self.flux}
+        if self.rest._tree is not None:
+            out.update({f"{prefix}rest_tree_{k}": v for k, v in self.rest._tree.tables().items()})
+        if self.tree is not None:
+            out.update({f"{prefix}tree_{k}": v for k, v in self.tree.tables().items()})
+        return out
+
+    @classmethod
+    def from_arrays(cls, pmap: PhotonMap, arrays: dict[str, np.ndarray], prefix: str) -> "PrecomputedIrradiance":
+        """The precomputation ``export_arrays`` described, over ``pmap``: nothing estimated or built."""
+        self = cls.__new__(cls)
+        stride, max_radius, candidates, min_dot = (float(v) for v in arrays[f"{prefix}scalars"])
+        self._split(pmap, np.asarray(arrays[f"{prefix}normal"], dtype=np.float32).reshape(-1, 3), int(stride),
+                    max_radius, int(candidates), min_dot, sites_normal=True)
+        m = len(self.position)
+        self.flux = np.ascontiguousarray(arrays[f"{prefix}flux"], dtype=np.float64).reshape(-1, 3)
+        if len(self.normal) != m or len(self.flux) != m:
+            raise ValueError(f"precomputed irradiance: {len(self.flux)} values for {m} sites")
+        self.rest._adopt_tree(arrays, f"{prefix}rest_tree_")
+        self.tree = (PhotonTree.from_tables(self.position, self.normal,
+                                            {k: arrays[f"{prefix}tree_{k}"] for k in PhotonTree.TABLES})
+                     if m else None)
+        self._flux_tree_order = np.ascontiguousarray(self.flux[self.tree.perm]) if m else None
+        return self
 
     def __len__(self) -> int:
         return len(self.position)

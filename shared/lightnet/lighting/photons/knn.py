@@ -46,6 +46,30 @@ class PhotonTree:
         self.position = np.ascontiguousarray(pos[perm])
         self.dir_pow = np.ascontiguousarray(np.asarray(dir_pow, dtype=np.float32)[perm])
 
+    TABLES = ("perm", "lo", "hi", "dim", "split")   # what a build makes besides the reordered points
+
+    def tables(self) -> dict[str, np.ndarray]:
+        """The permutation and node table: with the points in input order, all a copy needs
+        (``from_tables``), so a cluster builds a tree once and ships these instead of the points."""
+        return {k: getattr(self, k) for k in self.TABLES}
+
+    @classmethod
+    def from_tables(cls, position: np.ndarray, dir_pow: np.ndarray, tables: dict[str, np.ndarray]) -> "PhotonTree":
+        """The tree ``PhotonTree(position, dir_pow)`` builds, from its ``tables()``, without
+        building: the points are reordered by the same permutation, so every array is identical."""
+        t = cls.__new__(cls)
+        t.perm = np.ascontiguousarray(tables["perm"], dtype=np.int64)
+        t.lo, t.hi, t.dim = (np.ascontiguousarray(tables[k], dtype=np.int64) for k in ("lo", "hi", "dim"))
+        t.split = np.ascontiguousarray(tables["split"], dtype=np.float64)
+        t.size = len(t.lo)
+        n = len(position)
+        if len(t.perm) != n or not (len(t.hi) == len(t.dim) == len(t.split) == t.size) or (
+                n and (t.perm.min() < 0 or t.perm.max() >= n)):
+            raise ValueError(f"kd-tree tables do not fit {n} points")
+        t.position = np.ascontiguousarray(np.ascontiguousarray(position, dtype=np.float64)[t.perm])
+        t.dir_pow = np.ascontiguousarray(np.asarray(dir_pow, dtype=np.float32)[t.perm])
+        return t
+
     def nbytes(self) -> int:
         return (self.position.nbytes + self.dir_pow.nbytes + self.perm.nbytes + self.lo.nbytes
                 + self.hi.nbytes + self.dim.nbytes + self.split.nbytes)

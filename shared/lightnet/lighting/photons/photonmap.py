@@ -72,6 +72,8 @@ class PhotonMapOp(LightOp):
                             "projection maps; power scaled so the map stays unbiased); ignored by the global map"),
     }
 
+    READS = ("position", "normal", "material")
+
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
         if self.params["exclude_direct"] and self.params["map"] == CAUSTIC:
@@ -135,6 +137,25 @@ class PhotonMapOp(LightOp):
                 self.map, cat["normal"], p["precompute_stride"], p["k"], self.max_radius, p["filter"],
                 p["cone_k"], threads=self._threads(1 << 30))
         self._diagnose(probe if self.precomputed is None else None)
+
+    def export_state(self) -> dict[str, np.ndarray]:
+        """What ``finish_setup`` built (the map, its kd-tree if built, the precomputed irradiance
+        and its trees, the resolved radius), so a cluster builds it on one replica only."""
+        if self.map is None:
+            raise RuntimeError(f"photonmap {self.name!r}: export_state() before finish_setup()")
+        out = {"max_radius": np.array([self.max_radius]), **self.map.export_arrays("map_")}
+        if self.precomputed is not None:
+            out.update(self.precomputed.export_arrays("pre_"))
+        return out
+
+    def import_state(self, arrays: dict[str, np.ndarray]) -> None:
+        """Adopt ``export_state()`` of a replica of this node instead of ``finish_setup``: the same
+        arrays, nothing rebuilt; the stats and warnings are derived again here."""
+        self.max_radius = float(arrays["max_radius"][0])
+        self.map = PhotonMap.from_arrays(arrays, "map_")
+        self.precomputed = (PrecomputedIrradiance.from_arrays(self.map, arrays, "pre_")
+                            if "pre_flux" in arrays else None)
+        self._diagnose(None)
 
     def _diagnose(self, probe: np.ndarray | None) -> None:
         """Stats of the map (shot, stored, photons per lookup) and the warnings of the module doc
