@@ -3,8 +3,6 @@ worker keeps serving, a Redis restart mid-frame fails the frame clearly and the 
 
 from __future__ import annotations
 
-import os
-import signal
 import threading
 
 import numpy as np
@@ -25,6 +23,7 @@ from lightnet.cluster.frames import FrameDispatcher
 from lightnet.cluster.local import RedisServer, wait_until
 
 from helpers import plugin_ops
+from helpers.kill9 import KillWhileHolding
 from helpers.cluster import FAST, cluster, embedded, manifest, max_rel_diff, pathtrace_net, serving, settings
 from helpers.scene_docs import scene_file
 
@@ -37,49 +36,15 @@ def test_kill_9_of_a_worker_mid_frame_loses_nothing(redis_server, workers_factor
     sp = scene_file(tmp_path, 48)
     st = settings(spp=6, threads=2, tile=8)
     ref = embedded(sp, m, st)
-    killed, errors = [], []
     r = redis_server.client()
-    frame_over = threading.Event()
-
-    def kill_while_holding_work():
-        # The survivor is frozen first, so the victim is the only worker left awake and the frame
-        # cannot go on until it takes work: holding pending entries is then a matter of when, not
-        # whether. The victim is frozen before each look, so it cannot ack what it holds between the
-        # look and the kill; killed with nothing pending it would lose nothing by construction, and
-        # the frame could end before anyone needed to take its stream over.
-        os.kill(procs[1].pid, signal.SIGSTOP)
-        try:
-            while not frame_over.is_set():
-                os.kill(procs[0].pid, signal.SIGSTOP)
-                if _pending_of(r, procs[0].name, "killnet"):
-                    procs[0].kill()      # SIGKILL: no cleanup, its bundles stay pending
-                    killed.append(True)
-                    return
-                os.kill(procs[0].pid, signal.SIGCONT)
-                frame_over.wait(0.002)
-        except BaseException as exc:   # raised again in the test: a daemon thread's error would go unseen
-            errors.append(exc)
-        finally:
-            if not killed:               # never leave a worker frozen, whatever went wrong
-                os.kill(procs[0].pid, signal.SIGCONT)
-            os.kill(procs[1].pid, signal.SIGCONT)
-
-    killer = threading.Thread(target=kill_while_holding_work, daemon=True)
-    start_once = threading.Lock()
-
-    def progress(res, done, total):
-        with start_once:
-            if done >= total // 4 and killer.ident is None:
-                killer.start()
+    # The survivor is frozen meanwhile, so the victim is the only worker awake and the frame cannot
+    # go on until it takes work: holding pending entries is then a matter of when, not whether.
+    killer = KillWhileHolding(procs[0], lambda: _pending_of(r, procs[0].name, "killnet") > 0, freeze=[procs[1]])
     try:
-        res, coord = cluster(redis_server.url, sp, m, st, progress=progress)
+        res, coord = cluster(redis_server.url, sp, m, st, progress=killer.progress)
     finally:
-        frame_over.set()
-        if killer.ident is not None:
-            killer.join(10)
-    if errors:
-        raise errors[0]
-    assert killed and procs[0].wait(5) == -9
+        killer.finish()
+    assert killer.killed and procs[0].wait(5) == -9
     differ = int((res.image != ref).any(axis=2).sum())
     assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
     # End to end, either path may finish the frame (which one depends on when the kill lands);

@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import signal
-import threading
 import time
 
 import pytest
@@ -23,6 +20,7 @@ from lightnet.cluster.local import wait_until
 from lightnet.cluster.session import cluster_slots
 
 from helpers.cluster import FAST, cluster, embedded, left_behind, max_rel_diff, serving, settings
+from helpers.kill9 import KillWhileHolding
 from helpers.scene_docs import scene_file
 
 LIGHTING = ["direct", "caustics", "global", "gather", "indirect"]   # gi's nodes but the output
@@ -208,50 +206,20 @@ def test_kill_9_of_a_group_worker_mid_frame_a_spare_takes_the_group_and_the_imag
     r = redis_server.client()
     coord = FrameDispatcher(redis_server.url, ClusterOptions(**FAST), local_renderer=True)
     s = coord.open(sp, m, st)
-    killed, errors, frame_over = [], [], threading.Event()
     try:
         s.wait_ready()
         holder = r.get(s.keys.group_slot("lighting", 0)).decode()
         victim = next(p for p in procs if p.name == holder)
         spare = next(p for p in procs if p is not victim)
-
-        def kill_while_holding_work():
-            # Frozen before each look, so it cannot ack what it holds between the look and the
-            # kill: killed with nothing pending it would lose nothing by construction.
-            try:
-                while not frame_over.is_set():
-                    os.kill(victim.pid, signal.SIGSTOP)
-                    if _pending(r, victim.name, s.keys):
-                        victim.kill()      # SIGKILL: no cleanup, its bundles stay pending
-                        killed.append(True)
-                        return
-                    os.kill(victim.pid, signal.SIGCONT)
-                    frame_over.wait(0.002)
-            except BaseException as exc:   # raised again in the test
-                errors.append(exc)
-            finally:
-                if not killed:
-                    os.kill(victim.pid, signal.SIGCONT)
-
-        killer = threading.Thread(target=kill_while_holding_work, daemon=True)
-        start_once = threading.Lock()
-
-        def progress(res, done, total):
-            with start_once:
-                if done >= total // 4 and killer.ident is None:
-                    killer.start()
+        killer = KillWhileHolding(victim, lambda: _pending(r, victim.name, s.keys) > 0)
         try:
-            res = s.render_frame(progress)
+            res = s.render_frame(killer.progress)
         finally:
-            frame_over.set()
-            if killer.ident is not None:
-                killer.join(10)
+            killer.finish()
         new_holder = r.get(s.keys.group_slot("lighting", 0))
     finally:
         s.close()
-    if errors:
-        raise errors[0]
-    assert killed and victim.wait(5) == -9
+    assert killer.killed and victim.wait(5) == -9
     assert new_holder is not None and new_holder.decode() == spare.name     # the spare took the group
     differ = int((res.image != ref).any(axis=2).sum())
     assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
