@@ -13,8 +13,12 @@ built or adopted the finished photon map.
 
 Projection (not measured): wall times on a shared 2-core machine say little past one worker, so
 the heavy node's setup is also timed in parts in this process on one thread: the photon map's
-shooting (shared by the replicas), build (kd-trees and precomputed irradiance: once, after) and
-fetch (encode + decode + import of the built state); the cache's per-round work (pre-pass, site
+shooting (round 1, shared by the replicas), map (its finish: the map, the sites cut, the kd-tree
+of the rest, of which "tree" is the tree's build; every replica), slices (round 2: the sites'
+precomputed irradiance, shared) and sites (its finish: the sites' tree and the diagnostics; every
+replica); "tree fetch" is what sharing the tree instead would cost (encode + decode + adopt of its
+tables) and "state fetch" what the last commit's build-once fetched (the map, the values and the
+trees' tables; Redis transfer not counted in either); the cache's per-round work (pre-pass, site
 picks, octrees: every replica) and records (shared). setup(n) = serial + parallel / n.
 """
 
@@ -67,6 +71,10 @@ def parts(sp: Path, name: str) -> dict[str, float]:
     """CPU-bound parts of the setup of ``name``'s heavy node, measured in this process on one thread
     (setup_threads 1): what the replicas share (parallel) and what one replica does (serial)."""
     from lightnet.distribution.codec import Header, decode, encode
+    from lightnet.lighting.photons.knn import PhotonTree
+
+    def wire(arrays: dict) -> dict:
+        return decode(encode(Header("data", name, "node", "state"), arrays), 1 << 30).arrays
     from lightnet.network import build_network
     from lightnet.scene import load_scene
     doc = copy.deepcopy(load_manifest(name).raw)
@@ -84,12 +92,33 @@ def parts(sp: Path, name: str) -> dict[str, float]:
             out["shoot"] = time.perf_counter() - t
             t = time.perf_counter()
             op.finish_setup(res)
-            out["build"] = time.perf_counter() - t
+            out["map"] = time.perf_counter() - t
+            pre = op._pending
+            rest = pre.rest
             t = time.perf_counter()
-            blob = encode(Header("data", name, node, "state"), op.export_state())
-            op.import_state(decode(blob, 1 << 30).arrays)
-            out["fetch"] = time.perf_counter() - t   # encode + decode + import (Redis transfer not counted)
-            out["state MB"] = len(blob) / 1e6
+            PhotonTree(rest.position, rest._dir_pow)
+            out["tree"] = time.perf_counter() - t
+            t = time.perf_counter()
+            PhotonTree.from_tables(rest.position, rest._dir_pow, wire(rest.tree.tables()))
+            out["tree fetch"] = time.perf_counter() - t
+            t = time.perf_counter()
+            vals = [op.run_setup_task(i) for i in range(op.setup_tasks())]
+            out["slices"] = time.perf_counter() - t
+            t = time.perf_counter()
+            op.finish_setup(vals)
+            out["sites"] = time.perf_counter() - t
+            # The last commit's build-once state: the map (float32 positions), the values and
+            # normals, both trees' tables; fetched = decoded and both trees adopted.
+            pc = op.precomputed
+            t = time.perf_counter()
+            got = wire({"position": op.map.position.astype("float32"), "dir_pow": op.map._dir_pow,
+                        "normal": pc.normal, "flux": pc.flux,
+                        **{f"rest_{k}": v for k, v in rest.tree.tables().items()},
+                        **{f"site_{k}": v for k, v in pc.tree.tables().items()}})
+            PhotonTree.from_tables(rest.position, rest._dir_pow, {k[5:]: v for k, v in got.items() if k[:5] == "rest_"})
+            PhotonTree.from_tables(pc.position, pc.normal, {k[5:]: v for k, v in got.items() if k[:5] == "site_"})
+            out["state fetch"] = time.perf_counter() - t
+            out["values MB"] = sum(v["flux"].nbytes for v in vals) / 1e6
         elif m.nodes[node].op == "irradiance_gradients":
             t = time.perf_counter()
             n, rec, rounds = op.setup_tasks(), 0.0, 0
@@ -134,19 +163,29 @@ def main() -> int:
     for net in a.networks:
         for n in counts:
             row = best[net, n]
-            reps = " ".join(f"{k}={v.get('ran', 0)}/{v.get('tasks', 0)},r{v.get('rounds', 0)},"
+            reps = " ".join(f"{k}={'+'.join(map(str, v.get('ran_rounds') or [v.get('ran', 0)]))}/{v.get('tasks', 0)},"
+                            f"r{v.get('rounds', 0)},"
                             f"b{v.get('built', 0)}a{v.get('adopted', 0)}"
                             for k, v in sorted(row["report"].items()) if v.get("tasks"))
             print(f"{net:12s}{n:8d}{row['setup']:9.3f}{row['parse']:8.3f}{row['cpu']:13.3f}   {reps}")
     print("\nPROJECTION (not measured: the heavy node's setup on n replicas from its parts, measured here on one "
-          "thread;\n before = every replica builds its own map / computes the whole cache; after = this change)")
+          "thread;\n before = the photon map built once and fetched / the whole cache on every replica; "
+          "after = this change)")
     for net in a.networks:
         q = parts(sp, net)
         print(f"  {net}: " + ", ".join(f"{k} {v:.3f}" for k, v in q.items()))
         if "shoot" in q:
-            before = lambda n: q["shoot"] / n + q["build"]                          # noqa: E731
-            after = lambda n: q["shoot"] / n + q["build"] + (q["fetch"] if n > 1 else 0)   # noqa: E731
-            cpu_b, cpu_a = (lambda n: q["shoot"] + n * q["build"]), (lambda n: q["shoot"] + q["build"] + (n - 1) * q["fetch"])
+            # before: the last commit (one replica builds map + values + trees, the others fetch it);
+            # after: every replica builds the map and trees, the slices are shared.
+            build = q["map"] + q["slices"] + q["sites"]
+            before = lambda n: q["shoot"] / n + build + (q["state fetch"] if n > 1 else 0)   # noqa: E731
+            after = lambda n: q["shoot"] / n + q["map"] + q["slices"] / n + q["sites"]        # noqa: E731
+            cpu_b = lambda n: q["shoot"] + build + (n - 1) * q["state fetch"]                # noqa: E731
+            cpu_a = lambda n: q["shoot"] + n * (q["map"] + q["sites"]) + q["slices"]         # noqa: E731
+            # One replica builds the rest's tree, the others wait for it, then fetch its tables.
+            print("    (sharing the tree instead of building it on every replica: wall + tree fetch, CPU "
+                  + ", ".join(f"{n}: {cpu_a(n) - (n - 1) * (q['tree'] - q['tree fetch']):.3f}" for n in (2, 8, 64))
+                  + " s)")
         if "records" in q:
             before = lambda n: q["rounds"] + q["records"]                            # noqa: E731
             after = lambda n: q["rounds"] + q["records"] / n                         # noqa: E731

@@ -546,6 +546,10 @@ def test_precomputed_identical_for_any_threads_or_task_order(cornell_global_maps
     parts = {i: manual.run_setup_task(i) for i in reversed(range(manual.setup_tasks()))}
     assert {"position", "direction", "power", "normal"} == set(parts[0])
     manual.finish_setup([parts[i] for i in range(manual.setup_tasks())])
+    assert manual.more_setup() and manual.setup_tasks() > 1   # the sites' values: a second round, in slices
+    parts = {i: manual.run_setup_task(i) for i in reversed(range(manual.setup_tasks()))}
+    manual.finish_setup([parts[i] for i in range(manual.setup_tasks())])
+    assert not manual.more_setup()
     assert len(ref.precomputed) > 8192   # more than one slice of sites: the pool really splits work
     for other in (one, manual):
         assert np.array_equal(ref.precomputed.flux, other.precomputed.flux)

@@ -182,7 +182,8 @@ def test_grouped_and_ungrouped_give_the_same_image_with_two_replicas(redis_serve
     for i in (0, 1):   # replica i of every member is served by one worker
         assert len({lighting[f"{n}:{i}"]["worker"] for n in LIGHTING}) == 1
     assert lighting["global:0"]["worker"] != lighting["global:1"]["worker"]
-    assert lighting["global:0"]["ran"] + lighting["global:1"]["ran"] == 2      # each chunk shot once
+    # each photon chunk shot once (round 1; a later round shares the precomputation's slices)
+    assert lighting["global:0"]["ran_rounds"][0] + lighting["global:1"]["ran_rounds"][0] == 2
 
 
 # --- failure ----------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
-"""Setup that scales (issue 19, item 3): a photon map's kd-tree and precomputed irradiance are built
-by one replica and adopted by the others; an irradiance cache's fill rounds are shared out. Every
-replica ends with exactly what ``op.setup()`` builds embedded, over a real Redis."""
+"""Setup that scales (issue 19, item 3): a photon map's chunks and then its precomputed irradiance's
+slices of sites are shared out as two rounds of setup tasks; an irradiance cache's fill rounds are
+shared out; an op that exports its built state has it built by one replica and adopted by the
+others. Every replica ends with exactly what ``op.setup()`` builds embedded, over a real Redis."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from helpers.cluster import cluster, embedded, manifest, settings
 from helpers.scene_docs import scene_file
 
 C = {"placement": "cluster", "replicas": 2}
+SLICE = 8192   # sites per precomputation slice (kdtree_estimate._SLICE)
 PM = {"map": "global", "photons": 12000, "chunk_size": 3000, "k": 20, "precompute": True, "precompute_stride": 4}
 IG = {"a": 0.4, "M": 4, "N": 12, "batch_rays": 4096}
 
@@ -89,31 +91,93 @@ def _replicas(r, k, ops, node, alive=lambda w: True):
     return [reports[i] for i in range(len(ops))]
 
 
-def test_photon_map_built_once_and_adopted_bit_identical(session, tmp_path):
-    r, k = session
-    sp = scene_file(tmp_path, 16)
-    ref, a, b = (net.nodes["pm"] for net in _nets(sp, {"pm": {"op": "photonmap", "params": PM}}, "pm", 3))
-    ref.setup()
-    reports = _replicas(r, k, [a, b], "pm")
-    assert sorted(rep["built"] for rep in reports) == [0, 1]          # one replica built the tree
-    assert sorted(rep["adopted"] for rep in reports) == [0, 1]        # the other fetched it
-    assert sum(rep["ran"] for rep in reports) == 4                    # each chunk shot once
-    assert a.precomputed is not None and a.precomputed.tree is not None
-    assert assert_same_state(ref, a) > 20 and assert_same_state(ref, b)
-    assert a.stats == b.stats == ref.stats
+def _gated(ops, timeout=60.0):
+    """Make each op's first precomputation slice wait until every op has taken one, so every
+    replica surely runs slices (the counter hands them out to whoever asks first)."""
+    gate = threading.Barrier(len(ops), timeout=timeout)
+    for op in ops:
+        def task(i, op=op, inner=op.run_setup_task, first=[True]):
+            if op._pending is not None and first[0]:
+                first[0] = False
+                gate.wait()
+            return inner(i)
+        op.run_setup_task = task
 
 
-def test_a_dead_builder_is_replaced(session, tmp_path):
+@pytest.mark.parametrize("replicas", [2, 3])
+def test_photon_precomputation_slices_shared_bit_identical(session, tmp_path, replicas):
     r, k = session
     sp = scene_file(tmp_path, 16)
-    ref, a = (net.nodes["pm"] for net in _nets(sp, {"pm": {"op": "photonmap", "params": PM}}, "pm", 2))
+    pm = {**PM, "photons": 40000, "chunk_size": 10000}
+    ref, *ops = (net.nodes["pm"] for net in _nets(sp, {"pm": {"op": "photonmap", "params": pm}}, "pm",
+                                                   replicas + 1))
     ref.setup()
+    slices = -(-len(ref.precomputed) // SLICE)
+    assert slices >= replicas            # enough slices that every replica can take one
+    _gated(ops)
+    reports = _replicas(r, k, ops, "pm")
+    for rep in reports:
+        assert rep["rounds"] == 2 and rep["tasks"] == 4 + slices
+        assert rep["ran_rounds"][1] > 0            # every replica estimated some of the sites
+        assert rep["built"] == rep["adopted"] == 0  # and built its own trees: no state fetched
+    assert sum(rep["ran_rounds"][0] for rep in reports) == 4          # each chunk shot once
+    assert sum(rep["ran_rounds"][1] for rep in reports) == slices     # each slice estimated once
+    assert not r.exists(k.setup_state("pm"))
+    # What travels in the second round is the sites' values, not a built state.
+    values = sum(len(v) for v in r.hvals(k.setup_round("pm", 1, "results")))
+    assert len(ref.precomputed) * 24 <= values < len(ref.precomputed) * 24 + 4096 * slices
+    for op in ops:
+        assert op.precomputed is not None and op.precomputed.tree is not None and not op.more_setup()
+        assert assert_same_state(ref, op) > 20
+        assert op.stats == ref.stats
+        b = np.array_equal
+        assert b(op.precomputed.flux, ref.precomputed.flux) and b(op.precomputed._flux_tree_order,
+                                                                  ref.precomputed._flux_tree_order)
+
+
+class SharedSum:
+    """Not a LightOp: three setup tasks and a 'costly' finish whose result it exports, so the
+    build-once path of fanout.py (export_state / import_state) is exercised on its own."""
+
+    def __init__(self):
+        self.total, self.finished, self.imported = None, 0, 0
+
+    def setup_tasks(self):
+        return 3
+
+    def run_setup_task(self, i):
+        return {"x": np.arange(4.0) + i}
+
+    def finish_setup(self, parts):
+        self.finished += 1
+        self.total = np.sum([p["x"] for p in parts], axis=0)
+
+    def export_state(self):
+        return {"total": self.total}
+
+    def import_state(self, arrays):
+        self.imported += 1
+        self.total = arrays["total"]
+
+
+def test_exported_state_built_once_and_adopted(session):
+    r, k = session
+    a, b = SharedSum(), SharedSum()
+    reports = _replicas(r, k, [a, b], "sum")
+    assert sorted(rep["built"] for rep in reports) == [0, 1]
+    assert sorted(rep["adopted"] for rep in reports) == [0, 1]
+    assert a.finished + b.finished == 1 and a.imported + b.imported == 1
+    assert np.array_equal(a.total, b.total) and np.array_equal(a.total, np.arange(4.0) * 3 + 3)
+
+
+def test_a_dead_builder_is_replaced(session):
+    r, k = session
+    a = SharedSum()
     # A worker claimed the build and died before storing the state: the live replica redoes it.
-    r.hset(k.setup_build("pm"), "0", f"ghost|{time.time()}")
-    rep, = _replicas(r, k, [a], "pm", alive=lambda w: w != "ghost")
-    assert rep["built"] == 1 and rep["adopted"] == 0
-    assert r.hget(k.setup_build("pm"), "0").decode().startswith("w0|")
-    assert_same_state(ref, a)
+    r.hset(k.setup_build("sum"), "0", f"ghost|{time.time()}")
+    rep, = _replicas(r, k, [a], "sum", alive=lambda w: w != "ghost")
+    assert rep["built"] == 1 and rep["adopted"] == 0 and a.finished == 1
+    assert r.hget(k.setup_build("sum"), "0").decode().startswith("w0|")
 
 
 def test_irradiance_fill_rounds_shared_and_identical(session, tmp_path):
@@ -136,7 +200,7 @@ def test_irradiance_fill_rounds_shared_and_identical(session, tmp_path):
         assert op._ready and op.setup_tasks() == 0
 
 
-def test_cluster_images_equal_embedded_and_one_build(pool, redis_server, tmp_path):
+def test_cluster_images_equal_embedded_and_setup_rounds(pool, redis_server, tmp_path):
     nodes = {"direct": {"op": "direct", **C},
              "pm": {"op": "photonmap", **C, "params": {**PM, "exclude_direct": True}},
              "gather": {"op": "combine", "inputs": ["direct", "pm"]},
@@ -150,7 +214,8 @@ def test_cluster_images_equal_embedded_and_one_build(pool, redis_server, tmp_pat
     assert np.array_equal(res.image, ref) and res.image.mean() > 0
     slots = coord.last_report["lighting"]
     pm = [v for s, v in slots.items() if s.startswith("pm:")]
-    assert len(pm) == 2 and sum(v["built"] for v in pm) == 1 and sum(v["adopted"] for v in pm) == 1
+    assert len(pm) == 2 and all(v["rounds"] == 2 and v["built"] == v["adopted"] == 0 for v in pm)
+    assert sum(v["ran"] for v in pm) == pm[0]["tasks"]   # chunks, then the sites' slices, each once
     ig = [v for s, v in slots.items() if s.startswith("ig:")]
     assert len(ig) == 2 and ig[0]["rounds"] == ig[1]["rounds"] > 1
     assert sum(v["ran"] for v in ig) == ig[0]["tasks"]

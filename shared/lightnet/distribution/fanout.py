@@ -5,12 +5,16 @@ result is stored under its index; once all are in, every replica calls ``finish_
 results in index order, so each ends exactly as ``op.setup()`` would have left it. A task taken
 by a worker that died is redone by whoever notices.
 
-Two optional hooks of the facade extend it. An op whose setup goes in dependent rounds (the
-irradiance cache's fill) says so with ``more_setup()``: the rounds run one after the other, each
-fanned out under its own keys. An op that overrides ``export_state``/``import_state`` (the photon
-map: its kd-tree and precomputed irradiance) has its ``finish_setup`` run once: the first replica
-to claim the round's build runs it and stores the exported arrays, the others fetch and import
-them; a build claimed by a worker that died is claimed again and redone.
+Two optional hooks of the facade extend it. An op whose setup goes in dependent rounds says so
+with ``more_setup()``: the rounds run one after the other, each fanned out under its own keys (the
+irradiance cache's fill; the photon map's precomputed irradiance, whose slices of sites are the
+round after the shooting, so its costly part divides over the replicas too). An op that overrides
+``export_state``/``import_state`` has its ``finish_setup`` run once: the first replica to claim
+the round's build runs it and stores the exported arrays, the others fetch and import them; a
+build claimed by a worker that died is claimed again and redone. That pays only where the build
+costs more CPU than a fetch and CPU, not wall time, is short: the others wait for the build and
+then pay the fetch (the photon map no longer does it: every replica builds its kd-trees in
+parallel, 0.6 s against 0.6 s + a 0.13 s fetch, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -46,24 +50,25 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
               alive: Callable[[str], bool], max_bytes: int = 512 << 20,
               stop: threading.Event | None = None) -> dict:
     """Set ``op`` up, sharing its setup tasks with the other replicas; returns what this one did:
-    tasks (in all rounds), ran (by this replica), rounds, built / adopted (rounds whose finished
-    state this replica built and stored, or fetched from the builder). ``stop`` set (the session
-    ended) interrupts it with ClusterError."""
+    tasks (in all rounds), ran (by this replica), ran_rounds (ran, per round), rounds, built /
+    adopted (rounds whose finished state this replica built and stored, or fetched from the
+    builder). ``stop`` set (the session ended) interrupts it with ClusterError."""
     stop = stop or threading.Event()
     base = _unwrapped(op)
     n = op.setup_tasks()
     if n == 0:
         op.setup()
-        return {"tasks": 0, "ran": 0, "rounds": 0, "built": 0, "adopted": 0}
+        return {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0}
     # An op shares its built state when it overrides the facade's hooks (anything with setup tasks,
     # a LightOp or not, works without them).
     shares = getattr(type(base), "export_state", LightOp.export_state) is not LightOp.export_state
-    report = {"tasks": 0, "ran": 0, "rounds": 0, "built": 0, "adopted": 0}
+    report = {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0}
     rnd = 0
     while True:
         parts, ran = _fan_out(op, r, keys, network, node, worker, alive, max_bytes, stop, rnd, n)
         report["tasks"] += n
         report["ran"] += ran
+        report["ran_rounds"].append(ran)
         if shares:
             report[_finish_once(base, parts, r, keys, network, node, worker, alive, max_bytes, stop, rnd)] += 1
         else:
@@ -104,6 +109,7 @@ def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node:
             break
         run(i)
     deadline = time.monotonic() + SETUP_TIMEOUT_S
+    unclaimed: dict[int, float] = {}   # task -> when this replica first saw it taken but unclaimed
     while True:
         have = {int(k) for k in r.hkeys(results)}
         missing = [i for i in range(n) if i not in have]
@@ -114,9 +120,11 @@ def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node:
         held = r.hgetall(claims)
         for i in missing:
             v = held.get(str(i).encode())
-            who, _, t = (v.decode().partition("|") if v else ("", "", "0"))
-            # Unclaimed (a worker died between counter and claim) or claimed by a dead worker.
-            if (not who and time.time() - float(t or 0) > 2.0) or (who and who != worker and not alive(who)):
+            who = v.decode().partition("|")[0] if v else ""
+            # Unclaimed for 2 s as seen here (a worker died between counter and claim; a task just
+            # taken is claimed within microseconds) or claimed by a dead worker.
+            first = unclaimed.setdefault(i, time.monotonic()) if not who else None
+            if (first is not None and time.monotonic() - first > 2.0) or (who and who != worker and not alive(who)):
                 run(i)
         if stop.wait(0.05):
             raise ClusterError(f"node {node}: setup interrupted")

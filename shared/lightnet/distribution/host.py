@@ -85,7 +85,12 @@ class OpHost:
             raise PermanentError(f"bad request bundle: {exc}") from None
         except BlobMissing as exc:
             raise PermanentError(str(exc)) from None
-        bundle = RequestBundle.from_arrays(arrays)
+        # Sent inline in the wire dtypes, the values are wire-rounded and these arrays (request_arrays'
+        # copies) are this bundle's own: the node's boundary need not round them again. A blob's
+        # arrays are shared by every host of the process, so each op still gets copies of its own.
+        rounded = blob is None and all(a.dtype == RequestBundle.WIRE[f] for f, a in msg.arrays.items()
+                                       if f in RequestBundle.WIRE)
+        bundle = RequestBundle.from_arrays(arrays, at_wire=rounded)
         try:   # the compact wire carries only what the op reads: a field it needs must be there
             bundle.require(self.op.reads, f"node {self.node!r}")
         except CodecError as exc:

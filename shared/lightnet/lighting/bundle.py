@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import CodecError
+from ..sampling.jit import jit
 
 
 @dataclass
@@ -117,43 +118,68 @@ class RequestBundle:
             lo, hi = int(a.min()), int(a.max())
             if lo < 0 or hi >= size:
                 out.append(f"{f}: values must be in [0, {size}) (the {table} table), got min {lo} max {hi}")
-        finite = {}
-        for f in self.FINITE_FIELDS:
-            a = getattr(self, f)
-            if a is None:
-                continue
-            finite[f] = bool(np.isfinite(a).all())
-            if not finite[f]:
-                bad = int(np.count_nonzero(~np.isfinite(a).all(axis=-1) if a.ndim > 1 else ~np.isfinite(a)))
-                out.append(f"{f}: values must be finite, {bad} of {len(a)} rows are not")
+        # One pass per (n, 3) field (``_vector_scan``) gives what every check below needs: numpy's
+        # isfinite, min/max over axis 0 and einsum took 11 passes, 1.4 ms per 16384-row bundle on
+        # every hosted node (docs/performance.md, "Cutting the per-bundle CPU"). The scan only
+        # clears a field; one it does not clear goes through the exact numpy checks
+        # (``_exact_problems``), so what is refused, and each message, stays as before.
         box = tables.get("box")
-        for f in self.BOXED_FIELDS if box is not None else ():
+        found = ([], [], [])   # finite, box, unit: in that order, as the messages always came
+        for f in dict.fromkeys(self.FINITE_FIELDS + self.BOXED_FIELDS + self.UNIT_FIELDS):
             a = getattr(self, f)
-            if a is None or not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
+            if a is None or not len(a):
                 continue
+            scan = _vector_scan(a) if a.ndim == 2 and a.shape[1] == 3 and a.dtype.kind == "f" else None
+            if scan is not None:
+                bad_rows, lo, hi, unit_dev = scan
+                ok = bad_rows == 0 or f not in self.FINITE_FIELDS
+                if bad_rows == 0 and f in self.BOXED_FIELDS and box is not None:
+                    ok = ok and not ((lo < box[0]).any() or (hi > box[1]).any())
+                if bad_rows == 0 and f in self.UNIT_FIELDS:
+                    # 1e-6 below the bound: a row that rounding (float32 input, the order of the
+                    # sum) may put either side of it is decided by the exact check
+                    ok = ok and unit_dev <= 2 * self.UNIT_TOLERANCE - 1e-6
+                if ok:
+                    continue
+            for into, msgs in zip(found, self._exact_problems(f, a, box)):
+                into += msgs
+        return out + found[0] + found[1] + found[2]
+
+    def _exact_problems(self, f: str, a: np.ndarray, box) -> tuple[list[str], list[str], list[str]]:
+        """The finite, box and unit checks of field ``f`` (those it is subject to), in numpy: the
+        messages of each."""
+        fin, boxed, unit = [], [], []
+        finite = bool(np.isfinite(a).all())
+        if f in self.FINITE_FIELDS and not finite:
+            bad = int(np.count_nonzero(~np.isfinite(a).all(axis=-1) if a.ndim > 1 else ~np.isfinite(a)))
+            fin.append(f"{f}: values must be finite, {bad} of {len(a)} rows are not")
+        if not finite:
+            return fin, boxed, unit
+        if f in self.BOXED_FIELDS and box is not None:
             lo, hi = a.min(axis=0), a.max(axis=0)
             if (lo < box[0]).any() or (hi > box[1]).any():
-                out.append(f"{f}: points must lie in the scene's box {np.round(box, 6).tolist()}, got "
-                           f"{np.round([lo, hi], 6).tolist()}")
-        for f in self.UNIT_FIELDS:
-            a = getattr(self, f)
-            if a is None or not len(a) or not finite.get(f, bool(np.isfinite(a).all())):
-                continue
+                boxed.append(f"{f}: points must lie in the scene's box {np.round(box, 6).tolist()}, got "
+                             f"{np.round([lo, hi], 6).tolist()}")
+        if f in self.UNIT_FIELDS:
             # | |v|^2 - 1 | <= 2 tol is | |v| - 1 | <= tol to first order: no square root unless it fails
             sq = np.einsum("ij,ij->i", a, a)
             if np.abs(sq - 1.0).max() > 2 * self.UNIT_TOLERANCE:
                 length = np.sqrt(sq)
                 off = np.abs(length - 1.0) > self.UNIT_TOLERANCE
                 if off.any():
-                    out.append(f"{f}: vectors must have unit length, got lengths from {length.min():.6g} "
-                               f"to {length.max():.6g} ({int(np.count_nonzero(off))} rows off)")
-        return out
+                    unit.append(f"{f}: vectors must have unit length, got lengths from {length.min():.6g} "
+                                f"to {length.max():.6g} ({int(np.count_nonzero(off))} rows off)")
+        return fin, boxed, unit
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "RequestBundle":
-        """A bundle of the named arrays in their compute dtypes; a field not named is not carried."""
-        return cls(**{f: None if arrays.get(f) is None else np.ascontiguousarray(arrays[f], dtype=cls.DTYPES[f])
-                      for f in cls.FIELDS})
+    def from_arrays(cls, arrays: dict[str, np.ndarray], at_wire: bool = False) -> "RequestBundle":
+        """A bundle of the named arrays in their compute dtypes; a field not named is not carried.
+        ``at_wire``: their values are wire-rounded already (they crossed the wire in ``WIRE``
+        dtypes), so ``for_op`` hands them on without rounding them again (two copies a field)."""
+        out = cls(**{f: None if arrays.get(f) is None else np.ascontiguousarray(arrays[f], dtype=cls.DTYPES[f])
+                     for f in cls.FIELDS})
+        out._at_wire = at_wire
+        return out
 
     @classmethod
     def concat(cls, bundles: list["RequestBundle"]) -> "RequestBundle":
@@ -171,6 +197,24 @@ class RequestBundle:
     @classmethod
     def empty(cls) -> "RequestBundle":
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int32), np.zeros(0, np.uint64))
+
+
+@jit
+def _vector_scan(a):
+    """One pass over (n, 3) rows: how many hold a non-finite value; over the finite rows the
+    least and largest value per column and the largest | |v|^2 - 1 | (summed in float64)."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    bad, dev = 0, 0.0
+    for i in range(a.shape[0]):
+        x, y, z = np.float64(a[i, 0]), np.float64(a[i, 1]), np.float64(a[i, 2])
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            bad += 1
+            continue
+        lo[0], lo[1], lo[2] = min(lo[0], x), min(lo[1], y), min(lo[2], z)
+        hi[0], hi[1], hi[2] = max(hi[0], x), max(hi[1], y), max(hi[2], z)
+        dev = max(dev, abs(x * x + y * y + z * z - 1.0))
+    return bad, lo, hi, dev
 
 
 def wire_round(field: str, a: np.ndarray | None) -> np.ndarray | None:

@@ -41,32 +41,6 @@ class PhotonMap:
     def __len__(self) -> int:
         return len(self.position)
 
-    # Sharing a built map (a cluster builds it on one replica, the others adopt it): the points,
-    # and the tree's permutation and node table if it was built; positions go as float32 when
-    # that is exact (photons are traced in float32), so the copy is bit-identical and half size.
-
-    def export_arrays(self, prefix: str) -> dict[str, np.ndarray]:
-        """The map as named arrays for ``from_arrays`` (the tree only if already built)."""
-        pos32 = self.position.astype(np.float32)
-        exact = np.array_equal(pos32.astype(np.float64), self.position)
-        out = {f"{prefix}position": pos32 if exact else self.position, f"{prefix}dir_pow": self._dir_pow}
-        if self._tree is not None:
-            out.update({f"{prefix}tree_{k}": v for k, v in self._tree.tables().items()})
-        return out
-
-    @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> "PhotonMap":
-        """The map ``export_arrays`` described, its tree (if it was built) adopted, not rebuilt."""
-        dp = np.asarray(arrays[f"{prefix}dir_pow"], dtype=np.float32).reshape(-1, 6)
-        m = cls(arrays[f"{prefix}position"], dp[:, :3], dp[:, 3:])
-        m._adopt_tree(arrays, f"{prefix}tree_")
-        return m
-
-    def _adopt_tree(self, arrays: dict[str, np.ndarray], prefix: str) -> None:
-        if f"{prefix}perm" in arrays:
-            self._tree = PhotonTree.from_tables(self.position, self._dir_pow,
-                                                {k: arrays[prefix + k] for k in PhotonTree.TABLES})
-
     def nbytes(self) -> int:
         """Bytes held per map: points, directions, powers and the tree (its copy of them in tree
         order, the permutation and the node table); builds the tree."""
@@ -135,67 +109,72 @@ class PrecomputedIrradiance:
 
     def __init__(self, pmap: PhotonMap, normal: np.ndarray, stride: int, k: int, max_radius: float,
                  filter: str, cone_k: float, threads: int = 1, candidates: int = 4, min_dot: float = 0.9):
+        self._begin(pmap, normal, stride, k, max_radius, filter, cone_k, candidates, min_dot)
+        with ThreadPoolExecutor(max(1, min(threads, self.slices())), thread_name_prefix="photon-irradiance") as pool:
+            self.finish(list(pool.map(self.estimate, range(self.slices()))))
+
+    # The construction in three steps, so a cluster can share the estimates out (photonmap.py's
+    # second setup round): ``begun`` cuts the sites and builds the tree of the rest; ``estimate(i)``
+    # is slice i's values, a pure function of the map; ``finish`` takes every slice in order. Any
+    # split over threads or replicas gives the values the constructor computes.
+
+    @classmethod
+    def begun(cls, pmap: PhotonMap, normal: np.ndarray, stride: int, k: int, max_radius: float, filter: str,
+              cone_k: float, candidates: int = 4, min_dot: float = 0.9) -> "PrecomputedIrradiance":
+        """Sites cut and ``rest``'s kd-tree built; no value estimated yet (``estimate``, ``finish``)."""
+        self = cls.__new__(cls)
+        self._begin(pmap, normal, stride, k, max_radius, filter, cone_k, candidates, min_dot)
+        return self
+
+    def _begin(self, pmap, normal, stride, k, max_radius, filter, cone_k, candidates, min_dot) -> None:
         if stride < 2:
             raise ValueError("precomputed irradiance needs stride >= 2 (sites are left out of the estimates)")
         self._split(pmap, np.asarray(normal, dtype=np.float32).reshape(-1, 3), stride, max_radius, candidates,
-                    min_dot, sites_normal=False)
-        rest = self.rest
+                    min_dot)
+        self._estimator = (int(k), str(filter), float(cone_k))
+        self._n64 = self.normal.astype(np.float64)
+        self.rest.tree   # built here, once, not by whichever slice runs first
+
+    def slices(self) -> int:
+        """How many fixed slices of ``_SLICE`` sites the values are estimated in."""
+        return -(-len(self.position) // _SLICE)
+
+    def estimate(self, index: int) -> np.ndarray:
+        """(sites in slice ``index``, 3): the values of sites [index * _SLICE, ...)."""
+        if not 0 <= index < self.slices():
+            raise IndexError(f"precomputation slice {index} out of range 0..{self.slices() - 1}")
+        a = index * _SLICE
+        b = min(len(self.position), a + _SLICE)
+        k, filter, cone_k = self._estimator
+        return self.rest.flux_density(self.position[a:b], self._n64[a:b], k, self.max_radius, filter, cone_k)
+
+    def finish(self, values: list[np.ndarray]) -> None:
+        """Take every slice's values, in index order, and build the sites' tree."""
         m = len(self.position)
-        self.flux = np.zeros((m, 3))
-        n64 = self.normal.astype(np.float64)
-
-        def work(a: int) -> None:
-            b = min(m, a + _SLICE)
-            self.flux[a:b] = rest.flux_density(self.position[a:b], n64[a:b], k, max_radius, filter, cone_k)
-
-        starts = range(0, m, _SLICE)
-        with ThreadPoolExecutor(max(1, min(threads, len(starts))), thread_name_prefix="photon-irradiance") as pool:
-            list(pool.map(work, starts))
+        if len(values) != self.slices():
+            raise ValueError(f"precomputed irradiance: {len(values)} slices for {self.slices()}")
+        flux = (np.concatenate([np.asarray(v, dtype=np.float64).reshape(-1, 3) for v in values]) if values
+                else np.zeros((0, 3)))
+        if len(flux) != m:
+            raise ValueError(f"precomputed irradiance: {len(flux)} values for {m} sites")
+        self.flux = np.ascontiguousarray(flux)
+        del self._n64, self._estimator
         # The sites' tree carries their normals as payload and their values in tree order.
         self.tree = PhotonTree(self.position, self.normal) if m else None
         self._flux_tree_order = np.ascontiguousarray(self.flux[self.tree.perm]) if m else None
 
     def _split(self, pmap: PhotonMap, normal: np.ndarray, stride: int, max_radius: float, candidates: int,
-               min_dot: float, sites_normal: bool) -> None:
-        """Sites and ``rest`` of ``pmap``; ``normal`` is per photon, or per site with ``sites_normal``."""
+               min_dot: float) -> None:
+        """Sites and ``rest`` of ``pmap`` (``normal``: per photon)."""
         site = np.zeros(len(pmap), dtype=bool)
         site[::stride] = True
         self.stride = int(stride)
         self.position = np.ascontiguousarray(pmap.position[site], dtype=np.float64)
-        self.normal = np.ascontiguousarray(normal if sites_normal else normal[site])
+        self.normal = np.ascontiguousarray(normal[site])
         self.max_radius, self.candidates, self.min_dot = float(max_radius), int(candidates), float(min_dot)
         scale = np.float32(stride / (stride - 1))
         # the estimator of the sites, for requests no site answers
         self.rest = PhotonMap(pmap.position[~site], pmap.direction[~site], pmap.power[~site] * scale)
-
-    def export_arrays(self, prefix: str) -> dict[str, np.ndarray]:
-        """What the construction computed (values, the sites' normals, both trees' tables), for
-        ``from_arrays`` beside the same map: the sites and ``rest`` are re-cut from the map."""
-        out = {f"{prefix}scalars": np.array([self.stride, self.max_radius, self.candidates, self.min_dot]),
-               f"{prefix}normal": self.normal, f"{prefix}flux": self.flux}
-        if self.rest._tree is not None:
-            out.update({f"{prefix}rest_tree_{k}": v for k, v in self.rest._tree.tables().items()})
-        if self.tree is not None:
-            out.update({f"{prefix}tree_{k}": v for k, v in self.tree.tables().items()})
-        return out
-
-    @classmethod
-    def from_arrays(cls, pmap: PhotonMap, arrays: dict[str, np.ndarray], prefix: str) -> "PrecomputedIrradiance":
-        """The precomputation ``export_arrays`` described, over ``pmap``: nothing estimated or built."""
-        self = cls.__new__(cls)
-        stride, max_radius, candidates, min_dot = (float(v) for v in arrays[f"{prefix}scalars"])
-        self._split(pmap, np.asarray(arrays[f"{prefix}normal"], dtype=np.float32).reshape(-1, 3), int(stride),
-                    max_radius, int(candidates), min_dot, sites_normal=True)
-        m = len(self.position)
-        self.flux = np.ascontiguousarray(arrays[f"{prefix}flux"], dtype=np.float64).reshape(-1, 3)
-        if len(self.normal) != m or len(self.flux) != m:
-            raise ValueError(f"precomputed irradiance: {len(self.flux)} values for {m} sites")
-        self.rest._adopt_tree(arrays, f"{prefix}rest_tree_")
-        self.tree = (PhotonTree.from_tables(self.position, self.normal,
-                                            {k: arrays[f"{prefix}tree_{k}"] for k in PhotonTree.TABLES})
-                     if m else None)
-        self._flux_tree_order = np.ascontiguousarray(self.flux[self.tree.perm]) if m else None
-        return self
 
     def __len__(self) -> int:
         return len(self.position)

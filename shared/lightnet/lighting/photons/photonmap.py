@@ -5,8 +5,9 @@ compute() is the density estimate of reflected radiance at each request. Shootin
 facade's setup protocol: chunk i traces photons [i * chunk_size, (i + 1) * chunk_size), every
 random number keyed by the photon's global index, so one thread, a thread pool or a cluster of
 replicas merging chunks in index order all build the identical map. With ``precompute``,
-finish_setup() also estimates irradiance at every n-th stored photon (Christensen 1999) and
-compute() reads the nearest such site instead of gathering k photons. A caustic map in a scene
+irradiance is also estimated at every n-th stored photon (Christensen 1999) and compute() reads
+the nearest such site instead of gathering k photons; those estimates are a second setup round
+(more_setup()): tasks of fixed 8192-site slices, assembled in index order by its finish_setup(). A caustic map in a scene
 with no mirror or glass is empty whatever is traced, so it declares no setup tasks at all; in
 other scenes its photons are aimed at the mirrors and glass (projection maps,
 projection.py). Radii are lengths relative to the scene (lengths.py); an empty map or a
@@ -87,6 +88,7 @@ class PhotonMapOp(LightOp):
         self.toward = specular_bounds(scene) if self.params["map"] == CAUSTIC and self.params["projection"] else None
         self.map: PhotonMap | None = None
         self.precomputed: PrecomputedIrradiance | None = None
+        self._pending: PrecomputedIrradiance | None = None   # between the two setup rounds
         self.warnings = OpWarnings("photonmap", self.name)
         self.stats: dict[str, float] = {}
 
@@ -97,14 +99,23 @@ class PhotonMapOp(LightOp):
 
     def setup_tasks(self) -> int:
         """ceil(photons / chunk_size); 0 when the map is empty whatever is traced (a caustic map in
-        a scene with no mirror or glass), so nothing is shot at all."""
+        a scene with no mirror or glass), so nothing is shot at all. In the precomputation's round
+        (after the shooting's finish_setup, while ``more_setup()``): its slices of sites."""
+        if self._pending is not None:
+            return self._pending.slices()
+        return self._chunks()
+
+    def _chunks(self) -> int:
         if not can_store(self.scene, self.params["map"]):
             return 0
         n, c = self.params["photons"], self.params["chunk_size"]
         return -(-n // c)
 
     def run_setup_task(self, index: int) -> dict[str, np.ndarray]:
-        """Trace chunk ``index``: photons [index * chunk_size, ...) of the whole map."""
+        """Trace chunk ``index``: photons [index * chunk_size, ...) of the whole map; in the
+        precomputation's round, the values of slice ``index`` of the sites."""
+        if self._pending is not None:
+            return {"flux": self._pending.estimate(index)}
         n, c = self.params["photons"], self.params["chunk_size"]
         if not 0 <= index < self.setup_tasks():
             raise IndexError(f"setup task {index} out of range 0..{self.setup_tasks() - 1}")
@@ -114,10 +125,17 @@ class PhotonMapOp(LightOp):
                              with_normal=self.params["precompute"], toward=self.toward)
 
     def finish_setup(self, results: list[dict[str, np.ndarray]]) -> None:
-        """Concatenate chunk results in index order, build the kd-tree and, with ``precompute``,
-        the precomputed estimates (deterministic: fixed slices of sites, any thread count)."""
+        """Concatenate chunk results in index order and build the map (with ``precompute``: cut
+        the sites and build the tree of the rest; their values are the next round, ``more_setup``);
+        in the precomputation's round, take every slice's values in index order."""
         if len(results) != self.setup_tasks():
             raise ValueError(f"finish_setup: {len(results)} results for {self.setup_tasks()} tasks")
+        if self._pending is not None:
+            pre, self._pending = self._pending, None
+            pre.finish([np.asarray(r["flux"]) for r in results])
+            self.precomputed = pre
+            self._diagnose(None)
+            return
         p = self.params
         parts = results or [empty_result(p["precompute"])]
         cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
@@ -133,29 +151,15 @@ class PhotonMapOp(LightOp):
                 self.max_radius = self.radius_factor * float(np.median(r_k))
         self.precomputed = None
         if p["precompute"] and len(self.map):
-            self.precomputed = PrecomputedIrradiance(
-                self.map, cat["normal"], p["precompute_stride"], p["k"], self.max_radius, p["filter"],
-                p["cone_k"], threads=self._threads(1 << 30))
-        self._diagnose(probe if self.precomputed is None else None)
+            self._pending = PrecomputedIrradiance.begun(self.map, cat["normal"], p["precompute_stride"], p["k"],
+                                                        self.max_radius, p["filter"], p["cone_k"])
+        else:
+            self._diagnose(probe)
 
-    def export_state(self) -> dict[str, np.ndarray]:
-        """What ``finish_setup`` built (the map, its kd-tree if built, the precomputed irradiance
-        and its trees, the resolved radius), so a cluster builds it on one replica only."""
-        if self.map is None:
-            raise RuntimeError(f"photonmap {self.name!r}: export_state() before finish_setup()")
-        out = {"max_radius": np.array([self.max_radius]), **self.map.export_arrays("map_")}
-        if self.precomputed is not None:
-            out.update(self.precomputed.export_arrays("pre_"))
-        return out
-
-    def import_state(self, arrays: dict[str, np.ndarray]) -> None:
-        """Adopt ``export_state()`` of a replica of this node instead of ``finish_setup``: the same
-        arrays, nothing rebuilt; the stats and warnings are derived again here."""
-        self.max_radius = float(arrays["max_radius"][0])
-        self.map = PhotonMap.from_arrays(arrays, "map_")
-        self.precomputed = (PrecomputedIrradiance.from_arrays(self.map, arrays, "pre_")
-                            if "pre_flux" in arrays else None)
-        self._diagnose(None)
+    def more_setup(self) -> bool:
+        """After the shooting's ``finish_setup`` with ``precompute``: True, the sites' values follow
+        as a round of tasks (``setup_tasks()`` counts its slices)."""
+        return self._pending is not None
 
     def _diagnose(self, probe: np.ndarray | None) -> None:
         """Stats of the map (shot, stored, photons per lookup) and the warnings of the module doc
@@ -164,7 +168,7 @@ class PhotonMapOp(LightOp):
         sizing the radius already searched them on the map the lookups search."""
         p, sc = self.params, self.scene
         self.warnings.reset()
-        shot = p["photons"] if self.setup_tasks() else 0
+        shot = p["photons"] if self._chunks() else 0
         stored = len(self.map)
         self.stats = {"photons_shot": shot, "photons_stored": stored,
                       "stored_per_shot": stored / shot if shot else 0.0}
@@ -198,10 +202,15 @@ class PhotonMapOp(LightOp):
                                    f"ones; raise max_radius or photons{hint}")
 
     def setup(self) -> None:
-        """Shoot all chunks on a thread pool (Embree and numpy release the GIL), merged in order."""
-        n = self.setup_tasks()
-        with ThreadPoolExecutor(self._threads(n), thread_name_prefix=f"photons-{self.name}") as pool:
-            self.finish_setup(list(pool.map(self.run_setup_task, range(n))))
+        """Shoot all chunks on a thread pool (Embree and numpy release the GIL), merged in order;
+        with ``precompute`` then the sites' slices, on a pool too."""
+        self._pending = None
+        while True:
+            n = self.setup_tasks()
+            with ThreadPoolExecutor(self._threads(n), thread_name_prefix=f"photons-{self.name}") as pool:
+                self.finish_setup(list(pool.map(self.run_setup_task, range(n))))
+            if not self.more_setup():
+                return
 
     # Serving ----------------------------------------------------------------------------------
 
