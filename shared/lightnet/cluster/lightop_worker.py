@@ -20,6 +20,7 @@ from typing import Callable, NamedTuple
 
 from ..distribution import slots
 from ..distribution.fanout import run_setup
+from ..distribution.guard import live_call
 from ..distribution.host import OpHost
 from ..distribution.placement import ClusterPlacement, Counted, cluster_nodes, node_slots
 from ..distribution.slots import SlotWatch
@@ -144,10 +145,13 @@ class LightOpSession(WorkerSession):
                                            "compute_seconds": round((c or host).compute_seconds, 6),
                                            "worker": self.worker.id, "at": time.time()})
         if stats:
-            p = r.pipeline(transaction=False)
-            p.hset(self.keys.stats, mapping=stats)
-            p.pexpire(self.keys.stats, 10 * ttl)  # written after the session ended, it still goes
-            p.execute()
+            # Only while the session lives (guard.py): a tick that runs just after the session ended
+            # must not bring its stats hash back. The expiry is a second net for a worker that dies.
+            try:
+                live_call(r, self.keys.record, "hset", self.keys.stats, *(x for kv in stats.items() for x in kv))
+            except SessionEnded:
+                return
+            r.pexpire(self.keys.stats, 10 * ttl)
 
     def _serve(self, unit: str, s: _Slot) -> None:
         try:
