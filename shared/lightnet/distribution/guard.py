@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import redis
 
-from ..errors import ClusterError, SessionEnded  # noqa: F401 - SessionEnded lives in errors.py
+from ..errors import SessionEnded  # noqa: F401 - SessionEnded lives in errors.py, importable here as before
 
 # KEYS[1] = the session record, KEYS[2] = the key written; ARGV = command, then its arguments.
 # Answers 0 when the session ended, else {the command's answer} (a nil answer, SET NX on a taken
