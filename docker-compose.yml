@@ -10,6 +10,15 @@
 # Redis URL), LIGHTNET_API_TOKEN (optional: then the API needs `Authorization: Bearer <token>`),
 # LIGHTNET_MAX_RUNNING (jobs the coordinator drives at once, default 2), LIGHTNET_PORT (host port, default 8000), LIGHTNET_BIND (host address, default 127.0.0.1), REDIS_IMAGE, LIGHTNET_TAG, REDIS_MAXMEMORY.
 #
+# A Redis Cluster instead of one Redis (docs/deploy.md, "Past one Redis"): the profile redis-cluster
+# runs three cluster nodes (masters, no replicas) and a one-shot job that joins them; point the
+# services at them with the scheme and seed nodes:
+#
+#   LIGHTNET_REDIS_SCHEME=redis+cluster LIGHTNET_REDIS_HOSTS=redis-c1:6379,redis-c2:6379,redis-c3:6379 \
+#     docker-compose --profile redis-cluster up -d
+#
+# (the single `redis` service still starts, since the services wait for its health check, and holds nothing).
+#
 # Each lightnet service runs its image's CMD and HEALTHCHECK (services/<role>/Dockerfile): compose
 # does not repeat them. Command, environment and health check are the ones the Helm chart runs
 # (tests/deploy/test_chart_compose_parity.py checks it).
@@ -20,7 +29,7 @@ x-lightnet: &lightnet
     redis:
       condition: service_healthy
   environment: &lightnet-env
-    LIGHTNET_REDIS: "redis://:${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}@redis:6379/0"
+    LIGHTNET_REDIS: "${LIGHTNET_REDIS_SCHEME:-redis}://:${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}@${LIGHTNET_REDIS_HOSTS:-redis:6379}/0"
     LIGHTNET_PRESETS: /etc/lightnet/presets
   # The checkout's presets (networks/), searched before the image's: edit one, no rebuild.
   volumes: &lightnet-volumes
@@ -45,6 +54,51 @@ services:
       interval: 2s
       timeout: 3s
       retries: 15
+
+  # The redis-cluster profile: three Redis Cluster nodes (each a master; the cluster bus on port
+  # 16379) and the job that assigns them the slots once (it does nothing when they already form a
+  # cluster). Same password, persistence and memory policy as `redis`.
+  redis-c1: &redis-cluster-node
+    image: "${REDIS_IMAGE:-redis:7-bookworm}"
+    profiles: [redis-cluster]
+    restart: unless-stopped
+    command: ["redis-server", "--dir", "/data", "--appendonly", "yes", "--appendfsync", "everysec",
+              "--cluster-enabled", "yes", "--cluster-config-file", "/data/nodes.conf",
+              "--requirepass", "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}",
+              "--masterauth", "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}",
+              "--maxmemory", "${REDIS_MAXMEMORY:-2gb}", "--maxmemory-policy", "noeviction"]
+    environment:
+      REDISCLI_AUTH: "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}"
+    volumes:
+      - redis-c1-data:/data
+    healthcheck:
+      test: ["CMD-SHELL", "redis-cli ping | grep -q PONG"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+
+  redis-c2:
+    <<: *redis-cluster-node
+    volumes:
+      - redis-c2-data:/data
+
+  redis-c3:
+    <<: *redis-cluster-node
+    volumes:
+      - redis-c3-data:/data
+
+  redis-cluster-init:
+    image: "${REDIS_IMAGE:-redis:7-bookworm}"
+    profiles: [redis-cluster]
+    restart: "no"
+    depends_on:
+      redis-c1: {condition: service_healthy}
+      redis-c2: {condition: service_healthy}
+      redis-c3: {condition: service_healthy}
+    environment:
+      REDISCLI_AUTH: "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}"
+    command: ["sh", "-c", "redis-cli -h redis-c1 cluster info | grep -q cluster_state:ok ||
+               redis-cli --cluster create redis-c1:6379 redis-c2:6379 redis-c3:6379 --cluster-yes"]
 
   coordinator:
     <<: *lightnet
@@ -75,3 +129,6 @@ services:
 volumes:
   redis-data:
   coordinator-data:
+  redis-c1-data:
+  redis-c2-data:
+  redis-c3-data:

@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 PLACED = {"pathtrace": ["pathtrace"], "gi": ["direct", "caustics", "global", "indirect"]}
 # The grouped variants (--groups): these nodes on the cluster in one collocation group, so one
 # worker hosts them all and only the entry nodes (asked by the renderer) are reached through Redis.
-GROUPED = {"gi": {"lighting": ["direct", "caustics", "global", "gather", "indirect"]}}
+GROUPED = {"gi": {"lighting": ["direct", "caustics", "global", "gather", "indirect", "total"]}}
 TICK = os.sysconf("SC_CLK_TCK")
 
 

@@ -4,6 +4,12 @@ installed) Mitsuba 3's path tracer on the same scene, in the same run.
 
 usage: python bench/equal_quality.py [--threads N] [--target RMSE] [--repeat 2] [--profile] [--no-mitsuba]
                                     [--gi MANIFEST]
+       python bench/equal_quality.py --whole-process [--gi-spp 64] [--threads N]
+
+--whole-process (issue 22, item 3): gi.yaml at --gi-spp as one `lightnet render` process, then Mitsuba
+3 llvm_ad_rgb's path tracer as one process per rung of an spp ladder until its image is at least as
+good by both RMSE and 8x8-block p95; both whole-process wall times (interpreter start, imports, JIT,
+scene load, setup, render, writing the image) side by side.
 
 The target is the RMSE of Mitsuba's own 64 spp image (llvm_ad_rgb if it loads, else scalar_rgb),
 or --target, or the reference README's 0.0229 when Mitsuba is absent. Each lightnet network climbs
@@ -140,8 +146,63 @@ def profile_gi(scene, spp: int) -> str:
     return head + s.getvalue()
 
 
+MITSUBA_LADDER = [16, 32, 64, 96, 128, 192, 256, 384, 512, 768, 1024]
+MITSUBA_PROCESS = """
+import sys, numpy as np
+sys.path.insert(0, {bench!r})
+import mitsuba_ref
+img, _ = mitsuba_ref.render({variant!r}, {spp}, warmup=False)
+np.save({out!r}, img)
+"""
+
+
+def timed_process(cmd: list[str], env: dict | None = None) -> float:
+    """Wall seconds of one whole process, from its start to its exit."""
+    import subprocess
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
+def whole_process(gi_spp: int, threads: int, variant: str = "llvm_ad_rgb") -> None:
+    """gi.yaml at ``gi_spp`` against Mitsuba climbing MITSUBA_LADDER, both as whole processes."""
+    import tempfile
+    import mitsuba_ref
+    ref = read_exr(REF)[0]
+    env = dict(os.environ)
+    if "DRJIT_LIBLLVM_PATH" not in env and os.path.exists(mitsuba_ref.LLVM_DEFAULT):
+        env["DRJIT_LIBLLVM_PATH"] = mitsuba_ref.LLVM_DEFAULT
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "gi.exr")
+        cmd = [sys.executable, "-m", "lightnet.cli", "render", str(SCENE), "--network", MANIFESTS["gi"],
+               "--spp", str(gi_spp), "--threads", str(threads), "-o", out, "-q"]
+        timed_process(cmd)  # numba's on-disk cache filled: later runs measure a user's second render
+        t_gi = timed_process(cmd)
+        img = read_exr(out)[0]
+        e_gi, b_gi = rmse(img, ref), block_p95(img, ref)
+        print(f"  gi.yaml          {gi_spp:5d} spp  rmse {e_gi:.5f}  block p95 {b_gi * 100:5.2f} %  "
+              f"whole process {t_gi:6.2f}s", flush=True)
+        for spp in MITSUBA_LADDER:
+            npy = os.path.join(tmp, f"m{spp}.npy")
+            code = MITSUBA_PROCESS.format(bench=str(HERE), variant=variant, spp=spp, out=npy)
+            t_m = timed_process([sys.executable, "-c", code], env)
+            m = np.load(npy)
+            e_m, b_m = rmse(m, ref), block_p95(m, ref)
+            ok = e_m <= e_gi and b_m <= b_gi
+            print(f"  mitsuba {variant} {spp:5d} spp  rmse {e_m:.5f}  block p95 {b_m * 100:5.2f} %  "
+                  f"whole process {t_m:6.2f}s" + ("  <- equal quality" if ok else ""), flush=True)
+            if ok:
+                print(f"\nequal quality (rmse <= {e_gi:.5f} and block p95 <= {b_gi * 100:.2f} %): gi.yaml "
+                      f"{t_gi:.2f}s at {gi_spp} spp, Mitsuba {variant} {t_m:.2f}s at {spp} spp; "
+                      f"gi's time / Mitsuba's = {t_gi / t_m:.2f}")
+                return
+        print("Mitsuba did not reach gi's quality on its ladder")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--whole-process", action="store_true", help="issue 22 item 3: whole-process times (above)")
+    ap.add_argument("--gi-spp", type=int, default=64)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--target", type=float, default=None, help="RMSE to reach (default: Mitsuba's 64 spp RMSE)")
     ap.add_argument("--target-p95", type=float, default=None,
@@ -152,6 +213,10 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="also profile gi.yaml at the spp it needed")
     a = ap.parse_args()
     MANIFESTS["gi"] = a.gi
+    if a.whole_process:
+        print(f"Cornell box 256x256 against {REF.name}, {a.threads} threads, whole processes")
+        whole_process(a.gi_spp, a.threads)
+        return
     ref = read_exr(REF)[0]
     scene = load_scene(SCENE)
     print(f"Cornell box 256x256 against {REF.name}, {a.threads} threads, best of {a.repeat} interleaved timings")

@@ -32,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "shared"))
@@ -163,13 +165,22 @@ def main() -> int:
         print(f"\n  CPU per frame with {counts[0]} worker(s): workers {w:.3f} s, renderer process {cl:.3f} s, "
               f"Redis {rd:.3f} s; embedded 1 thread {base:.3f} s")
         print("  PROJECTION (not measured: the speed-up over embedded 1 thread that these parts allow)")
-        print(f"  {'workers':>9s}{'overlapped':>12s}{'serial':>9s}   limited by")
+        print(f"  {'workers':>9s}{'overlapped':>12s}{'serial':>9s}{'efficiency':>12s}   limited by")
         for n in (8, 64, 256):
             # The renderers' CPU divides over the renderer services of this run (at least the one process).
             per_r = cl / max(1, a.renderers)
             over = max(w / n, per_r, rd)
             lim = "workers" if over == w / n else ("renderer process" if over == per_r else "Redis")
-            print(f"  {n:9d}{base / over:11.1f}x{base / (w / n + per_r + rd):8.1f}x   {lim}")
+            print(f"  {n:9d}{base / over:11.1f}x{base / (w / n + per_r + rd):8.1f}x{base / over / n:12.2f}   {lim}")
+        # Past one Redis (a Redis Cluster's masters share the work streams, docs/deploy.md) and with
+        # as many renderer services as keep up: the bound is then the workers' own CPU per frame.
+        print(f"  {'workers':>9s}{'masters':>9s}{'renderers':>11s}{'overlapped':>12s}{'efficiency':>12s}   limited by")
+        for n in (64, 256):
+            for m in (1, 3, 6):
+                k = max(1, int(np.ceil(cl / max(w / n, 1e-9))))   # renderer services so they are not the bound
+                over = max(w / n, cl / k, rd / m)
+                lim = "workers" if over == w / n else ("renderers" if over == cl / k else "Redis")
+                print(f"  {n:9d}{m:9d}{k:11d}{base / over:11.1f}x{base / over / n:12.2f}   {lim}")
         # Renderer services scale out as workers do: past how many workers does Redis bound the frame?
         n_redis = w / rd if rd > 0 else float("inf")
         r_needed = cl / rd if rd > 0 else float("inf")

@@ -23,7 +23,7 @@ import redis
 
 from lightnet import settings
 from lightnet.distribution.keys import worker_alive
-from lightnet.distribution.link import connect
+from lightnet.distribution.link import ConnectionErrors, connect
 from lightnet.errors import ClusterError
 
 
@@ -57,10 +57,10 @@ def main(argv: list[str]) -> int:
         # ConnectionError to redis-py): the worker cannot work either
         print(f"redis refused: {exc}")
         return 1
-    except (redis.ConnectionError, redis.TimeoutError) as exc:
+    except ConnectionErrors as exc:   # also a Redis Cluster with no node reachable
         print(f"redis unreachable: {exc}")
         return 0 if down_ok else 1
-    except redis.RedisError as exc:
+    except (redis.RedisError, redis.exceptions.RedisClusterException) as exc:
         print(f"redis error: {exc}")
         return 1
     if found is None:

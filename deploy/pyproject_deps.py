@@ -9,4 +9,9 @@ import tomllib
 
 with open(sys.argv[1], "rb") as f:
     project = tomllib.load(f)["project"]
-print("\n".join(project["dependencies"]))
+# The images run every role (workers, coordinator): the extras cluster, client and api as well
+# (their references to lightnet[...] itself are those extras, listed here already).
+extras = project.get("optional-dependencies", {})
+deps = project["dependencies"] + [d for e in ("cluster", "client", "api") for d in extras.get(e, [])
+                                  if not d.startswith("lightnet[")]
+print("\n".join(deps))

@@ -1,9 +1,10 @@
-"""Compile lightnet's numba kernels into NUMBA_CACHE_DIR at image build time.
+"""Compile lightnet's numba kernels ahead of the first render: into NUMBA_CACHE_DIR at image build
+time, or beside the code at install (``--beside-code``, scripts/setup.sh).
 
-A fresh container then loads compiled kernels from the image instead of compiling them on its
-first frame (about 10 s). Renders every preset on tiny copies (8x8, 1 spp) of the example scenes:
+A fresh container or checkout then loads compiled kernels instead of compiling them on its first
+frame (about 10 s for pathtrace, 19 s for gi). Renders every preset on tiny copies (8x8, 1 spp) of the example scenes:
 the Cornell box (diffuse only) and the caustics scene (glass and mirror, so the specular and
-caustic-photon kernels compile too). Usage: python warm_numba_cache.py EXAMPLES_DIR
+caustic-photon kernels compile too). Usage: python warm_numba_cache.py EXAMPLES_DIR [--beside-code]
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ def tiny_copy(scene: Path, out_dir: Path) -> Path:
     return out
 
 
-def main(examples: Path) -> int:
-    if not os.environ.get("NUMBA_CACHE_DIR"):
+def main(examples: Path, beside_code: bool = False) -> int:
+    if not os.environ.get("NUMBA_CACHE_DIR") and not beside_code:
         print("warm_numba_cache: NUMBA_CACHE_DIR is not set; kernels would be cached beside the code",
               file=sys.stderr)
         return 2
@@ -50,4 +51,5 @@ def main(examples: Path) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(Path(sys.argv[1] if len(sys.argv) > 1 else "examples")))
+    args = [a for a in sys.argv[1:] if a != "--beside-code"]
+    sys.exit(main(Path(args[0] if args else "examples"), beside_code="--beside-code" in sys.argv[1:]))

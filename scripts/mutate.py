@@ -45,6 +45,8 @@ BL = "tests/distribution/test_bundling_local.py"
 TF = "tests/distribution/test_failures.py"
 IG = "tests/test_irradiance_gradients.py"
 PM = "tests/test_photonmap.py"
+J = "shared/lightnet/jobs/"
+MP = "tests/test_mutation_paths_23.py"
 
 MUTATIONS = [
     # -- routing -----------------------------------------------------------------------------------
@@ -152,6 +154,48 @@ MUTATIONS = [
              "        o = p[idx]",
              ["tests/test_real_meshes.py::test_bunny_direct_light_matches_the_closed_form"],
              "point-light shadow rays start on the surface (shadow acne on the scan)"),
+    # -- the paths that stop a cancelled job or one whose lease was lost (issue 23, item 8): each
+    # -- caught by a test that holds the other paths off --------------------------------------------
+    Mutation("store-tile-no-lease", J + "store.py",
+             "if redis.call('GET', KEYS[4]) ~= ARGV[1] then return -2 end\n",
+             "",
+             [MP + "::test_a_tile_from_a_coordinator_without_the_lease_is_refused"],
+             "a tile is stored without the lease check"),
+    Mutation("runner-ignores-lost-lease", J + "runner.py",
+             "                        self._abort(a, lost=True, reason=\"lost the job's lease\")",
+             "                        pass",
+             [MP + "::test_the_runner_stops_a_job_whose_lease_it_cannot_renew"],
+             "the runner goes on with a job whose lease it could not renew"),
+    Mutation("cancel-keeps-session", J + "store.py",
+             "            end_session(self.r, sid.decode())",
+             "            pass",
+             [MP + "::test_cancel_ends_the_jobs_session_without_any_runner"],
+             "cancel does not end the job's session"),
+    Mutation("runner-ignores-cancel", J + "runner.py",
+             "                        self._abort(a, cancelled=True, reason=\"cancelled\")",
+             "                        pass",
+             [MP + "::test_the_runner_stops_a_job_cancelled_in_its_record"],
+             "the runner ignores a cancelled state in the job's record"),
+    Mutation("stored-tile-no-shape-check", "shared/lightnet/cluster/tile_wire.py",
+             '    if "rgb" not in msg.arrays or any(a.shape != want for a in msg.arrays.values()):',
+             '    if "rgb" not in msg.arrays:',
+             [MP + "::test_a_stored_tile_of_the_wrong_shape_is_refused"],
+             "a stored tile's arrays are not checked against its rectangle"),
+    Mutation("sphere-light-pdf-doubled", "shared/lightnet/scene/lights.py",
+             "        return k, px, py, pz, nx, ny, nz, pmf[k] / area[k]",
+             "        return k, px, py, pz, nx, ny, nz, 2.0 * pmf[k] / area[k]",
+             [MP + "::test_sphere_lights_sampled_by_area_give_the_closed_form_irradiance"],
+             "a sphere light's pdf per unit area doubled", jit=True),
+    Mutation("ic-record-radius-doubled", L + "irradiance/records.py",
+             "    R = np.where(s_inv > 0, (M * N) / np.maximum(s_inv, 1e-300), np.inf)",
+             "    R = np.where(s_inv > 0, 2 * (M * N) / np.maximum(s_inv, 1e-300), np.inf)",
+             [MP + "::test_a_records_radius_is_the_harmonic_mean_distance_of_its_hemisphere"],
+             "an irradiance record's radius (harmonic mean distance) doubled"),
+    Mutation("ic-weight-radius-doubled", L + "irradiance/octree.py",
+             "e = math.sqrt(dx * dx + dy * dy + dz * dz) / rR[r]",
+             "e = math.sqrt(dx * dx + dy * dy + dz * dz) / (2.0 * rR[r])",
+             [MP + "::test_a_record_counts_exactly_within_a_times_its_radius"],
+             "a record counts within twice its validity radius", jit=True),
     Mutation("mesh-normals-flipped", "shared/lightnet/scene/scene.py",
              "        self.tri_normal, self.tri_area = triangle_normals(self.triangles)",
              "        self.tri_normal, self.tri_area = triangle_normals(self.triangles)\n"

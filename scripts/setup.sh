@@ -25,6 +25,9 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[test]'
+# Every preset's kernels compiled now (about a minute, once; the cache is stamped with the kernel
+# sources' content, so it stays valid until they change): the first render of any network is warm.
+.venv/bin/python deploy/warm_numba_cache.py examples --beside-code >/dev/null
 
 if [ "${1:-}" != "--no-render" ]; then
   mkdir -p out

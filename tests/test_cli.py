@@ -45,7 +45,7 @@ def test_bad_scene_reports_path_without_traceback(tmp_path):
 def test_bad_network_and_arguments(tmp_path):
     scene = scene_file(tmp_path, 8)
     r = lightnet("render", scene, "--network", "nonexistent-preset", "-o", tmp_path / "x.exr")
-    assert r.returncode == 2 and "cannot read manifest" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "no preset named" in r.stderr and "Traceback" not in r.stderr
     r = lightnet("render", scene, "--spp", 0)
     assert r.returncode == 2 and "--spp must be >= 1" in r.stderr
 

@@ -407,7 +407,7 @@ def test_gi_preset_loads():
     ops = {s.op for s in m.nodes.values()}
     assert {"irradiance_gradients", "direct", "photonmap", "combine"} <= ops
     ig = [s for s in m.nodes.values() if s.op == "irradiance_gradients"][0]
-    assert len(ig.inputs) == 1
+    assert ig.inputs[0] == "gather"   # then direct, caustics for the final gather (issue 22)
 
 
 def _read(path):

@@ -246,31 +246,31 @@ def test_bsdfs_and_their_nearest_materials(tmp_path):
     assert m["two"] == {"type": "diffuse", "reflectance": [0.3] * 3, "twosided": True}
     assert m["glass"]["type"] == "dielectric" and m["glass"]["ior"] == pytest.approx(1.333 / 1.000277)
     assert m["thin"]["type"] == "dielectric"
-    assert m["gold"] == {"type": "mirror", "reflectance": [1.0, 0.766, 0.336]}
-    n, k = np.array([0.2, 0.9, 1.1]), np.array([3.9, 2.4, 2.2])
-    np.testing.assert_allclose(m["etak"]["reflectance"], ((n - 1) ** 2 + k ** 2) / ((n + 1) ** 2 + k ** 2))
-    assert m["pl"] == {"type": "diffuse", "reflectance": [0.6, 0.1, 0.1]}
-    assert m["rpl"] == {"type": "diffuse", "reflectance": 0.5}
-    assert m["rc"]["type"] == "mirror"
+    # Issue 21: conductors, plastic and rough conductors are the BSDF library's kinds now (drawn
+    # as Mitsuba defines them, one-sided as in Mitsuba), no longer approximated with a warning.
+    from lightnet.scene.bsdfs import CONDUCTORS
+    assert m["gold"]["type"] == "conductor"
+    np.testing.assert_allclose(m["gold"]["eta"], CONDUCTORS["Au"][0])
+    np.testing.assert_allclose(m["gold"]["k"], CONDUCTORS["Au"][1])
+    assert m["etak"]["eta"] == pytest.approx([0.2, 0.9, 1.1]) and m["etak"]["k"] == pytest.approx([3.9, 2.4, 2.2])
+    assert m["pl"]["type"] == "plastic" and m["pl"]["diffuse_reflectance"] == [0.6, 0.1, 0.1]
+    assert m["pl"]["ior"] == pytest.approx(1.49 / 1.000277)
+    assert m["rpl"]["type"] == "roughplastic" and m["rpl"]["alpha"] == 0.1
+    assert m["rc"]["type"] == "roughconductor" and m["rc"]["alpha"] == 0.2 and m["rc"]["distribution"] == "beckmann"
     assert "weird" not in m and "material" not in ms.doc["shapes"][8]  # grey diffuse default
     _one_warning(ms, "thindielectric (line", "drawn as dielectric")
-    _one_warning(ms, "plastic (line", "drawn as diffuse with its diffuse_reflectance")
-    _one_warning(ms, "roughplastic (line", "drawn as diffuse")
-    _one_warning(ms, "roughconductor (line", "smooth mirror")
-    _one_warning(ms, "conductor (line", "and 2 more", "normal-incidence colour")
     _one_warning(ms, '<bsdf type="hair"> (line', "not supported")
-    # The conductors are one-sided (no twosided wrapper): drawn two-sided, and said once.
-    _one_warning(ms, "a one-sided conductor (line 11 and 2 more)", "drawn two-sided", "Mitsuba draws black")
+    assert len(ms.warnings) == 2, ms.warnings
 
 
 def test_a_twosided_conductor_is_not_warned_as_one_sided(tmp_path):
     ms = _read(tmp_path, """<bsdf type="twosided" id="m"><bsdf type="conductor"/></bsdf>
       <bsdf type="twosided" id="g"><bsdf type="dielectric"/></bsdf>
       <shape type="cube"><ref id="m"/></shape><shape type="cube"><ref id="g"/></shape>""")
-    assert ms.doc["materials"]["m"]["type"] == "mirror"
+    assert ms.doc["materials"]["m"]["type"] == "conductor" and ms.doc["materials"]["m"]["twosided"] is True
     assert not [w for w in ms.warnings if "one-sided" in w], ms.warnings
     scene = Scene(load_scene_file(_xml(tmp_path, '<bsdf type="conductor" id="m"/><shape type="cube"><ref id="m"/></shape>')))
-    assert scene.materials.twosided.all()  # drawn two-sided (the renderer is unchanged), as the warning says
+    assert not scene.materials.twosided.any()  # one-sided, black from behind, as in Mitsuba (issue 21)
 
 
 def test_bumpmap_wrapper_and_textures_are_named(tmp_path):
@@ -346,13 +346,14 @@ def test_unsupported_elements_are_said_once_with_lines(tmp_path):
 
 
 def test_warnings_are_logged_once_when_a_scene_loads(tmp_path, caplog):
-    p = _xml(tmp_path, '<bsdf type="plastic" id="p"/><shape type="cube"><ref id="p"/></shape>'
-             '<shape type="cube"><bsdf type="plastic"/></shape>')
+    # ward: still approximated (issue 21's plastic and roughplastic are drawn now, without a warning)
+    p = _xml(tmp_path, '<bsdf type="ward" id="p"/><shape type="cube"><ref id="p"/></shape>'
+             '<shape type="cube"><bsdf type="ward"/></shape>')
     with caplog.at_level(logging.WARNING, logger="lightnet.scene"):
         load_scene_file(p)
     said = [r.getMessage() for r in caplog.records]
-    assert said == ["lightnet: warning: plastic (line 7 and 1 more) drawn as diffuse with its diffuse_reflectance: "
-                    "the glossy part is dropped"]
+    assert said == ["lightnet: warning: ward (line 7 and 1 more) drawn as diffuse with its "
+                    "diffuse_reflectance: the glossy part is dropped"]
 
 
 # --- hostile XML ---------------------------------------------------------------------------------
@@ -412,9 +413,9 @@ def test_every_file_the_scene_reads_is_listed(tmp_path):
 
 
 def test_the_compiled_scene_keeps_the_translation_warnings(tmp_path):
-    p = _xml(tmp_path, '<shape type="cube"><bsdf type="roughplastic"/></shape>')
+    p = _xml(tmp_path, '<shape type="cube"><bsdf type="ward"/></shape>')
     sc = Scene(load_scene_file(p))
-    assert len(sc.warnings) == 1 and sc.warnings[0].startswith("roughplastic (line 7)")
+    assert len(sc.warnings) == 1 and sc.warnings[0].startswith("ward (line 7)")
 
 
 def test_a_raw_bitmap_is_not_srgb_decoded(tmp_path):

@@ -45,7 +45,9 @@ def test_staircase_renders_at_64x64():
                                       if s.file is not None and s.file.name == "Mesh000.obj"))
     ref = trimesh.load(SCENES / "staircase" / "models" / "Mesh000.obj", force="mesh", process=False)
     np.testing.assert_array_equal(sc.triangles[sc.tri_shape == first], np.asarray(ref.vertices)[np.asarray(ref.faces)])
-    net = build_network(load_manifest("direct"), sc, seed=0, threads=2)
+    # pathtrace: the staircase's conductors and plastics are BSDF-library kinds (issue 21), which
+    # direct refuses until it draws them (docs/materials.md)
+    net = build_network(load_manifest("pathtrace"), sc, seed=0, threads=2)
     net.setup()
     img = Renderer(sc, net, RenderSettings(spp=1, seed=0, threads=2)).render().image
     net.close()

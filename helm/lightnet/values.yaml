@@ -20,7 +20,8 @@ auth:
 
 redis:
   # true: Redis runs as a StatefulSet with a PersistentVolumeClaim (append-only file on).
-  # false: every service uses external.url (put the password in the URL: redis://:PW@host:6379/0).
+  # false: every service uses external.url (put the password in the URL: redis://:PW@host:6379/0,
+  # or a Redis Cluster's redis+cluster://:PW@host:6379,host:6379,...).
   enabled: true
   image: redis:7-bookworm
   password: ""
@@ -34,6 +35,16 @@ redis:
   resources:
     requests: {cpu: 250m, memory: 512Mi}
     limits: {memory: 3Gi}
+  # A Redis Cluster in place of the one Redis, past what one Redis core moves (docs/deploy.md,
+  # "Past one Redis"). With enabled (and redis.enabled): a StatefulSet of
+  # masters x (1 + replicasPerMaster) cluster nodes, each with the options, password, persistence
+  # and resources above, and a Job that joins them once (redis-cli --cluster create); every
+  # service gets a redis+cluster:// URL naming the nodes. An external cluster instead: redis.enabled
+  # false and external.url redis+cluster://:PW@node1:6379,node2:6379,... (rediss+cluster:// for TLS).
+  cluster:
+    enabled: false
+    masters: 3
+    replicasPerMaster: 1
   external:
     url: ""
 
@@ -128,6 +139,8 @@ podSecurityContext:
   runAsUser: 10001
   runAsGroup: 10001
   fsGroup: 10001
+  seccompProfile:            # the container runtime's default syscall filter (restricted Pod Security)
+    type: RuntimeDefault
 securityContext:
   allowPrivilegeEscalation: false
   capabilities:

@@ -10,28 +10,26 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import LightnetError
+from . import __version__
+from .errors import ApiError, JobFailed, LightnetError, ServerUnreachable
 
 
-def _progress_printer(stream):
-    t0 = time.perf_counter()
-    last = [0.0]
+# Exit codes (docs/cli.md): scripts tell a typo from a failed job from a server that is down.
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2        # a scene, manifest, value or request refused (every LightnetError not below)
+EXIT_JOB_FAILED = 3       # a job waited for ended failed or cancelled
+EXIT_UNREACHABLE = 4      # the coordinator did not answer, or answered 502/503/504 (it cannot reach its Redis)
+EXIT_USAGE = 64           # the command line itself: an unknown option, a missing argument (sysexits EX_USAGE)
+EXIT_INTERRUPTED = 130    # Ctrl-C
+
+
+def _progress_printer(bar):
+    """The render's progress callback: tiles with camera rays/s, on the one progress display."""
     rays = [0]
 
     def show(res, done, total):
-        el = time.perf_counter() - t0
         rays[0] += res.camera_rays
-        if done != total and el - last[0] < 0.25:
-            return
-        last[0] = el
-        eta = el / done * (total - done)
-        width = 30
-        bar = "#" * (width * done // total) + "-" * (width - width * done // total)
-        stream.write(f"\r[{bar}] {done}/{total} tiles  {rays[0] / max(el, 1e-9) / 1e6:5.2f}M camera rays/s  "
-                     f"{el:6.1f}s  ETA {eta:6.1f}s ")
-        stream.flush()
-        if done == total:
-            stream.write("\n")
+        bar.tiles(done, total, f"{rays[0] / max(bar.elapsed(), 1e-9) / 1e6:5.2f}M camera rays/s")
     return show
 
 
@@ -53,43 +51,41 @@ def cmd_render(a) -> int:
         hide_password_in_argv(a.cluster)
     t_start = time.perf_counter()
     age0 = _process_age()
-    from .render.numba_startup import install as fast_kernel_loads
-    fast_kernel_loads()   # cached kernels load without numba's registry set-up (render/numba_startup.py)
+    from .progress import Progress
+    from .render import numba_startup
+    numba_startup.install()   # cached kernels load without numba's registry set-up (render/numba_startup.py)
+    bar = None if a.quiet else Progress(sys.stderr)
+    if bar is not None:
+        # a cold cache compiles for seconds before the first tile: say why once (the ETA starts
+        # at the first tile, so it is not thrown off by it)
+        numba_startup.on_first_compile = lambda: bar.note("compiling kernels, first run only")
+    from .api import load_network, load_scene, parse_defines, render_result, split_defines
     from .io import write_exr, write_png
     from .io.outputs import check_output
-    from .network import build_network, load_manifest
-    from .render import Renderer, RenderSettings
-    from .scene import load_scene
+    from .render import RenderSettings
     t_imports = time.perf_counter() - t_start
 
     out = check_output(a.output, also_png=a.png)  # before any work: a bad path must not cost a render
+    scene_defs, manifest_defs = split_defines(parse_defines(a.define))
     t0 = time.perf_counter()
-    scene = load_scene(a.scene)
+    scene = load_scene(a.scene, width=a.width, height=a.height, defines=scene_defs)
     t_scene = time.perf_counter() - t0
     t0 = time.perf_counter()
-    manifest = load_manifest(a.network)
+    manifest = load_network(a.network, manifest_defs)
     t_manifest = time.perf_counter() - t0
     settings = RenderSettings(spp=a.spp, seed=a.seed if a.seed is not None else manifest.seed,
                               threads=a.threads, aovs=a.aovs, tile_size=a.tile_size)
-    if a.cluster:
-        # The cluster layers load only here: embedded rendering never imports them.
-        from .cluster.frames import render_on_cluster
-        result = render_on_cluster(a.cluster, scene, manifest, settings, Path(a.scene),
-                                   progress=None if a.quiet else _progress_printer(sys.stderr))
-    else:
-        network = build_network(manifest, scene, memo=a.aovs, seed=settings.seed, threads=a.threads)
-        t1 = time.perf_counter()
-        network.setup()
-        t_light = time.perf_counter() - t1
-        renderer = Renderer(scene, network, settings)
-        result = renderer.render(progress=None if a.quiet else _progress_printer(sys.stderr))
-        result.phases = {"scene parsing": t_scene, "lighting setup": t_light, "render frame": result.seconds}
-        network.close()
+    progress = None if bar is None else _progress_printer(bar)
+    # the same call as lightnet.render(): embedded, or on the cluster (whose layers load only then)
+    result = render_result(scene, manifest, settings, a.cluster, progress, scene_path=a.scene,
+                           note=None if bar is None else bar.note)
+    if not a.cluster:
+        result.phases = {"scene parsing": t_scene, **result.phases}
     t0 = time.perf_counter()
     if out.suffix.lower() == ".png":
         write_png(out, result.image, a.exposure)
     else:
-        write_exr(out, result.image, result.aovs if a.aovs else None)
+        write_exr(out, result.image, result.aovs if a.aovs else None, metadata=exr_metadata(manifest, settings, result))
         if a.png:
             write_png(out.with_suffix(".png"), result.image, a.exposure)
     t_write = time.perf_counter() - t0
@@ -101,6 +97,14 @@ def cmd_render(a) -> int:
     if a.verbose:
         _print_breakdown(age0, t_imports, t_scene, t_manifest, result.phases, t_write, time.perf_counter() - t_start)
     return 0
+
+
+def exr_metadata(manifest, settings, result) -> dict:
+    """What made the image, in its EXR header (``lightnet:spp``, ``lightnet:network``, ...)."""
+    meta = {"version": __version__, "network": manifest.name, "spp": settings.spp, "seed": settings.seed,
+            "render_seconds": round(result.seconds, 6), "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    meta.update({f"{k.replace(' ', '_')}_seconds": round(v, 6) for k, v in result.phases.items() if k != "render frame"})
+    return meta
 
 
 def _print_breakdown(age0, t_imports, t_scene, t_manifest, phases, t_write, t_total) -> None:
@@ -123,47 +127,147 @@ def _print_breakdown(age0, t_imports, t_scene, t_manifest, phases, t_write, t_to
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="lightnet", description="Render with a network of LightOps.")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("render", help="render a scene")
+    p = _Parser(prog="lightnet", description="Render with a network of LightOps.",
+                formatter_class=HelpFormatter)
+    p.add_argument("--version", action="version", version=f"lightnet {__version__}")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    sub.add_parser = _with_formatter(sub.add_parser)
+    r = sub.add_parser("render", help="render a scene", formatter_class=HelpFormatter)
     r.add_argument("scene", help="scene file (YAML, JSON or Mitsuba XML)")
     r.add_argument("--network", default="direct", help="manifest file, or a preset name (direct, pathtrace, ...)")
     r.add_argument("-o", "--output", default="out.exr", help="output .exr (float RGB) or .png (sRGB)")
     r.add_argument("--spp", type=int, default=16, help="samples per pixel")
-    r.add_argument("--threads", type=int, default=os.cpu_count() or 1)
-    r.add_argument("--tile-size", type=int, default=32)
+    r.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="render threads")
+    r.add_argument("--tile-size", type=int, default=32, help="tile edge in pixels")
     r.add_argument("--seed", type=int, default=None, help="overrides the manifest's seed")
+    r.add_argument("--width", type=int, default=None, help="image width in pixels (overrides the scene's camera)")
+    r.add_argument("--height", type=int, default=None, help="image height in pixels (overrides the scene's camera)")
+    r.add_argument("-D", "--define", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value (camera.fov=45, shapes.0.material=red) or a manifest value "
+                        "(nodes.pt.params.max_depth=4, seed=7); the key's first part says which; repeatable")
     r.add_argument("--aovs", action="store_true", help="one EXR layer per network node")
     r.add_argument("--png", action="store_true", help="also write a PNG beside the EXR")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
-    r.add_argument("--cluster", default=None, metavar="REDIS_URL", help="render on a cluster (redis://...)")
-    r.add_argument("-q", "--quiet", action="store_true")
+    r.add_argument("--cluster", default=None, metavar="REDIS_URL", help="render on a cluster (redis://..., or redis+cluster://host:port,... for a Redis Cluster)")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress display")
     r.add_argument("-v", "--verbose", action="store_true", help="print where the whole process's time went")
     r.set_defaults(func=cmd_render)
+    e = sub.add_parser("examples", help="write the example scenes into a folder (then: lightnet render DIR/cornell-box/scene.yaml)")
+    e.add_argument("dir", nargs="?", default="lightnet-examples", help="the folder to write them into")
+    e.add_argument("--force", action="store_true", help="overwrite files already there")
+    e.set_defaults(func=cmd_examples)
     _add_extra_commands(sub)
-    a = p.parse_args(argv)
-    for name, hi in (("spp", 1 << 20), ("threads", 1024), ("tile_size", 4096)):
-        v = getattr(a, name, None)
-        if v is not None and not 1 <= v <= hi:
-            p.error(f"--{name.replace('_', '-')} must be >= 1" + (f", got {v}" if v < 1 else f" and <= {hi}, got {v}"))
-    exposure = getattr(a, "exposure", None)
-    if exposure is not None and not (math.isfinite(exposure) and abs(exposure) <= 64):
-        p.error(f"--exposure must be a finite number of stops from -64 to 64, got {exposure}")
-    seed = getattr(a, "seed", None)
-    if seed is not None and not 0 <= seed < 1 << 63:
-        p.error(f"--seed must be from 0 to 2^63-1, got {seed}")
     try:
-        return a.func(a)
+        a = p.parse_args(argv)   # inside: `lightnet --help | head -1` may close the pipe on it
+        _check_values(a)
+        code = a.func(a)
+        sys.stdout.flush()   # here, not at the interpreter's exit: a closed pipe is caught below
+        return code
+    except JobFailed as exc:
+        return _fail(exc, EXIT_JOB_FAILED)
+    except ServerUnreachable as exc:
+        return _fail(exc, EXIT_UNREACHABLE)
+    except ApiError as exc:
+        # a gateway or a coordinator without its Redis answers, but cannot serve: as unreachable
+        return _fail(exc, EXIT_UNREACHABLE if exc.status in (502, 503, 504) else EXIT_BAD_INPUT)
     except LightnetError as exc:
-        print(f"lightnet: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(exc, EXIT_BAD_INPUT)
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
+    except ModuleNotFoundError as exc:
+        # an install without the extra a command needs (docs/cli.md: lightnet[cluster], lightnet[api])
+        extra = _EXTRAS.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        return _fail(LightnetError(f"this command needs {exc.name}, which lightnet[{extra}] installs: "
+                                   f"pip install 'lightnet[{extra}]'"), EXIT_BAD_INPUT)
+    except BrokenPipeError:
+        # `lightnet jobs | head`: the reader left; end quietly, and keep the interpreter's final
+        # flush of stdout from raising again (Python's documented recipe)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
     finally:
         if argv is None:
             # Run as the program: the interpreter's shutdown would walk every object numba and the
             # ops made (0.4-0.5 s of a 1-spp render's whole process); frozen objects are skipped.
             gc.freeze()
+
+
+# the optional dependencies by the extra that installs them (pyproject.toml)
+_EXTRAS = {"redis": "cluster", "msgpack": "cluster", "hiredis": "cluster", "httpx": "client",
+           "fastapi": "api", "uvicorn": "api", "prometheus_client": "api", "multipart": "api"}
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """``--help`` shows each option's default (``(default: 16)``), unless it has none to show or it
+    is a secret (a token from the environment must not be printed by ``--help``)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("%(default)" not in text and action.default not in (None, False, [], argparse.SUPPRESS)
+                and action.option_strings and action.nargs != 0 and action.dest not in ("token", "password")):
+            text += " (default: %(default)s)"
+        return text
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the usage exit code (64) instead of 2, which stays the code of bad input."""
+
+    def error(self, message: str):
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _with_formatter(add_parser):
+    """Every subcommand's parser shows its defaults (``HelpFormatter``), as ``render``'s does."""
+    def add(*args, **kw):
+        kw.setdefault("formatter_class", HelpFormatter)
+        return add_parser(*args, **kw)
+    return add
+
+
+def _check_values(a) -> None:
+    """Numbers argparse reads but cannot bound: bad input (exit 2) naming the option."""
+    for name, hi in (("spp", 1 << 20), ("threads", 1024), ("tile_size", 4096), ("width", 16384), ("height", 16384)):
+        v = getattr(a, name, None)
+        if v is not None and not 1 <= v <= hi:
+            raise LightnetError(f"--{name.replace('_', '-')} must be >= 1" + (f", got {v}" if v < 1 else f" and <= {hi}, got {v}"))
+    exposure = getattr(a, "exposure", None)
+    if exposure is not None and not (math.isfinite(exposure) and abs(exposure) <= 64):
+        raise LightnetError(f"--exposure must be a finite number of stops from -64 to 64, got {exposure}")
+    seed = getattr(a, "seed", None)
+    if seed is not None and not 0 <= seed < 1 << 63:
+        raise LightnetError(f"--seed must be from 0 to 2^63-1, got {seed}")
+
+
+def _fail(exc: Exception, code: int) -> int:
+    try:
+        print(f"lightnet: error: {exc}", file=sys.stderr)
+    except BrokenPipeError:
+        pass
+    return code
+
+
+EXAMPLES = Path(__file__).resolve().parent / "examples"   # package data: the example scenes
+
+
+def cmd_examples(a) -> int:
+    """Write the packaged example scenes (and manifests) into ``a.dir``; never over a file."""
+    files = sorted(p for p in EXAMPLES.rglob("*.yaml") if p.is_file())
+    dest = Path(a.dir)
+    clash = [str(dest / f.relative_to(EXAMPLES)) for f in files if (dest / f.relative_to(EXAMPLES)).exists()]
+    if clash and not a.force:
+        raise LightnetError(f"{dest}: would overwrite {', '.join(clash)} (give --force, or another folder)")
+    for f in files:
+        out = dest / f.relative_to(EXAMPLES)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(f.read_bytes())
+        except OSError as exc:
+            raise LightnetError(f"{out}: cannot write ({exc.strerror or exc})") from None
+        print(out)
+    return 0
 
 
 def _add_extra_commands(sub) -> None:

@@ -14,7 +14,7 @@ from typing import Iterator
 import httpx
 
 from .documents import read_document
-from .errors import ApiError, LightnetError  # noqa: F401 - ApiError lives in errors.py; importable here as before
+from .errors import ApiError, LightnetError, ServerUnreachable  # noqa: F401 - ApiError lives in errors.py; importable here as before
 from .scene.dependencies import scene_files
 
 
@@ -35,7 +35,7 @@ class ApiClient:
         try:
             resp = self.http.request(method, url, **kw)
         except httpx.HTTPError as exc:
-            raise LightnetError(f"cannot reach {self.server}: {exc}") from None
+            raise ServerUnreachable(f"cannot reach {self.server}: {exc}") from None
         if resp.status_code >= 400:
             self._raise(resp)
         return resp
@@ -92,7 +92,7 @@ class ApiClient:
                 problem = str(exc)
             failures += 1
             if failures > retries:
-                raise LightnetError(f"event stream of {job_id}: {problem}")
+                raise ServerUnreachable(f"event stream of {job_id}: {problem}")
             time.sleep(min(2.0, 0.2 * 2 ** failures))
 
     @staticmethod

@@ -60,6 +60,14 @@ class LimitError(LightnetError):
         super().__init__(message)
 
 
+class ServerUnreachable(LightnetError):
+    """The coordinator did not answer (connection refused, timeout, DNS): the CLI's exit code 4."""
+
+
+class JobFailed(LightnetError):
+    """A job the client waited for ended failed or cancelled: the CLI's exit code 3."""
+
+
 class ApiError(LightnetError):
     """The server refused a request; the message is the server's, with every problem listed."""
 

@@ -206,12 +206,30 @@ class Json(Setting):
             raise self.error(f"{self.name}: not valid JSON ({exc})") from None
 
 
+def cgroup_memory_limit(root: Path = Path("/sys/fs/cgroup")) -> int | None:
+    """The container's memory limit in bytes (cgroup v2 ``memory.max``, else v1
+    ``memory.limit_in_bytes``), or None where there is none: in a pod the host's RAM is not what
+    this process may use."""
+    for name in ("memory.max", "memory/memory.limit_in_bytes"):
+        try:
+            text = (root / name).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit() and int(text) < 1 << 60:   # v1 says "no limit" with a huge number, v2 with "max"
+            return int(text)
+    return None
+
+
 def _default_memory() -> int:
-    """Three quarters of the machine's memory, at most 64 GiB."""
+    """Three quarters of the machine's memory, or of the container's limit when it has one (cgroup),
+    at most 64 GiB."""
     try:
         ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):
         ram = 8 * GIB
+    limit = cgroup_memory_limit()
+    if limit is not None:
+        ram = min(ram, limit)
     return int(min(0.75 * ram, 64 * GIB))
 
 
@@ -225,7 +243,8 @@ def _default_cache() -> Path:
 
 # Redis and the cluster
 REDIS = Text("LIGHTNET_REDIS", "redis://localhost:6379/0",
-             "the cluster's Redis (`rediss://` for TLS); a password in it is used and never shown",
+             "the cluster's Redis (`rediss://` for TLS), or a Redis Cluster (`redis+cluster://host:port,host:port`, "
+             "`rediss+cluster://`); a password in it is used and never shown",
              "`lightnet serve *`, healthcheck.py")
 REDIS_PASSWORD = Secret("LIGHTNET_REDIS_PASSWORD", None,
                         "the Redis password, so it need not be in the URL (a password in the URL wins)",
@@ -259,7 +278,7 @@ MAX_DOCUMENT_DEPTH = Count("LIGHTNET_MAX_DOCUMENT_DEPTH", 64,
                            "nesting of lists and mappings in one document", "every reader of documents")
 MAX_MEMORY = Size("LIGHTNET_MAX_MEMORY", _default_memory,
                   "memory a network may plan to use: the builder refuses a network estimated above it",
-                  "network builder", shown_default="3/4 of RAM, at most `64G`")
+                  "network builder", shown_default="3/4 of RAM (or of the container's cgroup limit), at most `64G`")
 LIMITS = Json("LIGHTNET_LIMITS", dict,
               "the job service's limits as a JSON object, e.g. `{\"max_spp\": 256}` (docs/http-api.md)",
               "coordinator", shown_default="unset (`{}`)")
@@ -279,6 +298,9 @@ RENDER_THREADS = Integer("LIGHTNET_RENDER_THREADS", None,
 JOB_LEASE_MS = Integer("LIGHTNET_JOB_LEASE_MS", 5000,
                        "a job whose coordinator has not renewed its lease this long is taken over (>= 500)",
                        "coordinator")
+BODY_TIMEOUT_S = Integer("LIGHTNET_BODY_TIMEOUT_S", 30,
+                         "a request body of which nothing arrives this many seconds is answered 408 (>= 1)",
+                         "coordinator")
 EXAMPLES = File("LIGHTNET_EXAMPLES", None,
                 "folder whose `*/scene.yaml` `GET /v1/examples` offers (set in the image)", "coordinator",
                 shown_default="the checkout's `examples/`")
@@ -315,6 +337,10 @@ OUTSIDE: tuple[Outside, ...] = (
     Outside("LIGHTNET_TAG", "`0.1.0`", "tag of the images deploy/build-images.sh builds and compose runs",
             "deploy/build-images.sh, docker-compose.yml"),
     Outside("LIGHTNET_BIND", "`127.0.0.1`", "host address compose publishes the API on (0.0.0.0: the network)",
+            "docker-compose.yml"),
+    Outside("LIGHTNET_REDIS_SCHEME", "`redis`", "scheme of the Redis URL compose gives the services "
+            "(`redis+cluster` with the profile redis-cluster, docs/deploy.md)", "docker-compose.yml"),
+    Outside("LIGHTNET_REDIS_HOSTS", "`redis:6379`", "host:port (or seed nodes host:port,host:port) of that URL",
             "docker-compose.yml"),
     Outside("LIGHTNET_IMAGE", "`lightnet:0.1.0`", "base image a role image is built on (a build argument)",
             "services/*/Dockerfile"),

@@ -89,18 +89,20 @@ def test_a_cluster_job_over_a_password_protected_redis(secured, tmp_path):
 
 def test_a_failing_job_says_why_and_keeps_the_password_out(secured, tmp_path):
     url = f"redis://:{PASSWORD}@127.0.0.1:{secured[1].connection_pool.connection_kwargs['port']}/0"
+    # Never ready: its replicas are reached through a mux service and none runs (a node with more
+    # replicas than workers is not stuck: it renders with those it has, issue 24).
     stuck = {"network": "never-ready", "output": "zzz",
              "nodes": {"zzz": {"op": "direct", "placement": "cluster", "replicas": 2}}}
     with Coordinator(url, tmp_path, env={"LIGHTNET_API_TOKEN": TOKEN,
-                                         "LIGHTNET_CLUSTER_OPTIONS": '{"ready_timeout": 2}'}) as c:
+                                         "LIGHTNET_CLUSTER_OPTIONS": '{"ready_timeout": 2, "mux": "service"}'}) as c:
         with c.client(TOKEN) as http:
             sid = http.post("/v1/scenes", content=CORNELL.read_bytes(),
                             headers={"Content-Type": "application/yaml"}).json()["id"]
             j = http.post("/v1/jobs", json={"scene": sid, "network": stuck, "spp": 1, "width": 8, "height": 8}).json()
             last = sse(http, j["id"])[-1]
-            assert last[1] == "state" and last[2]["state"] == "failed" and "zzz:1" in last[2]["reason"], last
+            assert last[1] == "state" and last[2]["state"] == "failed" and "zzz:mux" in last[2]["reason"], last
             job = wait_job(http, j["id"])
-            assert job["state"] == "failed" and "zzz:1" in job["reason"] and PASSWORD not in job["reason"]
+            assert job["state"] == "failed" and "zzz:mux" in job["reason"] and PASSWORD not in job["reason"]
             for ext in ("png", "exr"):  # a failed job has no image: never an all-black one
                 img = http.get(f"/v1/jobs/{j['id']}/image.{ext}")
                 assert img.status_code == 409 and "failed" in img.json()["message"], img.text[:200]

@@ -12,6 +12,7 @@ import pytest
 from lightnet.cluster.local import Workers
 
 from helpers.cluster import plugin_workers
+from helpers.redis_cluster import redis_cluster  # noqa: F401  (one Redis Cluster for the session's tests)
 
 
 @pytest.fixture

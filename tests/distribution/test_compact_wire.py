@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from lightnet.distribution.channel import Channel
-from lightnet.distribution.codec import decode
+from lightnet.distribution.codec import (MATERIAL_U2, SAMPLE_BASE, SAMPLE_DELTA, Header, decode, encode,
+                                         request_arrays, wire_request_arrays)
 from lightnet.distribution.host import OpHost
 from lightnet.distribution.keys import SessionKeys
 from lightnet.distribution.link import ensure_group
@@ -21,7 +22,7 @@ from lightnet.network.builder import build_network, node_reads
 from lightnet.scene import load_scene
 
 from helpers.cluster import cluster, embedded, manifest, settings
-from helpers.scene_docs import scene_file
+from helpers.scene_docs import scene_doc, scene_file, write_scene
 
 C = {"placement": "cluster"}
 OLD_REQUEST, OLD_REPLY = 84, 24     # bytes per row before: 3 x 3 float64, int32, uint64; 3 float64
@@ -58,7 +59,7 @@ def _op(scene, op: str, params: dict | None = None) -> LightOp:
 # (a) ----------------------------------------------------------------------------------------------
 
 BUILTIN_READS = {"direct": {"position", "normal", "material", "sample_id"},
-                 "pathtrace": {"position", "normal", "material", "sample_id"},
+                 "pathtrace": {"position", "normal", "wo", "material", "sample_id"},
                  "photonmap": {"position", "normal", "material"},
                  "irradiance_gradients": {"position", "normal", "material", "sample_id"},
                  "combine": set()}
@@ -89,10 +90,49 @@ def test_a_bundle_encoded_for_an_op_carries_only_its_fields_in_float32(wire, op)
     t.submit(_requests(scene, 8))
     (_, fields), = r.xrange(stream)
     msg = decode(fields[b"b"])
-    assert set(msg.arrays) == set(reads)
-    for f, a in msg.arrays.items():
-        assert a.dtype == np.dtype(RequestBundle.WIRE[f]).newbyteorder("<"), f
+    assert set(request_arrays(msg, needs=reads)) == set(reads)
+    # points and directions in float32; the integer fields narrowed losslessly (test below)
+    narrowed = {"sample_id": {SAMPLE_BASE, SAMPLE_DELTA}, "material": {MATERIAL_U2}}
+    assert set(msg.arrays) == {n for f in reads for n in narrowed.get(f, {f})}
+    for f in set(reads) - set(narrowed):
+        assert msg.arrays[f].dtype == np.dtype(RequestBundle.WIRE[f]).newbyteorder("<"), f
     assert msg.arrays["position"].dtype.str == "<f4"
+
+
+def _wire_roundtrip(arrays):
+    msg = decode(encode(Header("request", "n", "x", "b"), wire_request_arrays(arrays)))
+    return msg, request_arrays(msg, needs=())
+
+
+@pytest.mark.parametrize("ids, mats, narrow", [
+    (np.arange(5, 1005, dtype=np.uint64) * 7, np.arange(1000, dtype=np.int32) % 5, True),
+    # ids spanning more than 32 bits, a material id past 16 bits: sent as they are
+    (np.array([0, 1 << 33, 2**64 - 1], dtype=np.uint64), np.array([0, 70000, 3], dtype=np.int32), False),
+])
+def test_integer_fields_are_narrowed_only_where_lossless(ids, mats, narrow):
+    n = len(ids)
+    msg, back = _wire_roundtrip({"sample_id": ids, "material": mats, "position": np.zeros((n, 3))})
+    assert (SAMPLE_DELTA in msg.arrays) == narrow and (MATERIAL_U2 in msg.arrays) == narrow
+    assert back["sample_id"].dtype == np.uint64 and back["material"].dtype == np.int32
+    np.testing.assert_array_equal(back["sample_id"], ids)
+    np.testing.assert_array_equal(back["material"], mats)
+    if narrow:   # 8 + 4 bytes become 4 + 2 per request
+        assert msg.arrays[SAMPLE_DELTA].nbytes + msg.arrays[MATERIAL_U2].nbytes == 6 * n
+
+
+@pytest.mark.parametrize("forge, field", [
+    (lambda a: a.pop(SAMPLE_BASE), SAMPLE_BASE),                                   # delta without base
+    (lambda a: a.update(sample_id=np.zeros(len(a[SAMPLE_DELTA]), np.uint64)), "also carries sample_id"),
+    (lambda a: a.update({SAMPLE_BASE: np.zeros(2, np.uint64)}), SAMPLE_BASE),       # base not one value
+    (lambda a: a.update({MATERIAL_U2: np.zeros((2, 2), np.uint16)}), MATERIAL_U2),  # wrong rank
+])
+def test_forged_narrowed_fields_are_refused_naming_the_field(forge, field):
+    arrays = wire_request_arrays({"sample_id": np.arange(4, dtype=np.uint64), "material": np.zeros(4, np.int32),
+                                  "position": np.zeros((4, 3))})
+    forge(arrays)
+    msg = decode(encode(Header("request", "n", "x", "b"), arrays))
+    with pytest.raises(CodecError, match=field):
+        request_arrays(msg, needs=())
 
 
 # (b) ----------------------------------------------------------------------------------------------
@@ -117,6 +157,8 @@ def test_pathtrace_bytes_per_request_are_at_most_half_each_way(wire):
     finally:
         host.stop()
     per_request = (out[1] - out[0]) / (len(big) - len(small))      # the header cancels out
+    # The Cornell box has no BSDF-library material, so pathtrace does not read wo here (the test
+    # below): 30 bytes a row (float32 point and normal, narrowed material and sample id).
     assert per_request <= OLD_REQUEST / 2, per_request
     assert len(replies) >= 1   # the listener trims what it read but the last reply
     reply = decode(r.xrange(ch.reply_stream)[-1][1][b"b"])
@@ -125,6 +167,20 @@ def test_pathtrace_bytes_per_request_are_at_most_half_each_way(wire):
     # and the numbers are the embedded op's, bit for bit
     np.testing.assert_array_equal(got[1], op.compute(big))
     assert got[1].mean() > 0
+
+
+def test_pathtrace_reads_wo_only_on_a_scene_with_bsdf_library_materials(tmp_path):
+    """A request at a glossy surface is drawn seen from wo (docs/materials.md); a scene of diffuse,
+    mirror and glass only never reads it, so neither side of the wire carries it."""
+    m = manifest("wire", {"n": {"op": "pathtrace", "placement": "cluster"}}, "n")
+    plain = load_scene(scene_file(tmp_path, 8))
+    doc = scene_doc(width=8)
+    doc["materials"]["white"] = {"type": "roughconductor", "alpha": 0.2}
+    glossy = load_scene(write_scene(tmp_path, doc, "glossy.yaml"))
+    assert "wo" not in node_reads(m, ["n"], plain) and "wo" in node_reads(m, ["n"], glossy)
+    assert "wo" in node_reads(m, ["n"])           # scene unknown: the most it may read
+    for scene in (plain, glossy):   # the op itself (the host's side) agrees with the caller's proxy
+        assert build_network(m, scene).nodes["n"].reads == node_reads(m, ["n"], scene)
 
 
 # (c) ----------------------------------------------------------------------------------------------

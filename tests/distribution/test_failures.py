@@ -58,7 +58,7 @@ def _pending_of(r, consumer: str, network: str) -> int:
     ``network``'s sessions, any group, and not acked yet."""
     n = 0
     for sid in (s.decode() for s, net in r.hgetall(SESSIONS).items() if net.decode() == network):
-        for key in r.scan_iter(match=SessionKeys(sid).prefix + "*", _type="STREAM"):
+        for key in r.scan_iter(match=SessionKeys(sid).pattern, _type="STREAM"):
             try:
                 n += sum(c["pending"] for g in r.xinfo_groups(key) for c in r.xinfo_consumers(key, g["name"])
                          if c["name"].decode() == consumer)

@@ -22,7 +22,7 @@ LAYERS = [["errors", "limits", "documents", "settings"],
           ["distribution"],
           ["cluster"],
           ["jobs"],
-          ["cli", "client", "client_cli", "convert"]]
+          ["cli", "client", "client_cli", "convert", "api", "progress"]]
 
 
 def _imports(path: Path) -> set[str]:

@@ -79,7 +79,7 @@ def serving(workers_factory, redis_server, network: str, kinds: tuple[str, ...] 
 def left_behind(r: redis.Redis, session: str) -> list[str]:
     """The keys of ``session`` still in Redis, but its dead-letter stream (kept for inspection)."""
     k = SessionKeys(session)
-    return sorted(key for key in (b.decode() for b in r.scan_iter(match=k.prefix + "*")) if key != k.dead)
+    return sorted(key for key in (b.decode() for b in r.scan_iter(match=k.pattern)) if key != k.dead)
 
 
 

@@ -38,6 +38,26 @@ app.kubernetes.io/component: {{ .component }}
 {{- printf "%s-redis" (include "lightnet.fullname" .) -}}
 {{- end -}}
 
+{{/* The Redis Cluster's nodes (redis.cluster.enabled): pod names of its StatefulSet and their
+     stable DNS names, host:port,host:port,... (the seed nodes of the redis+cluster:// URL). */}}
+{{- define "lightnet.redisClusterName" -}}
+{{- printf "%s-redis-cluster" (include "lightnet.fullname" .) -}}
+{{- end -}}
+
+{{- define "lightnet.redisClusterNodes" -}}
+{{- $c := .Values.redis.cluster -}}
+{{- int (mul $c.masters (add 1 $c.replicasPerMaster)) -}}
+{{- end -}}
+
+{{- define "lightnet.redisClusterSeeds" -}}
+{{- $name := include "lightnet.redisClusterName" . -}}
+{{- $seeds := list -}}
+{{- range $i := until (int (include "lightnet.redisClusterNodes" .)) -}}
+{{- $seeds = append $seeds (printf "%s-%d.%s:6379" $name $i $name) -}}
+{{- end -}}
+{{- join "," $seeds -}}
+{{- end -}}
+
 {{/* The environment of every lightnet service: the Redis URL (from the Secret, it carries the
      password) and the preset folder. Keep in step with docker-compose.yml (parity test). */}}
 {{- define "lightnet.env" -}}

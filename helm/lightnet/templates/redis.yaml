@@ -1,4 +1,4 @@
-{{- if .Values.redis.enabled }}
+{{- if and .Values.redis.enabled (not .Values.redis.cluster.enabled) }}
 {{- $host := include "lightnet.redisHost" . }}
 apiVersion: v1
 kind: Service

@@ -14,7 +14,11 @@ data:
   api-token: {{ $token | b64enc | quote }}
   {{- if .Values.redis.enabled }}
   redis-password: {{ $pw | b64enc | quote }}
+  {{- if .Values.redis.cluster.enabled }}
+  redis-url: {{ printf "redis+cluster://:%s@%s/0" (urlquery $pw) (include "lightnet.redisClusterSeeds" .) | b64enc | quote }}
+  {{- else }}
   redis-url: {{ printf "redis://:%s@%s:6379/0" (urlquery $pw) (include "lightnet.redisHost" .) | b64enc | quote }}
+  {{- end }}
   {{- else }}
   redis-url: {{ required "redis.external.url is required when redis.enabled is false" .Values.redis.external.url | b64enc | quote }}
   {{- end }}

@@ -23,8 +23,10 @@ from lightnet.jobs.runner import JobRunner
 from . import deps, routes
 from .errors import (ApiError, api_error_handler, http_exception_handler, lightnet_error_handler, redis_error_handler,
                      request_validation_handler)
-from .limits_middleware import BodyLimit, BodyTooLarge, body_too_large_handler
+from .auth_middleware import TokenGate
+from .limits_middleware import BodyLimit, BodyTimeout, BodyTooLarge, body_timeout_handler, body_too_large_handler
 from .settings import AppSettings
+from .startup import startup_warnings
 
 STATIC = Path(__file__).resolve().parent / "static"
 
@@ -36,11 +38,12 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        await run_in_threadpool(startup_warnings, st.redis, settings.redis_url)
         if settings.run_jobs:
             st.runner = JobRunner(settings.redis_url, settings.data_dir, settings.concurrency, settings.lease_ms,
                                   settings.options, name=settings.name, render_threads=settings.render_threads,
                                   on_phase=st.metrics.on_phase,
-                                  on_done=st.metrics.on_done).start()
+                                  on_done=st.metrics.on_done, limits=settings.limits).start()
         try:
             yield
         finally:
@@ -59,9 +62,12 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, request_validation_handler)
     app.add_exception_handler(StarletteHTTPException, http_exception_handler)
     app.add_exception_handler(BodyTooLarge, body_too_large_handler)
+    app.add_exception_handler(BodyTimeout, body_timeout_handler)
     app.add_exception_handler(LightnetError, lightnet_error_handler)
     app.add_exception_handler(redis.RedisError, redis_error_handler)
-    app.add_middleware(BodyLimit, limit=settings.limits.max_upload_bytes)
+    app.add_middleware(BodyLimit, limit=settings.limits.max_upload_bytes, body_timeout=settings.body_timeout_s)
+    if settings.token:  # added last, so outermost: a request without the token reaches nothing else
+        app.add_middleware(TokenGate, token=settings.token)
 
     token = [Depends(deps.auth)] if settings.token else []
     for router in routes.V1:

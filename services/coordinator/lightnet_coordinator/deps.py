@@ -14,7 +14,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from lightnet.cluster.stats import ClusterSampler
 from lightnet.distribution.keys import scene as scene_key
-from lightnet.distribution.link import connect, password_from_env
+from lightnet.distribution.link import async_connect, connect
 from lightnet.errors import LightnetError
 from lightnet.jobs import intake
 from lightnet.jobs.intake import SceneCache
@@ -23,6 +23,7 @@ from lightnet.jobs.store import JobStore
 from lightnet.scene.dependencies import scene_files
 
 from .errors import ApiError
+from .image_cache import ImageBuilds
 from .metrics import Metrics
 from .settings import AppSettings
 
@@ -54,19 +55,26 @@ class Examples:
         return listed
 
 
+# The API's Redis client gives up on a Redis that accepts but does not answer (hung, SIGSTOP) after
+# this long, once (no retries): a request is answered 503 within about 3 s instead of hanging with
+# it. The job runner keeps a patient client of its own (connect()'s defaults).
+API_REDIS_TIMEOUT_S = 2.5
+
+
 class AppState:
     """Everything the routes share: Redis clients, the job store, the scene cache, the runner, metrics."""
 
     def __init__(self, settings: AppSettings):
         self.settings = settings
-        self.redis = connect(settings.redis_url)
+        self.redis = connect(settings.redis_url, socket_timeout=API_REDIS_TIMEOUT_S, retries=0)
         # the event streams read Redis without a thread each; the same URL and password as connect()
-        self.aredis = aioredis.from_url(settings.redis_url, password=password_from_env(), socket_connect_timeout=3.0)
+        self.aredis = async_connect(settings.redis_url)   # a Redis Cluster URL gives an async RedisCluster
         self.store = JobStore(self.redis)
         self.scenes = SceneCache(self.redis, settings.data_dir / "scenes")
         self.sampler = ClusterSampler(self.redis)
         self.metrics = Metrics(self.sampler, self.store)
         self.examples = Examples(self.redis, settings)
+        self.images = ImageBuilds()   # partial and PNG images: one build per job at a time, cached
         self.runner: JobRunner | None = None  # started by the app's lifespan (unless run_jobs is off)
 
 
@@ -112,6 +120,10 @@ async def get_examples(request: Request) -> Examples:
     return app_state(request).examples
 
 
+async def get_images(request: Request) -> ImageBuilds:
+    return app_state(request).images
+
+
 Settings = Annotated[AppSettings, Depends(get_settings)]
 Redis = Annotated[redis.Redis, Depends(get_redis)]
 AsyncRedis = Annotated[aioredis.Redis, Depends(get_aredis)]
@@ -121,6 +133,7 @@ Runner = Annotated[JobRunner | None, Depends(get_runner)]
 Sampler = Annotated[ClusterSampler, Depends(get_sampler)]
 AppMetrics = Annotated[Metrics, Depends(get_metrics)]
 ExampleScenes = Annotated[Examples, Depends(get_examples)]
+Images = Annotated[ImageBuilds, Depends(get_images)]
 
 _bearer = HTTPBearer(auto_error=False)
 

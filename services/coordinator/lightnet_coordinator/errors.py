@@ -6,6 +6,7 @@ import re
 from contextlib import contextmanager
 from typing import Iterator
 
+import redis
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -72,9 +73,26 @@ def validation_under(prefix: str) -> Iterator[None]:
         raise from_validation(exc, prefix) from None
 
 
+# An answer quotes what it refuses (an id, a name): never more than this of it, so a 20 MB id sent
+# in a request does not come back in the 422.
+MAX_MESSAGE_CHARS = 2000
+MAX_PROBLEMS = 100
+
+
+def _cut(text: str | None) -> str | None:
+    if text is None or len(text) <= MAX_MESSAGE_CHARS:
+        return text
+    return text[:MAX_MESSAGE_CHARS - 40] + f"... ({len(text) - MAX_MESSAGE_CHARS + 40} characters cut)"
+
+
 async def api_error_handler(request: Request, exc: ApiError) -> JSONResponse:
-    """Every error answer, whichever handler made the ApiError."""
-    return JSONResponse(exc.body.model_dump(), status_code=exc.status, headers=exc.headers)
+    """Every error answer, whichever handler made the ApiError; its texts cut to a bounded size."""
+    body = exc.body.model_dump()
+    body["message"] = _cut(body["message"])
+    body["field"] = _cut(body.get("field"))
+    body["problems"] = [{k: _cut(v) if isinstance(v, str) else v for k, v in p.items()}
+                        for p in body.get("problems", [])[:MAX_PROBLEMS]]
+    return JSONResponse(body, status_code=exc.status, headers=exc.headers)
 
 
 async def request_validation_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -117,7 +135,18 @@ async def lightnet_error_handler(request: Request, exc: LightnetError) -> JSONRe
     return await api_error_handler(request, e)
 
 
+def redis_full(exc: BaseException) -> bool:
+    """Whether a Redis error is Redis refusing a write at its ``maxmemory`` (OOM)."""
+    return isinstance(exc, redis.exceptions.OutOfMemoryError) or str(exc).startswith("OOM ")
+
+
 async def redis_error_handler(request: Request, exc: Exception) -> JSONResponse:
-    e = ApiError(503, "unavailable", f"Redis is unavailable ({type(exc).__name__}); try again",
-                 headers={"Retry-After": "1"})
+    """503 while Redis does not answer (try again); 507 when it answers that it is full: trying
+    again does not help until someone frees memory or raises its maxmemory."""
+    if redis_full(exc):
+        e = ApiError(507, "full", "Redis is full (it refuses writes at its maxmemory): finished jobs and scenes "
+                     "must expire or be deleted, or maxmemory raised, before this can succeed")
+    else:
+        e = ApiError(503, "unavailable", f"Redis is unavailable ({type(exc).__name__}); try again",
+                     headers={"Retry-After": "1"})
     return await api_error_handler(request, e)

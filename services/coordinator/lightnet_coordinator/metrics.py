@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import threading
+import time
 
 from prometheus_client import CollectorRegistry, Histogram
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
@@ -24,17 +26,33 @@ _NODE_METRICS = (
     ("bundles_per_s", GaugeMetricFamily, "lightnet_node_bundles_per_second", "bundles/s served by a node"))
 
 
+# A scrape reads Redis at most once this often (its commands grow with sessions and jobs); scrapes
+# in between get the same families. Jobs are counted over the newest MAX_COUNTED only.
+CACHE_S = 1.0
+MAX_COUNTED = 1000
+
+
 class _ClusterCollector:
     def __init__(self, sampler: ClusterSampler, store: JobStore):
         self.sampler, self.store = sampler, store
+        self._lock = threading.Lock()
+        self._at, self._families = -CACHE_S, []
 
     def collect(self):
+        with self._lock:   # concurrent scrapes wait for one read of Redis, not one each
+            if time.monotonic() - self._at >= CACHE_S:
+                self._families = list(self._read())
+                self._at = time.monotonic()
+            families = self._families
+        yield from families
+
+    def _read(self):
         nodes = [(field, family(name, doc, labels=["session", "node"])) for field, family, name, doc in _NODE_METRICS]
         jobs = GaugeMetricFamily("lightnet_jobs", "jobs by state", labels=["state"])
         workers = GaugeMetricFamily("lightnet_workers", "live workers by kind", labels=["kind"])
         try:
             snap = self.sampler.snapshot()
-            counts = self.store.counts()
+            counts = self.store.counts(MAX_COUNTED)
         except Exception as exc:  # noqa: BLE001 - a scrape while Redis is down still answers
             log.warning("metrics: %s", exc)
             return

@@ -33,7 +33,8 @@ class Problem(BaseModel):
 class ErrorBody(BaseModel):
     """Every 4xx answer."""
 
-    error: Literal["validation", "limit", "not_found", "unauthorized", "conflict", "unsupported", "unavailable"]
+    error: Literal["validation", "limit", "not_found", "unauthorized", "conflict", "unsupported", "unavailable",
+                   "timeout", "full"]
     message: str
     problems: list[Problem] = []
     limit: str | None = Field(None, description="for `limit`: the limit's name (LIGHTNET_LIMITS key)")
@@ -220,5 +221,5 @@ class Health(BaseModel):
 
 
 class Ready(BaseModel):
-    status: Literal["ready", "unavailable"]
+    status: Literal["ready", "unavailable", "full"]
     reason: str | None = None

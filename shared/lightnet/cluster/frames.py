@@ -30,7 +30,7 @@ import numpy as np
 import redis
 
 from ..distribution.keys import SessionKeys, worker_alive
-from ..distribution.link import ConnectionErrors, connect, redact
+from ..distribution.link import ConnectionErrors, cluster_epoch, connect, redact
 from ..distribution.options import ClusterOptions
 from ..distribution.placement import slot_key
 from ..distribution.worker import dead_letter
@@ -72,10 +72,15 @@ def stderr_status(msg: str) -> None:
 class _Heartbeat:
     """Keeps the session record alive; notices when Redis has lost it."""
 
-    def __init__(self, r: redis.Redis, key: str, ttl_ms: int):
+    def __init__(self, r: redis.Redis, key: str, ttl_ms: int, on_failover: Callable[[], str | None] | None = None):
         self.r, self.key, self.ttl = r, key, ttl_ms
         self.lost: str | None = None
         self._down_since: float | None = None
+        # On a Redis Cluster: run on_failover (session.after_failover) when the cluster's epoch moves
+        self._on_failover = on_failover
+        self._epoch = cluster_epoch(r)
+        self.failovers = 0
+        self._epoch_at = time.monotonic()
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, name="session-heartbeat", daemon=True)
         self._t.start()
@@ -86,10 +91,23 @@ class _Heartbeat:
                 if not self.r.pexpire(self.key, self.ttl):
                     self.lost = "Redis lost the session (restarted or flushed?); the frame is abandoned"
                 self._down_since = None
+                if self._epoch is not None and time.monotonic() - self._epoch_at > 1.0:
+                    self._watch_failover()
             except ConnectionErrors:
                 self._down_since = self._down_since or time.monotonic()
                 if time.monotonic() - self._down_since > 30:
                     self.lost = "Redis unreachable for 30s; the frame is abandoned"
+
+    def _watch_failover(self) -> None:
+        self._epoch_at = time.monotonic()
+        epoch = cluster_epoch(self.r)
+        if epoch is None or epoch == self._epoch:
+            return
+        log.warning("Redis Cluster failover (epoch %s -> %s) during session %s", self._epoch, epoch, self.key)
+        self._epoch = epoch
+        self.failovers += 1
+        if self._on_failover is not None:
+            self.lost = self.lost or self._on_failover()
 
     def check(self) -> None:
         if self.lost:
@@ -174,7 +192,8 @@ class ClusterSession:
         self.keys = SessionKeys(self.sid)
         rec = session.make_record(self.sid, manifest, self.stored.digest, settings, self.options)
         session.publish(self.r, rec, manifest, SESSION_TTL_MS)
-        self.beat = _Heartbeat(self.r, self.keys.record, SESSION_TTL_MS)
+        self.beat = _Heartbeat(self.r, self.keys.record, SESSION_TTL_MS,   # on_failover: Redis Cluster only
+                               lambda: session.after_failover(self.r, self.keys, manifest, bool(settings.aovs)))
         self.local: RendererWorker | None = None
         self.frames = 0
         self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
@@ -228,11 +247,27 @@ class ClusterSession:
     def _wait_slots(self, slots: list[str]) -> dict:
         """Sync point 1: the setup reports of every cluster slot in ``slots``, once all are in."""
         start = next_worker_check = time.monotonic()
+        short_since: tuple[frozenset, float] | None = None   # (the missing slots, since when) while short
         for ready in self._setup_reports("lighting", lambda k: k in slots):
             missing = [s for s in slots if s not in ready]
             if not missing:
                 return {s: ready[s] for s in slots}
             if time.monotonic() >= next_worker_check:
+                short = self._short_of_workers(ready)
+                now = time.monotonic()
+                if short is None:
+                    short_since = None
+                elif short_since is None or short_since[0] != frozenset(missing):
+                    short_since = (frozenset(missing), now)
+                elif now - short_since[1] >= self._short_grace(short):
+                    # More replicas than workers: every worker connected holds a replica and is
+                    # set up; the others wait for workers that may never come. Render with these
+                    # (the mux skips replicas nobody holds; a worker joining later serves one more).
+                    for label, (have, want) in short.items():
+                        self._say(f"{_what(label)}: {have} of {want} replicas have a worker; rendering with "
+                                  f"{have} (start more `lightnet serve lightop` workers for all {want})")
+                        self.report.setdefault("replicas", {})[label] = {"replicas_alive": have, "replicas": want}
+                    return {s: ready[s] for s in slots if s in ready}
                 # With no lightop worker connected at all, waiting the full setup timeout helps nobody.
                 next_worker_check = time.monotonic() + 0.5
                 if not self._any_worker_alive("lightop") and time.monotonic() - start > self.options.no_worker_timeout:
@@ -241,6 +276,44 @@ class ClusterSession:
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
             self._watch_workers()
             self._check_ready_deadline(start, "lighting", missing, "start more `lightnet serve lightop` workers?")
+
+    def _short_of_workers(self, ready: dict) -> dict[str, tuple[int, int]] | None:
+        """``{node or group label: (replicas set up, replicas asked)}`` when every cluster node has
+        at least one replica set up and every replica not set up is held by no worker (so only a
+        new worker could set it up); None otherwise (a setup in progress, a node with no replica
+        yet, a mux service missing, Redis unreachable: the other waits handle those)."""
+        nodes = self.manifest.nodes
+        out = {}
+        try:
+            for label, slots in self._node_slots.items():
+                by_replica: dict[int | str, list[str]] = {}
+                for node, i in slots:
+                    by_replica.setdefault(i, []).append(node)
+                done = [i for i, members in by_replica.items() if all(f"{m}:{i}" in ready for m in members)]
+                if not done:
+                    return None
+                waiting = [i for i in by_replica if i not in done]
+                if any(i == "mux" for i in waiting):
+                    return None
+                if waiting and self.r.exists(*{slot_key(self.keys, nodes[by_replica[i][0]], i) for i in waiting}):
+                    return None   # a worker holds one of them: its setup is under way
+                if waiting:
+                    out[label] = (len(done), len(by_replica))
+        except ConnectionErrors:
+            return None
+        return out or None
+
+    def _short_grace(self, short: dict[str, tuple[int, int]]) -> float:
+        """How long the replicas may stay short before the frame goes on without them: a few
+        seconds when every live lightop worker already holds one (no worker is left to claim
+        another), ``no_worker_timeout`` while more are alive (one may still be on its way)."""
+        try:
+            live = sum(1 for _ in self.r.scan_iter(match=worker_alive("lightop", "*"), count=1000))
+        except ConnectionErrors:
+            live = 0
+        if live > min(have for have, _ in short.values()):
+            return self.options.no_worker_timeout
+        return min(NOTICE_AFTER_S, self.options.no_worker_timeout / 2)
 
     def _wait_renderers(self, while_services_alive: bool = False) -> dict | None:
         """Sync point 2: the setup reports of the renderers ready, once there is one; with
@@ -380,7 +453,9 @@ class ClusterSession:
         p = r.pipeline(transaction=False)
         for t in tiles:
             p.xadd(keys.tiles, tile_request(frame, t))
-        p.execute()
+        # Only a dead letter of an entry this frame wrote can fail it: anyone who can write to the
+        # Redis can add garbage to the tile stream, and the renderer dead-letters that and goes on.
+        self._issued = set(p.execute())
         image = np.zeros((cam.height, cam.width, 3)) if assemble else None
         aovs: dict[str, np.ndarray] = {}
         done: set[int] = set()
@@ -426,7 +501,9 @@ class ClusterSession:
                     r.xtrim(keys.tile_results, minid=last, approximate=False)
             dead_last = self._check_dead(dead_last)
             if time.monotonic() - last_progress > options.reply_timeout:
-                raise ClusterError(f"no tile finished for {options.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done)")
+                lost = (f"; {self.beat.failovers} Redis Cluster failover(s) during the frame: Redis may have lost "
+                        "writes it had acknowledged" if self.beat.failovers else "")
+                raise ClusterError(f"no tile finished for {options.reply_timeout:.0f}s ({len(done)}/{len(tiles)} done){lost}")
         if self._noticed:
             # A returning worker can finish the frame between two throttled checks; the report
             # should still say that the node it left unserved came back. The frame is whole:
@@ -451,11 +528,12 @@ class ClusterSession:
             p.xadd(keys.dead, entry, maxlen=1000, approximate=True)
             if again:
                 p.xadd(keys.tiles, tile_request(frame, tiles[i]))
-            p.execute()
+            added = p.execute()
         except redis.RedisError as err:
             log.warning("cannot dead-letter tile result %s: %s", eid, err)
             return
         if again:
+            self._issued.add(added[-1])
             redone[i] = redone.get(i, 0) + 1
             self.report["tiles redone"] += 1
         elif i is not None and i not in done:
@@ -471,8 +549,14 @@ class ClusterSession:
             return last
         for eid, f in entries:
             last = eid
-            if f.get(b"stream", b"").decode() == keys.tiles:
-                raise ClusterError(f"tile failed for good: {f.get(b'reason', b'').decode()}")
+            if f.get(b"stream", b"").decode() != keys.tiles:
+                continue
+            if f.get(b"id") not in self._issued:  # not a tile of this frame: garbage, skipped
+                self.report["bad tile requests"] = self.report.get("bad tile requests", 0) + 1
+                log.warning("tile stream entry %s dead-lettered and skipped: %s", f.get(b"id"),
+                            f.get(b"reason", b"").decode(errors="replace"))
+                continue
+            raise ClusterError(f"tile failed for good: {f.get(b'reason', b'').decode(errors='replace')}")
         return last
 
 

@@ -176,7 +176,8 @@ class LightOpSession(WorkerSession):
         mux = s.index == "mux"
         roots = self.manifest.group_entries(s.group, self.settings.aovs) if s.group else [s.node]
         placement = ClusterPlacement(self.scene(), self.manifest, self.keys, self.channel(), self.options,
-                                     hosted=set() if mux else set(s.members), roots=roots, embedded_mux=mux)
+                                     hosted=set() if mux else set(s.members), roots=roots, embedded_mux=mux,
+                                     replica=s.index, hosts=s.hosts)   # hosts: a shard's ShardHost
         t1 = time.perf_counter()
         if mux:
             served, setups = {s.node: self._mux_slot(s, placement)}, {s.node: {"tasks": 0, "ran": 0}}

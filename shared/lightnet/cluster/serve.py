@@ -25,7 +25,7 @@ ENTRY_POINTS = "lightnet.serve"   # entry-point group of services other packages
 def add_common_arguments(p) -> None:
     """The options every ``lightnet serve`` service takes: Redis, its password, name, network, plugins, logs."""
     p.add_argument("--redis", default=settings.REDIS.get(), help="redis://host:port/db (env LIGHTNET_REDIS); "
-                   "rediss:// for TLS. Password: env LIGHTNET_REDIS_PASSWORD or --redis-password-file")
+                   "rediss:// for TLS; redis+cluster://host:port,host:port for a Redis Cluster. Password: env LIGHTNET_REDIS_PASSWORD or --redis-password-file")
     p.add_argument("--redis-password-file", default=None, metavar="PATH",
                    help="read the Redis password from this file (env LIGHTNET_REDIS_PASSWORD_FILE)")
     p.add_argument("--name", default=None, help="worker id (default: kind-host-pid-random)")

@@ -91,6 +91,21 @@ def publish(r: redis.Redis, rec: SessionRecord, manifest: Manifest, ttl_ms: int)
     r.hset(SESSIONS, rec.session, rec.network)
 
 
+def after_failover(r: redis.Redis, rec_keys: SessionKeys, manifest: Manifest, aovs: bool) -> str | None:
+    """After a Redis Cluster failover (replication is asynchronous: the new master may lack writes
+    the old one acknowledged): work streams or groups it lost are created again, empty (their
+    callers send unanswered bundles again, distribution/channel.py). Returns why the frame cannot go
+    on, a control key it lost, or None."""
+    for spec in streamed_nodes(manifest, aovs):
+        for s in work_streams(rec_keys, spec):
+            ensure_group(r, s, GROUP)
+    lost = [k for k in (rec_keys.record, rec_keys.tiles, rec_keys.tile_results) if not r.exists(k)]
+    if lost:
+        return (f"a Redis Cluster failover lost writes Redis had acknowledged ({', '.join(lost)} gone); "
+                "the frame is abandoned")
+    return None
+
+
 def read(r: redis.Redis, session: str) -> SessionRecord | None:
     """The session's record, or None if it is gone; raises ClusterError if it is malformed."""
     raw = r.get(SessionKeys(session).record)
@@ -147,7 +162,9 @@ def end(r: redis.Redis, session: str) -> None:
     keys = SessionKeys(session)
     r.hdel(SESSIONS, session)
     batch = []
-    for k in r.scan_iter(match=keys.prefix + "*", count=500):
+    # control and data keys (keys.py); on a Redis Cluster scan_iter visits every master, and UNLINK
+    # of keys in several slots is split by slot by the client
+    for k in r.scan_iter(match=keys.pattern, count=500):
         if k.decode() == keys.dead:
             r.expire(k, DEAD_LETTERS_KEPT_S)
         else:

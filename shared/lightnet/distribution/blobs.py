@@ -24,8 +24,8 @@ import numpy as np
 import redis
 
 from ..errors import BlobMissing, CodecError  # noqa: F401 - BlobMissing lives in errors.py
-from ..lighting.bundle import RequestBundle
-from .codec import Header, decode, encode, request_arrays
+from .codec import Header, decode, encode, request_arrays, wire_request_arrays
+from .link import is_cluster
 
 
 class _Sent:
@@ -71,7 +71,7 @@ class SentBlobs:
             if e is not None:           # same buffers, other contents: changed in place
                 self._drop(ident)
             key = f"{self.prefix}{next(self._ids)}"
-            payload = encode(Header("data", self.network, "blob", key), RequestBundle.wire_arrays(arrays))
+            payload = encode(Header("data", self.network, "blob", key), wire_request_arrays(arrays))
             # The caller's own bytes, not the wire's (float32): what the next use compares with.
             e = _Sent(key, arrays, {name: np.array(a) for name, a in arrays.items()})
             e.refs = 1
@@ -153,7 +153,8 @@ class BlobCache:
         try:
             raw = r.get(key)
             if raw is None:
-                raise BlobMissing(f"blob {key} is not stored (any more)")
+                lost = "; a Redis Cluster failover may have lost it" if is_cluster(r) else ""
+                raise BlobMissing(f"blob {key} is not stored (any more{lost})")
             msg = decode(raw, max_bytes)
             if msg.header.kind != "data" or msg.header.bundle_id != key:
                 raise CodecError(f"blob {key}: holds {msg.header.kind} {msg.header.bundle_id!r}")

@@ -3,6 +3,12 @@
 One channel per process and session; all proxies in the process share it. Its listener thread
 reads the reply stream and completes futures by bundle id. A reply whose bundle is no longer
 pending (a reclaimed bundle redone by a second worker) is a duplicate and is dropped.
+
+On a Redis Cluster a master's failover may lose writes it had acknowledged (replication is
+asynchronous): a request, a blob, or a reply. So there the channel keeps what it sent until the reply
+comes, watches the cluster's epoch (every failover raises it), and after a failover sends every
+unanswered bundle again (blob first); a worker that had it already answers twice, and the second reply
+is dropped as above. Results are pure functions of the request, so the image is the same.
 """
 
 from __future__ import annotations
@@ -23,11 +29,10 @@ import numpy as np
 import redis
 
 from ..errors import ClusterError, CodecError
-from ..lighting.bundle import RequestBundle
 from .blobs import SentBlobs
-from .codec import Header, decode, encode
+from .codec import Header, decode, encode, wire_request_arrays
 from .keys import SessionKeys
-from .link import Backoff, ensure_group
+from .link import Backoff, RedisErrors, cluster_epoch, ensure_group, is_cluster
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +64,13 @@ class Channel:
         self.network = network
         self.caller = caller or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.reply_stream = keys.reply(self.caller)
+        self.cluster = is_cluster(r)
+        # cluster only: what each unanswered bundle sent (stream, payload, blob), the stored blobs'
+        # bytes, and the epoch last seen, to send them again after a failover (module docstring)
+        self._sent: dict[str, tuple[str, bytes, str | None]] = {}
+        self._blob_bytes: dict[str, bytes] = {}
+        self._epoch = cluster_epoch(r)
+        self.resent = 0
         # Workers reply with NOMKSTREAM (a late reply must not recreate a deleted stream), so the
         # stream exists from the start: an empty stream with an unused group.
         ensure_group(r, self.reply_stream, "caller")
@@ -94,10 +106,16 @@ class Channel:
             blob, blob_payload, deletes = self.blobs.use(arrays)
             payload = encode(header, None, {"blob": blob})
         else:
-            payload = encode(header, RequestBundle.wire_arrays(arrays))
+            payload = encode(header, wire_request_arrays(arrays))
             deletes = self.blobs.pending_deletes() if self.blobs.stored else []
         with self._lock:
             self._pending[bid] = (fut, time.monotonic(), node)
+            if self.cluster:
+                self._sent[bid] = (stream, payload, blob)
+                if blob_payload is not None:
+                    self._blob_bytes[blob] = blob_payload
+                for k in deletes:
+                    self._blob_bytes.pop(k, None)
             self.stats.bundles += 1
             self.stats.requests += rows
             self.stats.bytes_out += len(payload) + (len(blob_payload) if blob_payload else 0)
@@ -105,6 +123,15 @@ class Channel:
             fut.add_done_callback(lambda _f, blob=blob: self.blobs.release(blob))
         try:
             if blob_payload is None and not deletes:
+                self.r.xadd(stream, {b"b": payload})
+            elif self.cluster:
+                # The blob and the work stream sit in different slots (so masters): a cluster pipeline
+                # would send to both at once, and a worker could read the request before the blob is
+                # stored. Blob first, then the request.
+                if blob_payload is not None:
+                    self.r.set(blob, blob_payload, px=int(self.reply_timeout * 1000) + 60000)
+                if deletes:
+                    self.r.unlink(*deletes)   # one caller's blobs share a slot (keys.py)
                 self.r.xadd(stream, {b"b": payload})
             else:   # one round trip: store the blob (and drop unneeded ones) before the request naming it
                 p = self.r.pipeline(transaction=False)
@@ -114,9 +141,10 @@ class Channel:
                     p.unlink(*deletes)
                 p.xadd(stream, {b"b": payload})
                 p.execute()
-        except (redis.RedisError, OSError) as exc:
+        except RedisErrors + (OSError,) as exc:
             with self._lock:
                 self._pending.pop(bid, None)
+                self._sent.pop(bid, None)
             fut.set_exception(ClusterError(f"node {node}: cannot send bundle to Redis ({exc})"))
         return fut
 
@@ -125,6 +153,7 @@ class Channel:
         self._error = exc
         with self._lock:
             pending, self._pending = self._pending, {}
+            self._sent.clear()
         for fut, _, _ in pending.values():
             if not fut.done():
                 fut.set_exception(exc)
@@ -133,7 +162,7 @@ class Channel:
         self._stop.set()
         self._thread.join(timeout=3)
         self.fail_all(ClusterError("channel closed"))
-        with suppress(redis.RedisError):
+        with suppress(*RedisErrors):
             self.r.delete(self.reply_stream, *self.blobs.all_keys())
 
     def _listen(self) -> None:
@@ -146,7 +175,7 @@ class Channel:
                 # Long blocks: an idle caller wakes once a second (idle polling is CPU every frame pays).
                 resp = self.r.xread({self.reply_stream: last}, count=256, block=1000)
                 backoff.reset()
-            except redis.RedisError:   # connection errors too: ride them out
+            except RedisErrors:   # connection errors too (a cluster with no node reachable): ride them out
                 backoff.sleep(self._stop)
                 continue
             for _, entries in resp or ():
@@ -161,11 +190,37 @@ class Channel:
             if untrimmed and now - last_trim > 0.5:
                 last_trim, untrimmed = now, False
                 # drop replies already read, so the reply stream stays short
-                with suppress(redis.RedisError):
+                with suppress(*RedisErrors):
                     self.r.xtrim(self.reply_stream, minid=last, approximate=False)
             if now - last_check > 1.0:
                 last_check = now
                 self._expire(now)
+                if self.cluster:
+                    self._after_failover()
+
+    def _after_failover(self) -> None:
+        """Send every unanswered bundle again if the cluster failed over since the last look."""
+        epoch = cluster_epoch(self.r)
+        if epoch is None or epoch == self._epoch:
+            return
+        before, self._epoch = self._epoch, epoch
+        with self._lock:
+            again = list(self._sent.values())
+            blobs = {b: self._blob_bytes.get(b) for _, _, b in again if b is not None}
+        if before is None or not again:
+            return
+        log.warning("Redis Cluster failover (epoch %s -> %s): sending %d unanswered bundles of %s again, "
+                    "in case Redis lost them", before, epoch, len(again), self.reply_stream)
+        try:
+            for key, raw in blobs.items():
+                if raw is not None:
+                    self.r.set(key, raw, px=int(self.reply_timeout * 1000) + 60000)
+            for stream, payload, _ in again:
+                self.r.xadd(stream, {b"b": payload})
+            self.resent += len(again)
+        except RedisErrors + (OSError,) as exc:
+            self._epoch = before   # try again on the next look
+            log.warning("sending again after the failover failed (%s); retrying", exc)
 
     def _complete(self, raw) -> None:
         try:
@@ -174,12 +229,15 @@ class Channel:
             return  # a reply we cannot read names no bundle we could complete
         with self._lock:
             item = self._pending.pop(msg.header.bundle_id, None)
+            self._sent.pop(msg.header.bundle_id, None)
             if item is None:
                 self.stats.duplicates += 1
                 return
         fut = item[0]
         fut.meta = msg.meta
-        if msg.header.kind == "result" and "radiance" in msg.arrays:
+        if msg.header.kind == "result" and msg.meta.get("arrays") == "all":
+            fut.set_result(msg.arrays)   # every array: a photon map shard's search state (shard_router.py)
+        elif msg.header.kind == "result" and "radiance" in msg.arrays:
             fut.set_result(msg.arrays["radiance"])
         else:
             reason = msg.meta.get("reason", "no reason given")
@@ -190,6 +248,8 @@ class Channel:
         with self._lock:
             late = [b for b, (_, t, _) in self._pending.items() if now - t > self.reply_timeout]
             items = [(b, self._pending.pop(b)) for b in late]
+            for b in late:
+                self._sent.pop(b, None)
         for bid, (fut, _, node) in items:
             fut.set_exception(ClusterError(f"node {node}: no reply to bundle {bid} within {self.reply_timeout:.0f}s "
                                            f"(are workers for {node!r} running?)"))

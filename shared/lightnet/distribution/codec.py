@@ -21,7 +21,7 @@ from .integrity import sign, verify
 
 VERSION = 1
 KINDS = ("request", "result", "error", "data")
-DTYPES = {"<f8", "<f4", "<i4", "<i8", "<u4", "<u8", "|u1", "|b1"}
+DTYPES = {"<f8", "<f4", "<i4", "<i8", "<u2", "<u4", "<u8", "|u1", "|b1"}
 MAX_RANK = 3
 DEFAULT_MAX_BYTES = 64 << 20
 
@@ -153,6 +153,59 @@ def _arrays(a: Any) -> dict[str, np.ndarray]:
     return out
 
 
+# Lossless narrowing of a request's integer fields on the wire: a bundle's sample ids are one
+# tile's (pixel, sample) counters, so they fit in 32 bits above the bundle's least id, and a scene
+# has far fewer than 65536 materials. 36 -> 30 bytes per pathtrace request; the values arrive bit
+# for bit, so nothing an op computes depends on it. A bundle where they do not fit goes as is.
+SAMPLE_BASE, SAMPLE_DELTA, MATERIAL_U2 = "sample_id@base", "sample_id@u4", "material@u2"
+_PACKED = {SAMPLE_BASE: "sample_id", SAMPLE_DELTA: "sample_id", MATERIAL_U2: "material"}
+
+
+def wire_request_arrays(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A request bundle's fields as they travel: ``RequestBundle.wire_arrays`` (float32 points
+    and directions), with the integer fields narrowed losslessly where they fit."""
+    from ..lighting.bundle import RequestBundle
+    out = RequestBundle.wire_arrays(arrays)
+    ids = out.get("sample_id")
+    if ids is not None and ids.ndim == 1 and len(ids):
+        lo = ids.min()
+        if int(ids.max()) - int(lo) < 1 << 32:
+            del out["sample_id"]
+            out[SAMPLE_BASE] = np.array([lo], dtype=np.uint64)
+            out[SAMPLE_DELTA] = (ids - lo).astype(np.uint32)
+    mat = out.get("material")
+    if mat is not None and mat.ndim == 1 and len(mat) and mat.min() >= 0 and mat.max() < 1 << 16:
+        del out["material"]
+        out[MATERIAL_U2] = mat.astype(np.uint16)
+    return out
+
+
+def _unpack_narrowed(a: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``a`` with the narrowed fields of ``wire_request_arrays`` widened back (checked first)."""
+    if not any(k in a for k in _PACKED):
+        return a
+    a = dict(a)
+    for k, f in _PACKED.items():
+        if k in a and f in a:
+            raise CodecError(f"a.{k}: the bundle also carries {f}")
+    if (SAMPLE_BASE in a) != (SAMPLE_DELTA in a):
+        raise CodecError(f"a.{SAMPLE_BASE}, a.{SAMPLE_DELTA}: one without the other")
+    if SAMPLE_DELTA in a:
+        base, delta = a.pop(SAMPLE_BASE), a.pop(SAMPLE_DELTA)
+        if base.dtype.str != "<u8" or base.shape != (1,):
+            raise CodecError(f"a.{SAMPLE_BASE}: expected one <u8, got {base.dtype.str} of shape {tuple(base.shape)}")
+        if delta.dtype.str != "<u4" or delta.ndim != 1:
+            raise CodecError(f"a.{SAMPLE_DELTA}: expected a rank-1 <u4 array, got {delta.dtype.str} of rank {delta.ndim}")
+        with np.errstate(over="ignore"):   # any uint64 is a valid id: a wrapped sum is one too
+            a["sample_id"] = delta.astype(np.uint64) + base[0]
+    if MATERIAL_U2 in a:
+        m = a.pop(MATERIAL_U2)
+        if m.dtype.str != "<u2" or m.ndim != 1:
+            raise CodecError(f"a.{MATERIAL_U2}: expected a rank-1 <u2 array, got {m.dtype.str} of rank {m.ndim}")
+        a["material"] = m.astype(np.int32)
+    return a
+
+
 def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
     """The arrays of a request bundle, checked against the RequestBundle layout, in its compute
     dtypes. A bundle carries the fields its node reads (``needs``; default the whole layout, ``()``
@@ -160,9 +213,10 @@ def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
     compute dtype; fields outside the layout are ignored."""
     from ..lighting.bundle import RequestBundle
     needs = RequestBundle.FIELDS if needs is None else needs
+    arrays = _unpack_narrowed(msg.arrays)
     n = None
     for f in RequestBundle.FIELDS:
-        a = msg.arrays.get(f)
+        a = arrays.get(f)
         if a is None:
             if f in needs:
                 raise CodecError(f"a.{f}: missing from the request bundle")
@@ -183,4 +237,5 @@ def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
     if n is None:
         raise CodecError(f"a: no request fields (the layout: {', '.join(RequestBundle.FIELDS)})")
     # Copies in the compute dtypes: the wire buffers are read-only and an op may work in place.
-    return {f: msg.arrays[f].astype(RequestBundle.DTYPES[f]) for f in RequestBundle.FIELDS if f in msg.arrays}
+    # (Widened fields are fresh already; astype copies them once more, cheap beside the floats.)
+    return {f: arrays[f].astype(RequestBundle.DTYPES[f]) for f in RequestBundle.FIELDS if f in arrays}

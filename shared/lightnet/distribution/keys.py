@@ -2,6 +2,13 @@
 
 Everything of a session lives under ``ln:{session}:``; a session id starts with the network name
 and ends with a random suffix, so two networks (or two renders of one) never share a stream.
+
+The braces are Redis Cluster hash tags (only the part between the first ``{`` and ``}`` picks a
+key's slot), so the same names serve one Redis and a Redis Cluster (docs/architecture.md, "Past one
+Redis"): a session's control keys ``ln:{SID}:...`` share one slot (its Lua scripts and multi-key
+commands touch them together); its data keys, the work streams, reply streams and blobs that carry
+nearly every byte, have a tag of their own each, ``ln:{SID:n:NODE:r0}``, and spread over the masters.
+Every key of a session matches ``SessionKeys.pattern``. The job store's keys share the ``{jobs}`` slot.
 """
 
 from __future__ import annotations
@@ -12,13 +19,14 @@ SESSIONS = f"{ROOT}:sessions"        # hash: session id -> network name (workers
 SCENES = f"{ROOT}:scene"             # ln:scene:{sha256} -> the scene files, stored once
 
 
-# HTTP render jobs (jobs/store.py)
-JOBS_QUEUE = f"{ROOT}:jobs:queue"          # zset: job id -> score (priority, then arrival)
-JOBS_INDEX = f"{ROOT}:jobs:index"          # zset: job id -> created (listing, newest first)
-JOBS_RUNNING = f"{ROOT}:jobs:running"      # set: jobs some coordinator drives (or drove, if it died)
-JOBS_SEQ = f"{ROOT}:jobs:seq"              # counter: arrival order
-SESSION_JOBS = f"{ROOT}:jobs:sessions"     # hash: cluster session id -> job id
-JOB_PREFIX = f"{ROOT}:job:"                # + job id: a job's record (JobKeys)
+# HTTP render jobs (jobs/store.py). One hash slot for all of them, tag {jobs}: the store's scripts
+# take a job from the queue into the running set and write its lease in one step.
+JOBS_QUEUE = f"{ROOT}:{{jobs}}:queue"          # zset: job id -> score (priority, then arrival)
+JOBS_INDEX = f"{ROOT}:{{jobs}}:index"          # zset: job id -> created (listing, newest first)
+JOBS_RUNNING = f"{ROOT}:{{jobs}}:running"      # set: jobs some coordinator drives (or drove, if it died)
+JOBS_SEQ = f"{ROOT}:{{jobs}}:seq"              # counter: arrival order
+SESSION_JOBS = f"{ROOT}:{{jobs}}:sessions"     # hash: cluster session id -> job id
+JOB_PREFIX = f"{ROOT}:{{jobs}}:job:"           # + job id: a job's record (JobKeys)
 LEASE_SUFFIX = ":lease"                    # + to a job's record: its lease (JobKeys.lease; the claim script)
 
 
@@ -31,11 +39,16 @@ def worker_alive(kind: str, worker: str) -> str:
 
 
 class SessionKeys:
-    """Key names of one session."""
+    """Key names of one session: control keys in the session's slot (``_k``), data keys spread by a
+    tag of their own (``_data``; a new work stream goes there too)."""
 
     def __init__(self, session: str):
         self.session = session
-        self.prefix = f"{ROOT}:{session}:"
+        self.prefix = f"{ROOT}:{{{session}}}:"           # the control keys: tag {SID}
+        self.data_prefix = f"{ROOT}:{{{session}:"        # the data keys: tag {SID:...}
+        # SCAN pattern for every key of the session, control and data (not another session's:
+        # the character after the id is } or :, and neither can be part of a session id)
+        self.pattern = f"{ROOT}:{{{session}[}}:]*"
         self.record = self._k("session")      # the published network (manifest, placement, options)
         self.dead = self._k("dead")           # dead-letter stream
         self.tiles = self._k("tiles")
@@ -43,20 +56,28 @@ class SessionKeys:
         self.ready = self._k("ready")         # hash: "node:replica" | "renderer:id" -> json report
         self.state = self._k("state")         # hash: phase flags set by the coordinator
         self.stats = self._k("stats")         # hash: "node:replica" -> json counters a serving worker publishes
-        self.replies = self._k("reply", "")   # every reply stream's name starts so (a host checks reply_to)
-        self.all_blobs = self._k("blob", "")  # every shared request bundle's name starts so
+        self.replies = self.data_prefix + "reply:"   # every reply stream's name starts so (a host checks reply_to)
+        self.all_blobs = self.data_prefix + "blob:"  # every shared request bundle's name starts so
 
     def _k(self, *parts: str) -> str:
         return self.prefix + ":".join(parts)
 
+    def _data(self, *parts: str) -> str:
+        """A data key: its own hash tag ``{SID:parts}``, so in a Redis Cluster it may live on any master."""
+        return self.data_prefix + ":".join(parts) + "}"
+
     def replica(self, node: str, r: int) -> str:
-        return self._k("n", node, f"r{r}")
+        return self._data("n", node, f"r{r}")
 
     def shared(self, node: str) -> str:
-        return self._k("n", node, "shared")
+        return self._data("n", node, "shared")
 
     def mux_in(self, node: str) -> str:
-        return self._k("n", node, "mux")
+        return self._data("n", node, "mux")
+
+    def shard(self, node: str, j: int) -> str:
+        """Searches for shard ``j`` of a sharded photon map (distribution/shard_router.py)."""
+        return self._data("n", node, f"s{j}")
 
     def slot(self, node: str, r: int | str) -> str:
         return self._k("slot", node, str(r))
@@ -66,10 +87,12 @@ class SessionKeys:
         return self._k("gslot", group, str(r))
 
     def reply(self, caller: str) -> str:
-        return self.replies + caller
+        return self.replies + caller + "}"
 
-    def blobs(self, caller: str) -> str:   # prefix of a caller's shared request bundles (blobs.py)
-        return self.all_blobs + caller + ":"
+    def blobs(self, caller: str) -> str:
+        """Prefix of a caller's shared request bundles (blobs.py): one slot per caller, so the
+        caller's batch UNLINK of its spent blobs stays in one slot."""
+        return self.all_blobs + caller + "}:"
 
     def setup_next(self, node: str) -> str:
         return self._k("setup", node, "next")

@@ -9,6 +9,10 @@ the photons of a remote photon map).
 Collocation: the nodes of a ``group`` are hosted by one worker per replica, so a member asking
 another member gets the real op (a plain in-process call, no codec, no Redis), decided here from
 the placement alone; only the group's entry nodes are served on streams.
+
+Shards: a hosted photon map with ``shards: k`` (hosting replica slot i) keeps shard i % k of its
+map, serves it on the shard's stream from the moment it is built, and reaches the other shards
+through ``RemoteShard`` (shard_router.py); the renderer's mux is unchanged (any replica answers).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 
 from ..lighting.bundle import RequestBundle
 from ..lighting.facade import LightOp, NodeContext
+from ..lighting.photons.shards import Sharding
 from ..network.builder import Network, build_network, make_local_node, node_reads
 from ..network.manifest import Manifest, NodeSpec
 from ..network.wrappers import Wrapper
@@ -27,6 +32,7 @@ from .channel import Channel
 from .keys import SessionKeys
 from .options import ClusterOptions
 from .proxy import Mux, RemoteOp
+from .shard_router import RemoteShard, ShardHost, shard_streams
 from .slots import SlotWatch
 from .target import StreamTarget
 
@@ -105,7 +111,10 @@ class ClusterPlacement:
 
     def __init__(self, scene, manifest: Manifest, keys: SessionKeys, channel: Channel, options: ClusterOptions,
                  hosted: set[str] | None = None, roots: list[str] | None = None, embedded_mux: bool = False,
-                 gate=None):
+                 gate=None, replica: int | str | None = None, hosts: dict | None = None):
+        """``replica``: the replica slot this process holds of its hosted nodes (picks the shard of
+        a sharded one); ``hosts``: where the ``ShardHost`` it starts for that shard is put (the
+        slot's hosts, stopped with them)."""
         self.scene = scene
         self.manifest = manifest
         self.keys = keys
@@ -118,6 +127,8 @@ class ClusterPlacement:
         self.shared_inputs = shared_remote_inputs(manifest, self.need, self.hosted)
         self.proxies: list[LightOp] = []
         self.counted: dict[str, Counted] = {}   # hosted group members, by name
+        self.replica = replica
+        self.hosts = hosts if hosts is not None else {}
 
     def make_node(self, spec: NodeSpec, inputs: list[LightOp], ctx: NodeContext) -> LightOp:
         if spec.name not in self.need:
@@ -128,9 +139,31 @@ class ClusterPlacement:
             self.proxies.append(op)
             return op
         op = make_local_node(self.scene, spec, inputs, ctx)
+        if spec.shards > 1 and spec.name in self.hosted and isinstance(self.replica, int):
+            self._shard(spec, op)
         if spec.group is not None and spec.name in self.hosted:
             op = self.counted[spec.name] = Counted(op)
         return op
+
+    def _shard(self, spec: NodeSpec, op: LightOp) -> None:
+        """Make the hosted op hold shard ``replica % shards`` of its map, reach the others over
+        Redis, and serve its own as soon as it is built."""
+        while isinstance(op, Wrapper):
+            op = op.inner
+        name, keys, options, channel = spec.name, self.keys, self.options, self.channel
+
+        def serve(shard) -> None:
+            host = ShardHost(channel.r, keys, channel.network, name, shard, channel.caller, threads=spec.threads,
+                             idle_ms=options.idle_ms, max_deliveries=options.max_deliveries,
+                             max_bytes=options.max_bytes)
+            old = self.hosts.pop(f"{name}#shard", None)
+            if old is not None:   # set up again (a later round): the new shard replaces the old
+                old.stop()
+            self.hosts[f"{name}#shard"] = host.start()
+
+        op.use_shards(Sharding(spec.shards, spec.shard_of(self.replica),
+                               peer=lambda plan, j: RemoteShard(channel, keys, name, j, plan, options.reply_timeout),
+                               on_built=serve))
 
     def proxy(self, spec: NodeSpec) -> LightOp:
         options, keys, name = self.options, self.keys, spec.name
@@ -141,8 +174,8 @@ class ClusterPlacement:
         # The compact wire: only the fields the node reads; a blob shared with the other remote
         # inputs of a combine carries the union of what they read, so it is still stored once.
         share = name in self.shared_inputs
-        reads = node_reads(self.manifest, [name])
-        fields = node_reads(self.manifest, sorted(self.shared_inputs)) if share else reads
+        reads = node_reads(self.manifest, [name], self.scene)
+        fields = node_reads(self.manifest, sorted(self.shared_inputs), self.scene) if share else reads
 
         def target(stream: str, window: int, **kw) -> StreamTarget:
             return StreamTarget(self.channel, stream, name, window, options.preferred,
@@ -189,6 +222,7 @@ def streamed_nodes(manifest: Manifest, aovs: bool = False) -> list[NodeSpec]:
 def work_streams(keys: SessionKeys, spec: NodeSpec) -> list[str]:
     """Every stream a node's bundles may wait in (created up front by the coordinator)."""
     s = [keys.replica(spec.name, i) for i in range(spec.replicas)] + [keys.shared(spec.name)]
+    s += shard_streams(keys, spec.name, spec.shards)
     if spec.replicas > 1:
         s.append(keys.mux_in(spec.name))
     return s

@@ -13,6 +13,8 @@ from typing import Callable
 
 import redis
 
+from .link import RedisErrors
+
 _RENEW = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('pexpire', KEYS[1], ARGV[2]) else return 0 end"
 _RELEASE = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) else return 0 end"
 
@@ -36,13 +38,14 @@ def renew_all(r: redis.Redis, keys: list[str], owner: str, ttl_ms: int) -> list[
     if not keys:
         return []
     p = r.pipeline(transaction=False)
-    for k in keys:   # EVAL, not a registered script: a pipeline would need SCRIPT EXISTS (docs/security.md ACLs)
-        p.eval(_RENEW, 1, k, owner, ttl_ms)
+    for k in keys:   # EVAL, not a registered script: a pipeline would need SCRIPT EXISTS (docs/security.md ACLs);
+        # as a plain command: a Redis Cluster's pipeline has no eval() but routes EVAL by its key
+        p.execute_command("EVAL", _RENEW, 1, k, owner, ttl_ms)
     return [bool(v) for v in p.execute()]
 
 
 def release(r: redis.Redis, key: str, owner: str) -> None:
-    with suppress(redis.RedisError):
+    with suppress(*RedisErrors):
         r.eval(_RELEASE, 1, key, owner)
 
 
@@ -64,7 +67,7 @@ class SlotWatch:
                 self._t = now
                 try:
                     self._held = [v is not None for v in self.r.mget(self.keys)]
-                except redis.RedisError:
+                except RedisErrors:
                     pass  # keep the last view rather than declare everyone dead
             return list(self._held)
 

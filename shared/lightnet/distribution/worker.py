@@ -26,8 +26,10 @@ import redis
 
 # PermanentError lives in errors.py; importable from here as before
 from ..errors import PermanentError  # noqa: F401
+from redis.crc import key_slot
+
 from .keys import GROUP
-from .link import Backoff, ConnectionErrors, xautoclaim
+from .link import Backoff, ConnectionErrors, RedisErrors, is_cluster, xautoclaim
 
 log = logging.getLogger("lightnet.worker")
 
@@ -39,8 +41,10 @@ log = logging.getLogger("lightnet.worker")
 # A stream the script may create (the dead-letter stream) gets an expiry when the session's record is
 # gone: created after the session ended, it would otherwise stay forever.
 #   KEYS[1] = work stream, KEYS[2] = the session record, KEYS[3..] = streams to append to
-#   ARGV = group, entry id, expiry in s of a stream created without a session (0: none), then per
-#          appended stream: maxlen, nomkstream (0/1), n fields, field, value, ...
+#   ARGV = group, entry id ('' = append only, no ack), expiry in s of a stream created without a
+#          session (0: none), then per appended stream: maxlen, nomkstream (0/1), n fields, field, value, ...
+# In a Redis Cluster these keys live in different slots, so there the script appends to one stream
+# per call (with the record only where it shares that stream's slot) and the ack follows apart.
 _ADD_THEN_ACK = """
 local i = 4
 local ended = tonumber(ARGV[3]) > 0 and redis.call('EXISTS', KEYS[2]) == 0
@@ -57,8 +61,10 @@ for k = 3, #KEYS do
   redis.call(unpack(args))
   if ended and redis.call('TTL', KEYS[k]) == -1 then redis.call('EXPIRE', KEYS[k], ARGV[3]) end
 end
-redis.call('XACK', KEYS[1], ARGV[1], ARGV[2])
-redis.call('XDEL', KEYS[1], ARGV[2])
+if ARGV[2] ~= '' then
+  redis.call('XACK', KEYS[1], ARGV[1], ARGV[2])
+  redis.call('XDEL', KEYS[1], ARGV[2])
+end
 return 1
 """
 Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, or nothing
@@ -66,6 +72,10 @@ Reply = tuple[str, bytes] | None   # (stream, payload) to write before the ack, 
 
 # An idle reader wakes this often (to see new streams, or stop); every wake costs CPU on both ends.
 IDLE_BLOCK_MS = 1000
+# In a Redis Cluster a worker's streams (its own, the shared one, adopted siblings') sit in different
+# slots, so one XREADGROUP cannot cover them: it blocks on one (the last that delivered) and polls the
+# others without blocking; this shorter block bounds how late an entry on another stream is seen.
+SPREAD_BLOCK_MS = 200
 REPLY_MAXLEN = 10000
 # A session's dead letters stay this long after it ends (for inspection), also one written after
 # its end (which would otherwise live forever).
@@ -112,6 +122,8 @@ class StreamWorker:
         self.max_deliveries = max_deliveries
         self.session_key = session_key   # the session's record (DEAD_LETTERS_KEPT_S)
         self._add_then_ack = r.register_script(_ADD_THEN_ACK)
+        self.cluster = is_cluster(r)   # streams in different slots: no command may name two (_read_spread)
+        self._hot: str | None = None    # the stream the last spread read got entries from
         self.name = name
         self.backlog = 0          # XLEN of the first stream, refreshed by the maintenance loop
         self.done = 0
@@ -156,9 +168,12 @@ class StreamWorker:
                 self._stop.wait(0.1)
                 continue
             try:
-                # COUNT applies to each stream: split what we can take so we never hold more.
-                resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams},
-                                         count=max(1, free // len(streams)), block=IDLE_BLOCK_MS)
+                if self.cluster and len(streams) > 1:
+                    resp = self._read_spread(streams, free)
+                else:
+                    # COUNT applies to each stream: split what we can take so we never hold more.
+                    resp = self.r.xreadgroup(GROUP, self.consumer, {s: ">" for s in streams},
+                                             count=max(1, free // len(streams)), block=IDLE_BLOCK_MS)
                 backoff.reset()
             except ConnectionErrors + (redis.ResponseError,):  # NOGROUP: the streams are gone (Redis restarted)
                 backoff.sleep(self._stop)
@@ -167,6 +182,21 @@ class StreamWorker:
                 stream = stream.decode() if isinstance(stream, bytes) else stream
                 for eid, fields in entries:
                     self._submit(Delivery(stream, eid, fields or {}, 1))
+
+    def _read_spread(self, streams: list[str], free: int) -> list:
+        """The cluster form of one XREADGROUP over ``streams``: a non-blocking read of each but the
+        hot one (the last to deliver, else the first: the worker's own), and if none had entries, a
+        blocking read of the hot one. Every command names one stream, so one slot."""
+        hot = self._hot if self._hot in streams else streams[0]
+        count = max(1, free // len(streams))
+        got = []
+        for s in streams:
+            if s != hot:
+                got += self.r.xreadgroup(GROUP, self.consumer, {s: ">"}, count=count) or []
+        if got:
+            self._hot = got[0][0].decode() if isinstance(got[0][0], bytes) else got[0][0]
+            return got
+        return self.r.xreadgroup(GROUP, self.consumer, {hot: ">"}, count=count, block=SPREAD_BLOCK_MS) or []
 
     def _submit(self, d: Delivery) -> None:
         with self._lock:
@@ -211,12 +241,32 @@ class StreamWorker:
     def _ack_with(self, d: Delivery, adds: list[tuple[str, int, bool, dict]]) -> None:
         """Append ``adds`` [(stream, maxlen, only_if_it_exists, fields)], then ack and delete ``d``:
         all or nothing."""
-        args: list = [GROUP, d.entry_id, DEAD_LETTERS_KEPT_S if self.session_key else 0]
-        for _, maxlen, existing, fields in adds:
-            args += [maxlen, "1" if existing else "0", len(fields)]
+        def entry_args(add) -> list:
+            _, maxlen, existing, fields = add
+            out = [maxlen, "1" if existing else "0", len(fields)]
             for k, v in fields.items():
-                args += [k, v]
-        self._add_then_ack(keys=[d.stream, self.session_key or d.stream] + [a[0] for a in adds], args=args)
+                out += [k, v]
+            return out
+        if not self.cluster:
+            args: list = [GROUP, d.entry_id, DEAD_LETTERS_KEPT_S if self.session_key else 0]
+            for add in adds:
+                args += entry_args(add)
+            self._add_then_ack(keys=[d.stream, self.session_key or d.stream] + [a[0] for a in adds], args=args)
+            return
+        # A Redis Cluster: each stream in its own slot. Append to each in turn (the dead-letter stream
+        # with the session record it shares a slot with), then ack + delete, as a normal reply does: a
+        # failing append stops before the ack, and a worker dying in between leaves the entry pending
+        # (redone; the caller drops a second reply by bundle id).
+        for add in adds:
+            rec = self.session_key
+            if rec is None or key_slot(rec.encode()) != key_slot(add[0].encode()):
+                rec = None
+            self._add_then_ack(keys=[add[0], rec or add[0], add[0]],
+                               args=[GROUP, "", DEAD_LETTERS_KEPT_S if rec else 0] + entry_args(add))
+        p = self.r.pipeline(transaction=False)
+        p.xack(d.stream, GROUP, d.entry_id)
+        p.xdel(d.stream, d.entry_id)
+        p.execute()
 
     def _commit(self, d: Delivery, reply: Reply) -> None:
         # The reply first, then ack + delete in one round trip, only once the reply is written. Not
@@ -252,7 +302,7 @@ class StreamWorker:
         if d.delivered >= self.max_deliveries:
             self._dead_letter(d, f"failed {d.delivered} times; last: {reason}")
             return
-        with suppress(redis.RedisError):  # make it reclaimable now rather than after idle_ms
+        with suppress(*RedisErrors):  # make it reclaimable now rather than after idle_ms
             self.r.xclaim(d.stream, GROUP, self.consumer, 0, [d.entry_id], idle=self.idle_ms * 10, justid=True)
 
     def _dead_letter(self, d: Delivery, reason: str) -> None:
@@ -269,7 +319,7 @@ class StreamWorker:
             adds.append((reply[0], REPLY_MAXLEN, True, {b"b": reply[1]}))
         try:
             self._ack_with(d, adds)
-        except redis.RedisError as exc:
+        except RedisErrors as exc:
             log.warning("worker %s: cannot dead-letter %s: %s", self.name, d.entry_id, exc)
 
     # -- maintenance: keep own entries fresh, reclaim the dead's ----------------------------
@@ -294,7 +344,7 @@ class StreamWorker:
                     last_keep = now
                     self._keepalive()
                     self._reclaim()
-            except (redis.RedisError, OSError):
+            except RedisErrors + (OSError,):
                 continue
 
     def _keepalive(self) -> None:

@@ -27,6 +27,8 @@ class Limits:
     max_upload_bytes: int = 256 << 20    # a whole upload: scene plus meshes
     max_meshes: int = 64
     max_queued_jobs: int = 1000
+    # a job's estimated work, width x height x spp (pixel-samples): the other caps allow 4096^3
+    max_pixel_samples: int = 4096 * 4096 * 4096
 
     def __post_init__(self) -> None:
         # a scene document over the document reader's cap could not be read whatever this says
@@ -62,3 +64,17 @@ class Limits:
         self.check_value("max_width", "width", width)
         self.check_value("max_height", "height", height)
         self.check_value("max_pixels", "width*height", width * height)
+
+    def check_spec(self, spec, width: int | None = None, height: int | None = None) -> None:
+        """Every limit a queued job's spec (``store.JobSpec``) is under, checked again wherever a
+        spec is read back (a record in Redis may have been written by anyone who can write there).
+        ``width``/``height``: the resolution it renders at (the scene's, when the spec says 0)."""
+        for f in ("spp", "width", "height", "tile_size", "seed", "priority"):
+            v = getattr(spec, f)
+            if not isinstance(v, int) or isinstance(v, bool) or (f in ("spp", "tile_size") and v < 1):
+                raise LightnetError(f"{f}: expected a positive integer, got {str(v)[:40]!r}")
+        w, h = width or spec.width, height or spec.height
+        self.check_value("max_spp", "spp", spec.spp)
+        if w and h:
+            self.check_resolution(w, h)
+            self.check_value("max_pixel_samples", "width*height*spp", w * h * spec.spp)

@@ -32,7 +32,8 @@ from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
 from ..cluster.frames import FrameDispatcher
 from .images import assemble, write_final
-from .store import ACTIVE, JobSpec, JobStore, end_session
+from .limits import Limits
+from .store import ACTIVE, JobStore, end_session
 from ..cluster.scenestore import StoredScene, fetch_scene
 from ..cluster.tile_wire import encode_stored_tile
 
@@ -54,7 +55,9 @@ class JobRunner:
 
     def __init__(self, url: str, data_dir: Path, concurrency: int = 2, lease_ms: int = 5000,
                  options: ClusterOptions | None = None, name: str | None = None,
-                 render_threads: int | None = None, on_phase=None, on_done=None):
+                 render_threads: int | None = None, on_phase=None, on_done=None, limits: Limits | None = None):
+        """``limits``: checked again on every job taken (its record in Redis may have been written by
+        anyone who can write there); by default ``LIGHTNET_LIMITS``'s."""
         if concurrency < 1:
             raise LightnetError(f"concurrency: must be >= 1, got {concurrency}")
         self.r = connect(url)
@@ -64,6 +67,7 @@ class JobRunner:
         self.render_threads = render_threads or os.cpu_count() or 1
         self._secrets = [p for p in (without_password(url)[1], password_from_env()) if p]
         self.lease_ms = lease_ms
+        self.limits = limits if limits is not None else Limits.from_env()
         self.id = name or f"coordinator-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:4]}"
         self.coord = FrameDispatcher(url, options)
         self.active: dict[str, _Active] = {}
@@ -195,16 +199,22 @@ class JobRunner:
     def _drive(self, a: _Active) -> None:
         st, jid, me = self.store, a.job, self.id
         h = st.raw(jid)
-        if h is None or h["state"] not in ACTIVE:
+        if h is None:  # no record, or (with a cluster key) a forged one: not a job, out of the queue for good
+            log.warning("job %s: no valid record; dropped from the queue", jid)
+            st.drop(jid)
+            return
+        if h["state"] not in ACTIVE:
             st.release(jid, me)
             return
-        spec = JobSpec(**json.loads(h["spec"]))
+        spec = st.spec(h)
+        self.limits.check_spec(spec)   # before any work: a LightnetError fails the job naming the limit
         old = h.get("session")
         if old:  # the session of a coordinator that died with this job: workers may leave it now
             end_session(self.r, old)
         t_start = time.time()
         # The one read of the job's scene here: its session publishes the job's hash as it is.
         scene = load_scene(fetch_scene(self.r, spec.scene, self.data_dir / "scenes"))
+        self.limits.check_spec(spec, scene.camera.width, scene.camera.height)
         manifest = spec.parsed_manifest()
         settings = RenderSettings(spp=spec.spp, seed=spec.seed, tile_size=spec.tile_size,
                                   threads=self.render_threads, aovs=spec.aovs)
@@ -231,6 +241,8 @@ class JobRunner:
             st.update(jid, session=s.sid)
             self._phase(jid, phases, "session setup", s.phases["session setup"])
             s.wait_ready()
+            for msg in s.report.get("notices", []):  # e.g. fewer replicas than asked: said in the job's events
+                st.event(jid, "notice", {"message": msg, "at": time.time()})
             for name in ("scene parsing", "lighting setup", "renderer setup"):
                 if name in s.phases:
                     self._phase(jid, phases, name, s.phases[name])
@@ -254,6 +266,7 @@ class JobRunner:
                 st.hand_back(jid, me)  # shutting down: queued again, another coordinator resumes it
                 return
             if a.cancelled or a.lost:
+                st.release(jid, me)   # our lease, if still ours; the running set, once it ended
                 return
             now = st.raw(jid)
             if now is None or now["state"] == "cancelled":

@@ -1,9 +1,11 @@
 """Render jobs in Redis: records, the priority queue, leases, finished tiles and events.
 
-A job lives under ``ln:job:{id}`` (a hash), its finished tiles under ``ln:job:{id}:tiles`` (tile
-index -> the encoded tile), its events under ``ln:job:{id}:events`` (a stream whose ids are the
-SSE event ids). Queued jobs wait in ``ln:jobs:queue`` (a sorted set: higher priority first, then
-first come). A coordinator that takes a job holds its lease ``ln:job:{id}:lease`` and renews it;
+A job lives under ``ln:{jobs}:job:ID`` (a hash), its finished tiles under ``ln:{jobs}:job:ID:tiles``
+(tile index -> the encoded tile), its events under ``ln:{jobs}:job:ID:events`` (a stream whose ids are
+the SSE event ids). Queued jobs wait in ``ln:{jobs}:queue`` (a sorted set: higher priority first, then
+first come). Every job key has the hash tag ``{jobs}``, one Redis Cluster slot, since the scripts
+below move a job between the queue, the running set and its lease in one step. A coordinator that
+takes a job holds its lease ``ln:{jobs}:job:ID:lease`` and renews it;
 when the lease expires (the coordinator died) any coordinator re-queues the job, and whoever takes
 it next renders only the tiles not yet stored. Every write a driving coordinator makes checks, in
 the same Lua script, that it still holds the lease and that the job is still active, so a
@@ -14,14 +16,18 @@ This module is the job logic only; the HTTP app (services/coordinator) and the C
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
+import logging
+import re
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
 
 import redis
 
-from ..distribution import keys, slots
+from ..distribution import integrity, keys, slots
 from ..distribution.keys import JobKeys
 from ..errors import LightnetError, LimitError
 from ..network.manifest import Manifest, parse_manifest
@@ -35,6 +41,32 @@ KEEP_S = 7 * 24 * 3600        # finished jobs stay listed this long
 KEEP_CANCELLED_S = 24 * 3600
 MAX_EVENTS = 50000
 PRIORITY_RANGE = (-100, 100)
+# The one form of a job id (``create`` makes them). Ids read from Redis (the queue, the running set,
+# the index) are checked against it before they name a key or a file: whoever can write to the
+# Redis could otherwise queue ``../../x`` and have a coordinator write outside its data directory.
+JOB_ID = re.compile(r"j-[0-9a-f]{16}")
+log = logging.getLogger("lightnet.jobs")
+
+
+def valid_job_id(jid) -> bool:
+    """Whether ``jid`` is a job id as ``JobStore.create`` makes them (``j-`` and 16 hex digits)."""
+    return isinstance(jid, str) and JOB_ID.fullmatch(jid) is not None
+
+
+def check_job_id(jid) -> str:
+    """``jid`` if it is a valid job id, else a LightnetError naming it (cut short)."""
+    if not valid_job_id(jid):
+        raise LightnetError(f"job id: expected j- and 16 hex digits, got {str(jid)[:40]!r}")
+    return jid
+
+
+def record_signature(jid: str, spec: str, score: str) -> str:
+    """With a cluster key, the HMAC-SHA256 (hex) binding a job record's id, spec and queue place;
+    '' without one. A record whose signature does not match is not a job (``JobStore.raw``)."""
+    key = integrity.cluster_key()
+    if key is None:
+        return ""
+    return hmac.new(key, b"job\n" + "\n".join((jid, spec, score)).encode(), hashlib.sha256).hexdigest()
 
 
 @dataclass
@@ -96,6 +128,18 @@ redis.call('XADD', KEYS[3], 'MAXLEN', '~', ARGV[4], '*', 'e', 'tile', 'd', cjson
 return n
 """
 
+_CREATE = """
+-- KEYS: queue, index, record, events; ARGV: max queued, id, score, now, maxlen, event json, then field/value pairs
+-- -1 when queued, else the queue's length (full)
+local n = redis.call('ZCARD', KEYS[1])
+if n >= tonumber(ARGV[1]) then return n end
+for i = 7, #ARGV, 2 do redis.call('HSET', KEYS[3], ARGV[i], ARGV[i + 1]) end
+redis.call('XADD', KEYS[4], 'MAXLEN', '~', ARGV[5], '*', 'e', 'state', 'd', ARGV[6])
+redis.call('ZADD', KEYS[2], ARGV[4], ARGV[2])
+redis.call('ZADD', KEYS[1], ARGV[3], ARGV[2])
+return -1
+"""
+
 _CLAIM = """
 -- KEYS: queue, running; ARGV: owner, lease ms, job key prefix, lease suffix (keys.py)
 local ids = redis.call('ZRANGE', KEYS[1], 0, 0)
@@ -140,6 +184,7 @@ class JobStore:
 
     def __init__(self, r: redis.Redis):
         self.r = r
+        self._create = r.register_script(_CREATE)
         self._set_state = r.register_script(_SET_STATE)
         self._store_tile = r.register_script(_STORE_TILE)
         self._claim = r.register_script(_CLAIM)
@@ -153,40 +198,63 @@ class JobStore:
         lo, hi = PRIORITY_RANGE
         if not lo <= spec.priority <= hi:
             raise LightnetError(f"priority: must be between {lo} and {hi}, got {spec.priority}")
-        queued = self.r.zcard(keys.JOBS_QUEUE)
-        if queued >= limits.max_queued_jobs:
-            raise LimitError("max_queued_jobs", "queue",
-                             f"queue: {queued} jobs are queued, the limit max_queued_jobs = {limits.max_queued_jobs}")
+        limits.check_spec(spec)
         jid = "j-" + uuid.uuid4().hex[:16]
         k = JobKeys(jid)
         seq = self.r.incr(keys.JOBS_SEQ)
-        score = -spec.priority * 2.0 ** 40 + seq  # exact in a double: |priority| <= 100, seq < 2^40
+        score = repr(-spec.priority * 2.0 ** 40 + seq)  # exact in a double: |priority| <= 100, seq < 2^40
         now = time.time()
-        p = self.r.pipeline(transaction=True)
-        p.hset(k.record, mapping={"spec": json.dumps(asdict(spec)), "state": "queued", "reason": "",
-                                  "created": repr(now), "score": repr(score), "tiles_total": "0",
-                                  "phases": "{}", "requests": "{}", "attempts": "[]", "session": ""})
-        p.xadd(k.events, {"e": "state", "d": json.dumps({"state": "queued", "tiles_done": 0, "tiles_total": 0,
-                                                         "at": now})}, maxlen=MAX_EVENTS, approximate=True)
-        p.zadd(keys.JOBS_INDEX, {jid: now})
-        p.zadd(keys.JOBS_QUEUE, {jid: score})
-        p.execute()
+        body = json.dumps(asdict(spec))
+        record = {"spec": body, "state": "queued", "reason": "", "created": repr(now), "score": score,
+                  "tiles_total": "0", "phases": "{}", "requests": "{}", "attempts": "[]", "session": "",
+                  "sig": record_signature(jid, body, score)}
+        event = json.dumps({"state": "queued", "tiles_done": 0, "tiles_total": 0, "at": now})
+        args = [limits.max_queued_jobs, jid, score, repr(now), MAX_EVENTS, event]
+        for f, v in record.items():
+            args += [f, v]
+        # the queue's length checked and the job queued in one script: concurrent submits cannot
+        # both see room for one more
+        queued = int(self._create(keys=[keys.JOBS_QUEUE, keys.JOBS_INDEX, k.record, k.events], args=args))
+        if queued >= 0:
+            raise LimitError("max_queued_jobs", "queue",
+                             f"queue: {queued} jobs are queued, the limit max_queued_jobs = {limits.max_queued_jobs}")
         return jid
 
     def raw(self, jid: str) -> dict[str, str] | None:
-        if not isinstance(jid, str) or len(jid) > 64:
+        """The job's record as strings, or None: no such job, an id of another form, or (with a
+        cluster key) a record whose signature does not match (forged in Redis: not a job)."""
+        if not valid_job_id(jid):
             return None
         h = self.r.hgetall(JobKeys(jid).record)
         if not h or b"spec" not in h:
             return None
-        return {k.decode(): v.decode() for k, v in h.items()}
+        try:
+            out = {k.decode(): v.decode() for k, v in h.items()}
+        except UnicodeDecodeError:
+            return None
+        want = record_signature(jid, out["spec"], out.get("score", ""))
+        if want and not hmac.compare_digest(want, out.get("sig", "")):
+            log.warning("job %s: its record is unsigned or forged (LIGHTNET_CLUSTER_KEY is set); ignored", jid)
+            return None
+        return out
+
+    def spec(self, h: dict[str, str]) -> JobSpec:
+        """The ``JobSpec`` of a record (``raw``); a LightnetError if it is not one."""
+        try:
+            doc = json.loads(h["spec"])
+            return JobSpec(**doc)
+        except (ValueError, TypeError) as exc:
+            raise LightnetError(f"job record: its spec is not a job spec ({str(exc)[:200]})") from None
 
     def get(self, jid: str) -> dict | None:
         """The job as the API shows it (see docs/http-api.md), or None if unknown."""
         h = self.raw(jid)
         if h is None:
             return None
-        spec = JobSpec(**json.loads(h["spec"]))
+        try:
+            spec = self.spec(h)
+        except LightnetError:
+            return None
         state = h["state"]
         total = int(h.get("tiles_total") or 0)
         done = total if state == "done" else int(self.r.hlen(JobKeys(jid).tiles))
@@ -214,7 +282,7 @@ class JobStore:
                 break
             start += len(ids)
             for jid in ids:
-                j = self.get(jid)
+                j = self.get(jid) if valid_job_id(jid) else None
                 if j is None:
                     gone.append(jid)
                 elif state is None or j["state"] == state:
@@ -225,10 +293,12 @@ class JobStore:
             self.r.zrem(keys.JOBS_INDEX, *gone)
         return out
 
-    def counts(self) -> dict[str, int]:
-        """Jobs by state (over the listed jobs)."""
+    def counts(self, newest: int = 1000) -> dict[str, int]:
+        """Jobs by state over the ``newest`` listed jobs (one round trip; bounded however many are
+        listed: older ones have all but surely finished)."""
         c = {s: 0 for s in STATES}
-        ids = [i.decode() for i in self.r.zrange(keys.JOBS_INDEX, 0, -1)]
+        ids = [i.decode(errors="replace") for i in self.r.zrevrange(keys.JOBS_INDEX, 0, newest - 1)]
+        ids = [i for i in ids if valid_job_id(i)]
         p = self.r.pipeline(transaction=False)
         for jid in ids:
             p.hget(JobKeys(jid).record, "state")
@@ -241,8 +311,20 @@ class JobStore:
 
     def claim(self, owner: str, lease_ms: int) -> str | None:
         """Take the first queued job (highest priority, then oldest) and its lease."""
-        jid = self._claim(keys=[keys.JOBS_QUEUE, keys.JOBS_RUNNING], args=[owner, lease_ms, keys.JOB_PREFIX, keys.LEASE_SUFFIX])
-        return jid.decode() if jid else None
+        while True:
+            raw = self._claim(keys=[keys.JOBS_QUEUE, keys.JOBS_RUNNING],
+                              args=[owner, lease_ms, keys.JOB_PREFIX, keys.LEASE_SUFFIX])
+            if not raw:
+                return None
+            jid = raw.decode(errors="replace")
+            if valid_job_id(jid):
+                return jid
+            # not a job id (written into the queue by someone else): dropped, never a key or a path
+            log.warning("job queue: dropped an entry that is not a job id: %r", jid[:80])
+            p = self.r.pipeline(transaction=False)
+            p.srem(keys.JOBS_RUNNING, raw)
+            p.delete(keys.JOB_PREFIX.encode() + raw + keys.LEASE_SUFFIX.encode())
+            p.execute()
 
     def renew(self, jid: str, owner: str, lease_ms: int) -> bool:
         """Extend the job's lease if ``owner`` still holds it (as a worker renews a replica slot)."""
@@ -254,6 +336,14 @@ class JobStore:
         k = JobKeys(jid)
         self._release(keys=[k.lease, keys.JOBS_RUNNING, k.record], args=[owner, jid])
 
+    def drop(self, jid: str) -> None:
+        """Forget a queue or running entry that names no valid job record (its lease too)."""
+        p = self.r.pipeline(transaction=False)
+        p.zrem(keys.JOBS_QUEUE, jid)
+        p.srem(keys.JOBS_RUNNING, jid)
+        p.delete(JobKeys(jid).lease)
+        p.execute()
+
     def hand_back(self, jid: str, owner: str) -> bool:
         """Shutting down: put a job ``owner`` drives back in the queue at its old place, so another
         coordinator (or this one, restarted) resumes it at once, redoing only its unfinished tiles.
@@ -263,8 +353,13 @@ class JobStore:
 
     def recover(self) -> list[str]:
         """Re-queue running jobs whose lease expired (their coordinator died)."""
-        return [jid for jid in (i.decode() for i in self.r.smembers(keys.JOBS_RUNNING))
-                if self._requeue(jid, "its coordinator stopped renewing the lease; queued again")]
+        ids = [i.decode(errors="replace") for i in self.r.smembers(keys.JOBS_RUNNING)]
+        bad = [i for i in ids if not valid_job_id(i)]
+        if bad:
+            log.warning("running jobs: dropped %d entries that are not job ids", len(bad))
+            self.r.srem(keys.JOBS_RUNNING, *bad)
+        return [jid for jid in ids if valid_job_id(jid)
+                and self._requeue(jid, "its coordinator stopped renewing the lease; queued again")]
 
     def _requeue(self, jid: str, reason: str) -> bool:
         """Queue a running job without a lease again at its old place (if it is still active), with
@@ -292,6 +387,12 @@ class JobStore:
     def tile_indices(self, jid: str) -> set[int]:
         return {int(i) for i in self.r.hkeys(JobKeys(jid).tiles)}
 
+    def iter_tiles(self, jid: str, batch: int = 16):
+        """The job's stored tiles one by one (HSCAN, ``batch`` a round trip): a reader holds one
+        batch, not every tile of a 4096 x 4096 job at once (``tiles``)."""
+        for _, blob in self.r.hscan_iter(JobKeys(jid).tiles, count=batch):
+            yield blob
+
     def tiles(self, jid: str) -> dict[int, bytes]:
         return {int(i): v for i, v in self.r.hgetall(JobKeys(jid).tiles).items()}
 
@@ -304,7 +405,8 @@ class JobStore:
         the lease, leave the running set, keep the record and events ``keep_s`` seconds."""
         k = JobKeys(jid)
         p = self.r.pipeline(transaction=False)
-        p.delete(k.tiles, k.lease)
+        p.delete(k.tiles)   # one key a command: a Redis Cluster's pipeline takes no multi-key DEL
+        p.delete(k.lease)
         p.srem(keys.JOBS_RUNNING, jid)
         p.expire(k.record, keep_s)
         p.expire(k.events, keep_s)

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, Iterator
 from ..errors import RequestError, ValidationError  # RequestError lives in errors.py; importable here as before
 from ..network.manifest import Manifest, load_manifest, parse_manifest
 from ..network.memory import check_memory
-from ..network.presets import preset_names, preset_path
+from ..network.presets import preset_path, unknown_preset
 from .intake import SceneCache
 from .limits import Limits
 from .store import PRIORITY_RANGE, JobSpec, JobStore, graph
@@ -108,9 +108,10 @@ def _check_request(spp: int, width: int | None, height: int | None, seed: int | 
 def _network(network: str | dict[str, Any]) -> Manifest:
     """The request's network: a preset by name, or an inline manifest."""
     if isinstance(network, str):
-        path = preset_path(network)
+        # longer than any file name: no preset (the file system would refuse the lookup: a 500)
+        path = preset_path(network) if len(network) <= 200 else None
         if path is None:
-            problem = f"unknown preset {network!r} (presets: {', '.join(preset_names())})"
+            problem = unknown_preset(network if len(network) <= 200 else network[:60] + "...", file_too=False)
             raise RequestError("network", [problem], f"network: {problem}")
         return load_manifest(path)  # a broken preset is this deployment's fault: its own message
     with _under("network"):

@@ -1,7 +1,9 @@
 """Rays followed through mirrors and glass to their first diffuse hits: one walk for the renderer's
 camera rays and the irradiance cache's pre-pass and hemisphere rays.
 
-A chain ends at its first diffuse hit (a request for the lighting network), at a miss, at a
+A chain ends at its first diffuse hit (a request for the lighting network), at its first surface of
+the BSDF library's kinds (also a request, whose normal is the shape's front normal and whose wo
+the BSDF reads: only pathtrace draws these, docs/materials.md), at a miss, at a
 one-sided diffuse surface met from behind (black), or after ``max_segments`` ray segments. At the
 k-th specular hit of a chain (k = 0, 1, ...) glass chooses reflection or refraction by dimension
 ``fresnel_dim + k`` of the ray's random stream ``(key, sample_id)``; mirrors weight the chain by
@@ -15,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
-from ..scene.bsdf_kernels import (DIFFUSE_HIT, SPECULAR_HIT, arrives_front, leave_surface, scatter_weight,
-                                  specular_direction, surface_response)
+from ..scene.bsdf_kernels import (DIFFUSE_HIT, LIBRARY_HIT, SPECULAR_HIT, arrives_front, leave_surface,
+                                  scatter_weight, specular_direction, surface_response)
 from ..scene.materials import DIELECTRIC
 from .bundle import RequestBundle
 
@@ -33,7 +35,7 @@ class DiffuseHits:
     ray: np.ndarray        # (n,) int64: the index, among the rays followed, of the ray that ended here
     weight: np.ndarray     # (n,3) throughput of the mirrors passed on the way
     position: np.ndarray   # (n,3)
-    normal: np.ndarray     # (n,3) geometric normal on the side the chain arrived from
+    normal: np.ndarray     # (n,3) geometric normal on the side the chain arrived from (BSDF-library kinds: front)
     wo: np.ndarray         # (n,3) toward where the chain came from
     material: np.ndarray   # (n,) int32
     sample_id: np.ndarray  # (n,) uint64: the ray's id, which keys its random numbers
@@ -123,8 +125,10 @@ def _segment(hit, shape, position, ng, material, d, ray, weight, sample_id,
                 emitted[r, c] += weight[i, c] * shape_radiance[s, c]
         mt = material[i]
         response = surface_response(kind_tab[mt], twosided_tab[mt], front)
-        if response == DIFFUSE_HIT:
-            sign = 1.0 if front else -1.0
+        if response == DIFFUSE_HIT or response == LIBRARY_HIT:
+            # A diffuse hit's normal faces the arriving side; a BSDF-library surface keeps its front
+            # normal, from which its BSDF tells which side it is seen from (pathtrace draws it).
+            sign = 1.0 if front or response == LIBRARY_HIT else -1.0
             hit_ray[n_hits], hit_material[n_hits], hit_id[n_hits] = r, mt, sample_id[i]
             for c in range(3):
                 hit_weight[n_hits, c] = weight[i, c]

@@ -15,6 +15,7 @@ class Direct(LightOp):
 
     PARAMS = {"samples": Param(int, 1, "shadow rays per request for area lights", in_range(1, 4096))}
     READS = ("position", "normal", "material", "sample_id")
+    LIBRARY_MATERIALS = False   # diffuse, mirror and glass only (docs/materials.md)
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,

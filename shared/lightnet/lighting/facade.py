@@ -113,6 +113,9 @@ class LightOp(ABC):
     # The precision of the result as it leaves the node (and crosses the wire): float32, 7 digits,
     # far finer than any estimator's noise. An op that only sums rounded inputs may keep float64.
     RESULT: ClassVar[type] = np.float32
+    # False: the op draws only diffuse, mirror and dielectric surfaces, so it refuses a scene with a
+    # material of the BSDF library's other kinds (docs/materials.md) instead of drawing it wrong.
+    LIBRARY_MATERIALS: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -120,10 +123,17 @@ class LightOp(ABC):
         if fn is not None and cls.__dict__.get("BOUNDARY", cls.BOUNDARY) and not getattr(fn, "boundary", False):
             cls.compute = _node_boundary(fn)
 
+    @classmethod
+    def reads_for(cls, scene) -> tuple[str, ...]:
+        """The request fields this op reads on ``scene`` (None: not known, the most it may read).
+        Both sides of a wire know the scene, so an op may read less where a scene lets it (pathtrace
+        reads ``wo`` only where a BSDF-library material can end a camera chain)."""
+        return cls.READS
+
     @property
     def reads(self) -> frozenset[str]:
         """The request fields this node needs: READS, plus its inputs' when it passes requests on."""
-        out = frozenset(type(self).READS)
+        out = frozenset(type(self).reads_for(getattr(self, "scene", None)))
         if type(self).READS_INPUTS:
             for op in getattr(self, "inputs", None) or ():
                 out |= op.reads
@@ -138,6 +148,13 @@ class LightOp(ABC):
         self.ctx = ctx
         self.name = ctx.name
         self.key = stream_key(ctx.seed, ctx.name)
+        if not type(self).LIBRARY_MATERIALS and hasattr(getattr(scene, "materials", None), "library_kinds"):
+            refused = scene.materials.library_kinds()
+            if refused:
+                from ..errors import ValidationError
+                op = getattr(type(self), "OP_NAME", type(self).__name__)
+                raise ValidationError([f"nodes.{self.name}.op: {op} does not draw material {m!r} of kind {k} yet "
+                                       "(pathtrace does: docs/materials.md)" for m, k in refused[:5]])
 
     @classmethod
     def resolve_params(cls, given: dict) -> tuple[dict[str, Any], list[tuple[Any, str]]]:

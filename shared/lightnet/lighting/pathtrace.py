@@ -2,7 +2,10 @@
 
 Next-event estimation at every diffuse vertex; BSDF-sampled continuation counts emitters only after
 a specular bounce (NEE cannot reach lights through glass or mirrors), so each light path is counted
-exactly once. Russian roulette after ``rr_depth`` bounces. Per-bounce work runs in jitted kernels
+exactly once. At a surface of the BSDF library's kinds (conductor, roughconductor, roughdielectric,
+plastic, roughplastic, phong: scene/bsdfs) both count, weighted by multiple importance sampling (power heuristic):
+the shadow rays against the BSDF's pdf, the emitter its sampled direction reaches against the
+lights' (docs/materials.md). Russian roulette after ``rr_depth`` bounces. Per-bounce work runs in jitted kernels
 (pathtrace_kernels) between the batched Embree calls.
 """
 
@@ -12,10 +15,10 @@ import numpy as np
 
 from .bundle import RequestBundle
 from .facade import LightOp, Param, in_range
-from ..scene.materials import DIFFUSE
+from ..scene.materials import DIFFUSE, FIRST_LIBRARY_KIND
 from .light_sampling import add_point_lights, shadow_ray_memory
 from .nee_kernels import accumulate_visible
-from .pathtrace_kernels import classify_hits, compact, scatter
+from .pathtrace_kernels import classify_hits, compact, library_point_light, scatter
 from .registry import register
 
 _HARD_MAX_DEPTH = 256  # guarantees termination whatever the roulette draws
@@ -34,9 +37,17 @@ class PathTrace(LightOp):
                                      in_range(-1, _HARD_MAX_DEPTH)),
         "light_samples": Param(int, 1, "shadow rays per diffuse vertex", in_range(1, 1024)),
     }
-    # Not wo: scatter reads it only at mirror and glass vertices, and a request is a diffuse point,
-    # so the first vertex never does (later vertices get wo from their own hits).
-    READS = ("position", "normal", "material", "sample_id")
+    # wo: a request at a BSDF-library surface (a chain ends there, docs/materials.md) is drawn
+    # seen from it; at a diffuse request it is never read, so a scene without such materials does
+    # not send it (36 instead of 48 bytes a request on the wire).
+    READS = ("position", "normal", "wo", "material", "sample_id")
+
+    @classmethod
+    def reads_for(cls, scene) -> tuple[str, ...]:
+        mats = getattr(scene, "materials", None)
+        if mats is not None and hasattr(mats, "library_kinds") and not mats.library_kinds():
+            return tuple(f for f in cls.READS if f != "wo")
+        return cls.READS
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         scene = self.scene
@@ -52,12 +63,16 @@ class PathTrace(LightOp):
         row = np.arange(n, dtype=np.int64)
         p = np.ascontiguousarray(requests.position)
         nrm = np.ascontiguousarray(requests.normal)
-        wo = np.zeros((n, 3))   # not read at a diffuse vertex (see READS)
+        # (not carried where the scene has no BSDF-library material: never read at a diffuse vertex)
+        wo = np.zeros((n, 3)) if requests.wo is None else np.ascontiguousarray(requests.wo, dtype=np.float64)
         mat = np.ascontiguousarray(requests.material)
         sid = np.ascontiguousarray(requests.sample_id, dtype=np.uint64)
         beta = np.ones((n, 3))
         diffuse_done = np.zeros(n, dtype=np.int32)
         lights = scene.area_lights.kernel_args() + (scene.area_lights.radiance,)
+        # The light pdf per unit area of an emitter point is mean(Le) / sum(area * mean(Le)).
+        inv_power = np.pi / scene.area_lights.total_power if scene.area_lights.count else 0.0
+        library = bool(np.any(mats.kind >= FIRST_LIBRARY_KIND))
         for bounce in range(max_depth + 1):
             m = len(row)
             if not m:
@@ -74,9 +89,12 @@ class PathTrace(LightOp):
                 i = np.nonzero(mats.kind[mat] == DIFFUSE)[0]
                 i = i if max_diff < 0 else i[diffuse_done[i] < max_diff]
                 add_point_lights(scene, p[i], nrm[i], beta[i] * mats.albedo[mat[i]] / np.pi, row[i], out)
-            scatter(mats.kind, mats.albedo, mats.ior, p, nrm, wo, mat, sid, beta, diffuse_done, self.key,
-                    dim, ls, max_diff, bounce >= rr_depth, scene.eps, lights,
-                    shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec)
+                if library:
+                    self._library_point_lights(p, nrm, wo, mat, beta, row, out)
+            mis_pdf = np.empty(m)
+            scatter(mats.kind, mats.albedo, mats.ior, mats.params, p, nrm, wo, mat, sid, beta, diffuse_done,
+                    self.key, dim, ls, max_diff, bounce >= rr_depth, scene.eps, lights,
+                    shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec, mis_pdf)
             if lights[0].size:
                 accumulate_visible(shadow_rgb, ~scene.tracer.occluded(shadow_o, shadow_d, shadow_tmax), ls, row, out)
             if bounce == max_depth:
@@ -88,17 +106,34 @@ class PathTrace(LightOp):
                 # Enough paths ended (roulette, diffuse budget) to be worth dropping before tracing.
                 keep = np.nonzero(alive)[0]
                 row, beta, sid, diffuse_done = row[keep], beta[keep], sid[keep], diffuse_done[keep]
-                ro, rd, spec, alive = ro[keep], rd[keep], spec[keep], alive[keep]
+                ro, rd, spec, alive, mis_pdf = ro[keep], rd[keep], spec[keep], alive[keep], mis_pdf[keep]
                 m = n_alive
             # Any remaining ended paths go to Embree as zero-length rays, cheaper than compacting.
             h = scene.tracer.intersect(ro, rd, None if n_alive == m else np.where(alive, np.inf, 0.0))
             cont = np.empty(m, dtype=np.bool_)
             nrm, wo = np.empty((m, 3)), np.empty((m, 3))
             classify_hits(h.hit & alive, h.shape, h.ng, np.maximum(h.material, 0), rd, spec, beta, row,
-                          scene.shape_radiance, mats.kind, mats.twosided, out, cont, nrm, wo)
+                          scene.shape_radiance, mats.kind, mats.twosided, out, cont, nrm, wo,
+                          h.t, mis_pdf, inv_power, ls)
             row, beta, sid, diffuse_done, p, nrm, wo, mat = compact(cont, row, beta, sid, diffuse_done,
                                                                     h.position, nrm, wo, h.material)
         return out
+
+    def _library_point_lights(self, p, nrm, wo, mat, beta, row, out) -> None:
+        """out[row] += beta * f cos * I / r^2 at the BSDF-library vertices, one shadow ray per point
+        light (point lights are few: a loop over lights, a kernel over the vertices)."""
+        scene, mats = self.scene, self.scene.materials
+        i = np.nonzero(mats.kind[mat] >= FIRST_LIBRARY_KIND)[0]
+        if not len(i):
+            return
+        pl = scene.point_lights
+        for j in range(pl.count):
+            o, d = np.empty((len(i), 3), np.float32), np.empty((len(i), 3), np.float32)
+            tmax, c = np.empty(len(i), np.float32), np.empty((len(i), 3))
+            library_point_light(mats.kind, mats.params, mat[i], p[i], nrm[i], wo[i], beta[i], pl.position[j],
+                                pl.intensity[j], scene.eps, o, d, tmax, c)
+            visible = ~scene.tracer.occluded(o, d, tmax)
+            accumulate_visible(c, visible, 1, row[i], out)
 
     @classmethod
     def memory_estimate(cls, params, scene, rows, threads):

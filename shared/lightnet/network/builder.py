@@ -32,9 +32,10 @@ def make_local_node(scene, spec: NodeSpec, inputs: list[LightOp], ctx: NodeConte
     return op
 
 
-def node_reads(manifest: Manifest, names) -> frozenset[str]:
-    """The request fields the nodes ``names`` read, from the manifest alone (a caller's proxy
-    knows no remote op): each op's READS, and its inputs' where it passes requests on (combine)."""
+def node_reads(manifest: Manifest, names, scene=None) -> frozenset[str]:
+    """The request fields the nodes ``names`` read on ``scene``, from the manifest alone (a caller's
+    proxy knows no remote op): each op's ``reads_for(scene)``, and its inputs' where it passes
+    requests on (combine)."""
     out: set[str] = set()
     todo, seen = list(names), set()
     while todo:
@@ -44,7 +45,7 @@ def node_reads(manifest: Manifest, names) -> frozenset[str]:
         seen.add(name)
         spec = manifest.nodes[name]
         cls = get_op(spec.op)
-        out.update(cls.READS)
+        out.update(cls.reads_for(scene))
         if cls.READS_INPUTS:
             todo.extend(spec.inputs)
     return frozenset(out)

@@ -6,6 +6,7 @@ cycles and unused nodes, each naming the node and field.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,9 +15,12 @@ from ..documents import cut, read_document, shown
 from ..errors import ValidationError
 from ..lighting.registry import get_op, op_names
 
+log = logging.getLogger("lightnet.network")
 PLACEMENTS = {"local", "threads", "cluster"}
 MAX_PROBLEMS = 30  # listed in one error; the rest are counted
-NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads", "group"}
+NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads", "group", "shards"}
+SHARDED_OPS = {"photonmap"}   # ops whose state can be split over shards (lighting/photons/shards.py)
+MAX_SHARDS = 64
 
 
 @dataclass
@@ -29,6 +33,14 @@ class NodeSpec:
     replicas: int = 1
     threads: int = 1
     group: str | None = None   # collocation group: its nodes share one worker per replica
+    # A photon map split over ``shards`` cells (docs/photonmap.md, sharded maps). ``replicas``
+    # counts every serving instance: the manifest's replicas per shard times shards, and replica
+    # slot i holds shard i % shards, so slots, streams and ready reports need nothing new.
+    shards: int = 1
+
+    def shard_of(self, replica: int) -> int:
+        """The shard replica slot ``replica`` holds."""
+        return replica % self.shards
 
 
 @dataclass
@@ -78,10 +90,11 @@ def load_manifest(path: str | Path) -> Manifest:
     """Read and validate a manifest file; a bare name like ``direct`` finds a preset in networks/."""
     path = Path(path)
     if not path.exists() and not path.suffix:
-        from .presets import preset_path
+        from .presets import preset_path, unknown_preset
         found = preset_path(str(path))
-        if found is not None:
-            path = found
+        if found is None:
+            raise ValidationError([unknown_preset(str(path))], "network")
+        path = found
     return parse_manifest(read_document(path, "manifest"), source=str(path))
 
 
@@ -210,7 +223,40 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
         probs.append(f"{path}.group: only nodes placed on the cluster share a worker (placement: cluster), "
                      f"got placement {placement!r}")
         group = None
-    return NodeSpec(name, op, full, list(inputs), str(placement), replicas, threads, group)
+    shards = _shards(path, nd, op, placement, replicas, group, full, probs)
+    return NodeSpec(name, op, full, list(inputs), str(placement), replicas * shards, threads, group, shards)
+
+
+def _shards(path: str, nd: dict, op: str, placement: str, replicas: int, group: str | None, params: dict,
+            probs: list[str]) -> int:
+    """The node's ``shards``: an integer from 1 to MAX_SHARDS, on a photon map, with replicas x
+    shards within the replicas bound. Placed anywhere but on the cluster it changes nothing (the
+    node holds its whole map): said once, as a warning, since the same manifest renders embedded."""
+    shards = nd.get("shards", 1)
+    if not isinstance(shards, int) or isinstance(shards, bool) or not 1 <= shards <= MAX_SHARDS:
+        probs.append(f"{path}.shards: must be an integer from 1 to {MAX_SHARDS}, got {shown(shards)}")
+        return 1
+    if shards == 1:
+        return 1
+    if op not in SHARDED_OPS:
+        probs.append(f"{path}.shards: only a photonmap node is sharded (its photons split by space), got op {op!r}")
+        return 1
+    if replicas * shards > 256:
+        probs.append(f"{path}.shards: replicas x shards must be at most 256 (each shard has the node's "
+                     f"replicas), got {replicas} x {shards}")
+        return 1
+    if group is not None:
+        probs.append(f"{path}.shards: a sharded node cannot be in a collocation group (group {group!r}): "
+                     "its shards are served by different workers")
+        return 1
+    if params.get("precompute"):
+        probs.append(f"{path}.shards: not supported with params.precompute: true (the precomputed sites "
+                     "are not sharded yet); use shards: 1 or precompute: false")
+        return 1
+    if placement != "cluster":
+        log.warning("%s.shards: %d shards apply only with placement: cluster; placed %r, the node holds its "
+                    "whole photon map (the image is the same)", path, shards, placement)
+    return shards
 
 
 def _check_groups(nodes: dict[str, NodeSpec], probs: list[str]) -> None:

@@ -35,3 +35,16 @@ def preset_names() -> list[str]:
     """Names of every preset found, sorted."""
     names = {p.stem for d in preset_dirs() if d.is_dir() for p in d.glob("*.yaml") if p.is_file()}
     return sorted(names)
+
+
+def unknown_preset(name: str, file_too: bool = True) -> str:
+    """The problem of a network name that is no preset: the closest preset name and every preset,
+    so a typo (``pathtrac``) is one glance from its fix. ``file_too``: the name could have been a
+    manifest file as well (the CLI), so say that none exists either."""
+    import difflib  # only on this error path
+
+    names = preset_names()
+    close = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    what = f"no manifest file and no preset named {name!r}" if file_too else f"unknown preset {name!r}"
+    return f"{what} ({hint}presets: {', '.join(names)})"

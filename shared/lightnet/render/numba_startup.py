@@ -19,6 +19,9 @@ from .. import settings
 _installed = False
 # Kernels loaded from the cache and the seconds spent, for ``lightnet render --verbose``.
 stats = {"kernels": 0, "seconds": 0.0}
+# Called at the first kernel the cache does not hold (the CLI prints "compiling kernels, first
+# run only"); None: nothing is said.
+on_first_compile = None
 
 
 def install() -> bool:
@@ -49,6 +52,10 @@ def install() -> bool:
             out = None     # EOFError, ...): compile the kernel again instead of ending the render
         stats["kernels"] += out is not None
         stats["seconds"] += time.perf_counter() - t0
+        if out is None and not stats.get("compiled"):
+            stats["compiled"] = 1      # a cold cache: numba compiles now (seconds), said once
+            if on_first_compile is not None:
+                on_first_compile()
         return out
 
     cache.load_overload = load_overload

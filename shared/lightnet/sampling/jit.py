@@ -11,16 +11,21 @@ import math
 import numba
 import numpy as np
 
+from . import kernel_cache
+
 _C1 = np.uint64(0xBF58476D1CE4E5B9)
 _C2 = np.uint64(0x94D049BB133111EB)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _ONE = np.uint64(1)
 _INV53 = 1.0 / 9007199254740992.0
 
+# Before the first kernel is defined: caches are stamped with every kernel source's content
+# (kernel_cache.py), so a kernel inlining an edited helper is compiled again, not loaded stale.
+kernel_cache.install()
+
 # nogil: tile threads run kernels in parallel. The default (python) error model is kept on purpose:
 # error_model="numpy" made a light-sampling kernel 15x slower (measured 50 ns against 3 ns a call).
-# cache=True stores compiled code in __pycache__; numba keys it on each function's own file only,
-# so after editing a kernel that others inline, clear *.nbi/*.nbc there (scripts/clear-jit-cache.sh).
+# cache=True stores compiled code in __pycache__ (or NUMBA_CACHE_DIR), stamped by kernel_cache.py.
 jit = numba.njit(cache=True, nogil=True)
 # For helpers called per ray from other kernels: a non-inlined call passing a dozen arrays costs
 # ~90 ns (measured in nee_rays: 123 ns a ray against 33 ns for the same arithmetic inline).

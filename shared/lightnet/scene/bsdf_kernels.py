@@ -1,15 +1,19 @@
 """Scalar surface kernels for numba: what a surface does to a ray that hits it, and mirror and glass
-scattering. The one source of both for camera chains, path tracing and photon tracing."""
+scattering. The one source of both for camera chains, path tracing and photon tracing.
+
+The BSDF library's kinds (conductor, roughconductor, roughdielectric, plastic, roughplastic, phong:
+scene/bsdfs) are a ``LIBRARY_HIT``: a chain ends there as a request (with the shape's front
+normal, so the BSDF knows which side it is seen from) and only ``pathtrace`` draws it."""
 
 from __future__ import annotations
 
 import math
 
 from ..sampling.jit import jit_inline
-from .materials import DIELECTRIC, DIFFUSE
+from .materials import DIELECTRIC, DIFFUSE, FIRST_LIBRARY_KIND
 
 # What a surface does to a ray that hits it (``surface_response``).
-ABSORBS, DIFFUSE_HIT, SPECULAR_HIT = 0, 1, 2
+ABSORBS, DIFFUSE_HIT, SPECULAR_HIT, LIBRARY_HIT = 0, 1, 2, 3
 
 
 @jit_inline
@@ -30,7 +34,9 @@ def leave_surface(px, py, pz, gx, gy, gz, dx, dy, dz, eps):
 def surface_response(kind, twosided, front):
     """SPECULAR_HIT at mirror and glass; DIFFUSE_HIT at a diffuse surface met from its front (either
     side when two-sided); ABSORBS where a one-sided diffuse surface is met from behind (black, as
-    in Mitsuba)."""
+    in Mitsuba); LIBRARY_HIT at the BSDF library's kinds, whichever side (their BSDF decides)."""
+    if kind >= FIRST_LIBRARY_KIND:
+        return LIBRARY_HIT
     if kind != DIFFUSE:
         return SPECULAR_HIT
     if front or twosided:

@@ -19,7 +19,11 @@ from .checks import Problems, check_keys, join, read_choice, read_matrix, read_n
 from .readers import MESH_SUFFIXES, read_scene_source
 from .transform import look_at
 
-MATERIAL_TYPES = {"diffuse", "mirror", "dielectric"}
+# diffuse, mirror and dielectric are drawn by every op; the others only by the BSDF library
+# (scene/bsdfs: pathtrace draws them, the other ops refuse a scene holding one, docs/materials.md).
+MATERIAL_TYPES = {"diffuse", "mirror", "dielectric", "conductor", "roughconductor", "roughdielectric", "plastic",
+                  "roughplastic", "phong"}
+DISTRIBUTIONS = {"ggx", "beckmann"}
 SHAPE_TYPES = {"rectangle", "cube", "disk", "sphere", "mesh"}
 FOV_AXES = {"x", "y", "smaller", "larger"}
 
@@ -39,9 +43,18 @@ class CameraDesc:
 class MaterialDesc:
     name: str
     type: str
-    reflectance: np.ndarray = field(default_factory=lambda: np.full(3, 0.5))
+    reflectance: np.ndarray = field(default_factory=lambda: np.full(3, 0.5))  # diffuse (plastic, phong: kd)
     ior: float = 1.5
     twosided: bool = False
+    # The BSDF library's kinds (docs/scene-format.md names which kind reads which).
+    specular_reflectance: np.ndarray = field(default_factory=lambda: np.ones(3))
+    specular_transmittance: np.ndarray = field(default_factory=lambda: np.ones(3))
+    eta: np.ndarray = field(default_factory=lambda: np.zeros(3))   # conductors: complex IOR eta + i k
+    k: np.ndarray = field(default_factory=lambda: np.ones(3))
+    alpha: float = 0.1
+    distribution: str = "beckmann"
+    exponent: float = 30.0
+    nonlinear: bool = False
 
 
 @dataclass
@@ -150,6 +163,8 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
     t = read_choice(d.get("type"), MATERIAL_TYPES, join(path, "type"), probs)
     if t is None:
         return MaterialDesc(name, "diffuse")
+    if t not in ("diffuse", "mirror", "dielectric"):
+        return _library_material(name, t, d, path, probs)
     allowed = {"type", "reflectance", "twosided"} if t != "dielectric" else {"type", "ior"}
     check_keys(d, allowed, path, probs)
     mat = MaterialDesc(name, t)
@@ -170,6 +185,78 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
     # Glass has an inside, so it must be two-sided; mirrors are drawn two-sided too (Mitsuba's
     # one-sided conductors are said so by the XML reader).
     mat.twosided = bool(tw) or t != "diffuse"
+    return mat
+
+
+_LIBRARY_KEYS = {
+    "conductor": {"material", "eta", "k", "specular_reflectance", "twosided"},
+    "roughconductor": {"material", "eta", "k", "specular_reflectance", "alpha", "distribution", "twosided"},
+    "roughdielectric": {"ior", "alpha", "distribution", "specular_reflectance", "specular_transmittance"},
+    "plastic": {"diffuse_reflectance", "specular_reflectance", "ior", "nonlinear", "twosided"},
+    "roughplastic": {"diffuse_reflectance", "specular_reflectance", "ior", "nonlinear", "alpha", "distribution",
+                     "twosided"},
+    "phong": {"diffuse_reflectance", "specular_reflectance", "exponent", "twosided"},
+}
+
+
+def _flag(d: dict, key: str, path: str, probs: Problems) -> bool:
+    v = d.get(key, False)
+    if not isinstance(v, bool):
+        probs.add(join(path, key), f"expected true or false, got {shown(v)}")
+        return False
+    return v
+
+
+def _library_material(name: str, t: str, d: dict, path: str, probs: Problems) -> MaterialDesc:
+    """A material of the BSDF library's kinds (scene/bsdfs), its parameters checked by name."""
+    check_keys(d, {"type"} | _LIBRARY_KEYS[t], path, probs)
+    mat = MaterialDesc(name, t)
+
+    def rgb(key: str, default, at_most_one: bool = False) -> np.ndarray:
+        r = read_rgb(d.get(key, default), join(path, key), probs)
+        if r is not None and at_most_one and r.max() > 1:
+            probs.add(join(path, key), f"above 1 creates energy, got {shown(r.tolist())}")
+        return r if r is not None else np.broadcast_to(np.asarray(default, dtype=np.float64), 3).copy()
+
+    if t in ("conductor", "roughconductor"):
+        mat.specular_reflectance = rgb("specular_reflectance", 1.0, at_most_one=True)
+        if "material" in d and ("eta" in d or "k" in d):
+            probs.add(path, "give either material or eta and k, not both")
+        elif "eta" in d or "k" in d:
+            mat.eta, mat.k = rgb("eta", 0.0), rgb("k", 1.0)
+        else:
+            from .bsdfs import CONDUCTORS, conductor_ior
+            metal = d.get("material", "none")
+            ior = conductor_ior(metal) if isinstance(metal, str) else None
+            if ior is None:
+                probs.add(join(path, "material"), f"unknown conductor {shown(metal)} (known: "
+                          f"{shown(sorted(CONDUCTORS), 400)})")
+            else:
+                mat.eta, mat.k = np.array(ior[0]), np.array(ior[1])
+        mat.reflectance = mat.specular_reflectance
+    if t in ("roughconductor", "roughdielectric", "roughplastic"):
+        mat.alpha = float(read_number(d, "alpha", path, probs, default=0.1, minimum=1e-3, maximum=1.0))
+        mat.distribution = read_choice(d.get("distribution", "beckmann"), DISTRIBUTIONS,
+                                       join(path, "distribution"), probs) or "beckmann"
+    if t in ("roughdielectric", "plastic", "roughplastic"):
+        mat.ior = float(read_number(d, "ior", path, probs, default=1.5, minimum=1.0, maximum=4.0))
+    if t == "roughdielectric":
+        mat.specular_reflectance = rgb("specular_reflectance", 1.0, at_most_one=True)
+        mat.specular_transmittance = rgb("specular_transmittance", 1.0, at_most_one=True)
+        mat.reflectance = np.ones(3)
+    if t in ("plastic", "roughplastic", "phong"):
+        mat.reflectance = rgb("diffuse_reflectance", 0.5, at_most_one=True)
+        mat.specular_reflectance = rgb("specular_reflectance", 0.2 if t == "phong" else 1.0, at_most_one=True)
+    if t in ("plastic", "roughplastic"):
+        mat.nonlinear = _flag(d, "nonlinear", path, probs)
+    if t == "phong":
+        mat.exponent = float(read_number(d, "exponent", path, probs, default=30.0, minimum=0.0, maximum=1e6))
+        total = mat.reflectance + mat.specular_reflectance
+        if total.max() > 1:
+            probs.add(join(path, "specular_reflectance"), "diffuse_reflectance + specular_reflectance above 1 "
+                      f"creates energy, got {shown(total.tolist())}")
+    # A dielectric has an inside, so it is two-sided; the others are one-sided unless said (Mitsuba).
+    mat.twosided = True if t == "roughdielectric" else _flag(d, "twosided", path, probs)
     return mat
 
 

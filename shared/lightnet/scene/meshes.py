@@ -118,4 +118,6 @@ def mtl_material_desc(key: str, m: MtlMaterial) -> MaterialDesc:
         return MaterialDesc(key, "mirror", reflectance=np.ones(3), twosided=True)
     if m.kind == "dielectric":
         return MaterialDesc(key, "dielectric", reflectance=np.ones(3), ior=m.ior, twosided=True)
+    if m.kind == "phong":  # Ks and Ns, as Mitsuba 0.6's OBJ importer maps them (obj_loader.read_mtl)
+        return MaterialDesc(key, "phong", reflectance=m.kd, specular_reflectance=m.ks, exponent=m.ns)
     return MaterialDesc(key, "diffuse", reflectance=np.clip(m.kd, 0.0, 1.0))

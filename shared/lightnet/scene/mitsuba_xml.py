@@ -4,8 +4,11 @@ The result is the same plain mapping a YAML scene file holds, so it is validated
 ``parse_scene`` and ``lightnet convert`` can write it out. Both dialects: property names are
 compared in snake case (``toWorld`` is ``to_world``, ``intIOR`` is ``int_ior``).
 
-What cannot be drawn exactly is drawn as the nearest supported thing and said once per kind
-(``roughplastic (line 44 and 5 more) drawn as diffuse ...``); what cannot be drawn at all is
+BSDFs map onto lightnet's materials (docs/materials.md): diffuse, dielectric, conductor,
+roughconductor, roughdielectric, plastic, roughplastic and phong as Mitsuba defines them. What
+cannot be drawn exactly yet is drawn as the nearest supported thing and said once per kind
+(``ward (line 44 and 5 more) drawn as diffuse ...``); a parameter the kind has but lightnet cannot draw
+(anisotropic roughness, a textured exponent) is an error naming it; what cannot be drawn at all is
 skipped and said once by element and line. Nothing is dropped silently.
 """
 
@@ -21,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ValidationError
+from .bsdfs import CONDUCTORS, conductor_ior
 from .transform import look_at
 from .xml_reader import Element, read_xml
 
@@ -39,11 +43,8 @@ _IOR = {"vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277
         "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
         "pyrex": 1.47, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
         "amber": 1.55, "pet": 1.575, "diamond": 2.419}
-# Normal-incidence reflectance (linear RGB) of Mitsuba's named conductors, for a mirror's colour.
-_CONDUCTOR_F0 = {"none": (1.0, 1.0, 1.0), "au": (1.0, 0.766, 0.336), "ag": (0.972, 0.960, 0.915),
-                 "al": (0.913, 0.922, 0.924), "cu": (0.955, 0.638, 0.538), "cr": (0.550, 0.556, 0.554),
-                 "fe": (0.562, 0.565, 0.578), "w": (0.504, 0.498, 0.478), "ni": (0.660, 0.609, 0.526),
-                 "ti": (0.542, 0.497, 0.449), "pt": (0.673, 0.637, 0.585)}
+# Reflecting kinds a <bsdf type="twosided"> makes two-sided (glass has two sides of its own).
+_ONE_SIDED = {"diffuse", "conductor", "roughconductor", "plastic", "roughplastic", "phong"}
 
 
 def snake(name: str) -> str:
@@ -488,7 +489,7 @@ class _Converter:
                 self.problem(el, "twosided: needs a nested <bsdf>")
                 return None
             d = self._bsdf(inner, twosided=True)
-            if d is not None and d["type"] == "diffuse":
+            if d is not None and d["type"] in _ONE_SIDED:
                 d["twosided"] = True
             return d
         if kind in ("bumpmap", "normalmap", "mask"):
@@ -506,30 +507,42 @@ class _Converter:
             if kind == "thindielectric":
                 self.note(("approx", kind), el, "thindielectric ({where}) drawn as dielectric: a solid glass boundary, "
                           "not a thin sheet (light bends where a pane would not bend it)")
-            elif kind == "roughdielectric":
-                p.all_used()
-                self.note(("approx", kind), el, "roughdielectric ({where}) drawn as smooth dielectric")
             if ior < 1.0:
                 self.note(("ior<1",), el, "a dielectric with int_ior below ext_ior ({where}) drawn with 1/ior "
                           "(lightnet's glass has air outside)")
                 ior = 1.0 / ior
+            out = {"type": "dielectric", "ior": float(min(max(ior, 1.0), 4.0))}
+            if kind == "roughdielectric":
+                out = {**out, "type": "roughdielectric", **self._roughness(p, el),
+                       "specular_reflectance": p.color("specular_reflectance", 1.0),
+                       "specular_transmittance": p.color("specular_transmittance", 1.0)}
             p.done()
-            return {"type": "dielectric", "ior": float(min(max(ior, 1.0), 4.0))}
+            return out
         if kind in ("conductor", "roughconductor"):
-            spec = p.color("specular_reflectance", 1.0)
-            f0 = self._conductor_f0(p, el)
+            out = {"type": kind, **self._conductor_ior(p, el),
+                   "specular_reflectance": p.color("specular_reflectance", 1.0)}
             if kind == "roughconductor":
-                p.all_used()
-                self.note(("approx", kind), el, "roughconductor ({where}) drawn as a smooth mirror")
+                out.update(self._roughness(p, el))
             p.done()
-            self.note(("conductor",), el, "conductor ({where}) drawn as a mirror with its normal-incidence colour "
-                      "(no change of colour with angle)")
-            if not twosided:
-                # lightnet's mirrors reflect on both sides; Mitsuba draws a one-sided one black from behind.
-                self.note(("one-sided-mirror",), el, "a one-sided conductor ({where}) is drawn two-sided: "
-                          "its back reflects where Mitsuba draws black")
-            return {"type": "mirror", "reflectance": [float(a * b) for a, b in zip(_rgb3(spec), f0)]}
-        if kind in ("plastic", "roughplastic", "phong", "ward", "principled", "roughdiffuse"):
+            return out
+        if kind in ("plastic", "roughplastic"):
+            ior = p.ior("int_ior", 1.49) / p.ior("ext_ior", 1.000277)
+            if ior < 1.0:
+                self.problem(el, f"{kind}: int_ior below ext_ior is not supported")
+            out = {"type": kind, "diffuse_reflectance": p.color("diffuse_reflectance", 0.5),
+                   "specular_reflectance": p.color("specular_reflectance", 1.0),
+                   "ior": float(min(max(ior, 1.0), 4.0)), "nonlinear": p.boolean("nonlinear", False)}
+            if kind == "roughplastic":
+                out.update(self._roughness(p, el))
+            p.done()
+            return out
+        if kind == "phong":
+            exponent = self._scalar(p, el, "exponent", 30.0)
+            out = {"type": "phong", "diffuse_reflectance": p.color("diffuse_reflectance", 0.5),
+                   "specular_reflectance": p.color("specular_reflectance", 0.2), "exponent": exponent}
+            p.done()
+            return out
+        if kind in ("ward", "principled", "roughdiffuse"):
             key = {"principled": "base_color"}.get(kind, "diffuse_reflectance" if kind != "roughdiffuse" else "reflectance")
             r = p.color(key, 0.5)
             p.all_used()
@@ -541,18 +554,49 @@ class _Converter:
         p.all_used()
         return None
 
-    def _conductor_f0(self, p: "_Props", el: Element) -> list[float]:
+    def _scalar(self, p: "_Props", el: Element, name: str, default: float) -> float:
+        """A float property; a texture there is an error naming it (textured parameters are not drawn)."""
+        got = p.named.get(name)
+        if got is not None and got.tag == "texture":
+            p.ignore(name)
+            self.problem(got, f"{el.attrs.get('type', '')}: a texture as {name} is not supported (give a float)")
+            return default
+        return float(p.number(name, default))
+
+    def _roughness(self, p: "_Props", el: Element) -> dict:
+        """alpha and distribution of a rough BSDF (isotropic GGX or Beckmann; Mitsuba's defaults)."""
+        dist = p.string("distribution", "beckmann").lower()
+        if dist not in ("ggx", "beckmann"):
+            self.problem(el, f"{el.attrs.get('type', '')}: distribution {dist[:20]!r} is not supported "
+                         "(ggx, beckmann)")
+            dist = "beckmann"
+        alpha = self._scalar(p, el, "alpha", 0.1)
+        if "alpha_u" in p.named or "alpha_v" in p.named:
+            au, av = self._scalar(p, el, "alpha_u", alpha), self._scalar(p, el, "alpha_v", alpha)
+            if abs(au - av) > 1e-9 * max(au, av, 1e-9):
+                self.problem(el, f"{el.attrs.get('type', '')}: anisotropic roughness (alpha_u {au:g} != alpha_v "
+                             f"{av:g}) is not supported")
+            alpha = au
+        # Mitsuba 3's sample_visible picks a sampling technique: it changes the noise, not the image.
+        p.ignore("sample_visible")
+        return {"alpha": float(min(max(alpha, 1e-3), 1.0)), "distribution": dist}
+
+    def _conductor_ior(self, p: "_Props", el: Element) -> dict:
+        """eta and k (RGB) of a conductor: given, or Mitsuba's named material, divided by ext_eta."""
         eta = p.color("eta", None)
         k = p.color("k", None)
-        name = p.string("material", "cu" if self.dialect == "0.6" else "none").lower()
-        p.ignore("ext_eta")
-        if eta is not None and k is not None:
-            n, kk = np.array(eta), np.array(k)
-            return (((n - 1) ** 2 + kk ** 2) / ((n + 1) ** 2 + kk ** 2)).tolist()
-        if name not in _CONDUCTOR_F0:
-            self.note(("conductor-material", name), el, f"conductor material {name!r} ({{where}}) unknown: drawn as a perfect mirror")
-            return [1.0, 1.0, 1.0]
-        return list(_CONDUCTOR_F0[name])
+        name = p.string("material", "Cu" if self.dialect == "0.6" else "none")
+        ext = p.ior("ext_eta", 1.0)
+        if eta is None or k is None:
+            if eta is not None or k is not None:
+                self.problem(el, f"{el.attrs.get('type', '')}: give both eta and k (or a material)")
+            ior = conductor_ior(name)
+            if ior is None:
+                self.problem(el, f"{el.attrs.get('type', '')}: unknown conductor material {name[:30]!r} "
+                             f"(known: {', '.join(sorted(CONDUCTORS))})")
+                ior = CONDUCTORS["none"]
+            eta, k = list(ior[0]), list(ior[1])
+        return {"eta": [float(x) / ext for x in _rgb3(eta)], "k": [float(x) / ext for x in _rgb3(k)]}
 
     def texture_colour(self, el: Element) -> float | list[float]:
         """A texture's mean colour: the nearest single reflectance (textures are not drawn yet)."""

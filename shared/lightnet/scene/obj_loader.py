@@ -305,11 +305,13 @@ def _face_materials(lines, kind, face_lines, tri_face):
 
 @dataclass
 class MtlMaterial:
-    """One MTL material as lightnet will use it (``kind``: diffuse, mirror or dielectric)."""
+    """One MTL material as lightnet will use it (``kind``: diffuse, phong, mirror or dielectric)."""
 
     name: str
     kind: str = "diffuse"
     kd: np.ndarray = field(default_factory=lambda: np.full(3, 0.5))
+    ks: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    ns: float = 30.0   # Mitsuba 0.6's phong exponent default where Ns is absent
     ke: np.ndarray | None = None
     ior: float = 1.5
     map_kd: str | None = None
@@ -323,8 +325,10 @@ class MtlMaterial:
 def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
     """MTL materials: Kd (clamped to [0,1]), map_Kd, Ke as emission, illum 3/5 as mirror and 4/6/7
     as glass of IOR Ni; a transparent diffuse (``d`` below 1 or ``Tr`` above 0) with ``Ni`` drawn
-    as clear glass, without ``Ni`` drawn opaque; everything else diffuse. What is only close to
-    the file is kept in ``approximated`` (said in the loader's one warning per file)."""
+    as clear glass, without ``Ni`` drawn opaque; a nonzero Ks (illum 2 or none) makes it phong
+    with exponent Ns, as Mitsuba 0.6's OBJ importer does (kd + ks scaled down to 1 where above);
+    everything else diffuse. map_d and map_bump are read but not drawn yet (said). What is only
+    close to the file is kept in ``approximated`` (said in the loader's one warning per file)."""
     with open(path, "rb") as f:
         data = f.read(max_bytes + 1)
     if len(data) > max_bytes:
@@ -347,6 +351,14 @@ def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
         try:
             if key == "kd":
                 cur.kd = _rgb(args)
+            elif key == "ks":
+                cur.ks = _rgb(args)
+            elif key == "ns":
+                cur.ns = float(args[0])
+                if not 0.0 <= cur.ns <= 1e6:
+                    raise ValueError
+            elif key in ("map_d", "map_bump", "bump") and args:
+                cur.note(f"{key} {args[-1]} not drawn yet (textures are not drawn)")
             elif key == "ke":
                 cur.ke = _rgb(args)
             elif key == "ni":
@@ -376,6 +388,15 @@ def read_mtl(path: Path, max_bytes: int = 4 << 20) -> dict[str, MtlMaterial]:
             m.ior = min(m.ior, 4.0) if m.ior > 1 else 1.5   # no Ni (or Ni <= 1, no refraction): glass
             if clear_glass:
                 m.note(f"{said} with Ni drawn as clear glass of IOR {m.ior:g}: partial transparency is not drawn")
+        elif il == 2 and m.ks.max() > 0:
+            m.kind = "phong"
+            m.kd, m.ks = np.minimum(m.kd, 1.0), np.minimum(m.ks, 1.0)
+            total = float((m.kd + m.ks).max())
+            if total > 1.0:
+                m.note(f"Kd + Ks {(m.kd + m.ks).round(4).tolist()} above 1 scaled down to 1 (energy)")
+                m.kd, m.ks = m.kd / total, m.ks / total
+            if m.map_kd:
+                m.note(f"texture {m.map_kd} not drawn (its Kd {m.kd.tolist()} is used)")
         elif il not in (0, 1, 2):
             m.note(f"illum {il} drawn as diffuse")
         if d < 1.0 and m.kind != "dielectric":

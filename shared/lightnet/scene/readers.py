@@ -88,8 +88,11 @@ def scene_reader(path: str | Path) -> SceneReader:
     if reader is not None:
         return reader
     if suffix in MESH_SUFFIXES:
-        why = (f"a {MESH_SUFFIXES[suffix]} mesh ({suffix}) is not a scene: it goes in a mesh shape's "
-               f"'file' in a scene file (known scene suffixes: {known_scene_suffixes()})")
+        # the lines that wrap it, to paste into a scene file beside it (docs/scene-format.md)
+        why = (f"a {MESH_SUFFIXES[suffix]} mesh ({suffix}) is not a scene: it goes in a mesh shape's 'file' "
+               f"in a scene file (.yaml) beside it,\n    shapes:\n      - type: mesh\n        file: {path.name}\n"
+               f"  with a camera, materials and an emitter (docs/scene-format.md; known scene suffixes: "
+               f"{known_scene_suffixes()})")
     else:
         what = f"unknown scene file suffix {shown(path.suffix)}" if path.suffix else "a scene file needs a suffix"
         why = f"{what} (known: {known_scene_suffixes()})"

@@ -13,7 +13,8 @@ YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yam
 ERR = {"model": models.ErrorBody}
 COMMON = {401: {**ERR, "description": "missing or wrong bearer token (when LIGHTNET_API_TOKEN is set)"},
           422: {**ERR, "description": "invalid request: every problem with its path, or a limit"},
-          503: {**ERR, "description": "Redis is unavailable"}}
+          503: {**ERR, "description": "Redis is unavailable (or does not answer within about 3 s)"},
+          507: {**ERR, "description": "Redis is full (it refuses writes at its maxmemory)"}}
 JOB_404 = {404: {**ERR, "description": "no job with this id"}}
 LOCATION = {"Location": {"description": "the new resource", "schema": {"type": "string"}}}
 UNSUPPORTED = {415: {**ERR, "description": "unsupported content type"}}

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import re
+import time
 from contextlib import suppress
 from typing import Annotated, AsyncIterator
 
@@ -35,15 +37,37 @@ async def events(job_id: str, store: Store, ar: AsyncRedis,
                              headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
+# How long an event stream rides out a Redis that does not answer before it ends with an
+# ``unavailable`` event (the client resumes with Last-Event-ID once it is back)
+OUTAGE_S = 15.0
+GONE = {"reason": "the job's record vanished from Redis (restarted without persistence, or flushed): "
+                  "it will not finish"}
+
+
+def _event(kind: str, data: dict, eid: str | None = None) -> str:
+    return (f"id: {eid}\n" if eid else "") + f"event: {kind}\ndata: {json.dumps(data)}\n\n"
+
+
 async def _sse(ar: aioredis.Redis, job_id: str, last: str) -> AsyncIterator[str]:
     k = JobKeys(job_id)
     quiet = 0.0
+    failing_since: float | None = None
     while True:
         try:
-            resp = await ar.xread({k.events: last}, count=500, block=1000)
-        except (redis.RedisError, OSError) as exc:
-            yield f": redis unavailable ({type(exc).__name__}); retry\n\n"
-            return
+            # bounded here as well: a hung Redis (SIGSTOP) must not hold the stream forever
+            resp = await asyncio.wait_for(ar.xread({k.events: last}, count=500, block=1000), 4.0)
+            state = None if resp else await asyncio.wait_for(ar.hget(k.record, "state"), 3.0)
+        except (redis.RedisError, OSError, asyncio.TimeoutError) as exc:
+            now = time.monotonic()
+            failing_since = failing_since or now
+            if now - failing_since > OUTAGE_S:
+                yield _event("unavailable", {"reason": f"Redis unavailable for {OUTAGE_S:g} s "
+                                                       f"({type(exc).__name__}); reconnect with Last-Event-ID"})
+                return
+            yield f": redis unavailable ({type(exc).__name__}); retrying\n\n"
+            await asyncio.sleep(0.5)
+            continue
+        failing_since = None
         entries = resp[0][1] if resp else []
         ended = False
         for eid, f in entries:
@@ -58,8 +82,11 @@ async def _sse(ar: aioredis.Redis, job_id: str, last: str) -> AsyncIterator[str]
             return
         if not entries:
             quiet += 1.0
-            state = await ar.hget(k.record, "state")
-            if state is None or state.decode() in TERMINAL:
+            if state is None:
+                # the record is gone (it was there when the stream opened): say so, not a silent end
+                yield _event("gone", GONE)
+                return
+            if state.decode() in TERMINAL:
                 return  # finished before this client (re)connected past its last event
             if quiet >= 15:
                 quiet = 0.0

@@ -21,7 +21,8 @@ JOB_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#
 
 @router.post("/jobs", status_code=202, response_model=models.Job,
              responses={202: {"description": "queued", "headers": LOCATION, "links": JOB_LINKS},
-                        **COMMON, 413: {**ERR, "description": "request too large"}},
+                        **COMMON, 413: {**ERR, "description": "request too large"},
+                        408: {**ERR, "description": "the body stopped arriving (LIGHTNET_BODY_TIMEOUT_S)"}},
              summary="Queue a render job")
 def post_job(req: models.JobRequest, response: Response, settings: Settings, store: Store, scenes: Scenes,
              runner: Runner):

@@ -32,7 +32,8 @@ SCENE_BODY = {"requestBody": {"required": True, "description": "the scene docume
 @router.post("/scenes", status_code=201, response_model=models.SceneInfo, openapi_extra=SCENE_BODY,
              responses={201: {"description": "stored", "headers": LOCATION, "links": {"GetScene": {
                  "operationId": "get_scene", "parameters": {"scene_id": "$response.body#/id"}}}},
-                        **COMMON, 413: {**ERR, "description": "upload or scene too large"}, **UNSUPPORTED},
+                        **COMMON, 413: {**ERR, "description": "upload or scene too large"}, **UNSUPPORTED,
+                        408: {**ERR, "description": "the body stopped arriving (LIGHTNET_BODY_TIMEOUT_S)"}},
              summary="Store a scene (JSON, YAML, or multipart with its meshes)")
 async def post_scene(request: Request, response: Response, settings: Settings, scenes: Scenes):
     ctype = content_type(request)

@@ -391,8 +391,10 @@ async function refreshImage() {
     // No colour conversion: the canvas holds exactly the PNG's sRGB bytes.
     const bmp = await createImageBitmap(blob, { colorSpaceConversion: "none", premultiplyAlpha: "none" });
     if (!view.job || view.job.id !== job.id) return;  // another job was selected meanwhile
-    sizeCanvas(bmp.width, bmp.height);
-    ui.canvas.getContext("2d").drawImage(bmp, 0, 0);
+    // A partial PNG of a large job comes shrunk (at most 1024 pixels a side): drawn at the job's
+    // size, so the tile overlay's coordinates stay the image's.
+    sizeCanvas(job.width, job.height);
+    ui.canvas.getContext("2d").drawImage(bmp, 0, 0, job.width, job.height);
     view.tiles.splice(0, pending);  // these tiles are in the picture now
     drawOverlay();
     if (view.blobUrl) URL.revokeObjectURL(view.blobUrl);

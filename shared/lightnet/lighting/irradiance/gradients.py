@@ -20,6 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ...sampling.rng import mix64, uniforms
+from ...sampling.warp import cosine_hemisphere, to_world
 from ..bundle import RequestBundle
 from ..chains import follow_specular
 from ..facade import LightOp, Param, in_range, positive
@@ -32,6 +33,11 @@ from ..registry import register
 RECORD_BIT = np.uint64(1 << 62)
 FALLBACK_BIT = np.uint64(1 << 61)
 _FALLBACK_MASK = np.uint64((1 << 40) - 1)
+# Final-gather rays (render phase, ``final_gather`` > 0) set bit 60 alone: (hash of the request's
+# sample id) x k + ray, so they collide neither with camera ids nor with record rays.
+GATHER_BIT = np.uint64(1 << 60)
+_GATHER_MASK = np.uint64((1 << 52) - 1)
+GATHER_RAYS = 1 << 16   # gather rays per input call: a bundle's requests go in pieces of this many rays
 
 DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray, pixel jitter of a pre-pass ray
 DIM_FRESNEL = 2         # + specular depth: Fresnel choice along a chain (lighting/chains.py)
@@ -80,9 +86,15 @@ class IrradianceGradients(LightOp):
         "neighbour_clamp": Param(bool, False, "clamp each new record's R by earlier records, "
                                  "R_i <= R_j + |P_i - P_j| (Krivanek et al. 2006)"),
         "setup_threads": Param(int, 0, "threads computing record batches in setup (0: all cores)", in_range(0, 256)),
+        "final_gather": Param(int, 0, "gather rays per request in the render; 0: the cache is interpolated at the "
+                              "request; k > 0: k cosine rays from each request, whose diffuse hits send the sum of "
+                              "inputs 2 and 3 (direct light, caustics) plus albedo / pi x the cache's irradiance, "
+                              "or with one input that input's answer, so the error falls with spp (gi.yaml: 4)",
+                              in_range(0, 64)),
     }
-    INPUTS = (1, 1)
+    INPUTS = (1, 3)
     READS = ("position", "normal", "material", "sample_id")   # its inputs get bundles of its own rays
+    LIBRARY_MATERIALS = False   # diffuse, mirror and glass only (docs/materials.md)
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
@@ -96,6 +108,12 @@ class IrradianceGradients(LightOp):
         if self.min_spacing > self.max_spacing:
             raise ValueError(f"min_spacing {self.min_spacing} > max_spacing {self.max_spacing}")
         self.setup_threads = p["setup_threads"] or (os.cpu_count() or 1)
+        self.gather_k = p["final_gather"]
+        if len(inputs) > 1 and not self.gather_k:
+            raise ValueError("final_gather: inputs 2 and 3 (the direct light at final-gather hits) need final_gather > 0")
+        # With final gathering and no direct-light inputs, the hits ask input 1 itself (a photon
+        # map's final gather): the op keeps no records at all.
+        self.uses_cache = not self.gather_k or len(inputs) > 1
         self.cache = RecordIndex(self.a)
         self.stats: dict[str, float] = {}
         self._ready = False
@@ -248,6 +266,9 @@ class IrradianceGradients(LightOp):
             return 0
         if getattr(self, "_fill_p", None) is None:
             self._setup_t0 = time.perf_counter()
+            if not self.uses_cache:
+                self.setup()
+                return 0
             p, n = self.prepass_points()
             self.stats["prepass_points"] = len(p)
             self._begin_fill(p, n)
@@ -281,6 +302,10 @@ class IrradianceGradients(LightOp):
         if self._ready:   # done already, by the setup tasks' rounds
             return
         t0 = time.perf_counter()
+        if not self.uses_cache:
+            self.stats["prepass_points"] = 0
+            self._freeze(t0)
+            return
         p, n = self.prepass_points()
         self.stats["prepass_points"] = len(p)
         self.fill(p, n)
@@ -312,8 +337,62 @@ class IrradianceGradients(LightOp):
                     self.setup()
         if not len(requests):
             return np.zeros((0, 3))
-        E = self.irradiance(requests.position, requests.normal, requests.sample_id)
+        if self.gather_k:
+            # In pieces, so the inputs' bundles (and their memory) stay bounded whatever k; each
+            # request's answer depends on it alone, so the cut changes nothing.
+            per = max(1, GATHER_RAYS // self.gather_k)
+            E = np.concatenate([self.gathered(requests.position[i:i + per], requests.normal[i:i + per],
+                                              requests.sample_id[i:i + per])
+                                for i in range(0, len(requests), per)])
+        else:
+            E = self.irradiance(requests.position, requests.normal, requests.sample_id)
         return self.scene.materials.albedo[requests.material] / np.pi * E
+
+    def gathered(self, position: np.ndarray, normal: np.ndarray, sample_id: np.ndarray) -> np.ndarray:
+        """E(P) by ``final_gather`` cosine rays per request (Jensen's final gather, one bounce
+        before the cache): the radiance leaving each ray's diffuse hit Q is the direct light there
+        (inputs 2, 3) plus albedo / pi * E_cache(Q), or input 1 where no record covers Q (Q unseen
+        by the camera: under objects). Rays are keyed by the request's sample_id, so the result
+        is a pure function of the request, and its noise averages out over the pixel's samples:
+        the frozen cache's error enters only after a second diffuse bounce (issue 22)."""
+        k = self.gather_k
+        m = len(position)
+        h = mix64(np.asarray(sample_id, dtype=np.uint64) ^ np.uint64(0x2545F4914F6CDD1D)) & _GATHER_MASK
+        ray_id = (GATHER_BIT | ((h * np.uint64(k))[:, None] + np.arange(k, dtype=np.uint64)[None, :])).ravel()
+        u = uniforms(self.key, ray_id, DIM_JITTER, 2)
+        n_rep = np.repeat(normal, k, axis=0)
+        d = to_world(cosine_hemisphere(u[:, 0], u[:, 1]), n_rep)
+        hits = follow_specular(self.scene, self.key, self.scene.offset(np.repeat(position, k, axis=0), n_rep, d),
+                               d, ray_id, DIM_FRESNEL)
+        L = np.zeros((m * k, 3))
+        if len(hits):
+            L[hits.ray] = hits.weight * self.hit_radiance(hits.bundle())
+        # Cosine-distributed rays: E = pi / k * sum of the radiance they bring back.
+        return np.pi / k * L.reshape(m, k, 3).sum(axis=1)
+
+    def hit_radiance(self, b: RequestBundle) -> np.ndarray:
+        """Radiance leaving the gather hits toward the request: one call per input for the bundle."""
+        if not self.uses_cache:
+            return self.inputs[0].compute(b)
+        out = np.zeros((len(b), 3))
+        E, cov = self.cache.interpolate(b.position, b.normal)
+        # The relaxed lookup as in ``irradiance`` (no private records here: far too many rays).
+        out_of_reach = np.nonzero(~cov)[0]
+        if len(out_of_reach):
+            E_r, cov_r = self.cache.interpolate(b.position[out_of_reach], b.normal[out_of_reach], RELAXED * self.a)
+            E[out_of_reach] = np.where(cov_r[:, None], E_r, E[out_of_reach])
+            cov[out_of_reach] = cov_r
+        hit = np.nonzero(cov)[0]
+        if len(hit):
+            sub = b.subset(hit)
+            L = self.scene.materials.albedo[sub.material] / np.pi * E[hit]
+            for op in self.inputs[1:]:
+                L = L + op.compute(sub)
+            out[hit] = L
+        rest = np.nonzero(~cov)[0]
+        if len(rest):
+            out[rest] = self.inputs[0].compute(b.subset(rest))
+        return out
 
     # --- sizing ---------------------------------------------------------------------------------
 
@@ -325,14 +404,21 @@ class IrradianceGradients(LightOp):
         pixels = cam.width * cam.height if cam is not None else 1 << 20
         t = p["setup_threads"] or threads
         batch = max(p["batch_rays"], p["M"] * p["N"])
-        return [("prepass_spp", pixels * p["prepass_spp"] * RECORD_BYTES,
-                 f"{p['prepass_spp']} prepass points per pixel"),
-                ("batch_rays", batch * HEMISPHERE_RAY_BYTES * t, f"{t} batch(es) of {batch} hemisphere rays")]
+        out = [("prepass_spp", pixels * p["prepass_spp"] * RECORD_BYTES,
+                f"{p['prepass_spp']} prepass points per pixel"),
+               ("batch_rays", batch * HEMISPHERE_RAY_BYTES * t, f"{t} batch(es) of {batch} hemisphere rays")]
+        if p["final_gather"]:
+            # In the render, each of ``threads`` bundles makes k gather rays a row, GATHER_RAYS at a time.
+            g = min(rows * p["final_gather"], GATHER_RAYS)
+            out.append(("final_gather", g * HEMISPHERE_RAY_BYTES * threads, f"{threads} piece(s) of {g} gather rays"))
+        return out
 
     @classmethod
     def input_rows(cls, params, bundle_rows):
-        """Its own bundles: one per batch of records, ``batch_rays`` rays (a whole record at least)."""
-        return max(bundle_rows, params["batch_rays"], params["M"] * params["N"])
+        """Its own bundles: one per batch of records, ``batch_rays`` rays (a whole record at least),
+        and in the render ``final_gather`` rays per request, at most GATHER_RAYS at a time."""
+        gather = min(bundle_rows * params["final_gather"], GATHER_RAYS)
+        return max(bundle_rows, gather, params["batch_rays"], params["M"] * params["N"])
 
 
 def neighbour_clamped(old: Records, new: Records) -> np.ndarray:

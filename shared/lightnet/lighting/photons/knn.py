@@ -25,23 +25,30 @@ BOX, CONE, EPANECHNIKOV = 0, 1, 2
 _STACK = 128
 
 
+def tree_size(n: int) -> int:
+    """Nodes of the complete binary tree deep enough that no leaf holds more than LEAF of n points."""
+    nodes = 1
+    while (n + nodes - 1) // nodes > LEAF:
+        nodes *= 2
+    return 2 * nodes - 1
+
+
 class PhotonTree:
     """Points in tree order (positions float64, a float32 payload per point: a photon's direction
     and power, a precomputation site's normal) and the node table."""
 
-    def __init__(self, position: np.ndarray, dir_pow: np.ndarray):
+    def __init__(self, position: np.ndarray, dir_pow: np.ndarray, size: int | None = None):
+        """``size``: the node count of the complete tree, by default the one deep enough for
+        LEAF; a shard's cell (shards.py) passes the size of its subtree of the whole map's tree."""
         n = len(position)
         pos = np.ascontiguousarray(position, dtype=np.float64)
-        nodes = 1
-        while (n + nodes - 1) // nodes > LEAF:   # a complete binary tree deep enough for LEAF
-            nodes *= 2
-        self.size = 2 * nodes - 1
+        self.size = tree_size(n) if size is None else int(size)
         self.lo = np.zeros(self.size, dtype=np.int64)
         self.hi = np.zeros(self.size, dtype=np.int64)
         self.dim = np.full(self.size, -1, dtype=np.int64)
         self.split = np.zeros(self.size)
         perm = np.arange(n, dtype=np.int64)
-        _build(pos, perm, self.lo, self.hi, self.dim, self.split)
+        _build(pos, perm, self.lo, self.hi, self.dim, self.split, self.size, self.size)
         self.perm = perm
         self.position = np.ascontiguousarray(pos[perm])
         self.dir_pow = np.ascontiguousarray(np.asarray(dir_pow, dtype=np.float32)[perm])
@@ -115,11 +122,12 @@ class PhotonTree:
 
 
 @jit
-def _build(pos, perm, lo, hi, dim, split):
+def _build(pos, perm, lo, hi, dim, split, size, stop):
+    """Split nodes [0, stop) of the complete tree of ``size`` nodes (stop = size: the whole tree;
+    shards.py stops after the top levels, whose tables then need only 2 * stop + 1 entries)."""
     n = perm.shape[0]
-    size = lo.shape[0]
     lo[0], hi[0] = 0, n
-    for node in range(size):
+    for node in range(stop):
         a, b = lo[node], hi[node]
         left = 2 * node + 1
         if left >= size:

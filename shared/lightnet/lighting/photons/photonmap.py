@@ -27,6 +27,7 @@ from ..diagnostics import OpWarnings
 from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
 from ..lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
 from .projection import specular_bounds
+from .shards import ShardedPhotonMap, Sharding
 from .tracing import CAUSTIC, GLOBAL, can_store, empty_result, result_keys, trace_photons
 from ..registry import register
 
@@ -74,6 +75,7 @@ class PhotonMapOp(LightOp):
     }
 
     READS = ("position", "normal", "material")
+    LIBRARY_MATERIALS = False   # diffuse, mirror and glass only (docs/materials.md)
 
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
@@ -86,7 +88,8 @@ class PhotonMapOp(LightOp):
                            else resolve_length(radius, scene))
         # Caustic photons aimed at the specular objects' bounding spheres (projection.py).
         self.toward = specular_bounds(scene) if self.params["map"] == CAUSTIC and self.params["projection"] else None
-        self.map: PhotonMap | None = None
+        self.map: PhotonMap | ShardedPhotonMap | None = None
+        self.sharding = Sharding()   # one shard: the plain map (use_shards)
         self.precomputed: PrecomputedIrradiance | None = None
         self._pending: PrecomputedIrradiance | None = None   # between the two setup rounds
         self.warnings = OpWarnings("photonmap", self.name)
@@ -94,6 +97,15 @@ class PhotonMapOp(LightOp):
 
     def _threads(self, n: int) -> int:
         return max(1, min(self.params["setup_threads"] or os.cpu_count() or 1, n))
+
+    def use_shards(self, sharding: Sharding) -> None:
+        """Hold the map as ``sharding.count`` shards (shards.py), before setup: the shooting is
+        unchanged, ``finish_setup`` splits the stored photons and keeps this process's shards; every
+        lookup gives the unsharded map's bits. Not with ``precompute`` (not built for shards)."""
+        if sharding.count > 1 and self.params["precompute"]:
+            raise ValueError(f"photonmap {self.name!r}: shards {sharding.count} with precompute: true is not "
+                             "supported (the precomputed sites are not sharded yet)")
+        self.sharding = sharding
 
     # Setup protocol ---------------------------------------------------------------------------
 
@@ -138,9 +150,14 @@ class PhotonMapOp(LightOp):
             return
         p = self.params
         parts = results or [empty_result(p["precompute"])]
-        cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
-               for k in result_keys(p["precompute"])}
-        self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
+        cat = {}
+        if self.sharding.count > 1:
+            # this process's shard gathered from the chunks: the whole map is never concatenated
+            self.map = self.sharding.build(parts)
+        else:
+            cat = {k: np.concatenate([np.asarray(r[k], dtype=np.float32).reshape(-1, 3) for r in parts])
+                   for k in result_keys(p["precompute"])}
+            self.map = PhotonMap(cat["position"], cat["direction"], cat["power"])
         probe = None
         if self.radius_factor is not None and len(self.map) > 1:
             # The radius that holds k photons at the median stored photon (deterministic probes).

@@ -11,9 +11,17 @@
 # (and says so once); elsewhere its photons are aimed at the mirrors and glass (projection maps).
 # Radii are fractions of the scene's diagonal ({scene: f}), the same at any scene unit.
 # chunk_size 50000: the global map in two equal setup tasks (the map does not depend on it).
-# The cache limits each record's radius by its gradient (R <= E / |grad E|) and takes 10 x 30 rays
-# per record: on the Cornell box at 25 spp that halves the 8x8-block error p95 (8.0 % -> 4.1 %,
-# bench/equal_quality.py) for ~0.3 s more setup; RMSE is unchanged (docs/irradiance-gradients.md).
+# The indirect light converges (issue 22): each camera hit sends 4 final-gather rays (Jensen's
+# final gather), and the light leaving their diffuse hits is the direct light and caustics there
+# (inputs 2, 3) plus the cache's irradiance, so the frozen cache's error enters only after a second
+# diffuse bounce and the rest is noise that falls with spp. Before, the cache was interpolated at the
+# camera hit and its record-sized blotches were an error floor (Cornell box 64x64, 8x8-block p95
+# 2.4 % at 16 spp, 2.2 % at 64). The records can then be cheaper (6 x 18 rays) and denser (a = 0.2:
+# at 0.4 the interpolation at gather hits under a sphere left its contact shadow 3 % too bright);
+# each limits its radius by its gradient (R <= E / |grad E|). direct keeps 1 shadow ray per
+# request: it also serves the gather hits, where 4 made a 64-spp frame 1.3-1.9x slower (loaded
+# machine) for 0.87 -> 0.81 % block p95 (docs/irradiance-gradients.md, "Convergence"). batch_rays 65536: the record batches'
+# bundles no larger than the gather's (memory estimate; records do not depend on the cut).
 network: gi
 output: total
 nodes:
@@ -32,8 +40,8 @@ nodes:
     inputs: [direct, caustics, global]
   indirect:
     op: irradiance_gradients
-    params: {a: 0.4, M: 10, N: 30, gradient_limit: true}
-    inputs: [gather]
+    params: {a: 0.2, M: 6, N: 18, gradient_limit: true, final_gather: 4, batch_rays: 65536}
+    inputs: [gather, direct, caustics]
   total:
     op: combine
     inputs: [direct, caustics, indirect]
