@@ -122,3 +122,20 @@ def test_kill_9_of_a_shard_replica_mid_frame_its_sibling_takes_over_and_the_imag
     assert differ == 0, f"{differ} pixels differ, max rel {max_rel_diff(res.image, ref):.3g}"
     logs = "".join(p.log.read_text() for p in procs if p is not victim)
     assert "reclaimed" in logs      # a live replica redid the dead one's pending entries
+
+
+def test_a_shard_without_a_worker_keeps_the_frame_from_starting(redis_server, workers_factory, tmp_path):
+    """Fewer workers than replicas renders with those there are (issue 24), but not a sharded map
+    missing a whole shard: its cell's photons are nowhere, so the frame waits and fails naming it."""
+    import time
+
+    import pytest
+
+    from lightnet.errors import ClusterError
+    serving(workers_factory, redis_server, "shards", ("lightop",))
+    sp = scene_file(tmp_path, 8)
+    m = parse_manifest(sharded_net("shards", 2), source="shards")
+    t = time.monotonic()
+    with pytest.raises(ClusterError, match=r"gm:1"):
+        cluster(redis_server.url, sp, m, settings(spp=1, threads=1, tile=8), ready_timeout=8, no_worker_timeout=2)
+    assert time.monotonic() - t < 60

@@ -292,6 +292,11 @@ class ClusterSession:
                 done = [i for i, members in by_replica.items() if all(f"{m}:{i}" in ready for m in members)]
                 if not done:
                     return None
+                # A sharded map renders only with every shard (its cells hold different photons): a
+                # shard with no replica set up keeps the frame waiting (and failing with a message).
+                shards = max(nodes[m].shards for ms in by_replica.values() for m in ms)
+                if shards > 1 and {i % shards for i in done if isinstance(i, int)} != set(range(shards)):
+                    return None
                 waiting = [i for i in by_replica if i not in done]
                 if any(i == "mux" for i in waiting):
                     return None
