@@ -56,9 +56,20 @@ class ApiClient:
     def job(self, job_id: str) -> dict:
         return self._call("GET", f"/v1/jobs/{job_id}").json()
 
-    def jobs(self, state: str | None = None, limit: int = 50) -> list[dict]:
-        params = {"limit": limit, **({"state": state} if state else {})}
+    def jobs(self, state: str | None = None, limit: int = 50, name: str | None = None,
+             meta: dict[str, str] | None = None) -> list[dict]:
+        """The newest ``limit`` jobs (one page), of ``state``, ``name`` and every ``meta`` value if given."""
+        params = {"limit": limit, **({"state": state} if state else {}), **({"name": name} if name is not None else {}),
+                  **{f"meta.{k}": v for k, v in (meta or {}).items()}}
         return self._call("GET", "/v1/jobs", params=params).json()["jobs"]
+
+    def requeue(self, job_id: str) -> dict:
+        """A failed or cancelled job queued again as a new job (its record)."""
+        return self._call("POST", f"/v1/jobs/{job_id}/requeue").json()
+
+    def set_priority(self, job_id: str, priority: int) -> dict:
+        """A queued job's new priority (its record)."""
+        return self._call("PATCH", f"/v1/jobs/{job_id}", json={"priority": priority}).json()
 
     def cancel(self, job_id: str) -> dict:
         return self._call("DELETE", f"/v1/jobs/{job_id}").json()

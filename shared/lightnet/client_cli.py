@@ -1,4 +1,4 @@
-"""``lightnet submit | jobs | cancel | job status|wait|download|logs``: the coordinator's HTTP API
+"""``lightnet submit | jobs | cancel | job status|wait|download|logs|requeue``: the coordinator's HTTP API
 from the command line, scriptable as ``ray job`` is: ``--json`` prints the job record(s) on stdout,
 the exit code tells bad input (2) from a failed job (3) from a server that is down (4)
 (docs/cli.md).
@@ -7,6 +7,7 @@ httpx loads only when one of these commands runs (an embedded render never impor
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -15,6 +16,14 @@ from contextlib import closing
 from . import settings
 
 TERMINAL = ("done", "failed", "cancelled")
+
+
+def meta_pair(text: str) -> tuple[str, str]:
+    """``--meta KEY=VALUE`` as (KEY, VALUE); the value may hold '=' itself."""
+    key, eq, value = text.partition("=")
+    if not eq or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key, value
 
 
 def add_commands(sub) -> None:
@@ -40,6 +49,9 @@ def add_commands(sub) -> None:
     s.add_argument("--placement", choices=("manifest", "cluster"), default="manifest",
                    help="cluster: every node runs on the lightop workers")
     s.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    s.add_argument("--name", default="", help="the job's name (at most 200 characters)")
+    s.add_argument("--meta", type=meta_pair, action="append", default=[], metavar="KEY=VALUE",
+                   help="a metadata entry of the job (repeatable, at most 32)")
     s.add_argument("--no-wait", action="store_true", help="print the job id (or record, --json) and return")
     s.add_argument("-q", "--quiet", action="store_true", help="no progress display")
     as_json(s)
@@ -49,6 +61,9 @@ def add_commands(sub) -> None:
     j.add_argument("--state", default=None, choices=("queued", "setup", "rendering", *TERMINAL),
                    help="only jobs in this state")
     j.add_argument("--limit", type=int, default=50, help="at most this many, newest first")
+    j.add_argument("--name", default=None, help="only jobs of this name")
+    j.add_argument("--meta", type=meta_pair, action="append", default=[], metavar="KEY=VALUE",
+                   help="only jobs with this metadata value (repeatable: all of them)")
     as_json(j)
     common(j)
     j.set_defaults(func=cmd_jobs)
@@ -89,6 +104,11 @@ def add_commands(sub) -> None:
     as_json(lg)
     common(lg)
     lg.set_defaults(func=cmd_job_logs)
+    rq = jsub.add_parser("requeue", help="queue a failed or cancelled job again (a new job, same spec, name, metadata)")
+    rq.add_argument("job", help="job id (j-...)")
+    as_json(rq)
+    common(rq)
+    rq.set_defaults(func=cmd_job_requeue)
 
 
 def _print_json(value) -> None:
@@ -142,7 +162,8 @@ def cmd_submit(a) -> int:
         fmt = "png" if out.suffix.lower() == ".png" else "exr"
         scene = cl.upload_scene(a.scene)
         job = cl.submit(scene["id"], network_arg(a.network), spp=a.spp, width=a.width, height=a.height,
-                        seed=a.seed, priority=a.priority, aovs=a.aovs or None, placement=a.placement)
+                        seed=a.seed, priority=a.priority, aovs=a.aovs or None, placement=a.placement,
+                        name=a.name or None, metadata=dict(a.meta) or None)
         jid = job["id"]
         _say(f"{jid}: queued on {a.server} ({job['width']}x{job['height']}, {job['spp']} spp, network "
              f"{job['network']})")
@@ -184,7 +205,7 @@ def _row(j: dict) -> str:
 def cmd_jobs(a) -> int:
     from .client import ApiClient
     with closing(ApiClient(a.server, a.token)) as cl:
-        jobs = cl.jobs(a.state, a.limit)
+        jobs = cl.jobs(a.state, a.limit, name=a.name, meta=dict(a.meta))
     if a.json:
         _print_json(jobs)
         return 0
@@ -216,6 +237,17 @@ def cmd_job_status(a) -> int:
     print(f"{j['id']}: {j['state']}" + (f" ({j['reason']})" if j.get("reason") else "")
           + f"  {j['tiles']['done']}/{j['tiles']['total']} tiles  {j['width']}x{j['height']} {j['spp']} spp  "
           f"network {j['network']}" + (f"  [{phases}]" if phases else ""))
+    return 0
+
+
+def cmd_job_requeue(a) -> int:
+    from .client import ApiClient
+    with closing(ApiClient(a.server, a.token)) as cl:
+        j = cl.requeue(a.job)
+    if a.json:
+        _print_json(j)
+    else:
+        print(f"{j['id']}: {j['state']} (requeued from {a.job})")
     return 0
 
 

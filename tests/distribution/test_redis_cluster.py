@@ -228,7 +228,9 @@ def test_kill_9_of_the_master_holding_a_busy_work_stream_mid_frame(tmp_path):
                     assert killed and "lost" in str(exc), exc
                     return
                 assert killed, "the frame ended before the kill"
-                assert s.beat.failovers >= 1      # the coordinator saw the failover during the frame
+                # The coordinator's heartbeat sees the failover (it polls the epoch about once a
+                # second, so a frame that the callers' re-sends finished first may end before it).
+                wait_until(lambda: s.beat.failovers >= 1, 30, "the coordinator to see the failover")
             finally:
                 s.close()
             rc.wait_failover(killed[0])

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
-from lightnet.jobs.store import PRIORITY_RANGE, STATES
+from lightnet.jobs.store import (METADATA_KEY_MAX, METADATA_MAX_ENTRIES, METADATA_VALUE_MAX, NAME_MAX,
+                                 PRIORITY_RANGE, STATES)
 from lightnet.jobs.submit import SEED_RANGE, TILE_SIZE_RANGE
 
 SCENE_ID = "5f2c0d6a0e8b4bb1e8c1a7c3f0a2e1d9c4b7a6f5e4d3c2b1a0f9e8d7c6b5a4f3"
@@ -23,6 +24,9 @@ EXAMPLE_SCENE = {
         {"name": "floor", "type": "rectangle", "material": "white",
          "to_world": [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]}]}
 JobState = Literal[STATES]   # a tuple subscript: Literal["queued", "setup", ...]
+MetaKey = Annotated[str, StringConstraints(min_length=1, max_length=METADATA_KEY_MAX)]
+MetaValue = Annotated[str, StringConstraints(max_length=METADATA_VALUE_MAX)]
+Metadata = dict[MetaKey, MetaValue]
 
 
 class Problem(BaseModel):
@@ -125,6 +129,18 @@ class JobRequest(BaseModel):
     aovs: bool = Field(False, description="keep one layer per network node (for ?layer=)")
     placement: Literal["manifest", "cluster"] = Field(
         "manifest", description="`cluster`: every node of the network runs on the lightop workers")
+    name: str = Field("", max_length=NAME_MAX, description="a label, for people and `GET /v1/jobs?name=`")
+    metadata: Metadata = Field(default_factory=dict, max_length=METADATA_MAX_ENTRIES,
+                               description="a flat map of strings, for `GET /v1/jobs?meta.KEY=VALUE`")
+
+
+class JobPatch(BaseModel):
+    """A change to a queued job."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"priority": 10}]})
+
+    priority: int = Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1],
+                          description="its new priority; its place among jobs of that priority is its arrival")
 
 
 class Tiles(BaseModel):
@@ -166,6 +182,9 @@ class Job(BaseModel):
     layers: list[str]
     attempts: list[Attempt]
     session: str | None
+    name: str = ""
+    metadata: dict[str, str] = {}
+    requeued_from: str | None = Field(None, description="the failed or cancelled job this one is a requeue of")
 
     model_config = ConfigDict(json_schema_extra={"examples": [
         {"id": JOB_ID, "state": "rendering", "reason": None, "scene": SCENE_ID, "network": "direct", "spp": 16,
@@ -178,8 +197,31 @@ class Job(BaseModel):
          "session": "direct-1a2b3c4d5e"}]})
 
 
+class LogEntry(BaseModel):
+    at: float = Field(description="Unix time")
+    level: Literal["warning", "error"]
+    message: str
+    coordinator: str | None = Field(description="the coordinator process that drove the job then")
+    node: str | None = Field(description="the network node the message is about, if any")
+    workers: list[str] = Field(description="the workers whose setup reports held that node's replicas (if known)")
+
+
+class JobLogs(BaseModel):
+    job: str
+    entries: list[LogEntry]
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"job": JOB_ID, "entries": [
+            {"at": 1765800000.2, "level": "warning", "coordinator": "coordinator-host-1234", "node": "pathtrace",
+             "message": "node pathtrace: 1 of 2 replicas have a worker; rendering with 1 (start more "
+                        "`lightnet serve lightop` workers for all 2)", "workers": ["lightop-host-1-ab12"]},
+            {"at": 1765800009.5, "level": "error", "coordinator": "coordinator-host-1234", "node": None,
+             "message": "failed: no tile finished for 30s (7/16 done)", "workers": []}]}]})
+
+
 class JobList(BaseModel):
     jobs: list[Job]
+    next_cursor: str | None = Field(None, description="`cursor` of the next page; absent on the last")
 
 
 class ClusterNode(BaseModel):

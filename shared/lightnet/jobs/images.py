@@ -125,13 +125,15 @@ def final_path(data_dir: Path, job_id: str) -> Path:
     return out
 
 
-def write_final(data_dir: Path, job_id: str, image: np.ndarray, aovs: dict) -> Path:
-    """Write the job's ``final_path`` atomically (a reader never sees half a file)."""
+def write_final(data_dir: Path, job_id: str, image: np.ndarray, aovs: dict,
+                metadata: dict | None = None) -> Path:
+    """Write the job's ``final_path`` atomically (a reader never sees half a file); ``metadata``
+    goes into its header as ``lightnet:KEY`` attributes (``io.write_exr``)."""
     out = final_path(data_dir, job_id)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".image-", suffix=".exr", dir=out.parent)
     os.close(fd)
-    write_exr(tmp, image, aovs or None)
+    write_exr(tmp, image, aovs or None, metadata=metadata)
     os.replace(tmp, out)
     return out
 

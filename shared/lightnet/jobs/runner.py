@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import socket
 import threading
@@ -19,10 +20,12 @@ import time
 import uuid
 from contextlib import suppress
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 
 import redis
 
+from .. import __version__
 from ..distribution import keys
 from ..distribution.link import connect, password_from_env, without_password
 from ..distribution.options import ClusterOptions
@@ -232,6 +235,8 @@ class JobRunner:
         st.event(jid, "attempt", {"coordinator": me, "tiles_todo": len(todo), "at": t_start})
         phases = json.loads(h.get("phases") or "{}")
         s = self.coord.open(StoredScene(spec.scene, scene), manifest, settings)
+        said = 0   # the session's notices already in the job's events
+        names = [n["name"] for n in spec.nodes]
         try:
             with a.lock:
                 a.session = s
@@ -241,8 +246,7 @@ class JobRunner:
             st.update(jid, session=s.sid)
             self._phase(jid, phases, "session setup", s.phases["session setup"])
             s.wait_ready()
-            for msg in s.report.get("notices", []):  # e.g. fewer replicas than asked: said in the job's events
-                st.event(jid, "notice", {"message": msg, "at": time.time()})
+            said = self._notices(jid, s, said, names)   # e.g. fewer replicas than asked: said in the job's events
             for name in ("scene parsing", "lighting setup", "renderer setup"):
                 if name in s.phases:
                     self._phase(jid, phases, name, s.phases[name])
@@ -262,6 +266,8 @@ class JobRunner:
             self._phase(jid, phases, "render frame", result.seconds, add=True)
             requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest)
         except ClusterError as exc:
+            with suppress(redis.RedisError):   # what led to it before the failure, in the job's events
+                said = self._notices(jid, s, said, names)
             if self._stop.is_set() and not a.cancelled:
                 st.hand_back(jid, me)  # shutting down: queued again, another coordinator resumes it
                 return
@@ -274,6 +280,8 @@ class JobRunner:
             self._fail(a, str(exc))
             return
         finally:
+            with suppress(redis.RedisError):   # what the frame said after setup (a worker lost, ...)
+                self._notices(jid, s, said, names, end=True)
             s.close()
             self.r.hdel(keys.SESSION_JOBS, s.sid)
         layers = [n["name"] for n in spec.nodes] if spec.aovs else []
@@ -283,13 +291,35 @@ class JobRunner:
             self._fail(a, f"tiles {missing[:10]} missing from the stored tiles after the frame")
             return
         image, aovs = assemble(blobs, scene.camera.width, scene.camera.height, layers)
-        write_final(self.data_dir, jid, image, aovs)
+        write_final(self.data_dir, jid, image, aovs, metadata=_exr_metadata(
+            jid, spec, {**h, "started": h.get("started") or repr(t_start)}, phases))
         if st.set_state(jid, "done", owner=me, finished=repr(time.time()), phases=phases, requests=requests) == 1:
             st.finished(jid)
             if self.on_done:
                 self.on_done(st.get(jid))
         else:
             st.release(jid, me)
+
+    def _notices(self, jid: str, s, said: int, nodes: list[str], end: bool = False) -> int:
+        """The session's notices from the ``said``-th on as the job's ``notice`` events (what GET
+        /v1/jobs/ID/logs shows), each with this coordinator and, where the notice names a network
+        node, the node and the workers whose setup reports hold its replicas; at the ``end``, the
+        frame's unusable tile results too. Returns how many notices are said now."""
+        notices = list(s.report.get("notices", []))
+        workers: dict[str, set[str]] = {}
+        for slot, rep in (s.report.get("lighting") or {}).items():
+            if isinstance(rep, dict) and rep.get("worker"):
+                workers.setdefault(str(slot).rsplit(":", 1)[0], set()).add(str(rep["worker"]))
+        if end:
+            bad = int(s.report.get("bad tile results", 0))
+            if bad:
+                notices.append(f"{bad} unusable tile results (dead-lettered), "
+                               f"{int(s.report.get('tiles redone', 0))} tiles rendered again")
+        for msg in notices[said:]:
+            node = next((n for n in nodes if re.search(rf"\bnode {re.escape(n)}\b", msg)), None)
+            self.store.event(jid, "notice", {"message": msg, "at": time.time(), "coordinator": self.id,
+                                             "node": node, "workers": sorted(workers.get(node, ())) if node else []})
+        return len(s.report.get("notices", []))
 
     def _phase(self, jid: str, phases: dict, name: str, seconds: float, add: bool = False) -> None:
         # A resumed job adds its render time to the first attempt's; setup phases are the latest.
@@ -344,3 +374,19 @@ def _number(x) -> float:
     except (ValueError, TypeError, OverflowError):
         return 0.0
     return x if math.isfinite(x) else 0.0
+
+
+def _exr_metadata(jid: str, spec, record: dict, phases: dict) -> dict:
+    """What made a job's image, in its EXR header (``lightnet:job``, ``lightnet:spp``, ...), as
+    ``lightnet render`` writes it (cli.exr_metadata) plus the job's id, name and times."""
+    def iso(t: float) -> str:   # a string: an EXR float attribute is 32-bit, minutes off for a Unix time
+        return datetime.fromtimestamp(t, timezone.utc).isoformat(timespec="milliseconds")
+
+    meta = {"version": __version__, "job": jid, "network": spec.network, "spp": spec.spp, "seed": spec.seed,
+            "created": iso(float(record["created"])), "finished": iso(time.time())}
+    if record.get("started"):
+        meta["started"] = iso(float(record["started"]))
+    if spec.name:
+        meta["name"] = spec.name
+    meta.update({f"{k.replace(' ', '_')}_seconds": round(float(v), 6) for k, v in phases.items()})
+    return meta

@@ -16,10 +16,13 @@ This module is the job logic only; the HTTP app (services/coordinator) and the C
 
 from __future__ import annotations
 
+import base64
+import binascii
 import hashlib
 import hmac
 import json
 import logging
+import math
 import re
 import time
 import uuid
@@ -29,7 +32,7 @@ import redis
 
 from ..distribution import integrity, keys, slots
 from ..distribution.keys import JobKeys
-from ..errors import LightnetError, LimitError
+from ..errors import LightnetError, LimitError, RequestError
 from ..network.manifest import Manifest, parse_manifest
 from ..cluster import session
 from .limits import Limits
@@ -41,6 +44,11 @@ KEEP_S = 7 * 24 * 3600        # finished jobs stay listed this long
 KEEP_CANCELLED_S = 24 * 3600
 MAX_EVENTS = 50000
 PRIORITY_RANGE = (-100, 100)
+# A job's name and metadata (issue 24): a label and a flat map of strings to filter jobs by, kept in
+# the spec so the record's signature covers them.
+NAME_MAX = 200
+METADATA_MAX_ENTRIES, METADATA_KEY_MAX, METADATA_VALUE_MAX = 32, 64, 256
+LIST_LIMIT_DEFAULT, LIST_LIMIT_MAX = 100, 1000
 # The one form of a job id (``create`` makes them). Ids read from Redis (the queue, the running set,
 # the index) are checked against it before they name a key or a file: whoever can write to the
 # Redis could otherwise queue ``../../x`` and have a coordinator write outside its data directory.
@@ -85,12 +93,52 @@ class JobSpec:
     placement: str = "manifest"  # manifest | cluster (every node on the lightop workers)
     priority: int = 0
     nodes: list = field(default_factory=list)
+    name: str = ""               # a label (<= NAME_MAX chars), for people and ?name= filters
+    metadata: dict = field(default_factory=dict)  # flat str -> str (check_labels), ?meta.KEY=VALUE filters
+    requeued_from: str = ""      # the failed or cancelled job this one was requeued from
 
     def parsed_manifest(self) -> Manifest:
         doc = self.manifest
         if self.placement == "cluster":
             doc = {**doc, "nodes": {n: {**nd, "placement": "cluster"} for n, nd in doc["nodes"].items()}}
         return parse_manifest(doc, source=f"job network {self.network}")
+
+
+def check_labels(name: str, metadata: dict) -> None:
+    """A job's ``name`` and ``metadata`` within their bounds (RequestError naming the field)."""
+    def refuse(f: str, problem: str) -> None:
+        raise RequestError(f, [problem], f"{f}: {problem}")
+
+    if not isinstance(name, str):
+        refuse("name", f"must be a string, got {type(name).__name__}")
+    if len(name) > NAME_MAX:
+        refuse("name", f"at most {NAME_MAX} characters, got {len(name)}")
+    if not isinstance(metadata, dict):
+        refuse("metadata", f"must be a map of strings to strings, got {type(metadata).__name__}")
+    if len(metadata) > METADATA_MAX_ENTRIES:
+        refuse("metadata", f"at most {METADATA_MAX_ENTRIES} entries, got {len(metadata)}")
+    for k, v in metadata.items():
+        if not isinstance(k, str) or not 1 <= len(k) <= METADATA_KEY_MAX:
+            refuse("metadata", f"keys are strings of 1 to {METADATA_KEY_MAX} characters, got {str(k)[:80]!r}")
+        if not isinstance(v, str) or len(v) > METADATA_VALUE_MAX:
+            refuse(f"metadata.{k}", f"values are strings of at most {METADATA_VALUE_MAX} characters")
+
+
+def _encode_cursor(score: float, jid: str) -> str:
+    return base64.urlsafe_b64encode(json.dumps([score, jid]).encode()).decode().rstrip("=")
+
+
+def _decode_cursor(cursor: str) -> tuple[float, str]:
+    """A ``next_cursor`` back into (index score, job id); RequestError naming ``cursor`` if it is not one."""
+    try:
+        score, jid = json.loads(base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)))
+        if (isinstance(score, (int, float)) and not isinstance(score, bool) and math.isfinite(score)
+                and valid_job_id(jid)):
+            return float(score), jid
+    except (ValueError, TypeError, binascii.Error):
+        pass
+    raise RequestError("cursor", ["not a cursor from a previous page's next_cursor"],
+                       "cursor: not a cursor from a previous page's next_cursor")
 
 
 def graph(m: Manifest) -> list[dict]:
@@ -179,6 +227,18 @@ return 0
 """
 
 
+_REPRIORITIZE = """
+-- KEYS: queue, record; ARGV: id, old score, new score, spec, sig
+-- only while the job is still queued at the place it was read at (no claim or change in between);
+-- ZADD XX CH is 0 when it is no longer in the queue (claimed): no ZSCORE, which the ACL lacks
+if redis.call('HGET', KEYS[2], 'state') ~= 'queued' or redis.call('HGET', KEYS[2], 'score') ~= ARGV[2] then return 0 end
+if ARGV[2] == ARGV[3] then return 1 end
+if redis.call('ZADD', KEYS[1], 'XX', 'CH', ARGV[3], ARGV[1]) == 0 then return 0 end
+redis.call('HSET', KEYS[2], 'spec', ARGV[4], 'score', ARGV[3], 'sig', ARGV[5])
+return 1
+"""
+
+
 class JobStore:
     """Jobs in one Redis; every method is safe to call from any coordinator process."""
 
@@ -190,6 +250,7 @@ class JobStore:
         self._claim = r.register_script(_CLAIM)
         self._recover = r.register_script(_RECOVER)
         self._release = r.register_script(_RELEASE)
+        self._reprioritize = r.register_script(_REPRIORITIZE)
 
     # -- submitting and reading ------------------------------------------------------------------
 
@@ -271,27 +332,53 @@ class JobStore:
                 "nodes": [{k: v for k, v in n.items() if k != "output"} for n in nodes],
                 "output": out or spec.manifest.get("output", ""),
                 "layers": [n["name"] for n in spec.nodes] if spec.aovs else [],
-                "attempts": json.loads(h.get("attempts") or "[]"), "session": h.get("session") or None}
+                "attempts": json.loads(h.get("attempts") or "[]"), "session": h.get("session") or None,
+                "name": spec.name, "metadata": dict(spec.metadata), "requeued_from": spec.requeued_from or None}
 
     def list(self, state: str | None = None, limit: int = 50) -> list[dict]:
         """Newest first; jobs whose record expired drop out of the index here."""
-        out, gone, start = [], [], 0
+        return self.page(state, limit)[0]
+
+    def page(self, state: str | None = None, limit: int = LIST_LIMIT_DEFAULT, cursor: str | None = None,
+             name: str | None = None, meta: dict[str, str] | None = None) -> tuple[list[dict], str | None]:
+        """One page of jobs, newest first, and the cursor of the next (None after the last).
+
+        The cursor names the last job shown by its place in the index (created time, then id), so a
+        page after it is the same however many jobs were added since. ``name`` and ``meta`` keep
+        the jobs of that name and with every one of those metadata values."""
+        if not 1 <= limit <= LIST_LIMIT_MAX:
+            raise RequestError("limit", [f"must be between 1 and {LIST_LIMIT_MAX}"],
+                               f"limit: must be between 1 and {LIST_LIMIT_MAX}, got {limit}")
+        after = _decode_cursor(cursor) if cursor else None
+        top = repr(after[0]) if after else "+inf"
+        out, gone, offset, last = [], [], 0, None
         while len(out) < limit:
-            ids = [i.decode() for i in self.r.zrevrange(keys.JOBS_INDEX, start, start + 199)]
-            if not ids:
+            # ZRANGE BYSCORE REV (the coordinator's ACL allows zrange, docs/security.md): max first
+            batch = self.r.zrange(keys.JOBS_INDEX, top, "-inf", desc=True, byscore=True, offset=offset, num=200,
+                                  withscores=True)
+            if not batch:
+                last = None
                 break
-            start += len(ids)
-            for jid in ids:
+            offset += len(batch)
+            for raw, score in batch:
+                jid = raw.decode(errors="replace")
+                # equal scores come in reverse id order: those at the cursor's time already shown
+                # are the ids from the cursor's up
+                if after and score == after[0] and jid >= after[1]:
+                    continue
                 j = self.get(jid) if valid_job_id(jid) else None
                 if j is None:
-                    gone.append(jid)
-                elif state is None or j["state"] == state:
+                    gone.append(raw)
+                    continue
+                if ((state is None or j["state"] == state) and (name is None or j["name"] == name)
+                        and all(j["metadata"].get(k) == v for k, v in (meta or {}).items())):
                     out.append(j)
+                    last = (score, jid)
                     if len(out) >= limit:
                         break
         if gone:
             self.r.zrem(keys.JOBS_INDEX, *gone)
-        return out
+        return out, (_encode_cursor(*last) if last and len(out) >= limit else None)
 
     def counts(self, newest: int = 1000) -> dict[str, int]:
         """Jobs by state over the ``newest`` listed jobs (one round trip; bounded however many are
@@ -308,6 +395,36 @@ class JobStore:
         return c
 
     # -- driving (the coordinator that holds the lease) ------------------------------------------
+
+    def requeue(self, jid: str, limits: Limits) -> str | None:
+        """A new queued job with the spec (name, metadata) of failed or cancelled ``jid`` and
+        ``requeued_from`` naming it; None if ``jid`` is in another state (or unknown)."""
+        h = self.raw(jid)
+        if h is None or h["state"] not in ("failed", "cancelled"):
+            return None
+        spec = self.spec(h)
+        spec.requeued_from = jid
+        return self.create(spec, limits)
+
+    def set_priority(self, jid: str, priority: int) -> bool:
+        """Move a queued job to ``priority`` (its place among equals kept: the same arrival number);
+        False if it is no longer queued. The spec, queue score and signature change in one script."""
+        lo, hi = PRIORITY_RANGE
+        if isinstance(priority, bool) or not isinstance(priority, int) or not lo <= priority <= hi:
+            raise RequestError("priority", [f"must be an integer between {lo} and {hi}"],
+                               f"priority: must be an integer between {lo} and {hi}, got {str(priority)[:40]}")
+        h = self.raw(jid)
+        if h is None or h["state"] != "queued":
+            return False
+        spec = self.spec(h)
+        old = float(h["score"])
+        seq = old + spec.priority * 2.0 ** 40   # the arrival number create() folded in
+        spec.priority = priority
+        body = json.dumps(asdict(spec))
+        score = repr(-priority * 2.0 ** 40 + seq)
+        k = JobKeys(jid)
+        return bool(self._reprioritize(keys=[keys.JOBS_QUEUE, k.record],
+                                       args=[jid, h["score"], score, body, record_signature(jid, body, score)]))
 
     def claim(self, owner: str, lease_ms: int) -> str | None:
         """Take the first queued job (highest priority, then oldest) and its lease."""
@@ -416,6 +533,44 @@ class JobStore:
 
     def event(self, jid: str, kind: str, data: dict) -> None:
         self.r.xadd(JobKeys(jid).events, {"e": kind, "d": json.dumps(data)}, maxlen=MAX_EVENTS, approximate=True)
+
+    def _event_fields(self, jid: str, batch: int = 1000):
+        """The fields of the job's events, oldest first, ``batch`` a round trip (up to MAX_EVENTS tiles)."""
+        start = "-"
+        while True:
+            got = self.r.xrange(JobKeys(jid).events, min=start, max="+", count=batch)
+            for _, f in got:
+                yield f
+            if len(got) < batch:
+                return
+            start = b"(" + got[-1][0]
+
+    def logs(self, jid: str) -> list[dict]:
+        """The job's warnings and errors, oldest first, from its events: the session's notices (a
+        node short of workers, a worker lost, unusable tile results) and every state change with
+        a reason (failed: an error; cancelled, queued again after its coordinator stopped: a
+        warning), each with the coordinator that drove the attempt and, for a notice naming a
+        network node, the node and the workers whose setup reports held its replicas."""
+        out, coordinator = [], None
+        for f in self._event_fields(jid):
+            kind = f.get(b"e", b"").decode(errors="replace")
+            try:
+                d = json.loads(f.get(b"d", b"{}"))
+            except ValueError:
+                continue
+            if not isinstance(d, dict):
+                continue
+            if kind == "attempt":
+                coordinator = d.get("coordinator") or coordinator
+            elif kind == "notice" or (kind == "state" and d.get("reason")):
+                level = "error" if d.get("state") == "failed" else "warning"
+                msg = d.get("message") if kind == "notice" else f"{d.get('state')}: {d.get('reason')}"
+                workers = d.get("workers") if isinstance(d.get("workers"), list) else []
+                out.append({"at": float(d.get("at") or 0.0), "level": level, "message": str(msg)[:4000],
+                            "coordinator": str(d.get("coordinator") or coordinator or "") or None,
+                            "node": str(d["node"]) if d.get("node") else None,
+                            "workers": [str(w) for w in workers]})
+        return out
 
     # -- cancelling ------------------------------------------------------------------------------
 

@@ -23,7 +23,7 @@ from ..network.memory import check_memory
 from ..network.presets import preset_path, unknown_preset
 from .intake import SceneCache
 from .limits import Limits
-from .store import PRIORITY_RANGE, JobSpec, JobStore, graph
+from .store import PRIORITY_RANGE, JobSpec, JobStore, check_labels, graph
 
 if TYPE_CHECKING:
     from .runner import JobRunner
@@ -50,18 +50,22 @@ def submit(store: JobStore, scenes: SceneCache, limits: Limits, *, scene: str | 
            network: str | dict[str, Any] = "direct", spp: int = 16, width: int | None = None,
            height: int | None = None, seed: int | None = None, priority: int = 0, tile_size: int = 32,
            aovs: bool = False, placement: str = "manifest", render_threads: int | None = None,
-           memory_limit: int | None = None, runner: JobRunner | None = None) -> str:
+           memory_limit: int | None = None, runner: JobRunner | None = None, name: str = "",
+           metadata: dict[str, str] | None = None) -> str:
     """Queue a render job; returns its id.
 
     ``scene``: a stored scene's id (``intake``), or an inline scene document (taken in now).
     ``network``: a preset's name, or an inline manifest document. ``width``/``height`` override the
     scene camera's resolution (a derived scene, stored beside it). ``seed`` defaults to the
-    manifest's. ``placement="cluster"`` runs every node of the network on the lightop workers.
+    manifest's. ``name`` and ``metadata`` (a flat map of strings) label the job for people and
+    for the list's filters. ``placement="cluster"`` runs every node of the network on the lightop workers.
     ``render_threads`` and ``memory_limit`` (bytes; default ``LIGHTNET_MAX_MEMORY``) are what the
     memory estimate assumes; ``runner``, a ``JobRunner`` of this process, is woken to take the job
     now (others find it at their next poll). The defaults are the HTTP API's (``JobRequest``).
     """
     _check_request(spp, width, height, seed, priority, tile_size, placement, limits)
+    metadata = dict(metadata or {})
+    check_labels(name, metadata)
     manifest = _network(network)
     info = _scene(scenes, scene, width, height, limits)
     cam = info["camera"]
@@ -69,7 +73,8 @@ def submit(store: JobStore, scenes: SceneCache, limits: Limits, *, scene: str | 
     _check_memory(manifest, scenes.compiled(info["id"]), render_threads, aovs, memory_limit)
     spec = JobSpec(scene=info["id"], network=manifest.name, manifest=manifest.raw, spp=spp,
                    seed=seed if seed is not None else manifest.seed, width=cam["width"], height=cam["height"],
-                   tile_size=tile_size, aovs=aovs, placement=placement, priority=priority)
+                   tile_size=tile_size, aovs=aovs, placement=placement, priority=priority,
+                   name=name, metadata=metadata)
     with _under("network"):
         # the manifest the job runs, with the placement override applied (JobSpec's rule, which
         # the runner applies too): the nodes the job record shows come from it
