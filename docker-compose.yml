@@ -6,8 +6,9 @@
 #   docker-compose up -d
 #   docker-compose up -d --scale lightop=4       # more lightop workers; new jobs use them
 #
-# Environment (shell or .env): REDIS_PASSWORD (required; URL-safe characters: it goes into the
-# Redis URL), LIGHTNET_API_TOKEN (optional: then the API needs `Authorization: Bearer <token>`),
+# Environment (shell or .env): REDIS_PASSWORD (required; it reaches redis-server on its standard
+# input and the services as LIGHTNET_REDIS_PASSWORD: never a command line or the URL),
+# LIGHTNET_API_TOKEN (optional: then the API needs `Authorization: Bearer <token>`),
 # LIGHTNET_MAX_RUNNING (jobs the coordinator drives at once, default 2), LIGHTNET_PORT (host port, default 8000), LIGHTNET_BIND (host address, default 127.0.0.1), REDIS_IMAGE, LIGHTNET_TAG, REDIS_MAXMEMORY.
 #
 # A Redis Cluster instead of one Redis (docs/deploy.md, "Past one Redis"): the profile redis-cluster
@@ -29,7 +30,8 @@ x-lightnet: &lightnet
     redis:
       condition: service_healthy
   environment: &lightnet-env
-    LIGHTNET_REDIS: "${LIGHTNET_REDIS_SCHEME:-redis}://:${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}@${LIGHTNET_REDIS_HOSTS:-redis:6379}/0"
+    LIGHTNET_REDIS: "${LIGHTNET_REDIS_SCHEME:-redis}://${LIGHTNET_REDIS_HOSTS:-redis:6379}/0"
+    LIGHTNET_REDIS_PASSWORD: "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}"
     LIGHTNET_PRESETS: /etc/lightnet/presets
   # The checkout's presets (networks/), searched before the image's: edit one, no rebuild.
   volumes: &lightnet-volumes
@@ -42,9 +44,20 @@ services:
     # The redis image's own CMD has none of these options and it has no HEALTHCHECK: both stay here.
     # Append-only file on: jobs, their finished tiles and the work streams outlive a Redis restart.
     # noeviction: a full Redis refuses writes (services retry) rather than drop a stream.
-    command: ["redis-server", "--dir", "/data", "--appendonly", "yes", "--appendfsync", "everysec",
-              "--requirepass", "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}",
-              "--maxmemory", "${REDIS_MAXMEMORY:-2gb}", "--maxmemory-policy", "noeviction"]
+    # The password goes in on redis-server's standard input (`redis-server -`), not on its command
+    # line where `ps` shows it: the chart's script (helm/lightnet/templates/_helpers.tpl
+    # "lightnet.redisStart"; $$ is compose's escape for a $ the shell sees). The image's entrypoint
+    # drops root only for a command that starts with redis-server: `user` does it for the shell.
+    user: redis
+    command:
+      - sh
+      - -c
+      - |
+        umask 0077
+        pw=$$(printf '%s' "$$REDISCLI_AUTH" | sed 's/[\\"]/\\&/g')
+        exec redis-server - --dir /data --appendonly yes --appendfsync everysec --maxmemory ${REDIS_MAXMEMORY:-2gb} --maxmemory-policy noeviction <<EOF
+        requirepass "$$pw"
+        EOF
     environment:
       REDISCLI_AUTH: "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}"
     volumes:
@@ -62,11 +75,17 @@ services:
     image: "${REDIS_IMAGE:-redis:7-bookworm}"
     profiles: [redis-cluster]
     restart: unless-stopped
-    command: ["redis-server", "--dir", "/data", "--appendonly", "yes", "--appendfsync", "everysec",
-              "--cluster-enabled", "yes", "--cluster-config-file", "/data/nodes.conf",
-              "--requirepass", "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}",
-              "--masterauth", "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}",
-              "--maxmemory", "${REDIS_MAXMEMORY:-2gb}", "--maxmemory-policy", "noeviction"]
+    user: redis
+    command:
+      - sh
+      - -c
+      - |
+        umask 0077
+        pw=$$(printf '%s' "$$REDISCLI_AUTH" | sed 's/[\\"]/\\&/g')
+        exec redis-server - --dir /data --appendonly yes --appendfsync everysec --maxmemory ${REDIS_MAXMEMORY:-2gb} --maxmemory-policy noeviction --cluster-enabled yes --cluster-config-file /data/nodes.conf <<EOF
+        requirepass "$$pw"
+        masterauth "$$pw"
+        EOF
     environment:
       REDISCLI_AUTH: "${REDIS_PASSWORD:?set REDIS_PASSWORD (see docker-compose.yml)}"
     volumes:

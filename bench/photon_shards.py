@@ -1,16 +1,18 @@
 """Sharded photon maps (issue 20, items 4-5): memory per worker, setup and lookup time, bytes per
 lookup, for a Cornell-box global map on 1, 2 and 4 shards; optionally a cluster frame.
 
-usage: python bench/photon_shards.py [--photons 2000000] [--shards 1 2 4] [--lookups 20000] [--k 50]
+usage: python bench/photon_shards.py [--photons 2000000] [--shards 1 2 4] [--lookups 20000] [--k 50] [--at-once]
        python bench/photon_shards.py --cluster [--cluster-photons 200000] [--size 48] [--shards 1 2 4]
 
 Memory: the photons are shot once here (2 threads) and their setup chunks saved; then for each
 shard count one fresh process per shard plays a worker's ``finish_setup`` on them: it is handed
-every chunk (as the setup fan-out does), builds what it keeps (1 shard: the whole map and its
-kd-tree, as today; k shards: the split and its own shard, ``Sharding.build``) and reports its
-peak RSS above its RSS just before (VmHWM reset through /proc/self/clear_refs). ``stream`` rows:
-the same shard gathered from the chunks read one at a time (what a fan-out that streamed its
-results would need). "photon memory" = the bytes a worker keeps for lookups afterwards.
+the chunks as the setup fan-out does (1 shard: every chunk at once, then the whole map and its
+kd-tree; k shards: ``Sharding.build`` over a sequence that reads each chunk from disk when asked,
+as the fan-out's ``SetupResults`` decodes each from Redis, so the split's positions and then the
+shard's own photons are read one chunk at a time), and reports its peak RSS above its RSS just
+before (VmHWM reset through /proc/self/clear_refs). ``--at-once``: also k shards handed every chunk
+at once (what the fan-out did before it streamed). "photon memory" = the bytes a worker keeps for
+lookups afterwards. ``--lookups 0`` skips the lookups (the big runs).
 Lookups: camera hits of the box; the unsharded map against the in-process sharded one (bits
 compared), with the hops a query makes to shards other than its caller's and the bytes those
 carry (the search state each way), averaged over which shard is the caller.
@@ -78,10 +80,27 @@ def chunks_of(folder: Path):
             yield {k: z[k] for k in ("position", "direction", "power")}
 
 
-def worker(folder: Path, shards: int, shard: int, stream: bool) -> dict:
+class DiskChunks:
+    """The saved chunks as a sequence, each loaded when read (nothing kept): the fan-out's
+    ``SetupResults`` with the disk for Redis."""
+
+    def __init__(self, folder: Path):
+        self.files = sorted(folder.glob("chunk-*.npz"))
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, i: int) -> dict:
+        if not 0 <= i < len(self.files):
+            raise IndexError(i)
+        with np.load(self.files[i]) as z:
+            return {k: z[k] for k in ("position", "direction", "power")}
+
+
+def worker(folder: Path, shards: int, shard: int, at_once: bool) -> dict:
     """One worker's finish_setup on the saved chunks (run in a fresh process)."""
     from lightnet.lighting.photons.kdtree_estimate import PhotonMap
-    from lightnet.lighting.photons.shards import PhotonShard, Sharding, ShardedPhotonMap, split_plan
+    from lightnet.lighting.photons.shards import Sharding, ShardedPhotonMap
     # Compile every kernel first, on a toy map, so the measured growth is the map's.
     toy = np.random.default_rng(0).uniform(size=(5000, 3)).astype(np.float32)
     PhotonMap(toy, toy, toy).tree
@@ -97,15 +116,8 @@ def worker(folder: Path, shards: int, shard: int, stream: bool) -> dict:
         m.tree
         del parts, cat
         held, n = m.nbytes(), len(m)
-    elif stream:
-        pos = np.concatenate([c["position"] for c in chunks_of(folder)])
-        plan, order = split_plan(pos, shards)
-        del pos
-        own = PhotonShard.gather(plan, shard, order, chunks_of(folder))
-        del order
-        held, n = own.nbytes(), len(own)
     else:
-        parts = list(chunks_of(folder))
+        parts = list(chunks_of(folder)) if at_once else DiskChunks(folder)
         sm = Sharding(shards, shard, peer=lambda plan, j: None).build(parts)
         own = sm.sharded.shards[shard]
         del parts
@@ -115,9 +127,9 @@ def worker(folder: Path, shards: int, shard: int, stream: bool) -> dict:
             "exact_peak": exact, "after": vm("VmRSS") - base}
 
 
-def run_worker(folder: Path, shards: int, shard: int, stream: bool = False) -> dict:
+def run_worker(folder: Path, shards: int, shard: int, at_once: bool = False) -> dict:
     out = subprocess.run([sys.executable, __file__, "--worker", str(folder), "--shards", str(shards),
-                          "--shard", str(shard)] + (["--stream"] if stream else []),
+                          "--shard", str(shard)] + (["--at-once"] if at_once else []),
                          capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -244,10 +256,11 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=1)
     ap.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--shard", type=int, default=0, help=argparse.SUPPRESS)
-    ap.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--at-once", action="store_true",
+                    help="also k shards handed every chunk at once (before the fan-out streamed)")
     a = ap.parse_args()
     if a.worker:
-        print(json.dumps(worker(a.worker, a.shards[0], a.shard, a.stream)))
+        print(json.dumps(worker(a.worker, a.shards[0], a.shard, a.at_once)))
         return
     print(f"machine: {os.cpu_count()} cores; numpy {np.__version__}; python {sys.version.split()[0]}")
     with tempfile.TemporaryDirectory(prefix="photon-shards-") as tmp:
@@ -267,17 +280,22 @@ def main() -> None:
                     line += (f"; peak {r['peak_growth'] / base['peak_growth']:.3f} of the unsharded peak, "
                              f"keeps {r['held'] / base['held']:.3f} of its photon memory")
                 print(line + ("" if r["exact_peak"] else " (peak not reset: includes startup)"))
-            if s > 1:
-                r = run_worker(folder, s, 0, stream=True)
-                print(f"  {s} shard(s), shard 0 gathered chunk by chunk: peak RSS growth "
+            if s > 1 and base is not None:
+                worst = max(r["peak_growth"] for r in rows)
+                print(f"  {s} shard(s): worst peak {worst / base['held']:.3f} of the unsharded map's photon "
+                      f"memory (target 1/{s} + 0.15 = {1 / s + 0.15:.3f})")
+            if s > 1 and a.at_once:
+                r = run_worker(folder, s, 0, at_once=True)
+                print(f"  {s} shard(s), shard 0 handed every chunk at once: peak RSS growth "
                       f"{r['peak_growth'] / 2**20:,.1f} MiB"
-                      + (f" ({r['peak_growth'] / base['peak_growth']:.3f} of the unsharded peak)" if base else ""))
+                      + (f" ({r['peak_growth'] / base['held']:.3f} of the photon memory)" if base else ""))
         if base is not None:
             per = base["held"] / base["photons"]
             print(f"projection to 20M stored photons (linear in photons, a projection, not a run): unsharded "
                   f"keeps {20e6 * per / 2**30:.2f} GiB ({per:.0f} B/photon), peak "
                   f"{20e6 * base['peak_growth'] / base['photons'] / 2**30:.2f} GiB")
-        lookups(folder, a.shards, a.lookups, a.k)
+        if a.lookups:
+            lookups(folder, a.shards, a.lookups, a.k)
     if a.cluster:
         cluster_frames(a.shards, a.cluster_photons, a.size, a.spp, a.k)
 

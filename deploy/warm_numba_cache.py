@@ -19,6 +19,7 @@ import yaml
 
 from lightnet.cli import main as lightnet
 from lightnet.network.presets import preset_names
+from lightnet.scene.obj_loader import parse_obj
 
 
 def tiny_copy(scene: Path, out_dir: Path) -> Path:
@@ -46,6 +47,9 @@ def main(examples: Path, beside_code: bool = False) -> int:
                 if rc:
                     return rc
                 print(f"warm_numba_cache: {scene.parent.name} {net}: {time.perf_counter() - t:.1f}s", flush=True)
+        t = time.perf_counter()  # the OBJ reader's kernel: else a scene upload's first mesh compiles it
+        parse_obj(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+        print(f"warm_numba_cache: OBJ reader: {time.perf_counter() - t:.1f}s", flush=True)
         print(f"warm_numba_cache: {time.perf_counter() - t0:.1f}s in all", flush=True)
     return 0
 

@@ -2,7 +2,9 @@
 # Chart checks, offline: builds helm into the tool cache if it is missing (about 4 minutes, once),
 # `helm lint` and `helm template` with default values and with KEDA on, then the chart tests:
 # every rendered manifest against the Kubernetes schemas (kubernetes-validate, strict), the
-# ScaledObjects against KEDA's CRD schema, and the chart/compose parity test.
+# ScaledObjects against KEDA's CRD schema, the chart/compose parity test and the hardening test
+# (ServiceAccount, security contexts, ServiceMonitor against its CRD schema, helm test, the Redis
+# password on no command line).
 # Usage: bash scripts/ci-helm.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -29,7 +31,7 @@ echo "[ci-helm] helm: $("$LIGHTNET_HELM" version --short 2>/dev/null || "$LIGHTN
   || .venv/bin/python -m pip install -q 'kubernetes-validate>=1.30' 'jsonschema>=4.0'
 
 t=$(now)
-for sets in "" "--set autoscaling.keda.enabled=true"; do
+for sets in "" "--set autoscaling.keda.enabled=true" "--set metrics.serviceMonitor.enabled=true"; do
   # shellcheck disable=SC2086
   "$LIGHTNET_HELM" lint --strict helm/lightnet $sets 2>&1 | grep -v "symbolic link"
   # shellcheck disable=SC2086
@@ -39,5 +41,6 @@ done
 echo "[ci-helm] lint and template: $(took "$t")"
 
 t=$(now)
-.venv/bin/python -m pytest -q -p no:cacheprovider tests/deploy/test_helm_chart.py tests/deploy/test_chart_compose_parity.py
+.venv/bin/python -m pytest -q -p no:cacheprovider tests/deploy/test_helm_chart.py tests/deploy/test_chart_compose_parity.py \
+  tests/deploy/test_chart_hardening.py
 echo "[ci-helm] chart tests: $(took "$t")"

@@ -55,7 +55,10 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
     import math
 
     from lightnet.render.camera_kernels import camera_rays
+    from lightnet.render.filters import PixelFilter
     from helpers.oracles import film_directions, pixel_offsets
+
+    box = PixelFilter.from_desc(None)  # the box filter: the stratified offsets as they are
 
     cam = cornell_scene.camera
     key = stream_key(3, "renderer")
@@ -70,7 +73,8 @@ def test_camera_kernel_matches_the_reference_sampler(cornell_scene):
         gx = math.ceil(math.sqrt(spp))
         gy = math.ceil(spp / gx)
         camera_rays(key, x0, y0, w, h, cam.width, cam.height, spp, 0, spp, gx, gy, gx * gy != spp, cam.tan_x, cam.tan_y,
-                    np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, o, d, sid2)
+                    np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, o, d, sid2,
+                    box.kind, box.radius, box.values, box.cumulative)
         np.testing.assert_array_equal(sid2, sid)
         np.testing.assert_allclose(d, d_ref, atol=1e-12)
         np.testing.assert_array_equal(o, np.broadcast_to(cam.origin, o.shape))

@@ -193,7 +193,9 @@ def test_every_shape_kind(tmp_path):
     kinds = [s["type"] for s in ms.doc["shapes"]]
     assert kinds == ["mesh", "mesh", "rectangle", "cube", "disk", "sphere"]
     assert ms.doc["shapes"][1]["shape_index"] == 1
-    assert ms.warnings == []  # face_normals is what lightnet does anyway
+    # face_normals is what lightnet does; the serialized mesh without it Mitsuba shades smoothly: said
+    assert ms.warnings == ["serialized shape 'serialized@line9' (line 9): Mitsuba shades it with smooth vertex "
+                           "normals (face_normals is false); lightnet shades with face normals"]
     desc = load_scene_file(tmp_path / "scene.xml")
     sc = Scene(desc)
     area = np.bincount(sc.tri_shape, weights=sc.tri_area, minlength=6)
@@ -284,11 +286,12 @@ def test_bumpmap_wrapper_and_textures_are_named(tmp_path):
       <texture type="checkerboard" id="chk"/>
       <bsdf type="diffuse" id="checked"><ref name="reflectance" id="chk"/></bsdf>
       <shape type="cube"><ref id="inner"/></shape><shape type="cube"><ref id="checked"/></shape>""")
-    assert ms.doc["materials"]["inner"]["reflectance"] == [1.0, 0.0, 0.0]  # the texture's mean, linear
-    assert ms.doc["materials"]["checked"]["reflectance"] == [0.5] * 3
+    # textures on a diffuse reflectance are drawn (scene/textures.py): the YAML's texture mappings
+    assert ms.doc["materials"]["inner"]["reflectance"] == {"type": "bitmap", "filename": "red.png", "raw": False,
+                                                           "filter_type": "bilinear", "wrap_mode": "repeat"}
+    assert ms.doc["materials"]["checked"]["reflectance"] == {"type": "checkerboard", "color0": 0.4, "color1": 0.2}
     _one_warning(ms, "bumpmap (line 8)", "the bumpmap is ignored")
-    _one_warning(ms, "bitmap texture (line 9)", "mean colour")
-    _one_warning(ms, '<texture type="checkerboard">', "grey 0.5")
+    assert not any("mean colour" in w or "grey 0.5" in w for w in ms.warnings)
 
 
 def test_emitters_area_point_and_skipped_kinds(tmp_path):
@@ -333,12 +336,12 @@ def test_sensor_fov_axis_focal_length_and_film(tmp_path):
 
 def test_unsupported_elements_are_said_once_with_lines(tmp_path):
     ms = _read(tmp_path, """<integrator type="path"/>
-      <shape type="shapegroup"/>
-      <shape type="shapegroup"/>
+      <shape type="cylinder"/>
+      <shape type="cylinder"/>
       <medium type="homogeneous"/>
       <shape type="cube"><transform name="to_world"><skew value="1"/></transform><wibble/></shape>""")
     _one_warning(ms, '<integrator type="path"> (line 7)', "network manifest")
-    _one_warning(ms, '<shape type="shapegroup"> (line 8 and 1 more)', "skipped")
+    _one_warning(ms, '<shape type="cylinder"> (line 8 and 1 more)', "skipped")  # shapegroups: drawn (instances)
     _one_warning(ms, '<medium type="homogeneous"> (line 10)', "skipped")
     _one_warning(ms, "<skew> in a <transform> (line 11)")
     _one_warning(ms, "<wibble> (line 11)", "not a Mitsuba property")
@@ -425,10 +428,14 @@ def test_a_raw_bitmap_is_not_srgb_decoded(tmp_path):
     tex = '<texture name="reflectance" type="bitmap"><string name="filename" value="n.png"/>{}</texture>'
     ms = _read(tmp_path, f"""<bsdf type="diffuse" id="raw">{tex.format('<boolean name="raw" value="true"/>')}</bsdf>
       <bsdf type="diffuse" id="srgb">{tex.format('')}</bsdf>
-      <shape type="cube"><ref id="raw"/></shape><shape type="cube"><ref id="srgb"/></shape>""")
+      <shape type="rectangle"><ref id="raw"/></shape><shape type="rectangle"><ref id="srgb"/></shape>""")
     m = ms.doc["materials"]
-    np.testing.assert_allclose(m["raw"]["reflectance"], [128 / 255, 64 / 255, 1.0])
-    np.testing.assert_allclose(m["srgb"]["reflectance"], [((x / 255 + 0.055) / 1.055) ** 2.4 for x in (128, 64, 255)])
+    assert m["raw"]["reflectance"]["raw"] is True and m["srgb"]["reflectance"]["raw"] is False
+    from lightnet.scene.scene import load_scene   # the mean colour ops that do not draw textures use
+    sc = load_scene(tmp_path / "scene.xml")
+    alb = {n: sc.materials.albedo[i] for i, n in enumerate(sc.materials.names)}
+    np.testing.assert_allclose(alb["raw"], [128 / 255, 64 / 255, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(alb["srgb"], [((x / 255 + 0.055) / 1.055) ** 2.4 for x in (128, 64, 255)], rtol=1e-6)
 
 
 def test_a_missing_texture_is_an_error_not_grey(tmp_path):

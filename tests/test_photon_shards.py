@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import weakref
 
 import numpy as np
 import pytest
@@ -81,6 +82,19 @@ def test_the_cells_are_the_whole_trees_subtrees(photons, shards):
     assert sum(sizes) == len(pos) and max(sizes) <= (1 / shards + 0.15) * len(pos)
 
 
+def test_a_tree_built_in_place_is_the_copying_build_array_for_array(photons):
+    pos, dp = photons
+    for n, size in ((len(pos), None), (9_999, None), (5_000, 4095)):   # size: a cell's, deeper than its own
+        ref = PhotonTree(pos[:n].astype(np.float64), dp[:n], size=size)
+        mine_pos, mine_dp = pos[:n].astype(np.float64), dp[:n].copy()
+        got = PhotonTree.in_place(mine_pos, mine_dp, size=size)
+        assert got.position is mine_pos and got.dir_pow is mine_dp          # reordered, not copied
+        for name in ("position", "dir_pow") + PhotonTree.TABLES:
+            assert same_bits(getattr(got, name), getattr(ref, name)), name
+    with pytest.raises(ValueError, match="float64 points"):
+        PhotonTree.in_place(pos[:10], dp[:10])                              # float32 points: refused
+
+
 def test_a_shard_gathered_from_setup_chunks_equals_the_one_cut_from_the_whole_map(photons):
     pos, dp = photons
     plan, order = split_plan(pos, 3)
@@ -93,6 +107,48 @@ def test_a_shard_gathered_from_setup_chunks_equals_the_one_cut_from_the_whole_ma
         for c in cut.cells:
             assert same_bits(cut.cells[c][1].position, got.cells[c][1].position)
             assert same_bits(cut.cells[c][1].dir_pow, got.cells[c][1].dir_pow)
+
+
+class OneAtATime:
+    """Setup chunks as the cluster's fan-out hands them to a streaming ``finish_setup``
+    (distribution/fanout.py ``SetupResults``): each made afresh when read, nothing kept; counts
+    how many it has handed out are alive at most at any read, and the reads."""
+
+    def __init__(self, chunks):
+        self.chunks, self.alive, self.most, self.reads = chunks, 0, 0, 0
+
+    def __len__(self):
+        return len(self.chunks)
+
+    def __getitem__(self, i):
+        ch = {f: np.array(a) for f, a in self.chunks[i].items()}   # fresh copies, like a decode
+        self.alive += 1
+        self.most = max(self.most, self.alive)
+        self.reads += 1
+        weakref.finalize(ch["position"], self._gone)
+        return ch
+
+    def _gone(self):
+        self.alive -= 1
+
+
+def test_a_shard_built_from_chunks_read_one_at_a_time_holds_at_most_two_and_gives_the_same_bits(photons, queries):
+    pos, dp = photons
+    q, nrm = queries
+    chunks = [{"position": pos[a:a + 4000], "direction": dp[a:a + 4000, :3], "power": dp[a:a + 4000, 3:]}
+              for a in range(0, len(pos), 4000)]
+    whole = ShardedPhotonMap.in_process(pos, dp[:, :3], dp[:, 3:], 3)
+    ref = PhotonMap(pos, dp[:, :3], dp[:, 3:]).flux_density(q, nrm, 40, 0.1)
+    for s in range(3):
+        src = OneAtATime(chunks)
+        sm = Sharding(3, s, peer=lambda plan, j: whole.sharded.shards[j]).build(src)
+        # read twice (positions, then this shard's photons); never more than the one being read
+        # and the one before it, against the 10 chunks a list would hold
+        assert src.reads == 2 * len(chunks) and src.most <= 2
+        own = sm.sharded.shards[s]
+        for c, (_, t) in whole.sharded.shards[s].cells.items():
+            assert same_bits(own.cells[c][1].position, t.position) and same_bits(own.cells[c][1].dir_pow, t.dir_pow)
+        assert same_bits(sm.flux_density(q, nrm, 40, 0.1), ref)
 
 
 # --- the exact sharded search ------------------------------------------------------------------

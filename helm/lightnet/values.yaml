@@ -15,13 +15,15 @@ imagePullSecrets: []
 auth:
   apiToken: ""
   # An existing Secret to use instead (keys: api-token, redis-url, and redis-password when the
-  # chart runs Redis). The chart then creates no Secret.
+  # chart runs Redis: the services read it as LIGHTNET_REDIS_PASSWORD, so redis-url need not hold
+  # it). The chart then creates no Secret.
   existingSecret: ""
 
 redis:
   # true: Redis runs as a StatefulSet with a PersistentVolumeClaim (append-only file on).
   # false: every service uses external.url (put the password in the URL: redis://:PW@host:6379/0,
-  # or a Redis Cluster's redis+cluster://:PW@host:6379,host:6379,...).
+  # or a Redis Cluster's redis+cluster://:PW@host:6379,host:6379,...; it reaches the services
+  # from the Secret as an environment variable, never on a command line).
   enabled: true
   image: redis:7-bookworm
   password: ""
@@ -132,7 +134,28 @@ autoscaling:
     # Target per worker: lag and pending entries per lightop/mux replica, active jobs per renderer.
     lagPerReplica: 4
     pendingPerReplica: 3
+    # Work per lightop/mux replica in CPU seconds: bundles waiting x each node's measured CPU seconds
+    # per bundle (lightnet_node_pending_cpu_seconds; docs/deploy.md, "Scaling"). Not required: a
+    # chart values file without it renders no such trigger.
+    cpuSecondsPerReplica: 2
     jobsPerRenderer: 1
+
+# The ServiceAccount every pod of the release runs as (its API token is never mounted: lightnet
+# does not talk to the Kubernetes API). create false: name an existing one (empty: "default").
+serviceAccount:
+  create: true
+  name: ""
+  annotations: {}
+
+metrics:
+  # A prometheus-operator ServiceMonitor for the coordinator's /metrics (needs the operator's CRDs).
+  # Off: Prometheus finds the coordinator pods by their prometheus.io/* annotations instead.
+  serviceMonitor:
+    enabled: false
+    interval: 30s
+    scrapeTimeout: 10s
+    # extra labels, e.g. the `release: prometheus` a kube-prometheus-stack selects ServiceMonitors by
+    labels: {}
 
 podSecurityContext:
   runAsNonRoot: true
@@ -145,6 +168,9 @@ securityContext:
   allowPrivilegeEscalation: false
   capabilities:
     drop: [ALL]
+  # Writable only where a container must write: lightnet's /tmp and kernel cache (emptyDirs),
+  # the coordinator's data volume, Redis's /data.
+  readOnlyRootFilesystem: true
 
 nodeSelector: {}
 tolerations: []

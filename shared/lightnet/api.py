@@ -300,11 +300,24 @@ def _store_document(coord, scene: Scene, doc: dict, base: Path):
     return StoredScene(put_files(coord.r, files, main), scene)
 
 
+DEFAULT_SPP = 16  # where neither the caller nor the scene (camera.spp, a Mitsuba sampler) says
+
+
+def scene_spp(scene: Scene, spp: int | None) -> int:
+    """``spp`` where given, else the scene's own default (camera.spp; a Mitsuba XML sampler's
+    sample_count), else DEFAULT_SPP."""
+    if spp is not None:
+        return spp
+    own = getattr(getattr(getattr(scene, "desc", None), "camera", None), "spp", None)
+    return own if own is not None else DEFAULT_SPP
+
+
 def render(scene: str | os.PathLike | dict | Scene, network: str | os.PathLike | dict | Manifest = "pathtrace",
-           spp: int = 16, cluster: str | None = None, *, seed: int | None = None, threads: int | None = None,
+           spp: int | None = None, cluster: str | None = None, *, seed: int | None = None, threads: int | None = None,
            tile_size: int = 32, width: int | None = None, height: int | None = None,
            defines: Mapping[str, Any] | list[str] | None = None) -> np.ndarray:
-    """Render ``scene`` with ``network`` at ``spp`` samples per pixel; the image as a float64
+    """Render ``scene`` with ``network`` at ``spp`` samples per pixel (None: the scene's camera.spp,
+    else 16); the image as a float64
     numpy array of shape (height, width, 3), linear RGB radiance.
 
     ``scene``: a scene file, a scene document (dict) or a ``load_scene`` result. ``network``: a
@@ -326,7 +339,7 @@ def render(scene: str | os.PathLike | dict | Scene, network: str | os.PathLike |
         raise ValidationError(["width, height and scene defines apply to a scene file or dict, "
                                "not to a loaded Scene: give them to load_scene()"], "scene")
     manifest = load_network(network, manifest_defs)
-    settings = RenderSettings(spp=_count(spp, "spp", 1 << 20), seed=manifest.seed if seed is None else seed,
+    settings = RenderSettings(spp=_count(scene_spp(scene, spp), "spp", 1 << 20), seed=manifest.seed if seed is None else seed,
                               tile_size=_count(tile_size, "tile_size", 4096),
                               threads=_count(threads or os.cpu_count() or 1, "threads", 1024))
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 1 << 63):

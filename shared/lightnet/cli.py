@@ -59,7 +59,7 @@ def cmd_render(a) -> int:
         # a cold cache compiles for seconds before the first tile: say why once (the ETA starts
         # at the first tile, so it is not thrown off by it)
         numba_startup.on_first_compile = lambda: bar.note("compiling kernels, first run only")
-    from .api import load_network, load_scene, parse_defines, render_result, split_defines
+    from .api import load_network, load_scene, parse_defines, render_result, scene_spp, split_defines
     from .io import write_exr, write_png
     from .io.outputs import check_output
     from .render import RenderSettings
@@ -73,7 +73,7 @@ def cmd_render(a) -> int:
     t0 = time.perf_counter()
     manifest = load_network(a.network, manifest_defs)
     t_manifest = time.perf_counter() - t0
-    settings = RenderSettings(spp=a.spp, seed=a.seed if a.seed is not None else manifest.seed,
+    settings = RenderSettings(spp=scene_spp(scene, a.spp), seed=a.seed if a.seed is not None else manifest.seed,
                               threads=a.threads, aovs=a.aovs, tile_size=a.tile_size)
     progress = None if bar is None else _progress_printer(bar)
     # the same call as lightnet.render(): embedded, or on the cluster (whose layers load only then)
@@ -91,7 +91,7 @@ def cmd_render(a) -> int:
     t_write = time.perf_counter() - t0
     s = result.seconds
     phases = "  ".join(f"{k}: {v:.2f}s" for k, v in result.phases.items())
-    print(f"{out}: {scene.camera.width}x{scene.camera.height} {a.spp} spp in {s:.2f}s  "
+    print(f"{out}: {scene.camera.width}x{scene.camera.height} {settings.spp} spp in {s:.2f}s  "
           f"{result.samples / s / 1e3:.1f}k samples/s  {result.rays / s / 1e6:.2f}M rays/s  "
           f"{result.requests} requests  [{phases}]", flush=True)
     if a.verbose:
@@ -136,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("scene", help="scene file (YAML, JSON or Mitsuba XML)")
     r.add_argument("--network", default="direct", help="manifest file, or a preset name (direct, pathtrace, ...)")
     r.add_argument("-o", "--output", default="out.exr", help="output .exr (float RGB) or .png (sRGB)")
-    r.add_argument("--spp", type=int, default=16, help="samples per pixel")
+    r.add_argument("--spp", type=int, default=None,
+                   help="samples per pixel (default: the scene's camera.spp, a Mitsuba sampler's sample_count, else 16)")
     r.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="render threads")
     r.add_argument("--tile-size", type=int, default=32, help="tile edge in pixels")
     r.add_argument("--seed", type=int, default=None, help="overrides the manifest's seed")

@@ -45,6 +45,11 @@ def cmd_convert(a) -> int:
     for s in ms.doc["shapes"]:
         if "file" in s:
             s["file"] = (prefix / s["file"]).as_posix()
+    for m in list(ms.doc.get("materials", {}).values()) + [s.get("material") for s in ms.doc["shapes"]]:
+        for key in ("reflectance", "diffuse_reflectance"):
+            tex = m.get(key) if isinstance(m, dict) else None
+            if isinstance(tex, dict) and "filename" in tex:   # a texture's image (scene/textures.py)
+                tex["filename"] = (prefix / tex["filename"]).as_posix()
     parse_scene(ms.doc, out_dir, source=str(src))  # what is written must load
     head = [f"# lightnet scene converted from {src.name} by 'lightnet convert'"]
     head += [f"# approximated or skipped: {w}" for w in ms.warnings]

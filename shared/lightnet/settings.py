@@ -308,6 +308,13 @@ PORT = Integer("LIGHTNET_PORT", 8000,
                "the coordinator's port the container health check asks (docker-compose.yml: the host port)",
                "healthcheck.py")
 
+# Logs (docs/deploy.md, Logs and metrics)
+LOG_FORMAT = Text("LIGHTNET_LOG_FORMAT", "text",
+                  "`text` (one readable line) or `json` (one JSON object a line, with job, session, node and "
+                  "worker when known; `--log-format`)", "`lightnet serve *`")
+ACCESS_LOG = Flag("LIGHTNET_ACCESS_LOG", False,
+                  "log every HTTP request (uvicorn's access log, at INFO; `--access-log`)", "coordinator")
+
 # Everything else
 SERVER = Text("LIGHTNET_SERVER", "http://localhost:8000", "the coordinator `--server` talks to",
               "`lightnet submit`, `jobs`, `cancel`")

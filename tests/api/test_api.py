@@ -242,7 +242,8 @@ def test_partial_image_cluster_view_and_cancel(http, coord, cornell_id, redis_se
     assert img.shape == (32, 32, 3) and not img.any()
     metrics = http.get("/metrics").text
     assert 'lightnet_workers{kind="lightop"} 1.0' in metrics
-    assert f'lightnet_node_stream_length{{node="zzz",session="{sess["session"]}"}}' in metrics
+    assert 'lightnet_node_stream_length{node="zzz"}' in metrics   # per node, summed over sessions
+    assert sess["session"] not in metrics   # no per-session series (issue 24)
     assert 'lightnet_jobs{state="setup"} 1.0' in metrics
     d = http.delete(f"/v1/jobs/{j['id']}")
     assert d.status_code == 200 and d.json()["state"] == "cancelled" and d.json()["reason"]

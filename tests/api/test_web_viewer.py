@@ -219,6 +219,14 @@ def test_submit_from_the_page_watch_it_render_and_see_the_apis_image(browser, se
     for name, seconds in job["phases"].items():
         assert phases[name] == f"{seconds:.3f}"
     assert "render frame" in phases
+    # The cost table: a row per cluster node the API has a measured cost for, with its numbers.
+    costed = {n["name"]: n["cost"] for n in job["nodes"] if n["cost"]}
+    assert costed and all(c["source"] == "measured" for c in costed.values())
+    rows_of = lambda d: {tr.get_attribute("data-node"): [td.text for td in tr.find_elements(By.TAG_NAME, "td")]  # noqa: E731
+                         for tr in d.find_elements(By.CSS_SELECTOR, "#cost tbody tr")}
+    wait(browser, lambda d: set(rows_of(d)) == set(costed), 10, "the cost table")
+    for name, cells in rows_of(browser).items():
+        assert cells[1] == f"{costed[name]['cpu_s_per_request'] * 1e6:.2f}" and cells[2] == f"{costed[name]['setup_s']:.3f}"
 
     # A node layer: the page's layer button shows exactly the API's layer image.
     assert set(job["layers"]) >= {"direct", "caustic", "total"}

@@ -70,13 +70,15 @@ def container(docs: list[dict], role: str) -> dict:
     return c
 
 
-_VAR = re.compile(r"\$\{([A-Z0-9_]+)(?::?([-?])([^}]*))?\}")
+_VAR = re.compile(r"\$\$|\$\{([A-Z0-9_]+)(?::?([-?])([^}]*))?\}")
 
 
 def interpolate(value, env: dict[str, str]):
-    """Compose's ${NAME}, ${NAME:-default}, ${NAME:?error} against ``env``, recursively."""
+    """Compose's ${NAME}, ${NAME:-default}, ${NAME:?error} against ``env``, recursively; $$ is a $."""
     if isinstance(value, str):
         def sub(m):
+            if m.group(0) == "$$":
+                return "$"
             name, op, arg = m.group(1), m.group(2), m.group(3)
             if env.get(name):
                 return env[name]

@@ -14,7 +14,13 @@ from .chart import REPO, RELEASE, ROLES, by_kind, compose, container, need_helm,
 ENV = {"REDIS_PASSWORD": "pw-from-env", "LIGHTNET_API_TOKEN": "token-from-env"}
 SECRET = f"{RELEASE}-lightnet-secrets"
 # Values that come from a secret: compose takes them from the shell, the chart from the Secret.
-FROM_SECRET = {"LIGHTNET_API_TOKEN": "api-token", "LIGHTNET_REDIS": "redis-url"}
+FROM_SECRET = {"LIGHTNET_API_TOKEN": "api-token", "LIGHTNET_REDIS": "redis-url",
+               "LIGHTNET_REDIS_PASSWORD": "redis-password"}
+# What the value is in compose (from the shell), for the ones compose takes as they are.
+SHELL_VALUE = {"LIGHTNET_API_TOKEN": ENV["LIGHTNET_API_TOKEN"], "LIGHTNET_REDIS_PASSWORD": ENV["REDIS_PASSWORD"]}
+# The chart's writable scratch folders of a read-only root filesystem (/tmp, the kernel cache):
+# compose keeps the containers' root filesystem writable, so it needs no mounts for them.
+SCRATCH_MOUNTS = {"/tmp", "/opt/lightnet/numba-cache"}
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +35,10 @@ def services():
 
 
 def redis_url_shape(url: str) -> str:
-    """redis://:PASSWORD@HOST:6379/0 whatever the password and the host."""
-    m = re.fullmatch(r"redis://:([^@]+)@([^:/]+):(\d+)/(\d+)", url)
-    assert m, f"not a redis URL with a password: {url}"
-    return f"redis://:PASSWORD@HOST:{m.group(3)}/{m.group(4)}"
+    """redis://HOST:6379/0 whatever the host; the password is never in it (LIGHTNET_REDIS_PASSWORD)."""
+    m = re.fullmatch(r"redis://([^:/@]+):(\d+)/(\d+)", url)
+    assert m, f"not a redis URL without a password: {url}"
+    return f"redis://HOST:{m.group(2)}/{m.group(3)}"
 
 
 def dockerfile_instruction(role: str, instruction: str) -> list[str]:
@@ -73,10 +79,10 @@ def test_same_environment(docs, services, role):
             kind, key, secret = ke[name]
             assert key == FROM_SECRET[name], name
             if name == "LIGHTNET_REDIS":
-                assert ENV["REDIS_PASSWORD"] in value
+                assert ENV["REDIS_PASSWORD"] not in value
                 assert redis_url_shape(value) == redis_url_shape(secret)
             else:
-                assert value == ENV[name] and secret
+                assert value == SHELL_VALUE[name] and secret
         else:
             assert ke[name] == value, f"{role}: {name} is {value!r} in compose, {ke[name]!r} in the chart"
 
@@ -100,19 +106,18 @@ def test_same_health_check(docs, services, role):
 def test_same_mounts(docs, services, role):
     compose_targets = {v.split(":")[1] for v in services[role].get("volumes", [])}
     chart_targets = {m["mountPath"] for m in container(docs, role)["volumeMounts"]}
-    assert compose_targets == chart_targets
+    assert SCRATCH_MOUNTS <= chart_targets
+    assert compose_targets == chart_targets - SCRATCH_MOUNTS
 
 
 def test_redis_runs_with_the_same_options(docs, services):
-    def norm(cmd):
-        cmd = list(cmd)
-        cmd[cmd.index("--requirepass") + 1] = "PASSWORD"
-        return cmd
+    """The same start script: the password on redis-server's stdin (never its command line), the
+    same options (tests/deploy/test_chart_hardening.py runs it against a real redis-server)."""
     compose_cmd = services["redis"]["command"]
-    assert ENV["REDIS_PASSWORD"] in compose_cmd
+    assert not any(ENV["REDIS_PASSWORD"] in part for part in compose_cmd)
     (rc,) = by_kind(docs, "StatefulSet")[f"{RELEASE}-lightnet-redis"]["spec"]["template"]["spec"]["containers"]
-    assert norm(rc["command"]) == norm(compose_cmd)
-    assert compose_cmd[compose_cmd.index("--appendonly") + 1] == "yes"
+    assert rc["command"] == compose_cmd
+    assert compose_cmd[:2] == ["sh", "-c"] and "--appendonly yes" in compose_cmd[2]
 
 
 def test_compose_needs_the_redis_password():

@@ -97,7 +97,9 @@ def test_keda_scaled_objects_match_the_crd_schema(keda_docs):
     for role in ("lightop", "mux"):
         triggers = {t["name"]: t for t in scaled[f"{RELEASE}-lightnet-{role}"]["spec"]["triggers"]}
         # Lag alone reads zero while every bundle is in flight: pending must be a trigger too.
-        assert set(triggers) == {"stream-lag", "stream-pending"}
+        # and the work waiting in measured CPU seconds (the cost model's, docs/deploy.md)
+        assert set(triggers) == {"stream-lag", "stream-pending", "pending-cpu-seconds"}
+        assert "lightnet_node_pending_cpu_seconds" in triggers["pending-cpu-seconds"]["metadata"]["query"]
         assert "lightnet_node_pending" in triggers["stream-pending"]["metadata"]["query"]
         assert "lightnet_node_stream_length" in triggers["stream-lag"]["metadata"]["query"]
     for d in keda_docs:
@@ -125,15 +127,17 @@ def test_redis_password_reaches_redis_and_every_service(default_docs):
     secret = f"{RELEASE}-lightnet-secrets"
     pw = secret_value(default_docs, secret, "redis-password")
     assert len(pw) >= 16
-    assert secret_value(default_docs, secret, "redis-url") == f"redis://:{pw}@{RELEASE}-lightnet-redis:6379/0"
+    # the URL holds no password: the services read it from LIGHTNET_REDIS_PASSWORD, Redis from stdin
+    assert secret_value(default_docs, secret, "redis-url") == f"redis://{RELEASE}-lightnet-redis:6379/0"
     redis = by_kind(default_docs, "StatefulSet")[f"{RELEASE}-lightnet-redis"]["spec"]
     (rc,) = redis["template"]["spec"]["containers"]
-    assert rc["command"][rc["command"].index("--requirepass") + 1] == "$(REDIS_PASSWORD)"
-    assert rc["command"][rc["command"].index("--appendonly") + 1] == "yes"
+    assert "--requirepass" not in " ".join(rc["command"]) and "--appendonly yes" in rc["command"][2]
+    assert {"name": "REDISCLI_AUTH", "valueFrom": {"secretKeyRef": {"name": secret, "key": "redis-password"}}} in rc["env"]
     assert redis["volumeClaimTemplates"][0]["spec"]["resources"]["requests"]["storage"] == "8Gi"
     for role in ("coordinator", *WORKERS):
         env = {e["name"]: e for e in container(default_docs, role)["env"]}
         assert env["LIGHTNET_REDIS"]["valueFrom"]["secretKeyRef"] == {"name": secret, "key": "redis-url"}
+        assert env["LIGHTNET_REDIS_PASSWORD"]["valueFrom"]["secretKeyRef"] == {"name": secret, "key": "redis-password"}
 
 
 def test_external_redis_by_url():

@@ -59,9 +59,10 @@ def test_a_worker_fetches_a_blob_once_and_refuses_a_missing_one(redis_server):
     r.delete(key)
     again = cache.arrays(r, key, 1 << 20)                          # from the cache: no second GET
     assert again is got and cache.fetched == 1 and cache.hits == 1
-    for f in RequestBundle.FIELDS:
+    assert set(got) == set(b.present)                              # no field the bundle does not carry (uv here)
+    for f in b.present:
         # the blob carries the wire layout (float32 points and directions): the bundle's values rounded so
-        assert got[f].tobytes() == b.for_op(RequestBundle.FIELDS).arrays()[f].tobytes()
+        assert got[f].tobytes() == b.for_op(b.present).arrays()[f].tobytes()
     with pytest.raises(BlobMissing):
         cache.arrays(r, key + "x", 1 << 20)
 

@@ -148,7 +148,7 @@ def _bundle(n=50, seed=1) -> RequestBundle:
     g = np.random.default_rng(seed)
     nrm = _unit(g, n)
     return RequestBundle(g.uniform(-0.5, 0.5, (n, 3)) + 1e-9, nrm, _unit(g, n), np.zeros(n, np.int32),
-                         np.arange(n, dtype=np.uint64) * 3)
+                         np.arange(n, dtype=np.uint64) * 3, g.uniform(-2, 3, (n, 2)) + 1e-9)  # uv: every field
 
 
 def test_a_bundle_sent_in_the_wire_dtypes_is_not_rounded_again(host):

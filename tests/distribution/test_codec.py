@@ -36,6 +36,9 @@ def test_round_trip_is_bit_exact_and_keeps_the_header():
     back = RequestBundle.from_arrays(request_arrays(msg))
     for f in RequestBundle.FIELDS:
         a, c = getattr(b, f), getattr(back, f)
+        if a is None:   # uv: carried only on textured scenes (tests/distribution/test_textured_cluster.py)
+            assert c is None and f in RequestBundle.OPTIONAL
+            continue
         assert a.dtype == c.dtype and a.shape == c.shape and a.tobytes() == c.tobytes()
 
 

@@ -59,6 +59,8 @@ def test_a_sharded_map_renders_the_unsharded_image_bit_for_bit(redis_server, wor
         assert sorted(lighting) == [f"gm:{i}" for i in range(n)]
         assert len({v["worker"] for v in lighting.values()}) == n          # one shard per worker
         assert sum(v["ran"] for v in lighting.values()) == 4               # each chunk shot once, fanned out
+        # a shard's finish_setup read the chunks one at a time from Redis (SetupResults); unsharded, all
+        assert [v["streamed"] for v in lighting.values()] == [int(n > 1)] * n
         assert left_behind(r, coord.last_session) == []
     # every shard of the last frame (3) served searches from its stream, and none was dead-lettered
     assert not r.exists(SessionKeys(coord.last_session).dead)

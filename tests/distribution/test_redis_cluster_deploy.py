@@ -30,8 +30,8 @@ def test_the_chart_runs_a_redis_cluster_and_every_service_gets_its_url(cluster_d
     nodes = sets[NODES]["spec"]
     assert nodes["replicas"] == 6
     (redis_c,) = nodes["template"]["spec"]["containers"]
-    cmd = redis_c["command"]
-    assert cmd[cmd.index("--cluster-enabled") + 1] == "yes" and "--masterauth" in cmd
+    script = redis_c["command"][-1]   # the password on stdin, not the command line (test_chart_hardening.py)
+    assert "--cluster-enabled yes" in script and 'masterauth "$pw"' in script and "--requirepass" not in script
     assert redis_c["readinessProbe"] and redis_c["resources"]["limits"]["memory"]
     job = by_kind(cluster_docs, "Job")[f"{NODES}-create"]
     script = job["spec"]["template"]["spec"]["containers"][0]["command"][-1]
@@ -39,10 +39,11 @@ def test_the_chart_runs_a_redis_cluster_and_every_service_gets_its_url(cluster_d
     url = secret_value(cluster_docs, SECRET, "redis-url")
     seeds, kw = cluster_seeds(url)
     assert seeds == [(f"{NODES}-{i}.{NODES}", 6379) for i in range(6)]
-    assert kw["password"] == secret_value(cluster_docs, SECRET, "redis-password")
+    assert kw.get("password") is None     # the services read it from LIGHTNET_REDIS_PASSWORD
     for role in ("coordinator", "renderer", "lightop", "mux"):
         env = {e["name"]: e for e in container(cluster_docs, role)["env"]}
         assert env["LIGHTNET_REDIS"]["valueFrom"]["secretKeyRef"]["key"] == "redis-url"
+        assert env["LIGHTNET_REDIS_PASSWORD"]["valueFrom"]["secretKeyRef"]["key"] == "redis-password"
 
 
 @pytest.mark.parametrize("sets", [["redis.cluster.enabled=true"],
@@ -71,13 +72,14 @@ def test_without_the_cluster_options_one_redis_renders_as_before():
     docs = render()
     assert list(by_kind(docs, "StatefulSet")) == [f"{RELEASE}-lightnet-redis"]
     assert "Job" not in {d["kind"] for d in docs}
-    assert secret_value(docs, SECRET, "redis-url").startswith("redis://:")
+    assert secret_value(docs, SECRET, "redis-url") == f"redis://{RELEASE}-lightnet-redis:6379/0"
     services = compose({"REDIS_PASSWORD": "pw"})["services"]
-    assert services["lightop"]["environment"]["LIGHTNET_REDIS"] == "redis://:pw@redis:6379/0"
+    assert services["lightop"]["environment"]["LIGHTNET_REDIS"] == "redis://redis:6379/0"
+    assert services["lightop"]["environment"]["LIGHTNET_REDIS_PASSWORD"] == "pw"
 
 
 def test_the_compose_profile_runs_three_cluster_nodes_and_the_services_may_use_them():
-    env = {"REDIS_PASSWORD": "pw", "LIGHTNET_REDIS_SCHEME": "redis+cluster",
+    env = {"REDIS_PASSWORD": "s3cr3t-pw", "LIGHTNET_REDIS_SCHEME": "redis+cluster",
            "LIGHTNET_REDIS_HOSTS": "redis-c1:6379,redis-c2:6379,redis-c3:6379"}
     services = compose(env)["services"]
     nodes = [n for n in services if n.startswith("redis-c") and n != "redis-cluster-init"]
@@ -85,10 +87,11 @@ def test_the_compose_profile_runs_three_cluster_nodes_and_the_services_may_use_t
     for n in nodes + ["redis-cluster-init"]:
         assert services[n]["profiles"] == ["redis-cluster"]     # off unless asked for
     for n in nodes:
-        cmd = services[n]["command"]
-        assert cmd[cmd.index("--cluster-enabled") + 1] == "yes"
-        assert cmd[cmd.index("--requirepass") + 1] == "pw" and cmd[cmd.index("--masterauth") + 1] == "pw"
+        cmd = services[n]["command"]   # the password on stdin, from REDISCLI_AUTH
+        assert "--cluster-enabled yes" in cmd[-1] and 'masterauth "$pw"' in cmd[-1]
+        assert not any("s3cr3t-pw" in part for part in cmd) and services[n]["environment"]["REDISCLI_AUTH"] == "s3cr3t-pw"
     assert "--cluster create redis-c1:6379 redis-c2:6379 redis-c3:6379" in services["redis-cluster-init"]["command"][-1]
     url = services["lightop"]["environment"]["LIGHTNET_REDIS"]
     seeds, kw = cluster_seeds(url)
-    assert seeds == [("redis-c1", 6379), ("redis-c2", 6379), ("redis-c3", 6379)] and kw["password"] == "pw"
+    assert seeds == [("redis-c1", 6379), ("redis-c2", 6379), ("redis-c3", 6379)] and kw.get("password") is None
+    assert services["lightop"]["environment"]["LIGHTNET_REDIS_PASSWORD"] == "s3cr3t-pw"

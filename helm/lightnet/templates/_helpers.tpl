@@ -58,16 +58,105 @@ app.kubernetes.io/component: {{ .component }}
 {{- join "," $seeds -}}
 {{- end -}}
 
-{{/* The environment of every lightnet service: the Redis URL (from the Secret, it carries the
-     password) and the preset folder. Keep in step with docker-compose.yml (parity test). */}}
+{{/* The environment of every lightnet service: the Redis URL and, when the chart runs Redis, its
+     password (both from the Secret; the password in a variable of its own, never in the URL or on a
+     command line: `ps` shows no environment), and the preset folder. Keep in step with
+     docker-compose.yml (parity test). */}}
 {{- define "lightnet.env" -}}
 - name: LIGHTNET_REDIS
   valueFrom:
     secretKeyRef:
       name: {{ include "lightnet.secretName" . }}
       key: redis-url
+{{- if .Values.redis.enabled }}
+- name: LIGHTNET_REDIS_PASSWORD
+  valueFrom:
+    secretKeyRef:
+      name: {{ include "lightnet.secretName" . }}
+      key: redis-password
+{{- end }}
 - name: LIGHTNET_PRESETS
   value: /etc/lightnet/presets
+{{- end -}}
+
+{{/* Every pod runs as the release's ServiceAccount, without its API token: lightnet never talks
+     to the Kubernetes API, so a compromised pod holds no credential for it. */}}
+{{- define "lightnet.serviceAccountName" -}}
+{{- if .Values.serviceAccount.create -}}
+{{- default (include "lightnet.fullname" .) .Values.serviceAccount.name -}}
+{{- else -}}
+{{- default "default" .Values.serviceAccount.name -}}
+{{- end -}}
+{{- end -}}
+
+{{- define "lightnet.podIdentity" -}}
+serviceAccountName: {{ include "lightnet.serviceAccountName" . }}
+automountServiceAccountToken: false
+{{- end -}}
+
+{{/* Redis's pods: its image's user (999), the same syscall filter as lightnet's pods. */}}
+{{- define "lightnet.redisPodSecurityContext" -}}
+runAsNonRoot: true
+runAsUser: 999
+runAsGroup: 999
+fsGroup: 999
+seccompProfile:
+  type: RuntimeDefault
+{{- end -}}
+
+{{/* The Redis password reaches redis-server as configuration on its standard input (`redis-server -`),
+     never as --requirepass on its command line, where `ps` (and /proc/PID/cmdline) would show it:
+     the shell reads it from REDISCLI_AUTH (from the Secret; redis-cli in the probes uses it too),
+     quotes it for Redis's config parser (backslash and double quote escaped) and execs redis-server
+     with a here-document (dash passes it through a pipe: nothing is written, the root filesystem
+     stays read-only). umask 0077: Redis's files readable by it alone, as the redis image's own
+     entrypoint sets for redis-server. "args": the options; "cluster" true adds masterauth (replicas
+     syncing). docker-compose.yml runs the same script (parity test). */}}
+{{- define "lightnet.redisStart" -}}
+umask 0077
+pw=$(printf '%s' "$REDISCLI_AUTH" | sed 's/[\\"]/\\&/g')
+exec redis-server - {{ .args }} <<EOF
+requirepass "$pw"
+{{- if .cluster }}
+masterauth "$pw"
+{{- end }}
+EOF
+{{- end -}}
+
+{{/* Writable places of a lightnet container whose root filesystem is read-only: /tmp (the scene
+     cache, LIGHTNET_CACHE, and Python's temporary files) and the numba kernel cache. numba refuses
+     to define a cached kernel without a writable cache folder ("cannot cache function ... no
+     locator available"), so the cache is an emptyDir that an init container first fills with the
+     kernels compiled into the image (a pod then loads them instead of compiling for 10-20 s). */}}
+{{- define "lightnet.scratchVolumes" -}}
+- name: tmp
+  emptyDir: {}
+- name: numba-cache
+  emptyDir: {}
+{{- end -}}
+
+{{- define "lightnet.scratchMounts" -}}
+- name: tmp
+  mountPath: /tmp
+- name: numba-cache
+  mountPath: /opt/lightnet/numba-cache
+{{- end -}}
+
+{{/* dict "root" . "component" "lightop": the init container that copies the image's compiled
+     kernels into the writable kernel cache. */}}
+{{- define "lightnet.kernelCacheInit" -}}
+- name: kernel-cache
+  image: {{ include "lightnet.image" . }}
+  imagePullPolicy: {{ .root.Values.image.pullPolicy }}
+  command: ["cp", "-a", "/opt/lightnet/numba-cache/.", "/seed/"]
+  resources:
+    requests: {cpu: 50m, memory: 32Mi}
+    limits: {memory: 128Mi}
+  securityContext:
+    {{- toYaml .root.Values.securityContext | nindent 4 }}
+  volumeMounts:
+    - name: numba-cache
+      mountPath: /seed
 {{- end -}}
 
 {{- define "lightnet.presetVolume" -}}

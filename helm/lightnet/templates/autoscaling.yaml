@@ -42,7 +42,7 @@ spec:
       name: stream-lag
       metadata:
         serverAddress: {{ $k.prometheusAddress | quote }}
-        query: (sum(max by (session, node) (lightnet_node_stream_length)) - sum(max by (session, node) (lightnet_node_pending))) or vector(0)
+        query: (sum(max by (node) (lightnet_node_stream_length)) - sum(max by (node) (lightnet_node_pending))) or vector(0)
         threshold: {{ $k.lagPerReplica | quote }}
     # Pending: delivered, not yet answered (in flight). Lag reads zero while workers hold every
     # bundle, so without this trigger busy workers would be scaled in mid-frame.
@@ -50,8 +50,18 @@ spec:
       name: stream-pending
       metadata:
         serverAddress: {{ $k.prometheusAddress | quote }}
-        query: sum(max by (session, node) (lightnet_node_pending)) or vector(0)
+        query: sum(max by (node) (lightnet_node_pending)) or vector(0)
         threshold: {{ $k.pendingPerReplica | quote }}
+    {{- if $k.cpuSecondsPerReplica }}
+    # Cost: the work waiting in CPU seconds (bundles not yet answered x each node's measured CPU
+    # seconds per bundle), so a queue of costly bundles gets more workers than one of cheap ones.
+    - type: prometheus
+      name: pending-cpu-seconds
+      metadata:
+        serverAddress: {{ $k.prometheusAddress | quote }}
+        query: sum(max by (node) (lightnet_node_pending_cpu_seconds)) or vector(0)
+        threshold: {{ $k.cpuSecondsPerReplica | quote }}
+    {{- end }}
     {{- end }}
 {{- else }}
 apiVersion: autoscaling/v2

@@ -44,9 +44,12 @@ spec:
         prometheus.io/port: "8000"
         prometheus.io/path: /metrics
     spec:
+      {{- include "lightnet.podIdentity" . | nindent 6 }}
       securityContext:
         {{- toYaml .Values.podSecurityContext | nindent 8 }}
       {{- include "lightnet.scheduling" . | nindent 6 }}
+      initContainers:
+        {{- include "lightnet.kernelCacheInit" (dict "root" . "component" "coordinator") | nindent 8 }}
       containers:
         - name: coordinator
           image: {{ include "lightnet.image" (dict "root" . "component" "coordinator") }}
@@ -85,10 +88,12 @@ spec:
             {{- toYaml .Values.securityContext | nindent 12 }}
           volumeMounts:
             {{- include "lightnet.presetMount" . | nindent 12 }}
+            {{- include "lightnet.scratchMounts" . | nindent 12 }}
             - name: data
               mountPath: /data
       volumes:
         {{- include "lightnet.presetVolume" . | nindent 8 }}
+        {{- include "lightnet.scratchVolumes" . | nindent 8 }}
         - name: data
           {{- if $c.persistence.enabled }}
           persistentVolumeClaim:

@@ -44,34 +44,27 @@ spec:
       labels:
         {{- include "lightnet.selectorLabels" (dict "root" . "component" "redis-cluster") | nindent 8 }}
     spec:
+      {{- include "lightnet.podIdentity" . | nindent 6 }}
       securityContext:
-        runAsNonRoot: true
-        runAsUser: 999
-        runAsGroup: 999
-        fsGroup: 999
+        {{- include "lightnet.redisPodSecurityContext" . | nindent 8 }}
       {{- include "lightnet.scheduling" . | nindent 6 }}
       containers:
         - name: redis
           image: {{ .Values.redis.image }}
           imagePullPolicy: {{ .Values.image.pullPolicy }}
           # The one Redis's options (redis.yaml), in cluster mode: the nodes file on the volume, the
-          # password also for replicas syncing from their master, the pod's DNS name announced.
-          command: ["redis-server", "--dir", "/data", "--appendonly", {{ ternary "yes" "no" .Values.redis.appendonly | quote }},
-                    "--appendfsync", "everysec", "--requirepass", "$(REDIS_PASSWORD)", "--masterauth", "$(REDIS_PASSWORD)",
-                    "--maxmemory", {{ .Values.redis.maxmemory | quote }}, "--maxmemory-policy", "noeviction",
-                    "--cluster-enabled", "yes", "--cluster-config-file", "/data/nodes.conf",
-                    "--cluster-announce-hostname", "$(POD_NAME).{{ $name }}",
-                    "--cluster-preferred-endpoint-type", "hostname"]
+          # password (on stdin) also for replicas syncing from their master, the pod's DNS name announced.
+          {{- $args := printf "--dir /data --appendonly %s --appendfsync everysec --maxmemory %s --maxmemory-policy noeviction --cluster-enabled yes --cluster-config-file /data/nodes.conf --cluster-announce-hostname \"$POD_NAME.%s\" --cluster-preferred-endpoint-type hostname" (ternary "yes" "no" .Values.redis.appendonly) .Values.redis.maxmemory $name }}
+          command:
+            - sh
+            - -c
+            - |
+              {{- include "lightnet.redisStart" (dict "args" $args "cluster" true) | nindent 14 }}
           env:
             - name: POD_NAME
               valueFrom:
                 fieldRef:
                   fieldPath: metadata.name
-            - name: REDIS_PASSWORD
-              valueFrom:
-                secretKeyRef:
-                  name: {{ include "lightnet.secretName" . }}
-                  key: redis-password
             - name: REDISCLI_AUTH
               valueFrom:
                 secretKeyRef:
@@ -134,10 +127,9 @@ spec:
         {{- include "lightnet.selectorLabels" (dict "root" . "component" "redis-cluster-create") | nindent 8 }}
     spec:
       restartPolicy: OnFailure
+      {{- include "lightnet.podIdentity" . | nindent 6 }}
       securityContext:
-        runAsNonRoot: true
-        runAsUser: 999
-        runAsGroup: 999
+        {{- include "lightnet.redisPodSecurityContext" . | nindent 8 }}
       {{- include "lightnet.scheduling" . | nindent 6 }}
       containers:
         - name: create

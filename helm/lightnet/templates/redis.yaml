@@ -34,27 +34,24 @@ spec:
       labels:
         {{- include "lightnet.selectorLabels" (dict "root" . "component" "redis") | nindent 8 }}
     spec:
+      {{- include "lightnet.podIdentity" . | nindent 6 }}
       securityContext:
-        runAsNonRoot: true
-        runAsUser: 999
-        runAsGroup: 999
-        fsGroup: 999
+        {{- include "lightnet.redisPodSecurityContext" . | nindent 8 }}
       {{- include "lightnet.scheduling" . | nindent 6 }}
       containers:
         - name: redis
           image: {{ .Values.redis.image }}
           imagePullPolicy: {{ .Values.image.pullPolicy }}
-          # As docker-compose.yml runs it: append-only file, password, noeviction (a full Redis
-          # refuses writes, which the services retry, rather than drop a stream).
-          command: ["redis-server", "--dir", "/data", "--appendonly", {{ ternary "yes" "no" .Values.redis.appendonly | quote }},
-                    "--appendfsync", "everysec", "--requirepass", "$(REDIS_PASSWORD)",
-                    "--maxmemory", {{ .Values.redis.maxmemory | quote }}, "--maxmemory-policy", "noeviction"]
+          # As docker-compose.yml runs it: append-only file, password (on stdin, not the command
+          # line: _helpers.tpl "lightnet.redisStart"), noeviction (a full Redis refuses writes,
+          # which the services retry, rather than drop a stream).
+          {{- $args := printf "--dir /data --appendonly %s --appendfsync everysec --maxmemory %s --maxmemory-policy noeviction" (ternary "yes" "no" .Values.redis.appendonly) .Values.redis.maxmemory }}
+          command:
+            - sh
+            - -c
+            - |
+              {{- include "lightnet.redisStart" (dict "args" $args "cluster" false) | nindent 14 }}
           env:
-            - name: REDIS_PASSWORD
-              valueFrom:
-                secretKeyRef:
-                  name: {{ include "lightnet.secretName" . }}
-                  key: redis-password
             - name: REDISCLI_AUTH
               valueFrom:
                 secretKeyRef:

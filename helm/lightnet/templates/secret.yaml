@@ -13,11 +13,12 @@ type: Opaque
 data:
   api-token: {{ $token | b64enc | quote }}
   {{- if .Values.redis.enabled }}
+  {{- /* The URL carries no password: the services read it from LIGHTNET_REDIS_PASSWORD (this key). */}}
   redis-password: {{ $pw | b64enc | quote }}
   {{- if .Values.redis.cluster.enabled }}
-  redis-url: {{ printf "redis+cluster://:%s@%s/0" (urlquery $pw) (include "lightnet.redisClusterSeeds" .) | b64enc | quote }}
+  redis-url: {{ printf "redis+cluster://%s/0" (include "lightnet.redisClusterSeeds" .) | b64enc | quote }}
   {{- else }}
-  redis-url: {{ printf "redis://:%s@%s:6379/0" (urlquery $pw) (include "lightnet.redisHost" .) | b64enc | quote }}
+  redis-url: {{ printf "redis://%s:6379/0" (include "lightnet.redisHost" .) | b64enc | quote }}
   {{- end }}
   {{- else }}
   redis-url: {{ required "redis.external.url is required when redis.enabled is false" .Values.redis.external.url | b64enc | quote }}

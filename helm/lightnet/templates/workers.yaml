@@ -24,11 +24,14 @@ spec:
       annotations:
         {{- include "lightnet.checksums" $ | nindent 8 }}
     spec:
+      {{- include "lightnet.podIdentity" $ | nindent 6 }}
       securityContext:
         {{- toYaml $.Values.podSecurityContext | nindent 8 }}
       # A worker leaves its sessions on SIGTERM; its unanswered bundles are redone by the others.
       terminationGracePeriodSeconds: 30
       {{- include "lightnet.scheduling" $ | nindent 6 }}
+      initContainers:
+        {{- include "lightnet.kernelCacheInit" (dict "root" $ "component" $role) | nindent 8 }}
       containers:
         - name: {{ $role }}
           image: {{ include "lightnet.image" (dict "root" $ "component" $role) }}
@@ -57,8 +60,10 @@ spec:
             {{- toYaml $.Values.securityContext | nindent 12 }}
           volumeMounts:
             {{- include "lightnet.presetMount" $ | nindent 12 }}
+            {{- include "lightnet.scratchMounts" $ | nindent 12 }}
       volumes:
         {{- include "lightnet.presetVolume" $ | nindent 8 }}
+        {{- include "lightnet.scratchVolumes" $ | nindent 8 }}
 ---
 apiVersion: policy/v1
 kind: PodDisruptionBudget

@@ -43,10 +43,14 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             st.runner = JobRunner(settings.redis_url, settings.data_dir, settings.concurrency, settings.lease_ms,
                                   settings.options, name=settings.name, render_threads=settings.render_threads,
                                   on_phase=st.metrics.on_phase,
-                                  on_done=st.metrics.on_done, limits=settings.limits).start()
+                                  on_done=st.metrics.on_done, limits=settings.limits)
+            st.runner.store.observer = st.metrics.observe   # states, tiles: the counters of metrics.py
+            st.runner.start()
+        st.metrics.start()   # samples the cluster between scrapes (the node counters)
         try:
             yield
         finally:
+            await run_in_threadpool(st.metrics.stop)
             if st.runner is not None:
                 await run_in_threadpool(st.runner.stop)
             await st.aredis.aclose()

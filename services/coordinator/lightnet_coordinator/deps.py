@@ -72,7 +72,10 @@ class AppState:
         self.store = JobStore(self.redis)
         self.scenes = SceneCache(self.redis, settings.data_dir / "scenes")
         self.sampler = ClusterSampler(self.redis)
-        self.metrics = Metrics(self.sampler, self.store)
+        # a sampler of its own: the metrics' background sampling (metrics.py) must not hold the lock
+        # that a /v1/cluster request waits on while Redis hangs (that answers 503 within about 3 s)
+        self.metrics = Metrics(ClusterSampler(self.redis), self.store)
+        self.store.observer = self.metrics.observe   # jobs queued and cancelled through the API
         self.examples = Examples(self.redis, settings)
         self.images = ImageBuilds()   # partial and PNG images: one build per job at a time, cached
         self.runner: JobRunner | None = None  # started by the app's lifespan (unless run_jobs is off)

@@ -154,8 +154,32 @@ class Attempt(BaseModel):
     tiles_todo: int
 
 
+class NodeCost(BaseModel):
+    """A cluster node's cost, measured by its hosts in the job's frame (lightnet.cluster.cost_model)."""
+
+    requests: int = Field(description="requests its replicas served")
+    bundles: int = Field(description="bundles they took from their streams (0 for a member asked only in its group)")
+    replicas: int = Field(description="replicas that reported")
+    cpu_s: float = Field(description="CPU seconds in compute, all replicas (thread CPU time, pool tasks included)")
+    cpu_s_per_request: float
+    compute_s: float = Field(description="wall seconds in compute, all replicas")
+    setup_s: float = Field(description="wall seconds of the slowest replica's setup")
+    setup_cpu_s: float = Field(description="CPU seconds of every replica's setup together")
+    bytes_in: int = Field(description="request arrays' bytes as the codec framed them")
+    bytes_out: int = Field(description="reply arrays' bytes")
+    wire_in: int = Field(description="whole request messages' bytes")
+    wire_out: int = Field(description="whole reply messages' bytes")
+    bytes_in_per_request: float
+    bytes_out_per_request: float
+    memory_bytes: int = Field(description="the largest replica's resident memory growth over its build and setup")
+    source: Literal["measured", "stored"] = Field(
+        description="measured: this job's frame; stored: an earlier job's on the same scene and network")
+
+
 class JobNode(NetworkNode):
     requests: int = Field(description="requests served by the node's cluster replicas (reported every 0.2 s)")
+    cost: NodeCost | None = Field(None, description="its measured cost (cluster nodes, once a frame ended; "
+                                                      "before that, an earlier job's on the same scene and network)")
 
 
 class Job(BaseModel):
@@ -192,7 +216,7 @@ class Job(BaseModel):
          "priority": 0, "created": 1765800000.12, "started": 1765800000.15, "finished": None,
          "tiles": {"done": 7, "total": 16}, "phases": {"session setup": 0.012, "lighting setup": 0.051},
          "nodes": [{"name": "direct", "op": "direct", "inputs": [], "placement": "local", "replicas": 1,
-                    "params": {"samples": 1}, "requests": 0}], "output": "direct", "layers": [],
+                    "params": {"samples": 1}, "requests": 0, "cost": None}], "output": "direct", "layers": [],
          "attempts": [{"coordinator": "coordinator-host-1234", "started": 1765800000.15, "tiles_todo": 16}],
          "session": "direct-1a2b3c4d5e"}]})
 
@@ -236,6 +260,9 @@ class ClusterNode(BaseModel):
     requests: int
     requests_per_s: float
     bundles_per_s: float
+    cpu_seconds: float = Field(0.0, description="CPU seconds its replicas spent computing in this session")
+    pending_cpu_seconds: float = Field(0.0, description="stream_length x the CPU seconds per bundle measured "
+                                                        "so far: the work waiting, what the autoscaler follows")
 
 
 class ClusterSession(BaseModel):

@@ -8,6 +8,8 @@ import sys
 
 import redis
 
+from lightnet import logs
+
 from .settings import redis_url_warnings
 
 log = logging.getLogger("lightnet.coordinator")
@@ -49,6 +51,10 @@ def startup_warnings(r: redis.Redis, url: str) -> list[str]:
     if p:
         out.append(p)
     for w in out:
+        if logs.log_format() == "json":
+            # one JSON line at any log level; the print below would be a second, unparsable one
+            logs.announce(w, logging.WARNING, log.name)
+            continue
         log.warning("%s", w)
         print(f"lightnet serve coordinator: warning: {w}", file=sys.stderr, flush=True)
     return out

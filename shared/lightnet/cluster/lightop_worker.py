@@ -18,6 +18,8 @@ import threading
 import time
 from typing import Callable, NamedTuple
 
+from .. import logs
+from ..cpuclock import thread_cpu
 from ..distribution import slots
 from ..distribution.fanout import run_setup
 from ..distribution.guard import live_call
@@ -27,6 +29,7 @@ from ..distribution.slots import SlotWatch
 from ..errors import ClusterError, SessionEnded
 from ..lighting.facade import LightOp
 from .base import WorkerSession, ServiceWorker
+from .cost_model import rss_bytes
 
 log = logging.getLogger("lightnet.lightop")
 GROUP_UNIT = "group:"   # prefix of a group's unit in LightOpSession.slots (no node name has a colon)
@@ -43,6 +46,7 @@ class _Slot:
         self.members = members or [node]       # the nodes whose ready reports and stats this slot writes
         self.hosts: dict[str, OpHost] = {}     # node -> its OpHost (a group: its entry nodes only)
         self.counted: dict[str, Counted] = {}  # a group's members: requests counted in-process
+        self.setup: dict[str, dict] = {}       # member -> its setup's measures (the cost model's)
         self.network = None
         self.thread: threading.Thread | None = None
         self.lost = False
@@ -139,10 +143,14 @@ class LightOpSession(WorkerSession):
                 host, c = s.hosts.get(m), s.counted.get(m)
                 if host is None and c is None:
                     continue
+                # A member asked only in-process (c, no host) moves no bytes; its CPU is Counted's.
+                wire = {f: getattr(host, f) if host else 0 for f in ("bytes_in", "bytes_out", "wire_in", "wire_out")}
                 stats[field] = json.dumps({"requests": c.requests if c else host.requests,
                                            "bundles": host.worker.done if host else 0,
                                            "in_flight": host.worker.fill() if host else 0,
                                            "compute_seconds": round((c or host).compute_seconds, 6),
+                                           "cpu_seconds": round((c or host).cpu_seconds, 6), **wire,
+                                           **s.setup.get(m, {}),
                                            "worker": self.worker.id, "at": time.time()})
         if stats:
             # Only while the session lives (guard.py): a tick that runs just after the session ended
@@ -154,6 +162,8 @@ class LightOpSession(WorkerSession):
             r.pexpire(self.keys.stats, 10 * ttl)
 
     def _serve(self, unit: str, s: _Slot) -> None:
+        # this slot thread's lines name the session and node (lightnet/logs.py; the worker is the process's)
+        logs.set_fields(session=self.rec.session, node=s.node)
         try:
             self._start(s)
         except Exception as exc:
@@ -217,12 +227,22 @@ class LightOpSession(WorkerSession):
         its own stream, the node's shared stream and the streams of siblings whose holder is gone.
         Returns what each entry node serves, and each hosted node's setup counts."""
         r, k = self.worker.r, self.keys
+        rss = rss_bytes()   # the first member's memory counts its build too
         net = s.network = placement.build(seed=self.settings.seed)
         setups: dict[str, dict] = {}
         for name in self.manifest.order():   # inputs first: a member's setup may ask another member
             if name in s.members:
+                t, c = time.perf_counter(), thread_cpu()
                 setups[name] = run_setup(net.nodes[name], r, k, self.rec.network, name, self.worker.id,
                                          self.worker.alive, self.options.setup_max_bytes, stop=self.stop)
+                # Measured here, for the cost model: CPU (this thread's and the op's pools',
+                # cpuclock.py), wall, and the RSS this setup added (other slots of this process
+                # setting up at the same time add theirs too: an upper bound then).
+                now = rss_bytes()
+                s.setup[name] = {"setup_cpu_seconds": round(thread_cpu() - c, 6),
+                                 "setup_seconds": round(time.perf_counter() - t, 6),
+                                 "memory_bytes": max(0, now - rss)}
+                rss = now
             elif not self.stop.is_set():
                 net.nodes[name].setup()
         spec = self.manifest.nodes[s.members[0]]

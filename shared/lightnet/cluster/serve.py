@@ -9,7 +9,6 @@ never imports the layer above it.
 from __future__ import annotations
 
 import importlib
-import logging
 import os
 import signal
 import sys
@@ -17,7 +16,7 @@ import threading
 from importlib.metadata import entry_points
 from typing import Callable
 
-from .. import settings
+from .. import logs, settings
 
 ENTRY_POINTS = "lightnet.serve"   # entry-point group of services other packages register
 
@@ -33,6 +32,10 @@ def add_common_arguments(p) -> None:
     p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
                    help="import a module first (one that registers extra LightOps)")
     p.add_argument("--log-level", default="WARNING")
+    # None: LIGHTNET_LOG_FORMAT (lightnet/settings.py), read in prepare() so a bad value is an error naming it
+    p.add_argument("--log-format", default=None, choices=("text", "json"),
+                   help="text lines, or one JSON object a line with job, session, node and worker fields "
+                        "(env LIGHTNET_LOG_FORMAT; default text)")
 
 
 def prepare(a) -> None:
@@ -42,8 +45,13 @@ def prepare(a) -> None:
     if a.redis_password_file:
         # where every connection of this process (and of its children) reads it
         os.environ[settings.REDIS_PASSWORD_FILE.name] = a.redis_password_file
-    logging.basicConfig(level=a.log_level.upper(), stream=sys.stderr,
-                        format=f"%(asctime)s {a.service} %(levelname)s %(message)s")
+    if a.log_format is None:   # from the environment: a bad value's error names the variable
+        raw = settings.LOG_FORMAT.get()
+        if raw.strip().lower() not in logs.FORMATS:
+            raise settings.LOG_FORMAT.bad(" or ".join(logs.FORMATS), raw)
+        a.log_format = raw
+    a.log_format = logs.check_format(a.log_format)
+    logs.install(a.log_format, a.log_level, service=a.service)
     for m in a.imports:
         importlib.import_module(m)
 
@@ -94,6 +102,7 @@ def _serve_worker(a) -> int:
     from .lightop_worker import LightOpWorker, MuxWorker
     from .renderer_worker import RendererWorker
     kw = dict(name=a.name, network=a.network)
+    logs.set_process_fields(worker=a.name)   # the lines of its start-up too, where the name is given
     if a.service == "renderer":
         w = RendererWorker(a.redis, threads=a.threads, **kw)
     else:
@@ -102,6 +111,7 @@ def _serve_worker(a) -> int:
     if threading.current_thread() is threading.main_thread():
         for s in (signal.SIGTERM, signal.SIGINT):
             signal.signal(s, lambda *_: w.stop())
-    print(f"lightnet serve {a.service}: {w.id} on {redact(a.redis)}", file=sys.stderr, flush=True)
+    logs.set_process_fields(worker=w.id)   # every line of this process names the worker
+    logs.announce(f"lightnet serve {a.service}: {w.id} on {redact(a.redis)}", logger=f"lightnet.{a.service}")
     w.run()
     return 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 
@@ -17,13 +18,18 @@ from ..errors import ClusterError
 from . import session
 
 WORKER_KINDS = ("lightop", "mux", "renderer", "coordinator")
-STAT_FIELDS = ("requests", "bundles", "in_flight")   # the counters a serving worker publishes, in this order
+# What a serving worker publishes per replica (lightop_worker._publish_stats): integer counters, and
+# seconds (floats allowed). The cost model (cost_model.py) reads the bytes, seconds and memory.
+STAT_FIELDS = ("requests", "bundles", "in_flight", "bytes_in", "bytes_out", "wire_in", "wire_out", "memory_bytes")
+SECONDS_FIELDS = ("compute_seconds", "cpu_seconds", "setup_seconds", "setup_cpu_seconds")
 log = logging.getLogger("lightnet.cluster_stats")
 
 
-def parse_stats(raw: bytes) -> dict[str, int] | None:
-    """One worker's stats entry (JSON of non-negative integer counters), or None if it is malformed:
-    the hash is written by workers, so one bad entry must not take the whole cluster view down."""
+def parse_stats(raw: bytes) -> dict[str, int | float] | None:
+    """One worker's stats entry (JSON: non-negative integer counters ``STAT_FIELDS``, non-negative
+    finite seconds ``SECONDS_FIELDS``; a missing one is 0), or None if it is malformed (a negative,
+    NaN or infinite number, a string, a bool): the hash is written by workers, so one bad entry must
+    not take the whole cluster view down."""
     try:
         doc = json.loads(raw)
     except (ValueError, TypeError):
@@ -36,6 +42,11 @@ def parse_stats(raw: bytes) -> dict[str, int] | None:
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             return None
         out[k] = v
+    for k in SECONDS_FIELDS:
+        v = doc.get(k, 0)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+            return None
+        out[k] = float(v)
     return out
 
 
@@ -50,6 +61,12 @@ class ClusterSampler:
         self._last_t = 0.0
         self._prev: dict[tuple[str, str], tuple[float, int, int]] = {}  # (session, node) -> (t, requests, bundles)
         self._warned: set[str] = set()  # sessions whose malformed stats were logged (once each)
+        # node -> [requests, bundles] served since this process began sampling, summed over sessions:
+        # each sample adds what a (session, node) served since the previous one (all of it the first
+        # time the session is seen), so the totals never go down when a session ends and its
+        # counters vanish (Prometheus counters, the coordinator's metrics.py). Not seen: what a
+        # session served after its last sample before it ended.
+        self._totals: dict[str, list[int]] = {}
 
     def snapshot(self) -> dict:
         with self._lock:
@@ -59,6 +76,12 @@ class ClusterSampler:
             snap = self._sample(now)
             self._last, self._last_t = snap, now
             return snap
+
+    def node_totals(self) -> dict[str, tuple[int, int]]:
+        """Per cluster node name, (requests, bundles) its replicas served over every session this
+        sampler has seen since it started: monotonic, for counters (see ``_totals``)."""
+        with self._lock:
+            return {k: (v[0], v[1]) for k, v in self._totals.items()}
 
     def workers(self) -> dict[str, list[str]]:
         out = {}
@@ -118,18 +141,27 @@ class ClusterSampler:
                 alive = sum(1 for x in res[2 * n:] if x == 1)
                 # The node's replicas only: a mux service ("node:mux") counts again what it passes on.
                 mine = [stats[k] for k in (f"{name}:{i}" for i in range(spec.replicas)) if k in stats]
-                reqs, bundles, in_flight = (sum(v[f] for v in mine) for f in STAT_FIELDS)
+                reqs, bundles, in_flight = (sum(v[f] for v in mine) for f in ("requests", "bundles", "in_flight"))
                 key = (sid, name)
                 seen.add(key)
                 prev = self._prev.get(key)
+                tot = self._totals.setdefault(name, [0, 0])
+                tot[0] += max(0, reqs - (prev[1] if prev is not None else 0))
+                tot[1] += max(0, bundles - (prev[2] if prev is not None else 0))
                 rps = bps = 0.0
                 if prev is not None and now > prev[0]:
                     dt = now - prev[0]
                     rps, bps = max(0, reqs - prev[1]) / dt, max(0, bundles - prev[2]) / dt
                 self._prev[key] = (now, reqs, bundles)
+                # The work in the node's streams in CPU seconds (the autoscaler's measure, docs/deploy.md):
+                # bundles not yet answered x the CPU seconds a bundle of this node took so far in this
+                # session (cost_model.py's measure); 0 until its first bundles are answered.
+                cpu = sum(v["cpu_seconds"] for v in mine)
+                per_bundle = cpu / bundles if bundles else 0.0
                 nodes.append({"name": name, "op": spec.op, "replicas": spec.replicas, "replicas_alive": alive,
                               "stream_length": length, "pending": pending, "waiting": max(0, length - pending), "in_flight": in_flight,
-                              "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2)})
+                              "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2),
+                              "cpu_seconds": round(cpu, 6), "pending_cpu_seconds": round(length * per_bundle, 6)})
             sessions.append({"session": sid, "network": rec.network, "job": jobs.get(sid), "nodes": nodes})
         self._prev = {k: v for k, v in self._prev.items() if k in seen}
         self._warned &= {s["session"] for s in sessions}

@@ -121,8 +121,15 @@ class BlobCache:
         self._lru: OrderedDict[str, dict] = OrderedDict()
         self._fetching: dict[str, threading.Event] = {}
         self._checked: dict[str, set] = {}   # per cached entry: who has checked it (gone with it)
+        self._sizes: dict[str, tuple[int, int]] = {}   # per cached entry: (message bytes, array bytes)
         self._lock = threading.Lock()
         self.fetched = self.hits = 0
+
+    def sizes(self, key: str) -> tuple[int, int]:
+        """(whole message, arrays' data) bytes of the cached blob ``key`` as it came from Redis (the
+        cost model's bytes in); (0, 0) once it left the cache."""
+        with self._lock:
+            return self._sizes.get(key, (0, 0))
 
     def is_checked(self, key: str, arrays: dict, checker: object) -> bool:
         """Whether ``checker`` has checked these very ``arrays`` (not an earlier fetch of ``key``,
@@ -162,8 +169,11 @@ class BlobCache:
             with self._lock:
                 self._lru[key] = arrays
                 self._checked.pop(key, None)   # a new fetch is unchecked, whatever came before
+                self._sizes[key] = (len(raw), sum(a.nbytes for a in msg.arrays.values()))
                 while len(self._lru) > self.capacity:
-                    self._checked.pop(self._lru.popitem(last=False)[0], None)
+                    old = self._lru.popitem(last=False)[0]
+                    self._checked.pop(old, None)
+                    self._sizes.pop(old, None)
                 self.fetched += 1
             return arrays
         finally:

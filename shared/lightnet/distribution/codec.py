@@ -218,7 +218,7 @@ def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
     for f in RequestBundle.FIELDS:
         a = arrays.get(f)
         if a is None:
-            if f in needs:
+            if f in needs and f not in RequestBundle.OPTIONAL:
                 raise CodecError(f"a.{f}: missing from the request bundle")
             continue
         allowed = [np.dtype(RequestBundle.WIRE[f]).newbyteorder("<").str,
@@ -232,6 +232,8 @@ def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
             raise CodecError(f"a.{f}: {rows} rows, other fields have {n}")
         if f in ("position", "normal", "wo") and a.shape != (n, 3):
             raise CodecError(f"a.{f}: expected shape ({n}, 3), got {tuple(a.shape)}")
+        if f == "uv" and a.shape != (n, 2):
+            raise CodecError(f"a.{f}: expected shape ({n}, 2), got {tuple(a.shape)}")
         if f in ("material", "sample_id") and a.ndim != 1:
             raise CodecError(f"a.{f}: expected shape ({n},), got {tuple(a.shape)}")
     if n is None:

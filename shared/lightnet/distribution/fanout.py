@@ -3,7 +3,10 @@
 Every replica runs this with its own op instance. Tasks are handed out by an atomic counter; each
 result is stored under its index; once all are in, every replica calls ``finish_setup`` with all
 results in index order, so each ends exactly as ``op.setup()`` would have left it. A task taken
-by a worker that died is redone by whoever notices.
+by a worker that died is redone by whoever notices. The results are a ``SetupResults``: each is
+fetched and decoded when read, so an op that says ``streams_setup()`` (a sharded photon map keeping
+one shard) reads them one at a time and never holds the round's results at once; any other op gets
+them all, as a list.
 
 Two optional hooks of the facade extend it. An op whose setup goes in dependent rounds says so
 with ``more_setup()``: the rounds run one after the other, each fanned out under its own keys (the
@@ -22,6 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Sequence
 from typing import Callable
 
 import numpy as np
@@ -52,17 +56,18 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
     """Set ``op`` up, sharing its setup tasks with the other replicas; returns what this one did:
     tasks (in all rounds), ran (by this replica), ran_rounds (ran, per round), rounds, built /
     adopted (rounds whose finished state this replica built and stored, or fetched from the
-    builder). ``stop`` set (the session ended) interrupts it with ClusterError."""
+    builder), streamed (rounds whose results ``finish_setup`` read one at a time). ``stop`` set
+    (the session ended) interrupts it with ClusterError."""
     stop = stop or threading.Event()
     base = _unwrapped(op)
     n = op.setup_tasks()
     if n == 0:
         op.setup()
-        return {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0}
+        return {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0, "streamed": 0}
     # An op shares its built state when it overrides the facade's hooks (anything with setup tasks,
     # a LightOp or not, works without them).
     shares = getattr(type(base), "export_state", LightOp.export_state) is not LightOp.export_state
-    report = {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0}
+    report = {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0, "streamed": 0}
     rnd = 0
     while True:
         parts, ran = _fan_out(op, r, keys, network, node, worker, alive, max_bytes, stop, rnd, n)
@@ -70,9 +75,13 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
         report["ran"] += ran
         report["ran_rounds"].append(ran)
         if shares:
-            report[_finish_once(base, parts, r, keys, network, node, worker, alive, max_bytes, stop, rnd)] += 1
+            report[_finish_once(base, list(parts), r, keys, network, node, worker, alive, max_bytes, stop, rnd)] += 1
         else:
-            op.finish_setup(parts)
+            # An op whose finish_setup reads its results one at a time (a sharded photon map keeping
+            # one shard) gets them decoded from Redis as it asks: never the round's results at once.
+            streams = bool(getattr(base, "streams_setup", lambda: False)())
+            op.finish_setup(parts if streams else list(parts))
+            report["streamed"] += streams
         report["rounds"] += 1
         rnd += 1
         if not getattr(base, "more_setup", lambda: False)():
@@ -82,8 +91,9 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
 
 def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node: str, worker: str,
              alive: Callable[[str], bool], max_bytes: int, stop: threading.Event, rnd: int,
-             n: int) -> tuple[list[dict[str, np.ndarray]], int]:
-    """One round: the ``n`` tasks shared out, then every result, in index order; and how many ran here."""
+             n: int) -> tuple["SetupResults", int]:
+    """One round: the ``n`` tasks shared out, then every result, in index order (decoded when
+    read, ``SetupResults``); and how many ran here."""
     if rnd == 0:
         nxt, claims, results = keys.setup_next(node), keys.setup_claims(node), keys.setup_results(node)
     else:
@@ -128,10 +138,27 @@ def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node:
                 run(i)
         if stop.wait(0.05):
             raise ClusterError(f"node {node}: setup interrupted")
-    parts = []
-    for i in range(n):
-        parts.append(_decoded(r.hget(results, str(i)), max_bytes, node, f"setup result {i}"))
-    return parts, ran
+    return SetupResults(r, results, n, max_bytes, node), ran
+
+
+class SetupResults(Sequence):
+    """A finished round's results in index order, each fetched from Redis and decoded (and checked)
+    when read, nothing kept: ``list()`` of it is what ``finish_setup`` used to get, and an op that
+    streams (``streams_setup()``) reads it one result at a time, as often as it needs."""
+
+    def __init__(self, r: redis.Redis, key: str, n: int, max_bytes: int, node: str):
+        self.r, self.key, self.n, self.max_bytes, self.node = r, key, int(n), max_bytes, node
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self.n))]
+        if not -self.n <= i < self.n:
+            raise IndexError(f"setup result {i} of {self.n}")
+        i %= self.n
+        return _decoded(self.r.hget(self.key, str(i)), self.max_bytes, self.node, f"setup result {i}")
 
 
 def _decoded(raw, max_bytes: int, node: str, what: str) -> dict[str, np.ndarray]:

@@ -34,6 +34,12 @@ def scene(digest: str) -> str:
     return f"{SCENES}:{digest}"
 
 
+def cost_model(scene_digest: str, network_digest: str) -> str:
+    """A string (JSON, with a TTL): the last measured cost of each node of one network on one scene
+    (cluster/cost_model.py). Under the job store's tag: the job runner reads and writes it."""
+    return f"{ROOT}:{{jobs}}:cost:{scene_digest}:{network_digest}"
+
+
 def worker_alive(kind: str, worker: str) -> str:
     return f"{ROOT}:worker:{kind}:{worker}"
 

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from ..cpuclock import thread_cpu
 from ..lighting.bundle import RequestBundle
 from ..lighting.facade import LightOp, NodeContext
 from ..lighting.photons.shards import Sharding
@@ -94,16 +95,18 @@ class Counted(Wrapper):
         self.scene = getattr(inner, "scene", None)   # an OpHost checks request ranges against its tables
         self.requests = 0
         self.compute_seconds = 0.0
+        self.cpu_seconds = 0.0   # CPU seconds in compute (cpuclock.py), as an OpHost counts them
         self._lock = threading.Lock()
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), thread_cpu()
         try:
             return self.inner.compute(requests)
         finally:
             with self._lock:
                 self.requests += len(requests)
                 self.compute_seconds += time.perf_counter() - t
+                self.cpu_seconds += thread_cpu() - c
 
 
 class ClusterPlacement:

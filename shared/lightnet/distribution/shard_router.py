@@ -27,7 +27,8 @@ import redis
 from ..errors import CodecError, PermanentError
 from ..lighting.photons.shards import Heap, PhotonShard, ShardPlan, Walk, from_state, state_arrays, state_problems
 from .channel import Channel
-from .codec import Header, decode, encode
+from .codec import Header, encode
+from .host import RequestHost
 from .keys import SessionKeys
 from .worker import Delivery, Reply, StreamWorker
 
@@ -73,8 +74,10 @@ class RemoteShard:
         return wait
 
 
-class ShardHost:
+class ShardHost(RequestHost):
     """Serves one shard's searches (``PhotonShard.continue_search``) from its stream."""
+
+    WHAT = "shard request"
 
     def __init__(self, r: redis.Redis, keys: SessionKeys, network: str, node: str, shard: PhotonShard,
                  consumer: str, threads: int = 1, idle_ms: int = 5000, max_deliveries: int = 3,
@@ -89,25 +92,8 @@ class ShardHost:
                                    idle_ms=idle_ms, max_deliveries=max_deliveries, on_dead=self._on_dead,
                                    name=f"shard-{node}-{shard.shard}", session_key=keys.record)
 
-    def start(self) -> "ShardHost":
-        self.worker.start()
-        return self
-
-    def stop(self) -> None:
-        self.worker.stop()
-
-    def _header(self, d: Delivery):
-        try:
-            msg = decode(d.fields.get(b"b"), self.max_bytes)
-        except CodecError as exc:
-            raise PermanentError(f"undecodable shard request: {exc}") from None
-        h = msg.header
-        if h.kind != "request" or h.network != self.network or h.node != self.node:
-            raise PermanentError(f"h: a {h.kind} for {h.network}/{h.node} reached shard {self.shard.shard} of "
-                                 f"{self.network}/{self.node}")
-        if not h.reply_to.startswith(self.keys.replies):
-            raise PermanentError(f"h.reply_to: {h.reply_to!r} is not a reply stream of this session")
-        return h, msg
+    def _receiver(self) -> str:
+        return f"shard {self.shard.shard} of {self.network}/{self.node}"
 
     def _handle(self, d: Delivery) -> Reply:
         h, msg = self._header(d)
@@ -127,14 +113,6 @@ class ShardHost:
         reply = Header("result", self.network, self.node, h.bundle_id, attempt=d.delivered - 1, trace_id=h.trace_id)
         out = state_arrays(None, heap, walk)
         return h.reply_to, encode(reply, out, {"arrays": ALL_ARRAYS, "worker": self.consumer})
-
-    def _on_dead(self, d: Delivery, reason: str) -> Reply:
-        try:
-            h, _ = self._header(d)
-        except PermanentError:
-            return None
-        err = Header("error", self.network, self.node, h.bundle_id, attempt=d.delivered - 1, trace_id=h.trace_id)
-        return h.reply_to, encode(err, None, {"reason": reason, "worker": self.consumer})
 
 
 def shard_streams(keys: SessionKeys, node: str, shards: int) -> list[str]:

@@ -114,7 +114,14 @@ def intake(r: redis.Redis, files: dict[str, bytes], main: str, limits: Limits,
                                 f"to the scene), got {str(s.file) if rel is None else rel!r}")
         if problems:  # before reading any mesh (for its MTL libraries): one may be outside the upload
             raise ValidationError(problems, "scene")
-        for p in scene_files_used(desc):  # meshes and what they read (an OBJ's MTL, its textures)
+        try:   # meshes and what they read (an OBJ's MTL, its textures): reading an MTL may fail
+            needed = scene_files_used(desc)
+        except ValidationError as exc:
+            raise ValidationError([_private(p, root) for p in exc.problems], "scene") from None
+        except Exception as exc:  # noqa: BLE001 - an MTL the reader cannot read
+            why = documents.cut(_private(f"{type(exc).__name__}: {exc}", root), 80)
+            raise ValidationError([f"files: a mesh could not be loaded ({why})"], "scene") from None
+        for p in needed:
             with suppress(ValueError):
                 used.add(p.relative_to(root).as_posix())
         for name in sorted(set(files) - used):

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import redis
 
-from .. import __version__
+from .. import __version__, logs
 from ..distribution import keys
 from ..distribution.link import connect, password_from_env, without_password
 from ..distribution.options import ClusterOptions
@@ -33,6 +33,7 @@ from ..distribution.placement import cluster_nodes
 from ..errors import ClusterError, LightnetError
 from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
+from ..cluster import cost_model
 from ..cluster.frames import FrameDispatcher
 from .images import assemble, write_final
 from .limits import Limits
@@ -177,10 +178,12 @@ class JobRunner:
             with self._lock:
                 self.active[jid] = a
             try:
-                self._drive(a)
-            except Exception as exc:  # noqa: BLE001 - one bad job must not stop the driver
-                log.exception("job %s failed", jid)
-                self._fail(a, f"{type(exc).__name__}: {exc}")
+                with logs.bind(job=jid, worker=self.id):   # every line about this job names it (lightnet/logs.py)
+                    try:
+                        self._drive(a)
+                    except Exception as exc:  # noqa: BLE001 - one bad job must not stop the driver
+                        log.exception("job %s failed", jid)
+                        self._fail(a, f"{type(exc).__name__}: {exc}")
             finally:
                 with self._lock:
                     self.active.pop(jid, None)
@@ -232,9 +235,12 @@ class JobRunner:
         if st.set_state(jid, "setup", owner=me, **fields) != 1:
             st.release(jid, me)
             return
+        if not h.get("cost"):   # an earlier job's model of this scene and network, until this frame's is in
+            self._stored_cost(jid, spec)
         st.event(jid, "attempt", {"coordinator": me, "tiles_todo": len(todo), "at": t_start})
         phases = json.loads(h.get("phases") or "{}")
         s = self.coord.open(StoredScene(spec.scene, scene), manifest, settings)
+        logs.set_fields(session=s.sid)
         said = 0   # the session's notices already in the job's events
         names = [n["name"] for n in spec.nodes]
         try:
@@ -264,7 +270,9 @@ class JobRunner:
             # Each tile is stored as it comes; the image is assembled once, from the stored tiles.
             result = s.render_frame(stored, only=todo, assemble=False)
             self._phase(jid, phases, "render frame", result.seconds, add=True)
-            requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest)
+            stats: dict = {}
+            requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest, stats)
+            cost = self._measured_cost(spec, manifest, stats)
         except ClusterError as exc:
             with suppress(redis.RedisError):   # what led to it before the failure, in the job's events
                 said = self._notices(jid, s, said, names)
@@ -293,7 +301,9 @@ class JobRunner:
         image, aovs = assemble(blobs, scene.camera.width, scene.camera.height, layers)
         write_final(self.data_dir, jid, image, aovs, metadata=_exr_metadata(
             jid, spec, {**h, "started": h.get("started") or repr(t_start)}, phases))
-        if st.set_state(jid, "done", owner=me, finished=repr(time.time()), phases=phases, requests=requests) == 1:
+        more = {"cost": cost} if cost else {}   # this frame's measured cost per node (cost_model.py)
+        if st.set_state(jid, "done", owner=me, finished=repr(time.time()), phases=phases, requests=requests,
+                        **more) == 1:
             st.finished(jid)
             if self.on_done:
                 self.on_done(st.get(jid))
@@ -329,8 +339,25 @@ class JobRunner:
         if self.on_phase:
             self.on_phase(name, seconds)
 
-    def _node_requests(self, sid: str, prev: dict, manifest) -> dict:
-        """Requests each cluster node's replicas served in session ``sid`` (plus ``prev``, earlier attempts).
+    def _stored_cost(self, jid: str, spec) -> None:
+        """The job's ``cost`` from the model an earlier job on the same scene and network left."""
+        with suppress(redis.RedisError):
+            prior = cost_model.load(self.r, spec.scene, cost_model.network_digest(spec.manifest, spec.placement))
+            if prior:
+                self.store.update(jid, cost=cost_model.as_record(prior))
+
+    def _measured_cost(self, spec, manifest, stats: dict) -> dict:
+        """Each cluster node's cost measured in the frame just ended (from the session's stats
+        hash), kept as the model of the job's scene and network; {} if none was measured."""
+        measured = cost_model.node_costs(stats, manifest)
+        if measured:
+            with suppress(redis.RedisError):
+                cost_model.save(self.r, spec.scene, cost_model.network_digest(spec.manifest, spec.placement), measured)
+        return cost_model.as_record(measured)
+
+    def _node_requests(self, sid: str, prev: dict, manifest, raw_out: dict | None = None) -> dict:
+        """Requests each cluster node's replicas served in session ``sid`` (plus ``prev``, earlier attempts);
+        ``raw_out`` gets the session's stats hash as read (for the cost model).
 
         Workers publish their counters every poll (0.2 s): wait for the first report made after
         the frame ended (at most 0.5 s, and only if the network has cluster nodes)."""
@@ -349,6 +376,8 @@ class JobRunner:
             if slots <= fresh or time.monotonic() > deadline:
                 break
             time.sleep(0.02)
+        if raw_out is not None:
+            raw_out.update(raw)
         for k, (_, served) in entries.items():
             if k in slots:  # not a mux service's entry ("node:mux"): it counts again what it passes on
                 node = k.rsplit(":", 1)[0]

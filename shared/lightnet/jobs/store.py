@@ -27,6 +27,7 @@ import re
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
+from typing import Callable
 
 import redis
 
@@ -34,7 +35,7 @@ from ..distribution import integrity, keys, slots
 from ..distribution.keys import JobKeys
 from ..errors import LightnetError, LimitError, RequestError
 from ..network.manifest import Manifest, parse_manifest
-from ..cluster import session
+from ..cluster import cost_model, session
 from .limits import Limits
 
 STATES = ("queued", "setup", "rendering", "done", "failed", "cancelled")
@@ -251,6 +252,16 @@ class JobStore:
         self._recover = r.register_script(_RECOVER)
         self._release = r.register_script(_RELEASE)
         self._reprioritize = r.register_script(_REPRIORITIZE)
+        # Told what this store did, for the process's metrics (the coordinator's metrics.py): ("submitted",
+        # job id) per job queued, ("state", state) per state change it made, ("tile", job id) per tile kept.
+        self.observer: Callable[[str, str], None] | None = None
+
+    def _observe(self, what: str, value: str) -> None:
+        if self.observer is not None:
+            try:
+                self.observer(what, value)
+            except Exception:  # noqa: BLE001 - metrics must never fail a job
+                log.exception("job metrics observer")
 
     # -- submitting and reading ------------------------------------------------------------------
 
@@ -279,6 +290,9 @@ class JobStore:
         if queued >= 0:
             raise LimitError("max_queued_jobs", "queue",
                              f"queue: {queued} jobs are queued, the limit max_queued_jobs = {limits.max_queued_jobs}")
+        log.info("job %s: queued (network %s, %d spp, priority %d%s)", jid, spec.network, spec.spp, spec.priority,
+                 f", requeued from {spec.requeued_from}" if spec.requeued_from else "", extra={"job": jid})
+        self._observe("submitted", jid)
         return jid
 
     def raw(self, jid: str) -> dict[str, str] | None:
@@ -320,7 +334,9 @@ class JobStore:
         total = int(h.get("tiles_total") or 0)
         done = total if state == "done" else int(self.r.hlen(JobKeys(jid).tiles))
         requests = json.loads(h.get("requests") or "{}")
-        nodes = [{**n, "requests": int(requests.get(n["name"], 0))} for n in spec.nodes]
+        # node -> its measured (or stored) cost; an entry that is not one is left out (anyone may write Redis)
+        cost = {k: c.as_dict() for k, c in cost_model.parse(h.get("cost")).items()}
+        nodes = [{**n, "requests": int(requests.get(n["name"], 0)), "cost": cost.get(n["name"])} for n in spec.nodes]
         out = next((n["name"] for n in spec.nodes if n.get("output")), None)
         return {"id": jid, "state": state, "reason": h.get("reason") or None, "scene": spec.scene,
                 "network": spec.network, "spp": spec.spp, "seed": spec.seed, "width": spec.width,
@@ -485,6 +501,7 @@ class JobStore:
         if not self._recover(keys=[keys.JOBS_RUNNING, keys.JOBS_QUEUE, k.lease, k.record], args=[jid]):
             return False
         self.event(jid, "state", {"state": "queued", "reason": reason, "at": time.time()})
+        log.info("job %s: queued (%s)", jid, reason, extra={"job": jid})
         return True
 
     def set_state(self, jid: str, state: str, owner: str = "", reason: str = "", **fields) -> int:
@@ -493,13 +510,21 @@ class JobStore:
         args = [owner, state, reason, MAX_EVENTS, repr(time.time())]
         for f, v in fields.items():
             args += [f, v if isinstance(v, str) else json.dumps(v)]
-        return int(self._set_state(keys=[k.record, k.events, k.lease, k.tiles], args=args))
+        got = int(self._set_state(keys=[k.record, k.events, k.lease, k.tiles], args=args))
+        if got == 1:   # one line per state change (docs/deploy.md); a failure also shows at WARNING
+            log.log(logging.WARNING if state == "failed" else logging.INFO, "job %s: %s%s", jid, state,
+                    f" ({reason[:500]})" if reason else "", extra={"job": jid})
+            self._observe("state", state)
+        return got
 
     def store_tile(self, jid: str, owner: str, index: int, blob: bytes, event: dict) -> int:
         """Keep a finished tile; the number of tiles now done, or < 0 if the job is no longer ours."""
         k = JobKeys(jid)
-        return int(self._store_tile(keys=[k.record, k.tiles, k.events, k.lease],
-                                    args=[owner, index, blob, MAX_EVENTS, json.dumps(event)]))
+        n = int(self._store_tile(keys=[k.record, k.tiles, k.events, k.lease],
+                                 args=[owner, index, blob, MAX_EVENTS, json.dumps(event)]))
+        if n >= 0:
+            self._observe("tile", jid)
+        return n
 
     def tile_indices(self, jid: str) -> set[int]:
         return {int(i) for i in self.r.hkeys(JobKeys(jid).tiles)}

@@ -29,21 +29,27 @@ class RequestBundle:
     wo: np.ndarray | None         # (n,3) float64 holding float32 values once at a node
     material: np.ndarray | None   # (n,) int32
     sample_id: np.ndarray | None  # (n,) uint64
+    # (n,2) float64 holding float32 values once at a node: texture coordinates at the point, carried
+    # only on scenes with textures (scene/textures.py; an op reads it where ``reads_for`` says so).
+    uv: np.ndarray | None = None
 
     # What an op computes in: exact float64 arithmetic on the values the wire carries.
     DTYPES = {"position": np.float64, "normal": np.float64, "wo": np.float64,
-              "material": np.int32, "sample_id": np.uint64}
+              "material": np.int32, "sample_id": np.uint64, "uv": np.float64}
     # What the wire carries (codec.request_arrays accepts DTYPES too). float32 moves a point by at
     # most 6e-8 of its coordinate, far below scene.eps (1e-5 of the scene's size), and Embree's
     # hits are float32 already; sample ids keep all 64 bits (they key the random streams).
     WIRE = {"position": np.float32, "normal": np.float32, "wo": np.float32,
-            "material": np.int32, "sample_id": np.uint64}
+            "material": np.int32, "sample_id": np.uint64, "uv": np.float32}
     FIELDS = tuple(DTYPES)
+    # Fields a bundle may lack though a receiver names them (the whole layout by default): uv exists
+    # only on textured scenes, and an op that draws textures checks for it itself.
+    OPTIONAL = frozenset({"uv"})
     # What a bundle from outside the process must satisfy before any kernel sees it. The kernels
     # index scene tables without bounds checks (numba), so an id out of range reads or writes past
     # an array; NaN or non-unit directions give plausible wrong radiance.
     INDEX_FIELDS = {"material": "materials"}      # field -> the table (see ``table_sizes``) it indexes
-    FINITE_FIELDS = ("position", "normal", "wo")
+    FINITE_FIELDS = ("position", "normal", "wo", "uv")
     UNIT_FIELDS = ("normal", "wo")                # kernels build frames and cosines from them
     UNIT_TOLERANCE = 1e-3                         # | |v| - 1 | allowed (float32 hit normals pass)
     BOXED_FIELDS = ("position",)                  # surface points: inside the scene's box (``table_sizes``)
@@ -78,12 +84,12 @@ class RequestBundle:
         if fields is None:
             return {f: a for f in self.FIELDS if (a := getattr(self, f)) is not None}
         self.require(fields)
-        return {f: getattr(self, f) for f in self.FIELDS if f in fields}
+        return {f: a for f in self.FIELDS if f in fields and (a := getattr(self, f)) is not None}
 
     def require(self, fields, who: str = "this bundle's receiver") -> None:
         """Raise CodecError naming the first of ``fields`` that this bundle does not carry."""
         for f in self.FIELDS:
-            if f in fields and getattr(self, f) is None:
+            if f in fields and getattr(self, f) is None and f not in self.OPTIONAL:
                 raise CodecError(f"a.{f}: missing from the request bundle ({who} reads "
                                  f"{', '.join(x for x in self.FIELDS if x in fields)}; it carries "
                                  f"{', '.join(self.present) or 'nothing'})")

@@ -41,13 +41,14 @@ class DiffuseHits:
     sample_id: np.ndarray  # (n,) uint64: the ray's id, which keys its random numbers
     first_t: np.ndarray    # (rays followed,) distance to each ray's first surface, inf on a miss
     segments: int          # ray segments traced
+    uv: np.ndarray | None = None   # (n,2) texture coordinates, only on scenes with textures
 
     def __len__(self) -> int:
         return len(self.ray)
 
     def bundle(self) -> RequestBundle:
         """The hits as illumination requests."""
-        return RequestBundle(self.position, self.normal, self.wo, self.material, self.sample_id)
+        return RequestBundle(self.position, self.normal, self.wo, self.material, self.sample_id, self.uv)
 
 
 # DiffuseHits' per-hit columns: (shape of one hit's entry, dtype).
@@ -58,12 +59,13 @@ _HIT_COLUMNS = {"ray": ((), np.int64), "weight": ((3,), np.float64), "position":
 
 def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.ndarray, sample_id: np.ndarray,
                     fresnel_dim: int, max_segments: int = MAX_SEGMENTS,
-                    emitted: np.ndarray | None = None) -> DiffuseHits:
+                    emitted: np.ndarray | None = None, first_tmax: np.ndarray | None = None) -> DiffuseHits:
     """Follow rays (origin, direction), named ``sample_id``, through mirrors and glass.
 
     ``emitted``: when given, (rays, 3) to which each chain adds the emission it sees on the front
     of emitters, weighted by the chain's throughput (the camera sees emitters; gather rays must
-    not, since their lighting inputs count direct light already).
+    not, since their lighting inputs count direct light already). ``first_tmax``: where given, how
+    far the first segment of each ray may reach (a camera's far clip).
     """
     mats = scene.materials
     tables = (mats.kind, mats.albedo, mats.ior, mats.twosided, scene.shape_radiance)
@@ -78,11 +80,12 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
     found = {name: [np.zeros((0, *shape), dtype)] for name, (shape, dtype) in _HIT_COLUMNS.items()}
     first_t = np.full(m, np.inf)
     segments = 0
+    found_uv = [np.zeros((0, 2))] if getattr(scene, "has_textures", False) else None
     for depth in range(max_segments):
         n = len(ray)
         if not n:
             break
-        h = scene.tracer.intersect(origin, direction)
+        h = scene.tracer.intersect(origin, direction, first_tmax if depth == 0 else None)
         segments += n
         if depth == 0:
             first_t = np.where(h.hit, h.t, np.inf)
@@ -97,10 +100,15 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
                                   next_ray, next_weight, next_id, next_origin, next_direction)
         for name, column in hit.items():
             found[name].append(column[:n_hits])
+        if found_uv is not None:
+            # ``ray`` is ascending (rays are packed in order), so each hit's row in h is found by search.
+            rows = np.searchsorted(ray, hit["ray"][:n_hits])
+            found_uv.append(scene.surface_uv(h.prim[rows], hit["position"][:n_hits]))
         ray, weight, sample_id = next_ray[:n_next], next_weight[:n_next], next_id[:n_next]
         origin, direction = next_origin[:n_next], next_direction[:n_next]
     return DiffuseHits(**{name: np.concatenate(parts) for name, parts in found.items()},
-                       first_t=first_t, segments=segments)
+                       first_t=first_t, segments=segments,
+                       uv=None if found_uv is None else np.concatenate(found_uv))
 
 
 @jit

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import CodecError
 from .bundle import RequestBundle
 from .facade import LightOp, Param, in_range
 from .light_sampling import direct_irradiance, shadow_ray_memory
@@ -17,9 +18,18 @@ class Direct(LightOp):
     READS = ("position", "normal", "material", "sample_id")
     LIBRARY_MATERIALS = False   # diffuse, mirror and glass only (docs/materials.md)
 
+    @classmethod
+    def reads_for(cls, scene) -> tuple[str, ...]:
+        """READS, and ``uv`` where the scene has textures (the reflectance is drawn at it)."""
+        return cls.READS + ("uv",) if getattr(scene, "has_textures", False) else cls.READS
+
     def compute(self, requests: RequestBundle) -> np.ndarray:
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,
                               self.params["samples"])
+        if getattr(self.scene, "has_textures", False):
+            if requests.uv is None:
+                raise CodecError("a.uv: missing from the request bundle (the scene has textures: direct reads uv)")
+            return self.scene.materials.albedo_at(requests.material, requests.uv) / np.pi * e
         return self.scene.materials.albedo[requests.material] / np.pi * e
 
     @classmethod

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import CodecError
 from .bundle import RequestBundle
 from .facade import LightOp, Param, in_range
 from ..scene.materials import DIFFUSE, FIRST_LIBRARY_KIND
@@ -45,9 +46,11 @@ class PathTrace(LightOp):
     @classmethod
     def reads_for(cls, scene) -> tuple[str, ...]:
         mats = getattr(scene, "materials", None)
+        # uv: read only where a material is textured (scene/textures.py), so other scenes' bytes stay.
+        uv = ("uv",) if getattr(scene, "has_textures", False) else ()
         if mats is not None and hasattr(mats, "library_kinds") and not mats.library_kinds():
-            return tuple(f for f in cls.READS if f != "wo")
-        return cls.READS
+            return tuple(f for f in cls.READS if f != "wo") + uv
+        return cls.READS + uv
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         scene = self.scene
@@ -73,10 +76,23 @@ class PathTrace(LightOp):
         # The light pdf per unit area of an emitter point is mean(Le) / sum(area * mean(Le)).
         inv_power = np.pi / scene.area_lights.total_power if scene.area_lights.count else 0.0
         library = bool(np.any(mats.kind >= FIRST_LIBRARY_KIND))
+        textured = scene.has_textures
+        if textured and requests.uv is None:
+            raise CodecError("a.uv: missing from the request bundle (the scene has textures: pathtrace reads uv)")
+        uv = requests.uv
         for bounce in range(max_depth + 1):
             m = len(row)
             if not m:
                 break
+            if textured:
+                # Per-vertex tables (row i: vertex i's material, its reflectance drawn at its uv): the
+                # kernels run unchanged, and untextured scenes never take this path.
+                tabs = (mats.kind[mat], mats.albedo_at(mat, uv), mats.ior[mat], mats.params[mat])
+                tex_lib = np.nonzero((mats.texture[mat] >= 0) & (tabs[0] >= FIRST_LIBRARY_KIND))[0]
+                tabs[3][tex_lib, 0:3] = tabs[1][tex_lib]   # plastic's, phong's kd drawn (kinds.COLOR_A)
+                tmat = np.arange(m, dtype=np.int32)
+            else:
+                tabs, tmat = (mats.kind, mats.albedo, mats.ior, mats.params), mat
             dim = bounce * (3 * ls + 4)
             alive = np.empty(m, dtype=np.bool_)
             spec = np.empty(m, dtype=np.bool_)
@@ -88,11 +104,11 @@ class PathTrace(LightOp):
                 # Point lights are few and exact: numpy is fine; before scatter, which updates beta.
                 i = np.nonzero(mats.kind[mat] == DIFFUSE)[0]
                 i = i if max_diff < 0 else i[diffuse_done[i] < max_diff]
-                add_point_lights(scene, p[i], nrm[i], beta[i] * mats.albedo[mat[i]] / np.pi, row[i], out)
+                add_point_lights(scene, p[i], nrm[i], beta[i] * tabs[1][tmat[i]] / np.pi, row[i], out)
                 if library:
-                    self._library_point_lights(p, nrm, wo, mat, beta, row, out)
+                    self._library_point_lights(p, nrm, wo, tmat, beta, row, out, tabs[0], tabs[3])
             mis_pdf = np.empty(m)
-            scatter(mats.kind, mats.albedo, mats.ior, mats.params, p, nrm, wo, mat, sid, beta, diffuse_done,
+            scatter(*tabs, p, nrm, wo, tmat, sid, beta, diffuse_done,
                     self.key, dim, ls, max_diff, bounce >= rr_depth, scene.eps, lights,
                     shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec, mis_pdf)
             if lights[0].size:
@@ -115,22 +131,25 @@ class PathTrace(LightOp):
             classify_hits(h.hit & alive, h.shape, h.ng, np.maximum(h.material, 0), rd, spec, beta, row,
                           scene.shape_radiance, mats.kind, mats.twosided, out, cont, nrm, wo,
                           h.t, mis_pdf, inv_power, ls)
+            if textured:
+                uv = scene.surface_uv(h.prim, h.position)[cont]
             row, beta, sid, diffuse_done, p, nrm, wo, mat = compact(cont, row, beta, sid, diffuse_done,
                                                                     h.position, nrm, wo, h.material)
         return out
 
-    def _library_point_lights(self, p, nrm, wo, mat, beta, row, out) -> None:
+    def _library_point_lights(self, p, nrm, wo, mat, beta, row, out, kind_tab, params_tab) -> None:
         """out[row] += beta * f cos * I / r^2 at the BSDF-library vertices, one shadow ray per point
-        light (point lights are few: a loop over lights, a kernel over the vertices)."""
-        scene, mats = self.scene, self.scene.materials
-        i = np.nonzero(mats.kind[mat] >= FIRST_LIBRARY_KIND)[0]
+        light (point lights are few: a loop over lights, a kernel over the vertices). ``kind_tab``,
+        ``params_tab``: the tables ``mat`` indexes (the scene's, or per vertex on textured scenes)."""
+        scene = self.scene
+        i = np.nonzero(kind_tab[mat] >= FIRST_LIBRARY_KIND)[0]
         if not len(i):
             return
         pl = scene.point_lights
         for j in range(pl.count):
             o, d = np.empty((len(i), 3), np.float32), np.empty((len(i), 3), np.float32)
             tmax, c = np.empty(len(i), np.float32), np.empty((len(i), 3))
-            library_point_light(mats.kind, mats.params, mat[i], p[i], nrm[i], wo[i], beta[i], pl.position[j],
+            library_point_light(kind_tab, params_tab, mat[i], p[i], nrm[i], wo[i], beta[i], pl.position[j],
                                 pl.intensity[j], scene.eps, o, d, tmax, c)
             visible = ~scene.tracer.occluded(o, d, tmax)
             accumulate_visible(c, visible, 1, row[i], out)

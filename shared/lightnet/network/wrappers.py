@@ -7,6 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..cpuclock import counted
 from ..lighting.bundle import RequestBundle
 from ..lighting.facade import LightOp
 
@@ -80,7 +81,8 @@ class ThreadSplit(Wrapper):
         if parts <= 1:
             return self.inner.compute(requests)
         bounds = np.linspace(0, n, parts + 1).astype(int)
-        futs = [self._pool.submit(self.inner.compute, requests.subset(slice(a, b)))
+        task = counted(self.inner.compute)   # its CPU seconds charged to this thread (cpuclock.py)
+        futs = [self._pool.submit(task, requests.subset(slice(a, b)))
                 for a, b in zip(bounds[:-1], bounds[1:])]
         return np.concatenate([f.result() for f in futs])
 

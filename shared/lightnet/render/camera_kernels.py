@@ -15,6 +15,7 @@ import numpy as np
 
 from ..sampling.jit import jit, stream_base, uniform_at
 from ..scene.camera import film_direction
+from .filters import filter_offset
 
 # Dimensions of a camera sample's random stream (the renderer's Fresnel choices start past them);
 # the shift is drawn from the pixel's stream, the jitter from the sample's.
@@ -22,9 +23,11 @@ DIM_JITTER_X, DIM_JITTER_Y, DIM_SHIFT_X, DIM_SHIFT_Y = 0, 1, 2, 3
 
 
 @jit
-def camera_rays(key, x0, y0, w, h, width, height, spp, s0, s1, gx, gy, shift, tan_x, tan_y, m, origin, o, d, sid):
+def camera_rays(key, x0, y0, w, h, width, height, spp, s0, s1, gx, gy, shift, tan_x, tan_y, m, origin, o, d, sid,
+                f_kind, f_radius, f_values, f_cumulative):
     """Rays for samples s0 <= s < s1 (of spp) in each pixel of the tile [x0, x0+w) x [y0, y0+h),
-    row-major, samples inner."""
+    row-major, samples inner. The stratified offset in [0, 1)^2 goes through the reconstruction
+    filter's inverse CDF (render/filters.py; the box leaves it as it is)."""
     r = 0
     for yy in range(h):
         for xx in range(w):
@@ -42,6 +45,8 @@ def camera_rays(key, x0, y0, w, h, width, height, spp, s0, s1, gx, gy, shift, ta
                 if shift:
                     ox = (ox + sx) % 1.0
                     oy = (oy + sy) % 1.0
+                ox = filter_offset(ox, f_kind, f_radius, f_values, f_cumulative)
+                oy = filter_offset(oy, f_kind, f_radius, f_values, f_cumulative)
                 d[r, 0], d[r, 1], d[r, 2] = film_direction(x + ox, y + oy, width, height, tan_x, tan_y, m)
                 o[r, 0], o[r, 1], o[r, 2] = origin[0], origin[1], origin[2]
                 sid[r] = idx

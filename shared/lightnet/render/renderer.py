@@ -19,6 +19,7 @@ from ..lighting.chains import follow_specular
 from ..lighting.diagnostics import network_warnings
 from ..sampling.stream_keys import stream_key
 from .camera_kernels import camera_rays
+from .filters import PixelFilter
 from .tiles import Tile, make_tiles
 
 DIM_FRESNEL = 8  # + specular depth (lighting/chains.py), past the pixel sample's dimensions
@@ -38,7 +39,7 @@ class RenderSettings:
 @dataclass
 class TileResult:
     tile: Tile
-    rgb: np.ndarray                      # (h, w, 3) float64, box-filtered
+    rgb: np.ndarray                      # (h, w, 3) float64, filtered by the camera's filter (filters.py)
     aovs: dict[str, np.ndarray]          # node name -> (h, w, 3)
     camera_rays: int
     requests: int
@@ -65,6 +66,7 @@ class Renderer:
         self.network = network
         self.settings = settings
         self.key = stream_key(settings.seed, "renderer")
+        self.filter = PixelFilter.from_desc(getattr(scene.camera, "filter", None))
 
     def tiles(self) -> list[Tile]:
         cam = self.scene.camera
@@ -103,9 +105,16 @@ class Renderer:
         gy = math.ceil(settings.spp / gx)
         camera_rays(self.key, tile.x0, tile.y0, tile.width, tile.height, cam.width, cam.height, settings.spp, s0, s1,
                     gx, gy, gx * gy != settings.spp, cam.tan_x, cam.tan_y,
-                    np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, origin, direction, sample_id)
+                    np.ascontiguousarray(cam.to_world[:3, :3]), cam.origin, origin, direction, sample_id,
+                    self.filter.kind, self.filter.radius, self.filter.values, self.filter.cumulative)
+        clip = cam.clip_range(direction) if hasattr(cam, "clip_range") else None
+        first_tmax = None
+        if clip is not None:  # the camera's near/far clip: rays start at near, reach to far
+            origin += direction * clip[0][:, None]
+            first_tmax = clip[1] - clip[0]
         radiance = np.zeros((m, 3))
-        hits = follow_specular(scene, self.key, origin, direction, sample_id, DIM_FRESNEL, emitted=radiance)
+        hits = follow_specular(scene, self.key, origin, direction, sample_id, DIM_FRESNEL, emitted=radiance,
+                               first_tmax=first_tmax)
         aovs: dict[str, np.ndarray] = {}
         if len(hits):
             bundle = hits.bundle()

@@ -42,6 +42,20 @@ class Camera:
         t = math.tan(math.radians(desc.fov) / 2)
         self.tan_x, self.tan_y = (t, t / aspect) if axis == "x" else (t * aspect, t)
         self.origin = desc.to_world[:3, 3].copy()
+        self.filter = desc.filter          # the reconstruction filter (render/filters.py samples it)
+        self.near_clip, self.far_clip = desc.near_clip, desc.far_clip
+
+    def clip_range(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(t_near, t_far) of primary rays with unit directions ``d``, as Mitsuba's perspective
+        sensor: the clip distances are measured along the camera's axis (local +z), so a ray at
+        angle theta to it starts at near_clip / cos(theta). None where the camera has no clipping."""
+        if self.near_clip is None and self.far_clip is None:
+            return None
+        axis = self.to_world[:3, 2] / np.linalg.norm(self.to_world[:3, 2])
+        inv_cos = 1.0 / (d @ axis)
+        near = (self.near_clip or 0.0) * inv_cos
+        far = np.full(len(d), np.inf) if self.far_clip is None else self.far_clip * inv_cos
+        return near, far
 
     def generate_rays(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rays (origins, unit directions) through film positions px, py (``film_direction``)."""

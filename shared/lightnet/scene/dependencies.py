@@ -13,7 +13,7 @@ from ..errors import ClusterError
 
 from .description import SceneDesc
 from .description import load_scene_file
-from .meshes import mesh_companions
+from .meshes import mesh_companions, mtl_textures
 
 
 def scene_files_used(desc: SceneDesc) -> list[Path]:
@@ -23,7 +23,11 @@ def scene_files_used(desc: SceneDesc) -> list[Path]:
         if s.file is not None:
             out.append(Path(s.file).resolve())
             out.extend(mesh_companions(Path(s.file)))
+            out.extend(mtl_textures(Path(s.file)))   # an MTL's map_Kd images
     out.extend(Path(p).resolve() for p in desc.extra_files)
+    # Textures (scene/textures.py): a worker without them could not draw the scene.
+    out.extend(Path(m.reflectance_texture.filename).resolve() for m in desc.materials.values()
+               if getattr(m, "reflectance_texture", None) is not None and m.reflectance_texture.filename is not None)
     return list(dict.fromkeys(out))
 
 

@@ -26,8 +26,18 @@ MATERIAL_TYPES = {"diffuse", "mirror", "dielectric", "conductor", "roughconducto
 DISTRIBUTIONS = {"ggx", "beckmann"}
 SHAPE_TYPES = {"rectangle", "cube", "disk", "sphere", "mesh"}
 FOV_AXES = {"x", "y", "smaller", "larger"}
+FILTER_TYPES = {"box", "tent", "gaussian"}  # reconstruction filters (render/filters.py)
 
 log = logging.getLogger("lightnet.scene")
+
+
+@dataclass(frozen=True)
+class FilterDesc:
+    """The film's reconstruction filter, as Mitsuba 3 defines it (render/filters.py samples it)."""
+
+    type: str = "box"
+    radius: float = 0.5    # pixels; tent: 1 by default, gaussian: 4 stddev
+    stddev: float = 0.5    # gaussian only
 
 
 @dataclass
@@ -37,6 +47,12 @@ class CameraDesc:
     fov_axis: str
     width: int
     height: int
+    filter: FilterDesc = field(default_factory=FilterDesc)
+    # Primary rays start near_clip and end far_clip along the camera's axis (Mitsuba's perspective
+    # sensor); None: from the eye to infinity, as before these existed.
+    near_clip: float | None = None
+    far_clip: float | None = None
+    spp: int | None = None  # the scene's default samples per pixel, where --spp / spp= is not given
 
 
 @dataclass
@@ -55,6 +71,10 @@ class MaterialDesc:
     distribution: str = "beckmann"
     exponent: float = 30.0
     nonlinear: bool = False
+    # diffuse: a texture drawn for reflectance (scene/textures.py); ``reflectance`` is then its
+    # mean colour, what ops that do not draw textures use (docs/materials.md).
+    reflectance_texture: Any = None
+    texture_mean_only: bool = False   # the texture's mean colour, drawn on a shape without uvs (warned)
 
 
 @dataclass
@@ -68,6 +88,7 @@ class ShapeDesc:
     center: np.ndarray | None = None
     radius: float | None = None
     shape_index: int | None = None  # which mesh of a Mitsuba .serialized file
+    flip_normals: bool = False  # triangles' winding reversed (Mitsuba's flip_normals): normals, emitting side
 
 
 @dataclass
@@ -107,7 +128,7 @@ def parse_scene(doc: Any, base_dir: Path, source: str | None = None) -> SceneDes
         raise ValidationError(["the scene must be a mapping with camera, materials, shapes"], source)
     check_keys(doc, {"camera", "materials", "shapes", "emitters"}, "", probs, required={"camera", "shapes"})
     camera = _camera(doc.get("camera", {}), probs)
-    materials = _materials(doc.get("materials", {}), probs)
+    materials = _materials(doc.get("materials", {}), probs, base_dir)
     shapes = _shapes(doc.get("shapes", []), materials, base_dir, probs)
     points = _emitters(doc.get("emitters", []), probs)
     if "shapes" in doc and isinstance(doc["shapes"], list) and not doc["shapes"]:
@@ -124,8 +145,8 @@ def _camera(c: Any, probs: Problems) -> CameraDesc:
     if not isinstance(c, dict):
         probs.add("camera", "expected a mapping")
         return default
-    check_keys(c, {"to_world", "look_at", "fov", "fov_axis", "width", "height"}, "camera", probs,
-               required={"fov", "width", "height"})
+    check_keys(c, {"to_world", "look_at", "fov", "fov_axis", "width", "height", "filter", "near_clip", "far_clip",
+                   "spp"}, "camera", probs, required={"fov", "width", "height"})
     m = np.eye(4)
     if "to_world" in c and "look_at" in c:
         probs.add("camera", "give either to_world or look_at, not both")
@@ -153,10 +174,41 @@ def _camera(c: Any, probs: Problems) -> CameraDesc:
     axis = read_choice(c.get("fov_axis", "smaller"), FOV_AXES, "camera.fov_axis", probs) or "smaller"
     w = read_number(c, "width", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
     h = read_number(c, "height", "camera", probs, default=1, minimum=1, maximum=16384, integer=True)
-    return CameraDesc(m if m is not None else np.eye(4), float(fov), str(axis), int(w), int(h))
+    desc = CameraDesc(m if m is not None else np.eye(4), float(fov), str(axis), int(w), int(h))
+    if "filter" in c:
+        desc.filter = _filter(c["filter"], probs)
+    for key in ("near_clip", "far_clip"):
+        if key in c:
+            setattr(desc, key, float(read_number(c, key, "camera", probs, default=1.0, minimum=0,
+                                                 exclusive_min=True, maximum=1e30)))
+    if desc.near_clip is not None and desc.far_clip is not None and desc.far_clip <= desc.near_clip:
+        probs.add("camera.far_clip", f"must be above near_clip ({desc.near_clip:g}), got {desc.far_clip:g}")
+    if "spp" in c:
+        desc.spp = int(read_number(c, "spp", "camera", probs, default=16, minimum=1, maximum=1 << 20, integer=True))
+    return desc
 
 
-def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
+def _filter(f: Any, probs: Problems) -> FilterDesc:
+    """camera.filter: {type: box | tent | gaussian, radius (tent), stddev (gaussian)}, Mitsuba's defaults."""
+    if not isinstance(f, dict):
+        probs.add("camera.filter", "expected a mapping {type: box | tent | gaussian, ...}")
+        return FilterDesc()
+    t = read_choice(f.get("type"), FILTER_TYPES, "camera.filter.type", probs)
+    if t is None:
+        return FilterDesc()
+    check_keys(f, {"type", "radius"} if t == "tent" else {"type", "stddev"} if t == "gaussian" else {"type"},
+               "camera.filter", probs)
+    if t == "tent":
+        return FilterDesc("tent", float(read_number(f, "radius", "camera.filter", probs, default=1.0, minimum=0,
+                                                    exclusive_min=True, maximum=16.0)))
+    if t == "gaussian":
+        sd = float(read_number(f, "stddev", "camera.filter", probs, default=0.5, minimum=0, exclusive_min=True,
+                               maximum=4.0))
+        return FilterDesc("gaussian", 4.0 * sd, sd)
+    return FilterDesc()
+
+
+def _material(name: str, d: Any, path: str, probs: Problems, base_dir: Path | None = None) -> MaterialDesc:
     if not isinstance(d, dict):
         probs.add(path, "expected a mapping with a type")
         return MaterialDesc(name, "diffuse")
@@ -164,11 +216,17 @@ def _material(name: str, d: Any, path: str, probs: Problems) -> MaterialDesc:
     if t is None:
         return MaterialDesc(name, "diffuse")
     if t not in ("diffuse", "mirror", "dielectric"):
-        return _library_material(name, t, d, path, probs)
+        return _library_material(name, t, d, path, probs, base_dir)
     allowed = {"type", "reflectance", "twosided"} if t != "dielectric" else {"type", "ior"}
     check_keys(d, allowed, path, probs)
     mat = MaterialDesc(name, t)
-    if t == "diffuse":
+    if t == "diffuse" and isinstance(d.get("reflectance"), dict):
+        from .textures import read_texture  # a texture (docs/scene-format.md, "Textures")
+        if base_dir is None:
+            probs.add(join(path, "reflectance"), "a texture needs the scene file's folder")
+        else:
+            mat.reflectance_texture = read_texture(d["reflectance"], join(path, "reflectance"), base_dir, probs)
+    elif t == "diffuse":
         r = read_rgb(d.get("reflectance", 0.5), join(path, "reflectance"), probs)
         if r is not None and r.max() > 1:
             probs.add(join(path, "reflectance"), f"albedo above 1 creates energy, got {shown(r.tolist())}")
@@ -207,7 +265,8 @@ def _flag(d: dict, key: str, path: str, probs: Problems) -> bool:
     return v
 
 
-def _library_material(name: str, t: str, d: dict, path: str, probs: Problems) -> MaterialDesc:
+def _library_material(name: str, t: str, d: dict, path: str, probs: Problems,
+                      base_dir: Path | None = None) -> MaterialDesc:
     """A material of the BSDF library's kinds (scene/bsdfs), its parameters checked by name."""
     check_keys(d, {"type"} | _LIBRARY_KEYS[t], path, probs)
     mat = MaterialDesc(name, t)
@@ -244,7 +303,16 @@ def _library_material(name: str, t: str, d: dict, path: str, probs: Problems) ->
         mat.specular_reflectance = rgb("specular_reflectance", 1.0, at_most_one=True)
         mat.specular_transmittance = rgb("specular_transmittance", 1.0, at_most_one=True)
         mat.reflectance = np.ones(3)
-    if t in ("plastic", "roughplastic", "phong"):
+    if t in ("plastic", "roughplastic", "phong") and isinstance(d.get("diffuse_reflectance"), dict):
+        from .textures import read_texture  # drawn by pathtrace (docs/scene-format.md, "Textures")
+        if base_dir is None:
+            probs.add(join(path, "diffuse_reflectance"), "a texture needs the scene file's folder")
+        else:
+            mat.reflectance_texture = read_texture(d["diffuse_reflectance"], join(path, "diffuse_reflectance"),
+                                                   base_dir, probs)
+        mat.reflectance = np.zeros(3)   # its mean, once read (MaterialTable); energy checked there
+        mat.specular_reflectance = rgb("specular_reflectance", 0.2 if t == "phong" else 1.0, at_most_one=True)
+    elif t in ("plastic", "roughplastic", "phong"):
         mat.reflectance = rgb("diffuse_reflectance", 0.5, at_most_one=True)
         mat.specular_reflectance = rgb("specular_reflectance", 0.2 if t == "phong" else 1.0, at_most_one=True)
     if t in ("plastic", "roughplastic"):
@@ -260,11 +328,11 @@ def _library_material(name: str, t: str, d: dict, path: str, probs: Problems) ->
     return mat
 
 
-def _materials(ms: Any, probs: Problems) -> dict[str, MaterialDesc]:
+def _materials(ms: Any, probs: Problems, base_dir: Path | None = None) -> dict[str, MaterialDesc]:
     if not isinstance(ms, dict):
         probs.add("materials", "expected a mapping from names to materials")
         return {}
-    return {str(k): _material(str(k), v, join("materials", str(k)), probs) for k, v in ms.items()}
+    return {str(k): _material(str(k), v, join("materials", str(k)), probs, base_dir) for k, v in ms.items()}
 
 
 def _mappings(v: Any, key: str, items: str, probs: Problems, not_mapping: str):
@@ -288,6 +356,7 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
             continue
         allowed = {"type", "name", "to_world", "material", "emitter"}
         allowed |= {"file", "shape_index"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
+        allowed |= {"flip_normals"} if t != "sphere" else set()
         check_keys(s, allowed, path, probs, required={"file"} if t == "mesh" else set())
         name = s.get("name", f"{t}{i}")
         if not isinstance(name, str):
@@ -295,8 +364,10 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
             name = f"{t}{i}"
         m = read_matrix(s["to_world"], join(path, "to_world"), probs) if "to_world" in s else np.eye(4)
         mat = s.get("material", None)
-        mat_name = _shape_material(mat, materials, path, probs, str(i))
+        mat_name = _shape_material(mat, materials, path, probs, str(i), base_dir)
         shape = ShapeDesc(name, t, mat_name, m if m is not None else np.eye(4))
+        if "flip_normals" in s:
+            shape.flip_normals = _flag(s, "flip_normals", path, probs)
         if "emitter" in s:
             shape.radiance = _area_emitter(s["emitter"], join(path, "emitter"), probs)
         if t == "sphere":
@@ -315,10 +386,11 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
     return out
 
 
-def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, probs: Problems, index: str) -> str:
+def _shape_material(mat: Any, materials: dict[str, MaterialDesc], path: str, probs: Problems, index: str,
+                    base_dir: Path | None = None) -> str:
     if isinstance(mat, dict):
         key = f"__inline__{index}"  # by index: shape names need not be unique
-        materials[key] = _material(key, mat, join(path, "material"), probs)
+        materials[key] = _material(key, mat, join(path, "material"), probs, base_dir)
         return key
     if isinstance(mat, str) and mat in materials:
         return mat

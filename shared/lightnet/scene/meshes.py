@@ -6,7 +6,6 @@ right); PLY through trimesh, whose PLY reader has no such trap.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,8 +14,8 @@ import numpy as np
 from .. import limits
 from .checks import MAX_MAGNITUDE
 from .description import MaterialDesc
-from .obj_loader import MtlMaterial, read_mtl, read_obj
-from .serialized import read_serialized
+from .obj_loader import MtlMaterial, read_mtl, read_mtllibs, read_obj
+from .serialized import read_serialized_mesh
 
 
 @dataclass
@@ -28,6 +27,11 @@ class LoadedMesh:
     tri_group: np.ndarray
     groups: list[MtlMaterial | None]
     warnings: list[str] = field(default_factory=list)
+    # (T,3,2) texture coordinates per corner, v flipped as Mitsuba's OBJ reader does (row 0 of an
+    # image at v' = 0); None where the file gives none for some face (textures need them).
+    tri_uv: np.ndarray | None = None
+    # The file gives vertex normals (OBJ vn): not used for shading yet, said by scene.py naming the shape.
+    has_normals: bool = False
 
 
 def load_mesh(path: Path, shape_index: int | None = None) -> LoadedMesh:
@@ -37,8 +41,8 @@ def load_mesh(path: Path, shape_index: int | None = None) -> LoadedMesh:
     if suffix == ".obj":
         mesh = _load_obj(path)
     elif suffix == ".serialized":
-        tris = read_serialized(path, shape_index or 0, limits.limit(limits.MESH_BYTES))
-        mesh = LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None])
+        tris, uv = read_serialized_mesh(path, shape_index or 0, limits.limit(limits.MESH_BYTES))
+        mesh = LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None], tri_uv=uv)
     else:
         mesh = _load_ply(path)
     # One vertex at 1e300 would make the scene's size (and every length relative to it) infinite.
@@ -51,10 +55,8 @@ def mesh_companions(path: Path) -> list[Path]:
     """Files a mesh file reads besides itself: an OBJ's MTL libraries (those that exist beside it)."""
     if path.suffix.lower() != ".obj":
         return []
-    with open(path, "rb") as f:
-        data = f.read(limits.limit(limits.MESH_BYTES))
-    names = [n.decode("utf-8", "replace") for line in re.findall(rb"^[ \t]*mtllib[ \t]+([^\r\n]+)", data, re.M)
-             for n in line.split()]
+    # streamed a chunk at a time (an uploaded OBJ is not read whole again); names as read_obj gives them
+    names = read_mtllibs(path, limits.limit(limits.MESH_BYTES))
     return [p for p in (_library(path, n) for n in names) if p is not None]
 
 
@@ -73,7 +75,7 @@ def _load_obj(path: Path) -> LoadedMesh:
         if p is None:
             warnings.append(f"{path.name}: material library {lib!r} not found next to it; its materials are grey diffuse")
             continue
-        library.update(read_mtl(p))
+        library.update(_mtl_textures(read_mtl(p), p, path))
     groups: list[MtlMaterial | None] = []
     missing = []
     for name in m.material_names:
@@ -91,7 +93,11 @@ def _load_obj(path: Path) -> LoadedMesh:
     if (tri_group < 0).any():
         groups.append(None)
         tri_group = np.where(tri_group < 0, len(groups) - 1, tri_group)
-    return LoadedMesh(m.triangles(), tri_group, groups, warnings)
+    tri_uv = None
+    if len(m.uvs) and len(m.uv_index) and (m.uv_index >= 0).all():
+        tri_uv = np.array(m.uvs[m.uv_index][..., :2], dtype=np.float64)
+        tri_uv[..., 1] = 1.0 - tri_uv[..., 1]
+    return LoadedMesh(m.triangles(), tri_group, groups, warnings, tri_uv, has_normals=len(m.normals) > 0)
 
 
 def _load_ply(path: Path) -> LoadedMesh:
@@ -112,12 +118,55 @@ def _load_ply(path: Path) -> LoadedMesh:
     return LoadedMesh(verts[faces], np.zeros(len(faces), dtype=np.int64), [None])
 
 
+def _mtl_textures(mats: dict[str, MtlMaterial], mtl: Path, obj: Path) -> dict[str, MtlMaterial]:
+    """A diffuse or phong material's ``map_Kd`` drawn as its (diffuse) reflectance (scene/textures.py), as Mitsuba's
+    OBJ importer does, where the image is beside the OBJ (or below) and reads: ``map_kd_file``.
+    Otherwise its Kd stays, said in the material's note."""
+    from .textures import IMAGE_SUFFIXES, load_image
+
+    for m in mats.values():
+        if m.kind not in ("diffuse", "phong") or not m.map_kd:
+            continue
+        f = (mtl.parent / m.map_kd).resolve()
+        if not (f.is_relative_to(obj.parent.resolve()) and f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()):
+            continue
+        try:
+            load_image(f, True)
+        except ValueError:
+            continue
+        m.map_kd_file = f
+        note = f"texture {m.map_kd} not drawn (its Kd {m.kd.tolist()} is used)"
+        rest = [n for n in (m.approximated or "").split("; ") if n and n != note]
+        m.approximated = "; ".join(rest) or None
+    return mats
+
+
+def mtl_textures(path: Path) -> list[Path]:
+    """The texture files an OBJ's MTL libraries draw (for the scene's dependencies)."""
+    out = []
+    for lib in mesh_companions(path):
+        for m in _mtl_textures(read_mtl(lib), lib, path).values():
+            f = getattr(m, "map_kd_file", None)
+            if f is not None:
+                out.append(f)
+    return out
+
+
 def mtl_material_desc(key: str, m: MtlMaterial) -> MaterialDesc:
     """The scene material an MTL material stands for (see read_mtl for the mapping)."""
     if m.kind == "mirror":
         return MaterialDesc(key, "mirror", reflectance=np.ones(3), twosided=True)
     if m.kind == "dielectric":
         return MaterialDesc(key, "dielectric", reflectance=np.ones(3), ior=m.ior, twosided=True)
+    tex = getattr(m, "map_kd_file", None)   # map_Kd, drawn (_mtl_textures)
     if m.kind == "phong":  # Ks and Ns, as Mitsuba 0.6's OBJ importer maps them (obj_loader.read_mtl)
-        return MaterialDesc(key, "phong", reflectance=m.kd, specular_reflectance=m.ks, exponent=m.ns)
+        out = MaterialDesc(key, "phong", reflectance=m.kd, specular_reflectance=m.ks, exponent=m.ns)
+        if tex is not None:
+            from .textures import TextureDesc
+            out.reflectance_texture = TextureDesc("bitmap", tex)
+        return out
+    if tex is not None:
+        from .textures import TextureDesc
+        return MaterialDesc(key, "diffuse", reflectance=np.clip(m.kd, 0.0, 1.0),
+                            reflectance_texture=TextureDesc("bitmap", tex))
     return MaterialDesc(key, "diffuse", reflectance=np.clip(m.kd, 0.0, 1.0))

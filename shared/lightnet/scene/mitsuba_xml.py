@@ -97,6 +97,7 @@ class _Converter:
         self.ids: dict[str, Element] = {}
         self.materials: dict[str, dict] = {}
         self.material_of: dict[int, str] = {}  # id(bsdf element) -> material name
+        self.groups: dict[int, list[dict]] = {}  # id(shapegroup element) -> its translated shapes
         self.includes = 0
         self.files: list[Path] = []
         self.dialect = "0.6"
@@ -146,6 +147,10 @@ class _Converter:
                     doc["camera"] = self._sensor(el)
                 else:
                     self.note(("sensor", "extra"), el, "<sensor> ({where}) skipped: the first sensor is the camera")
+            elif el.tag == "shape" and el.attrs.get("type") == "shapegroup":
+                pass  # a definition: drawn where an <shape type="instance"> places it
+            elif el.tag == "shape" and el.attrs.get("type") == "instance":
+                doc["shapes"].extend(self._instance(el))
             elif el.tag == "shape":
                 s = self._shape(el)
                 if s is not None:
@@ -158,7 +163,8 @@ class _Converter:
                 pass  # definitions, used where referenced
             elif el.tag in ("integrator", "sampler"):
                 self.note((el.tag,), el, f"<{el.tag} type=\"{el.attrs.get('type', '')}\"> ({{where}}) ignored: "
-                          "lightnet's lighting comes from the network manifest, its samples from --spp")
+                          "lightnet's lighting comes from the network manifest, its samples from --spp or the "
+                          "sensor's <sampler>")
             else:
                 self.note(("unsupported", el.tag, el.attrs.get("type")), el,
                           f"<{el.tag}{_type_attr(el)}> ({{where}}) is not supported: skipped")
@@ -350,14 +356,17 @@ class _Converter:
         cam["to_world"] = m if m is not None else np.eye(4).tolist()
         width, height = 768, 576
         film = p.object("film")
+        rfilter = None
         if film is not None:
             fp = _Props(self, film)
             width = int(fp.number("width", 768))
             height = int(fp.number("height", 576))
             fp.ignore("gamma", "banner", "pixel_format", "file_format", "component_format", "high_quality_edges",
                       "tonemap_method", "exposure", "attach_log", "sample_border")
-            fp.object("rfilter")  # the pixel filter: lightnet's is a box, the common choice
+            rfilter = fp.object("rfilter")
             fp.done()
+        # Mitsuba's film reconstructs with a gaussian (stddev 0.5) where it names no filter.
+        cam["filter"] = self._rfilter(rfilter) if rfilter is not None else {"type": "gaussian", "stddev": 0.5}
         fov = p.number("fov", None)
         axis = p.string("fov_axis", "x")
         if fov is None:
@@ -373,11 +382,84 @@ class _Converter:
         if axis == "diagonal":
             fov = math.degrees(2 * math.atan(math.tan(math.radians(fov) / 2) * width / math.hypot(width, height)))
             axis = "x"
-        p.object("sampler")  # sample counts come from --spp
-        p.ignore("near_clip", "far_clip", "shutter_open", "shutter_close", "shutter_open_time")
+        sampler = p.object("sampler")
+        if sampler is not None:
+            sp = _Props(self, sampler)
+            count = sp.number("sample_count", None)
+            if count is not None:
+                if count != int(count) or not 1 <= count <= 1 << 20:
+                    self.problem(sampler, f"sampler sample_count: expected an integer from 1 to 2^20, got {count:g}")
+                else:
+                    cam["spp"] = int(count)  # the default where --spp is not given
+            # The sampler's kind and seed choose the noise, not the image: lightnet's own stream does.
+            sp.ignore("seed", "scramble", "jitter", "dimension", "pixel_samples")
+            sp.done()
+        # Mitsuba's perspective sensor clips at 0.01 and 10^4 unless told (both dialects).
+        cam["near_clip"] = float(p.number("near_clip", 1e-2))
+        cam["far_clip"] = float(p.number("far_clip", 1e4))
+        if not 0 < cam["near_clip"] < cam["far_clip"]:
+            self.problem(el, f"near_clip {cam['near_clip']:g} and far_clip {cam['far_clip']:g}: "
+                         "need 0 < near_clip < far_clip")
+        p.ignore("shutter_open", "shutter_close", "shutter_open_time")
         p.done()
         cam.update(fov=fov, fov_axis=axis, width=width, height=height)
         return cam
+
+    def _rfilter(self, el: Element) -> dict:
+        """<rfilter type=box|tent|gaussian> as the camera's filter (Mitsuba 3's parameters)."""
+        kind = el.attrs.get("type", "")
+        p = _Props(self, el)
+        out: dict[str, Any] = {"type": kind}
+        if kind == "tent":
+            out["radius"] = float(p.number("radius", 1.0))
+        elif kind == "gaussian":
+            out["stddev"] = float(p.number("stddev", 0.5))
+        elif kind != "box":
+            self.problem(el, f"<rfilter type=\"{kind[:30]}\"> is not supported (box, tent, gaussian): "
+                         "the picture would be filtered differently")
+            out = {"type": "box"}
+        p.done()
+        return out
+
+    def _group(self, el: Element) -> list[dict]:
+        """The shapes of a <shape type="shapegroup">, translated once (instances copy them)."""
+        if id(el) in self.groups:
+            return self.groups[id(el)]
+        out = []
+        for c in el.children:
+            if c.tag == "shape" and c.attrs.get("type") in ("shapegroup", "instance"):
+                self.problem(c, f"a {c.attrs.get('type')} inside a shapegroup is not supported (nor in Mitsuba)")
+            elif c.tag == "shape":
+                s = self._shape(c)
+                if s is not None and "emitter" in s:
+                    self.problem(c, "a shape inside a shapegroup cannot carry an emitter (as in Mitsuba)")
+                elif s is not None:
+                    out.append(s)
+            elif c.tag in _PROPERTY_TAGS or c.tag in _OBJECT_TAGS:
+                self.note(("ignored-object", "shapegroup", c.tag), c,
+                          f"<{c.tag}{_type_attr(c)}> inside a shapegroup ({{where}}) is not supported: ignored")
+        self.groups[id(el)] = out
+        return out
+
+    def _instance(self, el: Element) -> list[dict]:
+        """A <shape type="instance">: its shapegroup's shapes placed by its to_world, flattened into
+        world-space shapes of their own (the same picture as one BVH per group; memory and load time
+        grow with the instance count, docs/scene-format.md)."""
+        p = _Props(self, el)
+        group = p.object("shape")
+        m = p.transform("to_world")
+        p.done()
+        if group is None or group.attrs.get("type") != "shapegroup":
+            self.problem(el, "instance: needs a <ref> to a <shape type=\"shapegroup\">")
+            return []
+        place = np.array(m if m is not None else np.eye(4))
+        name = el.attrs.get("id") or f"instance@line{el.line}"
+        out = []
+        for s in self._group(group):
+            t = dict(s, name=f"{name}/{s['name']}")
+            t["to_world"] = (place @ np.array(s.get("to_world", np.eye(4)))).tolist()
+            out.append(t)
+        return out
 
     def _shape(self, el: Element) -> dict | None:
         kind = el.attrs.get("type", "")
@@ -394,9 +476,14 @@ class _Converter:
             s["file"] = str(rel.relative_to(self.base)) if rel.is_relative_to(self.base) else fname
             if kind == "serialized":
                 s["shape_index"] = int(p.number("shape_index", 0))
-            p.ignore("face_normals", "max_smooth_angle")  # lightnet's meshes are flat-shaded anyway
+            if not p.boolean("face_normals", False):
+                # Mitsuba shades such a mesh with smooth normals (the file's, or computed); lightnet's
+                # shading normals are the faces' until shading normals land (issue 21 item 3).
+                self.note(("smooth-normals", kind), el, f"{kind} shape {name!r} ({{where}}): Mitsuba shades it with "
+                          "smooth vertex normals (face_normals is false); lightnet shades with face normals")
+            p.ignore("max_smooth_angle")
             if p.boolean("flip_normals", False):
-                self.note(("flip_normals", kind), el, f"flip_normals on a {kind} shape ({{where}}) is not supported: normals kept")
+                s["flip_normals"] = True  # the winding reversed: normals and the emitting side flip
             p.ignore("flip_tex_coords", "collapse")
         elif kind in ("rectangle", "cube", "disk"):
             s["type"] = kind
@@ -414,6 +501,8 @@ class _Converter:
         if flip and kind in ("rectangle", "disk"):
             # Mirroring z maps the flat shape onto itself with its normal reversed.
             m = (np.array(m if m is not None else np.eye(4)) @ np.diag([1.0, 1.0, -1.0, 1.0])).tolist()
+        elif flip and kind == "cube":
+            s["flip_normals"] = True
         elif flip:
             self.note(("flip_normals", kind), el, f"flip_normals on a {kind} ({{where}}) is not supported: normals kept")
         if m is not None:
@@ -499,7 +588,7 @@ class _Converter:
                 self.note(("approx", kind), el, "mask ({where}) drawn as its nested bsdf: the opacity is ignored")
             return self._bsdf(inner, twosided) if inner is not None else {"type": "diffuse"}
         if kind == "diffuse":
-            r = p.color("reflectance", 0.5)
+            r = self._drawn_colour(p, "reflectance")
             p.done()
             return {"type": "diffuse", "reflectance": r}
         if kind in ("dielectric", "thindielectric", "roughdielectric"):
@@ -529,7 +618,7 @@ class _Converter:
             ior = p.ior("int_ior", 1.49) / p.ior("ext_ior", 1.000277)
             if ior < 1.0:
                 self.problem(el, f"{kind}: int_ior below ext_ior is not supported")
-            out = {"type": kind, "diffuse_reflectance": p.color("diffuse_reflectance", 0.5),
+            out = {"type": kind, "diffuse_reflectance": self._drawn_colour(p, "diffuse_reflectance"),
                    "specular_reflectance": p.color("specular_reflectance", 1.0),
                    "ior": float(min(max(ior, 1.0), 4.0)), "nonlinear": p.boolean("nonlinear", False)}
             if kind == "roughplastic":
@@ -538,7 +627,7 @@ class _Converter:
             return out
         if kind == "phong":
             exponent = self._scalar(p, el, "exponent", 30.0)
-            out = {"type": "phong", "diffuse_reflectance": p.color("diffuse_reflectance", 0.5),
+            out = {"type": "phong", "diffuse_reflectance": self._drawn_colour(p, "diffuse_reflectance"),
                    "specular_reflectance": p.color("specular_reflectance", 0.2), "exponent": exponent}
             p.done()
             return out
@@ -597,6 +686,60 @@ class _Converter:
                 ior = CONDUCTORS["none"]
             eta, k = list(ior[0]), list(ior[1])
         return {"eta": [float(x) / ext for x in _rgb3(eta)], "k": [float(x) / ext for x in _rgb3(k)]}
+
+    def _drawn_colour(self, p: "_Props", name: str):
+        """A diffuse colour that may be a drawn texture (bitmap, checkerboard: its YAML mapping),
+        else the colour (another texture: its mean, said)."""
+        got = p.named.get(name)
+        if got is not None and got.tag == "texture" and got.attrs.get("type") in ("bitmap", "checkerboard"):
+            p.ignore(name)   # drawn (scene/textures.py)
+            return self.texture_dict(got)
+        return p.color(name, 0.5)
+
+    def texture_dict(self, el: Element) -> dict | float:
+        """A ``bitmap`` or ``checkerboard`` as the scene YAML's texture (scene/textures.py draws it)."""
+        kind = el.attrs.get("type", "")
+        p = _Props(self, el)
+        out: dict = {"type": kind}
+        m = p.transform("to_uv")
+        if m is None and any(k in p.named for k in ("uscale", "vscale", "uoffset", "voffset")):
+            m = np.eye(4)   # Mitsuba 0.6's uv scale and offset
+            m[0, 0], m[1, 1] = p.number("uscale", 1.0), p.number("vscale", 1.0)
+            m[0, 3], m[1, 3] = p.number("uoffset", 0.0), p.number("voffset", 0.0)
+            m = m.tolist()
+        if m is not None:
+            out["to_uv"] = [list(map(float, r)) for r in np.asarray(m)]
+        if kind == "checkerboard":
+            out["color0"], out["color1"] = p.color("color0", 0.4), p.color("color1", 0.2)
+            p.done()
+            return out
+        fname = p.string("filename", "")
+        path = (el.file.parent / fname).resolve()
+        if not fname or not path.is_relative_to(self.base) or not path.is_file():
+            self.problem(el, f"bitmap texture {fname[:80]!r}: missing, unreadable, above 100 megapixels "
+                         "or outside the scene's folder")
+            p.all_used()
+            return 0.5
+        self.files.append(path)
+        out["filename"] = str(path.relative_to(self.base))
+        out["raw"] = p.boolean("raw", False)
+        filt = p.string("filter_type", "bilinear").lower()
+        if filt not in ("bilinear", "nearest"):
+            self.note(("texture-filter", filt), el, f"bitmap filter_type {filt[:20]!r} ({{where}}) drawn as "
+                      "bilinear (no mipmaps)")
+            filt = "bilinear"
+        out["filter_type"] = filt
+        wrap = p.string("wrap_mode", "repeat").lower()
+        wu, wv = p.string("wrap_mode_u", wrap).lower(), p.string("wrap_mode_v", wrap).lower()
+        wrap = wu
+        if wu != wv or wrap not in ("repeat", "mirror", "clamp"):
+            self.problem(el, f"bitmap wrap mode {wu[:20]!r}/{wv[:20]!r} is not supported (repeat, mirror, clamp, "
+                         "the same on both axes)")
+            wrap = "repeat"
+        out["wrap_mode"] = wrap
+        p.ignore("cache", "max_anisotropy", "format")   # storage and caching only
+        p.done()
+        return out
 
     def texture_colour(self, el: Element) -> float | list[float]:
         """A texture's mean colour: the nearest single reflectance (textures are not drawn yet)."""

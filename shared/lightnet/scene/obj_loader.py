@@ -1,4 +1,5 @@
-"""Wavefront OBJ (and its MTL materials) read right, with the face lists parsed in vectorized numpy.
+"""Wavefront OBJ (and its MTL materials) read right, streamed: the file is parsed a few MB at a time
+by one numba kernel into growing numpy arrays, never held whole or as Python objects per line.
 
 Why not trimesh: it resolves negative (relative) indices against the file's final vertex count
 (trimesh issue #2364), so a file written by exporters that use them loads with the right triangle
@@ -8,21 +9,39 @@ the vertices read *before* its face line, as the format says (and pbrt and Blend
 Read: ``v`` (3 numbers, or 4 with w or 6 with a colour: the extras ignored), ``vt`` (1 to 3),
 ``vn`` (3) -- another count is an error naming the line --, ``f`` with ``a``, ``a/b``, ``a//c`` or
 ``a/b/c`` references, mixed freely (quads and n-gons fan-triangulated), ``o``/``g`` (faces stay in
-one mesh; groups only name), ``usemtl``/``mtllib``. Lines of other kinds (``l``, ``p``, curves)
-are counted and named in one warning.
+one mesh; groups only name), ``usemtl``/``mtllib``. ``#`` starts a comment anywhere on a data line
+(``v``, ``vt``, ``vn``, ``f``); on a name line (``usemtl``, ``mtllib``, ``o``, ``g``) where it
+follows white space, so ``usemtl mat#2`` keeps its name. ``mtllib`` takes the rest of its line as
+one file name where that file exists beside the OBJ, else the white-space separated names the
+format specifies. A line ending in a backslash continues on the next. Lines of other kinds
+(``l``, ``p``, curves) are counted and named in one warning. Errors name the (physical) line.
+
+Numbers come out bit for bit as numpy's and Python's correctly rounded readers give them: a
+decimal whose digits make an integer up to 2**53 and whose exponent is within +-22 is that exact
+integer times or divided by an exact power of ten, one IEEE rounding (Clinger's fast path); the
+others (17 significant digits, large exponents, ``inf``/``nan``) are collected per chunk and read
+by ``np.fromstring``. Memory: the arrays (sized from the file, trimmed in place) and one buffer.
 """
 
 from __future__ import annotations
 
+import io
+import os
+import re
 import warnings as pywarnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-_V, _VT, _VN, _F, _USEMTL, _MTLLIB, _GROUP, _SKIP, _OTHER = range(9)
-_HEADS = {b"v": _V, b"vt": _VT, b"vn": _VN, b"f": _F, b"usemtl": _USEMTL, b"mtllib": _MTLLIB,
-          b"o": _GROUP, b"g": _GROUP, b"s": _SKIP, b"#": _SKIP, b"": _SKIP}
+from ..sampling.jit import jit, jit_inline
+
+# Bytes parsed per kernel call: a bounded buffer (the peak memory of a read is its arrays plus
+# this), large enough that the per-call Python work (a few array checks) is noise.
+_CHUNK = 8 << 20
+# A line longer than the buffer doubles it, up to the mesh byte limit the caller enforces.
+_SLOW_BYTES = 1 << 16   # numbers left to np.fromstring, flushed when full (then doubled for one long line)
+_EVENTS = 4096          # name lines (usemtl, mtllib, o, g, unknown kinds) per flush
 
 
 @dataclass
@@ -50,257 +69,768 @@ class ObjMesh:
 
 
 def read_obj(path: str | Path, max_bytes: int | None = None) -> ObjMesh:
-    """Parse an OBJ file; raises ValueError naming the line and the problem."""
+    """Parse an OBJ file, streamed; raises ValueError naming the line and the problem."""
     path = Path(path)
     with open(path, "rb") as f:
-        data = f.read() if max_bytes is None else f.read(max_bytes + 1)
-    if max_bytes is not None and len(data) > max_bytes:
-        raise ValueError(f"above the {max_bytes} byte limit for meshes")
-    return parse_obj(data)
+        size = os.fstat(f.fileno()).st_size
+        if max_bytes is not None and size > max_bytes:
+            raise ValueError(f"above the {max_bytes} byte limit for meshes")
+        return _parse(f, size, lambda: open(path, "rb"), path.parent, max_bytes)
 
 
-def parse_obj(data: bytes) -> ObjMesh:
-    """Parse OBJ text given as bytes (see the module docstring for what is read)."""
-    if b"\0" in data[:4096]:
-        raise ValueError("not an OBJ text file (binary data)")
-    data = data.replace(b"\\\r\n", b" ").replace(b"\\\n", b" ").replace(b"\t", b" ").replace(b"\r", b"")
-    lines = [ln.strip() for ln in data.split(b"\n")]
-    heads = [ln.split(b" ", 1)[0] for ln in lines]
-    kind = np.array([_HEADS.get(h, _SKIP if h[:1] == b"#" else _OTHER) for h in heads], dtype=np.int8)
-    warnings = []
-    other = np.nonzero(kind == _OTHER)[0]
-    if len(other):
-        names = sorted({heads[i].decode("utf-8", "replace")[:20] for i in other})
-        warnings.append(f"ignored {len(other)} OBJ lines of kind {', '.join(names[:8])} (first at line {other[0] + 1})")
-
-    verts = _numbers(lines, np.nonzero(kind == _V)[0], 3, "v")
-    uvs = _numbers(lines, np.nonzero(kind == _VT)[0], 2, "vt")
-    nrms = _numbers(lines, np.nonzero(kind == _VN)[0], 3, "vn")
-    face_lines = np.nonzero(kind == _F)[0]
-    if len(face_lines) == 0:
-        raise ValueError("no faces ('f' lines)")
-    # Vertices read before each face line: what its negative indices count back from.
-    before = {k: np.cumsum(kind == k)[face_lines] for k in (_V, _VT, _VN)}
-    refs, face_of_ref, line_of_bad = _face_refs(lines, face_lines)
-    if line_of_bad is not None:
-        raise ValueError(f"line {line_of_bad + 1}: a face reference must be a, a/b, a//c or a/b/c "
-                         f"(integers), got {lines[line_of_bad][:60].decode('utf-8', 'replace')!r}")
-    counts = np.bincount(face_of_ref, minlength=len(face_lines))
-    if (counts < 3).any():
-        i = face_lines[np.argmax(counts < 3)]
-        raise ValueError(f"line {i + 1}: a face needs at least 3 vertices")
-    resolved = []
-    for col, k, total, name in ((0, _V, len(verts), "vertex"), (1, _VT, len(uvs), "texture coordinate"),
-                                (2, _VN, len(nrms), "normal")):
-        idx, present = refs[:, col], refs[:, col + 3].astype(bool)
-        avail = before[k][face_of_ref]
-        out = np.where(idx < 0, idx + avail, idx - 1)
-        bad = present & ((idx == 0) | (out < 0) | (out >= total))
-        if col == 0:
-            bad |= ~present
-        if bad.any():
-            j = int(np.argmax(bad))
-            line = face_lines[face_of_ref[j]]
-            what = "missing" if not present[j] else (
-                f"{int(idx[j])} is out of range ({int(avail[j])} read before this line, {total} in the file)")
-            raise ValueError(f"line {line + 1}: {name} index {what}")
-        resolved.append(np.where(present, out, -1))
-
-    # Fan triangulation: corner 0 with corners j, j+1 of each face.
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    ntri = counts - 2
-    tri_face = np.repeat(np.arange(len(counts)), ntri)
-    j = np.arange(len(tri_face)) - np.repeat(np.cumsum(ntri) - ntri, ntri) + 1
-    corners = np.stack([starts[tri_face], starts[tri_face] + j, starts[tri_face] + j + 1], axis=1)
-    faces, uv_index, normal_index = (r[corners] for r in resolved)
-
-    material_names, face_material = _face_materials(lines, kind, face_lines, tri_face)
-    mtllibs = [n for i in np.nonzero(kind == _MTLLIB)[0] for n in _rest(lines[i]).split()]
-    groups = list(dict.fromkeys(_rest(lines[i]) for i in np.nonzero(kind == _GROUP)[0]))
-    if not np.isfinite(verts).all():
-        raise ValueError("NaN or infinite vertex coordinates")
-    return ObjMesh(verts, faces, uvs, nrms, uv_index, normal_index, face_material, material_names,
-                   mtllibs, groups, warnings)
+def parse_obj(data: bytes, folder: Path | None = None) -> ObjMesh:
+    """Parse OBJ text given as bytes (see the module docstring for what is read). ``folder``: where
+    ``mtllib`` names are looked up (None: they are split at white space, as the format says)."""
+    return _parse(io.BytesIO(data), len(data), lambda: io.BytesIO(data), folder, None)
 
 
-def _rest(line: bytes) -> str:
-    parts = line.split(b" ", 1)
-    return parts[1].strip().decode("utf-8", "replace") if len(parts) > 1 else ""
+def mtllib_names(rest: str, folder: Path | None) -> list[str]:
+    """The MTL files one ``mtllib`` line names: the whole rest of the line where a file of that
+    name exists in ``folder`` (a name with spaces), else its white-space separated words."""
+    rest = rest.strip()
+    if folder is not None and rest:
+        try:
+            if (folder / rest).is_file():
+                return [rest]
+        except (OSError, ValueError):  # a name the file system cannot hold: not that file
+            pass
+    return rest.split()
 
 
-# How many numbers each kind of line may hold: ``v x y z`` (or with ``w``, or ``r g b``),
-# ``vt u [v [w]]``, ``vn x y z``. Anything else is an error naming the line: a lenient count lets one
-# short line shift every later vertex along by a number (a plausible wrong mesh).
-_ALLOWED = {"v": (3, 4, 6), "vt": (1, 2, 3), "vn": (3,)}
+def read_mtllibs(path: Path, max_bytes: int | None = None) -> list[str]:
+    """The MTL file names an OBJ's ``mtllib`` lines give (resolved as ``read_obj`` does), read
+    without parsing the geometry: the file is scanned a chunk at a time."""
+    found, tail, seen = [], b"", 0
+    line_re = re.compile(rb"^[ \t]*mtllib[ \t]+([^\r\n]*)", re.M)
+    with open(path, "rb") as f:
+        while True:
+            block = f.read(_CHUNK if max_bytes is None else max(0, min(_CHUNK, max_bytes - seen)))
+            seen += len(block)
+            text = tail + block
+            cut = text.rfind(b"\n") + 1 if block else len(text)
+            for m in line_re.finditer(text, 0, cut):
+                found.append(_name(m.group(1)))
+            tail = text[cut:]
+            if not block:
+                break
+    return [n for rest in found for n in mtllib_names(rest, path.parent)]
+
+
+_COMMENT = re.compile(rb"(?:^|(?<=[ \t\r\n\x0b\x0c]))#")
+
+
+def _name(raw: bytes) -> str:
+    """The text of a name line after its keyword: a comment (``#`` after white space) cut off."""
+    raw = raw.replace(b"\\\r\n", b" ").replace(b"\\\n", b" ")
+    comment = _COMMENT.search(raw)
+    return (raw[:comment.start()] if comment else raw).strip().decode("utf-8", "replace")
+
+
+# --- the kernel -------------------------------------------------------------------------------
+
+# Slots of the kernel's state (an int64 array it reads and writes back at each return).
+(_S_POS, _S_LINE, _S_NV, _S_NVT, _S_NVN, _S_NTRI, _S_NEV, _S_NSB, _S_NSLOW, _S_CODE, _S_ELINE,
+ _S_ESTART, _S_NOTHER, _S_FIRSTOTHER, _S_STOP, _S_HEADLEN, _NSTATE) = range(17)
+# What a call ended with: the chunk done; an array full (which: _S_CODE) -- resume at _S_POS, a
+# line start --; a bad line (_S_CODE, _S_ELINE, _S_ESTART); the line of triangle _S_STOP found.
+_DONE, _FULL, _ERROR, _STOP = range(4)
+_FULL_V, _FULL_VT, _FULL_VN, _FULL_TRI, _FULL_EVENTS, _FULL_SLOW = range(1, 7)
+_ERR_REF, _ERR_FEW, _ERR_V, _ERR_VT, _ERR_VN = range(1, 6)
+# Name lines the kernel leaves to Python, as (kind, line, start, end, triangles before) rows.
+_E_USEMTL, _E_MTLLIB, _E_GROUP, _E_OTHER = range(1, 5)
+# A resolved index that cannot be right (0, or negative past the first vertex): above any count.
+_BAD = 1 << 62
+_P10 = np.array([float(10 ** k) for k in range(23)])  # exact in float64 up to 1e22
+_TWO53 = 1 << 53
+# Which counts of numbers a v / vt / vn line may have, as bit masks.
+_ALLOW_V, _ALLOW_VT, _ALLOW_VN = (1 << 3) | (1 << 4) | (1 << 6), (1 << 1) | (1 << 2) | (1 << 3), 1 << 3
+_HEAD_KEEP = 20  # bytes of an unknown line kind kept for the warning
+
+
+@jit_inline
+def _space(c):
+    return c == 32 or c == 9 or c == 13 or c == 11 or c == 12
+
+
+@jit_inline
+def _ws(buf, i, line):
+    """Skip white space and backslash-newline continuations (counting the lines they end)."""
+    while True:
+        c = buf[i]
+        if c == 32:
+            i += 1
+        elif c > 32 and c != 92:  # the usual case first: a word starts here
+            return i, line
+        elif _space(c):
+            i += 1
+        elif c == 92 and buf[i + 1] == 10:
+            i += 2
+            line += 1
+        elif c == 92 and buf[i + 1] == 13 and buf[i + 2] == 10:
+            i += 3
+            line += 1
+        else:
+            return i, line
+
+
+@jit_inline
+def _ends_token(buf, i):
+    c = buf[i]
+    if _space(c) or c == 10 or c == 35:
+        return True
+    return c == 92 and (buf[i + 1] == 10 or (buf[i + 1] == 13 and buf[i + 2] == 10))
+
+
+@jit_inline
+def _eol(buf, i, line):
+    """The newline that ends the logical line at ``i`` (continued lines counted)."""
+    while True:
+        if buf[i] == 10:
+            j = i - 1
+            if j >= 0 and buf[j] == 13:
+                j -= 1
+            if j >= 0 and buf[j] == 92:
+                line += 1
+                i += 1
+                continue
+            return i, line
+        i += 1
+
+
+@jit_inline
+def _word(buf, i):
+    """End of a run of ASCII letters at ``i``, and whether it spells inf, infinity or nan."""
+    s = i
+    while (buf[i] | 32) >= 97 and (buf[i] | 32) <= 122:
+        i += 1
+    n = i - s
+    a = buf[s] | 32
+    if n == 3 and a == 105 and (buf[s + 1] | 32) == 110 and (buf[s + 2] | 32) == 102:
+        return i, True
+    if n == 3 and a == 110 and (buf[s + 1] | 32) == 97 and (buf[s + 2] | 32) == 110:
+        return i, True
+    if n == 8 and a == 105:
+        ok = True
+        for k, ch in enumerate((110, 102, 105, 110, 105, 116, 121)):  # "nfinity"
+            if (buf[s + 1 + k] | 32) != ch:
+                ok = False
+        return i, ok
+    return i, False
+
+
+@jit_inline
+def _number(buf, i):
+    """``_number_any`` with a short path first for the common ``-0.123456``: at most 18 digits, no
+    exponent (the digits then fit an int64, leading zeros included)."""
+    s = i
+    c = buf[i]
+    neg = c == 45
+    if neg:
+        i += 1
+        c = buf[i]
+    w = np.int64(0)
+    d0 = i
+    while c >= 48 and c <= 57:
+        w = w * 10 + (np.int64(c) - 48)
+        i += 1
+        c = buf[i]
+    nd = i - d0
+    frac = 0
+    if c == 46:
+        i += 1
+        f0 = i
+        c = buf[i]
+        while c >= 48 and c <= 57:
+            w = w * 10 + (np.int64(c) - 48)
+            i += 1
+            c = buf[i]
+        frac = i - f0
+        nd += frac
+    if nd == 0 or nd > 18 or c == 101 or c == 69 or w > _TWO53 or frac > 22:
+        return _number_any(buf, s)
+    v = float(w) / _P10[frac]
+    if c != 32 and c != 10 and not _ends_token(buf, i):  # "1.5x": not a number
+        return 0.0, i, 2
+    return (-v if neg else v), i, 0
+
+
+@jit  # not inlined: rare, and the hot loops stay small
+def _number_any(buf, i):
+    """A decimal at ``i``: (value, end, how) with how 0 exact here, 1 valid but left to
+    np.fromstring (more digits than float64 holds exactly, an exponent past 1e22, inf, nan), 2 not
+    a number (or not followed by a separator). Exact: w * 10**e with w <= 2**53 and |e| <= 22
+    takes one IEEE rounding (Clinger's fast path)."""
+    v, i, how = _decimal(buf, i)
+    if how != 2 and not _ends_token(buf, i):
+        how = 2
+    return v, i, how
+
+
+@jit_inline
+def _decimal(buf, i):
+    """``_number_any`` without the separator check."""
+    neg = False
+    c = buf[i]
+    if c == 45:
+        neg = True
+        i += 1
+    elif c == 43:
+        i += 1
+    w = np.int64(0)
+    nd = 0
+    e = 0
+    seen = False
+    inexact = False
+    c = buf[i]
+    while c >= 48 and c <= 57:
+        seen = True
+        d = np.int64(c) - 48
+        if w == 0 and d == 0:
+            pass
+        elif nd < 18:
+            w = w * 10 + d
+            nd += 1
+        else:
+            e += 1
+            if d != 0:
+                inexact = True
+        i += 1
+        c = buf[i]
+    if c == 46:
+        i += 1
+        c = buf[i]
+        while c >= 48 and c <= 57:
+            seen = True
+            d = np.int64(c) - 48
+            if w == 0 and d == 0:
+                e -= 1
+            elif nd < 18:
+                w = w * 10 + d
+                nd += 1
+                e -= 1
+            elif d != 0:
+                inexact = True
+            i += 1
+            c = buf[i]
+    if not seen:
+        i, word = _word(buf, i)
+        return 0.0, i, 1 if word else 2
+    if c == 101 or c == 69:
+        i += 1
+        c = buf[i]
+        eneg = False
+        if c == 45:
+            eneg = True
+            i += 1
+        elif c == 43:
+            i += 1
+        c = buf[i]
+        if c < 48 or c > 57:
+            return 0.0, i, 2
+        ex = 0
+        while c >= 48 and c <= 57:
+            if ex < 100000:
+                ex = ex * 10 + (np.int64(c) - 48)
+            i += 1
+            c = buf[i]
+        e += -ex if eneg else ex
+    if w == 0:
+        return (-0.0 if neg else 0.0), i, 0
+    if inexact or w > _TWO53 or e > 22 or e < -22:
+        return 0.0, i, 1
+    v = float(w) * _P10[e] if e >= 0 else float(w) / _P10[-e]
+    return (-v if neg else v), i, 0
+
+
+@jit_inline
+def _vector(buf, i, line, out, row, width, allowed, slow, slow_dst, nsb, nslow, kind, store):
+    """The numbers of a v/vt/vn line into ``out[row]``: (status 0 ok / 1 slow buffer full / 2 bad
+    line, end, line, nsb, nslow). Numbers left to np.fromstring go to ``slow`` with their place."""
+    cnt = 0
+    while True:
+        i, line = _ws(buf, i, line)
+        c = buf[i]
+        if c == 10 or c == 35:
+            break
+        ts = i
+        val, i, how = _number(buf, i)
+        if how == 2:
+            return 2, i, line, nsb, nslow
+        if store and cnt < width:
+            if how == 0:
+                out[row, cnt] = val
+            else:
+                n = i - ts
+                if nsb + n + 1 > slow.shape[0] or nslow >= slow_dst.shape[0]:
+                    return 1, i, line, nsb, nslow
+                slow[nsb:nsb + n] = buf[ts:i]
+                slow[nsb + n] = 32
+                nsb += n + 1
+                slow_dst[nslow, 0] = kind
+                slow_dst[nslow, 1] = row * width + cnt
+                nslow += 1
+                out[row, cnt] = 0.0
+        cnt += 1
+    if cnt > 62 or not (allowed >> cnt) & 1:
+        return 2, i, line, nsb, nslow
+    if store:
+        for k in range(cnt, width):
+            out[row, k] = 0.0
+    if c == 35:
+        i, line = _eol(buf, i, line)
+    return 0, i, line, nsb, nslow
+
+
+@jit_inline
+def _resolve(idx, present, n):
+    """0-based index of a reference (-1 absent; _BAD for 0 or counting back past the first)."""
+    if not present:
+        return -1
+    if idx > 0:
+        return idx - 1
+    if idx < 0 and n + idx >= 0:
+        return n + idx
+    return _BAD
+
+
+@jit
+def _scan(buf, end, st, verts, uvs, nrms, fv, ft, fn, events, slow, slow_dst, head, store):
+    """Parse the lines of ``buf[st[_S_POS]:end]`` (``buf[end - 1]`` is a newline ending a logical
+    line). Counters live in ``st`` and advance line by line, so every return is at a line start."""
+    i = st[_S_POS]
+    line = st[_S_LINE]
+    nv, nvt, nvn, ntri = st[_S_NV], st[_S_NVT], st[_S_NVN], st[_S_NTRI]
+    nev, nsb, nslow = st[_S_NEV], st[_S_NSB], st[_S_NSLOW]
+    stop = st[_S_STOP]
+    status = _DONE
+    code = 0
+    ls = i
+    lline = line
+    while i < end:
+        ls = i
+        lline = line
+        i, line = _ws(buf, i, line)
+        c = buf[i]
+        if c == 10:
+            i += 1
+            line += 1
+            continue
+        if c == 35:
+            i, line = _eol(buf, i, line)
+            i += 1
+            line += 1
+            continue
+        hs = i
+        while not (_space(buf[i]) or buf[i] == 10 or buf[i] == 35 or buf[i] == 92):
+            i += 1
+        hl = i - hs
+        c0 = buf[hs]
+        c1 = buf[hs + 1] if hl > 1 else 0
+        if hl == 1 and c0 == 102:  # f
+            t = ntri
+            k = 0
+            av = at = an = pv = pt = pn = np.int64(0)
+            bad = False
+            full = False
+            while True:
+                i, line = _ws(buf, i, line)
+                c = buf[i]
+                if c == 10 or c == 35:
+                    break
+                fld = 0
+                v0 = v1 = v2 = np.int64(0)
+                p0 = p1 = p2 = False
+                while True:
+                    c = buf[i]
+                    neg = False
+                    if c == 45:
+                        neg = True
+                        i += 1
+                        c = buf[i]
+                        if c < 48 or c > 57:
+                            bad = True
+                            break
+                    val = np.int64(0)
+                    nd = 0
+                    while c >= 48 and c <= 57:
+                        val = val * 10 + (np.int64(c) - 48)
+                        nd += 1
+                        i += 1
+                        c = buf[i]
+                    if nd > 15:
+                        bad = True
+                        break
+                    if nd > 0:
+                        if neg:
+                            val = -val
+                        if fld == 0:
+                            v0, p0 = val, True
+                        elif fld == 1:
+                            v1, p1 = val, True
+                        else:
+                            v2, p2 = val, True
+                    if c == 47:
+                        fld += 1
+                        if fld > 2:
+                            bad = True
+                            break
+                        i += 1
+                    elif _ends_token(buf, i):
+                        break
+                    else:
+                        bad = True
+                        break
+                if bad:
+                    break
+                rv = _resolve(v0, p0, nv)
+                rt = _resolve(v1, p1, nvt)
+                rn = _resolve(v2, p2, nvn)
+                if k == 0:
+                    av, at, an = rv, rt, rn
+                elif k >= 2:
+                    if store:
+                        if t >= fv.shape[0]:
+                            full = True
+                            break
+                        fv[t, 0], fv[t, 1], fv[t, 2] = av, pv, rv
+                        ft[t, 0], ft[t, 1], ft[t, 2] = at, pt, rt
+                        fn[t, 0], fn[t, 1], fn[t, 2] = an, pn, rn
+                    t += 1
+                pv, pt, pn = rv, rt, rn
+                k += 1
+            if full:
+                status, code = _FULL, _FULL_TRI
+                break
+            if bad:
+                status, code = _ERROR, _ERR_REF
+                break
+            if c == 35:
+                i, line = _eol(buf, i, line)
+            if k < 3:
+                status, code = _ERROR, _ERR_FEW
+                break
+            if stop >= ntri and stop < t:
+                status = _STOP
+                break
+            ntri = t
+        elif hl == 1 and c0 == 118 or hl == 2 and c0 == 118 and (c1 == 116 or c1 == 110):  # v, vt, vn
+            if hl == 1:
+                if store and nv >= verts.shape[0]:
+                    status, code = _FULL, _FULL_V
+                    break
+                r, i, line, nsb2, nslow2 = _vector(buf, i, line, verts, nv, 3, _ALLOW_V, slow, slow_dst,
+                                                   nsb, nslow, 0, store)
+                err = _ERR_V
+            elif c1 == 116:
+                if store and nvt >= uvs.shape[0]:
+                    status, code = _FULL, _FULL_VT
+                    break
+                r, i, line, nsb2, nslow2 = _vector(buf, i, line, uvs, nvt, 2, _ALLOW_VT, slow, slow_dst,
+                                                   nsb, nslow, 1, store)
+                err = _ERR_VT
+            else:
+                if store and nvn >= nrms.shape[0]:
+                    status, code = _FULL, _FULL_VN
+                    break
+                r, i, line, nsb2, nslow2 = _vector(buf, i, line, nrms, nvn, 3, _ALLOW_VN, slow, slow_dst,
+                                                   nsb, nslow, 2, store)
+                err = _ERR_VN
+            if r == 1:
+                status, code = _FULL, _FULL_SLOW
+                break
+            if r == 2:
+                status, code = _ERROR, err
+                break
+            nsb, nslow = nsb2, nslow2
+            if hl == 1:
+                nv += 1
+            elif c1 == 116:
+                nvt += 1
+            else:
+                nvn += 1
+        else:
+            kind = 0
+            if hl == 6 and c0 == 117 and c1 == 115 and buf[hs + 2] == 101 and buf[hs + 3] == 109 \
+                    and buf[hs + 4] == 116 and buf[hs + 5] == 108:
+                kind = _E_USEMTL
+            elif hl == 6 and c0 == 109 and c1 == 116 and buf[hs + 2] == 108 and buf[hs + 3] == 108 \
+                    and buf[hs + 4] == 105 and buf[hs + 5] == 98:
+                kind = _E_MTLLIB
+            elif hl == 1 and (c0 == 111 or c0 == 103):  # o, g
+                kind = _E_GROUP
+            elif hl == 1 and c0 == 115:  # s: smoothing groups (shading is flat)
+                kind = -1
+            if kind == 0:  # another kind of line: counted, its name kept once
+                st[_S_NOTHER] += 1
+                if st[_S_FIRSTOTHER] < 0:
+                    st[_S_FIRSTOTHER] = lline
+                n = min(hl, _HEAD_KEEP)
+                same = n == st[_S_HEADLEN]
+                if same:
+                    for k in range(n):
+                        if head[k] != buf[hs + k]:
+                            same = False
+                            break
+                if not same:
+                    if nev >= events.shape[0]:
+                        st[_S_NOTHER] -= 1
+                        status, code = _FULL, _FULL_EVENTS
+                        break
+                    head[:n] = buf[hs:hs + n]
+                    st[_S_HEADLEN] = n
+                    events[nev, 0], events[nev, 1], events[nev, 2] = _E_OTHER, lline, hs
+                    events[nev, 3], events[nev, 4] = hs + n, ntri
+                    nev += 1
+                i, line = _eol(buf, i, line)
+            elif kind == -1:
+                i, line = _eol(buf, i, line)
+            else:
+                if nev >= events.shape[0]:
+                    status, code = _FULL, _FULL_EVENTS
+                    break
+                i, line = _ws(buf, i, line)
+                rs = i
+                i, line = _eol(buf, i, line)
+                events[nev, 0], events[nev, 1], events[nev, 2] = kind, lline, rs
+                events[nev, 3], events[nev, 4] = i, ntri
+                nev += 1
+        i += 1   # past the newline
+        line += 1
+    if status != _DONE:
+        st[_S_POS], st[_S_LINE] = ls, lline
+        st[_S_ELINE], st[_S_ESTART] = lline, ls
+    else:
+        st[_S_POS], st[_S_LINE] = i, line
+    st[_S_NV], st[_S_NVT], st[_S_NVN], st[_S_NTRI] = nv, nvt, nvn, ntri
+    st[_S_NEV], st[_S_NSB], st[_S_NSLOW], st[_S_CODE] = nev, nsb, nslow, code
+    return status
+
+
+@jit
+def _cut(buf, n):
+    """Bytes of ``buf[:n]`` up to and with its last newline that ends a logical line (0: none)."""
+    i = n - 1
+    while i >= 0:
+        if buf[i] == 10:
+            j = i - 1
+            if j >= 0 and buf[j] == 13:
+                j -= 1
+            if not (j >= 0 and buf[j] == 92):
+                return i + 1
+        i -= 1
+    return 0
+
+
+# --- the driver: chunks in, arrays out ----------------------------------------------------------
+
 _NEEDS = {"v": "3 numbers (4 with w, 6 with a colour)", "vt": "1 to 3 numbers", "vn": "3 numbers"}
+_ERR_KIND = {_ERR_V: "v", _ERR_VT: "vt", _ERR_VN: "vn"}
 
 
-def _numbers(lines: list[bytes], idx: np.ndarray, width: int, name: str) -> np.ndarray:
-    """The first ``width`` numbers of each given line; a 1-number ``vt`` leaves v = 0."""
-    if len(idx) == 0:
-        return np.zeros((0, width))
-    bodies = [lines[i][len(name):] for i in idx]
-    text = b"\n".join(bodies) + b"\n"
-    counts = _tokens_per_line(text, len(idx))
-    bad = ~np.isin(counts, _ALLOWED[name])
-    if bad.any():
-        _bad_line(lines, idx[int(np.argmax(bad))], name)
-    flat = _c_numbers(text, np.float64)
-    if len(flat) != counts.sum():  # a word numpy's C reader cannot read: name it, or read it as Python does
-        vals = []
-        for i, b in zip(idx, bodies):
-            try:
-                vals.extend(float(x) for x in b.split())
-            except ValueError:
-                _bad_line(lines, i, name)
-        flat = np.array(vals)
-    if (counts == counts[0]).all():  # the common file: every line alike
-        return flat.reshape(len(idx), counts[0])[:, :width].copy() if counts[0] >= width else \
-            np.pad(flat.reshape(len(idx), counts[0]), ((0, 0), (0, width - counts[0])))
-    out = np.zeros((len(idx), width))
-    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    for c in range(width):
-        has = counts > c
-        out[has, c] = flat[start[has] + c]
-    return out
+class _Arrays:
+    """The growing outputs: capacity projected from the bytes read so far (pages never written
+    cost no memory), trimmed in place at the end."""
+
+    def __init__(self, size: int):
+        # Room for a file of short lines: a vertex per 24 bytes, a triangle per 16 ("f 1 2 3" is 8).
+        # Only the rows written take memory; a denser file grows the arrays (one copy each time).
+        rows = max(1024, size // 24)
+        self.verts = np.empty((rows, 3))
+        self.uvs = np.empty((rows, 2))
+        self.nrms = np.empty((rows, 3))
+        self.fv, self.ft, self.fn = (np.empty((max(1024, size // 16), 3), dtype=np.int64) for _ in range(3))
+
+    def grow(self, which: int, st: np.ndarray, consumed: int, size: int) -> None:
+        names, count = {_FULL_V: (("verts",), st[_S_NV]), _FULL_VT: (("uvs",), st[_S_NVT]),
+                        _FULL_VN: (("nrms",), st[_S_NVN]), _FULL_TRI: (("fv", "ft", "fn"), st[_S_NTRI])}[which]
+        for name in names:
+            old = getattr(self, name)
+            # what the rest of the file holds at the density read so far, and at least 1.5x
+            projected = int(count / max(consumed, 1) * max(size, consumed) * 1.05) + 1024
+            new = np.empty((max(projected, int(len(old) * 1.5) + 1024),) + old.shape[1:], dtype=old.dtype)
+            new[:count] = old[:count]
+            setattr(self, name, new)
+            del old
+
+    def trim(self, st: np.ndarray) -> None:
+        for name, n in (("verts", st[_S_NV]), ("uvs", st[_S_NVT]), ("nrms", st[_S_NVN]), ("fv", st[_S_NTRI]),
+                        ("ft", st[_S_NTRI]), ("fn", st[_S_NTRI])):
+            a = getattr(self, name)
+            a.resize((int(n), a.shape[1]), refcheck=False)  # realloc: in place, no second copy
 
 
-def _c_numbers(text: bytes, dtype) -> np.ndarray:
-    """Numbers parsed by numpy's C reader (the separator matches newlines too). It stops at a word it
-    cannot read: the callers detect the short result by counting."""
+def _line_text(buf: np.ndarray, start: int, end: int) -> tuple[bytes, str]:
+    """The logical line at ``start`` (continuations joined), and its first 60 characters shown."""
+    raw = buf[start:min(end, start + 4096)].tobytes()
+    raw = raw.replace(b"\\\r\n", b" ").replace(b"\\\n", b" ").split(b"\n", 1)[0]
+    raw = raw.replace(b"\t", b" ").replace(b"\r", b"").strip()
+    return raw, raw[:60].decode("utf-8", "replace")
+
+
+def _numbers_from_text(text: bytes, count: int) -> np.ndarray:
+    """``count`` numbers the kernel left to numpy's correctly rounded reader."""
     with pywarnings.catch_warnings():
         pywarnings.simplefilter("ignore")
         try:
-            return np.fromstring(text, dtype=dtype, sep=" ")
-        except ValueError:  # what the short read is when warnings are errors
-            return np.zeros(0, dtype=dtype)
+            vals = np.fromstring(text, dtype=np.float64, sep=" ")
+        except ValueError:
+            vals = np.zeros(0)
+    if len(vals) != count:  # the kernel checked each word's form; read them one by one, as Python does
+        vals = np.array([float(w) for w in text.split()])
+    return vals
 
 
-def _words(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per character of newline-ended text (as uint8): is it white space, does a word start there,
-    and the number of its line."""
-    newline = c == 10
-    space = (c == 32) | newline
-    return space, ~space & np.concatenate([[True], space[:-1]]), np.cumsum(newline) - newline
+def _parse(f, size: int, reopen, folder: Path | None, max_bytes: int | None, stop: int = -1):
+    """Read ``f`` chunk by chunk through ``_scan``. With ``stop`` >= 0 nothing is stored: the line
+    that made triangle ``stop`` is found, returned as (line number, its bytes, v/vt/vn read before)."""
+    store = stop < 0
+    st = np.zeros(_NSTATE, dtype=np.int64)
+    st[_S_FIRSTOTHER] = -1
+    st[_S_STOP] = stop
+    out = _Arrays(size if store else 0)
+    events = np.zeros((_EVENTS, 5), dtype=np.int64)
+    slow = np.zeros(_SLOW_BYTES, dtype=np.uint8)
+    slow_dst = np.zeros((len(slow) // 2, 2), dtype=np.int64)
+    head = np.zeros(_HEAD_KEEP, dtype=np.uint8)
+    buf = np.empty(_CHUNK + 8, dtype=np.uint8)
+    n = 0          # bytes in buf
+    consumed = 0   # bytes of the file before buf[0]
+    eof = False
+    first = True
+    usemtl: list[tuple[int, str]] = []
+    mtllibs: list[str] = []
+    groups: list[str] = []
+    others: set[str] = set()
+    while not eof:
+        mv = memoryview(buf)
+        while n < len(buf) - 8:
+            got = f.readinto(mv[n:len(buf) - 8])
+            if not got:
+                eof = True
+                break
+            n += got
+        del mv
+        if max_bytes is not None and consumed + n > max_bytes:
+            raise ValueError(f"above the {max_bytes} byte limit for meshes")
+        if first:
+            first = False
+            if (buf[:min(n, 4096)] == 0).any():
+                raise ValueError("not an OBJ text file (binary data)")
+        if eof:
+            buf[n:n + 2] = 10  # a final newline (two: one may end a continuation)
+            end = n + 2
+        else:
+            end = _cut(buf, n)
+            if end == 0:  # one line longer than the buffer
+                bigger = np.empty(2 * len(buf), dtype=np.uint8)
+                bigger[:n] = buf[:n]
+                buf = bigger
+                continue
+        st[_S_POS] = 0
+        while True:
+            status = _scan(buf, end, st, out.verts, out.uvs, out.nrms, out.fv, out.ft, out.fn,
+                           events, slow, slow_dst, head, store)
+            pending = int(st[_S_NSB])
+            if st[_S_NSLOW]:
+                vals = _numbers_from_text(slow[:st[_S_NSB]].tobytes(), int(st[_S_NSLOW]))
+                dst = slow_dst[:st[_S_NSLOW]]
+                for kind, arr in enumerate((out.verts, out.uvs, out.nrms)):
+                    sel = dst[:, 0] == kind
+                    if sel.any():
+                        arr.reshape(-1)[dst[sel, 1]] = vals[sel]
+            st[_S_NSB] = st[_S_NSLOW] = 0
+            for kind, _, s, e, t in events[:st[_S_NEV]].tolist():
+                if kind == _E_OTHER:
+                    others.add(buf[s:e].tobytes().decode("utf-8", "replace"))
+                else:
+                    name = _name(buf[s:e].tobytes())
+                    (usemtl.append((t, name)) if kind == _E_USEMTL else
+                     mtllibs.append(name) if kind == _E_MTLLIB else groups.append(name))
+            st[_S_NEV] = 0
+            if status == _DONE:
+                break
+            if status == _FULL:
+                code = int(st[_S_CODE])
+                if code in (_FULL_V, _FULL_VT, _FULL_VN, _FULL_TRI):
+                    out.grow(code, st, consumed + int(st[_S_POS]), size)
+                elif code == _FULL_SLOW and pending == 0:  # flushed above; one line needs more room
+                    slow = np.zeros(2 * len(slow), dtype=np.uint8)
+                    slow_dst = np.zeros((len(slow) // 2, 2), dtype=np.int64)
+                continue
+            line_no, start = int(st[_S_ELINE]) + 1, int(st[_S_ESTART])
+            raw, shown = _line_text(buf, start, end)
+            if status == _STOP:
+                return line_no, raw, (int(st[_S_NV]), int(st[_S_NVT]), int(st[_S_NVN]))
+            code = int(st[_S_CODE])
+            if code == _ERR_REF:
+                raise ValueError(f"line {line_no}: a face reference must be a, a/b, a//c or a/b/c "
+                                 f"(integers), got {shown!r}")
+            if code == _ERR_FEW:
+                raise ValueError(f"line {line_no}: a face needs at least 3 vertices")
+            kind = _ERR_KIND[code]
+            raise ValueError(f"line {line_no}: '{kind}' needs {_NEEDS[kind]}, got {shown!r}")
+        rest = n - end if not eof else 0
+        if rest:
+            buf[:rest] = buf[end:n].copy()
+        consumed += end
+        n = rest
+    if not store:
+        raise AssertionError("triangle not found")  # the caller found it in a complete read
+
+    if st[_S_NTRI] == 0:
+        raise ValueError("no faces ('f' lines)")
+    out.trim(st)
+    nv, nvt, nvn = int(st[_S_NV]), int(st[_S_NVT]), int(st[_S_NVN])
+    for col, (idx, total, name) in enumerate(((out.fv, nv, "vertex"), (out.ft, nvt, "texture coordinate"),
+                                              (out.fn, nvn, "normal"))):
+        if idx.max() >= total or (col == 0 and idx.min() < 0):
+            flat = idx.reshape(-1)
+            j = int(np.argmax((flat >= total) | (flat < 0))) if col == 0 else int(np.argmax(flat >= total))
+            del out  # the arrays are not needed to find the line
+            raise ValueError(_range_error(reopen, j // 3, col, total, name))
+    if not np.isfinite(out.verts).all():
+        raise ValueError("NaN or infinite vertex coordinates")
+    warnings = []
+    if st[_S_NOTHER]:
+        names = sorted(others)
+        warnings.append(f"ignored {int(st[_S_NOTHER])} OBJ lines of kind {', '.join(names[:8])} "
+                        f"(first at line {int(st[_S_FIRSTOTHER]) + 1})")
+    material_names, face_material = _face_materials(usemtl, int(st[_S_NTRI]))
+    libs = [n for rest in mtllibs for n in mtllib_names(rest, folder)]
+    return ObjMesh(out.verts, out.fv, out.uvs, out.nrms, out.ft, out.fn, face_material, material_names,
+                   libs, list(dict.fromkeys(groups)), warnings)
 
 
-def _tokens_per_line(text: bytes, n_lines: int) -> np.ndarray:
-    """Whitespace-separated words on each newline-ended line of ``text``."""
-    _, start, line = _words(np.frombuffer(text, dtype=np.uint8))
-    return np.bincount(line[start], minlength=n_lines)
+def _range_error(reopen, tri: int, col: int, total: int, name: str) -> str:
+    """The message for the first reference out of range: its line found by reading again."""
+    with reopen() as f:
+        line_no, raw, before = _parse(f, 0, reopen, None, None, stop=tri)
+    avail = before[col]
+    for ref in raw.split(b"#", 1)[0].split()[1:]:
+        parts = ref.split(b"/")
+        text = parts[col] if col < len(parts) else b""
+        if not text:
+            if col == 0:
+                return f"line {line_no}: {name} index missing"
+            continue
+        idx = int(text)
+        out = idx + avail if idx < 0 else idx - 1
+        if idx == 0 or out < 0 or out >= total:
+            return (f"line {line_no}: {name} index {idx} is out of range ({avail} read before this line, "
+                    f"{total} in the file)")
+    return f"line {line_no}: {name} index out of range"
 
 
-def _bad_line(lines: list[bytes], i: int, name: str):
-    raise ValueError(f"line {i + 1}: '{name}' needs {_NEEDS[name]}, got "
-                     f"{lines[i][:60].decode('utf-8', 'replace')!r}")
-
-
-def _face_refs(lines: list[bytes], face_lines: np.ndarray):
-    """Parse every face reference at once from the bytes of all face lines.
-
-    Returns (refs (R,6): v, vt, vn indices then 0/1 presence flags; face index per reference;
-    the first malformed line or None). Works on the characters as a uint8 array: a reference's
-    field number is the count of slashes since its start, its value the digits of that field."""
-    text = b"\n".join(lines[i][1:] for i in face_lines) + b"\n"
-    c = np.frombuffer(text, dtype=np.uint8)
-    fast = _uniform_face_refs(text, c)
-    if fast is not None:
-        return fast[0], fast[1], None
-    space, start, face_id = _words(c)   # face_id: the face line of each character
-    slash = c == 47
-    minus = c == 45
-    digit = (c >= 48) & (c <= 57)
-    ok = space | slash | minus | digit
-    if not ok.all():
-        return None, None, int(face_lines[face_id[np.argmax(~ok)]])
-    ref_id = np.cumsum(start) - 1
-    n_refs = int(start.sum())
-    slash_cum = np.cumsum(slash)
-    slash_at_start = (slash_cum - slash)[start]
-    inside = ~space
-    fld = np.zeros(len(c), dtype=np.int64)
-    fld[inside] = slash_cum[inside] - slash_at_start[ref_id[inside]]
-    fld[slash] -= 1  # a slash belongs to the field it ends
-    key = ref_id * 3 + fld
-    bad_field = inside & (fld > 2)
-    # A minus sign must lead its field: preceded by a separator.
-    prev_sep = np.concatenate([[True], (space | slash)[:-1]])
-    next_digit = np.concatenate([digit[1:], [False]])
-    bad_minus = minus & ~(prev_sep & next_digit)
-    if bad_field.any() or bad_minus.any():
-        return None, None, int(face_lines[face_id[np.argmax(bad_field | bad_minus)]])
-    dkey = key[digit]
-    nkeys = 3 * n_refs
-    ndig = np.bincount(dkey, minlength=nkeys)
-    if ndig.max(initial=0) > 15:
-        first = int(np.argmax(ndig > 15)) // 3
-        return None, None, int(face_lines[face_id[np.nonzero(start)[0][first]]])
-    # Place value of each digit: how many digits of its field follow it.
-    dig_cum = np.cumsum(digit)[digit]  # 1-based rank of each digit among all digits
-    field_end = np.cumsum(ndig)        # rank of the last digit of each field
-    power = field_end[dkey] - dig_cum
-    value = np.bincount(dkey, weights=(c[digit] - 48) * 10.0 ** power, minlength=nkeys)
-    neg = np.bincount(key[minus], minlength=nkeys) > 0
-    value = np.where(neg, -value, value).astype(np.int64).reshape(-1, 3)
-    present = (ndig > 0).reshape(-1, 3)
-    # A field that is only "-" has no digits: it is malformed, not absent.
-    if (neg & (ndig == 0)).any():
-        first = int(np.argmax(neg & (ndig == 0))) // 3
-        return None, None, int(face_lines[face_id[np.nonzero(start)[0][first]]])
-    face_of_ref = face_id[start]
-    return np.concatenate([value, present.astype(np.int64)], axis=1), face_of_ref, None
-
-
-def _uniform_face_refs(text: bytes, c: np.ndarray):
-    """The common files, where every reference has the same form (``a``, ``a/b``, ``a//c`` or
-    ``a/b/c``): parsed by numpy's C integer reader. None when the form varies or anything is
-    unusual; the general parser then reads it (and names the bad line, if any)."""
-    if text.translate(None, b"0123456789-/ \n"):
-        return None
-    _, start, line = _words(c)
-    n_refs = int(np.count_nonzero(start))
-    # The form must be the same for EVERY reference, not only on average over the file: totals
-    # alone pass ``1/1/1 2/2/2 3/3/3`` + ``4 5 6`` as ``a/b`` and pair up the wrong numbers.
-    ref_id = np.cumsum(start) - 1
-    slash = c == 47
-    double = slash & np.concatenate([slash[1:], [False]])
-    slashes = np.bincount(ref_id[slash], minlength=n_refs)
-    doubles = np.bincount(ref_id[double], minlength=n_refs)
-    if n_refs == 0 or (slashes != slashes[0]).any() or (doubles != doubles[0]).any():
-        return None
-    form = (int(slashes[0]), int(doubles[0]))
-    if form == (0, 0):
-        fields, present, flat = 1, (1, 0, 0), text
-    elif form == (1, 0):
-        fields, present, flat = 2, (1, 1, 0), text.replace(b"/", b" ")
-    elif form == (2, 1):
-        fields, present, flat = 2, (1, 0, 1), text.replace(b"//", b" ")
-    elif form == (2, 0):
-        fields, present, flat = 3, (1, 1, 1), text.replace(b"/", b" ")
-    else:
-        return None
-    vals = _c_numbers(flat, np.int64)
-    if len(vals) != fields * n_refs:
-        return None
-    vals = vals.reshape(n_refs, fields)
-    refs = np.zeros((n_refs, 6), dtype=np.int64)
-    cols = [k for k in range(3) if present[k]]
-    refs[:, cols] = vals
-    refs[:, [3 + k for k in cols]] = 1
-    return refs, line[start]
-
-
-def _face_materials(lines, kind, face_lines, tri_face):
-    """The ``usemtl`` in force at each triangle (-1 before any)."""
-    use = np.nonzero(kind == _USEMTL)[0]
-    if len(use) == 0:
-        return [], np.full(len(tri_face), -1, dtype=np.int32)
-    names = [_rest(lines[i]) for i in use]
-    uniq = list(dict.fromkeys(names))
-    code = np.array([uniq.index(n) for n in names], dtype=np.int32)
-    which = np.searchsorted(use, face_lines) - 1  # last usemtl line before each face line
-    per_face = np.where(which >= 0, code[np.maximum(which, 0)], -1).astype(np.int32)
-    return uniq, per_face[tri_face]
+def _face_materials(usemtl: list[tuple[int, str]], ntri: int) -> tuple[list[str], np.ndarray]:
+    """The ``usemtl`` in force at each triangle (-1 before any): names in first-use order."""
+    if not usemtl:
+        return [], np.full(ntri, -1, dtype=np.int32)
+    uniq = list(dict.fromkeys(name for _, name in usemtl))
+    code = {n: k for k, n in enumerate(uniq)}
+    starts = np.array([t for t, _ in usemtl] + [ntri], dtype=np.int64)
+    codes = np.array([-1] + [code[n] for _, n in usemtl], dtype=np.int32)
+    lengths = np.diff(np.concatenate([[0], starts]))
+    return uniq, np.repeat(codes, lengths)
 
 
 @dataclass

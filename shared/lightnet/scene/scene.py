@@ -31,7 +31,9 @@ class Scene:
         # Mesh files load first: an OBJ's usemtl groups become shapes of their own (with the MTL's
         # materials) before the material table and shape arrays are built.
         self.warnings: list[str] = list(desc.warnings)  # what was approximated, said once each
-        desc, meshes = _load_meshes(desc, source, self.warnings)
+        mesh_uv: dict = {}   # each mesh shape's (T,3,2) corner uvs, or None (textures: scene/textures.py)
+        desc, meshes = _load_meshes(desc, source, self.warnings, mesh_uv)
+        desc = _mean_where_no_uv(desc, mesh_uv, self.warnings)
         self.desc = desc
         self.camera = Camera(desc.camera)
         mats = list(desc.materials.values())
@@ -40,25 +42,30 @@ class Scene:
         self.shape_names = [s.name for s in desc.shapes]
         self.shape_material = np.array([self.materials.index(s.material) for s in desc.shapes], dtype=np.int32)
         self.shape_radiance = np.zeros((n_shapes, 3))
-        tris, tri_shape, sph_c, sph_r, sph_s = [], [], [], [], []
+        tris, tri_shape, sph_c, sph_r, sph_s, tri_uv = [], [], [], [], [], []
         for i, s in enumerate(desc.shapes):
             if s.radiance is not None:
                 self.shape_radiance[i] = s.radiance
             if s.type in TEMPLATES:
                 t = transform_triangles(TEMPLATES[s.type], s.to_world)
+                tri_uv.append(template_uv(s.type))
             elif s.type == "mesh":
                 t = transform_triangles(meshes.pop(i), s.to_world)  # each object-space copy freed as used
+                tri_uv.append(mesh_uv.get(i))
             else:
                 scale = float(np.cbrt(abs(np.linalg.det(s.to_world[:3, :3]))))
                 sph_c.append(apply_point(s.to_world, s.center[None])[0])
                 sph_r.append(s.radius * scale)
                 sph_s.append(i)
                 continue
+            if s.flip_normals:  # reversed winding: the geometric normal (and an emitter's side) flips
+                t = t[:, [0, 2, 1]]
             tris.append(t)
             tri_shape.append(np.full(len(t), i, dtype=np.int32))
         self.triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
         self.tri_shape = np.concatenate(tri_shape) if tri_shape else np.zeros(0, dtype=np.int32)
         self.tri_normal, self.tri_area = triangle_normals(self.triangles)
+        self.tri_uv = _texture_coordinates(self, desc, tris, tri_uv, sph_s, source)
         self.sphere_center = np.array(sph_c).reshape(-1, 3)
         self.sphere_radius = np.array(sph_r, dtype=np.float64)
         self.sphere_shape = np.array(sph_s, dtype=np.int32)
@@ -85,6 +92,33 @@ class Scene:
         self.point_lights = PointLights(np.array([p.position for p in pl]).reshape(-1, 3),
                                         np.array([p.intensity for p in pl]).reshape(-1, 3))
 
+    @property
+    def has_textures(self) -> bool:
+        """Whether some surface draws a texture: then requests carry ``uv`` (docs/materials.md)."""
+        return self.tri_uv is not None
+
+    def surface_uv(self, prim: np.ndarray, position: np.ndarray) -> np.ndarray:
+        """(n, 2) texture coordinates at hit points ``position`` on triangles ``prim``: the corner
+        uvs blended by the point's barycentrics (0 where prim is -1: spheres, misses)."""
+        n = len(prim)
+        out = np.zeros((n, 2))
+        rows = np.nonzero(np.asarray(prim) >= 0)[0]
+        if self.tri_uv is None or not len(rows):
+            return out
+        tri = prim[rows]
+        p0 = self.triangles[tri, 0]
+        e1, e2 = self.triangles[tri, 1] - p0, self.triangles[tri, 2] - p0
+        v = np.asarray(position, dtype=np.float64)[rows] - p0
+        d00, d01, d11 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+        d20, d21 = (v * e1).sum(1), (v * e2).sum(1)
+        den = d00 * d11 - d01 * d01
+        safe = np.where(den != 0.0, den, 1.0)
+        b1 = np.where(den != 0.0, (d11 * d20 - d01 * d21) / safe, 0.0)
+        b2 = np.where(den != 0.0, (d00 * d21 - d01 * d20) / safe, 0.0)
+        uv = self.tri_uv[tri]
+        out[rows] = uv[:, 0] + b1[:, None] * (uv[:, 1] - uv[:, 0]) + b2[:, None] * (uv[:, 2] - uv[:, 0])
+        return out
+
     def offset(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origins p (m, 3) pushed off the surface to the side the new directions d leave to
         (``bsdf_kernels.leave_surface``, as the jitted kernels do it)."""
@@ -100,12 +134,13 @@ def _leave_surfaces(p, ng, d, eps, out):
                                                         d[i, 0], d[i, 1], d[i, 2], eps)
 
 
-def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str]) -> tuple[SceneDesc, dict]:
+def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str],
+                 mesh_uv: dict | None = None) -> tuple[SceneDesc, dict]:
     """Read every mesh file; a mesh without a ``material`` in the scene takes the materials its
     OBJ names (usemtl + MTL), one shape per material (``name/material``), MTL ``Ke`` as its area
     emitter unless the scene gives one. Returns the description to compile and the object-space
     triangles of each mesh shape by its (new) index."""
-    shapes, meshes, problems = [], {}, []
+    shapes, meshes, problems, with_normals = [], {}, [], []
     materials = dict(desc.materials)
     for i, s in enumerate(desc.shapes):
         if s.type != "mesh":
@@ -120,9 +155,13 @@ def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str]) -> tu
             if w not in warnings:
                 warnings.append(w)
                 log.warning("lightnet: warning: %s", w)
+        if mesh.has_normals:
+            with_normals.append(s.name)
         used = np.unique(mesh.tri_group)
         if s.material != "__default__" or all(mesh.groups[g] is None for g in used):
             meshes[len(shapes)] = mesh.triangles
+            if mesh_uv is not None:
+                mesh_uv[len(shapes)] = mesh.tri_uv
             shapes.append(s)
             continue
         for g in used:
@@ -135,10 +174,63 @@ def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str]) -> tu
                 if s.radiance is None and mat.ke is not None and mat.ke.max() > 0:
                     sub.radiance = mat.ke
             meshes[len(shapes)] = mesh.triangles[mesh.tri_group == g]
+            if mesh_uv is not None:
+                mesh_uv[len(shapes)] = None if mesh.tri_uv is None else mesh.tri_uv[mesh.tri_group == g]
             shapes.append(sub)
     if problems:
         raise ValidationError(problems, source)
+    if with_normals:  # said, not dropped: shading normals are not drawn yet (issue 21 item 3)
+        more = f" and {len(with_normals) - 1} more" if len(with_normals) > 1 else ""
+        w = (f"mesh shape {with_normals[0]!r}{more}: the file's vertex normals are not used; lightnet shades "
+             "with face normals")
+        warnings.append(w)
+        log.warning("lightnet: warning: %s", w)
     return dataclasses.replace(desc, shapes=shapes, materials=materials), meshes
+
+
+def template_uv(kind: str) -> np.ndarray | None:
+    """Corner uvs of a built-in shape's triangles, as Mitsuba's: a rectangle's (x + 1) / 2,
+    (y + 1) / 2 over [-1, 1]^2; None for the others (a texture on them is an error)."""
+    if kind != "rectangle":
+        return None
+    return (TEMPLATES[kind][..., :2] + 1.0) * 0.5
+
+
+def _mean_where_no_uv(desc: SceneDesc, mesh_uv: dict, warnings: list[str]) -> SceneDesc:
+    """A shape whose material is textured but which has no texture coordinates (a cube, disk,
+    sphere, a PLY or serialized mesh, an OBJ with a face without vt) gets a copy of the material
+    drawing the texture's mean colour, said in one warning naming the shapes (docs/materials.md)."""
+    shapes, materials, said = list(desc.shapes), dict(desc.materials), []
+    for i, s in enumerate(shapes):
+        m = materials.get(s.material)
+        if m is None or getattr(m, "reflectance_texture", None) is None or m.texture_mean_only:
+            continue
+        has_uv = s.type == "rectangle" or (s.type == "mesh" and mesh_uv.get(i) is not None)
+        if has_uv:
+            continue
+        key = f"{s.material} (texture mean)"
+        if key not in materials:
+            materials[key] = dataclasses.replace(m, name=key, texture_mean_only=True)
+        shapes[i] = dataclasses.replace(s, material=key)
+        said.append(f"{s.name!r} ({s.material!r})")
+    if not said:
+        return desc
+    w = (f"textured materials drawn with their texture's mean colour on {len(said)} shape(s) without texture "
+         f"coordinates: {', '.join(said[:4])}" + (f" and {len(said) - 4} more" if len(said) > 4 else ""))
+    warnings.append(w)
+    log.warning("lightnet: warning: %s", w)
+    return dataclasses.replace(desc, shapes=shapes, materials=materials)
+
+
+def _texture_coordinates(sc: Scene, desc: SceneDesc, tris: list, tri_uv: list, sph_s: list,
+                         source: str | None) -> np.ndarray | None:
+    """(T,3,2) corner uvs of every triangle where some material is textured, else None (a shape
+    without uvs has none of its materials textured: ``_mean_where_no_uv``)."""
+    if not sc.materials.has_textures or not (sc.materials.texture[sc.shape_material] >= 0).any():
+        return None
+    parts = [np.zeros((len(t), 3, 2)) if uv is None else np.asarray(uv, dtype=np.float64).reshape(len(t), 3, 2)
+             for t, uv in zip(tris, tri_uv)]
+    return np.concatenate(parts) if parts else np.zeros((0, 3, 2))
 
 
 def _check_emitter_areas(sc: Scene, source: str | None) -> None:

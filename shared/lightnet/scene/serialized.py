@@ -22,6 +22,12 @@ _NORMALS, _UVS, _COLORS, _FACE_NORMALS, _SINGLE, _DOUBLE = 0x1, 0x2, 0x8, 0x10, 
 
 def read_serialized(path: Path, shape_index: int, max_bytes: int) -> np.ndarray:
     """The triangles (T,3,3) of mesh ``shape_index`` in ``path``; ValueError with a reason."""
+    return read_serialized_mesh(path, shape_index, max_bytes)[0]
+
+
+def read_serialized_mesh(path: Path, shape_index: int, max_bytes: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The triangles (T,3,3) of mesh ``shape_index`` and their corner uvs (T,3,2), None where the
+    mesh stores none (textures: scene/textures.py); ValueError with a reason."""
     size = path.stat().st_size
     if size > max_bytes:
         raise ValueError(f"above the {max_bytes} byte limit for meshes")
@@ -47,7 +53,7 @@ def read_serialized(path: Path, shape_index: int, max_bytes: int) -> np.ndarray:
     return _mesh(data[start + 4:end], version, max_bytes, shape_index)
 
 
-def _mesh(blob: bytes, version: int, max_bytes: int, index: int) -> np.ndarray:
+def _mesh(blob: bytes, version: int, max_bytes: int, index: int) -> tuple[np.ndarray, np.ndarray | None]:
     d = zlib.decompressobj()
     try:
         head = d.decompress(blob, 4096)
@@ -88,4 +94,9 @@ def _mesh(blob: bytes, version: int, max_bytes: int, index: int) -> np.ndarray:
         raise ValueError(f"mesh {index}: a face index is past the {nv} vertices")
     if not np.isfinite(verts).all():
         raise ValueError(f"mesh {index}: NaN or infinite vertices")
-    return verts[faces]
+    uv = None
+    if flags & _UVS:   # after the positions and the normals, as stored (no flip, as Mitsuba reads them)
+        uv_at = pos + nv * 3 * real * (2 if flags & _NORMALS else 1)
+        uvs = np.frombuffer(body, dtype=rt, count=2 * nv, offset=uv_at).reshape(-1, 2).astype(np.float64)
+        uv = uvs[faces] if np.isfinite(uvs).all() else None
+    return verts[faces], uv

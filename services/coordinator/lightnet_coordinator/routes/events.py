@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import re
 import time
 from contextlib import suppress
@@ -22,6 +23,7 @@ from ..deps import AsyncRedis, Store
 from .common import COMMON, JOB_404, job_or_404
 
 router = APIRouter(tags=["jobs"])
+log = logging.getLogger("lightnet.coordinator.events")
 EVENT_ID = re.compile(r"^\d{1,20}-\d{1,20}$")
 
 
@@ -33,7 +35,7 @@ async def events(job_id: str, store: Store, ar: AsyncRedis,
                  last_event_id: Annotated[str | None, Header(max_length=64)] = None):
     await run_in_threadpool(job_or_404, store, job_id)
     start = last_event_id if last_event_id and EVENT_ID.match(last_event_id) else "0-0"
-    return StreamingResponse(_sse(ar, job_id, start), media_type="text/event-stream",
+    return StreamingResponse(_logged(_sse(ar, job_id, start), job_id), media_type="text/event-stream",
                              headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
@@ -46,6 +48,24 @@ GONE = {"reason": "the job's record vanished from Redis (restarted without persi
 
 def _event(kind: str, data: dict, eid: str | None = None) -> str:
     return (f"id: {eid}\n" if eid else "") + f"event: {kind}\ndata: {json.dumps(data)}\n\n"
+
+
+async def _logged(events: AsyncIterator[str], job_id: str) -> AsyncIterator[str]:
+    """``events`` passed on, and one INFO line naming the job when the client leaves before the
+    stream ended. Starlette stops the stream on the client's ``http.disconnect`` (it listens for it
+    while streaming), so nothing is written to the closed socket after (no asyncio
+    ``socket.send() raised exception.`` lines)."""
+    sent = 0
+    try:
+        async for chunk in events:
+            yield chunk
+            sent += chunk.count("\n\n")   # every event (and comment) ends with a blank line
+    except (asyncio.CancelledError, GeneratorExit):
+        log.info("job %s: event stream client left after %d messages", job_id, sent, extra={"job": job_id})
+        raise
+    finally:
+        with suppress(Exception):   # the inner stream's Redis read, if it was waiting on one
+            await events.aclose()
 
 
 async def _sse(ar: aioredis.Redis, job_id: str, last: str) -> AsyncIterator[str]:
@@ -70,14 +90,20 @@ async def _sse(ar: aioredis.Redis, job_id: str, last: str) -> AsyncIterator[str]
         failing_since = None
         entries = resp[0][1] if resp else []
         ended = False
+        batch = []
         for eid, f in entries:
             last = eid.decode()
             kind = f.get(b"e", b"").decode()
             data = f.get(b"d", b"{}").decode()
-            yield f"id: {last}\nevent: {kind}\ndata: {data}\n\n"
+            batch.append(f"id: {last}\nevent: {kind}\ndata: {data}\n\n")
             if kind == "state":
                 with suppress(ValueError):
                     ended = json.loads(data).get("state") in TERMINAL
+        if batch:
+            # One write per read of Redis, not one per event: uvicorn's send does not wait on the
+            # event loop, so after a client left, up to 500 writes in a row hit the dead socket
+            # before asyncio tells the server, each a "socket.send() raised exception." warning.
+            yield "".join(batch)
         if ended:
             return
         if not entries:

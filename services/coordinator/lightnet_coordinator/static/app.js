@@ -14,7 +14,7 @@ const ui = {
   cancel: $("#cancel"), bar: $("#progress-bar"), barText: $("#progress-text"), reason: $("#job-reason"),
   layers: $("#layers"), canvas: $("#image"), overlay: $("#overlay"), exposure: $("#exposure"),
   exposureOut: $("#exposure-out"), download: $("#download"), graph: $("#graph"),
-  workers: $("#cluster-workers"), phases: $("#phases tbody"),
+  workers: $("#cluster-workers"), phases: $("#phases tbody"), cost: $("#cost tbody"), costSource: $("#cost-source"),
 };
 
 const view = {
@@ -307,6 +307,7 @@ function showJob(job) {
   showReason(job.reason || "");
   showProgress(job);
   showPhases(job);
+  showCost(job);
   showLayers(job);
   drawGraph(job, lastCluster);
 }
@@ -332,6 +333,27 @@ function showPhases(job) {
     b.textContent = Number(s).toFixed(3);
     b.className = "num";
     tr.append(a, b);
+    return tr;
+  }));
+}
+
+// Each cluster node's measured cost (GET /v1/jobs/{id}: nodes[].cost), one row per node that has one.
+function showCost(job) {
+  const rows = (job.nodes || []).filter((n) => n.cost);
+  const sources = new Set(rows.map((n) => n.cost.source));
+  ui.costSource.textContent = rows.length ? `(${[...sources].join(", ")})` : "";
+  ui.cost.replaceChildren(...rows.map((n) => {
+    const c = n.cost;
+    const tr = document.createElement("tr");
+    tr.dataset.node = n.name;
+    for (const [text, num] of [[n.name, false], [(c.cpu_s_per_request * 1e6).toFixed(2), true],
+      [c.setup_s.toFixed(3), true], [`${c.bytes_in_per_request.toFixed(1)} · ${c.bytes_out_per_request.toFixed(1)}`, true],
+      [(c.memory_bytes / 1048576).toFixed(1), true]]) {
+      const td = document.createElement("td");
+      td.textContent = text;
+      if (num) td.className = "num";
+      tr.append(td);
+    }
     return tr;
   }));
 }

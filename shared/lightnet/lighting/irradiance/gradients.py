@@ -27,6 +27,7 @@ from ..facade import LightOp, Param, in_range, positive
 from .records import RecordIndex, Records, record_estimates, stratified_directions
 from ..lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
 from ..registry import register
+from ...cpuclock import counted
 
 # Hemisphere rays are named by ids that never collide with camera sample ids (small integers):
 # bit 62 marks a cache record's ray, bit 61 in addition a fallback record's.
@@ -94,6 +95,11 @@ class IrradianceGradients(LightOp):
     }
     INPUTS = (1, 3)
     READS = ("position", "normal", "material", "sample_id")   # its inputs get bundles of its own rays
+
+    @classmethod
+    def reads_for(cls, scene) -> tuple[str, ...]:
+        """READS, and ``uv`` where the scene has textures (drawn at the request point)."""
+        return cls.READS + ("uv",) if getattr(scene, "has_textures", False) else cls.READS
     LIBRARY_MATERIALS = False   # diffuse, mirror and glass only (docs/materials.md)
 
     def __init__(self, scene, params, inputs, ctx):
@@ -136,7 +142,7 @@ class IrradianceGradients(LightOp):
         chunks = [slice(i, min(i + per, B)) for i in range(0, B, per)]
         if len(chunks) > 1 and self.setup_threads > 1:
             with ThreadPoolExecutor(min(self.setup_threads, len(chunks))) as pool:
-                parts = list(pool.map(lambda s: self._records_chunk(position[s], normal[s], ray_base[s]), chunks))
+                parts = list(pool.map(counted(lambda s: self._records_chunk(position[s], normal[s], ray_base[s])), chunks))
         else:
             parts = [self._records_chunk(position[s], normal[s], ray_base[s]) for s in chunks]
         return Records.concat(parts)
@@ -346,7 +352,7 @@ class IrradianceGradients(LightOp):
                                 for i in range(0, len(requests), per)])
         else:
             E = self.irradiance(requests.position, requests.normal, requests.sample_id)
-        return self.scene.materials.albedo[requests.material] / np.pi * E
+        return self.scene.materials.albedo_at(requests.material, requests.uv) / np.pi * E
 
     def gathered(self, position: np.ndarray, normal: np.ndarray, sample_id: np.ndarray) -> np.ndarray:
         """E(P) by ``final_gather`` cosine rays per request (Jensen's final gather, one bounce
@@ -385,7 +391,7 @@ class IrradianceGradients(LightOp):
         hit = np.nonzero(cov)[0]
         if len(hit):
             sub = b.subset(hit)
-            L = self.scene.materials.albedo[sub.material] / np.pi * E[hit]
+            L = self.scene.materials.albedo_at(sub.material, sub.uv) / np.pi * E[hit]
             for op in self.inputs[1:]:
                 L = L + op.compute(sub)
             out[hit] = L

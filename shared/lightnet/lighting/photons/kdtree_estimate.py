@@ -8,6 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ...cpuclock import counted
 from .knn import BOX, CONE, EPANECHNIKOV, PhotonTree
 
 FILTER_CODES = {"box": BOX, "cone": CONE, "epanechnikov": EPANECHNIKOV}   # the op's param checks the name
@@ -111,7 +112,7 @@ class PrecomputedIrradiance:
                  filter: str, cone_k: float, threads: int = 1, candidates: int = 4, min_dot: float = 0.9):
         self._begin(pmap, normal, stride, k, max_radius, filter, cone_k, candidates, min_dot)
         with ThreadPoolExecutor(max(1, min(threads, self.slices())), thread_name_prefix="photon-irradiance") as pool:
-            self.finish(list(pool.map(self.estimate, range(self.slices()))))
+            self.finish(list(pool.map(counted(self.estimate), range(self.slices()))))
 
     # The construction in three steps, so a cluster can share the estimates out (photonmap.py's
     # second setup round): ``begun`` cuts the sites and builds the tree of the rest; ``estimate(i)``

@@ -53,6 +53,29 @@ class PhotonTree:
         self.position = np.ascontiguousarray(pos[perm])
         self.dir_pow = np.ascontiguousarray(np.asarray(dir_pow, dtype=np.float32)[perm])
 
+    @classmethod
+    def in_place(cls, position: np.ndarray, dir_pow: np.ndarray, size: int | None = None) -> "PhotonTree":
+        """The tree ``PhotonTree(position, dir_pow, size)`` builds, every array identical, built over
+        arrays handed over to it (C-contiguous float64 (n, 3) and float32 (n, w)): they are reordered
+        into tree order in place, not copied, so a caller that has just gathered them (a shard,
+        shards.py) does not hold them twice. The caller must not use them otherwise afterwards."""
+        if not (position.dtype == np.float64 and dir_pow.dtype == np.float32 and position.flags.c_contiguous
+                and dir_pow.flags.c_contiguous and len(position) == len(dir_pow)):
+            raise ValueError("PhotonTree.in_place: C-contiguous float64 points and float32 payload, row for row")
+        t = cls.__new__(cls)
+        n = len(position)
+        t.size = tree_size(n) if size is None else int(size)
+        t.lo, t.hi = np.zeros(t.size, dtype=np.int64), np.zeros(t.size, dtype=np.int64)
+        t.dim, t.split = np.full(t.size, -1, dtype=np.int64), np.zeros(t.size)
+        t.perm = np.arange(n, dtype=np.int64)
+        _build(position, t.perm, t.lo, t.hi, t.dim, t.split, t.size, t.size)
+        done = np.zeros(n, dtype=np.bool_)
+        _permute_rows(position, t.perm, done)
+        done[:] = False
+        _permute_rows(dir_pow, t.perm, done)
+        t.position, t.dir_pow = position, dir_pow
+        return t
+
     TABLES = ("perm", "lo", "hi", "dim", "split")   # what a build makes besides the reordered points
 
     def tables(self) -> dict[str, np.ndarray]:
@@ -155,6 +178,29 @@ def _build(pos, perm, lo, hi, dim, split, size, stop):
 
 
 @jit
+def _permute_rows(a, perm, done):
+    """a[i] = a[perm[i]] as it was, for every row, in place: cycle by cycle (``done``: n False)."""
+    w = a.shape[1]
+    tmp = np.empty(w, dtype=a.dtype)
+    for start in range(perm.shape[0]):
+        if done[start]:
+            continue
+        for c in range(w):
+            tmp[c] = a[start, c]
+        i = start
+        while True:
+            j = perm[i]
+            done[i] = True
+            if j == start:
+                for c in range(w):
+                    a[i, c] = tmp[c]
+                break
+            for c in range(w):
+                a[i, c] = a[j, c]
+            i = j
+
+
+@jit
 def _select(pos, perm, a, b, kth, ax):
     """Reorder perm[a:b] so that perm[kth] holds the element of rank kth - a by coordinate ax,
     smaller-or-equal ones before it, larger-or-equal after (Hoare's quickselect, median of 3)."""
@@ -220,12 +266,40 @@ def _scratch(k):
     return (np.empty(k), np.empty(k, dtype=np.int64), np.empty(_STACK, dtype=np.int64), np.empty(_STACK))
 
 
+@jit_inline
+def _carry_push(hd, hslot, count, k, d2, tree_index, payload_row, index, payload):
+    """_heap_push of one photon for a search that travels (shards.py): the heap holds slots, and
+    the photon's index and payload are stored in the slot it takes (a new one while the heap
+    fills, the evicted root's after), so the heap means the same wherever it is continued."""
+    if count < k:
+        s = count
+    elif d2 < hd[0]:
+        s = hslot[0]
+    else:
+        return count
+    count = _heap_push(hd, hslot, count, k, d2, s)
+    index[s] = tree_index
+    for c in range(6):
+        payload[s, c] = payload_row[c]
+    return count
+
+
 # Inlined, like the project's other per-ray helpers: a call passing arrays costs ~90 ns, and a
 # k = 100 query pushes a few hundred candidates.
 @jit_inline
 def _search(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, st_node, st_d2):
     """The k nearest photons to (x, y, z) within sqrt(r2): fills the heap, returns the count."""
-    count = 0
+    return _descend(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, 0, st_node, st_d2, 0, pos, hidx, pos, False)
+
+
+@jit_inline
+def _descend(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, count, st_node, st_d2, base, dir_pow, index,
+             payload, carry):
+    """The search from the root of this tree with a heap of ``count`` already: plain (``carry``
+    False: ``hidx`` gets tree rows) or carried between shards (shards.py: ``hidx`` gets slots, and
+    ``index``/``payload`` the photon's ``base`` + row and its ``dir_pow`` row, _carry_push); the
+    same pushes and bounds either way. Returns the count. ``carry`` is a constant at every call,
+    so the branch compiles away."""
     st_node[0] = 0
     st_d2[0] = 0.0
     top = 1
@@ -245,7 +319,10 @@ def _search(pos, lo, hi, dim, split, x, y, z, k, r2, hd, hidx, st_node, st_d2):
                     dz = pos[i, 2] - z
                     d2 = dx * dx + dy * dy + dz * dz
                     if d2 <= bound:
-                        count = _heap_push(hd, hidx, count, k, d2, i)
+                        if carry:
+                            count = _carry_push(hd, hidx, count, k, d2, base + i, dir_pow[i], index, payload)
+                        else:
+                            count = _heap_push(hd, hidx, count, k, d2, i)
                         if count == k:
                             bound = hd[0]
                 break
@@ -272,34 +349,41 @@ def _estimate(pos, dir_pow, lo, hi, dim, split, p, n, k, max_radius, filt, cone_
         x, y, z = p[row, 0], p[row, 1], p[row, 2]
         c = _search(pos, lo, hi, dim, split, x, y, z, k, r2max, hd, hidx, st_node, st_d2)
         found[row] = c
-        if c == 0:
+        if c:
+            _density(hd, hidx, c, k, dir_pow, n[row, 0], n[row, 1], n[row, 2], max_radius, filt, cone_k,
+                     norm_cone, out[row])
+
+
+@jit_inline
+def _density(hd, slot, c, k, dir_pow, nx, ny, nz, max_radius, filt, cone_k, norm_cone, out):
+    """One query's estimate from its final heap of ``c`` (>= 1) photons, summed in heap order:
+    ``hd`` the squared distances, ``slot[j]`` the row of ``dir_pow`` (direction, power) of heap
+    entry j; written to ``out`` (3,). Also the sharded map's (shards.py), so its bits are these."""
+    # r: the k-th distance when k were found, else the fixed radius (Jensen).
+    r = math.sqrt(hd[0]) if c == k else max_radius
+    r = max(r, 1e-9 * max_radius)
+    s0 = s1 = s2 = 0.0
+    for j in range(c):
+        i = slot[j]
+        # Only photons arriving on the side the normal faces (float32 products, as before).
+        facing = (np.float32(dir_pow[i, 0]) * np.float32(nx) + np.float32(dir_pow[i, 1]) * np.float32(ny)
+                  + np.float32(dir_pow[i, 2]) * np.float32(nz))
+        if facing >= 0:
             continue
-        # r: the k-th distance when k were found, else the fixed radius (Jensen).
-        r = math.sqrt(hd[0]) if c == k else max_radius
-        r = max(r, 1e-9 * max_radius)
-        nx, ny, nz = n[row, 0], n[row, 1], n[row, 2]
-        s0 = s1 = s2 = 0.0
-        for j in range(c):
-            i = hidx[j]
-            # Only photons arriving on the side the normal faces (float32 products, as before).
-            facing = (np.float32(dir_pow[i, 0]) * np.float32(nx) + np.float32(dir_pow[i, 1]) * np.float32(ny)
-                      + np.float32(dir_pow[i, 2]) * np.float32(nz))
-            if facing >= 0:
-                continue
-            if filt == BOX:
-                w = 1.0
-            elif filt == CONE:
-                w = (1.0 - math.sqrt(hd[j]) / (cone_k * r)) * norm_cone
-            else:
-                t = math.sqrt(hd[j]) / r
-                w = 2.0 * (1.0 - t * t)
-            s0 += w * dir_pow[i, 3]
-            s1 += w * dir_pow[i, 4]
-            s2 += w * dir_pow[i, 5]
-        area = math.pi * r * r
-        out[row, 0] = s0 / area
-        out[row, 1] = s1 / area
-        out[row, 2] = s2 / area
+        if filt == BOX:
+            w = 1.0
+        elif filt == CONE:
+            w = (1.0 - math.sqrt(hd[j]) / (cone_k * r)) * norm_cone
+        else:
+            t = math.sqrt(hd[j]) / r
+            w = 2.0 * (1.0 - t * t)
+        s0 += w * dir_pow[i, 3]
+        s1 += w * dir_pow[i, 4]
+        s2 += w * dir_pow[i, 5]
+    area = math.pi * r * r
+    out[0] = s0 / area
+    out[1] = s1 / area
+    out[2] = s2 / area
 
 
 @jit

@@ -30,6 +30,7 @@ from .projection import specular_bounds
 from .shards import ShardedPhotonMap, Sharding
 from .tracing import CAUSTIC, GLOBAL, can_store, empty_result, result_keys, trace_photons
 from ..registry import register
+from ...cpuclock import counted
 
 MAPS = (CAUSTIC, GLOBAL)
 # Memory estimate (network/memory.py): bytes per photon and per neighbour, calibrated on the
@@ -77,6 +78,11 @@ class PhotonMapOp(LightOp):
     READS = ("position", "normal", "material")
     LIBRARY_MATERIALS = False   # diffuse, mirror and glass only (docs/materials.md)
 
+    @classmethod
+    def reads_for(cls, scene) -> tuple[str, ...]:
+        """READS, and ``uv`` where the scene has textures (drawn at the request point)."""
+        return cls.READS + ("uv",) if getattr(scene, "has_textures", False) else cls.READS
+
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
         if self.params["exclude_direct"] and self.params["map"] == CAUSTIC:
@@ -106,6 +112,12 @@ class PhotonMapOp(LightOp):
             raise ValueError(f"photonmap {self.name!r}: shards {sharding.count} with precompute: true is not "
                              "supported (the precomputed sites are not sharded yet)")
         self.sharding = sharding
+
+    def streams_setup(self) -> bool:
+        """Whether ``finish_setup`` reads its shooting results one at a time (any sequence will do,
+        read twice): a map keeping one shard of several (``Sharding.build``), so a cluster's fan-out
+        hands it results decoded as they are read, never all at once (distribution/fanout.py)."""
+        return self.sharding.count > 1 and self.sharding.mine is not None and self._pending is None
 
     # Setup protocol ---------------------------------------------------------------------------
 
@@ -190,6 +202,12 @@ class PhotonMapOp(LightOp):
         self.stats = {"photons_shot": shot, "photons_stored": stored,
                       "stored_per_shot": stored / shot if shot else 0.0}
         what = "caustic map (L S+ D)" if p["map"] == CAUSTIC else "global map"
+        mats = getattr(sc, "materials", None)
+        if p["map"] != CAUSTIC and getattr(mats, "has_textures", False):
+            named = [n for n, t in zip(mats.names, mats.texture) if t >= 0]
+            self.warnings.warn("texture", f"photons of the global map scatter off textured materials "
+                               f"({', '.join(repr(n) for n in named[:4])}) with each texture's mean colour; the "
+                               "request point draws the texture (docs/materials.md)")
         if not shot:
             self.warnings.warn("empty", f"the {what} is empty: the scene has no mirror or glass material, so "
                                "no light reaches a diffuse surface through one; the node adds nothing")
@@ -225,7 +243,7 @@ class PhotonMapOp(LightOp):
         while True:
             n = self.setup_tasks()
             with ThreadPoolExecutor(self._threads(n), thread_name_prefix=f"photons-{self.name}") as pool:
-                self.finish_setup(list(pool.map(self.run_setup_task, range(n))))
+                self.finish_setup(list(pool.map(counted(self.run_setup_task), range(n))))
             if not self.more_setup():
                 return
 
@@ -246,7 +264,7 @@ class PhotonMapOp(LightOp):
             if len(miss):   # no site nearby faces the same way: the sites' estimator, here
                 flux[miss] = self.precomputed.rest.flux_density(pos[miss], nrm[miss], p["k"], self.max_radius,
                                                                 p["filter"], p["cone_k"])
-        return self.scene.materials.albedo[requests.material] / np.pi * flux
+        return self.scene.materials.albedo_at(requests.material, requests.uv) / np.pi * flux
 
     # Sizing ------------------------------------------------------------------------------------
 

@@ -32,13 +32,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Protocol
+from typing import Callable, Iterable, Protocol, Sequence
 
 import numpy as np
 
-from ...sampling.jit import jit, jit_inline
+from ...sampling.jit import jit
 from .kdtree_estimate import FILTER_CODES
-from .knn import BOX, CONE, LEAF, PhotonTree, _build, _heap_push, tree_size
+from .knn import LEAF, PhotonTree, _build, _density, _descend, tree_size
 
 MAX_LEVELS = 12          # at most 4096 cells
 CELL_SLACK = 1.15        # a shard holds at most 1.15 / shards of the cells (the issue's memory target)
@@ -205,30 +205,39 @@ class PhotonShard:
     """The photons of some cells of a sharded map, each cell's subtree of the whole tree built
     here (points and payload in tree order; no copy in canonical order is kept)."""
 
-    def __init__(self, plan: ShardPlan, shard: int, position: np.ndarray, dir_pow: np.ndarray):
+    def __init__(self, plan: ShardPlan, shard: int, position: np.ndarray, dir_pow: np.ndarray,
+                 handed_over: bool = False):
         """``position``/``dir_pow``: this shard's photons, ``order[photon_range(shard)]`` of
-        ``split_plan`` gathered from the canonical arrays."""
+        ``split_plan`` gathered from the canonical arrays. ``handed_over``: they are this shard's to
+        keep (float64 and float32, C-contiguous): each cell's tree reorders its rows in place
+        (``PhotonTree.in_place``) instead of copying them, the setup's peak (``gather``)."""
         self.plan, self.shard = plan, int(shard)
         a, b = plan.photon_range(shard)
         if len(position) != b - a:
             raise ValueError(f"shard {shard}: {len(position)} photons for its range of {b - a}")
+        if not handed_over:
+            position = np.array(position, dtype=np.float64, order="C")
+            dir_pow = np.array(dir_pow, dtype=np.float32, order="C")
         self.cells: dict[int, tuple[int, PhotonTree]] = {}
         for c in plan.cells_of(shard):
             lo, hi = int(plan.cell_lo[c]) - a, int(plan.cell_hi[c]) - a
-            self.cells[int(c)] = (int(plan.cell_lo[c]),
-                                  PhotonTree(position[lo:hi], dir_pow[lo:hi], size=plan.cell_size))
-        for _, t in self.cells.values():
+            t = PhotonTree.in_place(position[lo:hi], dir_pow[lo:hi], size=plan.cell_size)
             del t.perm   # the cell's own order back to canonical: no lookup reads it
+            self.cells[int(c)] = (int(plan.cell_lo[c]), t)
 
     @classmethod
     def gather(cls, plan: ShardPlan, shard: int, order: np.ndarray, chunks: Iterable[dict[str, np.ndarray]]) -> "PhotonShard":
         """This shard's photons picked from the map's setup chunks (dicts of position, direction,
         power in canonical order, read one at a time, so only the shard's own photons and one chunk
-        are held), then its cells built."""
+        are held), then its cells built. ``order``: ``split_plan``'s whole order, or only this
+        shard's range of it (``order[photon_range(shard)]``), so a caller can drop the rest first."""
         a, b = plan.photon_range(shard)
-        want = np.asarray(order[a:b], dtype=np.int64)
+        want = order[a:b] if len(order) == plan.n else order
+        if len(want) != b - a:
+            raise ValueError(f"shard {shard}: an order of {len(order)} photons for a plan of {plan.n}")
         by_index = np.argsort(want, kind="stable")
         sorted_want = want[by_index]
+        del want
         pos = np.empty((b - a, 3))
         dp = np.empty((b - a, 6), dtype=np.float32)
         start = 0
@@ -240,9 +249,11 @@ class PhotonShard:
             dp[at, :3] = np.asarray(ch["direction"], dtype=np.float32).reshape(-1, 3)[rows]
             dp[at, 3:] = np.asarray(ch["power"], dtype=np.float32).reshape(-1, 3)[rows]
             start += m
+            del ch, at, rows
         if start != plan.n:
             raise ValueError(f"shard {shard}: chunks hold {start} photons, the plan {plan.n}")
-        return cls(plan, shard, pos, dp)
+        del by_index, sorted_want   # not held while the cells build (the peak)
+        return cls(plan, shard, pos, dp, handed_over=True)
 
     def __len__(self) -> int:
         return sum(len(t.position) for _, t in self.cells.values())
@@ -422,27 +433,48 @@ class Sharding:
     # serving it there, since the map's own diagnostics (finish_setup) already search every shard.
     on_built: Callable[[PhotonShard], None] | None = None
 
-    def build(self, chunks: list[dict[str, np.ndarray]]) -> "ShardedPhotonMap":
+    def build(self, chunks: Sequence[dict[str, np.ndarray]]) -> "ShardedPhotonMap":
         """Split the map's photons (its setup chunks in index order: position, direction, power)
-        and keep this process's shards. Besides the chunks, only the positions (float32) and the
-        split's order are held at once, 16 bytes a photon, then this shard's photons."""
-        pos = (np.concatenate([np.asarray(c["position"], dtype=np.float32).reshape(-1, 3) for c in chunks])
-               if chunks else np.zeros((0, 3), dtype=np.float32))
+        and keep this process's shards. Holding one shard, the chunks are read twice, one at a time
+        (any sequence: the fan-out's decodes each from Redis when asked, distribution/fanout.py):
+        first the positions alone (float32 copies, 12 bytes a photon of the whole map, the split's
+        order 4 more), then this shard's photons; never the whole map's payload at once."""
         if self.mine is None:
+            pos = stored_positions(chunks)
             cat = {f: np.concatenate([np.asarray(c[f], dtype=np.float32).reshape(-1, 3) for c in chunks])
-                   if chunks else np.zeros((0, 3), dtype=np.float32) for f in ("direction", "power")}
+                   if len(chunks) else np.zeros((0, 3), dtype=np.float32) for f in ("direction", "power")}
             return ShardedPhotonMap.in_process(pos, cat["direction"], cat["power"], self.count)
         if self.peer is None:
             raise ValueError("a sharded map holding one shard needs a way to reach the others (peer)")
+        pos = stored_positions(chunks)
         plan, order = split_plan(pos, self.count)
         probes = probe_positions(pos)
         del pos
-        own = PhotonShard.gather(plan, self.mine, order, chunks)
+        a, b = plan.photon_range(self.mine)
+        want = order[a:b].copy()     # this shard's range only: the whole order is dropped first
         del order
+        own = PhotonShard.gather(plan, self.mine, want, chunks)
+        del want
         if self.on_built is not None:
             self.on_built(own)
         parts = [own if s == self.mine else self.peer(plan, s) for s in range(self.count)]
         return ShardedPhotonMap(ShardedTree(plan, parts), probes)
+
+
+def stored_positions(chunks: Iterable[dict[str, np.ndarray]]) -> np.ndarray:
+    """The float32 positions of every photon of the setup chunks, in order, each chunk read once
+    and copied out of it (so no chunk outlives its turn); (0, 3) for none."""
+    parts = [np.array(np.asarray(c["position"], dtype=np.float32).reshape(-1, 3)) for c in chunks]
+    # Not np.concatenate: each copy is freed as soon as it is moved (the pages of ``out`` are only
+    # touched as they are written), last first, since the allocator gives memory back to the
+    # system from the top of its heap, where the last copies lie: the positions are not held twice.
+    out = np.empty((sum(len(x) for x in parts), 3), dtype=np.float32)
+    at = len(out)
+    for i in range(len(parts) - 1, -1, -1):
+        at -= len(parts[i])
+        out[at:at + len(parts[i])] = parts[i]
+        parts[i] = None
+    return out
 
 
 class ShardedPhotonMap:
@@ -466,7 +498,7 @@ class ShardedPhotonMap:
         for s in range(shards):
             a, b = plan.photon_range(s)
             idx = order[a:b]
-            parts.append(PhotonShard(plan, s, pos[idx].astype(np.float64), dp[idx]))
+            parts.append(PhotonShard(plan, s, pos[idx].astype(np.float64), dp[idx], handed_over=True))
         return cls(ShardedTree(plan, parts), probe_positions(pos, probes))
 
     @property
@@ -502,7 +534,9 @@ def probe_positions(position: np.ndarray, probes: int = 2048) -> np.ndarray:
     """The stored photons ``PhotonMap.probe_distances`` probes at (evenly spaced in canonical order)."""
     m = len(position)
     at = np.unique(np.linspace(0, m - 1, min(probes, m)).astype(np.int64)) if m else np.zeros(0, dtype=np.int64)
-    return np.asarray(position, dtype=np.float64).reshape(-1, 3)[at]
+    # the rows first, then float64 (exact either way): a float64 copy of every position would be
+    # the sharded setup's peak (24 bytes a photon of the whole map)
+    return np.asarray(np.asarray(position).reshape(-1, 3)[at], dtype=np.float64)
 
 
 # Kernels ------------------------------------------------------------------------------------------
@@ -538,101 +572,27 @@ def _advance(dim, split, first_cell, rows, p, k, r2, hd, count, st_node, st_d2, 
         st_top[row] = top
 
 
-@jit_inline
-def _push(hd, hslot, count, k, d2, tree_index, payload_row, index, payload):
-    """knn._heap_push of one photon, its index and payload stored in the slot it takes (a new one
-    while the heap fills, the evicted root's after)."""
-    if count < k:
-        s = count
-    elif d2 < hd[0]:
-        s = hslot[0]
-    else:
-        return count
-    count = _heap_push(hd, hslot, count, k, d2, s)
-    index[s] = tree_index
-    for c in range(6):
-        payload[s, c] = payload_row[c]
-    return count
-
-
 @jit
 def _continue(pos, dir_pow, lo, hi, dim, split, base, rows, p, k, r2, hd, hslot, count, index, payload):
+    """knn._descend from the cell's root for each of ``rows``, its heap carried (the cell's root
+    is entered by descent: its stack entry at distance 0 passes any bound, as above it would)."""
     st_node = np.empty(128, dtype=np.int64)
     st_d2 = np.empty(128)
     for row in rows:
-        x, y, z = p[row, 0], p[row, 1], p[row, 2]
-        c = count[row]
-        h, s, ix, pl = hd[row], hslot[row], index[row], payload[row]
-        st_node[0] = 0
-        st_d2[0] = -1.0          # entered by descent: no bound test at the cell's root
-        top = 1
-        while top > 0:
-            top -= 1
-            node = st_node[top]
-            bound = h[0] if c == k else r2
-            if st_d2[top] > bound:
-                continue
-            while True:
-                ax = dim[node]
-                if ax < 0:
-                    bound = h[0] if c == k else r2
-                    for i in range(lo[node], hi[node]):
-                        dx = pos[i, 0] - x
-                        dy = pos[i, 1] - y
-                        dz = pos[i, 2] - z
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 <= bound:
-                            c = _push(h, s, c, k, d2, base + i, dir_pow[i], ix, pl)
-                            if c == k:
-                                bound = h[0]
-                    break
-                q = x if ax == 0 else (y if ax == 1 else z)
-                diff = q - split[node]
-                near = 2 * node + 1 if diff < 0 else 2 * node + 2
-                far = 2 * node + 2 if diff < 0 else 2 * node + 1
-                bound = h[0] if c == k else r2
-                if diff * diff <= bound:
-                    st_node[top] = far
-                    st_d2[top] = diff * diff
-                    top += 1
-                node = near
-        count[row] = c
+        count[row] = _descend(pos, lo, hi, dim, split, p[row, 0], p[row, 1], p[row, 2], k, r2, hd[row], hslot[row],
+                              count[row], st_node, st_d2, base, dir_pow, index[row], payload[row], True)
 
 
 @jit
 def _finish_estimate(hd, hslot, count, payload, n, k, max_radius, filt, cone_k, out, found):
-    """knn._estimate's sum over the final heaps, in heap order, with the same float32 side test."""
+    """knn._estimate's sum over the final heaps, in heap order (the same ``knn._density``)."""
     norm_cone = 1.0 / (1.0 - 2.0 / (3.0 * cone_k))
     for row in range(hd.shape[0]):
         c = count[row]
         found[row] = c
-        if c == 0:
-            continue
-        r = math.sqrt(hd[row, 0]) if c == k else max_radius
-        r = max(r, 1e-9 * max_radius)
-        nx, ny, nz = n[row, 0], n[row, 1], n[row, 2]
-        s0 = s1 = s2 = 0.0
-        for j in range(c):
-            i = hslot[row, j]
-            dp = payload[row, i]
-            facing = (np.float32(dp[0]) * np.float32(nx) + np.float32(dp[1]) * np.float32(ny)
-                      + np.float32(dp[2]) * np.float32(nz))
-            if facing >= 0:
-                continue
-            if filt == BOX:
-                w = 1.0
-            elif filt == CONE:
-                w = (1.0 - math.sqrt(hd[row, j]) / (cone_k * r)) * norm_cone
-            else:
-                t = math.sqrt(hd[row, j]) / r
-                w = 2.0 * (1.0 - t * t)
-            s0 += w * dp[3]
-            s1 += w * dp[4]
-            s2 += w * dp[5]
-        area = math.pi * r * r
-        out[row, 0] = s0 / area
-        out[row, 1] = s1 / area
-        out[row, 2] = s2 / area
+        if c:
+            _density(hd[row], hslot[row], c, k, payload[row], n[row, 0], n[row, 1], n[row, 2], max_radius, filt,
+                     cone_k, norm_cone, out[row])
 
 
 @jit
@@ -645,4 +605,4 @@ def _sorted_distances(hd, count, d):
 
 
 __all__ = ["HEAP_ARRAYS", "LEAF", "STATE_ARRAYS", "WALK_ARRAYS", "Heap", "PhotonShard", "ShardPlan", "ShardedPhotonMap", "ShardedTree", "Sharding", "Walk", "from_state", "probe_positions", "state_arrays", "state_problems",
-           "split_plan", "top_levels"]
+           "split_plan", "stored_positions", "top_levels"]
