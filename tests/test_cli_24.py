@@ -49,7 +49,9 @@ def test_version_and_defaults_in_help():
     v = lightnet("--version")
     assert v.returncode == 0 and v.stdout.strip() == f"lightnet {__version__}"
     h = lightnet("render", "--help")
-    assert "(default: 16)" in h.stdout and "(default: direct)" in h.stdout and "-D KEY=VALUE" in h.stdout
+    flat = " ".join(h.stdout.split())   # argparse wraps the help text
+    assert "(default: the scene's camera.spp, a Mitsuba sampler's sample_count, else 16)" in flat
+    assert "(default: direct)" in flat and "-D KEY=VALUE" in flat
     s = lightnet("submit", "--help", env={**__import__("os").environ, "LIGHTNET_API_TOKEN": "s3cret-token"})
     assert "(default: 16)" in s.stdout and "s3cret-token" not in s.stdout  # a secret is never shown
 

@@ -108,7 +108,7 @@ def test_unused_node_and_bad_output():
 
 def test_placement_fields_validated():
     p = problems({"output": "a", "nodes": {"a": {"op": "direct", "placement": "moon", "replicas": 0}}})
-    assert "nodes.a.placement: must be one of ['cluster', 'local', 'threads'], got 'moon'" in p
+    assert "nodes.a.placement: must be one of ['auto', 'cluster', 'local', 'threads'], got 'moon'" in p
     assert "nodes.a.replicas: must be an integer from 1 to 256, got 0" in p
 
 

@@ -193,9 +193,9 @@ def test_every_shape_kind(tmp_path):
     kinds = [s["type"] for s in ms.doc["shapes"]]
     assert kinds == ["mesh", "mesh", "rectangle", "cube", "disk", "sphere"]
     assert ms.doc["shapes"][1]["shape_index"] == 1
-    # face_normals is what lightnet does; the serialized mesh without it Mitsuba shades smoothly: said
-    assert ms.warnings == ["serialized shape 'serialized@line9' (line 9): Mitsuba shades it with smooth vertex "
-                           "normals (face_normals is false); lightnet shades with face normals"]
+    # face_normals kept per mesh: the serialized mesh without it shades smooth, as in Mitsuba (scene/normals.py)
+    assert ms.doc["shapes"][0]["face_normals"] is True and ms.doc["shapes"][1]["face_normals"] is False
+    assert ms.warnings == []
     desc = load_scene_file(tmp_path / "scene.xml")
     sc = Scene(desc)
     area = np.bincount(sc.tri_shape, weights=sc.tri_area, minlength=6)

@@ -161,14 +161,16 @@ def test_flip_normals_in_yaml(tmp_path):
         assert (_lightnet(p).min() > 0.99) == lit
 
 
-def test_smooth_normals_mitsuba_would_use_are_said_naming_the_shape(tmp_path):
+def test_smooth_normals_mitsuba_uses_are_kept_per_shape(tmp_path):
     (tmp_path / "quad.obj").write_text(_QUAD)
     body = ('<shape type="obj" id="smooth-one"><string name="filename" value="quad.obj"/></shape>'
             '<shape type="obj" id="flat-one"><string name="filename" value="quad.obj"/>'
             '<boolean name="face_normals" value="true"/></shape>')
     ms = read_mitsuba(_write(tmp_path, "s.xml", _scene(body + _wall(-1, "1"))))
-    said = [w for w in ms.warnings if "smooth vertex normals" in w]
-    assert len(said) == 1 and "'smooth-one'" in said[0] and "flat-one" not in said[0], ms.warnings
+    # Mitsuba's default (face_normals false: smooth) and the flat one, each kept; nothing left to say
+    mesh = [s for s in ms.doc["shapes"] if s.get("type") == "mesh"]
+    assert [s["face_normals"] for s in mesh] == [False, True]
+    assert not [w for w in ms.warnings if "normals" in w], ms.warnings
 
 
 # --- hostile XML, refused by defusedxml -----------------------------------------------------
@@ -242,11 +244,15 @@ def test_an_instance_without_a_shapegroup_is_an_error(tmp_path):
         read_mitsuba(p)
 
 
-def test_vertex_normals_in_a_mesh_file_are_said_naming_the_shape(tmp_path):
+def test_vertex_normals_in_a_mesh_file_are_used(tmp_path):
     (tmp_path / "n.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n")
     (tmp_path / "quad.obj").write_text(_QUAD)
     p = _write(tmp_path, "s.yaml", "camera: {fov: 40, width: 4, height: 4, look_at: {origin: [0, 0, 5], "
                "target: [0, 0, 0]}}\nshapes: [{type: mesh, name: normals, file: n.obj}, {type: mesh, name: plain, "
                "file: quad.obj, emitter: {radiance: [1, 1, 1]}}]\n")
-    said = [w for w in load_scene(p).warnings if "vertex normals" in w]
-    assert said == ["mesh shape 'normals': the file's vertex normals are not used; lightnet shades with face normals"]
+    sc = load_scene(p)
+    assert not [w for w in sc.warnings if "vertex normals" in w]
+    # the file's vn shade the first mesh (scene/normals.py); the quad without vn keeps its face normal
+    assert sc.has_shading_normals
+    assert np.allclose(sc.tri_shading[sc.tri_shape == 0], [0, 0, 1])
+    assert np.allclose(sc.tri_shading[sc.tri_shape == 1], sc.tri_normal[sc.tri_shape == 1][:, None, :])

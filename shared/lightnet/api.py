@@ -195,11 +195,15 @@ def load_network(network: str | os.PathLike | dict | Manifest = "pathtrace",
 def render_result(scene: Scene, manifest: Manifest, settings: RenderSettings, cluster: str | None = None,
                   progress: Callable[[TileResult, int, int], None] | None = None,
                   scene_path: str | os.PathLike | None = None,
-                  note: Callable[[str], None] | None = None) -> RenderResult:
+                  note: Callable[[str], None] | None = None,
+                  setup_progress: Callable[[str, str, int, int], None] | None = None) -> RenderResult:
     """One frame with its timings (``RenderResult``: image, AOVs, phases, counters): embedded, or
     on the cluster at Redis URL ``cluster``. ``scene_path``: the file ``scene`` was loaded from as
     it is (stored for the workers by its files); else the scene's own document is stored.
-    ``note(text)``: lines for the person waiting (a node's setup that takes a while)."""
+    ``note(text)``: lines for the person waiting (a node's setup that takes a while);
+    ``setup_progress(node, stage, done, total)``: progress inside a node's setup (embedded: photons
+    shot, the irradiance cache's rounds, lighting/facade.py NodeContext.progress; on a cluster: the
+    replicas' setup tasks done per round, distribution/fanout.py)."""
     import time
 
     if cluster:
@@ -210,12 +214,14 @@ def render_result(scene: Scene, manifest: Manifest, settings: RenderSettings, cl
         document = _DOCUMENTS.get(scene)
         scene_path = scene_path if scene_path is not None else _PATHS.get(scene)
         if document is None and scene_path is not None:
-            return render_on_cluster(cluster, scene, manifest, settings, Path(scene_path), progress=progress)
+            return render_on_cluster(cluster, scene, manifest, settings, Path(scene_path), progress=progress,
+                                     setup_progress=setup_progress)
         if document is None:
             raise ValidationError(["on a cluster, give a scene file, a dict, or what lightnet.load_scene "
                                    "returned (the workers need its files)"], "scene")
         coord = FrameDispatcher(cluster, ClusterOptions.from_env(), None, notice=stderr_notice,
                                 status=stderr_status if progress else None)
+        coord.setup_progress = setup_progress
         t0 = time.perf_counter()
         stored = _store_document(coord, scene, *document)
         upload = time.perf_counter() - t0
@@ -228,7 +234,7 @@ def render_result(scene: Scene, manifest: Manifest, settings: RenderSettings, cl
     network = build_network(manifest, scene, memo=settings.aovs, seed=settings.seed, threads=settings.threads)
     try:
         t1 = time.perf_counter()
-        setup_network(network, note)
+        setup_network(network, note, setup_progress)
         t_light = time.perf_counter() - t1
         result = Renderer(scene, network, settings).render(progress=progress)
         result.phases = {"lighting setup": t_light, "render frame": result.seconds}
@@ -240,19 +246,26 @@ def render_result(scene: Scene, manifest: Manifest, settings: RenderSettings, cl
 SLOW_SETUP_S = 0.5   # a node's setup longer than this is announced (shorter ones stay quiet)
 
 
-def setup_network(network, note: Callable[[str], None] | None = None) -> None:
+def setup_network(network, note: Callable[[str], None] | None = None,
+                  setup_progress: Callable[[str, str, int, int], None] | None = None) -> None:
     """``network.setup()``, node by node in the same order with the same calls (so the same
     image), saying which node is being set up when one takes longer than ``SLOW_SETUP_S`` (photon
     shooting, the kd-tree, the irradiance cache's pre-pass) and how long it took: a long setup is
-    not a silent wait. Without ``note`` it is ``network.setup()``."""
+    not a silent wait. ``setup_progress(node, stage, done, total)`` gets what each node reports
+    inside its setup (its ``ctx.progress`` while it is set up). Without either it is
+    ``network.setup()``."""
     import threading
     import time
 
-    if note is None:
+    if note is None and setup_progress is None:
         network.setup()
         return
+    note = note or (lambda text: None)
     order = network.manifest.order()
     for k, name in enumerate(order, 1):
+        ctx = getattr(_unwrapped(network.nodes[name]), "ctx", None)
+        if setup_progress is not None and ctx is not None:
+            ctx.progress = lambda stage, done, total, name=name: setup_progress(name, stage, done, total)
         what = f"{network.manifest.nodes[name].op} {name!r}"
         state = {"said": False, "done": False}
         lock = threading.Lock()   # the announcement is said before the end, or not at all
@@ -272,9 +285,18 @@ def setup_network(network, note: Callable[[str], None] | None = None) -> None:
             timer.cancel()
             with lock:
                 state["done"] = True
+            if setup_progress is not None and ctx is not None:
+                ctx.progress = None   # reports end with the setup
         network.setup_seconds[name] = time.perf_counter() - t
         if state["said"]:
             note(f"{what} set up in {network.setup_seconds[name]:.1f}s")
+
+
+def _unwrapped(op):
+    """The op a network node wraps (Memo, ThreadSplit...): the one holding the NodeContext."""
+    while hasattr(op, "inner"):
+        op = op.inner
+    return op
 
 
 def _store_document(coord, scene: Scene, doc: dict, base: Path):

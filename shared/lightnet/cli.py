@@ -78,7 +78,8 @@ def cmd_render(a) -> int:
     progress = None if bar is None else _progress_printer(bar)
     # the same call as lightnet.render(): embedded, or on the cluster (whose layers load only then)
     result = render_result(scene, manifest, settings, a.cluster, progress, scene_path=a.scene,
-                           note=None if bar is None else bar.note)
+                           note=None if bar is None else bar.note,
+                           setup_progress=None if bar is None else bar.setup)
     if not a.cluster:
         result.phases = {"scene parsing": t_scene, **result.phases}
     t0 = time.perf_counter()

@@ -136,6 +136,9 @@ def _watch(cl, jid: str, quiet: bool) -> dict:
             bar.tiles(int(data.get("done", 0)), int(data.get("total", 0)))
         elif kind == "phase" and data.get("name"):
             bar.note(f"{data['name']}: {float(data.get('seconds', 0.0)):.2f}s")
+        elif kind == "setup" and data.get("stage"):
+            bar.setup(str(data.get("node", "?")), str(data["stage"]), int(data.get("done", 0)),
+                      int(data.get("total", 0)))
         elif kind == "notice" and data.get("message"):
             bar.note(str(data["message"]))
         elif kind == "state" and data.get("state") not in TERMINAL:

@@ -307,3 +307,23 @@ def test_cancel_from_the_page(browser, server):
          "the page to show the cancellation")
     assert api(server, f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
     assert not browser.find_element(By.ID, "cancel").is_displayed()
+
+
+def test_setup_progress_shows_under_the_canvas(browser, server):
+    # Issue 24, item 2: a job's lighting setup (the gi network's photons and irradiance cache on
+    # the cluster) shows its progress under the canvas until the first tile, then the line clears.
+    open_page(browser, server)
+    browser.execute_script("window.setupSeen = []; const el = document.getElementById('job-setup');"
+                           "new MutationObserver(() => window.setupSeen.push(el.textContent))"
+                           ".observe(el, {childList: true, characterData: true, subtree: true});")
+    fill_job_form(browser, server, "gi", "cluster", {"spp": "1", "width": "32", "height": "24"})
+    before = browser.find_element(By.ID, "job-title").text
+    browser.find_element(By.ID, "submit").click()
+    wait(browser, lambda d: d.find_element(By.ID, "job-title").text not in (before, ""), 30, "the job")
+    job_id = browser.find_element(By.ID, "job-title").text
+    wait(browser, lambda d: shown(d, job_id), RENDER_TIMEOUT, "the gi job's image")
+    lines = [s for s in browser.execute_script("return window.setupSeen;") if s]
+    line = re.compile(r"^setup: .+, tasks [0-9,]+/[0-9,]+ \(node \w+\)$")
+    assert lines and all(line.match(s) for s in lines), lines
+    assert any("irradiance cache round 1" in s for s in lines), lines
+    assert browser.find_element(By.ID, "job-setup").text == ""   # cleared by the tiles

@@ -16,7 +16,7 @@ FORBIDDEN = {"redis", "msgpack", "fastapi", "asyncio", "uvicorn", "httpx", "ligh
 # The layers, lowest first (docs/architecture.md): a module may import its own layer and those below.
 # Top-level modules: errors, limits, documents and settings serve every layer; the command line and
 # the HTTP client are the front, above everything in the library.
-LAYERS = [["errors", "limits", "documents", "settings"],
+LAYERS = [["errors", "limits", "documents", "settings", "cpuclock", "logs"],
           ["scene", "geometry", "sampling", "io"],
           ["lighting", "render", "network"],
           ["distribution"],

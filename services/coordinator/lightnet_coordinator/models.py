@@ -176,8 +176,18 @@ class NodeCost(BaseModel):
         description="measured: this job's frame; stored: an earlier job's on the same scene and network")
 
 
+class ChosenPlacement(BaseModel):
+    """Where ``placement: auto`` put a node for the job's session (lightnet.cluster.auto_placement)."""
+
+    placement: Literal["local", "cluster"]
+    replicas: int = Field(description="replicas on the lightop workers (1 for local)")
+    group: str | None = Field(description="the collocation group it shares with its caller, if any")
+
+
 class JobNode(NetworkNode):
     requests: int = Field(description="requests served by the node's cluster replicas (reported every 0.2 s)")
+    chosen: ChosenPlacement | None = Field(None, description="for a placement: auto node, where the job's "
+                                                             "session placed it (docs/distribution.md)")
     cost: NodeCost | None = Field(None, description="its measured cost (cluster nodes, once a frame ended; "
                                                       "before that, an earlier job's on the same scene and network)")
 

@@ -17,6 +17,7 @@ the CLI (``render_on_cluster``) asks for ``stderr_notice`` and ``stderr_status``
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import sys
@@ -29,6 +30,7 @@ from typing import Callable
 import numpy as np
 import redis
 
+from ..distribution.fanout import PROGRESS_EVERY_S
 from ..distribution.keys import SessionKeys, worker_alive
 from ..distribution.link import ConnectionErrors, cluster_epoch, connect, redact
 from ..distribution.options import ClusterOptions
@@ -38,7 +40,7 @@ from ..errors import ClusterError
 from ..network.manifest import Manifest
 from ..render import Renderer, RenderResult, RenderSettings, make_tiles
 from ..render.renderer import TileResult
-from . import session
+from . import auto_placement, session
 from .renderer_worker import RendererWorker
 from .scenestore import StoredScene, renew
 from .tile_wire import BadTileResult, decode_tile_result, tile_request
@@ -138,6 +140,9 @@ class FrameDispatcher:
         self.local_renderer = local_renderer
         self.last_session: str | None = None
         self.last_report: dict = {}
+        # (node, stage, done, total) as the replicas' fanned-out setup goes on; a session starts
+        # with this one (a job runner sets its own on each session: ClusterSession.on_setup)
+        self.setup_progress: Callable[[str, str, int, int], None] | None = None
 
     def reach(self) -> None:
         """ClusterError naming the server (never its password) unless Redis answers."""
@@ -152,12 +157,15 @@ class FrameDispatcher:
         self.reach()
         return StoredScene.upload(self.r, Path(scene_path), scene)
 
-    def open(self, scene: SceneArg, manifest: Manifest, settings: RenderSettings) -> "ClusterSession":
+    def open(self, scene: SceneArg, manifest: Manifest, settings: RenderSettings,
+             costs: dict | None = None) -> "ClusterSession":
         """Publish a session; frames can then be rendered in it until ``close()``.
 
         ``scene`` is a ``StoredScene`` (its hash is published as it is: no scene file is read or
-        hashed) or the path of a scene file (stored and loaded once, in the session's setup)."""
-        return ClusterSession(self, scene, manifest, settings)
+        hashed) or the path of a scene file (stored and loaded once, in the session's setup).
+        ``costs`` (node -> ``cost_model.NodeCost``): what ``placement: auto`` nodes are placed by
+        (cluster/auto_placement.py); without it, the policy's default."""
+        return ClusterSession(self, scene, manifest, settings, costs)
 
     def render(self, scene: SceneArg, manifest: Manifest, settings: RenderSettings,
                progress: Callable[[TileResult, int, int], None] | None = None) -> RenderResult:
@@ -177,7 +185,8 @@ class FrameDispatcher:
 class ClusterSession:
     """One published network: synchronization points, frames, teardown."""
 
-    def __init__(self, coord: FrameDispatcher, scene: SceneArg, manifest: Manifest, settings: RenderSettings):
+    def __init__(self, coord: FrameDispatcher, scene: SceneArg, manifest: Manifest, settings: RenderSettings,
+                 costs: dict | None = None):
         t0 = time.perf_counter()
         self.coord, self.r, self.options = coord, coord.r, coord.options
         coord.reach()
@@ -186,6 +195,11 @@ class ClusterSession:
             self.stored = scene
         else:
             self.stored = StoredScene.upload(self.r, Path(scene))
+        # placement: auto, resolved for the lightop workers connected now: the session publishes the
+        # concrete manifest (``chosen``: what each auto node got; {} without auto nodes)
+        self.chosen: dict = {}
+        if auto_placement.auto_nodes(manifest):
+            manifest, self.chosen = auto_placement.resolve(manifest, costs or {}, self._lightop_workers())
         self.scene, self.manifest, self.settings = self.stored.scene, manifest, settings
         self.sid = session.new_session_id(manifest.name)
         coord.last_session = self.sid
@@ -198,6 +212,8 @@ class ClusterSession:
         self.frames = 0
         self.phases: dict[str, float] = {"session setup": time.perf_counter() - t0}
         self.report: dict = {"session": self.sid, "notices": [], "bad tile results": 0, "tiles redone": 0}
+        if self.chosen:
+            self.report["placement"] = auto_placement.as_record(self.chosen)
         self._node_slots = session.cluster_slots(manifest, self.options)
         self._unserved_since: dict[str, float] = {}
         self._noticed: dict[str, float] = {}
@@ -205,6 +221,9 @@ class ClusterSession:
         self._watch_renderers = False
         self._next_watch = 0.0
         self._bad_reports: set[str] = set()
+        self.on_setup = coord.setup_progress
+        self._setup_seen: dict[str, tuple[int, int]] = {}   # node -> (round, done) last passed on
+        self._setup_checked = 0.0
 
     def wait_ready(self) -> dict[str, float]:
         """Sync point 1 (every replica set up), then sync point 2 (a renderer ready)."""
@@ -250,6 +269,7 @@ class ClusterSession:
         short_since: tuple[frozenset, float] | None = None   # (the missing slots, since when) while short
         for ready in self._setup_reports("lighting", lambda k: k in slots):
             missing = [s for s in slots if s not in ready]
+            self._pass_setup_progress(final=not missing)
             if not missing:
                 return {s: ready[s] for s in slots}
             if time.monotonic() >= next_worker_check:
@@ -276,6 +296,32 @@ class ClusterSession:
                                        f"for the nodes placed on the cluster: {', '.join(slots[:8])}")
             self._watch_workers()
             self._check_ready_deadline(start, "lighting", missing, "start more `lightnet serve lightop` workers?")
+
+    def _pass_setup_progress(self, final: bool = False) -> None:
+        """The replicas' setup progress (keys.setup_progress, fanout.py) to ``on_setup``, every
+        PROGRESS_EVERY_S and once more when all are set up: what changed, node by node and round
+        by round in order, each round's ``done`` only rising (several replicas write it)."""
+        if self.on_setup is None or (not final and time.monotonic() - self._setup_checked < PROGRESS_EVERY_S):
+            return
+        self._setup_checked = time.monotonic()
+        try:
+            raw = self.r.hgetall(self.keys.setup_progress())
+        except ConnectionErrors:
+            return
+        rounds = []
+        for v in raw.values():
+            try:
+                d = json.loads(v)
+                rounds.append((str(d["node"]), int(d["round"]), int(d["done"]), int(d["total"]), str(d["stage"])))
+            except (ValueError, KeyError, TypeError):
+                continue
+        for node, rnd, done, total, stage in sorted(rounds):
+            if (rnd, done) > self._setup_seen.get(node, (-1, -1)):
+                self._setup_seen[node] = (rnd, done)
+                try:
+                    self.on_setup(node, stage, done, total)
+                except ConnectionErrors:   # a job event not written: the next check says more
+                    pass
 
     def _short_of_workers(self, ready: dict) -> dict[str, tuple[int, int]] | None:
         """``{node or group label: (replicas set up, replicas asked)}`` when every cluster node has
@@ -358,6 +404,13 @@ class ClusterSession:
         timeout = self.options.ready_timeout
         if time.monotonic() > start + timeout:
             raise ClusterError(f"waited {timeout:.0f}s for {what} setup; not ready: {', '.join(missing[:8])} ({hint})")
+
+    def _lightop_workers(self) -> int:
+        """How many lightop workers are alive now (0 while Redis is unreachable)."""
+        try:
+            return sum(1 for _ in self.r.scan_iter(match=worker_alive("lightop", "*"), count=1000))
+        except ConnectionErrors:
+            return 0
 
     def _any_worker_alive(self, kind: str) -> bool:
         """Whether a worker of ``kind`` (lightop, renderer) is alive; yes while Redis is unreachable:
@@ -567,15 +620,18 @@ class ClusterSession:
 
 def render_on_cluster(url: str, scene, manifest: Manifest, settings: RenderSettings, scene_path: Path,
                       progress=None, options: ClusterOptions | None = None,
-                      local_renderer: bool | None = None) -> RenderResult:
+                      local_renderer: bool | None = None,
+                      setup_progress: Callable[[str, str, int, int], None] | None = None) -> RenderResult:
     """Render one frame on the cluster at ``url`` (the ``lightnet render --cluster`` entry point):
     ``scene`` is ``scene_path`` already loaded; the file is stored once, then its hash published.
-    Notices go to stderr (and the stall line too, with ``progress``).
+    Notices go to stderr (and the stall line too, with ``progress``); the replicas' setup progress
+    to ``setup_progress(node, stage, done, total)``.
 
     Options default from the environment variable LIGHTNET_CLUSTER_OPTIONS (JSON), if set.
     """
     coord = FrameDispatcher(url, options or ClusterOptions.from_env(), local_renderer,
                             notice=stderr_notice, status=stderr_status if progress else None)
+    coord.setup_progress = setup_progress
     t0 = time.perf_counter()
     stored = coord.store(scene_path, scene)
     upload = time.perf_counter() - t0

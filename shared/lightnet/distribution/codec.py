@@ -230,7 +230,7 @@ def request_arrays(msg: Message, needs=None) -> dict[str, np.ndarray]:
             n = rows
         if rows != n:
             raise CodecError(f"a.{f}: {rows} rows, other fields have {n}")
-        if f in ("position", "normal", "wo") and a.shape != (n, 3):
+        if f in ("position", "normal", "wo", "shading_normal") and a.shape != (n, 3):
             raise CodecError(f"a.{f}: expected shape ({n}, 3), got {tuple(a.shape)}")
         if f == "uv" and a.shape != (n, 2):
             raise CodecError(f"a.{f}: expected shape ({n}, 2), got {tuple(a.shape)}")

@@ -22,6 +22,7 @@ parallel, 0.6 s against 0.6 s + a 0.13 s fetch, docs/performance.md).
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -41,6 +42,7 @@ from .guard import live_call
 log = logging.getLogger(__name__)
 
 SETUP_TIMEOUT_S = 3600.0   # every task of a node's setup done within this, or the setup fails
+PROGRESS_EVERY_S = 0.25    # a replica publishes its node's setup progress at most this often (and at a round's end)
 
 
 def _unwrapped(op: LightOp) -> LightOp:
@@ -70,7 +72,10 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
     report = {"tasks": 0, "ran": 0, "ran_rounds": [], "rounds": 0, "built": 0, "adopted": 0, "streamed": 0}
     rnd = 0
     while True:
-        parts, ran = _fan_out(op, r, keys, network, node, worker, alive, max_bytes, stop, rnd, n)
+        # progress counts this round's tasks: "global photons, tasks 12/31"
+        stage = f"{getattr(base, 'setup_stage', lambda: 'setup')()}, tasks"
+        parts, ran = _fan_out(op, r, keys, network, node, worker, alive, max_bytes, stop, rnd, n, stage)
+        _publish(r, keys, node, stage, rnd, n, n)
         report["tasks"] += n
         report["ran"] += ran
         report["ran_rounds"].append(ran)
@@ -91,14 +96,16 @@ def run_setup(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node
 
 def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node: str, worker: str,
              alive: Callable[[str], bool], max_bytes: int, stop: threading.Event, rnd: int,
-             n: int) -> tuple["SetupResults", int]:
+             n: int, stage: str = "setup") -> tuple["SetupResults", int]:
     """One round: the ``n`` tasks shared out, then every result, in index order (decoded when
-    read, ``SetupResults``); and how many ran here."""
+    read, ``SetupResults``); and how many ran here. As its tasks finish, this replica publishes
+    the round's progress (``stage``, results in of ``n``; ``keys.setup_progress``)."""
     if rnd == 0:
         nxt, claims, results = keys.setup_next(node), keys.setup_claims(node), keys.setup_results(node)
     else:
         nxt, claims, results = (keys.setup_round(node, rnd, w) for w in ("next", "claims", "results"))
     ran = 0
+    said = [0.0]   # when this replica last published progress
 
     def run(i: int) -> None:
         nonlocal ran
@@ -109,6 +116,9 @@ def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node:
         live_call(r, keys.record, "hset", results, str(i),
                   encode(Header("data", network, node, f"setup:{rnd}:{i}"), part))
         ran += 1
+        if time.monotonic() - said[0] >= PROGRESS_EVERY_S:
+            said[0] = time.monotonic()
+            _publish(r, keys, node, stage, rnd, int(r.hlen(results)), n)
 
     while True:
         if stop.is_set():
@@ -139,6 +149,17 @@ def _fan_out(op: LightOp, r: redis.Redis, keys: SessionKeys, network: str, node:
         if stop.wait(0.05):
             raise ClusterError(f"node {node}: setup interrupted")
     return SetupResults(r, results, n, max_bytes, node), ran
+
+
+def _publish(r: redis.Redis, keys: SessionKeys, node: str, stage: str, rnd: int, done: int, total: int) -> None:
+    """The node's setup progress into the session's progress hash (only while the session lives),
+    a field per round (``node:r{rnd}``), so a reader polling slower than fast rounds still sees each
+    one end. Several replicas write it: a reader keeps the highest ``done`` of a round."""
+    try:
+        live_call(r, keys.record, "hset", keys.setup_progress(), f"{node}:r{rnd}",
+                  json.dumps({"node": node, "stage": stage, "round": rnd, "done": done, "total": total}))
+    except redis.RedisError as exc:   # progress is not worth failing a setup for
+        log.debug("node %s: setup progress not published: %s", node, exc)
 
 
 class SetupResults(Sequence):

@@ -120,6 +120,12 @@ class SessionKeys:
     def setup_state(self, node: str) -> str:   # hash: round -> the built state (codec message)
         return self._k("setup", node, "state")
 
+    def setup_progress(self) -> str:
+        """Hash: ``node:r{round}`` -> json {node, stage, round, done, total} of a fanned-out setup's
+        round, written by the replicas as tasks finish (fanout.py), read by the dispatcher for the
+        job's setup events."""
+        return self._k("setup-progress")
+
 
 class JobKeys:
     """Key names of one HTTP render job."""

@@ -33,7 +33,7 @@ from ..distribution.placement import cluster_nodes
 from ..errors import ClusterError, LightnetError
 from ..render import RenderSettings, make_tiles
 from ..scene import load_scene
-from ..cluster import cost_model
+from ..cluster import auto_placement, cost_model
 from ..cluster.frames import FrameDispatcher
 from .images import assemble, write_final
 from .limits import Limits
@@ -235,11 +235,12 @@ class JobRunner:
         if st.set_state(jid, "setup", owner=me, **fields) != 1:
             st.release(jid, me)
             return
-        if not h.get("cost"):   # an earlier job's model of this scene and network, until this frame's is in
-            self._stored_cost(jid, spec)
+        prior = self._stored_cost(jid, spec, record=not h.get("cost"))   # also what placement: auto follows
         st.event(jid, "attempt", {"coordinator": me, "tiles_todo": len(todo), "at": t_start})
         phases = json.loads(h.get("phases") or "{}")
-        s = self.coord.open(StoredScene(spec.scene, scene), manifest, settings)
+        s = self.coord.open(StoredScene(spec.scene, scene), manifest, settings, costs=prior)
+        if s.chosen:   # placement: auto, as chosen for this session (cluster/auto_placement.py)
+            st.update(jid, chosen=auto_placement.as_record(s.chosen))
         logs.set_fields(session=s.sid)
         said = 0   # the session's notices already in the job's events
         names = [n["name"] for n in spec.nodes]
@@ -251,6 +252,9 @@ class JobRunner:
             self.r.hset(keys.SESSION_JOBS, s.sid, jid)
             st.update(jid, session=s.sid)
             self._phase(jid, phases, "session setup", s.phases["session setup"])
+            # progress inside the nodes' setup (photons shot, cache rounds): `setup` events
+            s.on_setup = lambda node, stage, done, total: st.event(
+                jid, "setup", {"node": node, "stage": stage, "done": done, "total": total, "at": time.time()})
             s.wait_ready()
             said = self._notices(jid, s, said, names)   # e.g. fewer replicas than asked: said in the job's events
             for name in ("scene parsing", "lighting setup", "renderer setup"):
@@ -271,8 +275,8 @@ class JobRunner:
             result = s.render_frame(stored, only=todo, assemble=False)
             self._phase(jid, phases, "render frame", result.seconds, add=True)
             stats: dict = {}
-            requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), manifest, stats)
-            cost = self._measured_cost(spec, manifest, stats)
+            requests = self._node_requests(s.sid, json.loads(h.get("requests") or "{}"), s.manifest, stats)
+            cost = self._measured_cost(spec, s.manifest, stats)   # s.manifest: auto nodes as placed
         except ClusterError as exc:
             with suppress(redis.RedisError):   # what led to it before the failure, in the job's events
                 said = self._notices(jid, s, said, names)
@@ -339,12 +343,15 @@ class JobRunner:
         if self.on_phase:
             self.on_phase(name, seconds)
 
-    def _stored_cost(self, jid: str, spec) -> None:
-        """The job's ``cost`` from the model an earlier job on the same scene and network left."""
+    def _stored_cost(self, jid: str, spec, record: bool = True) -> dict:
+        """The model an earlier job on the same scene and network left ({} if none); with
+        ``record``, also the job's ``cost`` until its own frame's is in."""
+        prior: dict = {}
         with suppress(redis.RedisError):
             prior = cost_model.load(self.r, spec.scene, cost_model.network_digest(spec.manifest, spec.placement))
-            if prior:
+            if prior and record:
                 self.store.update(jid, cost=cost_model.as_record(prior))
+        return prior
 
     def _measured_cost(self, spec, manifest, stats: dict) -> dict:
         """Each cluster node's cost measured in the frame just ended (from the session's stats

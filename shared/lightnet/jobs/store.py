@@ -35,7 +35,7 @@ from ..distribution import integrity, keys, slots
 from ..distribution.keys import JobKeys
 from ..errors import LightnetError, LimitError, RequestError
 from ..network.manifest import Manifest, parse_manifest
-from ..cluster import cost_model, session
+from ..cluster import auto_placement, cost_model, session
 from .limits import Limits
 
 STATES = ("queued", "setup", "rendering", "done", "failed", "cancelled")
@@ -336,7 +336,9 @@ class JobStore:
         requests = json.loads(h.get("requests") or "{}")
         # node -> its measured (or stored) cost; an entry that is not one is left out (anyone may write Redis)
         cost = {k: c.as_dict() for k, c in cost_model.parse(h.get("cost")).items()}
-        nodes = [{**n, "requests": int(requests.get(n["name"], 0)), "cost": cost.get(n["name"])} for n in spec.nodes]
+        chosen = auto_placement.parse_record(h.get("chosen"))   # placement: auto, as the session chose it
+        nodes = [{**n, "requests": int(requests.get(n["name"], 0)), "cost": cost.get(n["name"]),
+                  "chosen": chosen.get(n["name"])} for n in spec.nodes]
         out = next((n["name"] for n in spec.nodes if n.get("output")), None)
         return {"id": jid, "state": state, "reason": h.get("reason") or None, "scene": spec.scene,
                 "network": spec.network, "spp": spec.spp, "seed": spec.seed, "width": spec.width,

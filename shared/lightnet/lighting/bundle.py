@@ -32,25 +32,29 @@ class RequestBundle:
     # (n,2) float64 holding float32 values once at a node: texture coordinates at the point, carried
     # only on scenes with textures (scene/textures.py; an op reads it where ``reads_for`` says so).
     uv: np.ndarray | None = None
+    # (n,3) float64 holding float32 values once at a node: the interpolated shading normal, on the
+    # side of ``normal`` (which stays geometric), carried only on scenes with shading normals
+    # (scene/normals.py; an op reads it where ``reads_for`` says so).
+    shading_normal: np.ndarray | None = None
 
     # What an op computes in: exact float64 arithmetic on the values the wire carries.
     DTYPES = {"position": np.float64, "normal": np.float64, "wo": np.float64,
-              "material": np.int32, "sample_id": np.uint64, "uv": np.float64}
+              "material": np.int32, "sample_id": np.uint64, "uv": np.float64, "shading_normal": np.float64}
     # What the wire carries (codec.request_arrays accepts DTYPES too). float32 moves a point by at
     # most 6e-8 of its coordinate, far below scene.eps (1e-5 of the scene's size), and Embree's
     # hits are float32 already; sample ids keep all 64 bits (they key the random streams).
     WIRE = {"position": np.float32, "normal": np.float32, "wo": np.float32,
-            "material": np.int32, "sample_id": np.uint64, "uv": np.float32}
+            "material": np.int32, "sample_id": np.uint64, "uv": np.float32, "shading_normal": np.float32}
     FIELDS = tuple(DTYPES)
     # Fields a bundle may lack though a receiver names them (the whole layout by default): uv exists
     # only on textured scenes, and an op that draws textures checks for it itself.
-    OPTIONAL = frozenset({"uv"})
+    OPTIONAL = frozenset({"uv", "shading_normal"})
     # What a bundle from outside the process must satisfy before any kernel sees it. The kernels
     # index scene tables without bounds checks (numba), so an id out of range reads or writes past
     # an array; NaN or non-unit directions give plausible wrong radiance.
     INDEX_FIELDS = {"material": "materials"}      # field -> the table (see ``table_sizes``) it indexes
-    FINITE_FIELDS = ("position", "normal", "wo", "uv")
-    UNIT_FIELDS = ("normal", "wo")                # kernels build frames and cosines from them
+    FINITE_FIELDS = ("position", "normal", "wo", "uv", "shading_normal")
+    UNIT_FIELDS = ("normal", "wo", "shading_normal")  # kernels build frames and cosines from them
     UNIT_TOLERANCE = 1e-3                         # | |v| - 1 | allowed (float32 hit normals pass)
     BOXED_FIELDS = ("position",)                  # surface points: inside the scene's box (``table_sizes``)
 

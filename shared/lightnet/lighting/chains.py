@@ -42,13 +42,15 @@ class DiffuseHits:
     first_t: np.ndarray    # (rays followed,) distance to each ray's first surface, inf on a miss
     segments: int          # ray segments traced
     uv: np.ndarray | None = None   # (n,2) texture coordinates, only on scenes with textures
+    shading_normal: np.ndarray | None = None  # (n,3) on the side of ``normal``, only on scenes with shading normals
 
     def __len__(self) -> int:
         return len(self.ray)
 
     def bundle(self) -> RequestBundle:
         """The hits as illumination requests."""
-        return RequestBundle(self.position, self.normal, self.wo, self.material, self.sample_id, self.uv)
+        return RequestBundle(self.position, self.normal, self.wo, self.material, self.sample_id, self.uv,
+                             self.shading_normal)
 
 
 # DiffuseHits' per-hit columns: (shape of one hit's entry, dtype).
@@ -81,6 +83,7 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
     first_t = np.full(m, np.inf)
     segments = 0
     found_uv = [np.zeros((0, 2))] if getattr(scene, "has_textures", False) else None
+    found_sn = [np.zeros((0, 3))] if getattr(scene, "has_shading_normals", False) else None
     for depth in range(max_segments):
         n = len(ray)
         if not n:
@@ -104,11 +107,15 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
             # ``ray`` is ascending (rays are packed in order), so each hit's row in h is found by search.
             rows = np.searchsorted(ray, hit["ray"][:n_hits])
             found_uv.append(scene.surface_uv(h.prim[rows], hit["position"][:n_hits]))
+        if found_sn is not None:
+            rows = np.searchsorted(ray, hit["ray"][:n_hits])
+            found_sn.append(scene.shading_normals_at(h.prim[rows], hit["position"][:n_hits], hit["normal"][:n_hits]))
         ray, weight, sample_id = next_ray[:n_next], next_weight[:n_next], next_id[:n_next]
         origin, direction = next_origin[:n_next], next_direction[:n_next]
     return DiffuseHits(**{name: np.concatenate(parts) for name, parts in found.items()},
                        first_t=first_t, segments=segments,
-                       uv=None if found_uv is None else np.concatenate(found_uv))
+                       uv=None if found_uv is None else np.concatenate(found_uv),
+                       shading_normal=None if found_sn is None else np.concatenate(found_sn))
 
 
 @jit

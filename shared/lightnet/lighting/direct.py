@@ -20,12 +20,24 @@ class Direct(LightOp):
 
     @classmethod
     def reads_for(cls, scene) -> tuple[str, ...]:
-        """READS, and ``uv`` where the scene has textures (the reflectance is drawn at it)."""
-        return cls.READS + ("uv",) if getattr(scene, "has_textures", False) else cls.READS
+        """READS, ``uv`` where the scene has textures (the reflectance is drawn at it), and
+        ``wo`` and ``shading_normal`` where it has shading normals (scene/normals.py)."""
+        return (cls.READS + (("uv",) if getattr(scene, "has_textures", False) else ())
+                + (("wo", "shading_normal") if getattr(scene, "has_shading_normals", False) else ()))
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
+        ns = None
+        if getattr(self.scene, "has_shading_normals", False):
+            if requests.shading_normal is None or requests.wo is None:
+                raise CodecError("a.shading_normal: missing from the request bundle (the scene has shading normals: "
+                                 "direct reads shading_normal and wo)")
+            # A viewer below the shading hemisphere sees a black point (Mitsuba 3's diffuse BSDF).
+            seen = (requests.wo * requests.shading_normal).sum(axis=1) > 0.0
+            ns = requests.shading_normal
         e = direct_irradiance(self.scene, requests.position, requests.normal, self.key, requests.sample_id,
-                              self.params["samples"])
+                              self.params["samples"], ns)
+        if ns is not None:
+            e[~seen] = 0.0
         if getattr(self.scene, "has_textures", False):
             if requests.uv is None:
                 raise CodecError("a.uv: missing from the request bundle (the scene has textures: direct reads uv)")

@@ -77,12 +77,20 @@ class Param:
         return None if self.check is None else cut(self.check(v) or "", 200) or None
 
 
+# A setup's progress, for the person waiting (CLI bar, job events, viewer): ``(stage, done, total)``,
+# e.g. ("global photons", 131072, 200000). Ops call it between chunks / rounds, a few times a second
+# at most; the caller throttles what it shows. Plain callables: no redis or asyncio at this layer.
+SetupProgress = Callable[[str, int, int], None]
+
+
 @dataclass
 class NodeContext:
-    """What a node knows about its place in the network: its name and the network's seed."""
+    """What a node knows about its place in the network: its name, the network's seed and, while
+    it is set up, where to report setup progress (``progress(stage, done, total)``, or None)."""
 
     name: str
     seed: int = 0
+    progress: SetupProgress | None = None
 
 
 class LightOp(ABC):
@@ -243,11 +251,28 @@ class LightOp(ABC):
         """Adopt another replica's ``export_state()`` in place of ``finish_setup``."""
         raise NotImplementedError(f"{type(self).__name__} shares no setup state")
 
+    def setup_stage(self) -> str:
+        """A few words naming the setup work now under way (the current round's), for progress
+        displays: "global photons", "irradiance cache round 2"; default "setup"."""
+        return "setup"
+
+    def report_setup(self, stage: str, done: int, total: int) -> None:
+        """Tell ``ctx.progress`` (when set) that ``done`` of ``total`` units of ``stage`` are done."""
+        cb = getattr(getattr(self, "ctx", None), "progress", None)
+        if cb is not None:
+            cb(stage, int(done), int(total))
+
     def setup(self) -> None:
-        """Prepare before serving requests: by default runs every setup task here, in order."""
+        """Prepare before serving requests: by default runs every setup task here, in order
+        (reporting each one done to ``ctx.progress``)."""
         n = self.setup_tasks()
         if n:
-            self.finish_setup([self.run_setup_task(i) for i in range(n)])
+            stage, results = self.setup_stage(), []
+            self.report_setup(stage, 0, n)
+            for i in range(n):
+                results.append(self.run_setup_task(i))
+                self.report_setup(stage, i + 1, n)
+            self.finish_setup(results)
 
     @abstractmethod
     def compute(self, requests: RequestBundle) -> np.ndarray:

@@ -48,9 +48,12 @@ class PathTrace(LightOp):
         mats = getattr(scene, "materials", None)
         # uv: read only where a material is textured (scene/textures.py), so other scenes' bytes stay.
         uv = ("uv",) if getattr(scene, "has_textures", False) else ()
-        if mats is not None and hasattr(mats, "library_kinds") and not mats.library_kinds():
+        # shading_normal (and wo, whose side of it decides a vertex): only where a mesh shades smooth.
+        shaded = getattr(scene, "has_shading_normals", False)
+        sn = ("shading_normal",) if shaded else ()
+        if not shaded and mats is not None and hasattr(mats, "library_kinds") and not mats.library_kinds():
             return tuple(f for f in cls.READS if f != "wo") + uv
-        return cls.READS + uv
+        return cls.READS + uv + sn
 
     def compute(self, requests: RequestBundle) -> np.ndarray:
         scene = self.scene
@@ -80,6 +83,11 @@ class PathTrace(LightOp):
         if textured and requests.uv is None:
             raise CodecError("a.uv: missing from the request bundle (the scene has textures: pathtrace reads uv)")
         uv = requests.uv
+        shaded = scene.has_shading_normals
+        if shaded and (requests.shading_normal is None or requests.wo is None):
+            raise CodecError("a.shading_normal: missing from the request bundle (the scene has shading normals: "
+                             "pathtrace reads shading_normal and wo)")
+        snrm = np.ascontiguousarray(requests.shading_normal, dtype=np.float64) if shaded else nrm
         for bounce in range(max_depth + 1):
             m = len(row)
             if not m:
@@ -104,13 +112,16 @@ class PathTrace(LightOp):
                 # Point lights are few and exact: numpy is fine; before scatter, which updates beta.
                 i = np.nonzero(mats.kind[mat] == DIFFUSE)[0]
                 i = i if max_diff < 0 else i[diffuse_done[i] < max_diff]
-                add_point_lights(scene, p[i], nrm[i], beta[i] * tabs[1][tmat[i]] / np.pi, row[i], out)
+                if shaded:   # a viewer below the shading hemisphere sees a black vertex (as in scatter)
+                    i = i[(wo[i] * snrm[i]).sum(1) > 0.0]
+                add_point_lights(scene, p[i], nrm[i], beta[i] * tabs[1][tmat[i]] / np.pi, row[i], out,
+                                 snrm[i] if shaded else None)
                 if library:
                     self._library_point_lights(p, nrm, wo, tmat, beta, row, out, tabs[0], tabs[3])
             mis_pdf = np.empty(m)
             scatter(*tabs, p, nrm, wo, tmat, sid, beta, diffuse_done,
                     self.key, dim, ls, max_diff, bounce >= rr_depth, scene.eps, lights,
-                    shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec, mis_pdf)
+                    shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec, mis_pdf, snrm, shaded)
             if lights[0].size:
                 accumulate_visible(shadow_rgb, ~scene.tracer.occluded(shadow_o, shadow_d, shadow_tmax), ls, row, out)
             if bounce == max_depth:
@@ -135,6 +146,7 @@ class PathTrace(LightOp):
                 uv = scene.surface_uv(h.prim, h.position)[cont]
             row, beta, sid, diffuse_done, p, nrm, wo, mat = compact(cont, row, beta, sid, diffuse_done,
                                                                     h.position, nrm, wo, h.material)
+            snrm = np.ascontiguousarray(scene.shading_normals_at(h.prim[cont], p, nrm)) if shaded else nrm
         return out
 
     def _library_point_lights(self, p, nrm, wo, mat, beta, row, out, kind_tab, params_tab) -> None:

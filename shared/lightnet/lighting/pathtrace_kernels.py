@@ -12,7 +12,7 @@ from ..scene.bsdf_kernels import (ABSORBS, DIFFUSE_HIT, arrives_front, leave_sur
 from ..scene.bsdfs.dispatch import bsdf_eval, bsdf_pdf, bsdf_sample
 from ..scene.lights import sample_emitter
 from ..scene.materials import DIELECTRIC, DIFFUSE, FIRST_LIBRARY_KIND
-from .nee_kernels import nee_one
+from .nee_kernels import nee_one, nee_one_shaded
 
 
 @jit_inline
@@ -58,7 +58,7 @@ def library_nee(kind, prm, px, py, pz, nx, ny, nz, wlx, wly, wlz, base, dim, ls,
 @jit
 def scatter(kind_tab, albedo_tab, ior_tab, params_tab, p, nrm, wo, mat, sid, beta, diffuse_done, key, dim, ls,
             max_diff, roulette, eps, lights, shadow_o, shadow_d, shadow_tmax, shadow_rgb, ro, rd, alive, spec,
-            mis_pdf):
+            mis_pdf, snrm, shaded):
     """One bounce for every path, fused into one pass instead of dozens of numpy operations.
 
     Diffuse vertices within the diffuse budget emit ``ls`` shadow rays (shadow_o, shadow_d, shadow_tmax)
@@ -70,6 +70,10 @@ def scatter(kind_tab, albedo_tab, ior_tab, params_tab, p, nrm, wo, mat, sid, bet
     sample, then the BSDF's own sample (beta *= its weight); mis_pdf = its pdf where the next
     hit's emission must be MIS-weighted (0 at delta lobes and at the other kinds).
     Russian roulette if ``roulette``.
+    ``shaded`` (the scene has shading normals, scene/normals.py): at diffuse vertices ``snrm`` (on
+    the side of nrm) gives the cosines and the sampling frame; a light or a sampled direction on
+    the other side of the geometric surface adds nothing, and a vertex whose viewer is below the
+    shading hemisphere reflects nothing (Mitsuba 3's diffuse BSDF). Without, snrm is not read.
     """
     cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r, radiance = lights
     inv_pi = 1.0 / math.pi
@@ -87,6 +91,12 @@ def scatter(kind_tab, albedo_tab, ior_tab, params_tab, p, nrm, wo, mat, sid, bet
         is_diff = k == DIFFUSE
         within = max_diff < 0 or diffuse_done[i] < max_diff
         do_nee = is_diff and within and len(cdf) > 0
+        snx, sny, snz = nx, ny, nz
+        black = False
+        if shaded and is_diff:
+            snx, sny, snz = snrm[i, 0], snrm[i, 1], snrm[i, 2]
+            black = wo[i, 0] * snx + wo[i, 1] * sny + wo[i, 2] * snz <= 0.0
+            do_nee = do_nee and not black
         base = stream_base(key, sid[i])
         if do_nee:
             w0 = beta[i, 0] * albedo_tab[m, 0] * inv_pi
@@ -95,9 +105,14 @@ def scatter(kind_tab, albedo_tab, ior_tab, params_tab, p, nrm, wo, mat, sid, bet
         for j in range(ls):
             r = i * ls + j
             if do_nee:
-                kl, ox, oy, oz, rx, ry, rz, tm, g = nee_one(p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, base, dim + 3 * j,
-                                                            inv_ls, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n,
-                                                            s_c, s_r, eps)
+                if shaded:
+                    kl, ox, oy, oz, rx, ry, rz, tm, g = nee_one_shaded(
+                        p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, snx, sny, snz, base, dim + 3 * j, inv_ls,
+                        cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r, eps)
+                else:
+                    kl, ox, oy, oz, rx, ry, rz, tm, g = nee_one(p[i, 0], p[i, 1], p[i, 2], nx, ny, nz, base,
+                                                                dim + 3 * j, inv_ls, cdf, pmf, area, n_tri,
+                                                                t_p0, t_e1, t_e2, t_n, s_c, s_r, eps)
                 shadow_o[r, 0], shadow_o[r, 1], shadow_o[r, 2] = ox, oy, oz
                 shadow_d[r, 0], shadow_d[r, 1], shadow_d[r, 2] = rx, ry, rz
                 shadow_tmax[r] = tm
@@ -116,7 +131,9 @@ def scatter(kind_tab, albedo_tab, ior_tab, params_tab, p, nrm, wo, mat, sid, bet
         u1 = uniform_at(base, dim2)
         u2 = uniform_at(base, dim2 + 1)
         if is_diff:
-            dx, dy, dz = cosine_dir(u1, u2, nx, ny, nz)
+            dx, dy, dz = cosine_dir(u1, u2, snx, sny, snz)
+            if shaded and (black or dx * nx + dy * ny + dz * nz <= 0.0):
+                alive[i] = False   # below the geometric surface (or a black vertex): no leak through it
         else:
             # The incoming direction points at the surface; nrm is the shape's front normal here.
             dx, dy, dz, _ = specular_direction(-wo[i, 0], -wo[i, 1], -wo[i, 2], nx, ny, nz, k == DIELECTRIC,

@@ -16,7 +16,7 @@ from ..errors import ValidationError
 from ..lighting.registry import get_op, op_names
 
 log = logging.getLogger("lightnet.network")
-PLACEMENTS = {"local", "threads", "cluster"}
+PLACEMENTS = {"local", "threads", "cluster", "auto"}   # auto: chosen when a session opens (cluster/auto_placement.py)
 MAX_PROBLEMS = 30  # listed in one error; the rest are counted
 NODE_KEYS = {"op", "params", "inputs", "placement", "replicas", "threads", "group", "shards"}
 SHARDED_OPS = {"photonmap"}   # ops whose state can be split over shards (lighting/photons/shards.py)
@@ -103,8 +103,14 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
     if not isinstance(doc, dict):
         raise ValidationError(["a manifest is a mapping with nodes and output"], source)
     for k in doc:
-        if k not in {"network", "output", "nodes", "seed"}:
-            probs.append(f"{_key(k)}: unknown key (allowed: network, nodes, output, seed)")
+        if k not in {"network", "output", "nodes", "seed", "placement"}:
+            probs.append(f"{_key(k)}: unknown key (allowed: network, nodes, output, placement, seed)")
+    # ``placement: auto`` at the top: every node that names no placement of its own is ``auto``
+    default_placement = doc.get("placement", "local")
+    if default_placement != "local" and default_placement != "auto":
+        probs.append(f"placement: at the top of a manifest only 'auto' (every node without a placement of its "
+                     f"own placed automatically), got {shown(default_placement)}")
+        default_placement = "local"
     nodes_doc = doc.get("nodes")
     if not isinstance(nodes_doc, dict) or not nodes_doc:
         raise ValidationError(probs + ["nodes: missing or empty (a mapping from node names to nodes)"], source)
@@ -126,7 +132,7 @@ def parse_manifest(doc: Any, source: str | None = None) -> Manifest:
             probs.append(f"nodes.{_key(nname)}: a node name is a string of letters, digits, - and _, "
                          f"got {type(nname).__name__} {shown(nname)}")
             continue
-        spec = _node(nname, nd, probs)
+        spec = _node(nname, nd, probs, default_placement)
         if spec is not None:
             nodes[spec.name] = spec
     output = doc.get("output")
@@ -170,7 +176,7 @@ def _key(k: Any) -> str:
     return cut(str(k), 40) if isinstance(k, str) else shown(k, 40)
 
 
-def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
+def _node(name: str, nd: Any, probs: list[str], default_placement: str = "local") -> NodeSpec | None:
     path = f"nodes.{name}"
     if name in RESERVED_NAMES:
         probs.append(f"{path}: the name {name!r} is reserved (it keys the renderer's random stream)")
@@ -202,7 +208,7 @@ def _node(name: str, nd: Any, probs: list[str]) -> NodeSpec | None:
     if len(inputs) < lo or (hi is not None and len(inputs) > hi):
         want = f"exactly {lo}" if lo == hi else f"at least {lo}" if hi is None else f"{lo} to {hi}"
         probs.append(f"{path}.inputs: op {op!r} takes {want} input(s), got {len(inputs)}")
-    placement = nd.get("placement", "local")
+    placement = nd.get("placement", default_placement)
     if not isinstance(placement, str) or placement not in PLACEMENTS:
         probs.append(f"{path}.placement: must be one of {sorted(PLACEMENTS)}, got {shown(placement)}")
         placement = "local"

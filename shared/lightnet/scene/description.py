@@ -89,6 +89,9 @@ class ShapeDesc:
     radius: float | None = None
     shape_index: int | None = None  # which mesh of a Mitsuba .serialized file
     flip_normals: bool = False  # triangles' winding reversed (Mitsuba's flip_normals): normals, emitting side
+    # Shading normals of a mesh (scene/normals.py): None = the file's vertex normals where it has
+    # them, else flat; False = those, else smooth normals computed as Mitsuba does; True = flat.
+    face_normals: bool | None = None
 
 
 @dataclass
@@ -355,7 +358,7 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
         if t is None:
             continue
         allowed = {"type", "name", "to_world", "material", "emitter"}
-        allowed |= {"file", "shape_index"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
+        allowed |= {"file", "shape_index", "face_normals"} if t == "mesh" else {"center", "radius"} if t == "sphere" else set()
         allowed |= {"flip_normals"} if t != "sphere" else set()
         check_keys(s, allowed, path, probs, required={"file"} if t == "mesh" else set())
         name = s.get("name", f"{t}{i}")
@@ -368,6 +371,8 @@ def _shapes(ss: Any, materials: dict[str, MaterialDesc], base_dir: Path, probs: 
         shape = ShapeDesc(name, t, mat_name, m if m is not None else np.eye(4))
         if "flip_normals" in s:
             shape.flip_normals = _flag(s, "flip_normals", path, probs)
+        if "face_normals" in s:
+            shape.face_normals = _flag(s, "face_normals", path, probs)
         if "emitter" in s:
             shape.radiance = _area_emitter(s["emitter"], join(path, "emitter"), probs)
         if t == "sphere":

@@ -15,6 +15,7 @@ from .. import limits
 from .checks import MAX_MAGNITUDE
 from .description import MaterialDesc
 from .obj_loader import MtlMaterial, read_mtl, read_mtllibs, read_obj
+from .normals import file_corner_normals, smooth_corner_normals
 from .serialized import read_serialized_mesh
 
 
@@ -30,21 +31,32 @@ class LoadedMesh:
     # (T,3,2) texture coordinates per corner, v flipped as Mitsuba's OBJ reader does (row 0 of an
     # image at v' = 0); None where the file gives none for some face (textures need them).
     tri_uv: np.ndarray | None = None
-    # The file gives vertex normals (OBJ vn): not used for shading yet, said by scene.py naming the shape.
+    # The file gives vertex normals (OBJ vn, PLY nx ny nz, serialized normals).
     has_normals: bool = False
+    # (T,3,3) object-space unit corner normals for shading (scene/normals.py): the file's, or
+    # smooth ones computed where ``load_mesh`` was asked to; None: the mesh shades flat.
+    tri_normals: np.ndarray | None = None
 
 
-def load_mesh(path: Path, shape_index: int | None = None) -> LoadedMesh:
+def load_mesh(path: Path, shape_index: int | None = None, normals: str = "file") -> LoadedMesh:
     """Read an OBJ, PLY or Mitsuba .serialized file (mesh ``shape_index`` of it); raises
-    ValueError with a readable reason."""
+    ValueError with a readable reason. ``normals``: "file" (the file's vertex normals where it
+    has them), "smooth" (those, else computed as Mitsuba does: scene/normals.py) or "face"."""
     suffix = path.suffix.lower()
     if suffix == ".obj":
-        mesh = _load_obj(path)
+        mesh = _load_obj(path, normals)
     elif suffix == ".serialized":
-        tris, uv = read_serialized_mesh(path, shape_index or 0, limits.limit(limits.MESH_BYTES))
-        mesh = LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None], tri_uv=uv)
+        tris, uv, nrm, faces, verts = read_serialized_mesh(path, shape_index or 0, limits.limit(limits.MESH_BYTES),
+                                                           with_normals=True)
+        corners = None
+        if normals != "face":
+            corners = file_corner_normals(nrm, faces) if nrm is not None else None
+            if corners is None and normals == "smooth":
+                corners = smooth_corner_normals(verts, faces)
+        mesh = LoadedMesh(tris, np.zeros(len(tris), dtype=np.int64), [None], tri_uv=uv,
+                          has_normals=nrm is not None, tri_normals=corners)
     else:
-        mesh = _load_ply(path)
+        mesh = _load_ply(path, normals)
     # One vertex at 1e300 would make the scene's size (and every length relative to it) infinite.
     if len(mesh.triangles) and np.abs(mesh.triangles).max() > MAX_MAGNITUDE:
         raise ValueError(f"mesh has a vertex coordinate of magnitude above {MAX_MAGNITUDE:g}")
@@ -66,7 +78,7 @@ def _library(obj: Path, name: str) -> Path | None:
     return p if p.is_relative_to(obj.parent.resolve()) and p.is_file() else None
 
 
-def _load_obj(path: Path) -> LoadedMesh:
+def _load_obj(path: Path, normals: str = "file") -> LoadedMesh:
     m = read_obj(path, max_bytes=limits.limit(limits.MESH_BYTES))
     warnings = [f"{path.name}: {w}" for w in m.warnings]
     library: dict[str, MtlMaterial] = {}
@@ -97,10 +109,19 @@ def _load_obj(path: Path) -> LoadedMesh:
     if len(m.uvs) and len(m.uv_index) and (m.uv_index >= 0).all():
         tri_uv = np.array(m.uvs[m.uv_index][..., :2], dtype=np.float64)
         tri_uv[..., 1] = 1.0 - tri_uv[..., 1]
-    return LoadedMesh(m.triangles(), tri_group, groups, warnings, tri_uv, has_normals=len(m.normals) > 0)
+    corners = None
+    if normals != "face":
+        corners = file_corner_normals(m.normals, m.normal_index) if len(m.normals) else None
+        if corners is None and len(m.normals):
+            warnings.append(f"{path.name}: vertex normals (vn) missing on some faces (or zero): "
+                            + ("smooth normals computed instead" if normals == "smooth" else "the mesh shades flat"))
+        if corners is None and normals == "smooth":
+            corners = smooth_corner_normals(m.vertices, m.faces, m.uv_index if len(m.uvs) else None)
+    return LoadedMesh(m.triangles(), tri_group, groups, warnings, tri_uv, has_normals=len(m.normals) > 0,
+                      tri_normals=corners)
 
 
-def _load_ply(path: Path) -> LoadedMesh:
+def _load_ply(path: Path, normals: str = "file") -> LoadedMesh:
     import trimesh  # imported lazily: loading it costs ~0.3 s and only PLY scenes need it
 
     try:
@@ -115,7 +136,31 @@ def _load_ply(path: Path) -> LoadedMesh:
         raise ValueError("mesh has NaN or infinite vertices")
     if faces.min() < 0 or faces.max() >= len(verts):
         raise ValueError(f"face vertex indices must be in [0, {len(verts)}), got min {faces.min()} max {faces.max()}")
-    return LoadedMesh(verts[faces], np.zeros(len(faces), dtype=np.int64), [None])
+    corners, has = None, _ply_has_normals(path)
+    if normals != "face":
+        if has:   # trimesh keeps the file's normals in its cache (computing them only where absent)
+            vn = np.asarray(mesh.vertex_normals, dtype=np.float64)
+            corners = file_corner_normals(vn, faces) if len(vn) == len(verts) else None
+        if corners is None and normals == "smooth":
+            corners = smooth_corner_normals(verts, faces)
+    return LoadedMesh(verts[faces], np.zeros(len(faces), dtype=np.int64), [None], has_normals=has,
+                      tri_normals=corners)
+
+
+def _ply_has_normals(path: Path) -> bool:
+    """Whether a PLY's vertex element declares nx, ny, nz (read from its header only)."""
+    with open(path, "rb") as f:
+        head = f.read(64 << 10)
+    end = head.find(b"end_header")
+    lines = head[:end if end >= 0 else len(head)].split(b"\n")
+    props, in_vertex = set(), False
+    for ln in lines:
+        w = ln.split()
+        if len(w) >= 2 and w[0] == b"element":
+            in_vertex = w[1] == b"vertex"
+        elif in_vertex and len(w) >= 3 and w[0] == b"property":
+            props.add(w[-1])
+    return {b"nx", b"ny", b"nz"} <= props
 
 
 def _mtl_textures(mats: dict[str, MtlMaterial], mtl: Path, obj: Path) -> dict[str, MtlMaterial]:

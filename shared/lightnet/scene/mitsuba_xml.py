@@ -476,11 +476,9 @@ class _Converter:
             s["file"] = str(rel.relative_to(self.base)) if rel.is_relative_to(self.base) else fname
             if kind == "serialized":
                 s["shape_index"] = int(p.number("shape_index", 0))
-            if not p.boolean("face_normals", False):
-                # Mitsuba shades such a mesh with smooth normals (the file's, or computed); lightnet's
-                # shading normals are the faces' until shading normals land (issue 21 item 3).
-                self.note(("smooth-normals", kind), el, f"{kind} shape {name!r} ({{where}}): Mitsuba shades it with "
-                          "smooth vertex normals (face_normals is false); lightnet shades with face normals")
+            # Mitsuba shades a mesh with smooth normals (the file's, or computed) unless face_normals
+            # is true; so does lightnet (scene/normals.py).
+            s["face_normals"] = bool(p.boolean("face_normals", False))
             p.ignore("max_smooth_angle")
             if p.boolean("flip_normals", False):
                 s["flip_normals"] = True  # the winding reversed: normals and the emitting side flip

@@ -16,8 +16,9 @@ from .bsdf_kernels import leave_surface
 from .camera import Camera
 from .description import SceneDesc, load_scene_file
 from .lights import AreaLights, PointLights
-from .materials import MaterialTable
+from .materials import DIFFUSE, MaterialTable
 from .meshes import load_mesh, mtl_material_desc
+from .normals import shading_normals_at, transform_corner_normals
 from .shapes import TEMPLATES, transform_triangles, triangle_normals
 from .transform import apply_point
 
@@ -32,7 +33,8 @@ class Scene:
         # materials) before the material table and shape arrays are built.
         self.warnings: list[str] = list(desc.warnings)  # what was approximated, said once each
         mesh_uv: dict = {}   # each mesh shape's (T,3,2) corner uvs, or None (textures: scene/textures.py)
-        desc, meshes = _load_meshes(desc, source, self.warnings, mesh_uv)
+        mesh_nrm: dict = {}  # each mesh shape's (T,3,3) object-space corner normals, or None (scene/normals.py)
+        desc, meshes = _load_meshes(desc, source, self.warnings, mesh_uv, mesh_nrm)
         desc = _mean_where_no_uv(desc, mesh_uv, self.warnings)
         self.desc = desc
         self.camera = Camera(desc.camera)
@@ -42,7 +44,7 @@ class Scene:
         self.shape_names = [s.name for s in desc.shapes]
         self.shape_material = np.array([self.materials.index(s.material) for s in desc.shapes], dtype=np.int32)
         self.shape_radiance = np.zeros((n_shapes, 3))
-        tris, tri_shape, sph_c, sph_r, sph_s, tri_uv = [], [], [], [], [], []
+        tris, tri_shape, sph_c, sph_r, sph_s, tri_uv, tri_sn = [], [], [], [], [], [], []
         for i, s in enumerate(desc.shapes):
             if s.radiance is not None:
                 self.shape_radiance[i] = s.radiance
@@ -52,6 +54,8 @@ class Scene:
             elif s.type == "mesh":
                 t = transform_triangles(meshes.pop(i), s.to_world)  # each object-space copy freed as used
                 tri_uv.append(mesh_uv.get(i))
+                c = mesh_nrm.get(i)
+                tri_sn.append(None if c is None else transform_corner_normals(c, s.to_world, s.flip_normals))
             else:
                 scale = float(np.cbrt(abs(np.linalg.det(s.to_world[:3, :3]))))
                 sph_c.append(apply_point(s.to_world, s.center[None])[0])
@@ -61,11 +65,17 @@ class Scene:
             if s.flip_normals:  # reversed winding: the geometric normal (and an emitter's side) flips
                 t = t[:, [0, 2, 1]]
             tris.append(t)
+            if len(tri_sn) < len(tris):  # a built-in shape: flat
+                tri_sn.append(None)
             tri_shape.append(np.full(len(t), i, dtype=np.int32))
         self.triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
         self.tri_shape = np.concatenate(tri_shape) if tri_shape else np.zeros(0, dtype=np.int32)
         self.tri_normal, self.tri_area = triangle_normals(self.triangles)
         self.tri_uv = _texture_coordinates(self, desc, tris, tri_uv, sph_s, source)
+        # (T,3,3) float32 unit corner normals where some mesh shades smooth, else None (then requests
+        # never carry shading_normal and every op shades with the geometric normal, bit for bit).
+        self.tri_shading = _shading_corners(tris, tri_sn, self.tri_normal)
+        _say_flat_kinds(self, desc, tri_sn)
         self.sphere_center = np.array(sph_c).reshape(-1, 3)
         self.sphere_radius = np.array(sph_r, dtype=np.float64)
         self.sphere_shape = np.array(sph_s, dtype=np.int32)
@@ -119,6 +129,18 @@ class Scene:
         out[rows] = uv[:, 0] + b1[:, None] * (uv[:, 1] - uv[:, 0]) + b2[:, None] * (uv[:, 2] - uv[:, 0])
         return out
 
+    @property
+    def has_shading_normals(self) -> bool:
+        """Whether some mesh shades with interpolated normals: then requests carry ``shading_normal``."""
+        return self.tri_shading is not None
+
+    def shading_normals_at(self, prim: np.ndarray, position: np.ndarray, side: np.ndarray) -> np.ndarray:
+        """(n, 3) shading normals at hits ``position`` on triangles ``prim`` (-1: a sphere, which
+        takes ``side``), on the side of ``side``, the hits' geometric normals (scene/normals.py)."""
+        if self.tri_shading is None:
+            return np.array(side, dtype=np.float64)
+        return shading_normals_at(self.triangles, self.tri_shading, prim, position, side)
+
     def offset(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origins p (m, 3) pushed off the surface to the side the new directions d leave to
         (``bsdf_kernels.leave_surface``, as the jitted kernels do it)."""
@@ -135,19 +157,20 @@ def _leave_surfaces(p, ng, d, eps, out):
 
 
 def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str],
-                 mesh_uv: dict | None = None) -> tuple[SceneDesc, dict]:
+                 mesh_uv: dict | None = None, mesh_nrm: dict | None = None) -> tuple[SceneDesc, dict]:
     """Read every mesh file; a mesh without a ``material`` in the scene takes the materials its
     OBJ names (usemtl + MTL), one shape per material (``name/material``), MTL ``Ke`` as its area
     emitter unless the scene gives one. Returns the description to compile and the object-space
     triangles of each mesh shape by its (new) index."""
-    shapes, meshes, problems, with_normals = [], {}, [], []
+    shapes, meshes, problems = [], {}, []
     materials = dict(desc.materials)
     for i, s in enumerate(desc.shapes):
         if s.type != "mesh":
             shapes.append(s)
             continue
         try:
-            mesh = load_mesh(s.file, s.shape_index)
+            mesh = load_mesh(s.file, s.shape_index,
+                             {None: "file", False: "smooth", True: "face"}[getattr(s, "face_normals", None)])
         except (ValueError, OSError) as exc:
             problems.append(f"shapes[{i}].file: {cut(str(exc), 200)}")  # trimesh's messages can be long
             continue
@@ -155,13 +178,13 @@ def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str],
             if w not in warnings:
                 warnings.append(w)
                 log.warning("lightnet: warning: %s", w)
-        if mesh.has_normals:
-            with_normals.append(s.name)
         used = np.unique(mesh.tri_group)
         if s.material != "__default__" or all(mesh.groups[g] is None for g in used):
             meshes[len(shapes)] = mesh.triangles
             if mesh_uv is not None:
                 mesh_uv[len(shapes)] = mesh.tri_uv
+            if mesh_nrm is not None:
+                mesh_nrm[len(shapes)] = mesh.tri_normals
             shapes.append(s)
             continue
         for g in used:
@@ -176,16 +199,40 @@ def _load_meshes(desc: SceneDesc, source: str | None, warnings: list[str],
             meshes[len(shapes)] = mesh.triangles[mesh.tri_group == g]
             if mesh_uv is not None:
                 mesh_uv[len(shapes)] = None if mesh.tri_uv is None else mesh.tri_uv[mesh.tri_group == g]
+            if mesh_nrm is not None:
+                mesh_nrm[len(shapes)] = None if mesh.tri_normals is None else mesh.tri_normals[mesh.tri_group == g]
             shapes.append(sub)
     if problems:
         raise ValidationError(problems, source)
-    if with_normals:  # said, not dropped: shading normals are not drawn yet (issue 21 item 3)
-        more = f" and {len(with_normals) - 1} more" if len(with_normals) > 1 else ""
-        w = (f"mesh shape {with_normals[0]!r}{more}: the file's vertex normals are not used; lightnet shades "
-             "with face normals")
-        warnings.append(w)
-        log.warning("lightnet: warning: %s", w)
     return dataclasses.replace(desc, shapes=shapes, materials=materials), meshes
+
+
+def _shading_corners(tris: list, tri_sn: list, tri_normal: np.ndarray) -> np.ndarray | None:
+    """(T,3,3) float32 corner normals of every triangle when some mesh has them (a flat shape's
+    corners are its face normal), else None."""
+    if all(c is None for c in tri_sn):
+        return None
+    parts, at = [], 0
+    for t, c in zip(tris, tri_sn):
+        parts.append(np.repeat(tri_normal[at:at + len(t), None, :], 3, axis=1) if c is None else c)
+        at += len(t)
+    return np.ascontiguousarray(np.concatenate(parts), dtype=np.float32)
+
+
+def _say_flat_kinds(sc: Scene, desc: SceneDesc, tri_sn: list) -> None:
+    """One warning naming the smooth meshes whose material is not diffuse: mirror, glass and the
+    BSDF library's kinds reflect about the geometric normal (docs/materials.md, Shading normals)."""
+    if sc.tri_shading is None:
+        return
+    tri_shapes = [i for i, s in enumerate(desc.shapes) if s.type != "sphere"]
+    named = [desc.shapes[i].name for i, c in zip(tri_shapes, tri_sn)
+             if c is not None and sc.materials.kind[sc.shape_material[i]] != DIFFUSE]
+    if named:
+        w = (f"shading normals are drawn on diffuse surfaces only: {len(named)} smooth mesh shape(s) of other "
+             f"materials ({', '.join(repr(n) for n in named[:4])}{' and more' if len(named) > 4 else ''}) "
+             "reflect about their face normals")
+        sc.warnings.append(w)
+        log.warning("lightnet: warning: %s", w)
 
 
 def template_uv(kind: str) -> np.ndarray | None:

@@ -25,9 +25,11 @@ def read_serialized(path: Path, shape_index: int, max_bytes: int) -> np.ndarray:
     return read_serialized_mesh(path, shape_index, max_bytes)[0]
 
 
-def read_serialized_mesh(path: Path, shape_index: int, max_bytes: int) -> tuple[np.ndarray, np.ndarray | None]:
+def read_serialized_mesh(path: Path, shape_index: int, max_bytes: int, with_normals: bool = False) -> tuple:
     """The triangles (T,3,3) of mesh ``shape_index`` and their corner uvs (T,3,2), None where the
-    mesh stores none (textures: scene/textures.py); ValueError with a reason."""
+    mesh stores none (textures: scene/textures.py); ValueError with a reason. ``with_normals``:
+    also its vertex normals (V,3) (None where it stores none, or asks for face normals), faces
+    (T,3) and vertices (V,3), for shading normals (scene/normals.py)."""
     size = path.stat().st_size
     if size > max_bytes:
         raise ValueError(f"above the {max_bytes} byte limit for meshes")
@@ -50,7 +52,8 @@ def read_serialized_mesh(path: Path, shape_index: int, max_bytes: int) -> tuple[
     end = int(offsets[shape_index + 1]) if shape_index + 1 < count else table
     if not 0 <= start < end <= len(data) or struct.unpack_from("<H", data, start)[0] != _TAG:
         raise ValueError(f"mesh {shape_index}: bad offset {start} in the mesh table")
-    return _mesh(data[start + 4:end], version, max_bytes, shape_index)
+    out = _mesh(data[start + 4:end], version, max_bytes, shape_index)
+    return out if with_normals else out[:2]
 
 
 def _mesh(blob: bytes, version: int, max_bytes: int, index: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -99,4 +102,7 @@ def _mesh(blob: bytes, version: int, max_bytes: int, index: int) -> tuple[np.nda
         uv_at = pos + nv * 3 * real * (2 if flags & _NORMALS else 1)
         uvs = np.frombuffer(body, dtype=rt, count=2 * nv, offset=uv_at).reshape(-1, 2).astype(np.float64)
         uv = uvs[faces] if np.isfinite(uvs).all() else None
-    return verts[faces], uv
+    nrm = None
+    if flags & _NORMALS and not flags & _FACE_NORMALS:  # right after the positions
+        nrm = np.frombuffer(body, dtype=rt, count=3 * nv, offset=pos + nv * 3 * real).reshape(-1, 3).astype(np.float64)
+    return verts[faces], uv, nrm, faces, verts

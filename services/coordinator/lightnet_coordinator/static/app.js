@@ -11,7 +11,7 @@ const ui = {
   token: $("#token"), health: $("#health"), form: $("#submit-form"), submit: $("#submit"),
   formError: $("#form-error"), example: $("#scene-example"), file: $("#scene-file"),
   network: $("#network"), jobs: $("#jobs tbody"), title: $("#job-title"), state: $("#job-state"),
-  cancel: $("#cancel"), bar: $("#progress-bar"), barText: $("#progress-text"), reason: $("#job-reason"),
+  cancel: $("#cancel"), bar: $("#progress-bar"), barText: $("#progress-text"), reason: $("#job-reason"), setup: $("#job-setup"),
   layers: $("#layers"), canvas: $("#image"), overlay: $("#overlay"), exposure: $("#exposure"),
   exposureOut: $("#exposure-out"), download: $("#download"), graph: $("#graph"),
   workers: $("#cluster-workers"), phases: $("#phases tbody"), cost: $("#cost tbody"), costSource: $("#cost-source"),
@@ -255,6 +255,7 @@ async function selectJob(id, record) {
   ui.canvas.dataset.job = job.id;
   ui.canvas.dataset.final = "false";
   ui.canvas.dataset.tilesSeen = "0";
+  ui.setup.textContent = "";
   sizeCanvas(job.width, job.height);
   showJob(job);
   if (job.tiles.done > 0 || job.state === "done") refreshImage();
@@ -273,7 +274,12 @@ function onJobEvent({ event, data }) {
   } else if (event === "phase") {
     job.phases = { ...(job.phases || {}), [data.name]: data.seconds };
     showPhases(job);
+  } else if (event === "setup") {
+    // progress inside a node's lighting setup (photons shot, cache rounds), until the first tile
+    const n = (x) => Number(x || 0).toLocaleString("en-US");
+    ui.setup.textContent = `setup: ${data.stage} ${n(data.done)}/${n(data.total)} (node ${data.node})`;
   } else if (event === "tile") {
+    ui.setup.textContent = "";
     job.tiles = { done: data.done, total: data.total };
     showProgress(job);
     view.tiles.push(data);
@@ -294,6 +300,7 @@ async function finishJob(id) {
     view.job = job;
     showJob(job);
   } catch (err) { /* keep what the events said */ }
+  ui.setup.textContent = "";
   view.tiles = [];
   drawOverlay();
   if (view.job.state === "done") refreshImage();
@@ -502,7 +509,10 @@ function drawGraph(graph, cluster) {
   nodes.forEach((n) => depthOf(n));
   const levels = [];
   for (const n of nodes) (levels[depth.get(n.name)] ||= []).push(n);
-  const where = (n) => (n.placement === "cluster" ? `cluster ×${n.replicas || 1}` : (n.placement || "local"));
+  // A placement: auto node shows where the job's session put it (nodes[].chosen) once it is chosen.
+  const placed = (n) => n.chosen || n;
+  const where = (n) => (n.chosen ? "auto: " : "") + (placed(n).placement === "cluster"
+    ? `cluster ×${placed(n).replicas || 1}${placed(n).group ? " " + placed(n).group : ""}` : (placed(n).placement || "local"));
   // Boxes wide enough for the longest name + placement tag, op, and stats line.
   const W = Math.ceil(Math.max(124, ...nodes.map((n) => Math.max(
     textWidth(n.name, 12) + textWidth(where(n), 10) + 20, textWidth(n.op, 10) + 14,
@@ -562,7 +572,7 @@ function drawGraph(graph, cluster) {
   for (const n of nodes) {
     const p = pos.get(n.name);
     const st = live.get(n.name);
-    const cls = ["node", n.placement === "cluster" ? "cluster" : "", n.name === graph.output ? "output" : "",
+    const cls = ["node", placed(n).placement === "cluster" ? "cluster" : "", n.name === graph.output ? "output" : "",
       st && (st.stream_length > 0 || st.requests_per_s > 0) ? "busy" : ""].filter(Boolean).join(" ");
     const g = el("g", { class: cls, transform: `translate(${p.x},${p.y})`, "data-node": n.name });
     g.append(el("rect", { width: W, height: H }));
@@ -575,7 +585,7 @@ function drawGraph(graph, cluster) {
         `${fmtRate(st.requests_per_s || 0)} req/s`];
     } else if (n.requests) {
       lines = [`${fmtRate(n.requests)} requests`];
-    } else if (n.placement !== "cluster") {
+    } else if (!["cluster", "auto"].includes(placed(n).placement)) {
       lines = ["in the renderer"];
     }
     lines.forEach((line, k) => g.append(el("text", { x: 7, y: 42 + 12 * k, class: st ? "stats live" : "stats",

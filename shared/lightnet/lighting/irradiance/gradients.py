@@ -23,6 +23,7 @@ from ...sampling.rng import mix64, uniforms
 from ...sampling.warp import cosine_hemisphere, to_world
 from ..bundle import RequestBundle
 from ..chains import follow_specular
+from ..diagnostics import OpWarnings
 from ..facade import LightOp, Param, in_range, positive
 from .records import RecordIndex, Records, record_estimates, stratified_directions
 from ..lengths import LENGTH_TYPES, length_check, resolve_length, scene_length
@@ -44,6 +45,8 @@ DIM_JITTER = 0          # + 0, 1: stratum jitter of a hemisphere ray, pixel jitt
 DIM_FRESNEL = 2         # + specular depth: Fresnel choice along a chain (lighting/chains.py)
 RELAXED = 2.0           # render-phase fallback: interpolation with threshold RELAXED * a
 MAX_FILL_ITERATIONS = 64
+PREPASS_STAGE = "irradiance cache pre-pass"   # the stages this op reports to ctx.progress
+CACHE_STAGE = "irradiance cache points covered"
 TASK_RECORDS = 32       # a cluster's fill round is cut into tasks of at least this many records,
 MAX_ROUND_TASKS = 64    # and at most this many tasks (the cut does not change the records)
 # Memory estimate (network/memory.py), calibrated on the Cornell box with bench/memory_estimate.py.
@@ -105,6 +108,13 @@ class IrradianceGradients(LightOp):
     def __init__(self, scene, params, inputs, ctx):
         super().__init__(scene, params, inputs, ctx)
         p = self.params
+        self.warnings = OpWarnings("irradiance_gradients", self.name)
+        if getattr(scene, "has_shading_normals", False):
+            # Its records' hemispheres and rotation gradients stand on the geometric normal; its
+            # inputs (the gathers' hits) shade with the shading normals (docs/materials.md).
+            self.warnings.warn("shading-normals", "the irradiance cache's records use face normals (the "
+                               "scene's shading normals are drawn by its inputs at the gathered hits, not "
+                               "at the request point; docs/materials.md)")
         self.a = p["a"]
         self.M, self.N = p["M"], p["N"]
         self.min_spacing = resolve_length(p["min_spacing"], scene)
@@ -248,6 +258,9 @@ class IrradianceGradients(LightOp):
         self._it += 1
         self.stats["fill_iterations"] = self._it
         self._next_round()
+        # progress (ctx.progress): pre-pass points covered by a record, monotone as records come in
+        total = len(self._fill_p)
+        self.report_setup(CACHE_STAGE, total if not len(self._sites) else total - len(self._pending), total)
 
     def _freeze(self, t0: float) -> None:
         self.stats["records"] = len(self.cache)
@@ -312,10 +325,18 @@ class IrradianceGradients(LightOp):
             self.stats["prepass_points"] = 0
             self._freeze(t0)
             return
+        self.report_setup(PREPASS_STAGE, 0, 1)
         p, n = self.prepass_points()
         self.stats["prepass_points"] = len(p)
+        self.report_setup(PREPASS_STAGE, 1, 1)
+        self.report_setup(CACHE_STAGE, 0, len(p))
         self.fill(p, n)
         self._freeze(t0)
+
+    def setup_stage(self) -> str:
+        """"irradiance cache round k, n records" (k from 1; the records inserted before the round)
+        while the fill runs in rounds."""
+        return f"irradiance cache round {getattr(self, '_it', 0) + 1}, {len(self.cache):,} records"
 
     # --- render phase: read-only ----------------------------------------------------------------
 

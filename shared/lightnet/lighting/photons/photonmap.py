@@ -24,7 +24,7 @@ import numpy as np
 from ..bundle import RequestBundle
 from ..facade import LightOp, Param, at_least, in_range, one_of
 from ..diagnostics import OpWarnings
-from .kdtree_estimate import FILTERS, PhotonMap, PrecomputedIrradiance
+from .kdtree_estimate import _SLICE as SITE_SLICE, FILTERS, PhotonMap, PrecomputedIrradiance
 from ..lengths import LENGTH_TYPES, density_factor, describe_length, length_check, resolve_length, scene_length
 from .projection import specular_bounds
 from .shards import ShardedPhotonMap, Sharding
@@ -208,6 +208,9 @@ class PhotonMapOp(LightOp):
             self.warnings.warn("texture", f"photons of the global map scatter off textured materials "
                                f"({', '.join(repr(n) for n in named[:4])}) with each texture's mean colour; the "
                                "request point draws the texture (docs/materials.md)")
+        if getattr(sc, "has_shading_normals", False) and shot:
+            self.warnings.warn("shading-normals", f"the {what}'s photons scatter and are gathered with face "
+                               "normals; the scene's shading normals are not used by this op (docs/materials.md)")
         if not shot:
             self.warnings.warn("empty", f"the {what} is empty: the scene has no mirror or glass material, so "
                                "no light reaches a diffuse surface through one; the node adds nothing")
@@ -241,11 +244,30 @@ class PhotonMapOp(LightOp):
         with ``precompute`` then the sites' slices, on a pool too."""
         self._pending = None
         while True:
-            n = self.setup_tasks()
+            n, shooting = self.setup_tasks(), self._pending is None
+            stage = self.setup_stage()
+            # progress (ctx.progress): photons shot in the shooting round, sites in the precompute's
+            total = self.params["photons"] if shooting else len(self._pending.position)
+            per = self.params["chunk_size"] if shooting else SITE_SLICE
+            if n:   # nothing to shoot (a caustic map with no mirror or glass): nothing to report
+                self.report_setup(stage, 0, total)
+            results = []
             with ThreadPoolExecutor(self._threads(n), thread_name_prefix=f"photons-{self.name}") as pool:
-                self.finish_setup(list(pool.map(counted(self.run_setup_task), range(n))))
+                for i, part in enumerate(pool.map(counted(self.run_setup_task), range(n))):   # in index order
+                    results.append(part)
+                    self.report_setup(stage, min((i + 1) * per, total), total)
+            if shooting and n:
+                self.report_setup(f"{self.params['map']} map kd-tree", 0, 1)
+            self.finish_setup(results)
+            if shooting and n:
+                self.report_setup(f"{self.params['map']} map kd-tree", 1, 1)
             if not self.more_setup():
                 return
+
+    def setup_stage(self) -> str:
+        """"global photons" / "caustic photons" while shooting; "global map irradiance" in the
+        precomputation's round."""
+        return f"{self.params['map']} " + ("map irradiance" if self._pending is not None else "photons")
 
     # Serving ----------------------------------------------------------------------------------
 
