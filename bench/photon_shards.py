@@ -216,7 +216,8 @@ def lookups(folder: Path, shard_counts: list[int], n: int, k: int) -> None:
         del sm
 
 
-def cluster_frames(shard_counts: list[int], photons: int, size: int, spp: int, k: int) -> None:
+def cluster_frames(shard_counts: list[int], photons: int, size: int, spp: int, k: int,
+                   strategy: str = "least-depth") -> None:
     """One frame of direct + a sharded global map on a LocalCluster with as many workers as shards."""
     sys.path.insert(0, str(REPO / "bench"))
     from cluster_common import scene_copy
@@ -234,14 +235,31 @@ def cluster_frames(shard_counts: list[int], photons: int, size: int, spp: int, k
         doc = {"network": f"shards{s}", "output": "sum", "nodes": {"direct": {"op": "direct"}, "gm": gm,
                                                                       "sum": {"op": "combine",
                                                                               "inputs": ["direct", "gm"]}}}
-        with LocalCluster(workers=s) as c:
-            res = FrameDispatcher(c.url, ClusterOptions(), local_renderer=True).render(
-                sp, parse_manifest(doc, source=doc["network"]), st)
+        with LocalCluster(workers=s, extra_args=["--log-level", "INFO"]) as c:
+            fd = FrameDispatcher(c.url, ClusterOptions(strategy=strategy), local_renderer=True)
+            res = fd.render(sp, parse_manifest(doc, source=doc["network"]), st)
+            crossed = crossings(c.dir, fd.last_session, s) if s > 1 else ""
         ref = res.image if ref is None else ref
         ph = res.phases
         print(f"  cluster, {s} shard(s) on {s} worker(s): lighting setup {ph.get('lighting setup', 0):.2f} s, "
               f"render frame {ph.get('render frame', 0):.2f} s; image identical to 1 shard: "
-              f"{res.image.tobytes() == ref.tobytes()}")
+              f"{res.image.tobytes() == ref.tobytes()}{crossed}")
+
+
+def crossings(logdir: Path, session: str, workers: int) -> str:
+    """The frame's shard visits that crossed Redis per lookup, from the lines each worker logs as it
+    leaves the session (the node's lookups; each shard's searches asked over its stream in frames)."""
+    import re
+    node_pat = r"slot ln:\{" + re.escape(session) + r"\}:slot:gm:(\d+): gm: \d+ bundles, (\d+) requests"
+    shard_pat = r"session " + re.escape(session) + r": shard \d+ of gm: \d+ searches over its stream, (\d+) of"
+    for _ in range(150):
+        text = "".join(p.read_text(errors="replace") for p in logdir.glob("*.log"))
+        node, shard = dict(re.findall(node_pat, text)), re.findall(shard_pat, text)
+        if len(node) == workers and len(shard) >= workers:
+            lookups, remote = sum(int(v) for v in node.values()), sum(int(v) for v in shard)
+            return f"; {remote / max(lookups, 1):.3f} of {lookups:,} lookups' shard visits crossed Redis"
+        time.sleep(0.1)
+    return "; (crossings: the workers' log lines did not come)"
 
 
 def main() -> None:
@@ -254,6 +272,10 @@ def main() -> None:
     ap.add_argument("--cluster-photons", type=int, default=200_000)
     ap.add_argument("--size", type=int, default=48)
     ap.add_argument("--spp", type=int, default=1)
+    ap.add_argument("--strategy", default="least-depth",
+                    help="the mux's strategy on --cluster (shared: one stream, no routing by position)")
+    ap.add_argument("--no-routing", action="store_true",
+                    help="on --cluster, the renderer's mux ignores the shards' plan (as before routing by position)")
     ap.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--shard", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--at-once", action="store_true",
@@ -297,7 +319,10 @@ def main() -> None:
         if a.lookups:
             lookups(folder, a.shards, a.lookups, a.k)
     if a.cluster:
-        cluster_frames(a.shards, a.cluster_photons, a.size, a.spp, a.k)
+        if a.no_routing:   # the renderer runs in this process (local_renderer): its ShardMux finds no plan
+            import lightnet.distribution.placement as placement
+            placement.read_plan = lambda *args, **kw: None
+        cluster_frames(a.shards, a.cluster_photons, a.size, a.spp, a.k, a.strategy)
 
 
 if __name__ == "__main__":

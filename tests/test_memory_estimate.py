@@ -88,3 +88,23 @@ def test_an_op_that_makes_its_own_bundles_sizes_its_inputs(cornell_scene):
         "d": {"op": "direct"}}})
     d = next(i for i in estimate(m, cornell_scene, threads=1) if i.node == "d")
     assert d.bytes == (1 << 20) * (600 + 128)
+
+
+def test_a_sharded_map_counts_one_shard_per_worker_and_the_split(cornell_scene):
+    """Placed on the cluster with ``shards: k``, a worker keeps 1/k of the stored map; the split
+    holds 16 bytes of every stored photon of the whole map (its float32 position and permutation
+    entry) while it runs. Elsewhere ``shards`` changes nothing: the node holds its whole map."""
+    from lightnet.lighting.photons.photonmap import PHOTON_STORED_BYTES
+    from lightnet.network.memory import SHARD_SPLIT_BYTES
+
+    def parts(shards: int, placement: str = "cluster") -> list[float]:
+        m = parse_manifest({"output": "g", "nodes": {"g": {"op": "photonmap", "placement": placement,
+                                                             "shards": shards, "params": {"photons": 1_000_000}}}})
+        return sorted(i.bytes for i in estimate(m, cornell_scene, threads=1) if i.param == "photons")
+    whole, = parts(1)
+    for k in (2, 4):
+        split, kept = parts(k)
+        assert kept == pytest.approx(whole / k)
+        assert split == pytest.approx(whole / PHOTON_STORED_BYTES * SHARD_SPLIT_BYTES)
+        assert kept + split < whole
+    assert parts(4, "local") == [whole]

@@ -295,6 +295,8 @@ def test_bumpmap_wrapper_and_textures_are_named(tmp_path):
 
 
 def test_emitters_area_point_and_skipped_kinds(tmp_path):
+    from lightnet.io import write_exr
+    write_exr(tmp_path / "sky.exr", np.ones((2, 4, 3)))
     ms = _read(tmp_path, """
       <shape type="rectangle"><emitter type="area"><spectrum name="radiance" value="7"/></emitter></shape>
       <emitter type="point"><transform name="to_world"><translate x="1" y="2" z="3"/></transform>
@@ -302,9 +304,11 @@ def test_emitters_area_point_and_skipped_kinds(tmp_path):
       <emitter type="constant"><rgb name="radiance" value="1"/></emitter>
       <emitter type="envmap"><string name="filename" value="sky.exr"/></emitter>""", light=False)
     assert ms.doc["shapes"][0]["emitter"] == {"type": "area", "radiance": [7.0] * 3}
-    assert ms.doc["emitters"] == [{"type": "point", "position": [1.0, 2.0, 3.0], "intensity": [5.0] * 3}]
-    _one_warning(ms, '<emitter type="constant"> (line 11)', "background is black")
-    _one_warning(ms, '<emitter type="envmap"> (line 12)', "not supported: skipped")
+    # constant and envmap are read since issue 21 item 4 (tests/test_lights_21.py)
+    assert ms.doc["emitters"] == [{"type": "point", "position": [1.0, 2.0, 3.0], "intensity": [5.0] * 3},
+                                  {"type": "constant", "radiance": [1.0] * 3},
+                                  {"type": "envmap", "filename": "sky.exr", "scale": 1.0}]
+    assert not any("constant" in w or "envmap" in w for w in ms.warnings)
 
 
 def test_sensor_fov_axis_focal_length_and_film(tmp_path):

@@ -148,7 +148,8 @@ def _bundle(n=50, seed=1) -> RequestBundle:
     g = np.random.default_rng(seed)
     nrm = _unit(g, n)
     return RequestBundle(g.uniform(-0.5, 0.5, (n, 3)) + 1e-9, nrm, _unit(g, n), np.zeros(n, np.int32),
-                         np.arange(n, dtype=np.uint64) * 3, g.uniform(-2, 3, (n, 2)) + 1e-9)  # uv: every field
+                         np.arange(n, dtype=np.uint64) * 3, g.uniform(-2, 3, (n, 2)) + 1e-9,  # uv
+                         _unit(g, n))   # shading_normal: every field of the layout is carried
 
 
 def test_a_bundle_sent_in_the_wire_dtypes_is_not_rounded_again(host):
@@ -158,6 +159,7 @@ def test_a_bundle_sent_in_the_wire_dtypes_is_not_rounded_again(host):
     inner = got.for_op(RequestBundle.FIELDS)
     assert inner is got                     # no second rounding, no copies
     want = b.for_op(RequestBundle.FIELDS)   # what the node computes on embedded
+    assert set(b.present) == set(RequestBundle.FIELDS)   # a field added to the layout must be added here
     for f in RequestBundle.FIELDS:
         a = getattr(inner, f)
         assert a.dtype == RequestBundle.DTYPES[f] and a.tobytes() == getattr(want, f).tobytes()

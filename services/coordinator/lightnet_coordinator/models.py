@@ -89,7 +89,9 @@ class NetworkNode(BaseModel):
     op: str
     inputs: list[str]
     placement: str
-    replicas: int
+    replicas: int = Field(description="replicas of the node (of each shard, for a sharded photon map)")
+    shards: int = Field(1, description="shards of a sharded photon map (1: not sharded); it runs on "
+                                       "replicas x shards replica slots")
     params: dict[str, Any]
 
 
@@ -261,8 +263,10 @@ class JobList(BaseModel):
 class ClusterNode(BaseModel):
     name: str
     op: str
-    replicas: int
-    replicas_alive: int
+    replicas: int = Field(description="replicas of the node (of each shard, for a sharded photon map)")
+    shards: int = Field(1, description="shards of a sharded photon map (1: not sharded)")
+    replicas_alive: int = Field(description="replica slots held by a live worker, over every shard "
+                                            "(at most replicas x shards)")
     stream_length: int = Field(description="bundles not yet answered")
     pending: int = Field(description="delivered to a worker, not yet acknowledged (in flight)")
     waiting: int = Field(description="not yet delivered")

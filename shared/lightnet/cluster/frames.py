@@ -476,13 +476,32 @@ class ClusterSession:
         render the frame and none is alive); None while Redis is unreachable."""
         try:
             nodes = self.manifest.nodes
-            unserved = [n for n, slots in self._node_slots.items()
-                        if not self.r.exists(*{slot_key(self.keys, nodes[node], i) for node, i in slots})]
+            unserved = []
+            for n, slots in self._node_slots.items():
+                if not self.r.exists(*{slot_key(self.keys, nodes[node], i) for node, i in slots}):
+                    unserved.append(n)
+                else:
+                    unserved += self._unserved_shards(n, slots)
         except ConnectionErrors:
             return None
         if self._watch_renderers and self.local is None and not self._any_worker_alive("renderer"):
             unserved.append(RENDERERS)
         return unserved
+
+    def _unserved_shards(self, label: str, slots: list) -> list[str]:
+        """``"NODE shard j (NODE:i, ...)"`` for each shard of a sharded map none of whose replica
+        slots (i with i % shards == j) a live worker holds: its cells' photons are nowhere, so the
+        lookups that need them wait, though other shards of the node live."""
+        nodes = self.manifest.nodes
+        shards = max(nodes[node].shards for node, _ in slots)
+        if shards <= 1:
+            return []
+        by_shard: dict[int, dict[str, str]] = {}   # shard -> slot key -> "node:replica"
+        for node, i in slots:
+            if isinstance(i, int):
+                by_shard.setdefault(i % shards, {})[slot_key(self.keys, nodes[node], i)] = f"{node}:{i}"
+        return [f"{label} shard {j} ({', '.join(sorted(held.values()))})" for j, held in sorted(by_shard.items())
+                if not self.r.exists(*held)]
 
     def _served_again(self, unserved: list[str]) -> None:
         """Forget the nodes that were unserved and are not any more; say so for those noticed."""

@@ -65,8 +65,11 @@ class _Slot:
         return [f"{m}:{self.index}" for m in self.members]
 
     def stop_hosts(self) -> None:
-        for h in list(self.hosts.values()):
+        for node, h in list(self.hosts.items()):
             h.stop()
+            # as leave() logs them: a slot lost at the session's end is counted too
+            log.info("slot %s: %s: %d bundles, %d requests, %.3fs computing", self.key, node, h.worker.done,
+                     h.requests, h.compute_seconds)
 
 
 class _Served(NamedTuple):

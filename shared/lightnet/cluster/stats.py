@@ -158,7 +158,8 @@ class ClusterSampler:
                 # session (cost_model.py's measure); 0 until its first bundles are answered.
                 cpu = sum(v["cpu_seconds"] for v in mine)
                 per_bundle = cpu / bundles if bundles else 0.0
-                nodes.append({"name": name, "op": spec.op, "replicas": spec.replicas, "replicas_alive": alive,
+                nodes.append({"name": name, "op": spec.op, "replicas": spec.replicas // spec.shards,
+                              "shards": spec.shards, "replicas_alive": alive,
                               "stream_length": length, "pending": pending, "waiting": max(0, length - pending), "in_flight": in_flight,
                               "requests": reqs, "requests_per_s": round(rps, 1), "bundles_per_s": round(bps, 2),
                               "cpu_seconds": round(cpu, 6), "pending_cpu_seconds": round(length * per_bundle, 6)})

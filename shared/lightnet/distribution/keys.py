@@ -62,6 +62,9 @@ class SessionKeys:
         self.ready = self._k("ready")         # hash: "node:replica" | "renderer:id" -> json report
         self.state = self._k("state")         # hash: phase flags set by the coordinator
         self.stats = self._k("stats")         # hash: "node:replica" -> json counters a serving worker publishes
+        # hash: node -> a sharded photon map's split plan (codec message, a few kB; shard_router.py),
+        # written by its replicas once built, read once by each caller's mux to route by position
+        self.shard_plans = self._k("shard-plans")
         self.replies = self.data_prefix + "reply:"   # every reply stream's name starts so (a host checks reply_to)
         self.all_blobs = self.data_prefix + "blob:"  # every shared request bundle's name starts so
 

@@ -12,11 +12,13 @@ the placement alone; only the group's entry nodes are served on streams.
 
 Shards: a hosted photon map with ``shards: k`` (hosting replica slot i) keeps shard i % k of its
 map, serves it on the shard's stream from the moment it is built, and reaches the other shards
-through ``RemoteShard`` (shard_router.py); the renderer's mux is unchanged (any replica answers).
+through ``RemoteShard`` (shard_router.py); it publishes the split plan once built, and a caller's
+mux of the node (``ShardMux``) sends each request to a replica of the shard owning its position.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -33,9 +35,11 @@ from .channel import Channel
 from .keys import SessionKeys
 from .options import ClusterOptions
 from .proxy import Mux, RemoteOp
-from .shard_router import RemoteShard, ShardHost, shard_streams
+from .shard_router import RemoteShard, ShardHost, ShardMux, publish_plan, read_plan, shard_streams
 from .slots import SlotWatch
 from .target import StreamTarget
+
+log = logging.getLogger(__name__)
 
 
 class Unused(LightOp):
@@ -163,6 +167,10 @@ class ClusterPlacement:
             if old is not None:   # set up again (a later round): the new shard replaces the old
                 old.stop()
             self.hosts[f"{name}#shard"] = host.start()
+            try:   # for the callers' muxes to route by position (an optimisation: never fatal)
+                publish_plan(channel.r, keys, channel.network, name, shard.plan)
+            except Exception as e:   # noqa: BLE001 - a Redis error or the session's end
+                log.warning("shard plan of %s: not published (%s)", name, e)
 
         op.use_shards(Sharding(spec.shards, spec.shard_of(self.replica),
                                peer=lambda plan, j: RemoteShard(channel, keys, name, j, plan, options.reply_timeout),
@@ -191,6 +199,10 @@ class ClusterPlacement:
             return Mux(name, [target(keys.shared(name), pool_window)], "shared", window=window, **batching)
         watch = SlotWatch(self.channel.r, node_slots(keys, spec))
         targets = [target(keys.replica(name, i), window, alive=watch.alive(i)) for i in range(spec.replicas)]
+        if spec.shards > 1:
+            r, shards = self.channel.r, spec.shards
+            return ShardMux(name, targets, shards, lambda: read_plan(r, keys, name, shards, options.max_bytes),
+                            options.strategy, window=window, **batching)
         return Mux(name, targets, options.strategy, window=window, **batching)
 
     def build(self, memo: bool = False, seed: int | None = None) -> Network:

@@ -144,7 +144,9 @@ def _decode_cursor(cursor: str) -> tuple[float, str]:
 
 def graph(m: Manifest) -> list[dict]:
     """The nodes of a manifest in dependency order, as the API shows them."""
-    return [{"name": n, "op": s.op, "inputs": list(s.inputs), "placement": s.placement, "replicas": s.replicas,
+    # a sharded node's spec counts replicas x shards slots: shown apart, as the manifest gives them
+    return [{"name": n, "op": s.op, "inputs": list(s.inputs), "placement": s.placement,
+             "replicas": s.replicas // s.shards, "shards": s.shards,
              "params": s.params} for n, s in ((n, m.nodes[n]) for n in m.order())]
 
 

@@ -92,6 +92,11 @@ def follow_specular(scene, key: np.uint64, origin: np.ndarray, direction: np.nda
         segments += n
         if depth == 0:
             first_t = np.where(h.hit, h.t, np.inf)
+        env = getattr(scene, "environment", None)
+        if add_emission and env is not None:
+            # Chains that escape see the environment (ray is unique within a segment).
+            gone = ~h.hit
+            emitted[ray[gone]] += weight[gone] * env.eval(direction[gone])
         hit = {name: np.empty((n, *shape), dtype) for name, (shape, dtype) in _HIT_COLUMNS.items()}
         next_ray, next_weight, next_id = np.empty(n, np.int64), np.empty((n, 3)), np.empty(n, np.uint64)
         next_origin, next_direction = np.empty((n, 3)), np.empty((n, 3))

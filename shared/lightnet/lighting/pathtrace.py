@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import CodecError
 from .bundle import RequestBundle
 from .facade import LightOp, Param, in_range
+from ..scene.lights import DIRECTIONAL, SPOT
 from ..scene.materials import DIFFUSE, FIRST_LIBRARY_KIND
 from .light_sampling import add_point_lights, shadow_ray_memory
 from .nee_kernels import accumulate_visible
@@ -137,6 +138,11 @@ class PathTrace(LightOp):
                 m = n_alive
             # Any remaining ended paths go to Embree as zero-length rays, cheaper than compacting.
             h = scene.tracer.intersect(ro, rd, None if n_alive == m else np.where(alive, np.inf, 0.0))
+            if getattr(scene, "environment", None) is not None:
+                # Escaping paths see the environment at full weight: BSDF sampling is its only
+                # estimator here, so there is nothing to weight against (scene/environment.py).
+                gone = np.nonzero(alive & ~h.hit)[0]
+                np.add.at(out, row[gone], beta[gone] * scene.environment.eval(rd[gone]))
             cont = np.empty(m, dtype=np.bool_)
             nrm, wo = np.empty((m, 3)), np.empty((m, 3))
             classify_hits(h.hit & alive, h.shape, h.ng, np.maximum(h.material, 0), rd, spec, beta, row,
@@ -161,8 +167,18 @@ class PathTrace(LightOp):
         for j in range(pl.count):
             o, d = np.empty((len(i), 3), np.float32), np.empty((len(i), 3), np.float32)
             tmax, c = np.empty(len(i), np.float32), np.empty((len(i), 3))
-            library_point_light(kind_tab, params_tab, mat[i], p[i], nrm[i], wo[i], beta[i], pl.position[j],
-                                pl.intensity[j], scene.eps, o, d, tmax, c)
+            lp, inten = pl.position[j], pl.intensity[j]
+            if pl.kind[j] == DIRECTIONAL:
+                # A point light so far away (1e7 bounding radii) that its irradiance E across the
+                # scene departs from E by under 3e-7 relative, and its direction by under 1e-7 rad.
+                far = 1e7 * pl.radius
+                lp, inten = pl.center - pl.direction[j] * far, inten * far * far
+            library_point_light(kind_tab, params_tab, mat[i], p[i], nrm[i], wo[i], beta[i], lp,
+                                inten, scene.eps, o, d, tmax, c)
+            if pl.kind[j] == SPOT:
+                v = p[i] - lp
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    c *= pl.falloff(j, v / np.linalg.norm(v, axis=1)[:, None])[:, None]
             visible = ~scene.tracer.occluded(o, d, tmax)
             accumulate_visible(c, visible, 1, row[i], out)
 

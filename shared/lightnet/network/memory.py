@@ -19,6 +19,10 @@ from ..errors import ValidationError
 from ..lighting.registry import get_op
 from .manifest import Manifest
 
+# A sharded photon map's split (lighting/photons/shards.py, Sharding.build) holds every stored photon's
+# float32 position and its 32-bit place in the split's permutation at once, on every worker.
+SHARD_SPLIT_BYTES = 16
+
 # Requests per bundle the renderer sends (render.renderer.MAX_PASS_SAMPLES camera samples per pass).
 RENDER_ROWS = 65536
 _TRIANGLE = 300              # bytes per scene triangle: its arrays and Embree's BVH
@@ -47,6 +51,22 @@ def input_rows(op: str, params: dict) -> int:
     return RENDER_ROWS if fn is None else fn(params, RENDER_ROWS)
 
 
+def _sharded(shards: int, parts: list[tuple[str, float, str]]) -> list[tuple[str, float, str]]:
+    """A sharded photon map's parts on one worker: 1/shards of the stored map (a worker keeps one
+    shard) and the split's transient over the whole map (docs/photonmap.md, sharded maps)."""
+    from ..lighting.photons.photonmap import PHOTON_STORED_BYTES
+    out = []
+    for param, b, what in parts:
+        if param == "photons":
+            out.append((param, b / shards, f"{what}, 1/{shards} of them kept per worker"))
+            stored = b / PHOTON_STORED_BYTES
+            out.append(("photons", stored * SHARD_SPLIT_BYTES,
+                        f"the split over {shards} shards: every stored photon's position, transient"))
+        else:
+            out.append((param, b, what))
+    return out
+
+
 def estimate(manifest: Manifest, scene, threads: int | None = None, aovs: bool = False) -> list[Item]:
     """Every sizeable allocation the network and the frame would make, largest first."""
     threads = max(1, threads or os.cpu_count() or 1)
@@ -60,6 +80,8 @@ def estimate(manifest: Manifest, scene, threads: int | None = None, aovs: bool =
         spec = manifest.nodes[name]
         r = rows.get(name, RENDER_ROWS)
         parts = op_estimate(spec.op, spec.params, scene, r, threads)
+        if spec.shards > 1 and spec.placement == "cluster":
+            parts = _sharded(spec.shards, parts)
         items += [Item(name, param, float(b), what) for param, b, what in parts if b > 0]
     cam = getattr(scene, "camera", None)
     if cam is not None:

@@ -28,6 +28,9 @@ def scene_files_used(desc: SceneDesc) -> list[Path]:
     # Textures (scene/textures.py): a worker without them could not draw the scene.
     out.extend(Path(m.reflectance_texture.filename).resolve() for m in desc.materials.values()
                if getattr(m, "reflectance_texture", None) is not None and m.reflectance_texture.filename is not None)
+    env = getattr(desc, "environment", None)
+    if getattr(env, "filename", None) is not None:   # an envmap's image (scene/environment.py)
+        out.append(Path(env.filename).resolve())
     return list(dict.fromkeys(out))
 
 

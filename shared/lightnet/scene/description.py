@@ -6,6 +6,7 @@ The format is documented in docs/scene-format.md. Every problem is reported with
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,9 @@ from .. import limits
 from ..documents import shown
 from ..errors import ValidationError
 from .checks import Problems, check_keys, join, read_choice, read_matrix, read_number, read_rgb, read_vector
+from .environment import EnvMapDesc
 from .readers import MESH_SUFFIXES, read_scene_source
+from .textures import texture_path
 from .transform import look_at
 
 # diffuse, mirror and dielectric are drawn by every op; the others only by the BSDF library
@@ -96,8 +99,15 @@ class ShapeDesc:
 
 @dataclass
 class PointLightDesc:
+    """A delta light (docs/scene-format.md "emitters"): ``point``, ``spot`` or ``directional``.
+    ``intensity`` is W sr^-1 (point, spot: the peak, on the axis) or the irradiance E (directional);
+    ``direction``: the spot's axis or the directional light's travel direction (unit)."""
     position: np.ndarray
     intensity: np.ndarray
+    kind: str = "point"
+    direction: np.ndarray | None = None
+    cutoff_angle: float = 0.0    # spot: radians; no light beyond
+    beam_width: float = 0.0      # spot: radians; full intensity within, linear falloff in angle to the cutoff
 
 
 @dataclass
@@ -110,6 +120,7 @@ class SceneDesc:
     # Files read besides the meshes (a Mitsuba XML's includes and textures): see dependencies.py.
     extra_files: list[Path] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # approximations made reading it (already logged)
+    environment: np.ndarray | EnvMapDesc | None = None   # `constant` radiance or an envmap (scene/environment.py)
 
 
 def load_scene_file(path: str | Path) -> SceneDesc:
@@ -133,14 +144,40 @@ def parse_scene(doc: Any, base_dir: Path, source: str | None = None) -> SceneDes
     camera = _camera(doc.get("camera", {}), probs)
     materials = _materials(doc.get("materials", {}), probs, base_dir)
     shapes = _shapes(doc.get("shapes", []), materials, base_dir, probs)
-    points = _emitters(doc.get("emitters", []), probs)
+    env_docs: list[tuple[str, dict]] = []
+    points = _emitters(doc.get("emitters", []), probs, env_docs)
+    environment = _environment(env_docs, probs, base_dir)
     if "shapes" in doc and isinstance(doc["shapes"], list) and not doc["shapes"]:
         probs.add("shapes", "empty scene: no shapes")
-    if not probs and not points and not any(s.radiance is not None and s.radiance.max() > 0 for s in shapes):
+    if not probs and not points and environment is None and not any(
+            s.radiance is not None and s.radiance.max() > 0 for s in shapes):
         probs.add("emitters", "no emitter: add an area emitter to a shape or a point light")
     if probs:
         raise ValidationError(probs.items, source)
-    return SceneDesc(camera, materials, shapes, points, base_dir)
+    return SceneDesc(camera, materials, shapes, points, base_dir, environment=environment)
+
+
+def _environment(es: list[tuple[str, dict]], probs: Problems, base_dir: Path) -> np.ndarray | EnvMapDesc | None:
+    """The scene's one environment: a `constant` emitter's radiance or an `envmap` (None: none)."""
+    if len(es) > 1:
+        probs.add(es[1][0], f"at most one 'constant' or 'envmap' environment, got {len(es)}")
+    out = None
+    for path, e in es[:1]:
+        if e.get("type") == "envmap":
+            check_keys(e, {"type", "filename", "to_world", "scale"}, path, probs, required={"filename"})
+            if e.get("filename") is not None and not str(e.get("filename")).lower().endswith(".exr"):
+                probs.add(join(path, "filename"), f"an envmap is a lat-long EXR image, got {shown(e.get('filename'))}")
+                return None
+            f = texture_path(e.get("filename"), base_dir, join(path, "filename"), probs)
+            m = read_matrix(e["to_world"], join(path, "to_world"), probs) if "to_world" in e else np.eye(4)
+            scale = read_number(e, "scale", path, probs, default=1.0, minimum=0.0, exclusive_min=True)
+            return EnvMapDesc(f, m, scale) if f is not None and m is not None else None
+        check_keys(e, {"type", "radiance"}, path, probs, required={"radiance"})
+        out = read_rgb(e.get("radiance", 0), join(path, "radiance"), probs)
+        if out is not None and out.max() <= 0:
+            probs.add(join(path, "radiance"), "a constant environment must emit in some channel")
+            out = None
+    return out
 
 
 def _camera(c: Any, probs: Problems) -> CameraDesc:
@@ -456,18 +493,49 @@ def _mesh_path(f: Any, base_dir: Path, path: str, probs: Problems) -> Path | Non
     return p
 
 
-def _emitters(es: Any, probs: Problems) -> list[PointLightDesc]:
+def _emitters(es: Any, probs: Problems, environments: list[tuple[str, dict]]) -> list[PointLightDesc]:
+    """The delta lights; `constant` entries go to ``environments`` as (path, entry)."""
     out = []
     for _, path, e in _mappings(es, "emitters", "point lights", probs, "expected a mapping"):
-        if e.get("type") != "point":
-            probs.add(join(path, "type"), f"stand-alone emitters must be 'point' (area emitters go on shapes), got {shown(e.get('type'))}")
+        kind = e.get("type")
+        if kind in ("constant", "envmap"):
+            environments.append((path, e))
             continue
-        check_keys(e, {"type", "position", "intensity"}, path, probs, required={"position", "intensity"})
-        pos = read_vector(e.get("position", [0, 0, 0]), 3, join(path, "position"), probs)
-        inten = read_rgb(e.get("intensity", 0), join(path, "intensity"), probs)
+        if kind not in ("point", "spot", "directional"):
+            probs.add(join(path, "type"), "stand-alone emitters must be 'point', 'spot', 'directional', "
+                      f"'constant' or 'envmap' (area emitters go on shapes), got {shown(kind)}")
+            continue
+        if kind == "directional":
+            check_keys(e, {"type", "direction", "irradiance"}, path, probs, required={"direction", "irradiance"})
+            pos, power_key = np.zeros(3), "irradiance"
+        elif kind == "spot":
+            check_keys(e, {"type", "position", "direction", "intensity", "cutoff_angle", "beam_width"}, path,
+                       probs, required={"position", "direction", "intensity"})
+            pos, power_key = read_vector(e.get("position", [0, 0, 0]), 3, join(path, "position"), probs), "intensity"
+        else:
+            check_keys(e, {"type", "position", "intensity"}, path, probs, required={"position", "intensity"})
+            pos, power_key = read_vector(e.get("position", [0, 0, 0]), 3, join(path, "position"), probs), "intensity"
+        inten = read_rgb(e.get(power_key, 0), join(path, power_key), probs)
         if inten is not None and inten.max() <= 0:
-            probs.add(join(path, "intensity"), "a point light must emit in some channel")
+            probs.add(join(path, power_key), f"a {kind} light must emit in some channel")
             inten = None
-        if pos is not None and inten is not None:
-            out.append(PointLightDesc(pos, inten))
+        direction, cutoff, beam = None, 0.0, 0.0
+        if kind != "point":
+            direction = read_vector(e.get("direction", [0, 0, 1]), 3, join(path, "direction"), probs)
+            if direction is not None:
+                norm = float(np.linalg.norm(direction))
+                if not norm > 0:
+                    probs.add(join(path, "direction"), "must not be the zero vector")
+                    direction = None
+                else:
+                    direction = direction / norm
+        if kind == "spot":
+            # Degrees, as Mitsuba's spot takes them (defaults too: 20 degrees, beam 3/4 of the cutoff).
+            cut_deg = read_number(e, "cutoff_angle", path, probs, default=20.0, minimum=0.0,
+                                  exclusive_min=True, maximum=90.0)
+            beam_deg = read_number(e, "beam_width", path, probs, default=cut_deg * 0.75, minimum=0.0,
+                                   maximum=cut_deg)
+            cutoff, beam = math.radians(cut_deg), math.radians(beam_deg)
+        if pos is not None and inten is not None and (kind == "point" or direction is not None):
+            out.append(PointLightDesc(pos, inten, kind, direction, cutoff, beam))
     return out

@@ -95,9 +95,56 @@ def _sample_points(u0, u1, u2, cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c
             u0[i], u1[i], u2[i], cdf, pmf, area, n_tri, t_p0, t_e1, t_e2, t_n, s_c, s_r)
 
 
+POINT, SPOT, DIRECTIONAL = 0, 1, 2   # PointLights.kind: the delta lights
+
+
 class PointLights:
-    def __init__(self, position: np.ndarray, intensity: np.ndarray):
+    """The delta lights: point, spot (a point light within a cone, Mitsuba's falloff) and
+    directional (irradiance E from one direction). Each adds one exact shadow ray per shading point
+    (lighting/light_sampling.py); photon emission: photons/tracing.py.
+
+    ``kind``/``direction``/``cutoff``/``beam`` may be left out: all point lights, as before.
+    ``bounds``: the scene's bounding sphere (centre, radius), where directional light enters.
+    """
+
+    def __init__(self, position: np.ndarray, intensity: np.ndarray, kind: np.ndarray | None = None,
+                 direction: np.ndarray | None = None, cutoff: np.ndarray | None = None,
+                 beam: np.ndarray | None = None, bounds: tuple[np.ndarray, float] | None = None):
         self.position = position.reshape(-1, 3)
         self.intensity = intensity.reshape(-1, 3)
         self.count = len(self.position)
-        self.total_power = float((4 * np.pi * self.intensity.mean(axis=1)).sum())
+        n = self.count
+        self.kind = np.zeros(n, np.int64) if kind is None else np.asarray(kind, np.int64).reshape(-1)
+        self.direction = np.zeros((n, 3)) if direction is None else np.asarray(direction, float).reshape(-1, 3)
+        self.cutoff = np.zeros(n) if cutoff is None else np.asarray(cutoff, float).reshape(-1)
+        self.beam = np.zeros(n) if beam is None else np.asarray(beam, float).reshape(-1)
+        self.cos_cutoff = np.cos(self.cutoff)
+        self.cos_beam = np.cos(self.beam)
+        self.center, self.radius = (np.zeros(3), 1.0) if bounds is None else (np.asarray(bounds[0], float),
+                                                                                float(bounds[1]))
+        # Emitted flux over 4 pi per light: 1 for a point; a spot's falloff integrated over its cone
+        # (2 pi [1 - (sin c - sin b) / (c - b)], the linear-in-angle ramp integrated in closed form);
+        # a directional light's E pi r^2 through the disc covering the bounding sphere.
+        share = np.ones(n)
+        for j in range(n):  # over lights, never over points
+            c, b = self.cutoff[j], self.beam[j]
+            if self.kind[j] == SPOT:
+                solid = (2 * np.pi * (1 - np.cos(c)) if c - b < 1e-9
+                         else 2 * np.pi * (1 - (np.sin(c) - np.sin(b)) / (c - b)))
+                share[j] = solid / (4 * np.pi)
+            elif self.kind[j] == DIRECTIONAL:
+                share[j] = self.radius ** 2 / 4
+        self.share = share
+        self.has_delta_kinds = bool((self.kind != POINT).any())
+        self.total_power = float((4 * np.pi * self.intensity.mean(axis=1) * (share if self.has_delta_kinds else 1.0)).sum())
+
+    def falloff(self, j: int, w_out: np.ndarray) -> np.ndarray:
+        """Light j's emitted intensity factor along unit directions ``w_out`` (from the light):
+        1 for points; a spot: 1 within the beam, (cutoff - angle) / (cutoff - beam) to the cutoff,
+        0 beyond (Mitsuba 3's spot)."""
+        if self.kind[j] != SPOT:
+            return np.ones(len(w_out))
+        cos_t = np.clip(w_out @ self.direction[j], -1.0, 1.0)
+        c, b = self.cutoff[j], self.beam[j]
+        ramp = (c - np.arccos(cos_t)) / (c - b) if c > b else np.ones_like(cos_t)
+        return np.where(cos_t > self.cos_cutoff[j], np.where(cos_t >= self.cos_beam[j], 1.0, ramp), 0.0)

@@ -545,10 +545,42 @@ class _Converter:
             p.ignore("sampling_weight")
             p.done()
             return {"type": "point", "position": pos, "intensity": inten}
+        if kind in ("spot", "directional"):
+            m = p.transform("to_world")
+            mm = np.array(m) if m is not None else np.eye(4)
+            axis = (mm[:3, :3] @ np.array([0.0, 0.0, 1.0])).tolist()   # both shine along local +z
+            p.ignore("sampling_weight")
+            if kind == "directional":
+                d = p.point("direction", None)
+                irr = p.color("irradiance", [1.0, 1.0, 1.0])
+                p.done()
+                return {"type": "directional", "direction": d if d is not None else axis, "irradiance": irr}
+            inten = p.color("intensity", [1.0, 1.0, 1.0])
+            cut = p.number("cutoff_angle", 20.0)
+            beam = p.number("beam_width", cut * 0.75)
+            p.done()
+            return {"type": "spot", "position": mm[:3, 3].tolist(), "direction": axis, "intensity": inten,
+                    "cutoff_angle": cut, "beam_width": beam}
+        if kind == "envmap":
+            fname = p.string("filename", "")
+            path = (el.file.parent / fname).resolve()
+            m = p.transform("to_world")
+            scale = p.number("scale", 1.0)
+            p.ignore("sampling_weight")
+            p.done()
+            if not fname or not path.is_relative_to(self.base) or not path.is_file():
+                self.problem(el, f"envmap {fname[:80]!r}: missing, unreadable or outside the scene's folder")
+                return None
+            self.files.append(path)
+            out = {"type": "envmap", "filename": str(path.relative_to(self.base)), "scale": scale}
+            if m is not None:
+                out["to_world"] = [list(map(float, r)) for r in np.asarray(m)]
+            return out
         if kind == "constant":
-            self.note(("constant",), el, "<emitter type=\"constant\"> ({where}) is not supported yet: skipped, "
-                      "so the background is black and lights nothing")
-            return None
+            rad = p.color("radiance", [1.0, 1.0, 1.0])
+            p.ignore("sampling_weight")
+            p.done()
+            return {"type": "constant", "radiance": rad}
         self.note(("unsupported", "emitter", kind), el, f"<emitter type=\"{kind}\"> ({{where}}) is not supported: skipped")
         return None
 

@@ -15,7 +15,8 @@ from ..sampling.jit import jit
 from .bsdf_kernels import leave_surface
 from .camera import Camera
 from .description import SceneDesc, load_scene_file
-from .lights import AreaLights, PointLights
+from .environment import build_environment
+from .lights import DIRECTIONAL, POINT, SPOT, AreaLights, PointLights
 from .materials import DIFFUSE, MaterialTable
 from .meshes import load_mesh, mtl_material_desc
 from .normals import shading_normals_at, transform_corner_normals
@@ -99,8 +100,15 @@ class Scene:
             self.triangles[et], self.shape_radiance[self.tri_shape[et]], self.tri_normal[et], self.tri_area[et],
             self.sphere_center[es], self.sphere_radius[es], self.shape_radiance[self.sphere_shape[es]])
         pl = desc.point_lights
-        self.point_lights = PointLights(np.array([p.position for p in pl]).reshape(-1, 3),
-                                        np.array([p.intensity for p in pl]).reshape(-1, 3))
+        env = getattr(desc, "environment", None)
+        self.environment = build_environment(env)
+        kinds = {"point": POINT, "spot": SPOT, "directional": DIRECTIONAL}
+        self.point_lights = PointLights(
+            np.array([p.position for p in pl]).reshape(-1, 3), np.array([p.intensity for p in pl]).reshape(-1, 3),
+            np.array([kinds[p.kind] for p in pl], np.int64),
+            np.array([p.direction if p.direction is not None else np.zeros(3) for p in pl]).reshape(-1, 3),
+            np.array([p.cutoff_angle for p in pl]), np.array([p.beam_width for p in pl]),
+            ((self.bbox[0] + self.bbox[1]) / 2, max(0.5 * extent, 1e-6)))
 
     @property
     def has_textures(self) -> bool:

@@ -12,6 +12,7 @@ import numpy as np
 
 from ...sampling.rng import uniforms
 from ...sampling.warp import cosine_hemisphere, to_world, uniform_sphere
+from ...scene.lights import DIRECTIONAL, SPOT
 from ...scene.materials import DIFFUSE
 from .kernels import photon_bounce
 from .projection import aim
@@ -41,12 +42,24 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
     area_lights, point_lights = scene.area_lights, scene.point_lights
     p_area = area_lights.total_power if area_lights.count else 0.0
     p_point = point_lights.total_power if point_lights.count else 0.0
-    p_all = p_area + p_point
+    env = getattr(scene, "environment", None)
+    # The sky's flux into the bounding sphere (radius R): L pi R^2 through a disc across it, from
+    # each of 4 pi directions.
+    p_env = 4 * np.pi ** 2 * point_lights.radius ** 2 * float(env.radiance.mean()) if env is not None else 0.0
+    p_all = p_area + p_point + p_env
     if m == 0 or p_all <= 0:
         return o, d, power
     u = uniforms(key, index, 0, DIM_BOUNCE0)   # column k is dimension k
     frac_area = p_area / p_all
     is_area = u[:, DIM_SELECT] < frac_area
+    is_point = ~is_area
+    frac_point = 1.0 - frac_area   # without a sky, exactly as before
+    if env is not None:
+        frac_point = p_point / p_all
+        is_env = is_point & ((u[:, DIM_SELECT] >= frac_area + frac_point) | (p_point <= 0))
+        is_point &= ~is_env
+        if is_env.any():
+            _emit_environment(scene, env, p_env / p_all, total, u[is_env], np.nonzero(is_env)[0], o, d, power)
     if is_area.any():
         i = np.nonzero(is_area)[0]
         # Rescaling the selector keeps one random number for the whole light choice.
@@ -62,13 +75,15 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
         d[i] = di
         # flux of the sampled point and direction: L cos / (pdf_area * cos/pi) = pi L / pdf_area
         power[i] = rad * (f * np.pi / (pdf_area * frac_area * total))[:, None]
-    if (~is_area).any():
-        i = np.nonzero(~is_area)[0]
+    if is_point.any():
+        i = np.nonzero(is_point)[0]
         w = point_lights.intensity.mean(axis=1)
+        if point_lights.has_delta_kinds:   # spots and directional lights: chosen by their flux
+            w = w * point_lights.share
         pmf = w / w.sum()
         cdf = np.cumsum(pmf)
         cdf[-1] = 1.0
-        u_sel = (u[i, DIM_SELECT] - frac_area) / (1.0 - frac_area)
+        u_sel = (u[i, DIM_SELECT] - frac_area) / frac_point
         k = np.minimum(np.searchsorted(cdf, u_sel, side="right"), point_lights.count - 1)
         u1, u2 = u[i, DIM_DIR1], u[i, DIM_DIR2]
         di = uniform_sphere(u1, u2)
@@ -78,8 +93,55 @@ def emit(scene, key: np.uint64, index: np.ndarray, total: int,
             di[aimed] = da[aimed]
         d[i] = di
         o[i] = point_lights.position[k]
-        power[i] = point_lights.intensity[k] * (f * 4 * np.pi / ((1.0 - frac_area) * pmf[k] * total))[:, None]
+        if point_lights.has_delta_kinds:
+            f = np.broadcast_to(np.asarray(f, dtype=np.float64), (len(i),)).copy()
+            _emit_delta(point_lights, k, u[i, DIM_POS1], u[i, DIM_POS2], u1, u2,
+                        np.zeros(len(i), bool) if toward is None else aimed, o, d, f, i)
+        power[i] = point_lights.intensity[k] * (f * 4 * np.pi / (frac_point * pmf[k] * total))[:, None]
     return o, d, power
+
+
+def _emit_environment(scene, env, frac_env: float, total: int, u: np.ndarray, i: np.ndarray,
+                      o: np.ndarray, d: np.ndarray, power: np.ndarray) -> None:
+    """Photons from the sky, rows i (their uniforms u): travel direction uniform over the sphere,
+    origin uniform on the disc of the bounding sphere's radius R across that direction, before the
+    sphere; power L(-d) 4 pi^2 R^2 / (selection x total). Never aimed at caustic bounds."""
+    pl = scene.point_lights   # its bounding sphere is the scene's
+    di = uniform_sphere(u[:, DIM_DIR1], u[:, DIM_DIR2])
+    r, phi = pl.radius * np.sqrt(u[:, DIM_POS1]), 2 * np.pi * u[:, DIM_POS2]
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.zeros(len(i))], axis=1)
+    o[i] = pl.center - 1.01 * pl.radius * di + to_world(local, di)
+    d[i] = di
+    power[i] = env.eval(-di) * (4 * np.pi ** 2 * pl.radius ** 2 / (frac_env * total))
+
+
+def _emit_delta(lights, k: np.ndarray, u_p1: np.ndarray, u_p2: np.ndarray, u1: np.ndarray, u2: np.ndarray,
+                aimed: np.ndarray, o: np.ndarray, d: np.ndarray, f: np.ndarray, i: np.ndarray) -> None:
+    """Spot and directional photons among rows i (light k each), in place: ``f`` is the power factor
+    against a point light's uniform 4 pi emission (power = I f 4 pi / selection).
+
+    Spot: direction uniform in its cone (f = falloff (1 - cos cutoff) / 2), or where aimed at a
+    caustic map's bounds, the aimed direction with f x falloff. Directional: origin uniform on the
+    disc of the bounding sphere's radius R, on the sphere's far side from where the light travels,
+    direction the light's (f = R^2 / 4, so power = E pi R^2 / selection); never aimed.
+    """
+    for j in np.unique(k):   # over lights, never over photons
+        sel = np.nonzero(k == j)[0]
+        if lights.kind[j] == SPOT:
+            cone = sel[~aimed[sel]]
+            cos_t = 1.0 - u1[cone] * (1.0 - lights.cos_cutoff[j])
+            sin_t, phi = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t)), 2 * np.pi * u2[cone]
+            local = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)
+            d[i[cone]] = to_world(local, np.broadcast_to(lights.direction[j], local.shape))
+            f[cone] = (1.0 - lights.cos_cutoff[j]) / 2
+            f[sel] *= lights.falloff(j, d[i[sel]])
+        elif lights.kind[j] == DIRECTIONAL:
+            r, phi = lights.radius * np.sqrt(u_p1[sel]), 2 * np.pi * u_p2[sel]
+            local = np.stack([r * np.cos(phi), r * np.sin(phi), np.zeros(len(sel))], axis=1)
+            axis = np.broadcast_to(lights.direction[j], local.shape)
+            o[i[sel]] = lights.center - 1.01 * lights.radius * lights.direction[j] + to_world(local, axis)
+            d[i[sel]] = lights.direction[j]
+            f[sel] = lights.radius ** 2 / 4
 
 
 def trace_photons(scene, key: np.uint64, first: int, count: int, total: int, kind: str,
