@@ -11,6 +11,8 @@ byte it ever allocates is charged there. Redis, the lightop workers and this cli
 
 from __future__ import annotations
 
+import importlib.util
+
 import io
 import json
 import os
@@ -176,12 +178,12 @@ HEADER = ("| case | cgroup at start MiB | cgroup peak MiB | anon peak MiB | RSS 
 def write_obj(path: Path, target_bytes: int) -> None:
     """A bumpy terrain OBJ of about ``target_bytes`` (``v``/``vt``/``vn`` and ``f a/b/c`` lines,
     bench/obj_parse.py's generator): about 100 bytes per triangle."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-    try:
-        from obj_parse import _write_obj
-    finally:
-        sys.path.pop(0)
-    _write_obj(path, max(2000, int(target_bytes / 105)))
+    # loaded from its file, not through sys.path (tests/test_test_helpers.py)
+    spec = importlib.util.spec_from_file_location(
+        "lightnet_bench_obj_parse", Path(__file__).resolve().parents[2] / "bench" / "obj_parse.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod._write_obj(path, max(2000, int(target_bytes / 105)))
 
 
 class HostileRun:

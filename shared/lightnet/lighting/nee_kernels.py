@@ -20,31 +20,9 @@ def nee_one(px, py, pz, nx, ny, nz, base, dim, scale, cdf, pmf, area, n_tri, t_p
 
     It returns scalars rather than writing into the callers' arrays: writing array arguments from
     an inlined helper doubled the cost of this function (measured 65 ns against 31 ns a call)."""
-    u0 = uniform_at(base, dim)
-    u1 = uniform_at(base, dim + 1)
-    u2 = uniform_at(base, dim + 2)
-    k, lx, ly, lz, lnx, lny, lnz, pdf_a = sample_emitter(u0, u1, u2, cdf, pmf, area, n_tri,
-                                                         t_p0, t_e1, t_e2, t_n, s_c, s_r)
-    dx, dy, dz = lx - px, ly - py, lz - pz
-    dist2 = dx * dx + dy * dy + dz * dz
-    ox, oy, oz = px, py, pz
-    rx, ry, rz = nx, ny, nz
-    tm, g = 0.0, 0.0
-    if dist2 > 0.0:
-        inv = 1.0 / math.sqrt(dist2)
-        wx, wy, wz = dx * inv, dy * inv, dz * inv
-        cos_s = nx * wx + ny * wy + nz * wz
-        cos_l = -(lnx * wx + lny * wy + lnz * wz)
-        if cos_s > 0.0 and cos_l > 0.0:
-            # Origin lifted off the receiver, target off the emitter: neither surface can occlude.
-            ox, oy, oz = px + nx * eps, py + ny * eps, pz + nz * eps
-            sx, sy, sz = lx + lnx * eps - ox, ly + lny * eps - oy, lz + lnz * eps - oz
-            tm = math.sqrt(sx * sx + sy * sy + sz * sz)
-            itm = 1.0 / tm
-            rx, ry, rz = sx * itm, sy * itm, sz * itm
-            g = cos_s * cos_l * inv * inv / pdf_a * scale
-            tm *= 1.0 - 1e-6
-    return k, ox, oy, oz, rx, ry, rz, tm, g
+    # The shading normal is the geometric one: the same arithmetic, bit for bit (cos_g == cos_s).
+    return nee_one_shaded(px, py, pz, nx, ny, nz, nx, ny, nz, base, dim, scale, cdf, pmf, area, n_tri,
+                          t_p0, t_e1, t_e2, t_n, s_c, s_r, eps)
 
 
 @jit
@@ -55,20 +33,8 @@ def nee_rays(p, n, key, index, samples, cdf, pmf, area, radiance, n_tri,
     Row i*samples+j holds sample j of point i, drawn at dimensions 3j .. 3j+2: contribution =
     Le * G / pdf / samples, so summing visible rows per point gives E.
     """
-    inv_s = 1.0 / samples
-    for i in range(p.shape[0]):
-        base = stream_base(key, index[i])
-        for j in range(samples):
-            r = i * samples + j
-            k, ox, oy, oz, rx, ry, rz, tm, g = nee_one(p[i, 0], p[i, 1], p[i, 2], n[i, 0], n[i, 1], n[i, 2], base,
-                                                       3 * j, inv_s, cdf, pmf, area, n_tri,
-                                                       t_p0, t_e1, t_e2, t_n, s_c, s_r, eps)
-            o_out[r, 0], o_out[r, 1], o_out[r, 2] = ox, oy, oz
-            d_out[r, 0], d_out[r, 1], d_out[r, 2] = rx, ry, rz
-            tmax_out[r] = tm
-            c_out[r, 0] = radiance[k, 0] * g
-            c_out[r, 1] = radiance[k, 1] * g
-            c_out[r, 2] = radiance[k, 2] * g
+    nee_rays_shaded(p, n, n, key, index, samples, cdf, pmf, area, radiance, n_tri,
+                    t_p0, t_e1, t_e2, t_n, s_c, s_r, eps, o_out, d_out, tmax_out, c_out)
 
 
 @jit

@@ -19,7 +19,7 @@ from .environment import build_environment
 from .lights import DIRECTIONAL, POINT, SPOT, AreaLights, PointLights
 from .materials import DIFFUSE, MaterialTable
 from .meshes import load_mesh, mtl_material_desc
-from .normals import shading_normals_at, transform_corner_normals
+from .normals import barycentrics, shading_normals_at, transform_corner_normals
 from .shapes import TEMPLATES, transform_triangles, triangle_normals
 from .transform import apply_point
 
@@ -124,15 +124,7 @@ class Scene:
         if self.tri_uv is None or not len(rows):
             return out
         tri = prim[rows]
-        p0 = self.triangles[tri, 0]
-        e1, e2 = self.triangles[tri, 1] - p0, self.triangles[tri, 2] - p0
-        v = np.asarray(position, dtype=np.float64)[rows] - p0
-        d00, d01, d11 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
-        d20, d21 = (v * e1).sum(1), (v * e2).sum(1)
-        den = d00 * d11 - d01 * d01
-        safe = np.where(den != 0.0, den, 1.0)
-        b1 = np.where(den != 0.0, (d11 * d20 - d01 * d21) / safe, 0.0)
-        b2 = np.where(den != 0.0, (d00 * d21 - d01 * d20) / safe, 0.0)
+        b1, b2 = barycentrics(self.triangles, tri, np.asarray(position, dtype=np.float64)[rows])
         uv = self.tri_uv[tri]
         out[rows] = uv[:, 0] + b1[:, None] * (uv[:, 1] - uv[:, 0]) + b2[:, None] * (uv[:, 2] - uv[:, 0])
         return out
