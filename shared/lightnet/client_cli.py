@@ -157,9 +157,9 @@ def _ended(job: dict) -> None:
 
 
 def cmd_submit(a) -> int:
-    from .client import ApiClient, network_arg
+    from .client import network_arg
 
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         from .io.outputs import check_output
         out = check_output(a.output)  # before the upload: a bad path must not cost a render
         fmt = "png" if out.suffix.lower() == ".png" else "exr"
@@ -206,8 +206,7 @@ def _row(j: dict) -> str:
 
 
 def cmd_jobs(a) -> int:
-    from .client import ApiClient
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         jobs = cl.jobs(a.state, a.limit, name=a.name, meta=dict(a.meta))
     if a.json:
         _print_json(jobs)
@@ -218,61 +217,65 @@ def cmd_jobs(a) -> int:
     return 0
 
 
-def cmd_cancel(a) -> int:
+def _client(a):
+    """The coordinator's HTTP client for a command's --server and --token (httpx loads only here)."""
     from .client import ApiClient
-    with closing(ApiClient(a.server, a.token)) as cl:
-        j = cl.cancel(a.job)
+    return closing(ApiClient(a.server, a.token))
+
+
+def _state_line(j: dict) -> str:
+    return f"{j['id']}: {j['state']}" + (f" ({j['reason']})" if j.get("reason") else "")
+
+
+def _show(a, j: dict, text: str) -> None:
+    """The job as JSON with --json, else one line of text."""
     if a.json:
         _print_json(j)
     else:
-        print(f"{j['id']}: {j['state']}" + (f" ({j['reason']})" if j.get("reason") else ""))
+        print(text)
+
+
+def cmd_cancel(a) -> int:
+    with _client(a) as cl:
+        j = cl.cancel(a.job)
+    _show(a, j, _state_line(j))
     return 0
 
 
 def cmd_job_status(a) -> int:
-    from .client import ApiClient
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         j = cl.job(a.job)
     if a.json:
         _print_json(j)
         return 0
     phases = "  ".join(f"{k}: {v:.2f}s" for k, v in (j.get("phases") or {}).items())
-    print(f"{j['id']}: {j['state']}" + (f" ({j['reason']})" if j.get("reason") else "")
+    print(_state_line(j)
           + f"  {j['tiles']['done']}/{j['tiles']['total']} tiles  {j['width']}x{j['height']} {j['spp']} spp  "
           f"network {j['network']}" + (f"  [{phases}]" if phases else ""))
     return 0
 
 
 def cmd_job_requeue(a) -> int:
-    from .client import ApiClient
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         j = cl.requeue(a.job)
-    if a.json:
-        _print_json(j)
-    else:
-        print(f"{j['id']}: {j['state']} (requeued from {a.job})")
+    _show(a, j, f"{j['id']}: {j['state']} (requeued from {a.job})")
     return 0
 
 
 def cmd_job_wait(a) -> int:
-    from .client import ApiClient
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         j = _watch(cl, a.job, a.quiet)
-    if a.json:
-        _print_json(j)
-    else:
-        print(f"{j['id']}: {j['state']}" + (f" ({j['reason']})" if j.get("reason") else ""))
+    _show(a, j, _state_line(j))
     _ended(j)
     return 0
 
 
 def cmd_job_download(a) -> int:
-    from .client import ApiClient
     from .io.outputs import check_output
 
     out = check_output(a.output)
     fmt = "png" if out.suffix.lower() == ".png" else "exr"
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         data = cl.image(a.job, fmt, layer=a.layer, exposure=a.exposure)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(data)
@@ -281,8 +284,7 @@ def cmd_job_download(a) -> int:
 
 
 def cmd_job_logs(a) -> int:
-    from .client import ApiClient
-    with closing(ApiClient(a.server, a.token)) as cl:
+    with _client(a) as cl:
         last_tiles = -1
         for eid, kind, data in cl.events(a.job):
             if a.json:
